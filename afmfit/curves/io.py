@@ -1,0 +1,309 @@
+"""Load force curves from vendor files (through afmformats) and plain CSV/TSV tables.
+
+=====================================  ===========================================
+file                                   read by
+=====================================  ===========================================
+``.jpk-force``, ``.jpk-force-map``,    afmformats (JPK single curves, force maps, QI)
+``.jpk-qi-data``, ``.jpk-qi-series``
+``.ibw``                               afmformats (Asylum Research Igor binary wave)
+``.csv`` starting with                 afmformats (AFM Workshop); ``.zip``: AFM Workshop map
+``Force-Distance Curve``
+``.txt`` of bare numbers               afmformats (NT-MDT Nova export: height in nm and
+                                       deflection in nA; needs ``k`` and ``invols``, the
+                                       latter in m/A as afmformats expects)
+``.tab``, ``.h5``                      afmformats' own export formats
+any other ``.csv``, ``.tsv``,          :mod:`afmfit.curves.table` (layouts, units and
+``.txt``, ``.dat``                     ``# key: value`` metadata documented there)
+=====================================  ===========================================
+
+Calibration given as keyword arguments (CLI ``--k``, ``--invols``, ``--tip-radius``) overrides
+the file's. For vendor files whose force was computed with the file's own calibration, the
+force is rescaled: ``F_new = F_file · (k_new / k_file) · (s_new / s_file)``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from afmfit.curves.model import (
+    POISSON_RATIO,
+    SENSITIVITY,
+    SPRING_CONSTANT,
+    TIP_RADIUS,
+    Curve,
+    Segment,
+)
+from afmfit.errors import InputError
+
+VENDOR_SUFFIXES = (
+    ".jpk-force",
+    ".jpk-force-map",
+    ".jpk-qi-data",
+    ".jpk-qi-series",
+    ".ibw",
+    ".zip",
+    ".tab",
+    ".h5",
+)
+TABLE_SUFFIXES = (".csv", ".tsv", ".txt", ".dat")
+SUPPORTED_SUFFIXES = VENDOR_SUFFIXES + TABLE_SUFFIXES
+
+_OPTION = {
+    SPRING_CONSTANT: ("--k", "N/m"),
+    SENSITIVITY: ("--invols", "m/V"),
+    TIP_RADIUS: ("--tip-radius", "m"),
+    POISSON_RATIO: ("--poisson-ratio", ""),
+}
+
+
+def _check_override(key: str, value: Any) -> float | None:
+    if value is None:
+        return None
+    option, unit = _OPTION[key]
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        number = math.nan
+    ok = math.isfinite(number) and (number > 0 or (key == POISSON_RATIO and -1 < number <= 0.5))
+    if key == POISSON_RATIO:
+        ok = ok and -1 < number <= 0.5
+    if not ok:
+        what = "a number in (-1, 0.5]" if key == POISSON_RATIO else f"a positive number in {unit}"
+        raise InputError(f"{option} must be {what}, got {value!r}")
+    return number
+
+
+def _sniff_kind(path: Path, suffix: str) -> str:
+    """'vendor' or 'table' for the ambiguous text suffixes."""
+    if suffix not in (".csv", ".txt"):
+        return "table"
+    try:
+        with path.open("rb") as fh:
+            head = fh.read(4096).decode("utf-8", errors="replace")
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read the file ({exc.strerror or exc})") from None
+    lines = [ln.strip() for ln in head.splitlines() if ln.strip()]
+    if not lines:
+        return "table"
+    if suffix == ".csv":
+        return "vendor" if "Force-Distance Curve" in lines[0] else "table"
+    # NT-MDT Nova export: tab-separated numbers with decimal commas, no header
+    fields = lines[0].replace(",", ".").split()
+    try:
+        [float(f) for f in fields]
+    except ValueError:
+        return "table"
+    return "vendor" if len(fields) == 3 else "table"
+
+
+def load_curves(
+    path: str | Path,
+    *,
+    k: float | None = None,
+    invols: float | None = None,
+    units: Mapping[str, str] | str | None = None,
+    tip_radius: float | None = None,
+    poisson_ratio: float | None = None,
+    strict: bool = True,
+) -> list[Curve]:
+    """All force curves in `path`, with calibration metadata in SI.
+
+    k: spring constant (N/m); invols: deflection sensitivity (m/V); tip_radius (m);
+    poisson_ratio: override the file's values. units: units of table columns whose header has
+    none, e.g. ``{"force": "nN"}`` or ``"force=nN,height=nm"`` (plain tables only).
+    strict: check now that tip position and force can be computed (else InputError naming
+    the missing quantity and the option that supplies it).
+    """
+    path = Path(path)
+    overrides = {
+        SPRING_CONSTANT: _check_override(SPRING_CONSTANT, k),
+        SENSITIVITY: _check_override(SENSITIVITY, invols),
+        TIP_RADIUS: _check_override(TIP_RADIUS, tip_radius),
+        POISSON_RATIO: _check_override(POISSON_RATIO, poisson_ratio),
+    }
+    overrides = {key: v for key, v in overrides.items() if v is not None}
+    if not path.exists():
+        raise InputError(f"{path}: no such file")
+    if path.is_dir():
+        raise InputError(f"{path}: is a directory; give a force-curve file")
+    suffix = path.suffix.lower()
+    if suffix not in SUPPORTED_SUFFIXES:
+        raise InputError(
+            f"{path}: unsupported file type '{path.suffix}'; supported: "
+            + ", ".join(SUPPORTED_SUFFIXES)
+        )
+    kind = "vendor" if suffix in VENDOR_SUFFIXES else _sniff_kind(path, suffix)
+    if kind == "vendor":
+        if units:
+            raise InputError(
+                f"{path}: --units applies to plain CSV/TSV tables only; vendor files carry "
+                "their units"
+            )
+        curves = _load_vendor(path, overrides)
+    else:
+        from afmfit.curves.table import read_table
+
+        curve = read_table(path, units=units)
+        for key, value in overrides.items():
+            curve.metadata[key] = value
+            curve.provenance[key] = f"option {_OPTION[key][0]}"
+        curves = [curve]
+    if strict:
+        from afmfit.curves.preprocess import check_convertible
+
+        for curve in curves:
+            check_convertible(curve)
+    return curves
+
+
+# ---------------------------------------------------------------- vendor files via afmformats
+
+_AFM_TO_KEY = {"spring constant": SPRING_CONSTANT, "sensitivity": SENSITIVITY}
+
+
+def suffix_is_ntmdt(path: Path) -> bool:
+    return path.suffix.lower() == ".txt"
+
+
+def _afmformats_call(path: Path, meta_override: dict | None = None):
+    import afmformats  # lazy: pulls in h5py
+
+    logger = logging.getLogger("afmformats")
+    level = logger.level
+    logger.setLevel(logging.CRITICAL + 1)  # its loader logs tracebacks; we raise one line
+    try:
+        return afmformats.load_data(path, meta_override=meta_override or {})
+    finally:
+        logger.setLevel(level)
+
+
+def _load_vendor(path: Path, overrides: dict[str, float]) -> list[Curve]:
+    try:
+        from afmformats import errors as af_errors
+    except ImportError:
+        raise InputError(
+            f"{path}: reading '{path.suffix}' files needs the afmformats package: "
+            "pip install afmformats"
+        ) from None
+    passed: set[str] = set()
+    try:
+        try:
+            datasets = _afmformats_call(path)
+        except af_errors.MissingMetaDataError as exc:
+            missing = list(getattr(exc, "meta_keys", []) or [])
+            lacking = [m for m in missing if _AFM_TO_KEY.get(m) not in overrides]
+            if lacking:
+                names = " and ".join(f"the {m}" for m in lacking)
+                opts = " and ".join(
+                    " ".join(_OPTION[_AFM_TO_KEY[m]]) for m in lacking if m in _AFM_TO_KEY
+                )
+                note = ""
+                if suffix_is_ntmdt(path):
+                    note = " (NT-MDT exports deflection in nA, so --invols is in m/A here)"
+                raise InputError(
+                    f"{path}: the file does not record {names}: pass {opts or 'them'}{note}"
+                ) from None
+            mo = {m: overrides[_AFM_TO_KEY[m]] for m in missing}
+            passed = set(mo)
+            datasets = _afmformats_call(path, mo)
+    except InputError:
+        raise
+    except (KeyboardInterrupt, SystemExit):
+        raise
+    except BaseException as exc:  # afmformats errors derive from BaseException
+        msg = " ".join(str(exc).split()) or type(exc).__name__
+        raise InputError(
+            f"{path}: cannot read it as a '{path.suffix}' force curve: {msg}"
+        ) from None
+    if not datasets:
+        raise InputError(f"{path}: the file holds no force-distance curves")
+    n = len(datasets)
+    return [_curve_from_afm(path, i, d, overrides, passed, n) for i, d in enumerate(datasets)]
+
+
+def _curve_from_afm(
+    path: Path, index: int, data, overrides: dict, passed: set, n_curves: int
+) -> Curve:
+    md = dict(data.metadata)
+    columns = list(data.columns)
+    force = np.asarray(data["force"], dtype=float) if "force" in columns else None
+    if "height (measured)" in columns:
+        height = np.asarray(data["height (measured)"], dtype=float)
+    elif "height (piezo)" in columns:
+        height = np.asarray(data["height (piezo)"], dtype=float)
+    else:
+        height = None
+    tip = np.asarray(data["tip position"], dtype=float) if "tip position" in columns else None
+    time = np.asarray(data["time"], dtype=float) if "time" in columns else None
+    seg = np.asarray(data["segment"]) if "segment" in columns else None
+    if force is None or (height is None and tip is None):
+        raise InputError(
+            f"{path}, curve {index}: afmformats gives columns {columns}; need force and height"
+        )
+
+    metadata: dict[str, Any] = {
+        key: value
+        for key, value in md.items()
+        if key != "path" and isinstance(value, (str, int, float, bool))
+    }
+    metadata["curves in file"] = n_curves
+    provenance: dict[str, str] = {}
+    scale = 1.0
+    for af_key, key in _AFM_TO_KEY.items():
+        file_value = md.get(af_key)
+        if key in overrides:
+            if af_key not in passed and file_value:
+                scale *= overrides[key] / float(file_value)
+            metadata[key] = overrides[key]
+            provenance[key] = f"option {_OPTION[key][0]}"
+        elif file_value:
+            metadata[key] = float(file_value)
+            provenance[key] = "file"
+    for key in (TIP_RADIUS, POISSON_RATIO):
+        if key in overrides:
+            metadata[key] = overrides[key]
+            provenance[key] = f"option {_OPTION[key][0]}"
+    if scale != 1.0:
+        force = force * scale
+        metadata["force rescaled by"] = scale
+
+    pos = height if height is not None else tip
+    n = force.size
+    if seg is None:
+        seg = np.zeros(n, dtype=int)
+    app_idx = np.flatnonzero(seg == 0)
+    ret_idx = np.flatnonzero(seg == 1)
+    if ret_idx.size == 0 and app_idx.size > 2:
+        # one sweep in one segment (e.g. Asylum .ibw): split at the turning point
+        turn = int(app_idx[np.argmin(pos[app_idx])])
+        if 0 < turn < app_idx[-1]:
+            ret_idx = app_idx[app_idx > turn]
+            app_idx = app_idx[app_idx <= turn]
+            metadata["segmentation"] = "turning point"
+    if app_idx.size < 2:
+        raise InputError(f"{path}, curve {index}: fewer than 2 approach points")
+
+    def build(idx: np.ndarray, name: str) -> Segment:
+        return Segment(
+            name=name,
+            height_m=None if height is None else height[idx],
+            tip_position_m=None if tip is None else tip[idx],
+            force_N=force[idx],
+            time_s=None if time is None else time[idx],
+        )
+
+    return Curve(
+        source=path,
+        index=index,
+        approach=build(app_idx, "approach"),
+        retract=build(ret_idx, "retract") if ret_idx.size else None,
+        metadata=metadata,
+        provenance=provenance,
+        format=str(md.get("format", "afmformats")),
+    )

@@ -1,0 +1,170 @@
+"""The in-memory force curve: a source, segments of SI arrays, and calibration metadata.
+
+Conventions (those of afmformats):
+
+* ``height_m``: cantilever base (piezo) height; it *decreases* as the tip approaches the sample.
+* ``tip_position_m``: height of the tip, ``height + force / k``; also decreases toward the sample.
+* ``force_N``: positive when the sample pushes the tip (repulsive, in contact).
+* ``deflection_m`` / ``deflection_V``: cantilever deflection, positive upward (away from sample).
+* ``indentation_m``: for already-processed curves, δ > 0 in contact.
+
+A segment holds whichever of these arrays the file provides; :mod:`afmfit.curves.preprocess`
+derives tip position and force from them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from afmfit.errors import InputError
+
+#: metadata keys (SI) that the package uses; other keys are kept verbatim
+SPRING_CONSTANT = "spring_constant_N_per_m"
+SENSITIVITY = "sensitivity_m_per_V"
+TIP_RADIUS = "tip_radius_m"
+POISSON_RATIO = "poisson_ratio"
+
+SEGMENT_NAMES = ("approach", "retract")
+
+_ARRAY_FIELDS = (
+    "height_m",
+    "tip_position_m",
+    "force_N",
+    "deflection_m",
+    "deflection_V",
+    "indentation_m",
+    "time_s",
+)
+
+
+@dataclass
+class Segment:
+    """One sweep (approach or retract) of a force curve; all arrays have the same length."""
+
+    name: str = "approach"
+    height_m: np.ndarray | None = None
+    tip_position_m: np.ndarray | None = None
+    force_N: np.ndarray | None = None
+    deflection_m: np.ndarray | None = None
+    deflection_V: np.ndarray | None = None
+    indentation_m: np.ndarray | None = None
+    time_s: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.name not in SEGMENT_NAMES:
+            raise ValueError(f"segment name must be one of {SEGMENT_NAMES}, got {self.name!r}")
+        n = None
+        for name in _ARRAY_FIELDS:
+            value = getattr(self, name)
+            if value is None:
+                continue
+            arr = np.asarray(value, dtype=float).reshape(-1)
+            setattr(self, name, arr)
+            if n is None:
+                n = arr.size
+            elif arr.size != n:
+                raise ValueError(f"segment array {name} has {arr.size} points, expected {n}")
+
+    def __len__(self) -> int:
+        for name in _ARRAY_FIELDS:
+            value = getattr(self, name)
+            if value is not None:
+                return int(value.size)
+        return 0
+
+    @property
+    def columns(self) -> list[str]:
+        """Names of the arrays present."""
+        return [name for name in _ARRAY_FIELDS if getattr(self, name) is not None]
+
+    def select(self, index: np.ndarray | slice) -> Segment:
+        """A new segment with every array indexed by `index`."""
+        kwargs = {
+            name: (None if getattr(self, name) is None else getattr(self, name)[index])
+            for name in _ARRAY_FIELDS
+        }
+        return Segment(name=self.name, **kwargs)
+
+    def renamed(self, name: str) -> Segment:
+        kwargs = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "name"}
+        return Segment(name=name, **kwargs)
+
+
+@dataclass
+class Curve:
+    """A force curve read from `source` (curve number `index` within that file).
+
+    `metadata` uses SI keys: ``spring_constant_N_per_m``, ``sensitivity_m_per_V``,
+    ``tip_radius_m``, ``poisson_ratio``; other keys (e.g. ``format``, ``curve id``) are
+    informational. `provenance` says where each calibration value came from (``file``,
+    ``header line 3``, ``option``), for messages.
+    """
+
+    source: Path
+    index: int
+    approach: Segment
+    retract: Segment | None = None
+    metadata: dict[str, Any] = field(default_factory=dict)
+    provenance: dict[str, str] = field(default_factory=dict)
+    #: "table" for plain CSV/TSV, else the afmformats format description
+    format: str = "table"
+
+    def __post_init__(self) -> None:
+        self.source = Path(self.source)
+
+    @property
+    def label(self) -> str:
+        """``file.ext`` or ``file.ext#3`` for curve 3 of a multi-curve file."""
+        return f"{self.source.name}#{self.index}" if self.is_multi else self.source.name
+
+    @property
+    def is_multi(self) -> bool:
+        return bool(self.metadata.get("curves in file", 1) > 1)
+
+    @property
+    def is_table(self) -> bool:
+        return self.format == "table"
+
+    @property
+    def is_processed(self) -> bool:
+        """True for curves given as indentation and force (no contact point to find)."""
+        return self.approach.indentation_m is not None
+
+    @property
+    def spring_constant(self) -> float | None:
+        return self.metadata.get(SPRING_CONSTANT)
+
+    @property
+    def sensitivity(self) -> float | None:
+        return self.metadata.get(SENSITIVITY)
+
+    @property
+    def tip_radius(self) -> float | None:
+        return self.metadata.get(TIP_RADIUS)
+
+    def segment(self, which: str = "approach") -> Segment:
+        """The approach or retract segment; InputError if the file has no such segment."""
+        if which == "approach":
+            return self.approach
+        if which == "retract":
+            if self.retract is None or len(self.retract) == 0:
+                raise InputError(
+                    f"{self.label}: the curve has no retract segment; use the approach segment "
+                    "(the default) or give a file with a retract sweep"
+                )
+            return self.retract
+        raise InputError(f"unknown segment {which!r}: choose 'approach' or 'retract'")
+
+    def require(self, key: str, what: str, option: str, header_example: str) -> float:
+        """The metadata value `key`, or an InputError saying how to supply it."""
+        value = self.metadata.get(key)
+        if value is not None:
+            return float(value)
+        how = f"pass {option}"
+        if self.is_table:
+            how += f" or add '# {header_example}' to the file header"
+        raise InputError(f"{self.label}: needs the {what}: {how}")

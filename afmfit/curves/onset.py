@@ -1,0 +1,157 @@
+"""Contact-point estimators on a prepared approach segment (arrays from far to near).
+
+Every estimator returns an :class:`Onset`: the contact position (tip position, m), the index
+of the point closest to it, and the baseline noise σ (N) that the ``fit`` method of
+:mod:`afmfit.fitting` (contact point as a free parameter) uses to weight residuals.
+
+``min-force``
+    The minimum of the force before contact: walking back from the maximum force to the last
+    point at or below the baseline, the lowest point of the run of points there that stay
+    within σ of the baseline or below it (the bottom of the adhesion well when the tip snaps
+    on; the last baseline point otherwise).
+``baseline``
+    First lasting departure from the baseline noise band: the force stays above ``n_sigma``·σ
+    from there on; the contact is the zero-force crossing just before that departure
+    (linear interpolation between the two points that bracket it).
+``rov``
+    Ratio of variances (Gavara, Sci. Rep. 6, 21267, 2016): the point maximising
+    var(F after) / var(F before) over windows of ``window`` points on each side.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from afmfit.curves.model import Curve
+from afmfit.curves.preprocess import Prepared, as_prepared, robust_noise
+from afmfit.errors import InputError
+
+METHODS = ("min-force", "baseline", "rov")
+DEFAULT_N_SIGMA = 5.0
+
+
+class NoContactError(InputError):
+    """The force never leaves the baseline noise band: no contact to find."""
+
+
+@dataclass(frozen=True)
+class Onset:
+    contact_m: float
+    index: int
+    noise_N: float
+    method: str
+
+
+def baseline_noise(data: Curve | Prepared) -> float:
+    """Baseline noise σ (N): spread of the pre-contact force about the fitted baseline."""
+    p = as_prepared(data)
+    sigma = p.noise_N
+    return float(sigma if sigma > 0 else robust_noise(p.force_N))
+
+
+def _noise_floor(p: Prepared) -> float:
+    sigma = baseline_noise(p)
+    scale = float(np.max(np.abs(p.force_N))) if len(p) else 0.0
+    return max(sigma, 1e-9 * scale, 1e-30)
+
+
+def _require_contact(p: Prepared, n_sigma: float) -> float:
+    if len(p) < 5:
+        raise InputError(f"{p.label}: {len(p)} points in the {p.segment} segment; need at least 5")
+    sigma = _noise_floor(p)
+    fmax = float(np.max(p.force_N))
+    if not fmax > n_sigma * sigma:
+        raise NoContactError(
+            f"{p.label}: no contact in the {p.segment} segment: the force never rises above "
+            f"{n_sigma:g} σ = {n_sigma * sigma:.3g} N of the baseline (max {fmax:.3g} N); "
+            "approach the sample further or drop this curve"
+        )
+    return sigma
+
+
+def _departure_index(force: np.ndarray, threshold: float, end: int) -> int:
+    """First index after which force[:end+1] stays above threshold."""
+    below = np.flatnonzero(force[: end + 1] <= threshold)
+    return int(below[-1]) + 1 if below.size else 0
+
+
+def onset_baseline(data: Curve | Prepared, *, n_sigma: float = DEFAULT_N_SIGMA) -> Onset:
+    p = as_prepared(data)
+    sigma = _require_contact(p, n_sigma)
+    z, f = p.tip_position_m, p.force_N
+    imax = int(np.argmax(f))
+    dep = _departure_index(f, n_sigma * sigma, imax)
+    below = np.flatnonzero(f[:dep] <= 0.0)
+    if below.size == 0:
+        return Onset(float(z[0]), 0, sigma, "baseline")
+    j = int(below[-1])
+    if j + 1 >= f.size or f[j + 1] == f[j]:
+        return Onset(float(z[j]), j, sigma, "baseline")
+    t = (0.0 - f[j]) / (f[j + 1] - f[j])
+    contact = float(z[j] + t * (z[j + 1] - z[j]))
+    return Onset(contact, j + (1 if t > 0.5 else 0), sigma, "baseline")
+
+
+def onset_min_force(data: Curve | Prepared) -> Onset:
+    p = as_prepared(data)
+    sigma = _require_contact(p, DEFAULT_N_SIGMA)
+    z, f = p.tip_position_m, p.force_N
+    imax = int(np.argmax(f))
+    below = np.flatnonzero(f[:imax] <= 0.0)
+    if below.size == 0:
+        return Onset(float(z[0]), 0, sigma, "min-force")
+    j = int(below[-1])
+    start = j
+    while start > 0 and f[start - 1] <= sigma:
+        start -= 1
+    i = start + int(np.argmin(f[start : j + 1]))
+    return Onset(float(z[i]), i, sigma, "min-force")
+
+
+def onset_rov(data: Curve | Prepared, *, window: int | None = None) -> Onset:
+    p = as_prepared(data)
+    sigma = _require_contact(p, DEFAULT_N_SIGMA)
+    z, f = p.tip_position_m, p.force_N
+    n = f.size
+    imax = int(np.argmax(f))
+    if window is None:
+        dep = _departure_index(f, DEFAULT_N_SIGMA * sigma, imax)
+        window = int(np.clip((imax - dep) // 2, 3, max(3, n // 10)))
+    w = int(window)
+    if w < 2 or 2 * w + 1 > n:
+        raise InputError(
+            f"{p.label}: ROV window of {w} points does not fit in {n} points; use a window "
+            f"between 2 and {(n - 1) // 2}"
+        )
+    g = f - f.mean()
+    c1 = np.concatenate(([0.0], np.cumsum(g)))
+    c2 = np.concatenate(([0.0], np.cumsum(g * g)))
+
+    def var(a: np.ndarray, b: np.ndarray) -> np.ndarray:  # variance of g[a:b]
+        s1 = c1[b] - c1[a]
+        s2 = c2[b] - c2[a]
+        return np.maximum(s2 / w - (s1 / w) ** 2, 0.0)
+
+    i = np.arange(w, n - w)
+    before = var(i - w, i)
+    after = var(i + 1, i + 1 + w)
+    rov = after / (before + sigma**2)
+    rov[i > imax] = -np.inf
+    best = int(i[int(np.argmax(rov))])
+    return Onset(float(z[best]), best, sigma, "rov")
+
+
+def contact_point(data: Curve | Prepared, method: str = "rov", **options) -> Onset:
+    """Contact point by `method` (one of :data:`METHODS`); options go to the estimator."""
+    if method == "min-force":
+        return onset_min_force(data, **options)
+    if method == "baseline":
+        return onset_baseline(data, **options)
+    if method == "rov":
+        return onset_rov(data, **options)
+    raise InputError(
+        f"unknown contact-point method '{method}': choose one of {', '.join(METHODS)} "
+        "(or 'fit' in the fitting step)"
+    )

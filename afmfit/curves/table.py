@@ -1,0 +1,494 @@
+"""Plain CSV/TSV force curves: accepted layouts, header units and ``# key: value`` metadata.
+
+File structure
+==============
+
+1. Optional lines starting with ``#`` before the column header. A line ``# key: value``
+   sets a metadata value (keys below); any other ``#`` line is a comment.
+2. One header line naming the columns, each as ``name (unit)`` or ``name [unit]``.
+3. Data rows, one point per row, in acquisition order. Columns are separated by commas,
+   tabs or semicolons (whichever the header line uses most). Blank lines and ``#`` lines
+   between rows are skipped. Decimal point ``.``; values must be finite numbers.
+
+Columns
+=======
+
+Names are case-insensitive, ``_`` counts as a space; columns not listed here are ignored.
+
+=================  =========================================  ==============================
+column             aliases                                    units
+=================  =========================================  ==============================
+``indentation``    ``delta``, ``indentation depth``           length
+``height``         ``z``, ``piezo height``, ``height measured``, length
+                   ``height piezo``, ``z sensor``, ``z sense``
+``tip position``   ``tip``, ``vertical tip position``         length
+``force``          ``f``                                      force
+``deflection``     ``defl``, ``vertical deflection``          length or voltage
+``segment``        (no unit) ``approach``/``retract``, also ``extend``, ``0``/``1``
+``time``           ``t``                                      time
+=================  =========================================  ==============================
+
+Length: m, mm, um (µm), nm, pm. Force: N, mN, uN (µN), nN, pN. Voltage: V, mV. Time: s, ms,
+us. A column without a unit in its header needs ``units={"force": "nN", ...}`` (CLI
+``--units force=nN,height=nm``); that option also overrides header units.
+
+Layouts
+=======
+
+(a) ``indentation, force``: an already processed curve, δ > 0 in contact, force from the
+    baseline. Nothing else is needed.
+(b) ``height, force``: the cantilever base height, which *decreases* toward the sample.
+    Tip position = height + force / k needs the spring constant.
+(c) ``tip position, force``: needs no calibration.
+(d) ``height`` or ``tip position`` with ``deflection (m)``: force = k · deflection needs the
+    spring constant; with ``deflection (V)`` also the sensitivity (InvOLS, m/V).
+
+Segments: with a ``segment`` column the rows are split by it; without one the sweep is split
+at its turning point (minimum height or tip position, maximum indentation): approach up to
+it, retract after it. A sweep that only rises (height increasing) is read as an approach
+recorded in reverse. The opposite sign conventions (force negative in contact, height
+increasing toward the sample) are detected later, by :func:`afmfit.curves.preprocess.prepare`.
+
+Metadata keys (``# key: value [unit]``)
+=======================================
+
+====================  =================================================  =====================
+key                   aliases                                            unit (default SI)
+====================  =================================================  =====================
+``spring constant``   ``k``, ``spring_constant``, ``cantilever spring    N/m (also mN/m,
+                      constant``, ``force constant``                     nN/nm, pN/nm, ...)
+``sensitivity``       ``invols``, ``deflection sensitivity``, ``inverse  m/V (also nm/V ...)
+                      optical lever sensitivity``
+``tip radius``        ``radius``, ``tip_radius``, ``probe radius``,      m (also um, nm ...)
+                      ``sphere radius``
+``poisson ratio``     ``poisson's ratio``, ``nu``                        none
+====================  =================================================  =====================
+
+A value without a unit is read in SI. Other ``key: value`` lines are kept as text in
+``Curve.metadata``. Every value is overridden by the keyword arguments of
+:func:`afmfit.curves.io.load_curves` (CLI ``--k``, ``--invols``, ``--tip-radius``).
+
+Example::
+
+    # spring constant: 0.05 N/m
+    # tip radius: 5 um
+    height (nm), force (nN), segment
+    1000.0, 0.001, approach
+    ...
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+from afmfit.curves import units as _units
+from afmfit.curves.model import (
+    POISSON_RATIO,
+    SENSITIVITY,
+    SPRING_CONSTANT,
+    TIP_RADIUS,
+    Curve,
+    Segment,
+)
+from afmfit.errors import InputError
+
+#: canonical column -> aliases (normalised: lower case, single spaces)
+COLUMN_ALIASES: dict[str, tuple[str, ...]] = {
+    "indentation": ("indentation", "delta", "indentation depth"),
+    "height": (
+        "height",
+        "z",
+        "piezo height",
+        "height measured",
+        "height piezo",
+        "z sensor",
+        "z sense",
+    ),
+    "tip position": ("tip position", "tip", "vertical tip position"),
+    "force": ("force", "f"),
+    "deflection": ("deflection", "defl", "vertical deflection"),
+    "segment": ("segment",),
+    "time": ("time", "t"),
+}
+_COLUMN_BY_ALIAS = {a: c for c, aliases in COLUMN_ALIASES.items() for a in aliases}
+
+#: canonical metadata key -> (Curve.metadata key, dimension, aliases)
+METADATA_KEYS: dict[str, tuple[str, str, tuple[str, ...]]] = {
+    "spring constant": (
+        SPRING_CONSTANT,
+        "stiffness",
+        ("spring constant", "k", "cantilever spring constant", "force constant"),
+    ),
+    "sensitivity": (
+        SENSITIVITY,
+        "sensitivity",
+        (
+            "sensitivity",
+            "invols",
+            "deflection sensitivity",
+            "inverse optical lever sensitivity",
+        ),
+    ),
+    "tip radius": (
+        TIP_RADIUS,
+        "length",
+        ("tip radius", "radius", "probe radius", "sphere radius"),
+    ),
+    "poisson ratio": (POISSON_RATIO, "dimensionless", ("poisson ratio", "poisson's ratio", "nu")),
+}
+_META_BY_ALIAS = {a: c for c, (_, _, aliases) in METADATA_KEYS.items() for a in aliases}
+
+_DIMENSIONS = {
+    "indentation": ("length",),
+    "height": ("length",),
+    "tip position": ("length",),
+    "force": ("force",),
+    "deflection": ("length", "voltage"),
+    "time": ("time",),
+}
+
+_SEGMENT_TOKENS = {
+    "approach": "approach",
+    "extend": "approach",
+    "app": "approach",
+    "0": "approach",
+    "0.0": "approach",
+    "false": "approach",
+    "retract": "retract",
+    "ret": "retract",
+    "1": "retract",
+    "1.0": "retract",
+    "true": "retract",
+}
+
+_HEADER_FIELD = re.compile(r"^(?P<name>.*?)\s*(?:[\(\[](?P<unit>[^\(\)\[\]]*)[\)\]])?\s*$")
+
+#: largest plausible magnitude (SI) per dimension; larger values mean a wrong unit
+_LIMITS = {"length": 1.0, "force": 1.0, "voltage": 1e3, "time": 1e9}
+
+_DELIMITERS = ("\t", ";", ",")
+_DELIMITER_NAMES = {"\t": "tab", ";": "semicolon", ",": "comma"}
+
+
+def normalise_name(name: str) -> str:
+    """Lower case, '_' and '-' as spaces, single spaces."""
+    return " ".join(name.replace("_", " ").replace("-", " ").lower().split())
+
+
+def _parse_units_option(units) -> dict[str, str]:
+    """{canonical column: unit} from a mapping or a 'force=nN,height=nm' string."""
+    if units is None:
+        return {}
+    if isinstance(units, str):
+        pairs = {}
+        for item in units.split(","):
+            if not item.strip():
+                continue
+            if "=" not in item:
+                raise InputError(
+                    f"--units: '{item.strip()}' is not 'column=unit'; "
+                    "write e.g. --units force=nN,height=nm"
+                )
+            col, unit = item.split("=", 1)
+            pairs[col] = unit
+        units = pairs
+    out = {}
+    for col, unit in dict(units).items():
+        canon = _COLUMN_BY_ALIAS.get(normalise_name(str(col)))
+        if canon is None or canon == "segment":
+            raise InputError(
+                f"--units: unknown column '{col}'; columns with units are "
+                + ", ".join(c for c in COLUMN_ALIASES if c != "segment")
+            )
+        out[canon] = str(unit).strip()
+    return out
+
+
+def _choose_delimiter(header: str, path: Path, lineno: int) -> str:
+    counts = {d: header.count(d) for d in _DELIMITERS}
+    best = max(_DELIMITERS, key=lambda d: counts[d])
+    if counts[best] == 0:
+        raise InputError(
+            f"{path}, line {lineno}: the column header '{_short(header)}' has one column; "
+            "separate the columns (e.g. 'height (m), force (N)') with commas, tabs or semicolons"
+        )
+    return best
+
+
+def _short(text: str, n: int = 60) -> str:
+    text = text.strip().replace("\t", " ")
+    text = "".join(ch if ch.isprintable() else "?" for ch in text)
+    return text if len(text) <= n else text[: n - 3] + "..."
+
+
+def _parse_metadata_line(content: str, path: Path, lineno: int, meta: dict, prov: dict) -> None:
+    if ":" not in content:
+        return  # a comment
+    key, value = content.split(":", 1)
+    key_n = normalise_name(key)
+    if not key_n:
+        return
+    canon = _META_BY_ALIAS.get(key_n)
+    if canon is None:
+        meta.setdefault(key_n, value.strip())
+        return
+    meta_key, dimension, _ = METADATA_KEYS[canon]
+    try:
+        number = _units.parse_quantity(value, dimension)
+    except ValueError as exc:
+        example = f"# {canon}: 0.1 {_units.SI_UNIT[dimension]}".rstrip()
+        raise InputError(
+            f"{path}, line {lineno}: cannot read the {canon} '{_short(value)}': {exc}; "
+            f"write e.g. '{example}'"
+        ) from None
+    if not np.isfinite(number) or number <= 0 and dimension != "dimensionless":
+        raise InputError(
+            f"{path}, line {lineno}: the {canon} must be a positive finite number, "
+            f"got '{_short(value)}'"
+        )
+    if meta_key in meta:
+        raise InputError(
+            f"{path}, line {lineno}: the {canon} is given twice (also {prov[meta_key]}); "
+            "keep one of the lines"
+        )
+    meta[meta_key] = number
+    prov[meta_key] = f"{path.name} line {lineno}"
+
+
+def _parse_header(fields: list[str], path: Path, lineno: int, unit_opt: dict[str, str]):
+    """[(canonical or None, unit factor, dimension)] per field."""
+    columns = []
+    seen: dict[str, int] = {}
+    for j, raw in enumerate(fields, start=1):
+        m = _HEADER_FIELD.match(raw.strip())
+        name = normalise_name(m.group("name")) if m else normalise_name(raw)
+        unit = (m.group("unit") if m and m.group("unit") is not None else None) if m else None
+        canon = _COLUMN_BY_ALIAS.get(name)
+        if canon is None:
+            columns.append((None, 1.0, None))
+            continue
+        if canon in seen:
+            raise InputError(
+                f"{path}, line {lineno}: columns {seen[canon]} and {j} are both '{canon}'; "
+                "keep one of them"
+            )
+        seen[canon] = j
+        if canon == "segment":
+            columns.append((canon, 1.0, None))
+            continue
+        if canon in unit_opt:
+            unit = unit_opt[canon]
+        if unit is None or not unit.strip():
+            dims = " or ".join(_DIMENSIONS[canon])
+            raise InputError(
+                f"{path}, line {lineno}, column {j}: '{_short(raw)}' has no unit; write it "
+                f"as '{canon} (unit)' with a {dims} unit, or pass --units {canon.replace(' ', '_')}"
+                f"=UNIT"
+            )
+        dim = _units.dimension_of(unit)
+        if dim not in _DIMENSIONS[canon]:
+            accepted = "; ".join(f"{d}: {_units.accepted(d)}" for d in _DIMENSIONS[canon])
+            raise InputError(
+                f"{path}, line {lineno}, column {j}: unit '{_short(unit)}' of '{canon}' is not "
+                f"accepted ({accepted})"
+            )
+        columns.append((canon, _units.factor(unit, dim), dim))
+    return columns
+
+
+def _layout(present: dict[str, str | None], path: Path, header_line: int) -> tuple[str, str]:
+    if "indentation" in present:
+        position = "indentation"
+    elif "tip position" in present:
+        position = "tip position"
+    elif "height" in present:
+        position = "height"
+    else:
+        position = None
+    if "force" in present:
+        load = "force"
+    elif "deflection" in present:
+        load = "deflection"
+    else:
+        load = None
+    if position is None or load is None:
+        found = ", ".join(present) or "none"
+        missing = "a position column (height, tip position or indentation)" if position is None \
+            else "a force or deflection column"
+        raise InputError(
+            f"{path}, line {header_line}: no {missing} (recognised columns: {found}); "
+            "use e.g. 'height (m), force (N)' or 'indentation (m), force (N)' "
+            "(layouts: see afmfit.curves.table)"
+        )
+    return position, load
+
+
+def read_table(path: str | Path, *, units=None) -> Curve:
+    """Read one force curve from a plain CSV/TSV file (layouts in the module docstring).
+
+    Calibration overrides are applied by :func:`afmfit.curves.io.load_curves`.
+    """
+    path = Path(path)
+    unit_opt = _parse_units_option(units)
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read the file ({exc.strerror or exc})") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise InputError(
+            f"{path}: not a UTF-8 text file (undecodable byte at offset {exc.start}); "
+            "save the table as UTF-8 CSV or TSV"
+        ) from None
+    if "\x00" in text:
+        raise InputError(f"{path}: contains NUL bytes, not a text table; save it as CSV or TSV")
+
+    meta: dict = {}
+    prov: dict[str, str] = {}
+    header = None
+    header_line = 0
+    delim = ","
+    columns: list = []
+    values: list[list] = []
+    row_lines: list[int] = []
+    for lineno, line in enumerate(text.split("\n"), start=1):
+        line = line.rstrip("\r")
+        stripped = line.strip()
+        if not stripped:
+            continue
+        if stripped.startswith("#"):
+            if header is None:
+                _parse_metadata_line(stripped[1:], path, lineno, meta, prov)
+            continue
+        if header is None:
+            header, header_line = line, lineno
+            delim = _choose_delimiter(line, path, lineno)
+            columns = _parse_header(line.split(delim), path, lineno, unit_opt)
+            present = {c: d for c, _, d in columns if c is not None}
+            position, load = _layout(present, path, lineno)
+            values = [[] for _ in columns]
+            continue
+        fields = line.split(delim)
+        if len(fields) != len(columns):
+            raise InputError(
+                f"{path}, line {lineno}: {len(fields)} fields, but the header (line "
+                f"{header_line}) has {len(columns)} {_DELIMITER_NAMES[delim]}-separated columns"
+            )
+        for j, (canon, fac, _dim) in enumerate(columns):
+            if canon is None:
+                continue
+            cell = fields[j].strip()
+            if canon == "segment":
+                seg = _SEGMENT_TOKENS.get(cell.lower())
+                if seg is None:
+                    raise InputError(
+                        f"{path}, line {lineno}, column {j + 1}: segment '{_short(cell, 20)}' "
+                        "is neither 'approach' nor 'retract' (or 0/1)"
+                    )
+                values[j].append(seg == "retract")
+                continue
+            try:
+                number = float(cell)
+            except ValueError:
+                raise InputError(
+                    f"{path}, line {lineno}, column {j + 1} ({canon}): '{_short(cell, 20)}' is "
+                    "not a number"
+                ) from None
+            if not np.isfinite(number):
+                raise InputError(
+                    f"{path}, line {lineno}, column {j + 1} ({canon}): '{_short(cell, 20)}' is "
+                    "not a finite number; remove the row"
+                )
+            number *= fac
+            if abs(number) > _LIMITS[_dim]:
+                raise InputError(
+                    f"{path}, line {lineno}, column {j + 1} ({canon}): {cell} is more than "
+                    f"{_LIMITS[_dim]:g} {_units.SI_UNIT[_dim]}, implausible for a force curve; "
+                    "check the unit in the header (e.g. '(nm)', '(nN)')"
+                )
+            values[j].append(number)
+        row_lines.append(lineno)
+
+    if header is None:
+        raise InputError(
+            f"{path}: no column header found; the first non-'#' line must name the columns, "
+            "e.g. 'height (m), force (N)'"
+        )
+    arrays: dict[str, np.ndarray] = {}
+    dims: dict[str, str | None] = {}
+    for j, (canon, _fac, dim) in enumerate(columns):
+        if canon is not None:
+            arrays[canon] = np.asarray(values[j], dtype=bool if canon == "segment" else float)
+            dims[canon] = dim
+    n = len(row_lines)
+    if n < 2:
+        raise InputError(
+            f"{path}: {n} data row(s) after the header (line {header_line}); a force curve needs "
+            "at least 2"
+        )
+    pos = arrays[position]
+    if np.ptp(pos) == 0:
+        raise InputError(f"{path}: the {position} column is constant; not a force curve")
+
+    # segments
+    if "segment" in arrays:
+        is_ret = arrays.pop("segment")
+        app_idx = np.flatnonzero(~is_ret)
+        ret_idx = np.flatnonzero(is_ret)
+        if app_idx.size < 2:
+            raise InputError(
+                f"{path}: the segment column marks {app_idx.size} approach row(s); "
+                "at least 2 are needed"
+            )
+        how = "segment column"
+    else:
+        turn = int(np.argmax(pos) if position == "indentation" else np.argmin(pos))
+        if turn == 0:
+            app_idx = np.arange(n)[::-1]
+            ret_idx = np.arange(0)
+            how = "reversed sweep"
+        else:
+            app_idx = np.arange(turn + 1)
+            ret_idx = np.arange(turn + 1, n)
+            how = "turning point" if ret_idx.size else "single sweep"
+
+    def build(idx: np.ndarray, name: str) -> Segment:
+        kwargs = {}
+        for canon, arr in arrays.items():
+            part = arr[idx]
+            if canon == "indentation":
+                kwargs["indentation_m"] = part
+            elif canon == "height":
+                kwargs["height_m"] = part
+            elif canon == "tip position":
+                kwargs["tip_position_m"] = part
+            elif canon == "force":
+                kwargs["force_N"] = part
+            elif canon == "deflection":
+                kwargs["deflection_V" if dims[canon] == "voltage" else "deflection_m"] = part
+            elif canon == "time":
+                kwargs["time_s"] = part
+        return Segment(name=name, **kwargs)
+
+    meta.update(
+        {
+            "format": "table",
+            "layout": f"{position}, {load}" + (" (V)" if dims.get(load) == "voltage" else ""),
+            "delimiter": _DELIMITER_NAMES[delim],
+            "segmentation": how,
+            "curves in file": 1,
+        }
+    )
+    return Curve(
+        source=path,
+        index=0,
+        approach=build(app_idx, "approach"),
+        retract=build(ret_idx, "retract") if ret_idx.size else None,
+        metadata=meta,
+        provenance=prov,
+        format="table",
+    )

@@ -1,0 +1,14 @@
+"""Finite-element solver for a rigid sphere indenting an elastic solid with surface tension.
+
+Everything in this subpackage is dimensionless: lengths in units of the tip radius r, stresses in
+units of the reduced modulus E* = E/(1-nu^2), forces in units of E* r^2, surface tension as
+tau = t/(r E*). The scene layer converts to and from SI.
+
+Modules, one concept each:
+- mesh: the geometrically graded axisymmetric triangle mesh;
+- forms: the weak forms of axisymmetric linear elasticity (displacement and mixed u-p);
+- condense: assembly, one sparse factorisation, and the surface compliance matrix;
+- surface: the surface-tension energy on the top surface (linearised and exact area);
+- contact: the unilateral sphere contact on the condensed surface problem;
+- solve: the public entry point, `solve_indentation`.
+"""

@@ -1,0 +1,98 @@
+"""Surface-tension energy t * (area of the deformed top surface), on the P2 surface nodes.
+
+The top surface is a chain of quadratic (P2) elements: nodes (2e, 2e+1, 2e+2) for element e.
+Two levels of the same energy:
+- linearised: (t/2) * integral of |d w / d rho|^2 2 pi rho d rho, the exact second-order expansion
+  of t * area for a constant tension (the in-plane terms reduce to boundary terms that vanish at
+  the fixed wall); matrix `tension_matrix`;
+- exact: the true area 2 pi * integral of R |dX/dxi| dxi of the deformed surface X = (R, Z),
+  R = rho + u_rho, Z = -w; `area_energy` returns area, gradient and Hessian.
+Both integrate with 3-point Gauss per element, exact for the flat state (so it is an
+equilibrium at every radial displacement) and for the linearised integrand.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+_GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(3)
+_XI = 0.5 * (_GAUSS_X + 1.0)       # on [0, 1]
+_WQ = 0.5 * _GAUSS_W
+# P2 shape functions on [0, 1] with nodes at 0, 1/2, 1, and their derivatives; shape (3, nq)
+_N = np.array([2 * (_XI - 0.5) * (_XI - 1), -4 * _XI * (_XI - 1), 2 * _XI * (_XI - 0.5)])
+_DN = np.array([4 * _XI - 3, -8 * _XI + 4, 4 * _XI - 1])
+
+
+def element_nodes(n: int) -> np.ndarray:
+    """(ne, 3) node indices of the surface P2 elements for n surface nodes (n odd)."""
+    if n % 2 != 1:
+        raise ValueError("a P2 surface chain has an odd number of nodes")
+    e = np.arange((n - 1) // 2)
+    return np.stack([2 * e, 2 * e + 1, 2 * e + 2], axis=1)
+
+
+def tension_matrix(rho: np.ndarray, rho_end: float) -> np.ndarray:
+    """L with (1/2) w^T L w = (1/2) * integral |w'|^2 2 pi rho d rho (dense, n x n).
+
+    rho: surface node radii (the fixed node at rho_end, where w = 0, is appended internally
+    so that the last element is complete).
+    """
+    r = np.append(rho, rho_end)
+    nodes = element_nodes(r.size)
+    n = r.size
+    L = np.zeros((n, n))
+    x = r[nodes]                               # (ne, 3)
+    jac = x @ _DN                              # d rho / d xi at quadrature points, (ne, nq)
+    rq = x @ _N                                # rho at quadrature points
+    wgt = 2 * np.pi * rq * _WQ / jac           # (ne, nq)
+    ke = np.einsum("aq,bq,eq->eab", _DN, _DN, wgt)
+    for a in range(3):
+        for b in range(3):
+            np.add.at(L, (nodes[:, a], nodes[:, b]), ke[:, a, b])
+    return L[:-1, :-1]
+
+
+def area_energy(rho: np.ndarray, rho_end: float, u_r: np.ndarray, w: np.ndarray):
+    """Exact area A of the deformed surface, its gradient and Hessian in (u_r, w).
+
+    u_r, w: radial and downward displacement at every surface node (u_r[0] = 0 on the axis).
+    Returns (A, grad (2n,), hess (2n, 2n)) with unknowns ordered [u_r (n), w (n)].
+    """
+    R = np.append(rho + u_r, rho_end)
+    Z = np.append(-w, 0.0)
+    n = R.size
+    nodes = element_nodes(n)
+    Re, Ze = R[nodes], Z[nodes]                         # (ne, 3)
+    Rq = Re @ _N                                        # (ne, nq)
+    Rx = Re @ _DN
+    Zx = Ze @ _DN
+    s = np.sqrt(Rx * Rx + Zx * Zx)
+    A = 2 * np.pi * np.sum(Rq * s * _WQ)
+    # dA/dR_a = 2pi sum_q w_q [N_a s + Rq Rx/s dN_a]; dA/dZ_a = 2pi sum_q w_q Rq Zx/s dN_a
+    c = 2 * np.pi * _WQ
+    gR = np.einsum("aq,eq->ea", _N, c * s) + np.einsum("aq,eq->ea", _DN, c * Rq * Rx / s)
+    gZ = np.einsum("aq,eq->ea", _DN, c * Rq * Zx / s)
+    g = np.zeros(2 * n)
+    np.add.at(g, nodes, gR)
+    np.add.at(g, n + nodes, gZ)
+    # second derivatives
+    s3 = s ** 3
+    hRR = (np.einsum("aq,bq,eq->eab", _N, _DN, c * Rx / s)
+           + np.einsum("aq,bq,eq->eab", _DN, _N, c * Rx / s)
+           + np.einsum("aq,bq,eq->eab", _DN, _DN, c * Rq * Zx * Zx / s3))
+    hRZ = (np.einsum("aq,bq,eq->eab", _N, _DN, c * Zx / s)
+           - np.einsum("aq,bq,eq->eab", _DN, _DN, c * Rq * Rx * Zx / s3))
+    hZZ = np.einsum("aq,bq,eq->eab", _DN, _DN, c * Rq * Rx * Rx / s3)
+    Hm = np.zeros((2 * n, 2 * n))
+    for a in range(3):
+        for b in range(3):
+            np.add.at(Hm, (nodes[:, a], nodes[:, b]), hRR[:, a, b])
+            np.add.at(Hm, (nodes[:, a], n + nodes[:, b]), hRZ[:, a, b])
+            np.add.at(Hm, (n + nodes[:, b], nodes[:, a]), hRZ[:, a, b])
+            np.add.at(Hm, (n + nodes[:, a], n + nodes[:, b]), hZZ[:, a, b])
+    # drop the fixed end node; the Z sign flip (Z = -w) leaves Z-Z terms and flips R-Z terms
+    keep = np.r_[np.arange(n - 1), n + np.arange(n - 1)]
+    sign = np.r_[np.ones(n - 1), -np.ones(n - 1)]
+    g = g[keep] * sign
+    Hm = Hm[np.ix_(keep, keep)] * np.outer(sign, sign)
+    return A, g, Hm

@@ -1,0 +1,171 @@
+"""Loading the real example files (copies in tests/data, from afmformats, MIT licence)."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from afmfit.curves import contact_point, load_curves, prepare
+from afmfit.curves.model import SENSITIVITY, SPRING_CONSTANT
+from afmfit.errors import InputError
+
+DATA = Path(__file__).parent / "data"
+WORKSHOP = DATA / "fmt-afm-workshop-fd_single_2021-10-22_14.16.csv"
+IGOR = DATA / "fmt-igor-fd_U3_3_p10004.ibw"
+FLIPSIGN = DATA / "fmt-jpk-fd_flipsign_2015.05.22-15.31.49.352.jpk-force"
+MAP = DATA / "fmt-jpk-fd_map2x2_extracted.jpk-force-map"
+SPOT = DATA / "fmt-jpk-fd_spot3-0192.jpk-force"
+NTMDT = DATA / "fmt-ntmdt-txt-fd_2015_01_17_gel4-0,1_mQ_adh_6B_Curve_DFL_Height_51.txt"
+TAB = DATA / "fmt-tab-fd_version_0.13.3.tab"
+
+#: file -> (options it needs, number of curves, approach points of curve 0, has retract)
+REAL = {
+    WORKSHOP: ({"k": 0.1}, 1, 1217, True),
+    IGOR: ({}, 1, 5060, True),
+    FLIPSIGN: ({}, 1, 10000, True),
+    MAP: ({}, 4, 12030, True),
+    SPOT: ({}, 1, 2000, True),
+    NTMDT: ({"k": 0.1, "invols": 50.0}, 1, 822, True),
+    TAB: ({}, 1, 3146, True),
+}
+
+
+def test_every_real_file_is_covered():
+    real = {p.name for p in DATA.glob("fmt-*")}
+    assert real == {p.name for p in REAL}
+    assert (DATA / "LICENSE.afmformats").exists()
+
+
+@pytest.mark.parametrize("path", list(REAL), ids=lambda p: p.suffix)
+def test_real_file_loads_and_prepares(path):
+    options, n_curves, n_app, has_retract = REAL[path]
+    curves = load_curves(path, **options)
+    assert len(curves) == n_curves
+    c = curves[0]
+    assert len(c.approach) == n_app
+    assert (c.retract is not None) == has_retract
+    assert c.spring_constant is not None and c.spring_constant > 0
+    for curve in curves:
+        for segment in ("approach", "retract"):
+            p = prepare(curve, segment)
+            assert np.all(np.isfinite(p.tip_position_m)) and np.all(np.isfinite(p.force_N))
+            # far to near: the far end is the baseline, the near end is in contact
+            assert p.tip_position_m[0] > p.tip_position_m[-1]
+        p = prepare(curve)
+        assert not p.force_flipped
+        n = len(p)
+        # baseline-corrected: ~0 far from the sample, clearly positive at the deepest point
+        far = p.force_N[: n // 5]
+        assert abs(np.median(far)) < 3 * p.noise_N + 1e-15
+        assert p.force_N[-20:].mean() > 10 * p.noise_N
+
+
+@pytest.mark.parametrize("path", [FLIPSIGN, SPOT, MAP], ids=lambda p: p.name[:20])
+def test_jpk_force_positive_in_contact(path):
+    for curve in load_curves(path):
+        p = prepare(curve)
+        onset = contact_point(p, "rov")
+        assert p.force_N[onset.index + 1 :].mean() > 0
+        assert p.force_N.max() > 1e-9  # setpoints are nN
+
+
+def test_negated_force_is_detected_and_flipped_back():
+    curve = load_curves(FLIPSIGN)[0]
+    ref = prepare(curve)
+    curve.approach.force_N = -curve.approach.force_N
+    curve.retract.force_N = -curve.retract.force_N
+    p = prepare(curve)
+    assert p.force_flipped
+    np.testing.assert_allclose(p.force_N, ref.force_N, atol=1e-15)
+    np.testing.assert_allclose(p.tip_position_m, ref.tip_position_m, atol=1e-15)
+
+
+@pytest.mark.parametrize("path", [IGOR, SPOT, TAB], ids=lambda p: p.suffix)
+def test_tip_position_sign(path):
+    """tip = height + F/k: in contact the tip moves less than the base (0 < dz/dh < 1).
+
+    With the opposite sign (height − F/k) the tip would move more than the base. No real file
+    carries afmformats' own 'tip position' column, so this physical check stands in for it.
+    """
+    curve = load_curves(path)[0]
+    p = prepare(curve)
+    k = curve.spring_constant
+    height = p.tip_position_m - p.force_N / k
+    deep = slice(len(p) - len(p) // 50, None)
+    dz = np.ptp(p.tip_position_m[deep])
+    dh = np.ptp(height[deep])
+    assert 0 < dz < dh
+
+
+def test_jpk_metadata():
+    c = load_curves(SPOT)[0]
+    assert c.spring_constant == pytest.approx(0.043493666407368466)
+    assert c.sensitivity == pytest.approx(7.000143623002982e-08)
+    assert c.provenance[SPRING_CONSTANT] == "file"
+    assert c.metadata["format"].startswith("JPK")
+    assert c.label == SPOT.name
+    labels = [m.label for m in load_curves(MAP)]
+    assert labels == [f"{MAP.name}#{i}" for i in range(4)]
+
+
+def test_igor_single_sweep_split_at_turning_point():
+    c = load_curves(IGOR)[0]
+    assert c.metadata["segmentation"] == "turning point"
+    assert c.approach.height_m[-1] == pytest.approx(
+        min(c.approach.height_m.min(), c.retract.height_m.min())
+    )
+
+
+def test_override_rescales_vendor_force():
+    ref = load_curves(SPOT)[0]
+    k0, s0 = ref.spring_constant, ref.sensitivity
+    c = load_curves(SPOT, k=2 * k0, invols=3 * s0)[0]
+    assert c.spring_constant == pytest.approx(2 * k0)
+    assert c.provenance[SENSITIVITY] == "option --invols"
+    np.testing.assert_allclose(c.approach.force_N, 6 * ref.approach.force_N)
+
+
+def test_missing_calibration_errors_name_the_option():
+    with pytest.raises(InputError, match=r"--k") as err:
+        load_curves(WORKSHOP)
+    assert "spring constant" in str(err.value)
+    with pytest.raises(InputError, match=r"--invols") as err:
+        load_curves(NTMDT, k=0.1)
+    assert "\n" not in str(err.value)
+    with pytest.raises(InputError, match=r"--k .*--invols|--invols.*--k"):
+        load_curves(NTMDT)
+    # not strict: loads, and the error comes when the tip position is needed
+    c = load_curves(WORKSHOP, strict=False)[0]
+    with pytest.raises(InputError, match="--k"):
+        prepare(c)
+
+
+def test_bad_paths_and_options(tmp_path):
+    with pytest.raises(InputError, match="no such file"):
+        load_curves(tmp_path / "missing.csv")
+    with pytest.raises(InputError, match="directory"):
+        load_curves(tmp_path)
+    (tmp_path / "x.xyz").write_text("1,2\n")
+    with pytest.raises(InputError, match="unsupported file type"):
+        load_curves(tmp_path / "x.xyz")
+    with pytest.raises(InputError, match="--k must be a positive number"):
+        load_curves(SPOT, k=-1)
+    with pytest.raises(InputError, match="--units applies to plain"):
+        load_curves(SPOT, units="force=nN")
+    broken = tmp_path / "broken.jpk-force"
+    broken.write_bytes(b"not a zip file")
+    with pytest.raises(InputError, match="cannot read it"):
+        load_curves(broken)
+
+
+def test_import_is_light():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, afmfit.curves; "
+        "bad = [m for m in ('matplotlib', 'h5py', 'skfem', 'afmformats', 'pandas') "
+        "if m in sys.modules]; print(bad); sys.exit(bool(bad))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stdout + out.stderr
