@@ -30,15 +30,18 @@ def hertz(z):
     return C_HERTZ * delta**1.5
 
 
-def write_height_csv(path, *, n=600, sigma=0.0, seed=0, tilt=2e-5, offset=-3e-10, retract=True,
-                     negate=False, sep=","):
+def write_height_csv(
+    path, *, n=600, sigma=0.0, seed=0, tilt=2e-5, offset=-3e-10, retract=True, negate=False, sep=","
+):
     """A height/force table (nm, nN) of an approach from z=3 µm to z=0 (and back)."""
     rng = np.random.default_rng(seed)
     z = np.linspace(3e-6, 0.0, n)
     f_true = hertz(z)
     height = z - f_true / K
-    f = f_true + tilt * height + offset + rng.normal(0, sigma, n) if sigma else (
-        f_true + tilt * height + offset
+    f = (
+        f_true + tilt * height + offset + rng.normal(0, sigma, n)
+        if sigma
+        else (f_true + tilt * height + offset)
     )
     seg = ["approach"] * n
     if retract:
@@ -47,9 +50,15 @@ def write_height_csv(path, *, n=600, sigma=0.0, seed=0, tilt=2e-5, offset=-3e-10
         seg += ["retract"] * n
     if negate:
         f = -f
-    lines = ["# spring constant: 50 mN/m", "# tip radius: 5 um",
-             sep.join(["height (nm)", "force [nN]", "segment"])]
-    lines += [sep.join([f"{h * 1e9:.6f}", f"{v * 1e9:.9g}", s]) for h, v, s in zip(height, f, seg)]
+    lines = [
+        "# spring constant: 50 mN/m",
+        "# tip radius: 5 um",
+        sep.join(["height (nm)", "force [nN]", "segment"]),
+    ]
+    lines += [
+        sep.join([f"{h * 1e9:.6f}", f"{v * 1e9:.9g}", s])
+        for h, v, s in zip(height, f, seg, strict=True)
+    ]
     path.write_text("\n".join(lines) + "\n")
     return z[0] - z[1]
 
@@ -64,8 +73,8 @@ def test_noise_free_contact_within_two_steps(tmp_path, method):
 
 @pytest.mark.parametrize("method", ["min-force", "baseline", "rov"])
 @pytest.mark.parametrize("seed", [1, 2, 3])
-def test_noisy_contact_within_noise_band(tmp_path, method, seed):
-    sigma = 2e-12
+@pytest.mark.parametrize("sigma", [2e-12, 1e-11])
+def test_noisy_contact_within_noise_band(tmp_path, method, seed, sigma):
     step = write_height_csv(tmp_path / "c.csv", sigma=sigma, seed=seed)
     p = prepare(load_curves(tmp_path / "c.csv")[0])
     onset = contact_point(p, method)
@@ -95,7 +104,7 @@ def test_height_increasing_toward_sample_is_flipped(tmp_path):
     z = np.linspace(3e-6, 0.0, 400)
     f = hertz(z)
     h = -(z - f / K)  # opposite height convention
-    rows = "\n".join(f"{a:.9e},{b:.9e}" for a, b in zip(h, f))
+    rows = "\n".join(f"{a:.9e},{b:.9e}" for a, b in zip(h, f, strict=True))
     (tmp_path / "c.csv").write_text("# k: 0.05\nheight (m),force (N)\n" + rows + "\n")
     c = load_curves(tmp_path / "c.csv")[0]
     p = prepare(c)
@@ -119,7 +128,7 @@ def test_indentation_gives_delta_and_force(tmp_path):
 def test_processed_curve_kept_as_is(tmp_path):
     delta = np.linspace(-1e-6, 1e-6, 300)
     f = C_HERTZ * np.clip(delta, 0, None) ** 1.5
-    rows = "\n".join(f"{d * 1e6:.9f}\t{v * 1e12:.6f}" for d, v in zip(delta, f))
+    rows = "\n".join(f"{d * 1e6:.9f}\t{v * 1e12:.6f}" for d, v in zip(delta, f, strict=True))
     (tmp_path / "p.tsv").write_text("indentation (µm)\tforce (pN)\n" + rows + "\n")
     c = load_curves(tmp_path / "p.tsv")[0]
     assert c.is_processed
@@ -133,7 +142,7 @@ def test_no_contact_and_bad_method(tmp_path):
     rng = np.random.default_rng(0)
     z = np.linspace(3e-6, 0, 300)
     f = rng.normal(0, 1e-12, z.size)
-    rows = "\n".join(f"{a:.9e},{b:.9e}" for a, b in zip(z, f))
+    rows = "\n".join(f"{a:.9e},{b:.9e}" for a, b in zip(z, f, strict=True))
     (tmp_path / "flat.csv").write_text("tip position (m),force (N)\n" + rows + "\n")
     c = load_curves(tmp_path / "flat.csv")[0]
     with pytest.raises(NoContactError, match="no contact"):

@@ -6,13 +6,13 @@ of the point closest to it, and the baseline noise σ (N) that the ``fit`` metho
 
 ``min-force``
     The minimum of the force before contact: walking back from the maximum force to the last
-    point at or below the baseline, the lowest point of the run of points there that stay
-    within σ of the baseline or below it (the bottom of the adhesion well when the tip snaps
-    on; the last baseline point otherwise).
+    point within σ of the baseline (or below it), the lowest point of the run of such points
+    (the bottom of the adhesion well when the tip snaps on; the last baseline point
+    otherwise); among points within σ of that minimum, the one nearest the contact.
 ``baseline``
     First lasting departure from the baseline noise band: the force stays above ``n_sigma``·σ
-    from there on; the contact is the zero-force crossing just before that departure
-    (linear interpolation between the two points that bracket it).
+    from there on; the contact is the last point before that departure within σ of the
+    baseline (interpolated to zero force when that point lies below the baseline).
 ``rov``
     Ratio of variances (Gavara, Sci. Rep. 6, 21267, 2016): the point maximising
     var(F after) / var(F before) over windows of ``window`` points on each side.
@@ -83,13 +83,13 @@ def onset_baseline(data: Curve | Prepared, *, n_sigma: float = DEFAULT_N_SIGMA) 
     z, f = p.tip_position_m, p.force_N
     imax = int(np.argmax(f))
     dep = _departure_index(f, n_sigma * sigma, imax)
-    below = np.flatnonzero(f[:dep] <= 0.0)
+    below = np.flatnonzero(f[:dep] <= sigma)
     if below.size == 0:
         return Onset(float(z[0]), 0, sigma, "baseline")
     j = int(below[-1])
-    if j + 1 >= f.size or f[j + 1] == f[j]:
+    if f[j] >= 0 or j + 1 >= f.size or f[j + 1] <= f[j]:
         return Onset(float(z[j]), j, sigma, "baseline")
-    t = (0.0 - f[j]) / (f[j + 1] - f[j])
+    t = min(1.0, (0.0 - f[j]) / (f[j + 1] - f[j]))
     contact = float(z[j] + t * (z[j + 1] - z[j]))
     return Onset(contact, j + (1 if t > 0.5 else 0), sigma, "baseline")
 
@@ -99,14 +99,16 @@ def onset_min_force(data: Curve | Prepared) -> Onset:
     sigma = _require_contact(p, DEFAULT_N_SIGMA)
     z, f = p.tip_position_m, p.force_N
     imax = int(np.argmax(f))
-    below = np.flatnonzero(f[:imax] <= 0.0)
+    below = np.flatnonzero(f[:imax] <= sigma)
     if below.size == 0:
         return Onset(float(z[0]), 0, sigma, "min-force")
     j = int(below[-1])
     start = j
     while start > 0 and f[start - 1] <= sigma:
         start -= 1
-    i = start + int(np.argmin(f[start : j + 1]))
+    run = f[start : j + 1]
+    # the minimum; among points within σ of it, the one nearest the contact
+    i = start + int(np.flatnonzero(run <= run.min() + sigma)[-1])
     return Onset(float(z[i]), i, sigma, "min-force")
 
 
@@ -125,7 +127,7 @@ def onset_rov(data: Curve | Prepared, *, window: int | None = None) -> Onset:
             f"{p.label}: ROV window of {w} points does not fit in {n} points; use a window "
             f"between 2 and {(n - 1) // 2}"
         )
-    g = f - f.mean()
+    g = f  # baseline-corrected: ~0 before contact, so the cumulative sums stay exact there
     c1 = np.concatenate(([0.0], np.cumsum(g)))
     c2 = np.concatenate(([0.0], np.cumsum(g * g)))
 

@@ -1,0 +1,305 @@
+"""Plain CSV/TSV tables: layouts, header units, '# key: value' metadata, overrides, bad input."""
+
+import string
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from afmfit.curves import load_curves, prepare
+from afmfit.curves.model import SENSITIVITY, SPRING_CONSTANT, TIP_RADIUS
+from afmfit.errors import InputError
+
+
+def write(tmp_path, text, name="c.csv"):
+    path = tmp_path / name
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def test_layout_a_indentation_force(tmp_path):
+    path = write(tmp_path, "indentation (m),force (N)\n0,0\n1e-7,1e-10\n2e-7,3e-10\n")
+    (c,) = load_curves(path)
+    assert c.is_processed and c.retract is None
+    np.testing.assert_allclose(c.approach.indentation_m, [0, 1e-7, 2e-7])
+    np.testing.assert_allclose(c.approach.force_N, [0, 1e-10, 3e-10])
+
+
+def test_layout_b_height_force_split_at_turning_point(tmp_path):
+    text = "# spring constant: 0.1 N/m\nheight (um);force (nN)\n3;0\n2;0\n1;1\n2;0.5\n3;0\n"
+    (c,) = load_curves(write(tmp_path, text))
+    assert c.metadata["delimiter"] == "semicolon"
+    np.testing.assert_allclose(c.approach.height_m, [3e-6, 2e-6, 1e-6])
+    np.testing.assert_allclose(c.retract.height_m, [2e-6, 3e-6])
+    np.testing.assert_allclose(c.retract.force_N, [0.5e-9, 0])
+    assert c.spring_constant == 0.1
+
+
+@pytest.mark.parametrize("token_app, token_ret", [("approach", "retract"), ("0", "1")])
+def test_segment_column(tmp_path, token_app, token_ret):
+    rows = [(3, 0, token_app), (1, 2, token_app), (1.5, 1, token_ret), (3, 0, token_ret)]
+    text = "height [nm]\tforce [pN]\tsegment\n" + "".join(f"{a}\t{b}\t{s}\n" for a, b, s in rows)
+    (c,) = load_curves(write(tmp_path, text, "c.tsv"), k=0.02)
+    np.testing.assert_allclose(c.approach.height_m, [3e-9, 1e-9])
+    np.testing.assert_allclose(c.retract.force_N, [1e-12, 0])
+    assert c.provenance[SPRING_CONSTANT] == "option --k"
+
+
+def test_reversed_sweep_is_an_approach(tmp_path):
+    text = "tip position (nm),force (nN)\n0,5\n1,2\n2,0\n3,0\n"
+    (c,) = load_curves(write(tmp_path, text))
+    np.testing.assert_allclose(c.approach.tip_position_m, [3e-9, 2e-9, 1e-9, 0])
+    assert c.retract is None
+
+
+def test_tip_position_needs_no_k(tmp_path):
+    (c,) = load_curves(write(tmp_path, "tip position (nm),force (nN)\n3,0\n2,0\n1,1\n"))
+    assert c.spring_constant is None
+
+
+@pytest.mark.parametrize(
+    "unit, factor",
+    [("m", 1), ("mm", 1e-3), ("um", 1e-6), ("µm", 1e-6), ("μm", 1e-6), ("nm", 1e-9), ("pm", 1e-12)],
+)
+def test_length_units(tmp_path, unit, factor):
+    (c,) = load_curves(write(tmp_path, f"tip position ({unit}),force (N)\n0.5,0\n0.25,0\n"))
+    np.testing.assert_allclose(c.approach.tip_position_m, [0.5 * factor, 0.25 * factor])
+
+
+@pytest.mark.parametrize(
+    "unit, factor",
+    [("N", 1), ("mN", 1e-3), ("uN", 1e-6), ("µN", 1e-6), ("nN", 1e-9), ("pN", 1e-12)],
+)
+def test_force_units(tmp_path, unit, factor):
+    (c,) = load_curves(write(tmp_path, f"tip position (m),force [{unit}]\n2e-6,0.5\n1e-6,0.25\n"))
+    np.testing.assert_allclose(c.approach.force_N, [0.5 * factor, 0.25 * factor])
+
+
+def test_deflection_in_volts_needs_sensitivity_and_k(tmp_path):
+    text = "height (nm),deflection (mV)\n300,0\n200,0\n100,100\n"
+    path = write(tmp_path, text)
+    with pytest.raises(InputError, match="--invols") as err:
+        load_curves(path)
+    assert "# sensitivity: 50 nm/V" in str(err.value)
+    with pytest.raises(InputError, match="--k"):
+        load_curves(path, invols=50e-9)
+    (c,) = load_curves(path, invols=50e-9, k=0.1)
+    p = prepare(c, baseline=False)
+    # deflection 0.1 V * 50 nm/V = 5 nm; F = 0.5 nN; tip = height + 5 nm
+    assert p.force_N[-1] == pytest.approx(0.5e-9)
+    assert p.tip_position_m[-1] == pytest.approx(105e-9)
+
+
+def test_deflection_in_metres(tmp_path):
+    text = "# k: 100 pN/nm\ntip position (nm),deflection (nm)\n300,0\n200,0\n100,2\n"
+    (c,) = load_curves(write(tmp_path, text))
+    assert c.spring_constant == pytest.approx(0.1)
+    assert prepare(c, baseline=False).force_N[-1] == pytest.approx(0.2e-9)
+
+
+def test_metadata_lines_and_overrides(tmp_path):
+    text = (
+        "# exported by some program\n"
+        "# Spring_Constant: 30 mN/m\n"
+        "# InvOLS: 40 nm/V\n"
+        "# tip radius: 2.5 µm\n"
+        "# poisson ratio: 0.5\n"
+        "# operator: A. N. Other\n"
+        "height (nm),force (nN)\n300,0\n200,0\n100,1\n"
+    )
+    path = write(tmp_path, text)
+    (c,) = load_curves(path)
+    assert c.spring_constant == pytest.approx(0.03)
+    assert c.sensitivity == pytest.approx(40e-9)
+    assert c.tip_radius == pytest.approx(2.5e-6)
+    assert c.metadata["poisson_ratio"] == 0.5
+    assert c.metadata["operator"] == "A. N. Other"
+    assert c.provenance[SPRING_CONSTANT] == "c.csv line 2"
+    (c2,) = load_curves(path, k=0.2, invols=1e-7, tip_radius=1e-5)
+    assert (c2.spring_constant, c2.sensitivity, c2.metadata[TIP_RADIUS]) == (0.2, 1e-7, 1e-5)
+    assert c2.provenance[SENSITIVITY] == "option --invols"
+
+
+def test_units_option(tmp_path):
+    path = write(tmp_path, "tip position,force\n3,0\n2,0\n1,1\n")
+    with pytest.raises(InputError, match=r"no unit.*--units"):
+        load_curves(path)
+    (c,) = load_curves(path, units="tip_position=nm,force=pN")
+    np.testing.assert_allclose(c.approach.force_N, [0, 0, 1e-12])
+    (c,) = load_curves(path, units={"tip position": "um", "force": "nN"})
+    np.testing.assert_allclose(c.approach.tip_position_m, [3e-6, 2e-6, 1e-6])
+    with pytest.raises(InputError, match="unknown column"):
+        load_curves(path, units="forse=nN")
+
+
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("height (m),force (N)\n", "0 data row"),
+        ("# k: 0.1\n", "no column header"),
+        ("height (m) force (N)\n1 2\n", "one column"),
+        ("height (m),pressure (Pa)\n1,2\n2,3\n", "no a force or deflection column"),
+        ("force (N),segment\n1,approach\n2,approach\n", "no a position column"),
+        ("height (kg),force (N)\n1,2\n", r"unit 'kg' of 'height' is not accepted"),
+        ("height (m),force (N)\n1e-6,0\n2e-6\n", "line 3: 1 fields"),
+        ("height (m),force (N)\n1e-6,0\n2e-6,abc\n", r"line 3, column 2 \(force\): 'abc'"),
+        ("height (m),force (N)\n1e-6,0\n2e-6,nan\n", "not a finite number"),
+        ("height (nm),force (N)\n1,0\n1,1\n", "constant"),
+        ("height (m),force (N)\n1500,0\n1400,1e-9\n", "implausible"),
+        ("# k: 0.1 N\nheight (m),force (N)\n1e-6,0\n0,1e-9\n", "cannot read the spring constant"),
+        ("# k: -0.1\nheight (m),force (N)\n1e-6,0\n0,1e-9\n", "positive"),
+        ("# k: 0.1\n# k: 0.2\nheight (m),force (N)\n1e-6,0\n0,1e-9\n", "given twice"),
+        ("height (m),force (N),segment\n1e-6,0,up\n0,1e-9,down\n", "neither 'approach'"),
+        ("height (m),height (nm),force (N)\n1,2,3\n", "both 'height'"),
+        ("height (m),force (N)\n1e-6,0\n0,1e-9\n", "--k"),
+    ],
+)
+def test_malformed_tables_give_one_line_errors(tmp_path, text, match):
+    with pytest.raises(InputError, match=match) as err:
+        load_curves(write(tmp_path, text))
+    message = str(err.value)
+    assert "\n" not in message and "c.csv" in message
+
+
+def test_binary_and_non_utf8(tmp_path):
+    (tmp_path / "b.csv").write_bytes(b"height (m),force (N)\n\xff\xfe,1\n")
+    with pytest.raises(InputError, match="UTF-8"):
+        load_curves(tmp_path / "b.csv")
+    (tmp_path / "z.csv").write_bytes(b"height (m),force (N)\n\x00\x00\n")
+    with pytest.raises(InputError, match="NUL"):
+        load_curves(tmp_path / "z.csv")
+
+
+# ------------------------------------------------------------------ property-based tests
+
+_SETTINGS = settings(
+    max_examples=120,
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
+
+
+def _load_or_input_error(path, **kwargs):
+    try:
+        return load_curves(path, **kwargs)
+    except InputError as exc:
+        message = str(exc)
+        assert message and "\n" not in message
+        return None
+
+
+@_SETTINGS
+@given(data=st.binary(max_size=400))
+def test_random_bytes_never_crash(tmp_path, data):
+    path = tmp_path / "r.csv"
+    path.write_bytes(data)
+    _load_or_input_error(path, k=0.1, invols=5e-8)
+
+
+_cells = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True).map(repr),
+    st.integers(-(10**6), 10**6).map(str),
+    st.sampled_from(["", " ", "approach", "retract", "0", "1", "nan", "-", "1e400", "1,5", "#"]),
+    st.text(alphabet=string.printable + "µμ°", max_size=8),
+)
+_headers = st.lists(
+    st.sampled_from(
+        [
+            "height (nm)",
+            "force (nN)",
+            "tip position [um]",
+            "indentation (m)",
+            "segment",
+            "deflection (V)",
+            "deflection (nm)",
+            "time (s)",
+            "force",
+            "height (kg)",
+            "foo",
+            "",
+        ]
+    ),
+    min_size=1,
+    max_size=4,
+)
+_meta = st.lists(
+    st.sampled_from(
+        [
+            "# spring constant: 0.1 N/m",
+            "# k: abc",
+            "# invols: 40 nm/V",
+            "# tip radius: 5 um",
+            "# comment",
+            "# k:",
+            "# sensitivity: -3",
+            "#: 1",
+        ]
+    ),
+    max_size=3,
+)
+
+
+@_SETTINGS
+@given(
+    meta=_meta,
+    header=_headers,
+    rows=st.lists(st.lists(_cells, min_size=1, max_size=5), max_size=8),
+    sep=st.sampled_from([",", "\t", ";"]),
+    k=st.sampled_from([None, 0.05]),
+)
+def test_malformed_tables_never_crash(tmp_path, meta, header, rows, sep, k):
+    text = "\n".join(meta + [sep.join(header)] + [sep.join(r) for r in rows]) + "\n"
+    path = tmp_path / "m.csv"
+    path.write_text(text, encoding="utf-8")
+    curves = _load_or_input_error(path, k=k)
+    if curves is not None:
+        (c,) = curves
+        for seg in (c.approach, c.retract):
+            if seg is not None:
+                for name in seg.columns:
+                    assert np.all(np.isfinite(getattr(seg, name)))
+
+
+_LENGTH = {"m": 1.0, "um": 1e-6, "µm": 1e-6, "nm": 1e-9, "pm": 1e-12}
+_FORCE = {"N": 1.0, "mN": 1e-3, "uN": 1e-6, "nN": 1e-9, "pN": 1e-12}
+
+
+@_SETTINGS
+@given(
+    n=st.integers(2, 30),
+    seed=st.integers(0, 2**16),
+    lunit=st.sampled_from(sorted(_LENGTH)),
+    funit=st.sampled_from(sorted(_FORCE)),
+    sep=st.sampled_from([",", "\t", ";"]),
+    brackets=st.sampled_from(["()", "[]"]),
+    position=st.sampled_from(["height", "tip position", "indentation"]),
+    with_segment=st.booleans(),
+)
+def test_valid_tables_load_exactly(
+    tmp_path, n, seed, lunit, funit, sep, brackets, position, with_segment
+):
+    rng = np.random.default_rng(seed)
+    # decreasing position (approach), values in the file's units
+    pos = (np.sort(rng.uniform(0, 1e-5, n))[::-1] + 1e-8 * np.arange(n)[::-1]) / _LENGTH[lunit]
+    force = rng.uniform(-1e-8, 1e-8, n) / _FORCE[funit]
+    if position == "indentation":
+        pos = pos[::-1]
+    o, c = brackets
+    header = [f"{position} {o}{lunit}{c}", f"force {o}{funit}{c}"]
+    if with_segment:
+        header.append("segment")
+    lines = ["# spring constant: 0.1 N/m", sep.join(header)]
+    for p_, f_ in zip(pos, force, strict=True):
+        cells = [repr(float(p_)), repr(float(f_))] + (["approach"] if with_segment else [])
+        lines.append(sep.join(cells))
+    path = tmp_path / "v.csv"
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    (curve,) = load_curves(path)
+    attr = {"height": "height_m", "tip position": "tip_position_m", "indentation": "indentation_m"}[
+        position
+    ]
+    np.testing.assert_allclose(getattr(curve.approach, attr), pos * _LENGTH[lunit], rtol=1e-12)
+    np.testing.assert_allclose(curve.approach.force_N, force * _FORCE[funit], rtol=1e-12)
+    assert curve.retract is None
+    assert curve.spring_constant == 0.1
