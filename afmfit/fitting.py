@@ -1,0 +1,1264 @@
+"""Fitting force curves: power law, Hertz/Sneddon E, a generic model with a free contact point.
+
+This is the non-CLI core of ``afmfit fit``. SI units throughout (m, N, Pa, N/m).
+
+Curves
+    Every function takes a :class:`~afmfit.curves.Prepared` segment, a
+    :class:`~afmfit.curves.Curve` (prepared with the defaults), or a pair of arrays
+    ``(z, F)``: tip position (m, decreasing toward the sample) and baseline-corrected force
+    (N, positive in contact). The indentation is ``δ = z0 − z`` for a contact point z0.
+
+Models
+    A model is any vectorised callable ``model(delta, **params) -> F`` (δ in m, F in N)
+    evaluated only where δ > 0; the non-contact part of the curve is fitted as zero force (the
+    baseline was removed by preprocessing). The adapters :func:`hertz_model`,
+    :func:`sneddon_model` and :func:`tension_first_order_model` share the call signature of
+    the force table, ``force(delta, r, E, t, nu, ...)``, so that
+    ``fit_model(p, table.force, {"E": None, "t": None}, fixed={"r": r, "nu": nu,
+    "contact": ...})`` plugs a table in; extra keyword arguments of the model go in `fixed`.
+
+:func:`fit_model`
+    ``scipy.optimize.least_squares`` (trust-region reflective, bounds) on the free parameters
+    and, unless held, the contact point. Positive parameters (E, E_star, t, r by default) are
+    fitted as logarithms. Start: a global grid scan of the contact point under Hertz (closed
+    form in E* at each z0), then a short grid of contact points around it with the other
+    parameters sub-fitted, then the full fit. Residuals are unweighted (divided by one
+    constant, the baseline noise); their variance is estimated as ``s² = RSS/(n − p)``.
+
+Intervals (``level``, default 95 %)
+    ``'jacobian'``: Wald interval in the fitted (log) parameter space,
+    ``θ̂ ± t_{n−p} · se(θ̂)`` with ``cov = s² (JᵀJ)⁻¹`` from a central-difference Jacobian at
+    the optimum, mapped back by ``exp`` for log parameters (hence asymmetric in SI and never
+    below zero). ``'profile'``: profile-likelihood interval of one parameter (the others,
+    contact point included, re-optimised at each trial value): the set where
+    ``RSS(θ_j) − RSS_min ≤ t²_{n−p} s²`` (equal to the Wald interval for a linear model);
+    slower (tens of sub-fits).
+
+Everything else (:func:`onset_sensitivity`, :func:`apparent_E`, :func:`adhesion_check`,
+:func:`seed_eq3_crosscheck`) and the summary record :class:`FitResult` produced by
+:func:`fit_curve` are described in their docstrings.
+
+Heavy modules (scipy, :mod:`afmfit.reference`) are imported inside the functions, so that
+importing this module stays fast; it never imports scikit-fem, matplotlib or h5py.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from afmfit.curves import Curve, NoContactError, Prepared, contact_point, prepare
+from afmfit.curves.preprocess import Baseline, fit_baseline
+from afmfit.errors import AfmfitError, InputError
+
+__all__ = [
+    "POSITIVE_PARAMS",
+    "INTERVAL_METHODS",
+    "ModelFit",
+    "FitResult",
+    "Eq3Check",
+    "hertz_model",
+    "sneddon_model",
+    "tension_first_order_model",
+    "powerlaw",
+    "hertz_E_Pa",
+    "sneddon_E_Pa",
+    "fit_model",
+    "noise_shift_m",
+    "onset_sensitivity",
+    "apparent_E",
+    "adhesion_check",
+    "seed_eq3_crosscheck",
+    "fit_curve",
+]
+
+#: parameters fitted as logarithms unless `log_params` says otherwise
+POSITIVE_PARAMS = frozenset({"E", "E_star", "t", "r"})
+INTERVAL_METHODS = ("jacobian", "profile")
+#: pull-off force, as a fraction of the maximum indentation force, above which we warn
+ADHESION_WARN_FRACTION = 0.10
+#: default multiples of the unit shift in :func:`onset_sensitivity`
+DEFAULT_SHIFTS = (-3, -2, -1, 0, 1, 2, 3)
+
+ModelFn = Callable[..., np.ndarray]
+CurveLike = Prepared | Curve | Sequence[np.ndarray]
+
+
+# --------------------------------------------------------------------------------------
+# model adapters (signature of the force table: force(delta, r, E, t, nu, ...))
+# --------------------------------------------------------------------------------------
+def _no_tension(name: str, t: float) -> None:
+    if t != 0:
+        raise InputError(
+            f"the {name} model has no surface tension (t = {t:g} N/m given); use a force "
+            "table (or t = 0)"
+        )
+
+
+def hertz_model(delta, r, E, nu=0.5, t=0.0):
+    """Hertz force of a paraboloid [N], ``4/3 E* sqrt(r) δ^1.5``, E* = E/(1−ν²); t must be 0."""
+    from afmfit import reference
+
+    _no_tension("Hertz", t)
+    return reference.hertz_force(delta, r, reference.reduced_modulus(E, nu))
+
+
+def sneddon_model(delta, r, E, nu=0.5, t=0.0):
+    """Sneddon force of a rigid sphere (exact spherical gap) [N]; t must be 0."""
+    from afmfit import reference
+
+    _no_tension("Sneddon", t)
+    return reference.sneddon_force(delta, r, reference.reduced_modulus(E, nu))
+
+
+def tension_first_order_model(delta, r, E, t, nu=0.5):
+    """Hertz force with the first-order (small τ) tension term ``+ 2π c0 t δ`` [N].
+
+    A stand-in for the force table with surface tension (valid only while τ√(r/δ) << 1).
+    """
+    from afmfit import reference
+
+    return reference.tension_first_order_force(delta, r, reference.reduced_modulus(E, nu), t)
+
+
+# --------------------------------------------------------------------------------------
+# curve access
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class _Data:
+    label: str
+    z: np.ndarray  # far to near (decreasing)
+    f: np.ndarray
+    noise: float  # baseline noise σ [N], > 0
+    prepared: Prepared
+
+
+def _prepared_from_arrays(z, f, label: str = "arrays", segment: str = "approach") -> Prepared:
+    z = np.asarray(z, dtype=float).ravel()
+    f = np.asarray(f, dtype=float).ravel()
+    if z.size != f.size:
+        raise InputError(f"{label}: z has {z.size} points but F has {f.size}")
+    if z.size < 5:
+        raise InputError(f"{label}: {z.size} points; need at least 5")
+    if not (np.all(np.isfinite(z)) and np.all(np.isfinite(f))):
+        raise InputError(f"{label}: non-finite tip position or force values")
+    if z[0] < z[-1]:  # make it far to near
+        z, f = z[::-1].copy(), f[::-1].copy()
+    base = fit_baseline(z, f, tilt=False)  # only for the noise; nothing subtracted
+    return Prepared(
+        label=label,
+        segment=segment,
+        tip_position_m=z,
+        force_N=f,
+        baseline=Baseline(0.0, 0.0, base.noise_N, base.n_points),
+        force_flipped=False,
+        height_flipped=False,
+        processed=False,
+    )
+
+
+def _as_prepared(data: CurveLike, segment: str = "approach") -> Prepared:
+    if isinstance(data, Prepared):
+        return data
+    if isinstance(data, Curve):
+        return prepare(data, segment)
+    if isinstance(data, Sequence | tuple) and len(data) == 2:
+        return _prepared_from_arrays(data[0], data[1], segment=segment)
+    raise InputError(
+        "a curve must be a Prepared segment, a Curve, or a pair of arrays (z, F); got "
+        f"{type(data).__name__}"
+    )
+
+
+def _data(data: CurveLike) -> _Data:
+    p = _as_prepared(data)
+    z, f = p.tip_position_m, p.force_N
+    order_ok = z.size < 2 or z[0] >= z[-1]
+    if not order_ok:
+        z, f = z[::-1], f[::-1]
+    noise = float(p.noise_N)
+    if not noise > 0:
+        from afmfit.curves.preprocess import robust_noise
+
+        noise = robust_noise(f)
+    if not noise > 0:
+        noise = 1e-6 * float(np.max(np.abs(f))) if f.size and np.any(f) else 1e-30
+    return _Data(p.label, z, f, noise, p)
+
+
+def _retract_of(data: CurveLike) -> Prepared | None:
+    if isinstance(data, Curve) and data.retract is not None and len(data.retract) > 0:
+        return prepare(data, "retract")
+    return None
+
+
+def _onset_guesses(d: _Data) -> list[float]:
+    out = []
+    for method in ("rov", "baseline"):
+        try:
+            out.append(contact_point(d.prepared, method).contact_m)
+        except (NoContactError, InputError):
+            continue
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# Hertz contact-point scan (closed form in E* at fixed z0)
+# --------------------------------------------------------------------------------------
+def _hertz_profile(z, f, z0s):
+    """For each contact point in z0s: (RSS, c) of the best ``c·max(z0−z, 0)^1.5``."""
+    g = np.clip(z0s[:, None] - z[None, :], 0.0, None) ** 1.5
+    gg = np.sum(g * g, axis=1)
+    gf = g @ f
+    with np.errstate(divide="ignore", invalid="ignore"):
+        c = np.where(gg > 0, gf / gg, 0.0)
+    rss = float(np.dot(f, f)) - np.where(gg > 0, c * gf, 0.0)
+    return rss, c
+
+
+def _hertz_scan(z, f, n1: int = 201, n2: int = 101) -> tuple[float, float]:
+    """Global scan of the contact point for Hertz: returns (z0, c), F ≈ c δ^1.5, c > 0."""
+    lo, hi = float(np.min(z)), float(np.max(z))
+    z0s = np.linspace(lo, hi, n1)
+    rss, c = _hertz_profile(z, f, z0s)
+    rss = np.where(c > 0, rss, np.inf)
+    i = int(np.argmin(rss))
+    step = (hi - lo) / (n1 - 1)
+    z0s = np.linspace(max(lo, z0s[i] - 2 * step), min(hi, z0s[i] + 2 * step), n2)
+    rss, c = _hertz_profile(z, f, z0s)
+    rss = np.where(c > 0, rss, np.inf)
+    i = int(np.argmin(rss))
+    step = z0s[1] - z0s[0]
+    from scipy.optimize import minimize_scalar
+
+    a, b = max(lo, z0s[i] - step), min(hi, z0s[i] + step)
+    if b > a:
+        res = minimize_scalar(
+            lambda x: _hertz_profile(z, f, np.array([x]))[0][0],
+            bounds=(a, b),
+            method="bounded",
+            options={"xatol": 1e-6 * step},
+        )
+        z0 = float(res.x) if res.fun <= rss[i] else float(z0s[i])
+    else:
+        z0 = float(z0s[i])
+    c0 = float(_hertz_profile(z, f, np.array([z0]))[1][0])
+    return z0, c0
+
+
+def _noise_depth(model: ModelFn, values: Mapping[str, Any], sigma: float, dmax: float) -> float:
+    """Depth at which the model force first reaches σ (the noise width as a distance)."""
+    dmax = max(float(dmax), 1e-15)
+    d = dmax * np.logspace(-6, 0, 241)
+    with np.errstate(all="ignore"):
+        F = np.asarray(model(d, **values), dtype=float)
+    ok = np.isfinite(F)
+    above = np.flatnonzero(ok & (F >= sigma))
+    if above.size == 0:
+        return dmax
+    k = int(above[0])
+    if k == 0:
+        return float(d[0])
+    # log-log interpolation between d[k-1] and d[k]
+    f1, f2 = F[k - 1], F[k]
+    if f1 > 0 and f2 > f1:
+        w = (math.log(sigma) - math.log(f1)) / (math.log(f2) - math.log(f1))
+        return float(math.exp(math.log(d[k - 1]) + w * (math.log(d[k]) - math.log(d[k - 1]))))
+    return float(d[k])
+
+
+# --------------------------------------------------------------------------------------
+# the generic fit
+# --------------------------------------------------------------------------------------
+@dataclass
+class ModelFit:
+    """Result of :func:`fit_model`. SI values; `contact_point_m` is the tip position z0.
+
+    `names` lists the free model parameters, then ``"contact_point_m"`` when the contact
+    point was free; `corr` is their correlation matrix (in that order, fitted space; the
+    correlation is the same in SI to first order). `intervals` maps each name to
+    ``(low, high)``; `interval_method` says how each was obtained.
+    """
+
+    names: list[str]
+    values: dict[str, float]
+    se: dict[str, float]
+    intervals: dict[str, tuple[float, float]]
+    interval_method: dict[str, str]
+    level: float
+    corr: np.ndarray
+    fixed: dict[str, Any]
+    contact_point_m: float
+    contact_free: bool
+    rms_N: float
+    r2: float
+    sigma_N: float  # residual standard deviation sqrt(RSS/(n-p))
+    n_points: int
+    dof: int
+    delta_max_m: float  # deepest fitted indentation
+    success: bool
+    message: str
+    nfev: int
+    warnings: list[str] = field(default_factory=list)
+    log_params: tuple[str, ...] = ()
+
+    @property
+    def params(self) -> dict[str, Any]:
+        """Model keyword arguments at the optimum (free and fixed, without the contact)."""
+        out = dict(self.fixed)
+        out.update({k: v for k, v in self.values.items() if k != "contact_point_m"})
+        return out
+
+    def corr_of(self, a: str, b: str) -> float:
+        if a not in self.names or b not in self.names:
+            return float("nan")
+        return float(self.corr[self.names.index(a), self.names.index(b)])
+
+    def to_dict(self) -> dict[str, Any]:
+        return _jsonable(
+            {
+                "names": self.names,
+                "values": self.values,
+                "se": self.se,
+                "intervals": {k: list(v) for k, v in self.intervals.items()},
+                "interval_method": self.interval_method,
+                "level": self.level,
+                "corr": self.corr,
+                "fixed": {k: v for k, v in self.fixed.items() if _is_plain(v)},
+                "contact_point_m": self.contact_point_m,
+                "contact_free": self.contact_free,
+                "rms_N": self.rms_N,
+                "r2": self.r2,
+                "sigma_N": self.sigma_N,
+                "n_points": self.n_points,
+                "dof": self.dof,
+                "delta_max_m": self.delta_max_m,
+                "success": self.success,
+                "message": self.message,
+                "warnings": self.warnings,
+            }
+        )
+
+
+class _Problem:
+    """Residuals of `model` on (z, f) in a scaled parameter vector θ.
+
+    θ_i = log(value) for log parameters, value/scale otherwise; the contact point, when
+    free, is last: θ = (z0 − zref)/L.
+    """
+
+    def __init__(self, z, f, model, names, log, scales, fixed, contact, zref, L, w):
+        self.z, self.f, self.model = z, f, model
+        self.names, self.log, self.scales = list(names), list(log), list(scales)
+        self.fixed = dict(fixed)
+        self.contact = contact  # None: free, else held value
+        self.zref, self.L, self.w = zref, L, w
+        self.nfev = 0
+
+    @property
+    def contact_free(self) -> bool:
+        return self.contact is None
+
+    @property
+    def size(self) -> int:
+        return len(self.names) + (1 if self.contact_free else 0)
+
+    def to_theta(self, values: Mapping[str, float], z0: float | None) -> np.ndarray:
+        th = [
+            math.log(values[n]) if lg else values[n] / s
+            for n, lg, s in zip(self.names, self.log, self.scales, strict=True)
+        ]
+        if self.contact_free:
+            th.append((z0 - self.zref) / self.L)
+        return np.array(th, dtype=float)
+
+    def from_theta(self, theta) -> tuple[dict[str, float], float]:
+        vals = {}
+        for i, (n, lg, s) in enumerate(zip(self.names, self.log, self.scales, strict=True)):
+            vals[n] = math.exp(theta[i]) if lg else theta[i] * s
+        z0 = self.zref + self.L * theta[-1] if self.contact_free else self.contact
+        return vals, float(z0)
+
+    def predict(self, values: Mapping[str, float], z0: float, z=None) -> np.ndarray:
+        z = self.z if z is None else z
+        delta = z0 - z
+        out = np.zeros_like(z)
+        m = delta > 0
+        if np.any(m):
+            with np.errstate(all="ignore"):
+                F = np.asarray(self.model(delta[m], **values, **self.fixed), dtype=float)
+            if F.shape != (int(m.sum()),):
+                F = np.broadcast_to(F, (int(m.sum()),))
+            out[m] = F
+        self.nfev += 1
+        return out
+
+    def resid(self, theta) -> np.ndarray:
+        vals, z0 = self.from_theta(theta)
+        r = (self.predict(vals, z0) - self.f) / self.w
+        if not np.all(np.isfinite(r)):
+            bad = {k: f"{v:.4g}" for k, v in vals.items()}
+            raise _NonFinite(f"the model returned non-finite forces at {bad}, z0 = {z0:.4g} m")
+        return r
+
+    def cost(self, theta) -> float:
+        r = self.resid(theta)
+        return 0.5 * float(r @ r)
+
+    def solve(self, theta0, lb, ub, hold=(), max_nfev=None, tol=1e-10):
+        """Minimise over the components not in `hold`; returns (θ, cost, result|None)."""
+        from scipy.optimize import least_squares
+
+        theta0 = np.asarray(theta0, dtype=float)
+        free = np.array([i not in hold for i in range(theta0.size)])
+        if not np.any(free):
+            return theta0.copy(), self.cost(theta0), None
+        span = ub - lb
+        pad = np.where(np.isfinite(span), 1e-9 * span, 1e-9)
+        x0 = np.clip(theta0, lb + pad, ub - pad)
+
+        def fun(x):
+            th = x0.copy()
+            th[free] = x
+            return self.resid(th)
+
+        res = least_squares(
+            fun, x0[free], bounds=(lb[free], ub[free]), method="trf", jac="2-point",
+            x_scale=1.0, xtol=tol, ftol=tol, gtol=tol, max_nfev=max_nfev,
+        )
+        th = x0.copy()
+        th[free] = res.x
+        return th, float(res.cost), res
+
+
+class _NonFinite(AfmfitError):
+    """The model returned NaN/inf: outside its range or a bad parameter value."""
+
+
+def _central_jacobian(fun, theta, lb, ub, rel=1e-5):
+    n = theta.size
+    cols = []
+    for i in range(n):
+        h = rel * max(1.0, abs(theta[i]))
+        up = min(theta[i] + h, ub[i])
+        dn = max(theta[i] - h, lb[i])
+        tu, td = theta.copy(), theta.copy()
+        tu[i], td[i] = up, dn
+        cols.append((fun(tu) - fun(td)) / (up - dn))
+    return np.column_stack(cols)
+
+
+def _tq(dof: int, level: float) -> float:
+    """Two-sided Student-t quantile for `level` with `dof` degrees of freedom."""
+    from scipy.special import stdtrit
+
+    return float(stdtrit(max(dof, 1), 0.5 + 0.5 * level))
+
+
+def _initial_values(params, fixed, d: _Data, z0h: float, ch: float) -> dict[str, float]:
+    """Initial values; None for E / E_star / t is replaced from the Hertz scan."""
+    r = params.get("r", fixed.get("r"))
+    nu = float(fixed.get("nu", params.get("nu", 0.5)) or 0.5)
+    out = {}
+    estar = None
+    if r is not None and r and ch > 0:
+        estar = 0.75 * ch / math.sqrt(float(r))
+    for name, v in params.items():
+        if v is not None:
+            out[name] = float(v)
+            continue
+        if estar is None:
+            raise InputError(
+                f"{d.label}: no initial value for '{name}' and no tip radius to estimate one"
+            )
+        if name == "E":
+            out[name] = estar * (1.0 - nu * nu)
+        elif name == "E_star":
+            out[name] = estar
+        elif name == "t":
+            out[name] = 0.05 * float(r) * estar
+        else:
+            raise InputError(f"{d.label}: give an initial value for parameter '{name}'")
+    return out
+
+
+def fit_model(
+    data: CurveLike,
+    model: ModelFn,
+    params: Mapping[str, float | None],
+    fixed: Mapping[str, Any] | None = None,
+    *,
+    contact_point_m: float | None = None,
+    delta_max: float | None = None,
+    precontact_m: float | None = None,
+    log_params: Sequence[str] | None = None,
+    bounds: Mapping[str, tuple[float, float]] | None = None,
+    interval: str = "jacobian",
+    profile_param: str | None = None,
+    level: float = 0.95,
+    n_grid: int = 9,
+    start_contact_m: float | None = None,
+) -> ModelFit:
+    """Least-squares fit of ``F = model(z0 − z, **params, **fixed)`` (0 where z ≥ z0).
+
+    `params`: the free model parameters and their initial values (None: estimated from a
+    Hertz fit for ``E``, ``E_star``, ``t``); `fixed`: further keyword arguments of the model
+    (e.g. ``r``, ``nu``, a table's ``contact``). `contact_point_m`: hold the contact point
+    there (default: free, fitted). `delta_max`: fit only points with δ ≤ delta_max (with
+    respect to the fitted contact; iterated until the selection is stable);
+    `precontact_m`: keep only this length of the non-contact part (default: all of it).
+    `log_params`: names fitted as logarithms (default: those in :data:`POSITIVE_PARAMS`).
+    `bounds`: SI bounds per parameter (default: a factor 10⁶ around the start for log
+    parameters, unbounded otherwise; the contact point within the z range).
+    `interval`: ``'jacobian'`` or ``'profile'`` (the latter for `profile_param`, default the
+    first free parameter; the others get Jacobian intervals). `start_contact_m`: a first
+    guess of the contact point added to the automatic ones.
+    """
+    if interval not in INTERVAL_METHODS:
+        raise InputError(
+            f"unknown interval method '{interval}': choose one of {', '.join(INTERVAL_METHODS)}"
+        )
+    if not 0 < level < 1:
+        raise InputError(f"interval level must be between 0 and 1, got {level}")
+    fixed = dict(fixed or {})
+    names = list(params)
+    overlap = set(names) & set(fixed)
+    if overlap:
+        raise InputError(f"parameters both free and fixed: {sorted(overlap)}")
+    if not names and contact_point_m is not None:
+        raise InputError("nothing to fit: no free parameter and the contact point is held")
+    d = _data(data)
+    z_all, f_all = d.z, d.f
+    log_set = set(POSITIVE_PARAMS if log_params is None else log_params)
+
+    # starting contact point and amplitude from a global Hertz scan
+    z0h, ch = _hertz_scan(z_all, f_all)
+    values0 = _initial_values(params, fixed, d, z0h, ch)
+    for n in names:
+        if n in log_set and not values0[n] > 0:
+            raise InputError(f"initial value of '{n}' must be > 0 (fitted in log space)")
+    z0_start = float(contact_point_m) if contact_point_m is not None else z0h
+
+    def select(z0):
+        keep = np.ones(z_all.size, dtype=bool)
+        if delta_max is not None:
+            keep &= (z0 - z_all) <= delta_max
+        if precontact_m is not None:
+            keep &= (z_all - z0) <= precontact_m
+        return keep
+
+    warnings: list[str] = []
+    keep = select(z0_start)
+    prev: tuple[dict[str, float], float] | None = None
+    for _iteration in range(4):
+        z, f = z_all[keep], f_all[keep]
+        if z.size < 3 + len(names):
+            raise InputError(
+                f"{d.label}: {z.size} points in the fit window; need more (increase delta_max)"
+            )
+        prob = _Problem(
+            z, f, model, names, [n in log_set for n in names],
+            [1.0 if n in log_set else (abs(values0[n]) or 1.0) for n in names],
+            fixed, None if contact_point_m is None else float(contact_point_m),
+            zref=z0_start, L=max(float(np.ptp(z)), 1e-12), w=d.noise,
+        )
+        lb, ub = _bounds(prob, values0, bounds, z)
+        if prev is None:
+            extra = [start_contact_m] if start_contact_m is not None else []
+            theta = _start(prob, values0, z0_start, lb, ub, d, n_grid, extra)
+        else:
+            theta = np.clip(prob.to_theta(*prev), lb, ub)
+        try:
+            theta, _cost, res = prob.solve(theta, lb, ub)
+        except _NonFinite as exc:
+            raise InputError(f"{d.label}: {exc}") from None
+        prev = prob.from_theta(theta)
+        new_keep = select(prev[1])
+        if np.array_equal(new_keep, keep):
+            break
+        keep = new_keep
+        z0_start = prev[1]
+
+    vals, z0 = prob.from_theta(theta)
+    n = prob.z.size
+    p = prob.size
+    dof = max(n - p, 1)
+    rfit = prob.resid(theta)
+    rss_scaled = float(rfit @ rfit)
+    s2 = rss_scaled / dof
+    J = _central_jacobian(prob.resid, theta, lb, ub)
+    JTJ = J.T @ J
+    try:
+        cond = np.linalg.cond(JTJ)
+    except np.linalg.LinAlgError:
+        cond = np.inf
+    if not np.isfinite(cond) or cond > 1e14:
+        warnings.append(
+            "the parameters are not all determined by this curve (singular Jacobian): "
+            "intervals are unreliable; fix a parameter or fit a deeper curve"
+        )
+    cov = s2 * np.linalg.pinv(JTJ)
+    se_th = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        corr = cov / np.outer(se_th, se_th)
+    corr = np.where(np.isfinite(corr), corr, np.nan)
+    q = _tq(dof, level)
+
+    all_names = names + (["contact_point_m"] if prob.contact_free else [])
+    values = dict(vals)
+    if prob.contact_free:
+        values["contact_point_m"] = z0
+    se: dict[str, float] = {}
+    intervals: dict[str, tuple[float, float]] = {}
+    methods: dict[str, str] = {}
+    for i, name in enumerate(all_names):
+        lo_th, hi_th = theta[i] - q * se_th[i], theta[i] + q * se_th[i]
+        se[name], intervals[name] = _to_si(prob, i, theta[i], se_th[i], lo_th, hi_th)
+        methods[name] = "jacobian"
+        if np.isclose(theta[i], lb[i], rtol=0, atol=1e-6 * max(1, abs(lb[i]))) or np.isclose(
+            theta[i], ub[i], rtol=0, atol=1e-6 * max(1, abs(ub[i]))
+        ):
+            warnings.append(f"'{name}' ended on its bound ({values[name]:.4g}): not a minimum")
+
+    if interval == "profile" and all_names:
+        target = profile_param or (names[0] if names else "contact_point_m")
+        if target not in all_names:
+            raise InputError(f"cannot profile '{target}': free parameters are {all_names}")
+        j = all_names.index(target)
+        lo_th, hi_th, notes = _profile_interval(prob, theta, j, lb, ub, rss_scaled,
+                                                q * q * s2, max(se_th[j], 1e-6))
+        warnings.extend(notes)
+        _, intervals[target] = _to_si(prob, j, theta[j], se_th[j], lo_th, hi_th)
+        methods[target] = "profile"
+
+    pred = prob.predict(vals, z0)
+    resid_si = pred - prob.f
+    rss = float(resid_si @ resid_si)
+    tss = float(np.sum((prob.f - np.mean(prob.f)) ** 2))
+    dmax_fit = float(np.max(z0 - prob.z)) if n else 0.0
+    success = bool(res.success) if res is not None else True
+    return ModelFit(
+        names=all_names,
+        values={k: float(v) for k, v in values.items()},
+        se=se,
+        intervals=intervals,
+        interval_method=methods,
+        level=level,
+        corr=corr,
+        fixed=fixed,
+        contact_point_m=float(z0),
+        contact_free=prob.contact_free,
+        rms_N=math.sqrt(rss / n),
+        r2=1.0 - rss / tss if tss > 0 else float("nan"),
+        sigma_N=math.sqrt(rss / dof),
+        n_points=n,
+        dof=dof,
+        delta_max_m=dmax_fit,
+        success=success,
+        message=str(res.message) if res is not None else "no free parameter",
+        nfev=prob.nfev,
+        warnings=warnings,
+        log_params=tuple(n for n in names if n in log_set),
+    )
+
+
+def _to_si(prob: _Problem, i: int, th: float, se_th: float, lo_th: float, hi_th: float):
+    """(se, (low, high)) in SI for component i of θ."""
+    th, se_th, lo_th, hi_th = (float(v) for v in (th, se_th, lo_th, hi_th))
+    if i < len(prob.names):
+        if prob.log[i]:
+            v = math.exp(th)
+            return v * se_th, (math.exp(lo_th), math.exp(hi_th))
+        s = prob.scales[i]
+        lo, hi = sorted((lo_th * s, hi_th * s))
+        return abs(s) * se_th, (lo, hi)
+    return prob.L * se_th, (prob.zref + prob.L * lo_th, prob.zref + prob.L * hi_th)
+
+
+def _bounds(prob: _Problem, values0, bounds, z) -> tuple[np.ndarray, np.ndarray]:
+    bounds = dict(bounds or {})
+    lb, ub = [], []
+    for name, lg, s in zip(prob.names, prob.log, prob.scales, strict=True):
+        v = values0[name]
+        if name in bounds:
+            lo, hi = bounds[name]
+            if lg:
+                lo = math.log(lo) if lo > 0 else -np.inf
+                hi = math.log(hi) if np.isfinite(hi) else np.inf
+            else:
+                lo, hi = lo / s, hi / s
+        elif lg:
+            lo, hi = math.log(v) - math.log(1e6), math.log(v) + math.log(1e6)
+        else:
+            lo, hi = -np.inf, np.inf
+        lb.append(lo)
+        ub.append(hi)
+    if prob.contact_free:
+        lb.append((float(np.min(z)) - prob.zref) / prob.L)
+        ub.append((float(np.max(z)) - prob.zref) / prob.L)
+    return np.array(lb, dtype=float), np.array(ub, dtype=float)
+
+
+def _start(prob: _Problem, values0, z0h, lb, ub, d: _Data, n_grid: int, extra) -> np.ndarray:
+    """Robust start: grid of contact points (other parameters sub-fitted), best one."""
+    if not prob.contact_free:
+        return np.clip(prob.to_theta(values0, None), lb, ub)
+    # grid half-width: several noise depths, at least a tenth of the indentation range
+    dmax = max(z0h - float(np.min(prob.z)), 1e-12)
+    try:
+        dn = _noise_depth(prob.model, {**values0, **prob.fixed}, d.noise, dmax)
+    except Exception:  # noqa: BLE001 - a start heuristic only
+        dn = 0.05 * dmax
+    half = max(5.0 * dn, 0.1 * dmax)
+    cands = list(z0h + half * np.linspace(-1.0, 1.0, max(n_grid, 1)))
+    if n_grid <= 1:
+        cands = [z0h]
+    cands += list(extra) + _onset_guesses(d)
+    zlo, zhi = float(np.min(prob.z)), float(np.max(prob.z))
+    best = None
+    j = prob.size - 1
+    nfev = 20 * max(len(prob.names), 1)
+    for c in cands:
+        if not zlo < c <= zhi:
+            continue
+        th0 = prob.to_theta(values0, c)
+        th0 = np.clip(th0, lb, ub)
+        try:
+            th, cost, _ = prob.solve(th0, lb, ub, hold=(j,), max_nfev=nfev, tol=1e-6)
+        except (_NonFinite, ValueError, FloatingPointError, InputError):
+            continue
+        if best is None or cost < best[1]:
+            best = (th, cost)
+    if best is None:
+        raise InputError(f"{d.label}: the model could not be evaluated at any starting point")
+    return best[0]
+
+
+def _profile_interval(prob, theta, j, lb, ub, rss_min, thresh, h0, max_expand=12):
+    """Profile-likelihood limits of θ_j: where RSS_prof(θ_j) − RSS_min = thresh (scaled)."""
+    from scipy.optimize import brentq
+
+    notes: list[str] = []
+    cache = {"theta": theta.copy()}
+
+    def g(v):
+        th0 = cache["theta"].copy()
+        th0[j] = v
+        th, cost, _ = prob.solve(th0, lb, ub, hold=(j,), tol=1e-9)
+        cache["theta"] = th
+        return 2.0 * cost - rss_min - thresh
+
+    limits = []
+    for sign in (-1.0, 1.0):
+        cache["theta"] = theta.copy()
+        a, h = theta[j], h0
+        b = None
+        for _ in range(max_expand):
+            v = theta[j] + sign * h
+            if v <= lb[j] or v >= ub[j]:
+                v = lb[j] if sign < 0 else ub[j]
+                if g(v) < 0:
+                    notes.append("profile interval reaches the parameter bound")
+                    limits.append(v)
+                    b = None
+                    break
+                b = v
+                break
+            if g(v) > 0:
+                b = v
+                break
+            a = v
+            h *= 2.0
+        else:
+            notes.append("profile interval: no crossing found; open-ended")
+            limits.append(theta[j] + sign * h)
+            continue
+        if b is None:
+            continue
+        cache["theta"] = theta.copy()
+        lo_, hi_ = sorted((a, b))
+        root = brentq(g, lo_, hi_, xtol=1e-4 * h0, rtol=1e-10) if lo_ != hi_ else lo_
+        limits.append(root)
+    return min(limits), max(limits), notes
+
+
+# --------------------------------------------------------------------------------------
+# convenience fits
+# --------------------------------------------------------------------------------------
+def powerlaw(data: CurveLike, contact_point_m: float, *, r: float | None = None,
+             delta_max: float | None = None):
+    """Power law ``F = a δ^b`` on 0 < δ ≤ δ_max (default r/4), unweighted on F.
+
+    Returns (:class:`afmfit.reference.PowerLawFit`, deepest δ used [m]).
+    """
+    from afmfit import reference
+
+    if delta_max is None:
+        if r is None:
+            raise InputError("power law: give delta_max or the tip radius r (δ_max = r/4)")
+        delta_max = 0.25 * float(r)
+    d = _data(data)
+    delta = contact_point_m - d.z
+    m = (delta > 0) & (delta <= delta_max)
+    if int(m.sum()) < 3:
+        raise InputError(
+            f"{d.label}: only {int(m.sum())} points with 0 < δ ≤ {delta_max:.3g} m for the power "
+            "law; need at least 3"
+        )
+    return reference.powerlaw_fit(delta[m], d.f[m]), float(np.max(delta[m]))
+
+
+def hertz_E_Pa(data: CurveLike, r: float, nu: float = 0.5, **kw) -> ModelFit:
+    """Hertz (paraboloid) fit of E, contact point free unless `contact_point_m` is given.
+
+    ``F = 4/3 E/(1−ν²) sqrt(r) δ^1.5`` — what nanite / JPK DP report. `kw` go to
+    :func:`fit_model`.
+    """
+    return fit_model(data, hertz_model, {"E": None}, {"r": r, "nu": nu}, **kw)
+
+
+def sneddon_E_Pa(data: CurveLike, r: float, nu: float = 0.5, **kw) -> ModelFit:
+    """Sneddon (exact rigid sphere) fit of E, contact point free unless given."""
+    return fit_model(data, sneddon_model, {"E": None}, {"r": r, "nu": nu}, **kw)
+
+
+def noise_shift_m(fit: ModelFit, model: ModelFn, noise_N: float) -> float:
+    """The baseline noise width as a distance: depth at which the fitted force reaches σ."""
+    return _noise_depth(model, fit.params, noise_N, max(fit.delta_max_m, 1e-12))
+
+
+def onset_sensitivity(
+    data: CurveLike,
+    model: ModelFn,
+    params: Mapping[str, float | None],
+    fixed: Mapping[str, Any] | None = None,
+    *,
+    contact_point_m: float,
+    parameter: str | None = None,
+    shift_m: float | None = None,
+    shifts: Sequence[float] = DEFAULT_SHIFTS,
+    **kw,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Re-fit `parameter` with the onset held at ``contact_point_m + k·shift_m`` (seed fig. 12).
+
+    `shifts`: the multiples k. `shift_m`: the unit shift (default: the baseline noise width
+    as a distance, :func:`noise_shift_m`, from a fit at `contact_point_m`). A positive shift
+    moves the contact away from the sample (earlier onset, deeper indentation). The other
+    free parameters are re-fitted at each onset. Returns (shift_m, value) arrays; NaN where a
+    fit failed.
+    """
+    parameter = parameter or next(iter(params))
+    if parameter not in params:
+        raise InputError(f"onset sensitivity: '{parameter}' is not a free parameter")
+    start = dict(params)
+    if shift_m is None:
+        base = fit_model(data, model, params, fixed, contact_point_m=contact_point_m, **kw)
+        shift_m = noise_shift_m(base, model, _data(data).noise)
+        start = {k: base.values[k] for k in params}
+    ks = np.asarray(shifts, dtype=float)
+    out = np.full(ks.size, np.nan)
+    for i, k in enumerate(ks):
+        try:
+            fit = fit_model(
+                data, model, start, fixed, contact_point_m=contact_point_m + k * shift_m, **kw
+            )
+        except AfmfitError:
+            continue
+        out[i] = fit.values[parameter]
+    return ks * shift_m, out
+
+
+def apparent_E(
+    data: CurveLike,
+    contact_point_m: float,
+    r: float,
+    nu: float = 0.5,
+    *,
+    depths_m: Sequence[float] | None = None,
+    n: int = 20,
+    min_points: int = 5,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Apparent Hertz E against depth: E fitted on 0 < δ ≤ δ_max, contact held, for growing δ_max.
+
+    Closed-form least squares on F = c δ^1.5, E = 3 c (1−ν²) / (4 sqrt r). Default depths:
+    `n` geometrically spaced values from the depth that holds `min_points` contact points to
+    the deepest indentation. A depth-dependent E (decreasing with depth) is the signature of
+    surface tension (or of a wrong contact point). Returns (depth_m, E_app_Pa).
+    """
+    d = _data(data)
+    delta = contact_point_m - d.z
+    m = delta > 0
+    dd, ff = delta[m], d.f[m]
+    if dd.size < min_points:
+        raise InputError(f"{d.label}: {dd.size} points in contact; need {min_points}")
+    order = np.argsort(dd)
+    dd, ff = dd[order], ff[order]
+    if depths_m is None:
+        lo, hi = dd[min_points - 1], dd[-1]
+        depths = np.geomspace(lo, hi, n) if hi > lo else np.array([hi])
+    else:
+        depths = np.asarray(depths_m, dtype=float)
+    g = dd**1.5
+    cg2 = np.concatenate(([0.0], np.cumsum(g * g)))
+    cgf = np.concatenate(([0.0], np.cumsum(g * ff)))
+    k = np.searchsorted(dd, depths * (1 + 1e-12), side="right")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        c = np.where(k > 0, cgf[k] / cg2[k], np.nan)
+    E = 0.75 * c * (1.0 - nu * nu) / math.sqrt(r)
+    return depths, E
+
+
+def adhesion_check(
+    data: CurveLike,
+    retract: CurveLike | None = None,
+    *,
+    contact_point_m: float | None = None,
+    warn_fraction: float = ADHESION_WARN_FRACTION,
+) -> dict[str, Any]:
+    """Snap-in and pull-off forces; a warning when pull-off is not small against max force.
+
+    Snap-in: the most negative approach force before contact (z > contact point, or before
+    the force starts its final rise when no contact is given); pull-off: the most negative
+    force of the retract segment (a Curve's own retract when `retract` is None). Both ≤ 0
+    (0: none). The warning is set when |pull-off| > `warn_fraction` × the maximum approach
+    force: the fitted models have no tip–sample adhesion.
+    """
+    d = _data(data)
+    fmax = float(np.max(d.f))
+    if contact_point_m is not None:
+        pre = d.z > contact_point_m
+    else:
+        imax = int(np.argmax(d.f))
+        pre = np.arange(d.f.size) < imax
+    snap = float(min(0.0, np.min(d.f[pre]))) if np.any(pre) else 0.0
+    ret = retract if retract is not None else _retract_of(data)
+    pull = None
+    if ret is not None:
+        rp = _as_prepared(ret, "retract") if not isinstance(ret, Prepared) else ret
+        pull = float(min(0.0, np.min(rp.force_N)))
+    ratio = abs(pull) / fmax if (pull is not None and fmax > 0) else None
+    warning = None
+    if ratio is not None and ratio > warn_fraction:
+        warning = (
+            f"adhesion: pull-off force {pull:.3g} N is {100 * ratio:.0f} % of the maximum "
+            f"indentation force {fmax:.3g} N (> {100 * warn_fraction:.0f} %); the model has no "
+            "tip-sample adhesion, so E and t are biased"
+        )
+    return {
+        "snap_in_N": snap,
+        "pull_off_N": pull,
+        "max_force_N": fmax,
+        "pull_off_fraction": ratio,
+        "noise_N": d.noise,
+        "warning": warning,
+    }
+
+
+class Eq3Check(NamedTuple):
+    """τ from [Seed] eq. 3 (NaN outside its range) and an explanation when not usable."""
+
+    tau: float
+    message: str | None
+
+
+_SNEDDON_B: list[float] = []
+
+
+def _sneddon_b() -> float:
+    """b of the canonical power-law fit of a pure Sneddon curve (≈ 1.49), cached."""
+    if not _SNEDDON_B:
+        from afmfit import reference
+
+        _SNEDDON_B.append(reference.canonical_powerlaw(
+            lambda dl: reference.sneddon_force(dl, 1.0, 1.0), 1.0).b)
+    return _SNEDDON_B[0]
+
+
+def seed_eq3_crosscheck(b: float, se_b: float | None = None) -> Eq3Check:
+    """The seed's eq. 3 estimate ``τ = 0.2 {0.41/(b − 1.09) − 1}^1.15``, guarded.
+
+    NaN with a message for b ≥ 1.5 or b ≤ 1.09 (outside the formula). Eq. 3 is a Boltzmann
+    fit of b(τ) whose τ = 0 end is the Hertz b = 1.5; a pure Sneddon curve already gives
+    b ≈ 1.49 on [0, r/4], so a b within ~2 se_b (or 0.005) of that value gets τ but with the
+    message that tension is not detectable by eq. 3.
+    """
+    from afmfit import reference
+
+    b = float(b)
+    if not np.isfinite(b):
+        return Eq3Check(float("nan"), "eq. 3: b is not finite")
+    lo = reference.SEED_EQ3["b_min"]
+    hi = lo + reference.SEED_EQ3["span"]
+    if b >= hi:
+        return Eq3Check(float("nan"), f"eq. 3 needs b < {hi:g} (got b = {b:.4f}): no tension "
+                        "detectable, use Hertz/Sneddon")
+    if b <= lo:
+        return Eq3Check(float("nan"), f"eq. 3 needs b > {lo:g} (got b = {b:.4f}): outside the "
+                        "range of the seed's fit")
+    tau = float(reference.seed_eq3_tau(b))
+    bs = _sneddon_b()
+    tol = max(2.0 * se_b, 0.005) if se_b is not None and np.isfinite(se_b) else 0.005
+    if b >= bs - tol:
+        return Eq3Check(tau, f"b = {b:.4f} is within {tol:.3g} of the pure Sneddon value "
+                        f"{bs:.4f}: tension not detectable by eq. 3 (τ = {tau:.3g} is an upper "
+                        "estimate of geometry, not tension)")
+    return Eq3Check(tau, None)
+
+
+# --------------------------------------------------------------------------------------
+# the summary record and the one-call fit
+# --------------------------------------------------------------------------------------
+def _is_plain(v) -> bool:
+    return isinstance(v, str | int | float | bool | type(None) | np.floating | np.integer)
+
+
+def _jsonable(obj):
+    """Plain-Python, JSON-serialisable copy (NaN/inf -> None, arrays -> lists)."""
+    if isinstance(obj, Mapping):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, np.ndarray):
+        return [_jsonable(v) for v in obj.tolist()]
+    if isinstance(obj, list | tuple):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, bool | np.bool_):
+        return bool(obj)
+    if isinstance(obj, int | np.integer):
+        return int(obj)
+    if isinstance(obj, float | np.floating):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    return obj
+
+
+@dataclass
+class FitResult:
+    """What ``afmfit fit`` reports for one curve (SI). ``to_dict()`` has stable keys.
+
+    `interval_*` are ``[low, high]`` at `interval_level` of the kind `interval_method`
+    (see the module docstring); `corr_E_t` the correlation of E and t in the fit; `tau` =
+    t/(r E*); `a`, `b`, `se_a`, `se_b` the power law on 0 < δ ≤ `powerlaw_delta_max_m`;
+    `error` is None when the curve was fitted, else the message (and the rest is empty).
+    """
+
+    label: str = ""
+    solved_for: list[str] = field(default_factory=list)
+    model: str = ""
+    r_m: float | None = None
+    nu: float | None = None
+    E_Pa: float | None = None
+    t_N_per_m: float | None = None
+    se_E_Pa: float | None = None
+    se_t_N_per_m: float | None = None
+    se_r_m: float | None = None
+    interval_E_Pa: list[float] | None = None
+    interval_t_N_per_m: list[float] | None = None
+    interval_r_m: list[float] | None = None
+    interval_method: dict[str, str] = field(default_factory=dict)
+    interval_level: float | None = None
+    corr_E_t: float | None = None
+    corr: dict[str, Any] = field(default_factory=dict)
+    hertz_E_Pa: float | None = None
+    sneddon_E_Pa: float | None = None
+    a: float | None = None
+    b: float | None = None
+    se_a: float | None = None
+    se_b: float | None = None
+    powerlaw_delta_max_m: float | None = None
+    tau: float | None = None
+    tau_eq3: float | None = None
+    contact_point_m: float | None = None
+    se_contact_point_m: float | None = None
+    contact_method: str = "fit"
+    rms_N: float | None = None
+    r2: float | None = None
+    n_points: int | None = None
+    warnings: list[str] = field(default_factory=list)
+    onset_sensitivity: dict[str, Any] = field(default_factory=dict)
+    apparent_E: dict[str, Any] = field(default_factory=dict)
+    adhesion: dict[str, Any] = field(default_factory=dict)
+    error: str | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return _jsonable({k: getattr(self, k) for k in self.__dataclass_fields__})
+
+
+_SI_KEY = {"E": "E_Pa", "t": "t_N_per_m", "r": "r_m"}
+
+
+def fit_curve(
+    data: CurveLike,
+    *,
+    r: float,
+    nu: float = 0.5,
+    solve_for: Sequence[str] = ("E",),
+    model: ModelFn | None = None,
+    model_name: str | None = None,
+    model_kwargs: Mapping[str, Any] | None = None,
+    E: float | None = None,
+    t: float | None = None,
+    onset: str | float = "fit",
+    interval: str = "jacobian",
+    level: float = 0.95,
+    delta_max: float | None = None,
+    powerlaw_delta_max: float | None = None,
+    sensitivity_shifts: Sequence[float] = DEFAULT_SHIFTS,
+    sensitivity_shift_m: float | None = None,
+    retract: CurveLike | None = None,
+    label: str | None = None,
+    on_error: str = "raise",
+) -> FitResult:
+    """Everything ``afmfit fit`` reports for one curve, as a :class:`FitResult`.
+
+    `solve_for`: subset of ``("E", "t", "r")`` fitted with `model` (signature
+    ``model(delta, r, E, t, nu, **model_kwargs)``, e.g. a force table's ``force``); the
+    others are held at `r`, `E`, `t` (t default 0). Without `model`, Sneddon (t = 0).
+    `r` is also the start value when r is solved for. `onset`: ``'fit'`` (contact point a
+    free parameter of each fit), a method of :func:`afmfit.curves.contact_point`, or a
+    tip position in m (held). `delta_max`: deepest indentation fitted (default: all).
+    `on_error`: ``'raise'`` or ``'record'`` (return a FitResult with `error` set).
+    """
+    try:
+        return _fit_curve(
+            data, r=r, nu=nu, solve_for=solve_for, model=model, model_name=model_name,
+            model_kwargs=model_kwargs, E=E, t=t, onset=onset, interval=interval, level=level,
+            delta_max=delta_max, powerlaw_delta_max=powerlaw_delta_max,
+            sensitivity_shifts=sensitivity_shifts, sensitivity_shift_m=sensitivity_shift_m,
+            retract=retract, label=label,
+        )
+    except AfmfitError as exc:
+        if on_error != "record":
+            raise
+        return FitResult(label=label or "", solved_for=list(solve_for), error=str(exc))
+
+
+def _fit_curve(data, *, r, nu, solve_for, model, model_name, model_kwargs, E, t, onset,
+               interval, level, delta_max, powerlaw_delta_max, sensitivity_shifts,
+               sensitivity_shift_m, retract, label) -> FitResult:
+    solve_for = list(dict.fromkeys(solve_for))
+    bad = [s for s in solve_for if s not in _SI_KEY]
+    if bad or not solve_for:
+        raise InputError(f"solve_for must be a non-empty subset of E, t, r; got {solve_for}")
+    if not r or r <= 0:
+        raise InputError(f"tip radius must be > 0, got {r}")
+    if model is None:
+        if "t" in solve_for or (t not in (None, 0, 0.0)):
+            raise InputError("fitting or using a surface tension needs a force table (model)")
+        model, model_name = sneddon_model, model_name or "sneddon"
+    model_name = model_name or getattr(model, "__name__", "model")
+    d = _data(data)
+    label = label or d.label
+    prepared = d.prepared
+    warnings: list[str] = []
+
+    if onset == "fit":
+        contact_kw: dict[str, Any] = {}
+        method = "fit"
+    elif isinstance(onset, str):
+        contact_kw = {"contact_point_m": contact_point(prepared, onset).contact_m}
+        method = onset
+    else:
+        contact_kw = {"contact_point_m": float(onset)}
+        method = "given"
+
+    # t = 0 references
+    hz = hertz_E_Pa(prepared, r, nu, delta_max=delta_max, **contact_kw)
+    sn = sneddon_E_Pa(prepared, r, nu, delta_max=delta_max, start_contact_m=hz.contact_point_m,
+                      **contact_kw)
+
+    # the main model
+    held = {"r": r, "E": E, "t": 0.0 if t is None else t}
+    fixed = {k: v for k, v in held.items() if k not in solve_for}
+    if fixed.get("E") is None and "E" not in solve_for:
+        raise InputError("E is neither solved for nor given")
+    fixed["nu"] = nu
+    fixed.update(model_kwargs or {})
+    start = {k: (r if k == "r" else (E if k == "E" else t)) for k in solve_for}
+    if "E" in start and start["E"] is None:
+        start["E"] = sn.values["E"]
+    if model is sneddon_model and solve_for == ["E"]:
+        main = sn
+    else:
+        main = fit_model(prepared, model, start, fixed, delta_max=delta_max,
+                         interval=interval, level=level,
+                         start_contact_m=sn.contact_point_m, **contact_kw)
+    if interval == "profile" and main is sn:
+        main = fit_model(prepared, model, start, fixed, delta_max=delta_max,
+                         interval=interval, level=level,
+                         start_contact_m=sn.contact_point_m, **contact_kw)
+    warnings += [f"{model_name} fit: {w}" for w in main.warnings]
+    contact = main.contact_point_m
+    vals = main.params
+
+    res = FitResult(label=label, solved_for=solve_for, model=model_name, nu=nu,
+                    contact_method=method)
+    res.r_m = float(vals.get("r", r))
+    res.E_Pa = vals.get("E")
+    res.t_N_per_m = vals.get("t", t)
+    for k in solve_for:
+        key = _SI_KEY[k]
+        setattr(res, "se_" + key, main.se[k])
+        setattr(res, "interval_" + key, list(main.intervals[k]))
+    res.interval_method = dict(main.interval_method)
+    res.interval_level = level
+    res.corr_E_t = main.corr_of("E", "t") if {"E", "t"} <= set(solve_for) else None
+    res.corr = {"names": main.names, "matrix": main.corr}
+    res.hertz_E_Pa = hz.values["E"]
+    res.sneddon_E_Pa = sn.values["E"]
+    res.contact_point_m = contact
+    res.se_contact_point_m = main.se.get("contact_point_m")
+    res.rms_N, res.r2, res.n_points = main.rms_N, main.r2, main.n_points
+    if res.E_Pa and res.t_N_per_m is not None:
+        from afmfit import reference
+
+        res.tau = float(res.t_N_per_m / (res.r_m * reference.reduced_modulus(res.E_Pa, nu)))
+    if res.corr_E_t is not None and abs(res.corr_E_t) > 0.95:
+        warnings.append(f"E and t are strongly correlated (corr = {res.corr_E_t:.3f})")
+
+    # power law and eq. 3
+    try:
+        pl, dmax_pl = powerlaw(prepared, contact, r=res.r_m, delta_max=powerlaw_delta_max)
+        res.a, res.b, res.se_a, res.se_b = pl.a, pl.b, pl.se_a, pl.se_b
+        res.powerlaw_delta_max_m = dmax_pl
+        want = powerlaw_delta_max or 0.25 * res.r_m
+        if dmax_pl < 0.95 * want:
+            warnings.append(f"power law: the curve reaches only δ = {dmax_pl:.3g} m < "
+                            f"{want:.3g} m; a, b are not the canonical [0, r/4] values")
+        eq3 = seed_eq3_crosscheck(pl.b, pl.se_b)
+        res.tau_eq3 = eq3.tau
+        if eq3.message:
+            warnings.append(eq3.message)
+    except (InputError, ValueError, np.linalg.LinAlgError) as exc:
+        warnings.append(f"power law not fitted: {exc}")
+
+    # onset sensitivity (the first solved parameter, others re-fitted)
+    try:
+        par = solve_for[0]
+        shift = sensitivity_shift_m
+        if shift is None:
+            shift = noise_shift_m(main, model, d.noise)
+        s, v = onset_sensitivity(
+            prepared, model, {k: main.values[k] for k in solve_for}, fixed,
+            contact_point_m=contact, parameter=par, shift_m=shift,
+            shifts=sensitivity_shifts, delta_max=delta_max,
+        )
+        res.onset_sensitivity = {"parameter": par, "unit_shift_m": shift,
+                                 "shift_m": s, "value": v}
+    except AfmfitError as exc:
+        warnings.append(f"onset sensitivity not computed: {exc}")
+
+    try:
+        dep, e_app = apparent_E(prepared, contact, res.r_m, nu)
+        res.apparent_E = {"depth_m": dep, "E_app_Pa": e_app}
+    except AfmfitError as exc:
+        warnings.append(f"apparent E not computed: {exc}")
+
+    ret = retract if retract is not None else _retract_of(data)
+    res.adhesion = adhesion_check(prepared, ret, contact_point_m=contact)
+    if res.adhesion["warning"]:
+        warnings.append(res.adhesion["warning"])
+    res.warnings = warnings
+    return res

@@ -1,0 +1,287 @@
+"""Fitting on seeded synthetic curves: known parameters recovered, intervals calibrated.
+
+Synthetic curves are built directly as tip position z (from z_c + 200 nm down to z_c − r/4,
+700 points, ~1 nm apart) and force F = model(z_c − z) (0 out of contact) plus Gaussian noise
+σ = 20 pN. Stand-in models: Hertz, Sneddon (t = 0) and the first-order tension model
+(Hertz + 2π c0 t δ, τ = 0.1). Tolerances come from the fit's own standard error: a correct
+fit is within 4 σ_fit of the truth with probability 0.99994 (Gaussian), so a failure means a
+bias, not bad luck.
+"""
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from afmfit import fitting as F
+from afmfit import reference as R
+from afmfit.curves import load_curves
+from afmfit.errors import InputError
+
+RADIUS = 2e-6  # m
+E_TRUE = 5e3  # Pa
+NU = 0.5
+E_STAR = float(R.reduced_modulus(E_TRUE, NU))
+T_TRUE = 0.1 * RADIUS * E_STAR  # τ = 0.1
+Z_C = 0.3e-6  # contact point (tip position), m
+SIGMA = 20e-12  # N
+DEPTH = RADIUS / 4
+N_POINTS = 700
+FIXED = {"r": RADIUS, "nu": NU}
+
+
+def tip_positions():
+    return np.linspace(Z_C + 200e-9, Z_C - DEPTH, N_POINTS)
+
+
+def synthetic(model, seed, sigma=SIGMA, **params):
+    z = tip_positions()
+    delta = np.clip(Z_C - z, 0.0, None)
+    f = np.where(delta > 0, model(np.where(delta > 0, delta, 1e-12), **params), 0.0)
+    if sigma:
+        f = f + np.random.default_rng(seed).normal(0.0, sigma, z.size)
+    return z, f
+
+
+def within(fit, name, truth, k=4.0):
+    return abs(fit.values[name] - truth) < k * fit.se[name]
+
+
+def test_import_does_not_load_heavy_modules():
+    code = (
+        "import afmfit.fitting, sys; "
+        "bad = [m for m in ('skfem', 'matplotlib', 'h5py', 'scipy.optimize') "
+        "if m in sys.modules]; assert not bad, bad"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_sneddon_fit_recovers_E_and_contact():
+    z, f = synthetic(F.sneddon_model, seed=1, r=RADIUS, E=E_TRUE, nu=NU)
+    fit = F.sneddon_E_Pa((z, f), RADIUS, NU)
+    assert fit.names == ["E", "contact_point_m"] and fit.contact_free
+    assert within(fit, "E", E_TRUE) and within(fit, "contact_point_m", Z_C)
+    lo, hi = fit.intervals["E"]
+    assert lo < fit.values["E"] < hi
+    # residuals are the injected noise: sd of a sample sd of 700 points is σ/sqrt(1400) = 2.7 %
+    assert fit.rms_N == pytest.approx(SIGMA, rel=0.1)
+    assert fit.r2 > 0.99
+    assert fit.corr.shape == (2, 2) and np.allclose(np.diag(fit.corr), 1.0)
+    json.dumps(fit.to_dict(), allow_nan=False)
+
+
+def test_hertz_fit_recovers_E_and_is_biased_on_a_sphere():
+    z, f = synthetic(F.hertz_model, seed=2, r=RADIUS, E=E_TRUE, nu=NU)
+    fit = F.hertz_E_Pa((z, f), RADIUS, NU)
+    assert within(fit, "E", E_TRUE) and within(fit, "contact_point_m", Z_C)
+    # on a Sneddon (sphere) curve the paraboloid needs a lower E: F_sneddon < F_hertz
+    z, f = synthetic(F.sneddon_model, seed=2, r=RADIUS, E=E_TRUE, nu=NU)
+    hz = F.hertz_E_Pa((z, f), RADIUS, NU)
+    sn = F.sneddon_E_Pa((z, f), RADIUS, NU, start_contact_m=hz.contact_point_m)
+    assert hz.values["E"] < sn.values["E"] - 4 * math.hypot(hz.se["E"], sn.se["E"])
+
+
+def test_tension_model_recovers_E_t_and_contact():
+    z, f = synthetic(F.tension_first_order_model, seed=3, r=RADIUS, E=E_TRUE, t=T_TRUE, nu=NU)
+    fit = F.fit_model((z, f), F.tension_first_order_model, {"E": None, "t": None}, FIXED)
+    for name, truth in (("E", E_TRUE), ("t", T_TRUE), ("contact_point_m", Z_C)):
+        assert within(fit, name, truth), (name, fit.values[name], truth, fit.se[name])
+    # more tension, less bulk for the same force: E and t anticorrelated
+    assert fit.corr_of("E", "t") < -0.5
+    assert fit.log_params == ("E", "t")
+
+
+def test_jacobian_interval_coverage():
+    """50 replicates (Hertz, E and contact free): the 95 % Wald interval covers the truth.
+
+    With a true coverage of 0.95, P(fewer than 43 of 50) < 1 %. Measured (200 replicates,
+    this set-up): 0.94 for E and for the contact point.
+    """
+    hits = {"E": 0, "contact_point_m": 0}
+    n = 50
+    for seed in range(n):
+        z, f = synthetic(F.hertz_model, seed=100 + seed, r=RADIUS, E=E_TRUE, nu=NU)
+        fit = F.fit_model((z, f), F.hertz_model, {"E": None}, FIXED, n_grid=3)
+        for name, truth in (("E", E_TRUE), ("contact_point_m", Z_C)):
+            lo, hi = fit.intervals[name]
+            hits[name] += lo <= truth <= hi
+        assert fit.interval_method["E"] == "jacobian"
+    assert hits["E"] / n >= 0.85 and hits["contact_point_m"] / n >= 0.85, hits
+
+
+def test_profile_interval_close_to_wald_and_covers():
+    z, f = synthetic(F.tension_first_order_model, seed=4, r=RADIUS, E=E_TRUE, t=T_TRUE, nu=NU)
+    kw = {"n_grid": 3}
+    wald = F.fit_model((z, f), F.tension_first_order_model, {"E": None, "t": None}, FIXED, **kw)
+    prof = F.fit_model(
+        (z, f), F.tension_first_order_model, {"E": None, "t": None}, FIXED,
+        interval="profile", profile_param="t", **kw,
+    )
+    assert prof.interval_method == {"t": "profile", "E": "jacobian", "contact_point_m": "jacobian"}
+    lo, hi = prof.intervals["t"]
+    wlo, whi = wald.intervals["t"]
+    assert lo < prof.values["t"] < hi
+    # the problem is nearly linear at this noise: profile and Wald limits agree to 10 % of width
+    assert abs(lo - wlo) < 0.1 * (whi - wlo) and abs(hi - whi) < 0.1 * (whi - wlo)
+    assert lo <= T_TRUE <= hi
+
+
+def test_fixed_contact_and_depth_window():
+    z, f = synthetic(F.hertz_model, seed=5, r=RADIUS, E=E_TRUE, nu=NU)
+    fit = F.fit_model((z, f), F.hertz_model, {"E": None}, FIXED, contact_point_m=Z_C)
+    assert fit.names == ["E"] and not fit.contact_free and fit.contact_point_m == Z_C
+    assert within(fit, "E", E_TRUE)
+    step = z[0] - z[1]
+    win = F.fit_model((z, f), F.hertz_model, {"E": None}, FIXED, delta_max=DEPTH / 4)
+    assert win.delta_max_m <= DEPTH / 4 + step
+    assert within(win, "E", E_TRUE) and within(win, "contact_point_m", Z_C)
+    assert win.n_points < fit.n_points
+
+
+def test_powerlaw_matches_canonical_fit():
+    z, f = synthetic(F.sneddon_model, seed=0, sigma=0.0, r=RADIUS, E=E_TRUE, nu=NU)
+    pl, dmax = F.powerlaw((z, f), Z_C, r=RADIUS)
+    canon = R.canonical_powerlaw(lambda d: R.sneddon_force(d, RADIUS, E_STAR), RADIUS)
+    step = z[0] - z[1]
+    assert DEPTH - step <= dmax <= DEPTH
+    # same model on [0, r/4]: only the sampling differs (700 vs 100 points)
+    assert pl.b == pytest.approx(canon.b, abs=1e-3)
+    assert pl.a == pytest.approx(canon.a, rel=1e-2)
+
+
+def test_onset_sensitivity_hertz():
+    z, f = synthetic(F.hertz_model, seed=6, r=RADIUS, E=E_TRUE, nu=NU)
+    shifts, values = F.onset_sensitivity(
+        (z, f), F.hertz_model, {"E": None}, FIXED, contact_point_m=Z_C, shifts=(-2, -1, 0, 1, 2)
+    )
+    held = F.fit_model((z, f), F.hertz_model, {"E": None}, FIXED, contact_point_m=Z_C)
+    assert shifts.shape == values.shape == (5,)
+    assert shifts[2] == 0 and values[2] == pytest.approx(held.values["E"], rel=1e-6)
+    # the default unit shift is the depth at which the force reaches the noise σ
+    unit = shifts[3]
+    assert F.hertz_model(unit, RADIUS, held.values["E"], NU) == pytest.approx(
+        F._data((z, f)).noise, rel=1e-3
+    )
+    # an earlier onset (positive shift) means deeper indentation for the same force: lower E
+    assert np.all(np.diff(values) < 0)
+    shifts2, _ = F.onset_sensitivity(
+        (z, f), F.hertz_model, {"E": None}, FIXED, contact_point_m=Z_C, shift_m=5e-9,
+        shifts=(-1, 1),
+    )
+    np.testing.assert_allclose(shifts2, [-5e-9, 5e-9])
+
+
+def test_apparent_E_flat_for_hertz_decreasing_with_tension():
+    z, f = synthetic(F.hertz_model, seed=0, sigma=0.0, r=RADIUS, E=E_TRUE, nu=NU)
+    depth, e_app = F.apparent_E((z, f), Z_C, RADIUS, NU)
+    assert depth.size == 20 and np.all(np.diff(depth) > 0)
+    np.testing.assert_allclose(e_app, E_TRUE, rtol=1e-9)
+    z, f = synthetic(
+        F.tension_first_order_model, seed=0, sigma=0.0, r=RADIUS, E=E_TRUE, t=T_TRUE, nu=NU
+    )
+    depth, e_app = F.apparent_E((z, f), Z_C, RADIUS, NU)
+    assert np.all(np.diff(e_app) < 0) and np.all(e_app > E_TRUE)
+
+
+def _with_adhesion(well, pull_off, seed=7):
+    z, f = synthetic(F.hertz_model, seed=seed, r=RADIUS, E=E_TRUE, nu=NU)
+    # snap-in: a Gaussian well of depth `well` centred 10 nm before contact
+    f_app = f - well * np.exp(-(((z - Z_C - 10e-9) / 5e-9) ** 2))
+    zr, fr = synthetic(F.hertz_model, seed=seed + 1, r=RADIUS, E=E_TRUE, nu=NU)
+    fr = fr - pull_off * np.exp(-(((zr - Z_C - 30e-9) / 10e-9) ** 2))
+    return (z, f_app), (zr[::-1], fr[::-1])  # retract recorded near to far
+
+
+def test_adhesion_check():
+    fmax_true = float(F.hertz_model(DEPTH, RADIUS, E_TRUE, NU))
+    app, ret = _with_adhesion(well=0.3e-9, pull_off=0.25 * fmax_true)
+    out = F.adhesion_check(app, ret, contact_point_m=Z_C)
+    assert out["snap_in_N"] == pytest.approx(np.min(app[1][app[0] > Z_C]))
+    assert out["pull_off_N"] == pytest.approx(np.min(ret[1]))
+    assert out["pull_off_fraction"] > 0.2 and "adhesion" in out["warning"]
+    app, ret = _with_adhesion(well=0.0, pull_off=0.0)
+    out = F.adhesion_check(app, ret)
+    assert out["warning"] is None and out["pull_off_N"] > -6 * SIGMA
+    assert F.adhesion_check(app)["pull_off_N"] is None
+
+
+def test_seed_eq3_crosscheck():
+    for b in (1.5, 1.6, 1.09, 1.0, float("nan")):
+        chk = F.seed_eq3_crosscheck(b)
+        assert math.isnan(chk.tau) and chk.message
+    b = 1.3
+    chk = F.seed_eq3_crosscheck(b)
+    assert chk.tau == pytest.approx(float(R.seed_eq3_tau(b))) and chk.message is None
+    b_sneddon = R.canonical_powerlaw(lambda d: R.sneddon_force(d, RADIUS, E_STAR), RADIUS).b
+    chk = F.seed_eq3_crosscheck(b_sneddon)
+    assert np.isfinite(chk.tau) and "not detectable" in chk.message
+
+
+class _FakeTable:
+    """Stand-in with the force table's signature: force(delta, r, E, t, nu, contact)."""
+
+    def force(self, delta, r, E, t, nu, contact):
+        assert contact == "frictionless"
+        return F.tension_first_order_model(delta, r, E, t, nu)
+
+
+def test_fit_curve_record_with_a_table_like_model():
+    z, f = synthetic(F.tension_first_order_model, seed=8, r=RADIUS, E=E_TRUE, t=T_TRUE, nu=NU)
+    table = _FakeTable()
+    res = F.fit_curve(
+        (z, f), r=RADIUS, nu=NU, solve_for=("E", "t"), model=table.force,
+        model_kwargs={"contact": "frictionless"}, sensitivity_shifts=(-1, 0, 1),
+    )
+    d = res.to_dict()
+    json.dumps(d, allow_nan=False)
+    for key in (
+        "solved_for", "r_m", "E_Pa", "t_N_per_m", "interval_E_Pa", "interval_t_N_per_m",
+        "interval_r_m", "corr_E_t", "hertz_E_Pa", "sneddon_E_Pa", "a", "b", "se_a", "se_b",
+        "tau", "contact_point_m", "rms_N", "r2", "warnings", "onset_sensitivity",
+        "apparent_E", "adhesion", "error",
+    ):
+        assert key in d, key
+    assert d["error"] is None and d["solved_for"] == ["E", "t"] and d["interval_r_m"] is None
+    assert abs(res.E_Pa - E_TRUE) < 4 * res.se_E_Pa
+    assert abs(res.t_N_per_m - T_TRUE) < 4 * res.se_t_N_per_m
+    lo, hi = d["interval_t_N_per_m"]
+    assert lo < res.t_N_per_m < hi
+    assert res.tau == pytest.approx(res.t_N_per_m / (RADIUS * R.reduced_modulus(res.E_Pa, NU)))
+    # tension makes the t = 0 models overestimate E
+    assert res.hertz_E_Pa > res.E_Pa and res.sneddon_E_Pa > res.E_Pa
+    assert len(d["onset_sensitivity"]["value"]) == 3
+    assert d["onset_sensitivity"]["value"][1] == pytest.approx(res.E_Pa, rel=1e-6)
+    assert len(d["apparent_E"]["depth_m"]) == len(d["apparent_E"]["E_app_Pa"])
+    assert res.b < 1.45  # tension lowers the exponent below Sneddon's 1.48
+
+
+def test_fit_curve_from_a_csv_curve_with_retract(tmp_path):
+    z, f = synthetic(F.hertz_model, seed=9, r=RADIUS, E=E_TRUE, nu=NU)
+    zz = np.concatenate([z, z[::-1]])
+    ff = np.concatenate([f, f[::-1] - 0.3 * np.max(f) * np.exp(-(((z[::-1] - Z_C) / 2e-8) ** 2))])
+    seg = ["approach"] * z.size + ["retract"] * z.size
+    rows = "\n".join(
+        f"{a * 1e9:.6f},{b * 1e12:.6f},{s}" for a, b, s in zip(zz, ff, seg, strict=True)
+    )
+    (tmp_path / "c.csv").write_text("tip position (nm),force (pN),segment\n" + rows + "\n")
+    curve = load_curves(tmp_path / "c.csv")[0]
+    res = F.fit_curve(curve, r=RADIUS, nu=NU, model=F.hertz_model, sensitivity_shifts=(0,))
+    assert abs(res.E_Pa - E_TRUE) < 4 * res.se_E_Pa
+    assert res.adhesion["pull_off_N"] < 0 and any("adhesion" in w for w in res.warnings)
+
+
+def test_errors():
+    z, f = synthetic(F.hertz_model, seed=10, r=RADIUS, E=E_TRUE, nu=NU)
+    with pytest.raises(InputError, match="interval method"):
+        F.fit_model((z, f), F.hertz_model, {"E": None}, FIXED, interval="bootstrap")
+    with pytest.raises(InputError, match="force table"):
+        F.fit_curve((z, f), r=RADIUS, solve_for=("E", "t"))
+    with pytest.raises(InputError, match="both free and fixed"):
+        F.fit_model((z, f), F.hertz_model, {"E": None, "r": RADIUS}, FIXED)
+    rec = F.fit_curve((z, f), r=RADIUS, solve_for=("E", "t"), on_error="record")
+    assert rec.error and rec.to_dict()["E_Pa"] is None
+    with pytest.raises(InputError, match="no surface tension"):
+        F.sneddon_model(1e-9, RADIUS, E_TRUE, NU, t=0.01)
