@@ -126,6 +126,23 @@ def hertz_force(delta, r, E_star):
 # --------------------------------------------------------------------------------------
 # Sneddon: rigid sphere (exact spherical gap) on a linear elastic half-space
 # --------------------------------------------------------------------------------------
+# series coefficients 4k/(4k^2-1), k = 1..29, of g(x) = sum_k c_k x^(2k+1)
+_SNEDDON_G_COEF = tuple(4.0 * k / (4.0 * k * k - 1.0) for k in range(1, 30))
+
+
+def _sneddon_g_series(x: np.ndarray) -> np.ndarray:
+    """Series of g(x) = (1+x^2) artanh(x) - x, accurate to rounding for |x| <= 0.5.
+
+    Horner in x^2 with 29 terms (0.25^28 ~ 1.4e-17 relative to the leading term).
+    """
+    x2 = x * x
+    acc = np.full_like(x2, _SNEDDON_G_COEF[-1])
+    for c in _SNEDDON_G_COEF[-2::-1]:
+        acc *= x2
+        acc += c
+    return acc * x2 * x
+
+
 def _sneddon_g(x: np.ndarray) -> np.ndarray:
     """g(x) = (1+x^2) artanh(x) - x, so that F = E* r^2 g(a/r).
 
@@ -133,15 +150,9 @@ def _sneddon_g(x: np.ndarray) -> np.ndarray:
     ~ -2 log10(x) digits by cancellation at small x).
     """
     x = np.asarray(x, dtype=float)
-    x2 = x * x
-    series = np.zeros_like(x)
-    xp = x * x2
-    for k in range(1, 30):  # 0.25^29 ~ 3e-18
-        series = series + 4.0 * k / (4.0 * k * k - 1.0) * xp
-        xp = xp * x2
     with np.errstate(divide="ignore", invalid="ignore"):
-        closed = (1.0 + x2) * np.arctanh(x) - x
-    return np.where(x < 0.5, series, closed)
+        closed = (1.0 + x * x) * np.arctanh(x) - x
+    return np.where(x < 0.5, _sneddon_g_series(x), closed)
 
 
 def sneddon_delta(a, r):
@@ -165,33 +176,78 @@ def sneddon_force_from_a(a, r, E_star):
     return E_star * r**2 * _sneddon_g(a / r)
 
 
-def _sneddon_u(d):
-    """Solve u tanh(u) = d for u = artanh(a/r) >= 0, d = delta/r (vectorised).
+# inverse series u^2 = d + d^2/3 + 4 d^3/45 + 16 d^4/945 + 16 d^5/14175 - 64 d^6/93555 + ...
+# of d = u tanh u = u^2 - u^4/3 + 2 u^6/15 - ... (reversion of the tanh series)
+_SNEDDON_U2_COEF = (1.0, 1.0 / 3.0, 4.0 / 45.0, 16.0 / 945.0, 16.0 / 14175.0, -64.0 / 93555.0)
+_SNEDDON_U_SWITCH = 2.0  # d below: inverse series guess; above: large-d asymptote
+
+
+def _sneddon_u_bracketed(d: np.ndarray) -> np.ndarray:
+    """Slow reference solve of u tanh(u) = d, d > 0: bracketed Newton from the lower bound.
 
     Bracket: u^2/(1+u) <= u tanh u <= min(u, u^2) gives
-    max(sqrt(d), d) <= u <= (d + sqrt(d^2+4d))/2.
+    max(sqrt(d), d) <= u <= sqrt(d) (sqrt(d) + sqrt(d+4))/2.
     """
-    d = np.asarray(d, dtype=float)
-    dd = np.where(d > 0, d, 1.0)  # placeholder for d <= 0, fixed below
-    lo = np.maximum(np.sqrt(dd), dd)
-    hi = 0.5 * (dd + np.sqrt(dd * dd + 4.0 * dd))
+    sd = np.sqrt(d)
+    lo = np.maximum(sd, d)
+    hi = 0.5 * sd * (sd + np.sqrt(d + 4.0))
 
     def f(u):
-        return u * np.tanh(u) - dd
+        return u * np.tanh(u) - d
 
     def fp(u):
-        e = np.exp(-2.0 * u)
-        return np.tanh(u) + u * 4.0 * e / (1.0 + e) ** 2
+        t = np.tanh(u)
+        return t + u * (1.0 - t * t)
 
-    u = _newton_bracketed(f, fp, lo, lo, hi)
-    return np.where(d > 0, u, np.where(d == 0, 0.0, np.nan))
+    return _newton_bracketed(f, fp, lo, lo, hi)
+
+
+def _sneddon_u(d, newton_steps: int = 3):
+    """Solve u tanh(u) = d for u = artanh(a/r) >= 0, d = delta/r (vectorised, fast).
+
+    Initial guess: for d < 2 the inverse series
+    ``u^2 = d (1 + d/3 + 4 d^2/45 + 16 d^3/945 + 16 d^4/14175 - 64 d^5/93555)``
+    (a = sqrt(r delta) corrected by delta/r = x^2 (1 + x^2/3 + ...), x = a/r), for d >= 2
+    the a -> r asymptote ``u = d (1 + 2 exp(-2d))`` (from u = d coth u); the guess is
+    within 5e-3 (relative) of the root everywhere, worst at the switch d = 2. Then
+    ``newton_steps`` Newton steps on ``f(u) = u tanh u - d`` (one tanh each), each clipped
+    to the bracket ``max(sqrt(d), d) <= u <= (d + sqrt(d^2+4d))/2``; quadratic convergence
+    takes 5e-3 -> ~1e-6 -> ~1e-13 -> rounding. A last Newton step is the check: points whose
+    step is not at rounding level (none known, for d from 1e-300 to 1e300) are redone by
+    the slow bracketed solver :func:`_sneddon_u_bracketed`. Relative accuracy ~2e-16.
+    0 for d = 0, NaN for d < 0 or NaN; inf for d = inf.
+    """
+    d = np.asarray(d, dtype=float)
+    pos = d > 0
+    dd = np.where(pos & (d < np.inf), d, 1.0)  # placeholder for d <= 0, NaN, inf
+    sd = np.sqrt(dd)
+    lo = np.maximum(sd, dd)
+    hi = 0.5 * sd * (sd + np.sqrt(dd + 4.0))
+    c = _SNEDDON_U2_COEF
+    ds = np.minimum(dd, _SNEDDON_U_SWITCH)
+    poly = c[0] + ds * (c[1] + ds * (c[2] + ds * (c[3] + ds * (c[4] + ds * c[5]))))
+    dl = np.maximum(dd, _SNEDDON_U_SWITCH)
+    big = dl * (1.0 + 2.0 * np.exp(-2.0 * np.minimum(dl, 400.0)))
+    u = np.where(dd < _SNEDDON_U_SWITCH, sd * np.sqrt(poly), big)
+    for _ in range(newton_steps):
+        t = np.tanh(u)
+        u = u - (u * t - dd) / (t + u * (1.0 - t * t))
+        u = np.minimum(np.maximum(u, lo), hi)
+    t = np.tanh(u)
+    un = u - (u * t - dd) / (t + u * (1.0 - t * t))
+    bad = ~(np.abs(un - u) <= 8.0 * _EPS * un)
+    if np.any(bad):
+        un[bad] = _sneddon_u_bracketed(dd[bad])
+    return np.where(pos, np.where(d < np.inf, un, np.inf), np.where(d == 0, 0.0, np.nan))
 
 
 def sneddon_contact_radius(delta, r):
     """Contact radius a [m] of a rigid sphere at indentation depth delta [m].
 
     Inverts ``delta = a artanh(a/r)`` (monotone on 0 <= a < r, delta -> inf as a -> r)
-    by bracketed Newton on u = artanh(a/r); relative accuracy ~1e-15. NaN for delta < 0.
+    by a few safeguarded Newton steps on u = artanh(a/r) from a series/asymptotic initial
+    guess (see ``_sneddon_u``); relative accuracy ~1e-15, some 1e6 points/s. NaN for
+    delta < 0.
     [Sneddon]
     """
     return r * np.tanh(_sneddon_u(np.asarray(delta, dtype=float) / r))
@@ -208,7 +264,7 @@ def sneddon_force(delta, r, E_star):
     u = _sneddon_u(delta / r)
     x = np.tanh(u)
     g_big = (1.0 + x * x) * u - x
-    return E_star * r**2 * np.where(x < 0.5, _sneddon_g(x), g_big)
+    return E_star * r**2 * np.where(x < 0.5, _sneddon_g_series(x), g_big)
 
 
 # --------------------------------------------------------------------------------------

@@ -77,6 +77,27 @@ def test_sneddon_contact_radius_against_brentq():
         assert a == pytest.approx(a_ref * R_TIP, rel=1e-13)
 
 
+def test_sneddon_fast_solver_matches_bracketed_and_round_trips():
+    # fast guess + 3 Newton steps vs the slow bracketed Newton, delta/r from 1e-10 to 1e3
+    dr = np.logspace(-10, 3, 2001)
+    u = R._sneddon_u(dr)
+    np.testing.assert_allclose(u, R._sneddon_u_bracketed(dr), rtol=1e-14, atol=0)
+    # direct evaluation of delta(a): a artanh(a/r) = delta, here via u (x -> 1 is exact in u)
+    np.testing.assert_allclose(u * np.tanh(u), dr, rtol=1e-14, atol=0)
+    a = R.sneddon_contact_radius(dr * R_TIP, R_TIP)
+    small = a < 0.999 * R_TIP  # delta(a) in a is itself ill-conditioned as a -> r
+    np.testing.assert_allclose(R.sneddon_delta(a[small], R_TIP), dr[small] * R_TIP, rtol=1e-13)
+    # the guess alone (no Newton step) leaves the fallback to the bracketed solver; the result
+    # is the same, and extremes of the double range are handled without warnings
+    np.testing.assert_allclose(R._sneddon_u(dr, newton_steps=0), u, rtol=1e-14)
+    with np.errstate(over="raise", invalid="raise", divide="raise"):
+        ext = R._sneddon_u(np.array([5e-324, 1e-300, 1e300, 1.7e308]))
+    np.testing.assert_allclose(ext[1:] * np.tanh(ext[1:]), [1e-300, 1e300, 1.7e308], rtol=1e-15)
+    # force is continuous and increasing across the guess switch (d = 2) and x = 0.5
+    dd = np.linspace(0.2, 3.0, 2001) * R_TIP
+    assert np.all(np.diff(R.sneddon_force(dd, R_TIP, E_STAR)) > 0)
+
+
 def test_sneddon_vectorised_and_guards():
     d = np.array([[0.0, 1e-9], [2e-9, 3e-9]])
     a = R.sneddon_contact_radius(d, R_TIP)

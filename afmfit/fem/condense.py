@@ -132,6 +132,6 @@ def surface_compliance(mesh, nu: float, mixed: bool, radial: bool = True) -> Sur
         iw = np.arange(rho.size - 1, m)
         Cfull[np.ix_(iw, iw)] = C
         C = Cfull
-    return SurfaceCompliance(rho=rho, C=C, n_dofs=int(free.size), n_elements=int(mesh.nelements),
-                             mixed=mixed, timings={"assembly_s": t1 - t0, "factorisation_s": t2 - t1,
-                                                   "condensation_s": t3 - t2})
+    timings = {"assembly_s": t1 - t0, "factorisation_s": t2 - t1, "condensation_s": t3 - t2}
+    return SurfaceCompliance(rho=rho, C=C, n_dofs=int(free.size),
+                             n_elements=int(mesh.nelements), mixed=mixed, timings=timings)

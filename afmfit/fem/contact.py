@@ -112,7 +112,6 @@ def follow_linear_path(G: np.ndarray, rho: np.ndarray, delta_max: float, bonded:
     delta = 0.0
     segs = []
     events = 0
-    tol = 1e-13
     notes = []
     while delta < delta_max and events < max_events:
         idx_a = np.nonzero(active)[0]
@@ -145,12 +144,11 @@ def follow_linear_path(G: np.ndarray, rho: np.ndarray, delta_max: float, bonded:
         fw_x, fw_y = x[: S_w.size], y[: S_w.size]
         # events: inactive candidates touching, active nodes releasing
         ina = cand[~active[cand]]
-        # gap(delta) = delta - g - w = delta*(1 - ux_w) - g - uy_w
+        # gap(delta) = w + g - delta >= 0 (no penetration) = g0 - delta*gs: closes where gs > 0
         gs = 1.0 - ux[iw[ina]]
-        g0 = -g[ina] - uy[iw[ina]]
+        g0 = g[ina] + uy[iw[ina]]
         with np.errstate(divide="ignore", invalid="ignore"):
-            d_touch = np.where(gs < -tol * 0, np.inf, np.inf)
-            d_touch = np.where(gs > 0, -g0 / gs, np.inf)
+            d_touch = np.where(gs > 0, g0 / gs, np.inf)
             d_touch = np.where(d_touch > delta * (1 - 1e-14), d_touch, np.inf)
             d_rel = np.where(fw_x < 0, -fw_y / fw_x, np.inf)
             d_rel = np.where(d_rel > delta * (1 + 1e-12), d_rel, np.inf)

@@ -16,7 +16,8 @@ def graded_mesh(D: float, H: float, h_min: float, grading: float, band: tuple[fl
 
     D, H: radius and depth of the body; h_min: smallest element diameter; grading: ratio of
     element diameter to distance from the centre at the top surface; bulk_grading (optional, >=
-    grading) the ratio straight below the centre, interpolated by the angle. Returns a conforming skfem.MeshTri.
+    grading) the ratio straight below the centre, interpolated by the angle.
+    Returns a conforming skfem.MeshTri.
     """
     from skfem import MeshTri
 

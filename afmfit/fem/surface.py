@@ -5,10 +5,14 @@ Two levels of the same energy:
 - linearised: (t/2) * integral of |d w / d rho|^2 2 pi rho d rho, the exact second-order expansion
   of t * area for a constant tension (the in-plane terms reduce to boundary terms that vanish at
   the fixed wall); matrix `tension_matrix`;
-- exact: the true area 2 pi * integral of R |dX/dxi| dxi of the deformed surface X = (R, Z),
-  R = rho + u_rho, Z = -w; `area_energy` returns area, gradient and Hessian.
-Both integrate with 3-point Gauss per element, exact for the flat state (so it is an
-equilibrium at every radial displacement) and for the linearised integrand.
+- exact: the true area of the deformed surface z = -w(rho), integral of 2 pi rho sqrt(1 + w'^2),
+  `graph_area`. The radial displacement of the small-strain bulk is left out of the area: its
+  first-order contribution is a boundary term that vanishes at the fixed wall, and keeping it
+  would give the surface a zero-energy tangential mode (a constant-tension membrane does not
+  resist sliding along itself). This is exactly the membrane of the seed's appendix A1 (the
+  drum), which it reproduces. `area_energy` (the area with the radial displacement, for
+  reference) is kept for tests and studies.
+All integrate with 3-point Gauss per element.
 """
 
 from __future__ import annotations
@@ -52,11 +56,13 @@ def tension_matrix(rho: np.ndarray, rho_end: float) -> np.ndarray:
     return L[:-1, :-1]
 
 
-def area_energy(rho: np.ndarray, rho_end: float, u_r: np.ndarray, w: np.ndarray):
+def area_energy(rho: np.ndarray, rho_end: float, u_r: np.ndarray, w: np.ndarray,
+                hessian: bool = True):
     """Exact area A of the deformed surface, its gradient and Hessian in (u_r, w).
 
     u_r, w: radial and downward displacement at every surface node (u_r[0] = 0 on the axis).
-    Returns (A, grad (2n,), hess (2n, 2n)) with unknowns ordered [u_r (n), w (n)].
+    Returns (A, grad (2n,), hess) with unknowns ordered [u_r (n), w (n)]; hess is a sparse CSR
+    (2n, 2n) matrix, or None when hessian=False.
     """
     R = np.append(rho + u_r, rho_end)
     Z = np.append(-w, 0.0)
@@ -75,6 +81,14 @@ def area_energy(rho: np.ndarray, rho_end: float, u_r: np.ndarray, w: np.ndarray)
     g = np.zeros(2 * n)
     np.add.at(g, nodes, gR)
     np.add.at(g, n + nodes, gZ)
+    g[n:] = g[n:]
+    keep = np.r_[np.arange(n - 1), n + np.arange(n - 1)]
+    sign = np.r_[np.ones(n - 1), -np.ones(n - 1)]
+    g = g[keep] * sign
+    if not hessian:
+        return A, g, None
+    import scipy.sparse as sp
+
     # second derivatives
     s3 = s ** 3
     hRR = (np.einsum("aq,bq,eq->eab", _N, _DN, c * Rx / s)
@@ -83,16 +97,40 @@ def area_energy(rho: np.ndarray, rho_end: float, u_r: np.ndarray, w: np.ndarray)
     hRZ = (np.einsum("aq,bq,eq->eab", _N, _DN, c * Zx / s)
            - np.einsum("aq,bq,eq->eab", _DN, _DN, c * Rq * Rx * Zx / s3))
     hZZ = np.einsum("aq,bq,eq->eab", _DN, _DN, c * Rq * Rx * Rx / s3)
-    Hm = np.zeros((2 * n, 2 * n))
-    for a in range(3):
-        for b in range(3):
-            np.add.at(Hm, (nodes[:, a], nodes[:, b]), hRR[:, a, b])
-            np.add.at(Hm, (nodes[:, a], n + nodes[:, b]), hRZ[:, a, b])
-            np.add.at(Hm, (n + nodes[:, b], nodes[:, a]), hRZ[:, a, b])
-            np.add.at(Hm, (n + nodes[:, a], n + nodes[:, b]), hZZ[:, a, b])
-    # drop the fixed end node; the Z sign flip (Z = -w) leaves Z-Z terms and flips R-Z terms
-    keep = np.r_[np.arange(n - 1), n + np.arange(n - 1)]
-    sign = np.r_[np.ones(n - 1), -np.ones(n - 1)]
-    g = g[keep] * sign
-    Hm = Hm[np.ix_(keep, keep)] * np.outer(sign, sign)
+    ia = np.broadcast_to(nodes[:, :, None], hRR.shape)
+    ib = np.broadcast_to(nodes[:, None, :], hRR.shape)
+    rows = np.concatenate([ia.ravel(), ia.ravel(), n + ib.ravel(), n + ia.ravel()])
+    cols = np.concatenate([ib.ravel(), n + ib.ravel(), ia.ravel(), n + ib.ravel()])
+    vals = np.concatenate([hRR.ravel(), hRZ.ravel(), hRZ.ravel(), hZZ.ravel()])
+    Hm = sp.csr_matrix((vals, (rows, cols)), shape=(2 * n, 2 * n))
+    # drop the fixed end node; the Z sign flip (Z = -w) flips the R-Z terms
+    D = sp.diags(sign)
+    Hm = (D @ Hm[keep][:, keep] @ D).tocsr()
     return A, g, Hm
+
+
+def graph_area(rho: np.ndarray, rho_end: float, w: np.ndarray):
+    """Area excess A - A0 of the surface z = -w(rho), its gradient and Hessian (sparse) in w.
+
+    A = integral of 2 pi rho sqrt(1 + w'^2) d rho over the top surface (w = 0 at rho_end).
+    """
+    import scipy.sparse as sp
+
+    r = np.append(rho, rho_end)
+    ww = np.append(w, 0.0)
+    nodes = element_nodes(r.size)
+    x = r[nodes]
+    jac = x @ _DN                              # d rho / d xi
+    rq = x @ _N
+    slope = (ww[nodes] @ _DN) / jac            # w' at quadrature points
+    q = np.sqrt(1.0 + slope * slope)
+    wgt = 2 * np.pi * rq * _WQ * jac           # d(area0) per quadrature point
+    excess = np.sum(wgt * slope * slope / (q + 1.0))   # sqrt(1+s^2) - 1, without cancellation
+    ge = np.einsum("aq,eq->ea", _DN, wgt * slope / q / jac)
+    g = np.zeros(r.size)
+    np.add.at(g, nodes, ge)
+    he = np.einsum("aq,bq,eq->eab", _DN, _DN, wgt / (q ** 3) / (jac * jac))
+    ia = np.broadcast_to(nodes[:, :, None], he.shape).ravel()
+    ib = np.broadcast_to(nodes[:, None, :], he.shape).ravel()
+    H = sp.csr_matrix((he.ravel(), (ia, ib)), shape=(r.size, r.size))
+    return excess, g[:-1], H[:-1][:, :-1]
