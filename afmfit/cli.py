@@ -1,0 +1,138 @@
+"""Command-line interface (thin): parses options, calls the library, prints.
+
+Heavy imports (scikit-fem, matplotlib, h5py, pandas) happen inside the commands that need
+them, so `afmfit --help` stays fast. Every AfmfitError becomes one line on stderr and its exit
+code (2 for bad input), never a traceback.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import sys
+
+import click
+
+from . import __version__
+from .errors import AfmfitError
+
+
+def friendly_errors(func):
+    """Turn AfmfitError (and Ctrl-C) into one line on stderr and a non-zero exit code."""
+
+    @functools.wraps(func)
+    def wrapper(*args, **kwargs):
+        try:
+            return func(*args, **kwargs)
+        except AfmfitError as exc:
+            click.echo(f"afmfit: error: {exc}", err=True)
+            sys.exit(exc.exit_code)
+        except KeyboardInterrupt:
+            click.echo("afmfit: interrupted", err=True)
+            sys.exit(130)
+
+    return wrapper
+
+
+def parse_fractions(text: str | None, name: str) -> list[float] | None:
+    """'0.01,0.1,0.25' -> [0.01, 0.1, 0.25]; one clear error otherwise."""
+    from .errors import InputError
+
+    if text is None:
+        return None
+    try:
+        vals = [float(x) for x in text.replace(";", ",").split(",") if x.strip()]
+    except ValueError:
+        raise InputError(f"{name} takes comma-separated numbers (fractions of r), "
+                         f"e.g. 0.01,0.1,0.25; got {text!r}") from None
+    if not vals or any(v < 0 or v != v for v in vals):
+        raise InputError(f"{name} needs depths >= 0 as fractions of r; got {text!r}")
+    return vals
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="afmfit")
+def main():
+    """afmfit: AFM force curves of soft solids with a spherical tip, with surface tension."""
+
+
+@main.command()
+@click.option("--r", "r", type=float, required=True, help="tip radius (m)")
+@click.option("--E", "E", type=float, required=True, help="Young's modulus (Pa)")
+@click.option("--nu", type=float, default=0.5, show_default=True, help="Poisson's ratio")
+@click.option("--t", "t", type=float, default=0.0, show_default=True,
+              help="surface tension (N/m)")
+@click.option("--delta-max", type=float, default=0.25, show_default=True,
+              help="deepest indentation, as a fraction of r")
+@click.option("--delta-min", type=float, default=None,
+              help="shallowest indentation, fraction of r (default delta-max/n)")
+@click.option("--n", "n_depths", type=int, default=50, show_default=True,
+              help="number of depths between delta-min and delta-max")
+@click.option("--deltas", type=str, default=None,
+              help="explicit depths, comma-separated fractions of r (overrides the range)")
+@click.option("--accuracy", type=float, default=1e-3, show_default=True,
+              help="wanted relative accuracy of the force")
+@click.option("--contact", type=click.Choice(["frictionless", "bonded"]),
+              default="frictionless", show_default=True)
+@click.option("--surface", type=click.Choice(["auto", "linear", "exact"]), default="auto",
+              show_default=True, help="surface-area model for the FEM")
+@click.option("--model", type=click.Choice(["auto", "analytic", "fem", "table"]), default="auto",
+              show_default=True)
+@click.option("--table", "table_path", type=click.Path(), default=None,
+              help="force table for --model table (default: the shipped one)")
+@click.option("--sample-radius", type=float, default=None, help="finite sample radius (m)")
+@click.option("--sample-thickness", type=float, default=None, help="finite sample thickness (m)")
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object (SI units)")
+@friendly_errors
+def simulate(r, E, nu, t, delta_max, delta_min, n_depths, deltas, accuracy, contact, surface,
+             model, table_path, sample_radius, sample_thickness, as_json):
+    """Force-depth curve F(delta) of a scene, by the cheapest model meeting the accuracy."""
+    import numpy as np
+
+    from .errors import InputError
+    from .scene import Scene
+    from .simulate import simulate as run
+
+    fr = parse_fractions(deltas, "--deltas")
+    if n_depths < 1:
+        raise InputError("--n must be >= 1")
+    if not (delta_max > 0):
+        raise InputError("--delta-max must be > 0 (a fraction of r)")
+    scene = Scene(r=r, E=E, nu=nu, t=t, contact=contact, delta_max=delta_max * r,
+                  delta_min=None if delta_min is None else delta_min * r, accuracy=accuracy,
+                  sample_radius=sample_radius, sample_thickness=sample_thickness,
+                  surface=surface)
+    d = np.array(fr) * r if fr is not None else scene.depths(n_depths)
+    sim = run(scene, d, model=model, table=table_path)
+    if as_json:
+        click.echo(json.dumps(sim.to_dict(), allow_nan=False, default=_json_default))
+        return
+    click.echo(f"scene: r = {r * 1e9:.4g} nm, E = {E / 1e3:.4g} kPa, nu = {nu:g}, "
+               f"t = {t:.4g} N/m, tau = t/(r E*) = {scene.tau:.4g}, contact {contact}, "
+               f"accuracy {accuracy:g}")
+    click.echo(f"plan: {sim.plan.model} (estimated error {sim.plan.error_estimate:.2g})")
+    for reason in sim.plan.reasons:
+        click.echo(f"  - {reason}")
+    for w in sim.warnings:
+        click.echo(f"warning: {w}")
+    out = sim.to_dict()
+    click.echo(f"{'delta/r':>10} {'delta (nm)':>12} {'F (nN)':>14} {'F/F_Hertz':>10}")
+    for dr, dm, f, q in zip(out["delta_over_r"], out["delta_m"], out["force_N"],
+                            out["force_over_hertz"]):
+        click.echo(f"{dr:10.4g} {dm * 1e9:12.4g} {f * 1e9:14.6g} "
+                   f"{q if q is None else format(q, '10.4f')}")
+    click.echo(f"time: {sim.timings.get('total_s', float('nan')):.2f} s")
+
+
+def _json_default(o):
+    import numpy as np
+
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    raise TypeError(f"not JSON serialisable: {type(o)}")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()
