@@ -118,7 +118,7 @@ def simulate(r, E, nu, t, delta_max, delta_min, n_depths, deltas, accuracy, cont
     out = sim.to_dict()
     click.echo(f"{'delta/r':>10} {'delta (nm)':>12} {'F (nN)':>14} {'F/F_Hertz':>10}")
     for dr, dm, f, q in zip(out["delta_over_r"], out["delta_m"], out["force_N"],
-                            out["force_over_hertz"]):
+                            out["force_over_hertz"], strict=True):
         click.echo(f"{dr:10.4g} {dm * 1e9:12.4g} {f * 1e9:14.6g} "
                    f"{q if q is None else format(q, '10.4f')}")
     click.echo(f"time: {sim.timings.get('total_s', float('nan')):.2f} s")

@@ -170,9 +170,10 @@ def plan(scene: Scene, deltas=None, model: str = "auto") -> Plan:
     if not finite and tau > 0 and model != "fem":
         err = ref.membrane_halfspace_rel_error(d_pos, scene.r, scene.E_star, scene.t)
         if np.all(np.isfinite(err)) and err.max() <= acc:
+            d_eff = ref.membrane_effective_radius(scene.t, scene.E_star)
             reasons.append(f"tau = {tau:.3g}: membrane-dominated; the drum of effective radius "
-                           f"4 exp(-gamma) t/E* = {ref.membrane_effective_radius(scene.t, scene.E_star):.3g} m"
-                           f" has an estimated error {err.max():.2g} <= {acc:g}: analytic, no FEM")
+                           f"4 exp(-gamma) t/E* = {d_eff:.3g} m has an estimated error "
+                           f"{err.max():.2g} <= {acc:g}: analytic, no FEM")
             return Plan("membrane", reasons, float(err.max()))
         emax = float(np.nanmax(err)) if np.any(np.isfinite(err)) else float("inf")
         reasons.append(f"membrane asymptote error estimate {emax:.2g} > {acc:g}: not used")
