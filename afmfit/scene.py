@@ -28,18 +28,23 @@ import numpy as np
 
 from . import reference as ref
 
-# Measured error models (benchmarks/accuracy_vs_time.py and benchmarks/planner_study.py)
-#: far-wall truncation: relative force error ~ TRUNC_C0 (1 + TRUNC_CT tau) r / D
-TRUNC_C0 = 0.6
-TRUNC_CT = 1.5
+# Measured error models: benchmarks/planner_study.py (results in benchmarks/results/)
+#: far-wall truncation: relative force error ~ TRUNC_C0 (1 + TRUNC_CT tau) r / D (envelope of
+#: the fit over tau in [0, 100], nu = 0.3 and 0.5, delta/r <= 0.5; the error falls as 1/D)
+TRUNC_C0 = 1.706
+TRUNC_CT = 0.729
 #: mesh levels: (surface grading, bulk grading); discretisation error ~ MESH_C * grading^2
+#: (envelope; the fitted order is 1.4-1.8)
 MESH_LEVELS = ((0.4, 0.8), (0.28, 0.8), (0.2, 0.8), (0.14, 0.7), (0.1, 0.5), (0.07, 0.5),
                (0.05, 0.4))
-MESH_C = 0.04
-#: linearising the area: relative force change ~ AREA_C * (tension share) * delta / r
-AREA_C = 0.05
-#: floor of the FEM error from other sources (quadrature, round-off), relative
-FEM_FLOOR = 2e-4
+MESH_C = 0.0435
+#: linearising the area: relative force change <= AREA_C * (tension share) * delta / r
+#: (envelope over tau in [0.1, 10]; the exact area always lowers the force)
+AREA_C = 0.133
+#: the first-order tension share is not an upper bound: the FEM share is 0.80-1.17 times it
+SHARE_SAFETY = 1.25
+#: floor of the FEM error from other sources (finest level against Sneddon), relative
+FEM_FLOOR = 8.6e-5
 
 
 @dataclass(frozen=True)
@@ -121,9 +126,11 @@ class Plan:
 
 
 def tension_share_bound(scene: Scene, deltas) -> np.ndarray:
-    """First-order bound of the tension's share of the force at each depth (per depth)."""
+    """Bound of the tension's share of the force at each depth: its first-order value
+    (6/pi) tau sqrt(r/delta) times SHARE_SAFETY (measured: the true share is 0.8-1.17 times
+    the first-order one)."""
     d = np.asarray(deltas, dtype=float)
-    return ref.tension_share_first_order(d, scene.r, scene.tau)
+    return SHARE_SAFETY * ref.tension_share_first_order(d, scene.r, scene.tau)
 
 
 def plan(scene: Scene, deltas=None, model: str = "auto") -> Plan:
@@ -221,9 +228,8 @@ def fem_reasons(scene: Scene, d_pos: np.ndarray, share: np.ndarray):
     reasons.append(f"mesh level {level}: element size {g_s:g} x distance at the surface "
                    f"({g_b:g} in the bulk), smallest {h_min:.2g} r; error ~{MESH_C} x {g_s:g}^2 "
                    f"= {mesh_err:.2g}")
-    dmax_r = d_pos.max() / r
-    area_err = AREA_C * float(share.max() if share.size else 0.0) * dmax_r
-    area_err = min(area_err, AREA_C * dmax_r)
+    # per depth: the share (capped at 1) times delta/r; its maximum over the depths
+    area_err = float(np.max(AREA_C * np.minimum(share, 1.0) * d_pos / r)) if tau > 0 else 0.0
     if scene.surface == "auto":
         surface = "exact" if (area_err > budget and tau > 0) else "linear"
         reasons.append(

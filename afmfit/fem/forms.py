@@ -16,13 +16,13 @@ from skfem import BilinearForm
 def _strain(u, rho):
     err = u.grad[0][0]
     ezz = u.grad[1][1]
-    ett = u.value[0] / rho
+    ett = u[0] / rho
     erz = 0.5 * (u.grad[0][1] + u.grad[1][0])
     return err, ezz, ett, erz
 
 
 def _div(u, rho):
-    return u.grad[0][0] + u.grad[1][1] + u.value[0] / rho
+    return u.grad[0][0] + u.grad[1][1] + u[0] / rho
 
 
 @BilinearForm

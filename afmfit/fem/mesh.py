@@ -6,7 +6,8 @@ import numpy as np
 
 
 def graded_mesh(D: float, H: float, h_min: float, grading: float, band: tuple[float, float] | None
-                = None, band_grading: float | None = None, bulk_grading: float | None = None):
+                = None, band_grading: float | None = None, bulk_grading: float | None = None,
+                far_grading: float | None = None, far_radius: float = 2.0):
     """Mesh refined toward the contact centre (rho = 0, z = 0).
 
     Element diameters follow h(x) = max(h_min, grading * |x|), so the element count grows only
@@ -16,7 +17,8 @@ def graded_mesh(D: float, H: float, h_min: float, grading: float, band: tuple[fl
 
     D, H: radius and depth of the body; h_min: smallest element diameter; grading: ratio of
     element diameter to distance from the centre at the top surface; bulk_grading (optional, >=
-    grading) the ratio straight below the centre, interpolated by the angle.
+    grading) the ratio straight below the centre, interpolated by the angle; far_grading (optional)
+    the ratio at least used farther than far_radius from the centre (beyond any contact).
     Returns a conforming skfem.MeshTri.
     """
     from skfem import MeshTri
@@ -35,6 +37,9 @@ def graded_mesh(D: float, H: float, h_min: float, grading: float, band: tuple[fl
             ratio = grading + (bulk_grading - grading) * sin_depth
         else:
             ratio = grading
+        if far_grading is not None:  # beyond the contact zone the field is smooth: coarser
+            far = dist_c > far_radius
+            ratio = np.where(far, np.maximum(ratio, far_grading), ratio)
         target = np.maximum(h_min, ratio * dist)
         if band is not None and band_grading is not None:
             near_top = pts[1].max(axis=0) > -1e-12 * H

@@ -31,7 +31,8 @@ class SolverSettings:
     nu: Poisson's ratio; contact: 'frictionless' or 'bonded'; surface: 'linear' (linearised
     tension) or 'exact' (true area, Newton); D, H: radius and depth of the body (u = 0 there);
     grading / bulk_grading: element size over distance from the contact centre at the surface
-    and straight below it; h_min: smallest element; refine: uniform refinements afterwards
+    and straight below it; far_grading: at least this beyond 2 r from the centre; h_min:
+    smallest element; refine: uniform refinements afterwards
     (nested meshes); mixed: Taylor-Hood u-p (None: chosen by nu).
     """
 
@@ -42,6 +43,7 @@ class SolverSettings:
     H: float | None = None
     grading: float = 0.1
     bulk_grading: float = 0.5
+    far_grading: float | None = 0.3
     h_min: float = 1e-3
     refine: int = 0
     mixed: bool | None = None
@@ -94,7 +96,8 @@ class IndentationModel:
 
         self.settings = s = settings
         t0 = time.perf_counter()
-        mesh = graded_mesh(s.D, s.depth, s.h_min, s.grading, bulk_grading=s.bulk_grading)
+        mesh = graded_mesh(s.D, s.depth, s.h_min, s.grading, bulk_grading=s.bulk_grading,
+                           far_grading=s.far_grading)
         if s.refine:
             mesh = mesh.refined(s.refine)
         t1 = time.perf_counter()
@@ -207,7 +210,12 @@ def solve_exact_area(sc, tau: float, deltas: np.ndarray, D: float, L: np.ndarray
         iw = np.arange(n)
     m = C.shape[0]
     nr = m - n
-    c_max = np.abs(C).max()
+    # Precondition with the linearised surface: grad A(w) = L w + N(w), so
+    # u = C (f - tau L w - tau N(w))  <=>  u = G (f - tau N(w)),  G = (I + tau C L)^-1 C.
+    # G is well conditioned where C and tau L are not (tau >> 1, nu = 0.5); the Newton
+    # Jacobian I + tau G (H - L) tends to the identity at small slopes.
+    G = tension_compliance(C, L, tau, iw)
+    c_max = np.abs(G).max()
     g = sphere_gap(rho)
     cand = np.nonzero(np.isfinite(g))[0]
     u = np.zeros(m)
@@ -230,7 +238,7 @@ def solve_exact_area(sc, tau: float, deltas: np.ndarray, D: float, L: np.ndarray
         f[iw] = lam
         if bonded:
             f[:nr] = mu[1:]
-        r1 = u - C @ (f - tau * gA_full(gA))
+        r1 = u - G @ (f - tau * gA_full(gA - L @ w))
         a_idx = np.nonzero(active)[0]
         st = a_idx[(a_idx > 0) & np.isfinite(stuck[a_idx])] if bonded else a_idx[:0]
         r2 = w[a_idx] - (delta - g[a_idx])
@@ -239,13 +247,13 @@ def solve_exact_area(sc, tau: float, deltas: np.ndarray, D: float, L: np.ndarray
         if not jac:
             return res, a_idx, st
         J11 = np.eye(m)
-        J11[:, iw] += tau * (HA.T @ C[:, iw].T).T
+        J11[:, iw] += tau * (G[:, iw] @ (HA.toarray() - L))
         k = a_idx.size + st.size
         J = np.zeros((m + k, m + k))
         J[:m, :m] = J11
-        J[:m, m: m + a_idx.size] = -C[:, iw[a_idx]]
+        J[:m, m: m + a_idx.size] = -G[:, iw[a_idx]]
         if st.size:
-            J[:m, m + a_idx.size:] = -C[:, st - 1]
+            J[:m, m + a_idx.size:] = -G[:, st - 1]
         J[m + np.arange(a_idx.size), iw[a_idx]] = 1.0
         if st.size:
             J[m + a_idx.size + np.arange(st.size), st - 1] = 1.0
@@ -262,8 +270,8 @@ def solve_exact_area(sc, tau: float, deltas: np.ndarray, D: float, L: np.ndarray
         nsub = max(1, int(np.ceil((d_target - d_prev) / max_step)))
         steps = np.linspace(d_prev, d_target, nsub + 1)[1:]
         if d_prev == 0.0 and d_target > 0:
-            start = min(d_target, max_step) * 1e-2
-            steps = np.unique(np.r_[np.geomspace(start, min(d_target, max_step), 6), steps])
+            start = min(d_target, max_step) * 0.1
+            steps = np.unique(np.r_[np.geomspace(start, min(d_target, max_step), 4), steps])
         for delta in steps:
             if delta <= 0:
                 continue
@@ -323,8 +331,9 @@ def solve_exact_area(sc, tau: float, deltas: np.ndarray, D: float, L: np.ndarray
                 umax = max(1e-300, np.abs(u).max())
                 # converged: residual small against the displacements, or stagnating at the
                 # round-off floor of C (f - tau grad A) (large tau) with the line search stuck
+                wq = u[iw]
                 floor = 1e-13 * c_max * (np.abs(lam).sum() + tau * np.abs(
-                    graph_area(rho, D, u[iw])[1]).sum())
+                    graph_area(rho, D, wq)[1] - L @ wq).sum())
                 if not changed and (r_t < tol * umax + floor
                                     or (step < 1e-3 and r0 < 1e3 * (tol * umax + floor))):
                     ok = True
