@@ -124,6 +124,45 @@ def simulate(r, E, nu, t, delta_max, delta_min, n_depths, deltas, accuracy, cont
     click.echo(f"time: {sim.timings.get('total_s', float('nan')):.2f} s")
 
 
+@main.command("build-table")
+@click.option("--out", "out", type=click.Path(dir_okay=False), default=None,
+              help="output HDF5 file (default: the shipped precomputed/ table path)")
+@click.option("--tau-min", type=float, default=1e-4, show_default=True)
+@click.option("--tau-max", type=float, default=1e3, show_default=True)
+@click.option("--n-tau", type=int, default=43, show_default=True)
+@click.option("--delta-min", type=float, default=1e-3, show_default=True,
+              help="shallowest depth, fraction of r")
+@click.option("--delta-max", type=float, default=0.5, show_default=True,
+              help="deepest depth, fraction of r")
+@click.option("--n-delta", type=int, default=100, show_default=True)
+@click.option("--nu", "nus", type=float, multiple=True, help="Poisson's ratio (repeatable)")
+@click.option("--contact", "contacts", type=click.Choice(["frictionless", "bonded"]),
+              multiple=True, help="contact condition (repeatable)")
+@click.option("--accuracy", type=float, default=1e-3, show_default=True)
+@click.option("--jobs", type=int, default=1, show_default=True,
+              help="parallel processes (one per nu/contact group)")
+@click.option("--resume", is_flag=True, help="continue an interrupted build")
+@click.option("--quiet", is_flag=True, help="no progress bar")
+@friendly_errors
+def build_table_cmd(out, tau_min, tau_max, n_tau, delta_min, delta_max, n_delta, nus,
+                    contacts, accuracy, jobs, resume, quiet):
+    """Compute the HDF5 force table F/(E* r^2)(tau, delta/r) with the FEM."""
+    import shlex
+
+    from .table import default_table_path, load_table
+    from .table_build import build_table
+
+    path = build_table(out or default_table_path(), tau_min=tau_min, tau_max=tau_max,
+                       n_tau=n_tau, delta_min=delta_min, delta_max=delta_max, n_delta=n_delta,
+                       nus=nus or (0.5,), contacts=contacts or ("frictionless",),
+                       accuracy=accuracy, jobs=jobs, resume=resume,
+                       command_line="afmfit " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
+                       progress=not quiet)
+    tab = load_table(path)
+    click.echo(f"wrote {tab.describe()}")
+    click.echo(f"build time {tab.attrs['build_wall_time_s']:.1f} s")
+
+
 def _json_default(o):
     import numpy as np
 

@@ -1,0 +1,227 @@
+"""`afmfit build-table`: compute the force table with the FEM, checkpointed and resumable.
+
+One mesh per (nu, contact) group, graded out to the domain the largest tau needs, condensed
+once; then one exact linear-path sweep per tau ("slice"), each saved atomically under
+<out>.partial/ so that an interrupted build resumes losing nothing done. The final HDF5 file
+appears (temp file + rename) only when complete. For frictionless contact with the linearised
+tension, nu enters only through E* on a half-space: one group serves every nu, and the build
+measures that claim (a check solve at another nu) instead of assuming it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from . import reference as ref
+from .errors import InputError
+from .scene import Scene, plan
+from .table import SCHEMA, SCHEMA_VERSION, content_hash, slice_name
+
+
+def _atomic_save_npy(path: Path, arr: np.ndarray):
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as fh:
+        np.save(fh, arr)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def group_settings(nu: float, contact: str, tau_max: float, delta_min: float, accuracy: float
+                   ) -> tuple[dict, list]:
+    """Solver settings of one (nu, contact) group, chosen by the planner for its hardest slice."""
+    scene = Scene(r=1.0, E=1.0 - nu * nu, nu=nu, t=tau_max, contact=contact,
+                  delta_min=delta_min, delta_max=0.5, accuracy=accuracy, surface="linear")
+    p = plan(scene, [delta_min, 0.5], model="fem")
+    return p.settings, p.reasons
+
+
+def _run_group(job: dict, queue=None) -> dict:
+    """Worker: all slices of one group; returns its check errors (runs in a subprocess)."""
+    if job.get("pin_threads"):
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(1)
+    from .fem.solve import IndentationModel, SolverSettings
+
+    part = Path(job["partial"])
+    part.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    model = IndentationModel(SolverSettings(**job["settings"]))
+    taus = np.array(job["tau"])
+    deltas = np.array(job["delta"])
+    sned = ref.sneddon_force(deltas, 1.0, 1.0)
+    for i, tau in enumerate(taus):
+        f = part / f"tau_{i:04d}.npy"
+        if not f.exists():
+            res = model.sweep(float(tau), deltas)
+            if not np.all(res.force > 0):
+                raise RuntimeError(f"non-positive force in slice {job['name']} tau={tau:g}")
+            _atomic_save_npy(f, np.log(res.force / sned))
+        if queue is not None:
+            queue.put(1)
+    # checks: direct solves at mid-cells (tau and delta between grid points), t = 0 edge
+    lt, ld = np.log(taus), np.log(deltas)
+    t_mid = np.exp(0.5 * (lt[1:] + lt[:-1]))[:: max(1, len(taus) // 8)]
+    d_mid = np.exp(0.5 * (ld[1:] + ld[:-1]))[:: max(1, len(deltas) // 10)]
+    checks = []
+    for tau in t_mid:
+        res = model.sweep(float(tau), d_mid)
+        checks.append(np.log(res.force / ref.sneddon_force(d_mid, 1.0, 1.0)))
+    edge = model.sweep(0.0, deltas)
+    edge_err = float(np.abs(edge.force / sned - 1).max())
+    out = {"name": job["name"], "t_mid": t_mid.tolist(), "d_mid": d_mid.tolist(),
+           "checks": np.array(checks).tolist(), "sneddon_edge_error": edge_err,
+           "build_s": time.perf_counter() - t0, "timings": model.timings,
+           "n_dofs": model.n_dofs}
+    if job.get("nu_check") is not None:
+        from .fem.solve import IndentationModel as IM
+
+        other = IM(SolverSettings(**{**job["settings"], "nu": job["nu_check"],
+                                     "mixed": None}))
+        diffs = []
+        for tau in t_mid[:: max(1, len(t_mid) // 3)]:
+            a = model.sweep(float(tau), d_mid).force
+            b = other.sweep(float(tau), d_mid).force
+            diffs.append(float(np.abs(b / a - 1).max()))
+        out["nu_check"] = {"nu": job["nu_check"], "max_rel_diff": max(diffs)}
+    return out
+
+
+def build_table(out, *, tau_min=1e-4, tau_max=1e3, n_tau=43, delta_min=1e-3, delta_max=0.5,
+                n_delta=100, nus=(0.5,), contacts=("frictionless",), accuracy=1e-3, jobs=1,
+                resume=False, command_line="", progress=True) -> Path:
+    """Build the table into `out` (see afmfit.table for the schema); returns the path."""
+    out = Path(out)
+    if not (0 < tau_min < tau_max) or n_tau < 4 or n_delta < 4:
+        raise InputError("need 0 < --tau-min < --tau-max, --n-tau >= 4 and --n-delta >= 4")
+    if not (0 < delta_min < delta_max <= 1.0):
+        raise InputError("need 0 < delta-min < --delta-max <= 1 (fractions of r)")
+    if jobs < 1:
+        raise InputError("--jobs must be >= 1")
+    taus = np.geomspace(tau_min, tau_max, n_tau)
+    deltas = np.geomspace(delta_min, delta_max, n_delta)
+    nus = sorted({float(n) for n in nus})
+    groups = []
+    for contact in dict.fromkeys(contacts):
+        group_nus = [max(nus)] if contact == "frictionless" else nus
+        for nu in group_nus:
+            settings, reasons = group_settings(nu, contact, tau_max, delta_min, accuracy)
+            groups.append({"name": slice_name(nu, contact), "nu": nu, "contact": contact,
+                           "settings": settings, "reasons": reasons,
+                           "nu_independent": contact == "frictionless",
+                           "nu_check": (min(nus) if min(nus) < nu else 0.3)
+                           if contact == "frictionless" else None})
+    partial = Path(str(out) + ".partial")
+    manifest = {"tau": taus.tolist(), "delta": deltas.tolist(),
+                "groups": [{k: g[k] for k in ("name", "settings")} for g in groups],
+                "accuracy": accuracy, "afmfit_version": __version__}
+    mpath = partial / "manifest.json"
+    if partial.exists():
+        if not resume:
+            raise InputError(f"an interrupted build is in {partial}: rerun with --resume to "
+                             "continue it, or delete that folder to start again")
+        old = json.loads(mpath.read_text()) if mpath.exists() else None
+        if old != json.loads(json.dumps(manifest)):
+            raise InputError(f"{partial} holds a build with other settings; use the same "
+                             "options to resume, or delete that folder")
+    else:
+        partial.mkdir(parents=True)
+        tmp = mpath.with_suffix(".tmp")
+        tmp.write_text(json.dumps(manifest))
+        os.replace(tmp, mpath)
+
+    t0 = time.perf_counter()
+    total = len(groups) * n_tau
+    jobs_list = [{**g, "tau": taus.tolist(), "delta": deltas.tolist(),
+                  "partial": str(partial / g["name"]), "pin_threads": jobs > 1}
+                 for g in groups]
+    results = _execute(jobs_list, jobs, total, progress)
+    # assemble
+    slices, attrs_by = {}, {}
+    for g, res in zip(groups, results, strict=True):
+        part = partial / g["name"]
+        lr = np.array([np.load(part / f"tau_{i:04d}.npy") for i in range(n_tau)])
+        slices[g["name"]] = lr
+        from scipy.interpolate import RectBivariateSpline
+
+        spl = RectBivariateSpline(np.log(taus), np.log(deltas), lr, kx=3, ky=3)
+        tm, dm = np.array(res["t_mid"]), np.array(res["d_mid"])
+        interp = spl(np.log(tm), np.log(dm))
+        check_err = float(np.abs(np.expm1(interp - np.array(res["checks"]))).max())
+        attrs_by[g["name"]] = {
+            "nu": g["nu"], "contact": g["contact"], "nu_independent": g["nu_independent"],
+            "settings": json.dumps({"solver": g["settings"], "plan": g["reasons"],
+                                    "n_dofs": res["n_dofs"], "timings": res["timings"],
+                                    "nu_check": res.get("nu_check")}),
+            "check_max_error": check_err, "sneddon_edge_error": res["sneddon_edge_error"],
+            "build_s": res["build_s"]}
+    accuracy_measured = max(max(a["check_max_error"], a["sneddon_edge_error"])
+                            for a in attrs_by.values())
+    h = content_hash(taus, deltas, slices)
+    import h5py
+
+    tmp = out.with_name(out.name + ".tmp")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with h5py.File(tmp, "w") as f:
+        f.attrs.update({"schema": SCHEMA, "schema_version": SCHEMA_VERSION,
+                        "afmfit_version": __version__,
+                        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                        "command_line": command_line,
+                        "build_wall_time_s": time.perf_counter() - t0,
+                        "content_hash": h, "accuracy": accuracy_measured,
+                        "accuracy_requested": accuracy,
+                        "model": "rigid sphere (exact spherical gap) on a linear elastic body "
+                                 "with linearised constant surface tension; ln(F/F_Sneddon)",
+                        "tau_min": tau_min, "tau_max": tau_max, "delta_min": delta_min,
+                        "delta_max": delta_max})
+        f.create_dataset("tau", data=taus)
+        f.create_dataset("delta_over_r", data=deltas)
+        grp = f.create_group("slices")
+        for name, lr in slices.items():
+            g = grp.create_group(name)
+            g.create_dataset("log_ratio", data=lr)
+            g.attrs.update(attrs_by[name])
+    os.replace(tmp, out)
+    shutil.rmtree(partial, ignore_errors=True)
+    return out
+
+
+def _execute(jobs_list, jobs, total, progress):
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, desc="tau slices", unit="slice", file=sys.stderr,
+               disable=not progress)
+    try:
+        if jobs == 1 or len(jobs_list) == 1:
+            class _Q:
+                def put(self, n):
+                    bar.update(n)
+            return [_run_group(j, _Q()) for j in jobs_list]
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        ctx = mp.get_context("spawn")
+        with ctx.Manager() as manager:
+            q = manager.Queue()
+            with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as ex:
+                futs = [ex.submit(_run_group, j, q) for j in jobs_list]
+                done = 0
+                while done < total and not all(f.done() for f in futs):
+                    try:
+                        q.get(timeout=0.2)
+                        bar.update(1)
+                        done += 1
+                    except Exception:  # noqa: BLE001 - queue.Empty from the manager
+                        pass
+                return [f.result() for f in futs]
+    finally:
+        bar.close()
