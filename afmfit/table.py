@@ -25,9 +25,7 @@ Reading never imports scikit-fem; h5py is imported only to read or write a file.
 from __future__ import annotations
 
 import hashlib
-import json
 import os
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
