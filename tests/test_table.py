@@ -1,0 +1,185 @@
+"""The force table: schema, validation, interpolation accuracy, edges and resumable builds."""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from afmfit import reference as ref
+from afmfit.errors import OutOfRangeError, TableError
+from afmfit.table import SCHEMA_VERSION, default_table_path, load_table
+from afmfit.table_build import build_table
+
+SHIPPED = default_table_path()
+needs_shipped = pytest.mark.skipif(not SHIPPED.exists(), reason="no shipped table")
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """A small frictionless + bonded table built by the command itself (coarse, fast)."""
+    out = tmp_path_factory.mktemp("tab") / "tiny.h5"
+    build_table(out, n_tau=6, n_delta=10, nus=(0.5, 0.3), contacts=("frictionless", "bonded"),
+                accuracy=2e-2, progress=False)
+    return out
+
+
+def test_schema_and_attributes(tiny):
+    tab = load_table(tiny)
+    with h5py.File(tiny) as f:
+        assert f.attrs["schema_version"] == SCHEMA_VERSION
+        for key in ("afmfit_version", "command_line", "build_wall_time_s", "content_hash",
+                    "accuracy", "model"):
+            assert key in f.attrs
+        for g in f["slices"].values():
+            s = json.loads(g.attrs["settings"])
+            assert {"solver", "plan", "nu_check"} <= set(s)
+            assert s["solver"]["D"] > 1 and g.attrs["check_max_error"] >= 0
+    assert set(tab.contacts()) == {"frictionless", "bonded"}
+    assert np.isfinite(tab.accuracy)
+
+
+def test_frictionless_nu_independence_is_measured(tiny):
+    with h5py.File(tiny) as f:
+        g = f["slices"]["nu=0.5,frictionless"]
+        check = json.loads(g.attrs["settings"])["nu_check"]
+    assert check["nu"] == 0.3 and check["max_rel_diff"] < 2e-2
+
+
+def _corrupt_copies(src, tmp_path):
+    trunc = tmp_path / "trunc.h5"
+    trunc.write_bytes(src.read_bytes()[:2000])
+    flipped = tmp_path / "flipped.h5"
+    shutil.copy(src, flipped)
+    with h5py.File(flipped, "r+") as f:
+        d = f["slices"]["nu=0.5,frictionless"]["log_ratio"]
+        d[0, 0] = d[0, 0] + 1e-3
+    foreign = tmp_path / "foreign.h5"
+    with h5py.File(foreign, "w") as f:
+        f["x"] = np.arange(3)
+    newer = tmp_path / "newer.h5"
+    shutil.copy(src, newer)
+    with h5py.File(newer, "r+") as f:
+        f.attrs["schema_version"] = SCHEMA_VERSION + 1
+    garbage = tmp_path / "garbage.h5"
+    garbage.write_bytes(b"not an hdf5 file at all")
+    return {"truncated": trunc, "content hash": flipped, "not an afmfit": foreign,
+            "newer": newer, "truncated or corrupted": garbage}
+
+
+def test_bad_files_are_refused_clearly(tiny, tmp_path):
+    for words, path in _corrupt_copies(tiny, tmp_path).items():
+        with pytest.raises(TableError) as exc:
+            load_table(path)
+        msg = str(exc.value)
+        assert "\n" not in msg and str(path) in msg
+        assert words.split()[0] in msg or words in msg
+
+
+def test_bad_table_cli_exit_2(tiny, tmp_path):
+    bad = tmp_path / "bad.h5"
+    bad.write_bytes(tiny.read_bytes()[:500])
+    p = subprocess.run([sys.executable, "-m", "afmfit.cli", "simulate", "--r", "5e-8", "--E",
+                        "1e6", "--t", "0.03", "--model", "table", "--table", str(bad)],
+                       capture_output=True, text=True)
+    assert p.returncode == 2 and "Traceback" not in p.stderr
+    assert p.stderr.strip().count("\n") == 0 and "corrupted" in p.stderr
+
+
+def test_edges_and_ranges(tiny):
+    tab = load_table(tiny)
+    d = np.geomspace(1e-3, 0.5, 30)
+    # t = 0 is exactly Sneddon; just below tau_min the first-order expansion continues the grid
+    assert np.all(tab.log_ratio(d, 0.0) == 0.0)
+    lo = tab.tau[0]
+    inside = tab.log_ratio(d, lo)
+    below = tab.log_ratio(d, lo * (1 - 1e-9))
+    np.testing.assert_allclose(below, inside, rtol=1e-6, atol=1e-12)
+    with pytest.raises(OutOfRangeError, match="delta/r"):
+        tab.log_ratio([0.9], 1.0)
+    with pytest.raises(OutOfRangeError, match="nu"):
+        tab.force([1e-9], 1e-7, 1e5, 0.01, nu=0.2, contact="bonded")
+    # in SI the force scales as E* r^2 at fixed tau and delta/r
+    r, E, nu = 50e-9, 1e6, 0.5
+    tau = 0.5
+    t = tau * r * ref.reduced_modulus(E, nu)
+    F1 = tab.force(d * r, r, E, t, nu)
+    F2 = tab.force(d * 2 * r, 2 * r, 3 * E, 2 * 3 * t, nu)
+    np.testing.assert_allclose(F2, F1 * 3 * 4, rtol=1e-12)
+
+
+@needs_shipped
+def test_shipped_table_is_smooth_and_monotone():
+    tab = load_table()
+    d = np.geomspace(tab.delta[0], tab.delta[-1], 400)
+    taus = np.geomspace(tab.tau[0], tab.tau[-1], 200)
+    for contact in tab.contacts():
+        nus = [0.5] if contact == "frictionless" else sorted({s.nu for s in tab.slices.values()
+                                                               if s.contact == contact})
+        for nu in nus:
+            F = np.array([np.exp(tab.log_ratio(d, tau, nu, contact))
+                          * ref.sneddon_force(d, 1.0, 1.0) for tau in taus])
+            assert np.all(np.diff(F, axis=1) > 0), f"F not increasing in delta ({contact}, {nu})"
+            assert np.all(np.diff(F, axis=0) > 0), f"F not increasing in tau ({contact}, {nu})"
+
+
+@needs_shipped
+def test_shipped_table_rebuilt_slice_and_off_grid_accuracy():
+    """Rebuild one slice with its recorded settings: grid values match the file, and mid-cell
+    (off-grid in tau and delta) interpolation is within 0.2 % of direct solves."""
+    from afmfit.fem.solve import IndentationModel, SolverSettings
+
+    tab = load_table()
+    name = "nu=0.5,frictionless"
+    with h5py.File(SHIPPED) as f:
+        settings = json.loads(f["slices"][name].attrs["settings"])["solver"]
+    model = IndentationModel(SolverSettings(**settings))
+    i = len(tab.tau) // 2
+    res = model.sweep(float(tab.tau[i]), tab.delta)
+    stored = tab.slices[name].log_ratio[i]
+    np.testing.assert_allclose(np.log(res.force / ref.sneddon_force(tab.delta, 1.0, 1.0)),
+                               stored, atol=1e-9)
+    lt, ld = np.log(tab.tau), np.log(tab.delta)
+    worst = 0.0
+    for j in range(0, len(tab.tau) - 1, max(1, len(tab.tau) // 6)):
+        tau_mid = float(np.exp(0.5 * (lt[j] + lt[j + 1])))
+        d_mid = np.exp(0.5 * (ld[1:] + ld[:-1]))[::7]
+        direct = model.sweep(tau_mid, d_mid).force
+        interp = np.exp(tab.log_ratio(d_mid, tau_mid)) * ref.sneddon_force(d_mid, 1.0, 1.0)
+        worst = max(worst, float(np.abs(interp / direct - 1).max()))
+    print("worst mid-cell interpolation error", worst)
+    assert worst <= 2e-3
+
+
+def test_interrupted_build_resumes(tmp_path):
+    out = tmp_path / "t.h5"
+    cmd = [sys.executable, "-m", "afmfit.cli", "build-table", "--out", str(out), "--n-tau", "8",
+           "--n-delta", "8", "--accuracy", "3e-2", "--quiet"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    part = Path(str(out) + ".partial")
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        if part.exists() and any(part.rglob("tau_*.npy")):
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not out.exists(), "a partial build must not leave the final file"
+    done = len(list(part.rglob("tau_*.npy")))
+    assert done >= 1
+    again = subprocess.run(cmd, capture_output=True, text=True)
+    assert again.returncode == 2 and "--resume" in again.stderr
+    ok = subprocess.run(cmd + ["--resume"], capture_output=True, text=True)
+    assert ok.returncode == 0, ok.stderr
+    assert out.exists() and not part.exists()
+    fresh = tmp_path / "fresh.h5"
+    subprocess.run([c if c != str(out) else str(fresh) for c in cmd], check=True, capture_output=True)
+    assert load_table(out).content_hash == load_table(fresh).content_hash
+    assert not [p for p in os.listdir(tmp_path) if p.endswith(".tmp")]
