@@ -83,10 +83,30 @@ def main():
 @click.option("--sample-radius", type=float, default=None, help="finite sample radius (m)")
 @click.option("--sample-thickness", type=float, default=None, help="finite sample thickness (m)")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object (SI units)")
+@click.option("--raw", "raw_path", type=click.Path(dir_okay=False), default=None,
+              help="also write a raw force-distance CSV (height, force, segment) of this scene")
+@click.option("--k", "k", type=float, default=0.1, show_default=True,
+              help="--raw: cantilever spring constant (N/m)")
+@click.option("--noise", type=float, default=0.0, show_default=True,
+              help="--raw: Gaussian force noise, standard deviation (N)")
+@click.option("--tilt", type=float, default=0.0, show_default=True,
+              help="--raw: baseline tilt (N per m of height)")
+@click.option("--onset", type=float, default=0.0, show_default=True,
+              help="--raw: tip position at first contact (m)")
+@click.option("--approach", type=float, default=None,
+              help="--raw: travel before contact (m; default 2 delta-max)")
+@click.option("--n-points", type=int, default=1000, show_default=True,
+              help="--raw: points per segment")
+@click.option("--seed", type=int, default=0, show_default=True, help="--raw: noise seed")
 @friendly_errors
 def simulate(r, E, nu, t, delta_max, delta_min, n_depths, deltas, accuracy, contact, surface,
-             model, table_path, sample_radius, sample_thickness, as_json):
-    """Force-depth curve F(delta) of a scene, by the cheapest model meeting the accuracy."""
+             model, table_path, sample_radius, sample_thickness, as_json, raw_path, k, noise,
+             tilt, onset, approach, n_points, seed):
+    """Force-depth curve F(delta) of a scene, by the cheapest model meeting the accuracy.
+
+    With --raw, also writes a synthetic raw AFM curve of the scene (for planning experiments
+    and round-trip tests): the cantilever equilibrium is solved at uniformly spaced heights.
+    """
     import numpy as np
 
     from .errors import InputError
@@ -104,6 +124,9 @@ def simulate(r, E, nu, t, delta_max, delta_min, n_depths, deltas, accuracy, cont
                   surface=surface)
     d = np.array(fr) * r if fr is not None else scene.depths(n_depths)
     sim = run(scene, d, model=model, table=table_path)
+    if raw_path is not None:
+        _write_raw(scene, raw_path, model, table_path, k, noise, tilt, onset, approach,
+                   n_points, seed)
     if as_json:
         click.echo(json.dumps(sim.to_dict(), allow_nan=False, default=_json_default))
         return
@@ -161,6 +184,32 @@ def build_table_cmd(out, tau_min, tau_max, n_tau, delta_min, delta_max, n_delta,
     tab = load_table(path)
     click.echo(f"wrote {tab.describe()}")
     click.echo(f"build time {tab.attrs['build_wall_time_s']:.1f} s")
+
+
+def _write_raw(scene, path, model, table_path, k, noise, tilt, onset, approach, n_points, seed):
+    """Synthetic raw curve of the scene: F(delta) on a fine grid, interpolated (monotone)."""
+    import numpy as np
+    from scipy.interpolate import PchipInterpolator
+
+    from .simulate import simulate as run
+    from .synthetic import synth_curve, write_curve_csv
+
+    dmax = scene.delta_max
+    grid = dmax * np.geomspace(1e-3, 1.0, 120)
+    sim = run(scene, grid, model=model, table=table_path)
+    interp = PchipInterpolator(np.r_[0.0, grid], np.r_[0.0, sim.force_N])
+
+    def force(delta):
+        return interp(np.clip(delta, 0.0, dmax))
+
+    df = synth_curve(force, k=k, contact_m=onset, approach_range_m=approach or 2 * dmax,
+                     delta_max_m=dmax, n_points=n_points, noise_N=noise, tilt_N_per_m=tilt,
+                     seed=seed)
+    meta = {"spring constant": (k, "N/m"), "tip radius": (scene.r, "m"),
+            "true E": (scene.E, "Pa"), "true t": (scene.t, "N/m"), "true nu": scene.nu,
+            "contact condition": scene.contact, "model": sim.plan.model}
+    write_curve_csv(df, path, meta)
+    click.echo(f"wrote raw curve {path} ({sim.plan.model} model)", err=True)
 
 
 def _json_default(o):

@@ -390,7 +390,10 @@ class _Problem:
         m = delta > 0
         if np.any(m):
             with np.errstate(all="ignore"):
-                F = np.asarray(self.model(delta[m], **values, **self.fixed), dtype=float)
+                try:
+                    F = np.asarray(self.model(delta[m], **values, **self.fixed), dtype=float)
+                except AfmfitError as exc:  # e.g. a table's OutOfRangeError
+                    raise _NonFinite(str(exc)) from None
             if F.shape != (int(m.sum()),):
                 F = np.broadcast_to(F, (int(m.sum()),))
             out[m] = F
@@ -421,10 +424,17 @@ class _Problem:
         pad = np.where(np.isfinite(span), 1e-9 * span, 1e-9)
         x0 = np.clip(theta0, lb + pad, ub - pad)
 
+        n_res = self.z.size
+
         def fun(x):
             th = x0.copy()
             th[free] = x
-            return self.resid(th)
+            try:
+                return self.resid(th)
+            except (_NonFinite, AfmfitError):
+                # outside the model's range (e.g. a table's tau or delta/r): a huge, flat
+                # residual makes the trust region reject the step instead of aborting
+                return np.full(n_res, _PENALTY)
 
         res = least_squares(
             fun, x0[free], bounds=(lb[free], ub[free]), method="trf", jac="2-point",
@@ -433,6 +443,10 @@ class _Problem:
         th = x0.copy()
         th[free] = res.x
         return th, float(res.cost), res
+
+
+#: residual returned for parameter values outside the model's range (see _Problem.solve)
+_PENALTY = 1e8
 
 
 class _NonFinite(AfmfitError):
@@ -587,7 +601,10 @@ def fit_model(
     n = prob.z.size
     p = prob.size
     dof = max(n - p, 1)
-    rfit = prob.resid(theta)
+    try:
+        rfit = prob.resid(theta)
+    except _NonFinite as exc:
+        raise InputError(f"{d.label}: the fit ended outside the model's range: {exc}") from None
     rss_scaled = float(rfit @ rfit)
     s2 = rss_scaled / dof
     J = _central_jacobian(prob.resid, theta, lb, ub)

@@ -1,0 +1,616 @@
+"""Batch fitting behind ``afmfit fit``: files, globs, folders and force maps -> one row per curve.
+
+:func:`fit_paths` expands the paths, loads every curve, decides what to solve for, fits each
+curve with :func:`afmfit.fitting.fit_curve` and returns one plain dict per curve (SI units).
+A file that cannot be read, or a curve that cannot be fitted, gives an *error row* (`error`
+set, the fitted keys None) and the batch goes on.
+
+What is solved for (``r``: ``--r``, else the file's ``# tip radius``)
+    ============================  ==================================================
+    given                         solved for
+    ============================  ==================================================
+    r and t                       E (Sneddon when t = 0, else the force table)
+    r and E                       t (force table)
+    E and t (no ``--r``)          r (force table; the file's radius, if any, is only
+                                  the start value)
+    r only                        E and t jointly when the data determine t, else
+                                  E at t = 0 (Sneddon; Hertz E beside it) with an
+                                  upper bound on t
+    ============================  ==================================================
+
+Identifiability of t (``r and E`` and ``r only``)
+    The fit with t is compared with the same fit at t = 0 (a likelihood-ratio test in least
+    squares): when ``RSS(t = 0) − RSS_min < q² s²`` (q the two-sided Student quantile of the
+    interval level, s² = RSS_min/(n − p)), the tension changes the force by less than the
+    noise. Then no number is given for t: `bound` holds the upper bound the data support —
+    the t where the profile ``RSS(t) − RSS_min`` (E and the contact re-fitted at each t)
+    reaches ``q² s²``, scanned on a log grid of τ. E (solved for) gets the same treatment in
+    the membrane limit: when its interval spans more than a factor 10, `bound` holds its
+    upper end instead of a number.
+
+Calibration uncertainties (``k_err``, ``invols_err``, ``r_err``; relative, 1 σ)
+    The force scales with k·InvOLS, so a relative force-scale error ε_F = sqrt(k_err² +
+    invols_err²) (InvOLS matters only for deflections in volts; it is applied as given). For
+    each solved parameter p the sensitivities S_F = ∂ln p/∂ln F and S_r = ∂ln p/∂ln r are
+    measured by re-fitting (contact held) with the force scaled by 1 % and, when r is held,
+    with r scaled by 1 %. The calibration error ``sqrt((S_F ε_F)² + (S_r ε_r)²)`` is added in
+    quadrature to the statistical standard error of ln p (taken from the interval), and the
+    interval is widened by that factor in log space (its asymmetry is kept). The effect of k
+    on the tip position (z = h + F/k) is not propagated (second order for the usual stiff
+    cantilever). Row key `calibration` records the sensitivities and contributions.
+
+Fit range (``fit_range``: ``"0:12nm"``, ``"0:0.25r"``)
+    Indentations from 0 up to the upper limit are fitted (a lower limit > 0 is refused);
+    a fraction of r uses r, or, when r is solved for, the current estimate (iterated up to
+    three times). Table models are capped at the table's deepest δ/r.
+
+Parallel: ``jobs > 1`` fits curves in a process pool (BLAS threads pinned to one per
+process with threadpoolctl); a tqdm bar on stderr when there are more than a few curves.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import glob as _glob
+import math
+import os
+import re
+import sys
+from pathlib import Path
+from typing import Any
+
+from . import __version__
+from .errors import AfmfitError, InputError
+
+__all__ = ["STABLE_KEYS", "expand_paths", "parse_range", "fit_paths", "fit_one"]
+
+#: keys every row has, documented in issue 4 (SI)
+STABLE_KEYS = (
+    "file", "curve", "solved_for", "r_m", "E_Pa", "t_N_per_m", "interval_E_Pa",
+    "interval_t_N_per_m", "interval_r_m", "corr_E_t", "bound", "hertz_E_Pa", "sneddon_E_Pa",
+    "a", "b", "tau", "contact_point_m", "error",
+)
+#: curves above which a progress bar is shown
+PROGRESS_MIN = 5
+#: an interval wider than this factor (high/low) means "not determined"
+UNDETERMINED_FACTOR = 10.0
+_PARAM_KEY = {"E": "E_Pa", "t": "t_N_per_m", "r": "r_m"}
+
+
+# --------------------------------------------------------------------------------------
+# paths and options
+# --------------------------------------------------------------------------------------
+def expand_paths(paths: list[str]) -> list[tuple[str, str | None]]:
+    """(path, problem) pairs: globs and folders expanded (folders: supported files, sorted,
+    recursively); a pattern matching nothing gives (pattern, 'no such file ...')."""
+    from .curves.io import SUPPORTED_SUFFIXES
+
+    out: list[tuple[str, str | None]] = []
+    for p in paths:
+        if any(c in p for c in "*?[") and not os.path.exists(p):
+            hits = sorted(_glob.glob(p, recursive=True))
+            if not hits:
+                out.append((p, f"{p}: no file matches this pattern"))
+            for h in hits:
+                out.extend(expand_paths([h]) if os.path.isdir(h) else [(h, None)])
+        elif os.path.isdir(p):
+            hits = sorted(str(q) for q in Path(p).rglob("*")
+                          if q.is_file() and q.suffix.lower() in SUPPORTED_SUFFIXES
+                          and not q.name.startswith("."))
+            if not hits:
+                out.append((p, f"{p}: folder holds no force-curve file "
+                               f"({', '.join(SUPPORTED_SUFFIXES)})"))
+            out.extend((h, None) for h in hits)
+        elif not os.path.exists(p):
+            out.append((p, f"{p}: no such file"))
+        else:
+            out.append((p, None))
+    return out
+
+
+_LEN_UNITS = {"m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6, "nm": 1e-9, "pm": 1e-12}
+_NUM = r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?"
+
+
+def _parse_end(text: str) -> tuple[float, str]:
+    s = text.strip().replace(" ", "")
+    m = re.fullmatch(rf"({_NUM})(r|m|mm|um|µm|nm|pm)?", s)
+    if not m:
+        raise InputError(f"--range: cannot read {text!r}: give a length with a unit (12nm) or "
+                         "a fraction of r (0.25r)")
+    v, u = float(m.group(1)), m.group(2) or ""
+    if u == "r":
+        return v, "r"
+    if u == "":
+        if v == 0:
+            return 0.0, "m"
+        raise InputError(f"--range: {text!r} needs a unit: a length (nm, um, m) or r (a "
+                         "fraction of the tip radius)")
+    return v * _LEN_UNITS[u], "m"
+
+
+def parse_range(text: str | None) -> tuple[float, str] | None:
+    """``'0:12nm'`` -> (12e-9, 'm'); ``'0:0.25r'`` -> (0.25, 'r'); None -> None.
+
+    The lower end must be 0 (the fit starts at the contact, which is fitted)."""
+    if text is None or not str(text).strip():
+        return None
+    parts = str(text).split(":")
+    if len(parts) != 2:
+        raise InputError(f"--range takes LOW:HIGH, e.g. 0:12nm or 0:0.25r; got {text!r}")
+    lo, hi = _parse_end(parts[0]), _parse_end(parts[1])
+    if lo[0] != 0:
+        raise InputError(f"--range {text}: the lower end must be 0 (the fit starts at the "
+                         "fitted contact point)")
+    if not hi[0] > 0 or not math.isfinite(hi[0]):
+        raise InputError(f"--range {text}: the upper end must be > 0")
+    return hi
+
+
+def _check_positive(name: str, v, allow_zero=False):
+    if v is None:
+        return None
+    v = float(v)
+    if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
+        raise InputError(f"{name} must be a {'non-negative' if allow_zero else 'positive'} "
+                         f"number, got {v}")
+    return v
+
+
+# --------------------------------------------------------------------------------------
+# one curve
+# --------------------------------------------------------------------------------------
+def _base_row(settings: dict, file: str, curve: int | None) -> dict[str, Any]:
+    row = {k: None for k in STABLE_KEYS}
+    row.update(file=file, curve=curve, source_path=str(Path(file).resolve()) if file else None,
+               afmfit_version=__version__)
+    row["settings"] = {k: settings.get(k) for k in (
+        "r", "E", "t", "nu", "contact", "onset", "fit_range", "segment", "k", "invols",
+        "units", "interval", "k_err", "invols_err", "r_err")}
+    return row
+
+
+def _error_row(settings, file, curve, msg, stage):
+    row = _base_row(settings, file, curve)
+    row["error"] = msg
+    row["error_stage"] = stage
+    row["warnings"] = []
+    return row
+
+
+def _resolve(settings: dict, curve) -> dict[str, Any]:
+    """What to solve for, r (value or start), nu, for this curve. InputError if impossible."""
+    r, E, t = settings["r"], settings["E"], settings["t"]
+    r_file = curve.tip_radius
+    nu = settings["nu"]
+    if nu is None:
+        nu = float(curve.metadata.get("poisson_ratio") or 0.5)
+    notes = []
+    if r is not None and E is not None and t is not None:
+        raise InputError("--r, --E and --t are all given: nothing to solve for; leave out the "
+                         "one to deduce")
+    if r is None and E is not None and t is not None:
+        if r_file:
+            notes.append(f"solving for r: the file's tip radius {r_file:.4g} m is only the start")
+        return {"solve": ["r"], "r": r_file, "E": E, "t": t, "nu": nu, "notes": notes,
+                "r_source": "solved"}
+    if r is None:
+        if not r_file:
+            label = curve.label
+            how = " or add '# tip radius: 5 um' to the file header" if curve.is_table else ""
+            raise InputError(f"{label}: needs the tip radius: pass --r (m){how}")
+        r = float(r_file)
+        r_source = "file"
+    else:
+        r_source = "option --r"
+    if E is not None and t is None:
+        solve = ["t"]
+    elif t is not None and E is None:
+        solve = ["E"]
+    elif E is None and t is None:
+        solve = ["E", "t"]
+    else:  # r from the file, E and t given
+        solve = ["r"]
+    return {"solve": solve, "r": r, "E": E, "t": t, "nu": nu, "notes": notes,
+            "r_source": r_source}
+
+
+def _table_model(settings):
+    from .table import load_table
+
+    return load_table(settings["table"]).force
+
+
+def _rss_of(fit) -> float:
+    return float(fit.rms_N) ** 2 * fit.n_points
+
+
+def _rss_held(prepared, model, params, z0, delta_max) -> tuple[float, int]:
+    """RSS of model(params) on the curve with the contact held at z0 (no free parameter)."""
+    import numpy as np
+
+    z, f = prepared.tip_position_m, prepared.force_N
+    d = z0 - z
+    keep = np.ones(z.size, bool) if delta_max is None else d <= delta_max
+    d, f = d[keep], f[keep]
+    pred = np.zeros_like(d)
+    m = d > 0
+    if np.any(m):
+        pred[m] = model(d[m], **params)
+    return float(np.sum((pred - f) ** 2)), int(d.size)
+
+
+def _profile_rss(prepared, model, fixed, free_E, onset_held, z0, delta_max, E0):
+    """RSS with t fixed (in `fixed`), E re-fitted if `free_E`, contact free unless held."""
+    from . import fitting as F
+
+    if not free_E and onset_held:
+        return _rss_held(prepared, model, fixed, z0, delta_max)[0]
+    kw = {"contact_point_m": z0} if onset_held else {"start_contact_m": z0}
+    fit = F.fit_model(prepared, model, {"E": E0} if free_E else {}, fixed,
+                      delta_max=delta_max, n_grid=3, **kw)
+    return _rss_of(fit)
+
+
+def _t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held, z0,
+                   delta_max, rss_min, thresh):
+    """Largest t with RSS_profile(t) − RSS_min ≤ thresh (log grid in τ); None if not found."""
+    import numpy as np
+
+    from . import reference
+
+    estar = float(reference.reduced_modulus(E0, nu))
+    taus = np.geomspace(1e-4, 1e3, 36)
+    prev_t, prev_g = 0.0, None
+    for tau in taus:
+        t = float(tau * r * estar)
+        fixed = dict(base_fixed, t=t)
+        if not free_E:
+            fixed["E"] = E0
+        try:
+            g = _profile_rss(prepared, model, fixed, free_E, onset_held, z0, delta_max,
+                             E0) - rss_min - thresh
+        except AfmfitError:
+            return None
+        if g > 0:
+            if prev_g is None or prev_t <= 0:
+                return t
+            w = -prev_g / (g - prev_g)  # linear in log t between the two grid points
+            return float(math.exp(math.log(prev_t) + w * (math.log(t) - math.log(prev_t))))
+        prev_t, prev_g = t, g
+    return None
+
+
+def _calibration(prepared, model, res, solve, fixed, settings, delta_max):
+    """Sensitivities of ln p to the force scale and r; widened intervals (module docstring)."""
+    from . import fitting as F
+
+    eF = math.hypot(settings.get("k_err") or 0.0, settings.get("invols_err") or 0.0)
+    er = settings.get("r_err") or 0.0
+    if eF == 0 and er == 0:
+        return None
+    h = 0.01
+    start = {p: getattr(res, _PARAM_KEY[p]) for p in solve}
+    if any(v is None for v in start.values()):
+        return None
+    base = F.fit_model(prepared, model, start, fixed, contact_point_m=res.contact_point_m,
+                       delta_max=delta_max)
+    out = {"force_scale_rel_err": eF, "r_rel_err": er, "method": "refit (contact held), "
+           "1 % steps; added in quadrature in log space", "parameters": {}}
+    scaled = dataclasses.replace(prepared, force_N=prepared.force_N * (1 + h))
+    fF = F.fit_model(scaled, model, start, fixed, contact_point_m=res.contact_point_m,
+                     delta_max=delta_max)
+    fr = None
+    if er and "r" in fixed:
+        fixed_r = dict(fixed, r=fixed["r"] * (1 + h))
+        fr = F.fit_model(prepared, model, start, fixed_r, contact_point_m=res.contact_point_m,
+                         delta_max=delta_max)
+    q = F._tq(max(res.n_points - len(solve) - 1, 1), 0.95)
+    for p in solve:
+        v0 = base.values[p]
+        sF = math.log(fF.values[p] / v0) / math.log1p(h)
+        sr = math.log(fr.values[p] / v0) / math.log1p(h) if fr is not None else 0.0
+        cal = math.hypot(sF * eF, sr * er)
+        key = "interval_" + _PARAM_KEY[p]
+        iv = getattr(res, key)
+        v = getattr(res, _PARAM_KEY[p])
+        info = {"S_force": sF, "S_r": sr, "se_log_calibration": cal}
+        if iv and iv[0] and iv[0] > 0 and v:
+            se_stat = math.log(iv[1] / iv[0]) / (2 * q)
+            se_tot = math.hypot(se_stat, cal)
+            w = se_tot / se_stat if se_stat > 0 else 1.0
+            new = [float(v * (iv[0] / v) ** w), float(v * (iv[1] / v) ** w)]
+            info.update(se_log_statistical=se_stat, interval_statistical=list(iv),
+                        widening=w)
+            setattr(res, key, new)
+        out["parameters"][p] = info
+    return out
+
+
+def _delta_max_for(fit_range, r, cap_over_r):
+    dm = None
+    if fit_range is not None:
+        v, kind = fit_range
+        dm = v * r if kind == "r" else v
+    if cap_over_r is not None:
+        cap = cap_over_r * r
+        dm = cap if dm is None else min(dm, cap)
+    return dm
+
+
+def fit_one(curve, settings: dict) -> dict[str, Any]:
+    """Fit one loaded curve with the batch settings; always returns a row (maybe an error)."""
+    from . import fitting as F
+    from .curves import prepare
+
+    file = str(curve.source)
+    row = _base_row(settings, file, curve.index)
+    try:
+        how = _resolve(settings, curve)
+    except AfmfitError as exc:
+        return _error_row(settings, file, curve.index, str(exc), "settings")
+    try:
+        return _fit_one(curve, settings, how, row, F, prepare)
+    except AfmfitError as exc:
+        return _error_row(settings, file, curve.index, str(exc), "fit")
+    except (ValueError, FloatingPointError, ArithmeticError, IndexError) as exc:
+        return _error_row(settings, file, curve.index,
+                          f"{curve.label}: fit failed ({type(exc).__name__}: {exc})", "fit")
+
+
+def _fit_one(curve, settings, how, row, F, prepare):
+    import numpy as np
+
+    from . import reference
+
+    solve, r, nu = how["solve"], how["r"], how["nu"]
+    E, t = how["E"], how["t"]
+    contact = settings["contact"]
+    warnings = list(how["notes"])
+    prepared = prepare(curve, settings["segment"])
+    retract = None
+    if settings["segment"] == "approach" and curve.retract is not None and len(curve.retract):
+        try:
+            retract = prepare(curve, "retract")
+        except AfmfitError:
+            retract = None
+    use_table = not (t == 0 and solve == ["E"])
+    if use_table:
+        from .table import load_table
+
+        tab = load_table(settings["table"])
+        model, model_name = tab.force, "table"
+        model_kwargs = {"contact": contact}
+        cap = float(tab.delta[-1]) * (1 - 1e-3)
+        row.update(table_path=tab.path, table_hash=tab.content_hash,
+                   table_accuracy=tab.accuracy)
+    else:
+        model, model_name, model_kwargs, cap = F.sneddon_model, "sneddon", {}, None
+        row.update(table_path=None, table_hash=None, table_accuracy=None)
+    onset = settings["onset"]
+    fit_range = settings["fit_range"]
+
+    if r is None:  # solving r without a start: from Hertz with E known (E_h ∝ r^-1/2)
+        hz1 = F.hertz_E_Pa(prepared, 1.0, nu)
+        r = (hz1.values["E"] / E) ** 2
+    r_cur = r
+    for _ in range(3 if "r" in solve and (fit_range or cap) else 1):
+        dmax = _delta_max_for(fit_range, r_cur, cap)
+        res = F.fit_curve(prepared, r=r_cur, nu=nu, solve_for=solve, model=model,
+                          model_name=model_name, model_kwargs=model_kwargs, E=E, t=t,
+                          onset=onset, interval=settings["interval"], delta_max=dmax,
+                          retract=retract, label=curve.label)
+        if "r" not in solve or abs(res.r_m / r_cur - 1) < 1e-3:
+            break
+        r_cur = res.r_m
+    res_r = res.r_m
+    deepest = float(np.max(res.contact_point_m - prepared.tip_position_m))
+    if cap is not None and deepest > cap * res_r and (
+            fit_range is None or _delta_max_for(fit_range, res_r, None) > cap * res_r):
+        warnings.append(f"the curve reaches δ/r = {deepest / res_r:.3g}; fitted only up to the "
+                        f"table's δ/r = {cap:.3g}")
+    fixed = {"nu": nu, **model_kwargs}
+    for p, v in (("r", res_r), ("E", E), ("t", t)):
+        if p not in solve:
+            fixed[p] = v if v is not None else 0.0
+    onset_held = onset != "fit"
+    bound = None
+    q = F._tq(max((res.n_points or 0) - len(solve) - (0 if onset_held else 1), 1), 0.95)
+
+    # identifiability of t
+    if "t" in solve and res.error is None:
+        s2 = res.rms_N ** 2 * res.n_points / max(res.n_points - len(solve) - 1, 1)
+        thresh = q * q * s2
+        rss_min = res.rms_N ** 2 * res.n_points
+        fixed0 = dict(fixed, t=0.0)
+        free_E = "E" in solve
+        E0 = res.sneddon_E_Pa if free_E else E
+        rss0 = _profile_rss(prepared, model, fixed0 if free_E else dict(fixed0, E=E),
+                            free_E, onset_held, res.contact_point_m, dmax, E0)
+        rss_min = min(rss_min, rss0)
+        lr = rss0 - rss_min
+        row["tension_lr"] = {"delta_rss_over_s2": lr / s2, "threshold": q * q}
+        iv = res.interval_t_N_per_m
+        wide = bool(iv and iv[0] > 0 and iv[1] / iv[0] > UNDETERMINED_FACTOR ** 2)
+        if lr < thresh or wide:
+            ub = _t_upper_bound(prepared, model, {k: v for k, v in fixed.items() if k != "t"},
+                                free_E=free_E, E0=E0, r=res_r, nu=nu, onset_held=onset_held,
+                                z0=res.contact_point_m, delta_max=dmax, rss_min=rss_min,
+                                thresh=thresh)
+            why = (f"t is not determined: tension changes the force by less than the noise "
+                   f"(RSS(t = 0) − RSS_min = {lr / s2:.2g} s² < {q * q:.2g} s²)"
+                   if lr < thresh else "t is not determined: its interval spans more than a "
+                   f"factor {UNDETERMINED_FACTOR ** 2:g}")
+            bound = {"parameter": "t", "side": "upper", "value": ub, "unit": "N/m",
+                     "level": 0.95, "reason": why}
+            warnings.append(why + (f"; t ≤ {ub:.3g} N/m (95 %)" if ub else
+                                   "; no upper bound found within the table"))
+            res.t_N_per_m = None
+            res.interval_t_N_per_m = None
+            res.se_t_N_per_m = None
+            if free_E:  # report E at t = 0
+                res.solved_for = ["E"]
+                res.E_Pa = res.sneddon_E_Pa
+                res.interval_E_Pa = None
+                res.corr_E_t = None
+                res.model = "sneddon (t = 0)"
+                warnings.append("E reported at t = 0 (Sneddon; Hertz E beside it); its "
+                                "interval is not computed in this case")
+                res.tau = None
+    # E in the membrane limit
+    if "E" in res.solved_for and bound is None and res.interval_E_Pa:
+        lo, hi = res.interval_E_Pa
+        if lo > 0 and hi / lo > UNDETERMINED_FACTOR:
+            why = (f"E is not determined (its 95 % interval spans a factor {hi / lo:.3g}): "
+                   "tension dominates the force")
+            bound = {"parameter": "E", "side": "upper", "value": hi, "unit": "Pa",
+                     "level": 0.95, "reason": why}
+            warnings.append(why + f"; E ≤ {hi:.3g} Pa (95 %)")
+            res.E_Pa = None
+            res.interval_E_Pa = None
+
+    cal = None
+    try:
+        solved = [p for p in res.solved_for if getattr(res, _PARAM_KEY[p]) is not None]
+        cal_model, cal_fixed = model, fixed
+        if res.model == "sneddon (t = 0)":
+            cal_fixed = dict(fixed, t=0.0)
+        cal = _calibration(prepared, cal_model, res, solved, cal_fixed, settings, dmax)
+    except AfmfitError as exc:
+        warnings.append(f"calibration uncertainty not propagated: {exc}")
+
+    if res.E_Pa and res.t_N_per_m is not None and res.r_m:
+        res.tau = float(res.t_N_per_m / (res.r_m * reference.reduced_modulus(res.E_Pa, nu)))
+    d = res.to_dict()
+    d.pop("label", None)
+    d["warnings"] = warnings + list(d.get("warnings") or [])
+    row.update(d)
+    acc = row.get("table_accuracy") or 1e-3
+    tau = row.get("tau")
+    regime = None
+    if tau is not None:
+        # share of tension in the force at δ = r/4, first order: τ·S1 with S1 ~ 2π c0·sqrt(r/δ)
+        regime = ("Hertz/Sneddon within accuracy" if tau < acc / 10
+                  else "tension matters: Hertz would be biased")
+    row.update(
+        bound=bound, calibration=cal, regime=regime,
+        onset_method=res.contact_method, onset_value_m=res.contact_point_m,
+        fit_range=settings.get("fit_range_text"), fit_delta_max_m=dmax,
+        nu=nu, contact=contact, model=res.model, r_source=how["r_source"],
+        preprocessing={
+            "segment": prepared.segment,
+            "baseline": "line (offset and tilt) on the pre-contact part",
+            "baseline_slope_N_per_m": prepared.baseline.slope_N_per_m,
+            "baseline_offset_N": prepared.baseline.offset_N,
+            "baseline_noise_N": prepared.baseline.noise_N,
+            "baseline_points": prepared.baseline.n_points,
+            "force_flipped": prepared.force_flipped,
+            "height_flipped": prepared.height_flipped,
+            "processed_input": prepared.processed,
+            "spring_constant_N_per_m": curve.spring_constant,
+            "sensitivity_m_per_V": curve.sensitivity,
+        },
+        error=None, error_stage=None,
+    )
+    return F._jsonable(row)
+
+
+# --------------------------------------------------------------------------------------
+# the batch
+# --------------------------------------------------------------------------------------
+def _worker_init():
+    try:
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(1)
+    except Exception:  # noqa: BLE001 - best effort
+        pass
+
+
+def _work(args):
+    curve, settings = args
+    return fit_one(curve, settings)
+
+
+def fit_paths(
+    paths: list[str], *, r=None, E=None, t=None, nu=0.5, contact="frictionless", onset="fit",
+    fit_range=None, segment="approach", k=None, invols=None, units=None, table=None,
+    interval="jacobian", k_err=None, invols_err=None, r_err=None, jobs=1, progress=True,
+) -> list[dict]:
+    """One row per curve of every file in `paths` (see the module docstring). SI units.
+
+    Raises InputError/TableError only for bad settings (a usage error for the whole batch);
+    problems with one file or curve become error rows.
+    """
+    from .curves import METHODS, load_curves
+
+    r = _check_positive("--r", r)
+    E = _check_positive("--E", E)
+    t = _check_positive("--t", t, allow_zero=True)
+    for name, v in (("--k-err", k_err), ("--invols-err", invols_err), ("--r-err", r_err)):
+        _check_positive(name, v, allow_zero=True)
+    if nu is not None and not (-1 < float(nu) <= 0.5):
+        raise InputError(f"--nu must be in (-1, 0.5], got {nu}")
+    if onset != "fit" and onset not in METHODS:
+        raise InputError(f"--onset must be fit or one of {', '.join(METHODS)}; got {onset!r}")
+    if segment not in ("approach", "retract"):
+        raise InputError(f"--segment must be approach or retract, got {segment!r}")
+    if r is not None and E is not None and t is not None:
+        raise InputError("--r, --E and --t are all given: nothing to solve for; leave out the "
+                         "one to deduce")
+    rng = parse_range(fit_range)
+    settings = dict(r=r, E=E, t=t, nu=nu, contact=contact, onset=onset, fit_range=rng,
+                    fit_range_text=fit_range, segment=segment, k=k, invols=invols, units=units,
+                    table=table, interval=interval, k_err=k_err, invols_err=invols_err,
+                    r_err=r_err)
+    if t != 0 or E is not None:  # a table model may be needed: fail early and once
+        from .table import load_table
+
+        tab = load_table(table)
+        tab._slices_for(0.5 if nu is None else float(nu), contact)
+        settings["table"] = tab.path
+    rows: list[dict | None] = []
+    tasks = []
+    for path, problem in expand_paths(list(paths)):
+        if problem:
+            rows.append(_error_row(settings, path, None, problem, "load"))
+            continue
+        try:
+            curves = load_curves(path, k=k, invols=invols, units=units)
+        except AfmfitError as exc:
+            rows.append(_error_row(settings, path, None, str(exc), "load"))
+            continue
+        except Exception as exc:  # noqa: BLE001 - vendor readers raise anything
+            rows.append(_error_row(settings, path, None,
+                                   f"{path}: cannot read the file ({type(exc).__name__}: "
+                                   f"{str(exc)[:200]})", "load"))
+            continue
+        for c in curves:
+            rows.append(None)
+            tasks.append((len(rows) - 1, c, settings))
+    n = len(tasks)
+    bar = None
+    if progress and n > PROGRESS_MIN:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n, file=sys.stderr, unit="curve", desc="afmfit fit")
+    try:
+        if jobs and jobs > 1 and n > 1:
+            from concurrent.futures import ProcessPoolExecutor
+
+            with ProcessPoolExecutor(max_workers=int(jobs), initializer=_worker_init) as ex:
+                chunk = max(1, n // (8 * int(jobs)))
+                results = ex.map(_work, [(c, s) for _, c, s in tasks], chunksize=chunk)
+                for (i, _, _), res in zip(tasks, results, strict=True):
+                    rows[i] = res
+                    if bar:
+                        bar.update(1)
+        else:
+            for i, c, s in tasks:
+                rows[i] = fit_one(c, s)
+                if bar:
+                    bar.update(1)
+    finally:
+        if bar:
+            bar.close()
+    return [r_ for r_ in rows if r_ is not None]
