@@ -683,13 +683,18 @@ def fit_model(
     )
 
 
+def _safe_exp(x: float) -> float:
+    """exp(x), inf instead of OverflowError (a huge interval of an undetermined parameter)."""
+    return math.exp(x) if x < 709.0 else math.inf
+
+
 def _to_si(prob: _Problem, i: int, th: float, se_th: float, lo_th: float, hi_th: float):
     """(se, (low, high)) in SI for component i of θ."""
     th, se_th, lo_th, hi_th = (float(v) for v in (th, se_th, lo_th, hi_th))
     if i < len(prob.names):
         if prob.log[i]:
-            v = math.exp(th)
-            return v * se_th, (math.exp(lo_th), math.exp(hi_th))
+            v = _safe_exp(th)
+            return v * se_th, (_safe_exp(lo_th), _safe_exp(hi_th))
         s = prob.scales[i]
         lo, hi = sorted((lo_th * s, hi_th * s))
         return abs(s) * se_th, (lo, hi)
@@ -959,7 +964,8 @@ def adhesion_check(
         pull = float(min(0.0, np.min(rp.force_N)))
     ratio = abs(pull) / fmax if (pull is not None and fmax > 0) else None
     warning = None
-    if ratio is not None and ratio > warn_fraction:
+    # a pull-off within the noise (5 σ of the baseline) is noise, not adhesion
+    if ratio is not None and ratio > warn_fraction and abs(pull) > 5.0 * d.noise:
         warning = (
             f"adhesion: pull-off force {pull:.3g} N is {100 * ratio:.0f} % of the maximum "
             f"indentation force {fmax:.3g} N (> {100 * warn_fraction:.0f} %); the model has no "

@@ -122,7 +122,7 @@ def _get(row: Mapping, *keys, default=None):
 
 def row_file(row: Mapping) -> str | None:
     """The source file of a row (``file``, ``source``, ``path``)."""
-    v = _get(row, "file", "source", "path", "source_path")
+    v = _get(row, "source_path", "file", "source", "path")
     return None if v is None else str(v)
 
 
@@ -141,7 +141,8 @@ def _label(row: Mapping, i: int) -> str:
         return str(lab)
     f = row_file(row)
     if f:
-        return f"{Path(f).name}#{row_curve_index(row)}"
+        c = _get(row, "curve", "curve_index", "index")
+        return Path(f).name if c is None else f"{Path(f).name}#{row_curve_index(row)}"
     return f"curve {i}"
 
 
@@ -218,11 +219,23 @@ def param_text(row: Mapping, name: str | None = None) -> str:
 
 
 def _regime(row: Mapping, table) -> str:
+    """Short regime text: the row's verdict (abbreviated) and, with a table, the tension's
+    share of the force at the deepest fitted depth (F/F_Sneddon − 1)."""
     reg = row.get("regime")
+    if isinstance(reg, Mapping):
+        reg = reg.get("name")
+    short = None
     if isinstance(reg, str) and reg:
-        return reg
-    if isinstance(reg, Mapping) and reg.get("name"):
-        return str(reg["name"])
+        low = reg.lower()
+        short = ("Hertz ok" if "within" in low else "tension" if "tension" in low
+                 else reg[:12])
+    derived = _derived_regime(row, table)
+    if short is None:
+        return derived
+    return f"{short} {derived[derived.index('('):]}" if "(" in derived else short
+
+
+def _derived_regime(row: Mapping, table) -> str:
     tau = _num(row.get("tau"))
     if not math.isfinite(tau):
         return "Sneddon (t=0)"
@@ -244,7 +257,7 @@ def _regime(row: Mapping, table) -> str:
         return "tension" if tau > 1e-2 else "Hertz-like"
     if abs(excess) < REGIME_TOLERANCE:
         return f"Hertz ok ({100 * excess:+.1f}%)"
-    return f"tension {100 * excess:+.0f}%"
+    return f"tension ({100 * excess:+.0f}%)"
 
 
 def _contact(row: Mapping) -> str:
@@ -333,11 +346,11 @@ def _reload(row: Mapping, base_dir: Path | None) -> _CurveData:
     src = row_file(row)
     if not src:
         return _CurveData(note="the row names no source file")
-    p = Path(src)
-    if not p.is_absolute() and base_dir is not None and not p.exists():
-        alt = base_dir / p
-        if alt.exists():
-            p = alt
+    cands = [Path(str(v)) for v in (row.get("source_path"), row.get("file"), src) if v]
+    if base_dir is not None:
+        cands += [base_dir / c for c in cands if not c.is_absolute()]
+        cands += [base_dir / c.name for c in cands]
+    p = next((c for c in cands if c.is_file()), Path(src))
     if not p.exists():
         return _CurveData(note=f"source {src} not found")
     kw = {}
@@ -345,6 +358,8 @@ def _reload(row: Mapping, base_dir: Path | None) -> _CurveData:
                      ("invols", "invols"), ("invols_m_per_V", "invols"),
                      ("sensitivity_m_per_V", "invols"), ("units", "units")):
         v = _get(row, key)
+        if v is None and isinstance(row.get("preprocessing"), Mapping):
+            v = row["preprocessing"].get(key)
         if v is not None and opt not in kw:
             kw[opt] = v
     segment = str(_get(row, "segment", default="approach"))
@@ -444,10 +459,11 @@ def _settings_lines(rows: Sequence[Mapping], table, table_note) -> list[str]:
         f"curves: {len(rows)} ({len(good)} fitted, {len(rows) - len(good)} failed)",
         f"solved for: {uniq('solved_for')}    model: {uniq('model')}    nu: {uniq('nu')}    "
         f"contact: {_contact(rows[0]) if rows else '-'}",
-        f"onset: {uniq('onset', 'contact_method')}    fit range: "
-        f"{uniq('fit_range', 'range', 'delta_max_m')}    segment: {uniq('segment')}",
+        f"onset: {uniq('onset_method', 'onset', 'contact_method')}    fit range: "
+        f"{uniq('fit_range', 'range')} (deepest fitted δ: {uniq('fit_delta_max_m')} m)    "
+        f"segment: {uniq('segment')}",
         f"tip radius r: {uniq('r_m')} m    interval: {uniq('interval_level')} "
-        f"({uniq('interval_method')})",
+        f"({_methods(rows)})",
         f"afmfit version (fit): {uniq('afmfit_version', 'version')}    (report): {__version__}",
     ]
     hashes = uniq("table_hash", "table_sha256", "table_content_hash")
@@ -466,12 +482,21 @@ def _settings_lines(rows: Sequence[Mapping], table, table_note) -> list[str]:
     return lines
 
 
+def _methods(rows) -> str:
+    out = []
+    for r in rows:
+        m = r.get("interval_method")
+        vals = m.values() if isinstance(m, Mapping) else ([m] if m else [])
+        out += [str(v) for v in vals if str(v) not in out]
+    return ", ".join(dict.fromkeys(out)) or "-"
+
+
 def _summary_pages(rows, table, table_note, max_curves) -> Iterator:
     n = len(rows)
     n_pages = max(1, math.ceil(n / ROWS_PER_SUMMARY_PAGE))
     good = [i for i, r in enumerate(rows) if not _is_bad(r)]
     head = f"{'#':>3} {'curve':<22} {'deduced':<34} {'a':>9} {'b':>7} {'Hertz E':>11} " \
-           f"{'tau':>9} {'regime':<16} {'w':>2}"
+           f"{'tau':>9} {'regime':<18} {'w':>2}"
     for k in range(n_pages):
         fig = _new_page("afmfit report: summary" + (f" ({k + 1}/{n_pages})" if n_pages > 1
                                                     else ""))
@@ -503,7 +528,7 @@ def _summary_pages(rows, table, table_note, max_curves) -> Iterator:
                         f"{format_value(r.get('a')):>9} {format_value(r.get('b')):>7} "
                         f"{format_value(r.get('hertz_E_Pa'), 'Pa'):>11} "
                         f"{format_value(r.get('tau'), '', 3):>9} "
-                        f"{_regime(r, table)[:16]:<16} {len(r.get('warnings') or []):>2}")
+                        f"{_regime(r, table)[:18]:<18} {len(r.get('warnings') or []):>2}")
                 fig.text(0.03, y, line, **mono)
             y -= 0.0145
         # failed curves and warnings (first page for failures; warnings of this chunk)
@@ -545,7 +570,7 @@ def _curve_page(i: int, row: Mapping, table, base_dir) -> Any:
     from afmfit import reference
 
     fig = _new_page(f"curve {i}: {_label(row, i)}")
-    gs = fig.add_gridspec(4, 2, left=0.1, right=0.96, top=0.93, bottom=0.06,
+    gs = fig.add_gridspec(4, 2, left=0.1, right=0.96, top=0.915, bottom=0.06,
                           hspace=0.45, wspace=0.3)
     data = _reload(row, base_dir)
     z0 = _num(row.get("contact_point_m"))
@@ -556,11 +581,11 @@ def _curve_page(i: int, row: Mapping, table, base_dir) -> Any:
     hz = _num(row.get("hertz_E_Pa"))
     par = _main_param(row)
     note = data.note
-    fig.text(0.1, 0.945, param_text(row) + f"    model: {row.get('model') or '-'}    "
+    fig.text(0.1, 0.955, param_text(row) + f"    model: {row.get('model') or '-'}    "
              f"rms {format_value(row.get('rms_N'), 'N', 3)}    R² "
              f"{format_value(row.get('r2'), '', 5)}", fontsize=8.5)
     if note:
-        fig.text(0.1, 0.932, f"{note}: drawing what the result row holds (no data points)",
+        fig.text(0.1, 0.941, f"{note}: drawing what the result row holds (no data points)",
                  fontsize=7.5, color="tab:red")
 
     nm = 1e9
@@ -598,7 +623,8 @@ def _curve_page(i: int, row: Mapping, table, base_dir) -> Any:
         ax.plot(app.tip_position_m * nm, app.force_N * nm, ".", ms=1.5, color="0.3",
                 label="approach")
         if math.isfinite(z0):
-            ax.axvline(z0 * nm, color="tab:red", lw=1, label=f"onset ({row.get('contact_method') or 'fit'})")
+            how = row.get("onset_method") or row.get("contact_method") or "fit"
+            ax.axvline(z0 * nm, color="tab:red", lw=1, label=f"onset ({how})")
         ax.legend(fontsize=6)
     else:
         _empty(ax, "no data")
@@ -636,8 +662,9 @@ def _curve_page(i: int, row: Mapping, table, base_dir) -> Any:
         msg.append("no retract segment")
     if _fin(adh.get("snap_in_N")):
         msg.append(f"snap-in {format_value(adh['snap_in_N'], 'N', 3)}")
-    ax.set_title("adhesion: " + "; ".join(msg), fontsize=7,
-                 color="tab:red" if adh.get("warning") else "black")
+    ax.set_title("adhesion check", fontsize=8)
+    ax.text(0.03, 0.04, "\n".join(msg), transform=ax.transAxes, fontsize=6.5, va="bottom",
+            color="tab:red" if adh.get("warning") else "black")
     ax.set_xlabel("tip position z (nm)", fontsize=7)
     ax.set_ylabel("force (nN)", fontsize=7)
 
@@ -711,7 +738,6 @@ def _curve_page(i: int, row: Mapping, table, base_dir) -> Any:
         if fn is not None and r > 0 and ok.any():
             em = _apparent_E_model(fn, dep[ok], r, nu)
             ax.plot(dep[ok] * nm, em / sc, "-", color="tab:red", label=f"{model_name} prediction")
-        ax.set_xscale("log")
         ax.set_ylabel(f"apparent E ({pre}Pa)", fontsize=7)
         ax.legend(fontsize=6)
     else:
@@ -966,11 +992,13 @@ def report_figures(rows: Iterable[Mapping], *, table=None, max_curves: int | Non
 
 def write_report(rows: Iterable[Mapping], pdf_path, *, table=None,
                  max_curves: int | None = None, progress: bool | None = None,
-                 base_dir=None) -> dict:
+                 base_dir=None, png_dir=None, png_dpi: int = 60) -> dict:
     """Write the PDF report of `rows` to `pdf_path` atomically; returns a summary dict
     ``{"path", "pages": [names], "n_curves", "n_failed"}``.
 
     `progress`: a tqdm bar on stderr (default: when there are more than 5 pages).
+    `png_dir`: also save every page as ``<png_dir>/page-NN-<name>.png`` (Agg, `png_dpi`);
+    their paths are in the returned ``"png"`` list.
     """
     import matplotlib
 
@@ -990,7 +1018,10 @@ def write_report(rows: Iterable[Mapping], pdf_path, *, table=None,
         progress = len(plan) > 5
     fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=parent)
     os.close(fd)
-    names = []
+    names: list[str] = []
+    pngs: list[str] = []
+    if png_dir is not None:
+        Path(png_dir).mkdir(parents=True, exist_ok=True)
     try:
         bar = None
         if progress:
@@ -1001,6 +1032,10 @@ def write_report(rows: Iterable[Mapping], pdf_path, *, table=None,
             for name, fig in report_figures(rows, table=table, max_curves=max_curves,
                                             base_dir=base_dir):
                 pdf.savefig(fig)
+                if png_dir is not None:
+                    png = Path(png_dir) / f"page-{len(names):02d}-{name.replace(':', '-')}.png"
+                    fig.savefig(png, dpi=png_dpi, format="png")
+                    pngs.append(str(png))
                 plt.close(fig)
                 names.append(name)
                 if bar is not None:
@@ -1010,6 +1045,9 @@ def write_report(rows: Iterable[Mapping], pdf_path, *, table=None,
             info["Creator"] = f"afmfit {__version__}"
         if bar is not None:
             bar.close()
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, out)
     except BaseException:
         try:
@@ -1017,5 +1055,5 @@ def write_report(rows: Iterable[Mapping], pdf_path, *, table=None,
         except OSError:
             pass
         raise
-    return {"path": str(out), "pages": names, "n_curves": len(rows),
+    return {"path": str(out), "pages": names, "png": pngs, "n_curves": len(rows),
             "n_failed": sum(_is_bad(r) for r in rows)}

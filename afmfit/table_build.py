@@ -163,8 +163,12 @@ def build_table(out, *, tau_min=1e-4, tau_max=1e3, n_tau=43, delta_min=1e-3, del
                                     "n_dofs": res["n_dofs"], "timings": res["timings"],
                                     "nu_check": res.get("nu_check")}),
             "check_max_error": check_err, "sneddon_edge_error": res["sneddon_edge_error"],
+            # bonded at nu < 0.5 has no exact t = 0 solution: there the edge value is the
+            # physical bonded-vs-frictionless difference, not an error
+            "edge_is_error": g["contact"] == "frictionless" or g["nu"] >= 0.5,
             "build_s": res["build_s"]}
-    accuracy_measured = max(max(a["check_max_error"], a["sneddon_edge_error"])
+    accuracy_measured = max(max(a["check_max_error"],
+                                a["sneddon_edge_error"] if a["edge_is_error"] else 0.0)
                             for a in attrs_by.values())
     h = content_hash(taus, deltas, slices)
     import h5py

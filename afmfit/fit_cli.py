@@ -1,0 +1,195 @@
+"""``afmfit fit``: fit AFM force curves and deduce the missing one of r, E, t (issue 4).
+
+Registered by afmfit.cli with ``main.add_command(fit)``. Module level imports only click,
+json and sys; the library (numpy, scipy, h5py for the table) is imported inside the command.
+Exit codes: 0 every curve fitted, 1 some failed (their rows say why), 2 bad usage or nothing
+could be read. Errors are one line on stderr, never a traceback.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import click
+
+_SUMMARY_FIELDS = ("E_Pa", "t_N_per_m", "r_m")
+
+
+def _fmt(v, scale, unit, digits=4):
+    return "-" if v is None else f"{v * scale:.{digits}g} {unit}"
+
+
+def _fmt_iv(iv, scale):
+    if not iv or iv[0] is None or iv[1] is None:
+        return ""
+    return f" [{iv[0] * scale:.4g}, {iv[1] * scale:.4g}]"
+
+
+def _summary(row) -> list[str]:
+    name = row["file"] + (f" #{row['curve']}" if row.get("curve") not in (None, 0) else "")
+    if row.get("error"):
+        return [f"{name}: ERROR {row['error']}"]
+    solved = ", ".join(row.get("solved_for") or [])
+    lines = [f"{name}: solved for {solved} ({row.get('model')}, onset {row.get('onset_method')}"
+             f", nu = {row.get('nu')}, {row.get('contact')})"]
+    lines.append(f"  r = {_fmt(row.get('r_m'), 1e9, 'nm')}{_fmt_iv(row.get('interval_r_m'), 1e9)}"
+                 f"   E = {_fmt(row.get('E_Pa'), 1e-3, 'kPa')}"
+                 f"{_fmt_iv(row.get('interval_E_Pa'), 1e-3)}"
+                 f"   t = {_fmt(row.get('t_N_per_m'), 1e3, 'mN/m')}"
+                 f"{_fmt_iv(row.get('interval_t_N_per_m'), 1e3)}  (95 %)")
+    b = row.get("bound")
+    if b:
+        scale, unit = {"t": (1e3, "mN/m"), "E": (1e-3, "kPa"), "r": (1e9, "nm")}[b["parameter"]]
+        val = "not found" if b.get("value") is None else f"{b['value'] * scale:.4g} {unit}"
+        lines.append(f"  bound: {b['parameter']} {'<=' if b['side'] == 'upper' else '>='} "
+                     f"{val} (95 %)")
+    if row.get("corr_E_t") is not None:
+        lines.append(f"  corr(E, t) = {row['corr_E_t']:.3f}")
+    tau = row.get("tau")
+    lines.append(f"  tau = {'-' if tau is None else format(tau, '.3g')}"
+                 f"   Hertz E = {_fmt(row.get('hertz_E_Pa'), 1e-3, 'kPa')}"
+                 f"   Sneddon E = {_fmt(row.get('sneddon_E_Pa'), 1e-3, 'kPa')}")
+    a, bb = row.get("a"), row.get("b")
+    if bb is not None:
+        lines.append(f"  power law F = a d^b: a = {a:.4g} (SI), b = {bb:.4f}"
+                     + (f"   tau(eq. 3) = {row['tau_eq3']:.3g}"
+                        if row.get("tau_eq3") is not None else ""))
+    cp = row.get("contact_point_m")
+    rms, r2 = row.get("rms_N"), row.get("r2")
+    lines.append(f"  contact point = {_fmt(cp, 1e9, 'nm')}   residual RMS = "
+                 f"{_fmt(rms, 1e12, 'pN')}   R2 = {'-' if r2 is None else format(r2, '.5f')}"
+                 f"   points = {row.get('n_points')}")
+    for w in row.get("warnings") or []:
+        lines.append(f"  warning: {w}")
+    return lines
+
+
+def _csv_value(v):
+    if v is None:
+        return ""
+    if isinstance(v, (dict, list)):
+        return json.dumps(v, allow_nan=False)
+    return v
+
+
+def write_csv(rows, path) -> None:
+    """All rows, one per curve; nested values as JSON; written atomically (temp + replace)."""
+    import csv
+    import os
+    import tempfile
+
+    from .batch import STABLE_KEYS
+
+    keys = list(STABLE_KEYS)
+    for row in rows:
+        for k in row:
+            if k not in keys:
+                keys.append(k)
+    d = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(prefix=".afmfit-", suffix=".csv.tmp", dir=d)
+    try:
+        with os.fdopen(fd, "w", newline="", encoding="utf-8") as fh:
+            w = csv.writer(fh)
+            w.writerow(keys)
+            for row in rows:
+                w.writerow([_csv_value(row.get(k)) for k in keys])
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def _fail(msg, code=2):
+    click.echo(f"afmfit: error: {msg}", err=True)
+    sys.exit(code)
+
+
+@click.command("fit", context_settings={"help_option_names": ["-h", "--help"]})
+@click.argument("files", nargs=-1, required=True)
+@click.option("--r", "r", type=float, default=None,
+              help="tip radius in m (default: the file's '# tip radius'); leave out to solve "
+                   "for r")
+@click.option("--E", "E", type=float, default=None,
+              help="Young's modulus in Pa (E, not E*); leave out to solve for E")
+@click.option("--t", "t", type=float, default=None,
+              help="surface tension in N/m; leave out to solve for t")
+@click.option("--nu", type=float, default=0.5, show_default=True, help="Poisson's ratio")
+@click.option("--contact", type=click.Choice(["frictionless", "bonded"]),
+              default="frictionless", show_default=True, help="tip-sample contact condition")
+@click.option("--onset", default="fit", show_default=True,
+              type=click.Choice(["fit", "min-force", "baseline", "rov"]),
+              help="contact point: fitted with the model (fit) or found first")
+@click.option("--range", "fit_range", default=None,
+              help="indentation range fitted, 0:12nm or 0:0.25r (default: the whole curve, "
+                   "within the table)")
+@click.option("--segment", type=click.Choice(["approach", "retract"]), default="approach",
+              show_default=True)
+@click.option("--k", type=float, default=None, help="spring constant in N/m (overrides the file)")
+@click.option("--invols", type=float, default=None,
+              help="deflection sensitivity (InvOLS) in m/V (overrides the file)")
+@click.option("--units", default=None,
+              help="units of CSV columns without one, e.g. force=nN,height=nm")
+@click.option("--table", "table", type=click.Path(dir_okay=False), default=None,
+              help="force table (default: $AFMFIT_TABLE or the shipped one)")
+@click.option("--interval", type=click.Choice(["jacobian", "profile"]), default="jacobian",
+              show_default=True, help="95 %% interval: Wald in log space, or profile likelihood")
+@click.option("--k-err", type=float, default=None, help="relative 1-sigma error of k (0.1 = 10 %)")
+@click.option("--invols-err", type=float, default=None, help="relative 1-sigma error of InvOLS")
+@click.option("--r-err", type=float, default=None, help="relative 1-sigma error of r")
+@click.option("--jobs", type=int, default=1, show_default=True, help="parallel processes")
+@click.option("--json", "as_json", is_flag=True,
+              help="print a JSON list, one object per curve (SI units)")
+@click.option("--out", "out", type=click.Path(dir_okay=False), default=None,
+              help="write the results as CSV (one row per curve, SI units)")
+@click.option("--quiet", is_flag=True, help="no progress bar")
+def fit(files, r, E, t, nu, contact, onset, fit_range, segment, k, invols, units, table,
+        interval, k_err, invols_err, r_err, jobs, as_json, out, quiet):
+    """Fit force curves in FILES (files, globs, folders, force maps) and deduce the missing
+    one of r, E, t; with only r, E and t together when the data determine t.
+
+    Options are in SI: r in m, E in Pa, t in N/m, k in N/m, InvOLS in m/V. The summary shows
+    nm, kPa and mN/m; --json and --out keep SI keys (r_m, E_Pa, t_N_per_m, ...).
+
+    Exit code 0: every curve fitted; 1: some failed (rows say why); 2: bad usage or nothing
+    could be read.
+    """
+    try:
+        from .batch import fit_paths
+        from .errors import AfmfitError
+    except KeyboardInterrupt:  # pragma: no cover
+        sys.exit(130)
+    if jobs < 1:
+        _fail("--jobs must be >= 1")
+    try:
+        rows = fit_paths(list(files), r=r, E=E, t=t, nu=nu, contact=contact, onset=onset,
+                         fit_range=fit_range, segment=segment, k=k, invols=invols, units=units,
+                         table=table, interval=interval, k_err=k_err, invols_err=invols_err,
+                         r_err=r_err, jobs=jobs, progress=not quiet)
+    except AfmfitError as exc:
+        _fail(str(exc), exc.exit_code)
+    except KeyboardInterrupt:
+        _fail("interrupted", 130)
+    n_err = sum(1 for row in rows if row.get("error"))
+    if as_json:
+        click.echo(json.dumps(rows, allow_nan=False))
+    else:
+        for row in rows:
+            for line in _summary(row):
+                click.echo(line)
+    if out:
+        try:
+            write_csv(rows, out)
+        except OSError as exc:
+            _fail(f"cannot write {out}: {exc.strerror or exc}")
+    if n_err:
+        nothing = all(row.get("error_stage") in ("load", "settings") for row in rows)
+        if nothing:
+            first = next(row["error"] for row in rows if row.get("error"))
+            more = f" (and {n_err - 1} more)" if n_err > 1 else ""
+            _fail(f"nothing could be fitted: {first}{more}", 2)
+        click.echo(f"afmfit: {n_err} of {len(rows)} curves failed (see their rows)", err=True)
+        sys.exit(1)

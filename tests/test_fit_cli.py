@@ -1,0 +1,207 @@
+"""`afmfit fit` end to end: JSON keys, CSV output, exit codes, error rows, real files.
+
+The command is exercised through a local click group (the lead registers it in afmfit.cli).
+Table-model runs use the default table, or $AFMFIT_TABLE, or /tmp/tab1.h5; they are skipped
+when none exists. Real-file runs use --t 0 (Sneddon), which needs no table.
+"""
+
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import click
+import pytest
+from click.testing import CliRunner
+
+from afmfit.batch import STABLE_KEYS, parse_range
+from afmfit.errors import InputError
+from afmfit.fit_cli import fit
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT / "tests" / "data"
+SAMPLES = ROOT / "sample_curves"
+PDMS = SAMPLES / "pdms_sharp_tip.csv"  # r = 50 nm, E = 130 kPa, t = 4.333 mN/m (tau = 0.5)
+
+
+def _table_env():
+    from afmfit.table import default_table_path
+
+    if os.environ.get("AFMFIT_TABLE") and Path(os.environ["AFMFIT_TABLE"]).exists():
+        return {}
+    if default_table_path().exists():
+        return {}
+    if Path("/tmp/tab1.h5").exists():
+        return {"AFMFIT_TABLE": "/tmp/tab1.h5"}
+    return None
+
+
+TABLE_ENV = _table_env()
+needs_table = pytest.mark.skipif(TABLE_ENV is None, reason="no force table available")
+
+
+@click.group()
+def cli():
+    pass
+
+
+cli.add_command(fit)
+
+
+def run(*args, env=None):
+    runner = CliRunner()
+    return runner.invoke(cli, ["fit", "--quiet", *map(str, args)], env=env or TABLE_ENV or {})
+
+
+def one_line_error(res):
+    assert "Traceback" not in res.output
+    assert res.exception is None or isinstance(res.exception, SystemExit)
+
+
+@needs_table
+def test_json_has_the_stable_keys_and_recovers_E():
+    res = run(PDMS, "--r", "50e-9", "--t", "4.333e-3", "--json")
+    assert res.exit_code == 0, res.output
+    rows = json.loads(res.stdout)
+    assert isinstance(rows, list) and len(rows) == 1
+    row = rows[0]
+    for k in STABLE_KEYS:
+        assert k in row
+    assert row["error"] is None
+    assert row["solved_for"] == ["E"]
+    assert abs(row["E_Pa"] / 130e3 - 1) < 0.05
+    lo, hi = row["interval_E_Pa"]
+    assert lo < row["E_Pa"] < hi
+    # settings and report material
+    for k in ("onset_method", "onset_value_m", "model", "nu", "contact", "table_path",
+              "table_hash", "afmfit_version", "source_path", "preprocessing", "rms_N", "r2",
+              "warnings"):
+        assert k in row
+    assert row["table_hash"]
+    assert len(row["onset_sensitivity"]["value"]) == len(row["onset_sensitivity"]["shift_m"])
+    assert len(row["apparent_E"]["E_app_Pa"]) > 3
+
+
+@needs_table
+def test_csv_out_and_readable_summary(tmp_path):
+    out = tmp_path / "results.csv"
+    res = run(PDMS, "--r", "50e-9", "--t", "4.333e-3", "--out", out)
+    assert res.exit_code == 0, res.output
+    assert "E = " in res.stdout and "kPa" in res.stdout
+    rows = list(csv.DictReader(out.open()))
+    assert len(rows) == 1
+    assert abs(float(rows[0]["E_Pa"]) / 130e3 - 1) < 0.05
+    assert rows[0]["error"] == ""
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
+
+
+@needs_table
+def test_one_bad_file_gives_an_error_row_and_exit_1(tmp_path):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("this is, not a curve\n1,2\n")
+    res = run(PDMS, bad, "--r", "50e-9", "--t", "4.333e-3", "--json")
+    assert res.exit_code == 1
+    rows = json.loads(res.stdout)
+    assert len(rows) == 2
+    good = [r for r in rows if r["error"] is None]
+    errs = [r for r in rows if r["error"]]
+    assert len(good) == 1 and len(errs) == 1
+    assert errs[0]["file"].endswith("bad.csv")
+    assert errs[0]["E_Pa"] is None
+    assert good[0]["E_Pa"] > 0
+
+
+def test_nothing_readable_exits_2_with_one_line(tmp_path):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("garbage\n")
+    res = run(bad, "--r", "1e-6", "--t", "0")
+    assert res.exit_code == 2
+    one_line_error(res)
+    assert "afmfit: error:" in res.stderr
+    res = run(tmp_path / "missing.csv", "--r", "1e-6", "--t", "0")
+    assert res.exit_code == 2 and "no such file" in res.stderr
+
+
+def test_missing_spring_constant_names_the_option(tmp_path):
+    f = tmp_path / "hf.csv"
+    f.write_text("height (nm), force (nN)\n" + "".join(
+        f"{100 - i}, {max(0.0, (50 - (100 - i)) * 0.01):.4f}\n" for i in range(100)))
+    res = run(f, "--r", "1e-6", "--t", "0")
+    assert res.exit_code == 2
+    one_line_error(res)
+    assert "--k" in res.stderr and "spring constant" in res.stderr
+
+
+def test_missing_radius_names_the_option(tmp_path):
+    f = tmp_path / "ind.csv"
+    f.write_text("indentation (nm), force (nN)\n" + "".join(
+        f"{d}, {0.001 * max(d, 0) ** 1.5:.6f}\n" for d in range(-50, 100)))
+    res = run(f, "--t", "0")
+    assert res.exit_code == 2
+    one_line_error(res)
+    assert "--r" in res.stderr and "tip radius" in res.stderr
+
+
+@pytest.mark.parametrize("args, word", [
+    (["--r", "1e-6", "--E", "1e3", "--t", "0.01"], "nothing to solve"),
+    (["--r", "1e-6", "--t", "0", "--range", "0:12"], "unit"),
+    (["--r", "1e-6", "--t", "0", "--range", "5nm:12nm"], "lower end"),
+    (["--r", "-1", "--t", "0"], "--r"),
+    (["--r", "1e-6", "--t", "0", "--jobs", "0"], "--jobs"),
+])
+def test_bad_usage_exits_2(args, word):
+    res = run(DATA / "fmt-jpk-fd_spot3-0192.jpk-force", *args)
+    assert res.exit_code == 2, res.output
+    one_line_error(res)
+    assert word in res.stderr
+
+
+def test_parse_range():
+    assert parse_range("0:12nm") == pytest.approx((12e-9, "m"))
+    assert parse_range("0:0.25r") == (0.25, "r")
+    assert parse_range("0 : 1.5 um") == pytest.approx((1.5e-6, "m"))
+    assert parse_range(None) is None
+    for bad in ("12nm", "0:x", "0:-3nm", "1nm:2nm"):
+        with pytest.raises(InputError):
+            parse_range(bad)
+
+
+@pytest.mark.parametrize("name, n", [
+    ("fmt-jpk-fd_spot3-0192.jpk-force", 1),
+    ("fmt-jpk-fd_flipsign_2015.05.22-15.31.49.352.jpk-force", 1),
+    ("fmt-jpk-fd_map2x2_extracted.jpk-force-map", 4),
+])
+def test_real_jpk_files_give_plausible_hertz_E(name, n):
+    res = run(DATA / name, "--r", "5e-6", "--t", "0", "--json", env={})
+    assert res.exit_code in (0, 1), res.output
+    rows = json.loads(res.stdout)
+    assert len(rows) == n
+    fitted = [r for r in rows if r["error"] is None]
+    assert fitted, rows[0]["error"]
+    for r in fitted:
+        assert 1.0 < r["hertz_E_Pa"] < 1e8
+        assert 0.8 < r["sneddon_E_Pa"] / r["hertz_E_Pa"] < 1.25
+
+
+def test_folder_input_expands_and_fits(tmp_path):
+    res = run(DATA, "--r", "5e-6", "--t", "0", "--json", env={})
+    rows = json.loads(res.stdout)
+    # the folder holds 7 curve files; AFM Workshop and NT-MDT need --k/--invols: error rows
+    assert res.exit_code == 1
+    assert sum(r["error"] is None for r in rows) >= 6
+    assert all(r["file"] for r in rows)
+
+
+def test_jobs_2_gives_the_same_rows():
+    f = DATA / "fmt-jpk-fd_map2x2_extracted.jpk-force-map"
+    a = json.loads(run(f, "--r", "5e-6", "--t", "0", "--json", env={}).stdout)
+    b = json.loads(run(f, "--r", "5e-6", "--t", "0", "--json", "--jobs", "2", env={}).stdout)
+    assert [r["E_Pa"] for r in a] == pytest.approx([r["E_Pa"] for r in b], rel=1e-9)
+
+
+def test_fit_cli_imports_light():
+    code = ("import afmfit.fit_cli, sys; bad = [m for m in ('numpy', 'scipy', 'skfem', "
+            "'matplotlib', 'h5py') if m in sys.modules]; assert not bad, bad")
+    subprocess.run([sys.executable, "-c", code], check=True)

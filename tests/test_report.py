@@ -1,0 +1,234 @@
+"""`afmfit report`: the PDF opens, has the planned pages, prints the fitted values, and its pages
+are not blank; a batch with a bad curve still renders and says why; bad input exits 2.
+
+The curves are synthetic (afmfit.synthetic) and fitted for real (afmfit.fitting.fit_curve)
+through an in-memory force table built from the first-order tension expansion (not
+accurate, but a valid ForceTable: the report only needs the interface), so the tests
+need neither the FEM nor the shipped table.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from afmfit import reference, synthetic
+from afmfit import report as rep
+from afmfit.curves import load_curves
+from afmfit.fitting import fit_curve
+from afmfit.report_cli import report as report_cmd
+from afmfit.table import ForceTable, TableSlice, content_hash
+
+pypdf = pytest.importorskip("pypdf")
+
+R, E_TRUE, NU = 2e-6, 5e3, 0.5
+
+
+def _toy_table() -> ForceTable:
+    tau = np.geomspace(1e-4, 10.0, 16)
+    delta = np.geomspace(1e-3, 0.5, 24)
+    T, D = np.meshgrid(tau, delta, indexing="ij")
+    lr = np.log1p(reference.tension_share_first_order(D, 1.0, T))
+    name = "nu=0.5,frictionless"
+    attrs = {"content_hash": content_hash(tau, delta, {name: lr}), "accuracy": 1e-3}
+    sl = TableSlice(nu=0.5, contact="frictionless", log_ratio=lr,
+                    attrs={"nu_independent": True})
+    return ForceTable("toy-first-order-table", tau, delta, {name: sl}, attrs)
+
+
+@pytest.fixture(scope="module")
+def table():
+    return _toy_table()
+
+
+@pytest.fixture(scope="module")
+def rows(table, tmp_path_factory):
+    """Three fitted curves (t deduced twice, E once with Sneddon) and one that failed."""
+    d = tmp_path_factory.mktemp("curves")
+    out = []
+    for j, t in enumerate((2e-3, 1e-2, 0.0)):
+        df = synthetic.synth_curve(lambda x, t=t: table.force(x, R, E_TRUE, t, NU), k=0.05,
+                                   contact_m=1e-6, approach_range_m=0.8e-6,
+                                   delta_max_m=0.45e-6, n_points=300, noise_N=20e-12, seed=j)
+        path = synthetic.write_curve_csv(df, d / f"c{j}.csv", {"tip radius": R})
+        curve = load_curves(path)[0]
+        if t:
+            res = fit_curve(curve, r=R, E=E_TRUE, solve_for=("t",), model=table.force,
+                            model_name="table")
+        else:
+            res = fit_curve(curve, r=R)
+        row = res.to_dict()
+        row.update(file=str(path), curve=0, contact="frictionless", nu=NU,
+                   table_path=table.path, table_hash=table.content_hash)
+        out.append(row)
+    bad = fit_curve((np.arange(4.0), np.zeros(4)), r=R, on_error="record", label="short.csv")
+    assert bad.error
+    row = bad.to_dict()
+    row.update(file=str(d / "short.csv"), curve=0)
+    out.insert(2, row)
+    return out
+
+
+@pytest.fixture(scope="module")
+def written(rows, table, tmp_path_factory):
+    d = tmp_path_factory.mktemp("report")
+    info = rep.write_report(rows, d / "out.pdf", table=table, png_dir=d / "png", png_dpi=40,
+                            progress=False)
+    return info, d
+
+
+def _text(pdf) -> list[str]:
+    return [p.extract_text() or "" for p in pypdf.PdfReader(str(pdf)).pages]
+
+
+def _not_blank(png) -> None:
+    import matplotlib.image as mpimg
+
+    img = mpimg.imread(str(png))[..., :3]
+    ink = np.mean(np.min(img, axis=-1) < 0.8)
+    assert img.std() > 0.02 and ink > 0.005, f"{png} looks blank (ink {ink:.4f})"
+
+
+def test_page_count_and_plan(rows, written):
+    info, d = written
+    n = len(pypdf.PdfReader(str(d / "out.pdf")).pages)
+    # summary + 3 fitted curves (the failed one has no page) + model + batch
+    assert info["pages"] == ["summary:0", "curve:0", "curve:1", "curve:3", "model", "batch"]
+    assert n == len(info["pages"]) == len(rep.page_plan(rows))
+    assert not list(d.glob(".out.pdf.*"))  # the temporary file was renamed
+
+
+def test_summary_prints_the_fitted_values(rows, written, table):
+    info, d = written
+    summary = _text(d / "out.pdf")[0]
+    assert "toy-first-order-table" in summary and table.content_hash in summary
+    assert "measured accuracy" in summary and "0.001" in summary
+    for row in rows:
+        if row.get("error"):
+            continue
+        text = rep.param_text(row)
+        assert text in summary, (text, summary)
+        assert rep.format_value(row["b"]) in summary
+        assert rep.format_value(row["hertz_E_Pa"], "Pa") in summary
+    t_fit = rows[0]["t_N_per_m"]
+    assert abs(t_fit / 2e-3 - 1) < 0.1  # the fit itself is sane
+    assert f"{t_fit * 1e3:.4g} mN/m" in summary
+
+
+def test_bad_curve_listed_with_reason(rows, written):
+    info, d = written
+    summary = _text(d / "out.pdf")[0]
+    assert info["n_failed"] == 1
+    assert "could not be fitted" in summary
+    assert "short.csv" in summary and "FAILED" in summary
+    assert "need at least 5" in summary  # the reason, from fit_curve
+
+
+def test_curve_and_model_pages_have_their_panels(written):
+    info, d = written
+    pages = _text(d / "out.pdf")
+    curve = pages[1]
+    for panel in ("raw curve", "adhesion check", "force vs indentation", "log-log",
+                  "residuals", "onset sensitivity", "apparent Hertz E", "table model"):
+        assert panel in curve, panel
+    assert "seed eq. 3" in pages[4] and "F / F_Hertz" in pages[4]
+
+
+def test_pages_render_to_png_not_blank(written):
+    info, d = written
+    assert len(info["png"]) == len(info["pages"])
+    for png in info["png"]:
+        _not_blank(png)
+    if shutil.which("pdftoppm"):  # the PDF itself, where a rasteriser is available
+        subprocess.run(["pdftoppm", "-png", "-r", "30", "-f", "1", "-l", "2",
+                        str(d / "out.pdf"), str(d / "pp")], check=True)
+        for png in sorted(d.glob("pp*.png")):
+            _not_blank(png)
+
+
+def test_cli_from_json_max_curves_and_missing_source(rows, table, tmp_path, monkeypatch):
+    rows = [dict(r) for r in rows]
+    rows[0]["file"] = str(tmp_path / "gone.csv")  # the source has disappeared
+    res_json = tmp_path / "results.json"
+    res_json.write_text(json.dumps(rows))
+    monkeypatch.setattr(rep, "_table_for", lambda rows, t: (table, None))
+    out = tmp_path / "rep.pdf"
+    r = CliRunner().invoke(report_cmd, [str(res_json), "--pdf", str(out), "--max-curves", "1",
+                                        "--quiet"])
+    assert r.exit_code == 0, r.output
+    assert "4 pages" in r.output and "1 failed" in r.output
+    pages = _text(out)
+    assert len(pages) == 4  # summary, curve 0, model, batch
+    assert "first 1 of 3 fitted curves" in pages[0]
+    assert "not found" in pages[1] and "drawing what the result row holds" in pages[1]
+
+
+@pytest.mark.parametrize("content,needle", [
+    (None, "no such file"),
+    ("{not json", "not valid JSON"),
+    ('{"a": 1}', "not afmfit fit results"),
+    ("[]", "no result rows"),
+])
+def test_cli_bad_input_one_line_exit_2(tmp_path, content, needle):
+    src = tmp_path / "x.json"
+    if content is not None:
+        src.write_text(content)
+    r = CliRunner().invoke(report_cmd, [str(src), "--pdf", str(tmp_path / "o.pdf")])
+    assert r.exit_code == 2
+    lines = [ln for ln in r.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("afmfit: error:") and needle in lines[0]
+    assert not (tmp_path / "o.pdf").exists()
+
+
+def test_cli_mixed_inputs_exit_2(tmp_path):
+    r = CliRunner().invoke(report_cmd, ["a.json", "b.csv", "--pdf", str(tmp_path / "o.pdf")])
+    assert r.exit_code == 2 and "not both" in r.output
+
+
+def test_force_map_page(table):
+    rows = []
+    for i in range(3):
+        for j in range(2):
+            rows.append({"label": f"map#{i * 2 + j}", "solved_for": ["E"], "E_Pa": 4e3 + 300 * i,
+                         "b": 1.45 + 0.01 * j, "r_m": R, "nu": NU, "grid_x": i, "grid_y": j,
+                         "error": None if (i, j) != (2, 1) else "no contact"})
+    plan = rep.page_plan(rows, max_curves=0)
+    assert plan == ["summary:0", "model", "batch", "map"]
+    import matplotlib.pyplot as plt
+
+    for name, fig in rep.report_figures(rows, table=table, max_curves=0):
+        if name == "map":
+            fig.canvas.draw()
+            img = np.asarray(fig.canvas.buffer_rgba())[..., :3] / 255.0
+            assert np.mean(np.min(img, axis=-1) < 0.8) > 0.05
+        plt.close(fig)
+
+
+def test_refit_files_through_batch(rows, tmp_path):
+    try:
+        from afmfit.batch import fit_paths  # noqa: F401
+    except ImportError:
+        pytest.skip("afmfit.batch.fit_paths is not available yet")
+    src = Path(rows[3]["file"])  # the t = 0 curve: Sneddon, no table needed
+    out = tmp_path / "refit.pdf"
+    r = CliRunner().invoke(report_cmd, [str(src), "--pdf", str(out), "--r", str(R), "--t", "0",
+                                        "--quiet"])
+    assert r.exit_code == 0, r.output
+    pages = _text(out)
+    assert len(pages) == 3  # summary, the curve, model
+    assert "E = " in pages[0] and "c2.csv" in pages[0], pages[0]
+
+
+def test_cli_module_imports_no_matplotlib():
+    code = ("import sys, afmfit.report_cli, afmfit.report; "
+            "print('matplotlib' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "False"
