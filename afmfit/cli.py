@@ -222,5 +222,15 @@ def _json_default(o):
     raise TypeError(f"not JSON serialisable: {type(o)}")
 
 
+def _register():
+    from .fit_cli import fit
+    from .report_cli import report
+
+    main.add_command(fit)
+    main.add_command(report)
+
+
+_register()
+
 if __name__ == "__main__":  # pragma: no cover
     main()

@@ -448,6 +448,8 @@ def _settings_lines(rows: Sequence[Mapping], table, table_note) -> list[str]:
             v = _get(r, *keys)
             if isinstance(v, list | dict):
                 v = json.dumps(v)
+            elif isinstance(v, float):
+                v = f"{v:.4g}"
             if v is not None and v not in vals:
                 vals.append(v)
         if not vals:

@@ -278,8 +278,9 @@ def main(argv=None):
                  "edge": float(sl.attrs["sneddon_edge_error"]), "measured": measured,
                  "edge_measured": edge_meas, "interp": interp, "solver": solver, "same": same}
         print(f"\nreal build_table(43 x 100, planner level {plan_level}, D = {base['D']:.4g}): "
-              f"{wall:.1f} s wall ({build['slice_s']:.1f} s in the group worker: model, 43 "
-              "sweeps, checks and the nu = 0.3 check model)")
+              f"{wall:.1f} s wall ({build['slice_s']:.1f} s in the group worker for the model, 43 "
+              "sweeps and its mid-cell and t = 0 checks; the rest is mostly its nu = 0.3 "
+              "check model)")
         print(f"  its own attrs: accuracy {build['accuracy']:.2e} (check_max_error "
               f"{build['check']:.2e}, sneddon_edge_error {build['edge']:.2e})")
         print(f"  against the reference: interp {interp:.2e} + solver {solver:.2e} = "
