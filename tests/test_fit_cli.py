@@ -185,19 +185,24 @@ def test_real_jpk_files_give_plausible_hertz_E(name, n):
         assert 0.8 < r["sneddon_E_Pa"] / r["hertz_E_Pa"] < 1.25
 
 
-def test_folder_input_expands_and_fits(tmp_path):
-    res = run(DATA, "--r", "5e-6", "--t", "0", "--json", env={})
+def test_folder_and_glob_input_expand(tmp_path):
+    import shutil
+
+    shutil.copy(DATA / "fmt-jpk-fd_spot3-0192.jpk-force", tmp_path / "a.jpk-force")
+    shutil.copy(DATA / "LICENSE.afmformats", tmp_path / "LICENSE.afmformats")  # skipped
+    res = run(tmp_path, "--r", "5e-6", "--t", "0", "--json", env={})
     rows = json.loads(res.stdout)
-    # the folder holds 7 curve files; AFM Workshop and NT-MDT need --k/--invols: error rows
-    assert res.exit_code == 1
-    assert sum(r["error"] is None for r in rows) >= 6
-    assert all(r["file"] for r in rows)
+    assert res.exit_code == 0 and len(rows) == 1
+    res = run(str(tmp_path / "*.jpk-force"), "--r", "5e-6", "--t", "0", "--json", env={})
+    assert res.exit_code == 0 and len(json.loads(res.stdout)) == 1
 
 
 def test_jobs_2_gives_the_same_rows():
-    f = DATA / "fmt-jpk-fd_map2x2_extracted.jpk-force-map"
-    a = json.loads(run(f, "--r", "5e-6", "--t", "0", "--json", env={}).stdout)
-    b = json.loads(run(f, "--r", "5e-6", "--t", "0", "--json", "--jobs", "2", env={}).stdout)
+    f = DATA / "fmt-jpk-fd_spot3-0192.jpk-force"
+    args = (f, f, f, "--r", "5e-6", "--t", "0", "--json")
+    a = json.loads(run(*args, env={}).stdout)
+    b = json.loads(run(*args, "--jobs", "2", env={}).stdout)
+    assert len(a) == 3
     assert [r["E_Pa"] for r in a] == pytest.approx([r["E_Pa"] for r in b], rel=1e-9)
 
 

@@ -180,6 +180,7 @@ def test_interrupted_build_resumes(tmp_path):
     assert ok.returncode == 0, ok.stderr
     assert out.exists() and not part.exists()
     fresh = tmp_path / "fresh.h5"
-    subprocess.run([c if c != str(out) else str(fresh) for c in cmd], check=True, capture_output=True)
+    fresh_cmd = [c if c != str(out) else str(fresh) for c in cmd]
+    subprocess.run(fresh_cmd, check=True, capture_output=True)
     assert load_table(out).content_hash == load_table(fresh).content_hash
     assert not [p for p in os.listdir(tmp_path) if p.endswith(".tmp")]
