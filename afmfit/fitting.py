@@ -220,8 +220,24 @@ def _hertz_profile(z, f, z0s):
     return rss, c
 
 
+#: one-entry cache of :func:`_hertz_scan` (fit_curve scans the same curve for Hertz,
+#: Sneddon and the main model): (z, f, n1, n2, result)
+_SCAN_CACHE: list = []
+
+
 def _hertz_scan(z, f, n1: int = 201, n2: int = 101) -> tuple[float, float]:
     """Global scan of the contact point for Hertz: returns (z0, c), F ≈ c δ^1.5, c > 0."""
+    if _SCAN_CACHE:
+        cz, cf, c1, c2, out = _SCAN_CACHE[0]
+        if (c1, c2) == (n1, n2) and cz.shape == z.shape and cf.shape == f.shape and \
+                np.array_equal(cz, z) and np.array_equal(cf, f):
+            return out
+    out = _hertz_scan_uncached(z, f, n1, n2)
+    _SCAN_CACHE[:] = [(np.array(z, copy=True), np.array(f, copy=True), n1, n2, out)]
+    return out
+
+
+def _hertz_scan_uncached(z, f, n1: int, n2: int) -> tuple[float, float]:
     lo, hi = float(np.min(z)), float(np.max(z))
     z0s = np.linspace(lo, hi, n1)
     rss, c = _hertz_profile(z, f, z0s)
@@ -549,8 +565,12 @@ def fit_model(
     z_all, f_all = d.z, d.f
     log_set = set(POSITIVE_PARAMS if log_params is None else log_params)
 
-    # starting contact point and amplitude from a global Hertz scan
-    z0h, ch = _hertz_scan(z_all, f_all)
+    # starting contact point and amplitude from a global Hertz scan (not needed when the
+    # contact is held and every initial value is given, e.g. the onset-sensitivity re-fits)
+    if contact_point_m is None or any(params[n] is None for n in names):
+        z0h, ch = _hertz_scan(z_all, f_all)
+    else:
+        z0h, ch = float(contact_point_m), 0.0
     values0 = _initial_values(params, fixed, d, z0h, ch)
     for n in names:
         if n in log_set and not values0[n] > 0:
@@ -583,7 +603,14 @@ def fit_model(
         lb, ub = _bounds(prob, values0, bounds, z)
         if prev is None:
             extra = [start_contact_m] if start_contact_m is not None else []
-            theta = _start(prob, values0, z0_start, lb, ub, d, n_grid, extra)
+            theta = None
+            if prob.contact_free and n_grid > 1:
+                # Hertz at the scan's contact point, on this window: the bar for "good"
+                rss_h = float(_hertz_profile(z, f, np.array([z0h]))[0][0])
+                theta = _quick_start(prob, values0, extra[0] if extra else z0_start, lb, ub,
+                                     rss_h)
+            if theta is None:
+                theta = _start(prob, values0, z0_start, lb, ub, d, n_grid, extra)
         else:
             theta = np.clip(prob.to_theta(*prev), lb, ub)
         try:
@@ -725,6 +752,39 @@ def _bounds(prob: _Problem, values0, bounds, z) -> tuple[np.ndarray, np.ndarray]
     return np.array(lb, dtype=float), np.array(ub, dtype=float)
 
 
+#: a first fit whose reduced chi-square (residuals in units of the baseline noise) is below
+#: this is consistent with the noise: the grid of starting contact points is skipped
+QUICK_CHI2 = 1.5
+
+
+def _quick_start(prob: _Problem, values0, z0, lb, ub, rss_hertz) -> np.ndarray | None:
+    """One full fit from the best single guess of the contact point; None unless good.
+
+    "Good": consistent with the noise (reduced chi-square <= :data:`QUICK_CHI2`), or at
+    least as good as the global Hertz optimum `rss_hertz` (scan over every contact point).
+    Otherwise the caller falls back to the grid of :func:`_start`.
+    """
+    zlo, zhi = float(np.min(prob.z)), float(np.max(prob.z))
+    if not zlo < z0 <= zhi:
+        return None
+    j = prob.size - 1
+    try:
+        th0 = np.clip(prob.to_theta(values0, z0), lb, ub)
+        th0, _, _ = prob.solve(th0, lb, ub, hold=(j,), max_nfev=20 * max(len(prob.names), 1),
+                               tol=1e-6)
+        th, cost, _ = prob.solve(th0, lb, ub)
+    except (_NonFinite, ValueError, FloatingPointError, InputError):
+        return None
+    if not np.isfinite(cost) or cost >= 0.5 * _PENALTY ** 2:
+        return None
+    dof = max(prob.z.size - prob.size, 1)
+    if 2.0 * cost / dof <= QUICK_CHI2:
+        return th
+    if rss_hertz is not None and 2.0 * cost * prob.w ** 2 <= rss_hertz * (1.0 + 1e-3):
+        return th
+    return None
+
+
 def _start(prob: _Problem, values0, z0h, lb, ub, d: _Data, n_grid: int, extra) -> np.ndarray:
     """Robust start: grid of contact points (other parameters sub-fitted), best one."""
     if not prob.contact_free:
@@ -863,6 +923,7 @@ def onset_sensitivity(
     parameter: str | None = None,
     shift_m: float | None = None,
     shifts: Sequence[float] = DEFAULT_SHIFTS,
+    value_at_zero: float | None = None,
     **kw,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Re-fit `parameter` with the onset held at ``contact_point_m + k·shift_m`` (seed fig. 12).
@@ -870,8 +931,9 @@ def onset_sensitivity(
     `shifts`: the multiples k. `shift_m`: the unit shift (default: the baseline noise width
     as a distance, :func:`noise_shift_m`, from a fit at `contact_point_m`). A positive shift
     moves the contact away from the sample (earlier onset, deeper indentation). The other
-    free parameters are re-fitted at each onset. Returns (shift_m, value) arrays; NaN where a
-    fit failed.
+    free parameters are re-fitted at each onset. `value_at_zero`: the value at shift 0 when
+    already known (the fit at `contact_point_m` with the onset free), used instead of a
+    re-fit. Returns (shift_m, value) arrays; NaN where a fit failed.
     """
     parameter = parameter or next(iter(params))
     if parameter not in params:
@@ -884,6 +946,9 @@ def onset_sensitivity(
     ks = np.asarray(shifts, dtype=float)
     out = np.full(ks.size, np.nan)
     for i, k in enumerate(ks):
+        if k == 0 and value_at_zero is not None:
+            out[i] = float(value_at_zero)
+            continue
         try:
             fit = fit_model(
                 data, model, start, fixed, contact_point_m=contact_point_m + k * shift_m, **kw
@@ -1266,7 +1331,7 @@ def _fit_curve(data, *, r, nu, solve_for, model, model_name, model_kwargs, E, t,
         s, v = onset_sensitivity(
             prepared, model, {k: main.values[k] for k in solve_for}, fixed,
             contact_point_m=contact, parameter=par, shift_m=shift,
-            shifts=sensitivity_shifts, delta_max=delta_max,
+            shifts=sensitivity_shifts, delta_max=delta_max, value_at_zero=main.values[par],
         )
         res.onset_sensitivity = {"parameter": par, "unit_shift_m": shift,
                                  "shift_m": s, "value": v}

@@ -24,7 +24,6 @@ from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
-from scipy import integrate, optimize, special
 
 __all__ = [
     "reduced_modulus",
@@ -376,6 +375,8 @@ def membrane_halfspace_kernel(rho, t, E_star):
     """
     rho = np.asarray(rho, dtype=float)
     z = E_star / (2.0 * t) * rho
+    from scipy import special
+
     return (special.struve(0, z) - special.y0(z)) / (4.0 * t)
 
 
@@ -440,6 +441,8 @@ def tension_c0() -> float:
     ``(1/pi)[(2 - s^2) arcsin(1/s) + sqrt(s^2-1)]``. Inside part 1/4; outside by quadrature
     in theta = arcsin(1/s). (Equals 4/pi^2 by a Hankel-space Weber-Schafheitlin integral.)
     """
+    from scipy import integrate
+
     outside, _ = integrate.quad(
         lambda th: float(_c0_integrand_theta(np.asarray(th))), 0.0, np.pi / 2,
         epsabs=0.0, epsrel=1e-13, limit=200,
@@ -447,7 +450,13 @@ def tension_c0() -> float:
     return 0.25 + outside
 
 
-TENSION_C0: float = tension_c0()
+
+
+def __getattr__(name):
+    # TENSION_C0 is computed on first use (a quadrature), so importing this module stays cheap
+    if name == "TENSION_C0":
+        return tension_c0()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def tension_share_first_order(delta, r, tau):
@@ -458,7 +467,7 @@ def tension_share_first_order(delta, r, tau):
     Paraboloid (Hertz) only; valid while the share is << 1.
     """
     delta = np.asarray(delta, dtype=float)
-    return 1.5 * np.pi * TENSION_C0 * tau * np.sqrt(r / delta)
+    return 1.5 * np.pi * tension_c0() * tau * np.sqrt(r / delta)
 
 
 def tension_first_order_force(delta, r, E_star, t):
@@ -468,7 +477,7 @@ def tension_first_order_force(delta, r, E_star, t):
     see :func:`tension_share_first_order`. Paraboloid only.
     """
     delta = np.asarray(delta, dtype=float)
-    return hertz_force(delta, r, E_star) + 2.0 * np.pi * TENSION_C0 * t * delta
+    return hertz_force(delta, r, E_star) + 2.0 * np.pi * tension_c0() * t * delta
 
 
 # --------------------------------------------------------------------------------------
@@ -507,6 +516,8 @@ def powerlaw_fit(delta, force) -> PowerLawFit:
     def jac(p):
         xb = x ** p[1]
         return np.column_stack([xb, p[0] * xb * lx])
+
+    from scipy import optimize
 
     sol = optimize.least_squares(
         resid, [np.exp(ln_a_init), b_init], jac=jac, method="lm",

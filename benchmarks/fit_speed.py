@@ -1,0 +1,245 @@
+"""Speed of ``afmfit fit`` (issue 4, "Speed"): whole process, batches, and what costs what.
+
+    OMP_NUM_THREADS=1 python benchmarks/fit_speed.py [--n-sim 200] [--n-jpk 100] [--jobs 2]
+                                                     [--out benchmarks/results/fit_speed.txt]
+
+Measured (wall clock, this machine; best of `--repeat` unless said otherwise):
+
+1. one ``afmfit fit sample_curves/pdms_sharp_tip.csv --r 50e-9 --t 4.333e-3`` process, start-up
+   included (subprocess), and the import of numpy + scipy.optimize alone for scale;
+2. curves per second, whole ``afmfit fit DIR --jobs N --json --quiet`` process, on `--n-sim`
+   simulated curves (table model, t given, E solved for, onset free, Jacobian interval;
+   :func:`afmfit.synthetic.synth_curve` + :func:`~afmfit.synthetic.write_curve_csv`, the
+   sample_curves/pdms_sharp_tip.csv scene with independent noise seeds) and on `--n-jpk` copies
+   of tests/data/fmt-jpk-fd_spot3-0192.jpk-force (Sneddon, t = 0, r = 5 um); plus the
+   in-process per-curve time (one process, no start-up) of :func:`afmfit.batch.fit_one`;
+3. the costs inside :func:`afmfit.fitting.fit_curve` (table model, onset free): full;
+   without the onset sensitivity (``sensitivity_shifts=()``); without the Jacobian interval
+   (the central-difference Jacobian stubbed out, so its cost is the difference); and the
+   profile-likelihood interval for comparison.
+
+Targets (issue 4): one CSV curve <= 1.0 s whole process; >= 200 curves/s for the table model
+with the onset free and a Jacobian interval (--jobs 2, 2 cores).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+AFMFIT = str(Path(sys.executable).with_name("afmfit"))
+SAMPLE = ROOT / "sample_curves" / "pdms_sharp_tip.csv"
+JPK = ROOT / "tests" / "data" / "fmt-jpk-fd_spot3-0192.jpk-force"
+#: the pdms_sharp_tip scene (sample_curves/make_samples.py)
+R, E, TAU, K, NOISE, DMAX, NPTS, NU = 50e-9, 0.13e6, 0.5, 0.1, 3e-12, 0.3, 400, 0.5
+TARGET_ONE_S = 1.0
+TARGET_RATE = 200.0
+
+
+def env1() -> dict:
+    env = dict(os.environ)
+    for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        env[v] = "1"
+    return env
+
+
+def wall(cmd, repeat: int) -> tuple[float, subprocess.CompletedProcess]:
+    best, last = math.inf, None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        last = subprocess.run(cmd, capture_output=True, text=True, env=env1(), check=False)
+        best = min(best, time.perf_counter() - t0)
+        if last.returncode not in (0, 1):
+            raise SystemExit(f"{' '.join(map(str, cmd))} failed ({last.returncode}):\n"
+                             f"{last.stderr[-2000:]}")
+    return best, last
+
+
+def make_sim(outdir: Path, n: int) -> float:
+    """Write n simulated curves; returns t [N/m]."""
+    from afmfit import reference, synthetic
+    from afmfit.table import load_table
+
+    tab = load_table()
+    t = TAU * R * float(reference.reduced_modulus(E, NU))
+    dm = float(tab.delta[-1]) * R
+
+    def model(d):
+        d = np.asarray(d, dtype=float)
+        f = tab.force(np.minimum(d, dm), R, E, t, NU)
+        return np.where(d > dm, f * (np.maximum(d, dm) / dm) ** 1.5, f)
+
+    for i in range(n):
+        df = synthetic.synth_curve(model, k=K, contact_m=2 * R, approach_range_m=1.5 * DMAX * R,
+                                   delta_max_m=DMAX * R, n_points=NPTS, noise_N=NOISE,
+                                   offset_N=5 * NOISE, seed=1000 + i)
+        synthetic.write_curve_csv(df, outdir / f"sim_{i:04d}.csv",
+                                  {"tip radius": R, "poisson ratio": NU})
+    return t
+
+
+def best_of(fn, repeat: int) -> float:
+    fn()
+    best = math.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def in_process(files, settings_kw, repeat) -> float:
+    """Seconds per curve of afmfit.batch.fit_one in this process (curves already loaded)."""
+    from afmfit import batch
+    from afmfit.curves import load_curves
+
+    curves = [c for f in files for c in load_curves(str(f))]
+    settings = dict(r=None, E=None, t=None, nu=0.5, contact="frictionless", onset="fit",
+                    fit_range=None, fit_range_text=None, segment="approach", k=None,
+                    invols=None, units=None, table=None, interval="jacobian", k_err=None,
+                    invols_err=None, r_err=None)
+    settings.update(settings_kw)
+    if settings.get("t") != 0:
+        from afmfit.table import load_table
+
+        settings["table"] = load_table().path
+
+    def run():
+        for c in curves:
+            row = batch.fit_one(c, settings)
+            if row.get("error"):
+                raise SystemExit(f"fit failed: {row['error']}")
+
+    return best_of(run, repeat) / len(curves)
+
+
+def costs(repeat: int) -> dict[str, float]:
+    from afmfit import fitting
+    from afmfit.curves import load_curves, prepare
+    from afmfit.table import load_table
+
+    tab = load_table()
+    curve = load_curves(str(SAMPLE))[0]
+    p = prepare(curve, "approach")
+    from afmfit import reference
+
+    t = TAU * R * float(reference.reduced_modulus(E, NU))
+    kw = dict(r=R, nu=NU, solve_for=["E"], model=tab.force, model_name="table",
+              model_kwargs={"contact": "frictionless"}, t=t, onset="fit",
+              delta_max=float(tab.delta[-1]) * (1 - 1e-3) * R)
+    out = {}
+    out["full (Jacobian interval, onset sensitivity)"] = best_of(
+        lambda: fitting.fit_curve(p, **kw), repeat)
+    out["without onset sensitivity"] = best_of(
+        lambda: fitting.fit_curve(p, sensitivity_shifts=(), **kw), repeat)
+    real = fitting._central_jacobian
+    try:
+        fitting._central_jacobian = lambda fun, theta, lb, ub, rel=1e-5: np.eye(theta.size)
+        out["without Jacobian interval (stubbed)"] = best_of(
+            lambda: fitting.fit_curve(p, **kw), repeat)
+        out["without both"] = best_of(
+            lambda: fitting.fit_curve(p, sensitivity_shifts=(), **kw), repeat)
+    finally:
+        fitting._central_jacobian = real
+    out["profile interval instead (with sensitivity)"] = best_of(
+        lambda: fitting.fit_curve(p, interval="profile", **kw), repeat)
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n-sim", type=int, default=200, help="simulated curves (issue: 1000)")
+    ap.add_argument("--n-jpk", type=int, default=100, help="copies of the real JPK file")
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "fit_speed.txt"))
+    ap.add_argument("--skip-batches", action="store_true", help="only parts 1 and 3")
+    args = ap.parse_args(argv)
+    lines: list[str] = []
+
+    def say(s=""):
+        print(s, flush=True)
+        lines.append(s)
+
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    say(f"afmfit fit speed ({os.cpu_count()} cores, load average {load:.2f} at start, "
+        "OMP_NUM_THREADS=1)")
+    say()
+    imp, _ = wall([sys.executable, "-c", "import numpy, scipy.optimize, scipy.special"],
+                  args.repeat)
+    one, res = wall([AFMFIT, "fit", str(SAMPLE), "--r", "50e-9", "--t", "4.333e-3"],
+                    args.repeat)
+    say(f"1. one CSV curve, whole process (best of {args.repeat})")
+    say(f"   afmfit fit sample_curves/pdms_sharp_tip.csv --r 50e-9 --t 4.333e-3: {one:.2f} s "
+        f"(target <= {TARGET_ONE_S:.1f} s: {'met' if one <= TARGET_ONE_S else 'MISSED'})")
+    say(f"   for scale: python -c 'import numpy, scipy.optimize, scipy.special': {imp:.2f} s")
+    e_line = next((ln for ln in res.stdout.splitlines() if "E =" in ln), "").strip()
+    say(f"   result: {e_line}")
+    say()
+
+    if not args.skip_batches:
+        with tempfile.TemporaryDirectory(prefix="afmfit_speed_") as tmp:
+            tmp = Path(tmp)
+            sim, jpk = tmp / "sim", tmp / "jpk"
+            sim.mkdir()
+            jpk.mkdir()
+            t0 = time.perf_counter()
+            t = make_sim(sim, args.n_sim)
+            gen = time.perf_counter() - t0
+            for i in range(args.n_jpk):
+                shutil.copy(JPK, jpk / f"spot3_{i:03d}.jpk-force")
+            say(f"2. batches, whole process, --jobs {args.jobs} (one run each; "
+                f"{args.n_sim} simulated curves written in {gen:.1f} s)")
+            ws, rs = wall([AFMFIT, "fit", str(sim), "--r", repr(R), "--t", repr(t), "--jobs",
+                           str(args.jobs), "--json", "--quiet"], 1)
+            n_err = rs.stdout.count('"error": "')
+            rate = args.n_sim / ws
+            say(f"   {args.n_sim} simulated curves, table model, onset free, Jacobian interval: "
+                f"{ws:.2f} s = {rate:.1f} curves/s (target >= {TARGET_RATE:.0f}: "
+                f"{'met' if rate >= TARGET_RATE else 'MISSED'}); {n_err} errors")
+            wj, rj = wall([AFMFIT, "fit", str(jpk), "--r", "5e-6", "--t", "0", "--jobs",
+                           str(args.jobs), "--json", "--quiet"], 1)
+            n_err = rj.stdout.count('"error": "')
+            say(f"   {args.n_jpk} copies of the JPK spot3 curve, Sneddon (t = 0): {wj:.2f} s = "
+                f"{args.n_jpk / wj:.1f} curves/s; {n_err} errors")
+            say("   in-process, one core, no start-up (batch.fit_one per curve, best of "
+                f"{args.repeat}):")
+            files = sorted(sim.glob("*.csv"))[:10]
+            s_tab = in_process(files, {"r": R, "t": t}, args.repeat)
+            say(f"     table model (10 simulated curves): {1e3 * s_tab:.1f} ms/curve = "
+                f"{1 / s_tab:.1f} curves/s per core")
+            s_jpk = in_process([JPK], {"r": 5e-6, "t": 0.0}, args.repeat)
+            say(f"     Sneddon, JPK spot3: {1e3 * s_jpk:.1f} ms/curve = {1 / s_jpk:.1f} "
+                "curves/s per core")
+        say()
+
+    say("3. inside fitting.fit_curve, table model, pdms_sharp_tip.csv, onset free (best of "
+        f"{args.repeat}, in-process)")
+    c = costs(args.repeat)
+    full = c["full (Jacobian interval, onset sensitivity)"]
+    for k_, v in c.items():
+        say(f"   {k_:48s} {1e3 * v:8.1f} ms")
+    say(f"   => cost of the onset sensitivity: {1e3 * (full - c['without onset sensitivity']):.1f}"
+        f" ms; of the Jacobian interval: "
+        f"{1e3 * (full - c['without Jacobian interval (stubbed)']):.1f} ms; of a profile "
+        f"interval: {1e3 * (c['profile interval instead (with sensitivity)'] - full):.1f} ms "
+        "more than the Jacobian one")
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text("\n".join(lines) + "\n")
+        print(f"(written to {args.out})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
