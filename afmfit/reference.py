@@ -41,7 +41,6 @@ __all__ = [
     "membrane_halfspace_force",
     "membrane_halfspace_rel_error",
     "tension_c0",
-    "TENSION_C0",
     "tension_first_order_force",
     "tension_share_first_order",
     "PowerLawFit",
