@@ -48,18 +48,20 @@ SEED_TABLE1 = (
 )
 
 NOTE = (
-    "Differences: the seed's deductions come from its own FEM (Cast3M, the surface tension as a "
-    "pre-stressed membrane, with geometric nonlinearity) fitted to its own curves, and its a, b "
-    "are rounded (b to 2 digits, which alone moves the force at r/4 by a few %); afmfit's table "
-    "is linear bulk elasticity plus the linearised surface tension (exact Sneddon sphere at "
-    "t = 0, frictionless, nu = 0.5). So the ratios measure model + rounding differences, not an "
-    "error of either. Rows 2 and 3 share (r, E, t) but have different (a, b) in the seed, so at "
-    "most one of them can match any single model. Most of the gap is in the force level: at the "
-    "seed's own (r, E, t) afmfit's table gives {lo:.2g}-{hi:.2g} x the seed's power-law force "
-    "(above; rounding b by +-0.005 changes d^b by only ~+-9 % at d ~ 10-30 nm in m), so the "
-    "seed's curves are 1.4-15 x stiffer than linear bulk elasticity plus linearised tension, and "
-    "the deduced parameter moves far (most for r and t, whose effect on the force is weakest); "
-    "the seed's own deductions also miss its known values (e.g. E|t,r = 3.7 vs 1.7 MPa, "
+    "Differences: the seed's (a, b) are power-law fits to AFM curves (its figure 13: 'for these "
+    "experiments, the triplet is known'), and its deduced columns come from its own FEM "
+    "(Cast3M, the surface tension as a pre-stressed membrane, with geometric nonlinearity); its "
+    "a, b are rounded (b to 2 digits). afmfit's table is linear bulk elasticity plus the "
+    "linearised surface tension (exact Sneddon sphere at t = 0, frictionless, nu = 0.5). So the "
+    "ratios measure model and data differences, not an error of either. Rows 2 and 3 share "
+    "(r, E, t) but have different (a, b), so at most one of them can match any single model. "
+    "Most of the gap is in the force level: at the seed's own (r, E, t) afmfit's table gives "
+    "{lo:.2g}-{hi:.2g} x the seed's power-law force (above; rounding b by +-0.005 changes d^b by "
+    "only ~+-9 % at d ~ 10-30 nm in m), so the measured curves are stiffer than linear bulk "
+    "elasticity plus linearised tension, as the seed itself says ('the discrepancy that clearly "
+    "appears indicat[es] that it should be completed', naming adhesion and the onset); the "
+    "deduced parameter then moves far (most for r and t, whose effect on the force is weakest), "
+    "and the seed's own deductions also miss its known values (e.g. E|t,r = 3.7 vs 1.7 MPa, "
     "r|E,t = 993 vs 128 nm)."
 )
 
