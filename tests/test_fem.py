@@ -62,7 +62,20 @@ def test_seed_case(surface):
     assert d[24] == 0.125
     assert 2.8 <= ratio <= 3.1, ratio
     fit = ref.powerlaw_fit(d, res.force)
+    E_star = ref.reduced_modulus(1e6, 0.42)
+    print(f"seed case, {surface} surface: F/F_Hertz(0.125) = {ratio:.3f}, b = {fit.b:.4f}, "
+          f"a = {fit.a * E_star * (50e-9) ** (2 - fit.b):.3g} N m^-b (seed: ~3, 1.2, 3.7)")
     assert 1.17 <= fit.b <= 1.25, fit.b
+
+
+def test_bonded_exact_area():
+    """Bonded contact with the exact surface area: converged, within 5 % of frictionless."""
+    d = np.linspace(0.01, 0.3, 15)
+    bo = sweep(0.5, d, nu=0.3, surface="exact", contact="bonded", **COARSE)
+    fr = sweep(0.5, d, nu=0.3, surface="exact", contact="frictionless", **COARSE)
+    diff = np.abs(bo.force / fr.force - 1).max()
+    print(f"exact area, nu = 0.3, tau = 0.5: bonded vs frictionless differ by {diff:.3g}")
+    assert bo.converged and fr.converged and 0 < diff <= 0.05
 
 
 def test_b_of_tau_against_seed_eq3():
