@@ -7,31 +7,13 @@ code (2 for bad input), never a traceback.
 
 from __future__ import annotations
 
-import functools
 import json
 import sys
 
 import click
 
 from . import __version__
-from .errors import AfmfitError
-
-
-def friendly_errors(func):
-    """Turn AfmfitError (and Ctrl-C) into one line on stderr and a non-zero exit code."""
-
-    @functools.wraps(func)
-    def wrapper(*args, **kwargs):
-        try:
-            return func(*args, **kwargs)
-        except AfmfitError as exc:
-            click.echo(f"afmfit: error: {exc}", err=True)
-            sys.exit(exc.exit_code)
-        except KeyboardInterrupt:
-            click.echo("afmfit: interrupted", err=True)
-            sys.exit(130)
-
-    return wrapper
+from .errors import friendly_errors
 
 
 def parse_fractions(text: str | None, name: str) -> list[float] | None:

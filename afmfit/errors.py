@@ -1,5 +1,7 @@
 """Exceptions that the CLI turns into one clear line and a non-zero exit code."""
 
+import functools
+
 
 class AfmfitError(Exception):
     """Base class: a problem the user can fix; the message says what, where and how."""
@@ -17,3 +19,25 @@ class OutOfRangeError(AfmfitError):
 
 class TableError(AfmfitError):
     """A force table that is truncated, corrupted, foreign or of a newer schema."""
+
+
+def friendly_errors(func):
+    """Decorator for CLI commands: AfmfitError (and Ctrl-C) become one line on stderr and the
+    error's exit code (130 for Ctrl-C), never a traceback."""
+
+    @functools.wraps(func)
+    def wrapper(*args, **kwargs):
+        import sys
+
+        import click
+
+        try:
+            return func(*args, **kwargs)
+        except AfmfitError as exc:
+            click.echo(f"afmfit: error: {exc}", err=True)
+            sys.exit(exc.exit_code)
+        except KeyboardInterrupt:
+            click.echo("afmfit: interrupted", err=True)
+            sys.exit(130)
+
+    return wrapper

@@ -76,8 +76,6 @@ def _csv_value(v):
 def write_csv(rows, path) -> None:
     """All rows, one per curve; nested values as JSON; written atomically (temp + replace)."""
     import csv
-    import os
-    import tempfile
 
     from .batch import STABLE_KEYS
 
@@ -86,21 +84,13 @@ def write_csv(rows, path) -> None:
         for k in row:
             if k not in keys:
                 keys.append(k)
-    d = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".afmfit-", suffix=".csv.tmp", dir=d)
-    try:
-        with os.fdopen(fd, "w", newline="", encoding="utf-8") as fh:
-            w = csv.writer(fh)
-            w.writerow(keys)
-            for row in rows:
-                w.writerow([_csv_value(row.get(k)) for k in keys])
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    from .atomic import atomic_path
+
+    with atomic_path(path) as tmp, open(tmp, "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(keys)
+        for row in rows:
+            w.writerow([_csv_value(row.get(k)) for k in keys])
 
 
 def _fail(msg, code=2):

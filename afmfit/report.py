@@ -38,8 +38,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -47,6 +45,7 @@ from typing import Any
 import numpy as np
 
 from afmfit import __version__
+from afmfit.atomic import atomic_path
 from afmfit.errors import AfmfitError, InputError
 
 __all__ = [
@@ -1018,19 +1017,18 @@ def write_report(rows: Iterable[Mapping], pdf_path, *, table=None,
     plan = page_plan(rows, max_curves)
     if progress is None:
         progress = len(plan) > 5
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=parent)
-    os.close(fd)
     names: list[str] = []
     pngs: list[str] = []
     if png_dir is not None:
         Path(png_dir).mkdir(parents=True, exist_ok=True)
-    try:
-        bar = None
-        if progress:
-            from tqdm import tqdm
+    bar = None
+    if progress:
+        from tqdm import tqdm
 
-            bar = tqdm(total=len(plan), desc="report", unit="page", leave=False)
-        with plt.rc_context({"pdf.fonttype": 42}), PdfPages(tmp) as pdf:
+        bar = tqdm(total=len(plan), desc="report", unit="page", leave=False)
+    try:
+        with atomic_path(out) as tmp, plt.rc_context({"pdf.fonttype": 42}), \
+                PdfPages(tmp) as pdf:
             for name, fig in report_figures(rows, table=table, max_curves=max_curves,
                                             base_dir=base_dir):
                 pdf.savefig(fig)
@@ -1045,17 +1043,8 @@ def write_report(rows: Iterable[Mapping], pdf_path, *, table=None,
             info = pdf.infodict()
             info["Title"] = "afmfit report"
             info["Creator"] = f"afmfit {__version__}"
+    finally:
         if bar is not None:
             bar.close()
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, out)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
     return {"path": str(out), "pages": names, "png": pngs, "n_curves": len(rows),
             "n_failed": sum(_is_bad(r) for r in rows)}

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import click
 
+from afmfit.errors import friendly_errors
+
 
 @click.command("report")
 @click.argument("inputs", nargs=-1, required=True, type=click.Path())
@@ -39,6 +41,7 @@ import click
               help="force table (default: the rows' table, else the shipped one)")
 @click.option("--jobs", type=int, default=1, show_default=True, help="parallel fit processes")
 @click.option("--quiet", is_flag=True, help="no progress bars")
+@friendly_errors
 def report(inputs, pdf_path, max_curves, png_dir, r, E, t, nu, contact, onset, fit_range,
            segment, k, invols, table_path, jobs, quiet):
     """PDF report: summary, one page per curve, the model (b vs tau), the batch.
@@ -46,7 +49,7 @@ def report(inputs, pdf_path, max_curves, png_dir, r, E, t, nu, contact, onset, f
     INPUTS are either saved results (the JSON of 'afmfit fit --json') or curve files to
     fit now with the fit options given here.
     """
-    from afmfit.errors import AfmfitError, InputError
+    from afmfit.errors import InputError
 
     try:
         if max_curves is not None and max_curves < 0:
@@ -80,12 +83,6 @@ def report(inputs, pdf_path, max_curves, png_dir, r, E, t, nu, contact, onset, f
         info = rep.write_report(rows, pdf_path, table=table_path, max_curves=max_curves,
                                 progress=False if quiet else None, base_dir=base_dir,
                                 png_dir=png_dir)
-    except AfmfitError as exc:
-        click.echo(f"afmfit: error: {exc}", err=True)
-        sys.exit(exc.exit_code)
-    except KeyboardInterrupt:
-        click.echo("afmfit: interrupted", err=True)
-        sys.exit(130)
     except OSError as exc:
         click.echo(f"afmfit: error: cannot write {pdf_path}: {exc.strerror or exc}", err=True)
         sys.exit(2)

@@ -21,18 +21,17 @@ import numpy as np
 
 from . import __version__
 from . import reference as ref
+from .atomic import atomic_path
 from .errors import InputError
 from .scene import Scene, plan
 from .table import SCHEMA, SCHEMA_VERSION, content_hash, slice_name
 
 
 def _atomic_save_npy(path: Path, arr: np.ndarray):
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as fh:
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         np.save(fh, arr)
         fh.flush()
         os.fsync(fh.fileno())
-    os.replace(tmp, path)
 
 
 def group_settings(nu: float, contact: str, tau_max: float, delta_min: float, accuracy: float
@@ -135,9 +134,8 @@ def build_table(out, *, tau_min=1e-4, tau_max=1e3, n_tau=43, delta_min=1e-3, del
                              "options to resume, or delete that folder")
     else:
         partial.mkdir(parents=True)
-        tmp = mpath.with_suffix(".tmp")
-        tmp.write_text(json.dumps(manifest))
-        os.replace(tmp, mpath)
+        with atomic_path(mpath) as tmp:
+            tmp.write_text(json.dumps(manifest))
 
     t0 = time.perf_counter()
     total = len(groups) * n_tau
@@ -173,9 +171,8 @@ def build_table(out, *, tau_min=1e-4, tau_max=1e3, n_tau=43, delta_min=1e-3, del
     h = content_hash(taus, deltas, slices)
     import h5py
 
-    tmp = out.with_name(out.name + ".tmp")
     out.parent.mkdir(parents=True, exist_ok=True)
-    with h5py.File(tmp, "w") as f:
+    with atomic_path(out) as tmp, h5py.File(tmp, "w") as f:
         f.attrs.update({"schema": SCHEMA, "schema_version": SCHEMA_VERSION,
                         "afmfit_version": __version__,
                         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
@@ -194,7 +191,6 @@ def build_table(out, *, tau_min=1e-4, tau_max=1e3, n_tau=43, delta_min=1e-3, del
             g = grp.create_group(name)
             g.create_dataset("log_ratio", data=lr)
             g.attrs.update(attrs_by[name])
-    os.replace(tmp, out)
     shutil.rmtree(partial, ignore_errors=True)
     return out
 
