@@ -44,8 +44,11 @@ Fit range (``fit_range``: ``"0:12nm"``, ``"0:0.25r"``)
     a fraction of r uses r, or, when r is solved for, the current estimate (iterated up to
     three times). Table models are capped at the table's deepest δ/r.
 
-Parallel: ``jobs > 1`` fits curves in a process pool (BLAS threads pinned to one per
-process with threadpoolctl); a tqdm bar on stderr when there are more than a few curves.
+Parallel: ``jobs > 1`` fits in a process pool with one BLAS thread per process
+(:mod:`afmfit.parallel`). With many files (at least 4 per job) each worker loads and fits
+whole files, so only paths cross processes; with few files (e.g. one force map) the files are
+loaded here and their curves spread over the workers. Rows keep the order of the paths. A tqdm
+bar on stderr when there are more than a few files or curves.
 """
 
 from __future__ import annotations
@@ -61,6 +64,7 @@ from typing import Any
 
 from . import __version__
 from .errors import AfmfitError, InputError
+from .parallel import pin_blas_threads, single_blas_thread_env
 
 __all__ = ["STABLE_KEYS", "expand_paths", "parse_range", "fit_paths", "fit_one"]
 
@@ -518,18 +522,33 @@ def _fit_one(curve, settings, how, row, F, prepare):
 # --------------------------------------------------------------------------------------
 # the batch
 # --------------------------------------------------------------------------------------
-def _worker_init():
-    try:
-        from threadpoolctl import threadpool_limits
-
-        threadpool_limits(1)
-    except Exception:  # noqa: BLE001 - best effort
-        pass
-
-
 def _work(args):
     curve, settings = args
     return fit_one(curve, settings)
+
+
+def _load(path: str, settings: dict) -> tuple[list, dict | None]:
+    """(curves, None) or ([], error row) for one file."""
+    from .curves import load_curves
+
+    try:
+        return load_curves(path, k=settings["k"], invols=settings["invols"],
+                           units=settings["units"]), None
+    except AfmfitError as exc:
+        return [], _error_row(settings, path, None, str(exc), "load")
+    except Exception as exc:  # noqa: BLE001 - vendor readers raise anything
+        return [], _error_row(settings, path, None,
+                              f"{path}: cannot read the file ({type(exc).__name__}: "
+                              f"{str(exc)[:200]})", "load")
+
+
+def _work_file(args) -> list[dict]:
+    """Load one file and fit all its curves (in a worker: only the path crosses over)."""
+    path, settings = args
+    curves, err = _load(path, settings)
+    if err is not None:
+        return [err]
+    return [fit_one(c, settings) for c in curves]
 
 
 def fit_paths(
@@ -542,7 +561,9 @@ def fit_paths(
     Raises InputError/TableError only for bad settings (a usage error for the whole batch);
     problems with one file or curve become error rows.
     """
-    from .curves import METHODS, load_curves
+    import numpy as np
+
+    from .curves import METHODS
 
     r = _check_positive("--r", r)
     E = _check_positive("--E", E)
@@ -569,48 +590,58 @@ def fit_paths(
         tab = load_table(table)
         tab._slices_for(0.5 if nu is None else float(nu), contact)
         settings["table"] = tab.path
-    rows: list[dict | None] = []
+    entries = expand_paths(list(paths))
+    files = [p for p, problem in entries if not problem]
+    parallel = bool(jobs and jobs > 1)
+    # many files: each worker loads and fits whole files (only paths cross processes);
+    # few files (e.g. one force map): load here and spread the curves over the workers
+    by_file = parallel and len(files) >= 4 * int(jobs)
+    slots: list[Any] = []       # per entry: a row list, or None (filled by the workers)
     tasks = []
-    for path, problem in expand_paths(list(paths)):
+    for path, problem in entries:
         if problem:
-            rows.append(_error_row(settings, path, None, problem, "load"))
-            continue
-        try:
-            curves = load_curves(path, k=k, invols=invols, units=units)
-        except AfmfitError as exc:
-            rows.append(_error_row(settings, path, None, str(exc), "load"))
-            continue
-        except Exception as exc:  # noqa: BLE001 - vendor readers raise anything
-            rows.append(_error_row(settings, path, None,
-                                   f"{path}: cannot read the file ({type(exc).__name__}: "
-                                   f"{str(exc)[:200]})", "load"))
-            continue
-        for c in curves:
-            rows.append(None)
-            tasks.append((len(rows) - 1, c, settings))
-    n = len(tasks)
+            slots.append([_error_row(settings, path, None, problem, "load")])
+        elif by_file:
+            slots.append(None)
+            tasks.append((len(slots) - 1, path))
+        else:
+            curves, err = _load(path, settings)
+            if err is not None:
+                slots.append([err])
+                continue
+            for c in curves:
+                slots.append(None)
+                tasks.append((len(slots) - 1, c))
+    n_bar = len(tasks)
     bar = None
-    if progress and n > PROGRESS_MIN:
+    if progress and n_bar > PROGRESS_MIN:
         from tqdm import tqdm
 
-        bar = tqdm(total=n, file=sys.stderr, unit="curve", desc="afmfit fit")
+        bar = tqdm(total=n_bar, file=sys.stderr, unit="file" if by_file else "curve",
+                   desc="afmfit fit")
+    if settings.get("table") is not None:  # splines built once, before the workers fork
+        from .table import load_table
+
+        load_table(settings["table"]).force(np.array([1e-9]), 1e-6, 1e4, 0.0)
     try:
-        if jobs and jobs > 1 and n > 1:
+        if parallel and len(tasks) > 1:
             from concurrent.futures import ProcessPoolExecutor
 
-            with ProcessPoolExecutor(max_workers=int(jobs), initializer=_worker_init) as ex:
-                chunk = max(1, n // (8 * int(jobs)))
-                results = ex.map(_work, [(c, s) for _, c, s in tasks], chunksize=chunk)
-                for (i, _, _), res in zip(tasks, results, strict=True):
-                    rows[i] = res
+            fn = _work_file if by_file else _work
+            with single_blas_thread_env(), ProcessPoolExecutor(
+                    max_workers=int(jobs), initializer=pin_blas_threads) as ex:
+                chunk = max(1, len(tasks) // (8 * int(jobs)))
+                results = ex.map(fn, [(x, settings) for _, x in tasks], chunksize=chunk)
+                for (i, _), res in zip(tasks, results, strict=True):
+                    slots[i] = res if by_file else [res]
                     if bar:
                         bar.update(1)
         else:
-            for i, c, s in tasks:
-                rows[i] = fit_one(c, s)
+            for i, c in tasks:
+                slots[i] = [fit_one(c, settings)]
                 if bar:
                     bar.update(1)
     finally:
         if bar:
             bar.close()
-    return [r_ for r_ in rows if r_ is not None]
+    return [row for rows in slots if rows for row in rows]

@@ -115,6 +115,58 @@ def sneddon_model(delta, r, E, nu=0.5, t=0.0):
     return reference.sneddon_force(delta, r, reference.reduced_modulus(E, nu))
 
 
+def _hertz_grad(delta, r, E, nu=0.5, t=0.0, wrt=("E",)):
+    """(F, dF/dδ, {p: ∂F/∂p}) of :func:`hertz_model` at δ > 0 (p in E, r)."""
+    F = hertz_model(delta, r, E, nu, t)
+    parts = {}
+    for p in wrt:
+        if p == "E":
+            parts[p] = F / E
+        elif p == "r":
+            parts[p] = 0.5 * F / r
+        else:
+            raise InputError(f"the Hertz model has no derivative with respect to '{p}'")
+    return F, 1.5 * F / delta, parts
+
+
+def _sneddon_grad(delta, r, E, nu=0.5, t=0.0, wrt=("E",)):
+    """(F, dF/dδ, {p: ∂F/∂p}) of :func:`sneddon_model` at δ > 0 (p in E, r);
+    dF/dδ = 2 E* a, and F = E* r² g(δ/r) gives ∂F/∂r = 2F/r − (δ/r) dF/dδ."""
+    from afmfit import reference
+
+    _no_tension("Sneddon", t)
+    F, Fd = reference.sneddon_force_grad(delta, r, reference.reduced_modulus(E, nu))
+    parts = {}
+    for p in wrt:
+        if p == "E":
+            parts[p] = F / E
+        elif p == "r":
+            parts[p] = 2.0 * F / r - delta / r * Fd
+        else:
+            raise InputError(f"the Sneddon model has no derivative with respect to '{p}'")
+    return F, Fd, parts
+
+
+hertz_model.grad = _hertz_grad
+sneddon_model.grad = _sneddon_grad
+
+
+def model_gradient(model: ModelFn):
+    """The analytic derivatives of `model`, or None (then finite differences are used).
+
+    A model may carry ``grad(delta, wrt=(names...), **params) -> (F, dF/dδ, {p: ∂F/∂p})``
+    (SI, at δ > 0) as an attribute; a bound ``ForceTable.force`` uses the table's
+    ``force_grad``.
+    """
+    g = getattr(model, "grad", None)
+    if g is not None:
+        return g
+    owner = getattr(model, "__self__", None)
+    if owner is not None and getattr(model, "__name__", "") == "force":
+        return getattr(owner, "force_grad", None)
+    return None
+
+
 def tension_first_order_model(delta, r, E, t, nu=0.5):
     """Hertz force with the first-order (small τ) tension term ``+ 2π c0 t δ`` [N].
 
@@ -374,6 +426,8 @@ class _Problem:
         self.contact = contact  # None: free, else held value
         self.zref, self.L, self.w = zref, L, w
         self.nfev = 0
+        self.grad = model_gradient(model)
+        self._cache = None
 
     @property
     def contact_free(self) -> bool:
@@ -417,12 +471,57 @@ class _Problem:
         return out
 
     def resid(self, theta) -> np.ndarray:
+        if self.grad is not None:
+            return self._with_jac(theta)[0]
         vals, z0 = self.from_theta(theta)
         r = (self.predict(vals, z0) - self.f) / self.w
         if not np.all(np.isfinite(r)):
             bad = {k: f"{v:.4g}" for k, v in vals.items()}
             raise _NonFinite(f"the model returned non-finite forces at {bad}, z0 = {z0:.4g} m")
         return r
+
+    def jac(self, theta) -> np.ndarray:
+        """∂resid/∂θ (n × size): analytic when the model has a gradient, else central
+        differences."""
+        if self.grad is None:
+            return _central_jacobian(self.resid, theta, np.full(theta.size, -np.inf),
+                                     np.full(theta.size, np.inf))
+        return self._with_jac(theta)[1]
+
+    def _with_jac(self, theta):
+        """(resid, jac) from one call of the model's gradient; the last one is cached, since
+        the optimiser asks for the Jacobian where it has just evaluated the residuals."""
+        theta = np.asarray(theta, dtype=float)
+        key = theta.tobytes()
+        if self._cache is not None and self._cache[0] == key:
+            return self._cache[1], self._cache[2]
+        vals, z0 = self.from_theta(theta)
+        delta = z0 - self.z
+        m = delta > 0
+        pred = np.zeros(self.z.size)
+        J = np.zeros((self.z.size, self.size))
+        if np.any(m):
+            with np.errstate(all="ignore"):
+                try:
+                    F, Fd, parts = self.grad(delta[m], wrt=tuple(self.names), **vals,
+                                             **self.fixed)
+                except AfmfitError as exc:
+                    raise _NonFinite(str(exc)) from None
+            pred[m] = F
+            for i, (n, lg, sc) in enumerate(zip(self.names, self.log, self.scales,
+                                                strict=True)):
+                J[m, i] = parts[n] * (vals[n] if lg else sc)
+            if self.contact_free:
+                J[m, -1] = Fd * self.L
+        self.nfev += 1
+        r = (pred - self.f) / self.w
+        J /= self.w
+        if not (np.all(np.isfinite(r)) and np.all(np.isfinite(J))):
+            bad = {k: f"{v:.4g}" for k, v in vals.items()}
+            raise _NonFinite(f"the model returned non-finite forces or derivatives at {bad}, "
+                             f"z0 = {z0:.4g} m")
+        self._cache = (key, r, J)
+        return r, J
 
     def cost(self, theta) -> float:
         r = self.resid(theta)
@@ -439,6 +538,13 @@ class _Problem:
         span = ub - lb
         pad = np.where(np.isfinite(span), 1e-9 * span, 1e-9)
         x0 = np.clip(theta0, lb + pad, ub - pad)
+        if self.grad is not None and not hold:
+            # analytic gradient: Gauss-Newton first (one model call per iteration), the
+            # MINPACK/TRF solvers below only when it cannot make progress
+            th = _gauss_newton(self, x0, lb, ub, tol=tol, max_iter=60)
+            if th is not None:
+                r = self.resid(th)
+                return th, 0.5 * float(r @ r), _Solved(True, "Gauss-Newton converged")
 
         n_res = self.z.size
 
@@ -452,13 +558,44 @@ class _Problem:
                 # residual makes the trust region reject the step instead of aborting
                 return np.full(n_res, _PENALTY)
 
-        res = least_squares(
-            fun, x0[free], bounds=(lb[free], ub[free]), method="trf", jac="2-point",
-            x_scale=1.0, xtol=tol, ftol=tol, gtol=tol, max_nfev=max_nfev,
-        )
+        jac: Any = "2-point"
+        if self.grad is not None:
+            def jac(x):
+                th = x0.copy()
+                th[free] = x
+                try:
+                    return self.jac(th)[:, free]
+                except (_NonFinite, AfmfitError):
+                    return np.zeros((n_res, int(free.sum())))
+
+        res = None
+        if self.grad is not None:
+            # Levenberg-Marquardt (MINPACK) first: a third of the overhead of the
+            # trust-region reflective method; kept only if it ends inside the bounds
+            try:
+                res = least_squares(fun, x0[free], method="lm", jac=jac, x_scale=1.0,
+                                    xtol=tol, ftol=tol, gtol=tol,
+                                    max_nfev=None if max_nfev is None else 2 * max_nfev)
+            except ValueError:
+                res = None
+            if res is not None and not (np.all(res.x >= lb[free]) and np.all(res.x <= ub[free])
+                                        and res.cost < 0.5 * _PENALTY ** 2 * 1e-3):
+                res = None
+        if res is None:
+            res = least_squares(
+                fun, x0[free], bounds=(lb[free], ub[free]), method="trf", jac=jac,
+                x_scale=1.0, xtol=tol, ftol=tol, gtol=tol, max_nfev=max_nfev,
+            )
         th = x0.copy()
         th[free] = res.x
         return th, float(res.cost), res
+
+
+class _Solved(NamedTuple):
+    """What fit_model reads of a least_squares result, for the Gauss-Newton path."""
+
+    success: bool
+    message: str
 
 
 #: residual returned for parameter values outside the model's range (see _Problem.solve)
@@ -480,6 +617,17 @@ def _central_jacobian(fun, theta, lb, ub, rel=1e-5):
         tu[i], td[i] = up, dn
         cols.append((fun(tu) - fun(td)) / (up - dn))
     return np.column_stack(cols)
+
+
+def _final_jacobian(prob: _Problem, theta, lb, ub) -> np.ndarray:
+    """The Jacobian at the optimum for the interval: analytic when the model has a
+    gradient, else (or where that is not finite) central differences."""
+    if prob.grad is not None:
+        try:
+            return prob.jac(theta)
+        except _NonFinite:
+            pass
+    return _central_jacobian(prob.resid, theta, lb, ub)
 
 
 def _tq(dof: int, level: float) -> float:
@@ -634,7 +782,7 @@ def fit_model(
         raise InputError(f"{d.label}: the fit ended outside the model's range: {exc}") from None
     rss_scaled = float(rfit @ rfit)
     s2 = rss_scaled / dof
-    J = _central_jacobian(prob.resid, theta, lb, ub)
+    J = _final_jacobian(prob, theta, lb, ub)
     JTJ = J.T @ J
     try:
         cond = np.linalg.cond(JTJ)
@@ -770,8 +918,9 @@ def _quick_start(prob: _Problem, values0, z0, lb, ub, rss_hertz) -> np.ndarray |
     j = prob.size - 1
     try:
         th0 = np.clip(prob.to_theta(values0, z0), lb, ub)
-        th0, _, _ = prob.solve(th0, lb, ub, hold=(j,), max_nfev=20 * max(len(prob.names), 1),
-                               tol=1e-6)
+        if prob.grad is None:  # finite differences: a cheap sub-fit first pays off
+            th0, _, _ = prob.solve(th0, lb, ub, hold=(j,),
+                                   max_nfev=20 * max(len(prob.names), 1), tol=1e-6)
         th, cost, _ = prob.solve(th0, lb, ub)
     except (_NonFinite, ValueError, FloatingPointError, InputError):
         return None
@@ -945,18 +1094,111 @@ def onset_sensitivity(
         start = {k: base.values[k] for k in params}
     ks = np.asarray(shifts, dtype=float)
     out = np.full(ks.size, np.nan)
-    for i, k in enumerate(ks):
+    lean = set(kw) <= {"delta_max", "log_params", "bounds"} and all(
+        v is not None for v in start.values())
+    d = _data(data) if lean else None
+    # from the unshifted onset outwards, each re-fit started from its solved neighbour
+    order = sorted(range(ks.size), key=lambda i: (abs(ks[i]), ks[i]))
+    solved: dict[float, dict[str, float]] = {0.0: dict(start)}
+    for i in order:
+        k = float(ks[i])
         if k == 0 and value_at_zero is not None:
             out[i] = float(value_at_zero)
             continue
+        near = min(solved, key=lambda q: (abs(q - k), -abs(q)))
+        guess = dict(solved[near])
+        back = near - math.copysign(1.0, k) if near != 0 else None
+        if back is not None and back in solved and lean:
+            # linear extrapolation from the two solved neighbours (log values in log space)
+            for n in start:
+                a, b = solved[near][n], solved[back][n]
+                guess[n] = (a * a / b if n in _log_set(kw) and a > 0 and b > 0
+                            else 2 * a - b)
         try:
-            fit = fit_model(
-                data, model, start, fixed, contact_point_m=contact_point_m + k * shift_m, **kw
-            )
+            if lean:
+                vals = _held_refit(d, model, guess, fixed or {},
+                                   contact_point_m + k * shift_m, **kw)
+            else:
+                vals = fit_model(data, model, start, fixed,
+                                 contact_point_m=contact_point_m + k * shift_m, **kw).values
         except AfmfitError:
             continue
-        out[i] = fit.values[parameter]
+        solved[k] = {n: vals[n] for n in start}
+        out[i] = vals[parameter]
     return ks * shift_m, out
+
+
+def _log_set(kw) -> set:
+    lp = kw.get("log_params")
+    return set(POSITIVE_PARAMS if lp is None else lp)
+
+
+def _held_refit(d: _Data, model, start, fixed, z0, delta_max=None, log_params=None,
+                bounds=None) -> dict[str, float]:
+    """The free parameters re-fitted with the contact held at z0: what
+    ``fit_model(..., contact_point_m=z0).values`` returns, without its intervals."""
+    log_set = set(POSITIVE_PARAMS if log_params is None else log_params)
+    names = list(start)
+    keep = np.ones(d.z.size, dtype=bool) if delta_max is None else (z0 - d.z) <= delta_max
+    z, f = d.z[keep], d.f[keep]
+    if z.size < 3 + len(names):
+        raise InputError(f"{d.label}: {z.size} points in the fit window")
+    prob = _Problem(z, f, model, names, [n in log_set for n in names],
+                    [1.0 if n in log_set else (abs(start[n]) or 1.0) for n in names],
+                    fixed, float(z0), zref=float(z0), L=max(float(np.ptp(z)), 1e-12),
+                    w=d.noise)
+    lb, ub = _bounds(prob, start, bounds, z)
+    theta0 = np.clip(prob.to_theta(start, None), lb, ub)
+    theta = _gauss_newton(prob, theta0, lb, ub) if prob.grad is not None else None
+    if theta is None:
+        try:
+            theta, _, _ = prob.solve(theta0, lb, ub, tol=1e-8)
+        except _NonFinite as exc:
+            raise InputError(f"{d.label}: {exc}") from None
+    return prob.from_theta(theta)[0]
+
+
+def _gauss_newton(prob: _Problem, theta0, lb, ub, tol: float = 1e-8, max_iter: int = 25):
+    """Gauss-Newton with step halving for a warm-started problem with few parameters.
+
+    One model-and-gradient evaluation per iteration (``least_squares`` evaluates the model
+    and its Jacobian separately and, started this close, spends most of its time in set-up:
+    ~4x slower for the onset-sensitivity re-fits, benchmarks/fit_speed.py). Stops when the
+    Gauss-Newton step changes no component of θ by more than `tol` (that last step is taken
+    without evaluating the model again); returns None when it cannot make progress
+    (the caller then falls back to ``least_squares``).
+    """
+    th = np.asarray(theta0, dtype=float)
+    try:
+        r, J = prob._with_jac(th)
+    except _NonFinite:
+        return None
+    cost = float(r @ r)
+    for _ in range(max_iter):
+        try:
+            step = -np.linalg.solve(J.T @ J, J.T @ r)
+        except np.linalg.LinAlgError:
+            return None
+        if float(np.max(np.abs(step))) <= tol:  # converged (quadratically): take it as is
+            return np.clip(th + step, lb, ub)
+        lam = 1.0
+        while True:
+            tn = np.clip(th + lam * step, lb, ub)
+            try:
+                rn, Jn = prob._with_jac(tn)
+                cn = float(rn @ rn)
+            except _NonFinite:
+                cn = math.inf
+            if cn <= cost * (1.0 + 1e-12):
+                break
+            lam *= 0.5
+            if lam < 1e-3:
+                return th if float(np.max(np.abs(step))) <= 1e3 * tol else None
+        done = float(np.max(np.abs(tn - th))) <= tol
+        th, r, J, cost = tn, rn, Jn, cn
+        if done:
+            return th
+    return None
 
 
 def apparent_E(

@@ -32,6 +32,7 @@ __all__ = [
     "sneddon_force_from_a",
     "sneddon_contact_radius",
     "sneddon_force",
+    "sneddon_force_grad",
     "drum_delta",
     "drum_force_from_a",
     "drum_contact_radius",
@@ -263,6 +264,18 @@ def sneddon_force(delta, r, E_star):
     x = np.tanh(u)
     g_big = (1.0 + x * x) * u - x
     return E_star * r**2 * np.where(x < 0.5, _sneddon_g_series(x), g_big)
+
+
+def sneddon_force_grad(delta, r, E_star):
+    """(F [N], dF/ddelta [N/m]) of :func:`sneddon_force`; ``dF/ddelta = 2 E* a`` exactly
+    (a the contact radius), as for any rigid axisymmetric punch on a half-space. [Sneddon]
+    """
+    delta = np.asarray(delta, dtype=float)
+    u = _sneddon_u(delta / r)
+    x = np.tanh(u)
+    g_big = (1.0 + x * x) * u - x
+    F = E_star * r**2 * np.where(x < 0.5, _sneddon_g_series(x), g_big)
+    return F, 2.0 * E_star * r * x
 
 
 # --------------------------------------------------------------------------------------

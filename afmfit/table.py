@@ -25,6 +25,7 @@ Reading never imports scikit-fem; h5py is imported only to read or write a file.
 from __future__ import annotations
 
 import hashlib
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,6 +42,75 @@ DEFAULT_TABLE_NAME = "afmfit_default_table.h5"
 #: second-order coefficient of the small-tau expansion: |R - (1 + tau S1)| ~ C2 share^2
 #: (benchmarks/planner_study.py, part d)
 SECOND_ORDER_C2 = 0.3
+
+
+def _hertz_unit(x, scale):
+    """Hertz force in units where F = scale (4/3) x^1.5 (scale = E* r^2, x = delta/r)."""
+    return scale * (4.0 / 3.0) * x * np.sqrt(x)
+
+
+#: cubic Hermite basis: p(s) = [1, s, s^2, s^3] . HERMITE . [p0, p1, h p0', h p1'], s in [0, 1]
+_HERMITE = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0],
+                     [-3.0, 3.0, -2.0, -1.0], [2.0, -2.0, 1.0, 1.0]])
+
+
+def _horner(c, u):
+    """(p, dp/du) of p = c0 + c1 u + c2 u^2 + c3 u^3, c of shape (n, 4)."""
+    c0, c1, c2, c3 = c[:, 0], c[:, 1], c[:, 2], c[:, 3]
+    return ((c3 * u + c2) * u + c1) * u + c0, (3.0 * c3 * u + 2.0 * c2) * u + c1
+
+
+#: nodes of the Sneddon-ratio interpolant in ln(delta/r): uniform over [1e-6, 1]
+_SNEDDON_X = (1e-6, 1.0, 721)
+#: S = -x/10 - C2 x^2 + O(x^3) at small x: F_S/F_H = 1 - x/10 - x^2/840 + ..., so
+#: C2 = 1/200 + 1/840 = 13/2100 (matches the exact force to 1e-6 relative in C2 at x = 1e-4)
+_SNEDDON_C2 = 13.0 / 2100.0
+_SNEDDON_POLY: list = []
+
+
+def _sneddon_poly():
+    if not _SNEDDON_POLY:
+        lx = np.linspace(math.log(_SNEDDON_X[0]), math.log(_SNEDDON_X[1]), _SNEDDON_X[2])
+        x = np.exp(lx)
+        F, dF = ref.sneddon_force_grad(x, 1.0, 1.0)
+        S = np.log(F / ref.hertz_force(x, 1.0, 1.0))
+        Sx = x * dF / F - 1.5                      # dS/d ln x, exact
+        h = lx[1] - lx[0]
+        nodes = np.stack([S[:-1], S[1:], h * Sx[:-1], h * Sx[1:]], axis=1)
+        _SNEDDON_POLY.append((lx[0], h, nodes @ _HERMITE.T))
+    return _SNEDDON_POLY[0]
+
+
+def sneddon_log_ratio(x):
+    """(S, dS/d ln x) with S = ln(F_Sneddon/F_Hertz) at x = delta/r > 0.
+
+    Piecewise cubic Hermite in ln x from exact values and slopes on 721 uniform nodes over
+    [1e-6, 1] (max error 4e-10, tests/test_table.py); the two-term expansion
+    S = -x/10 - (13/2100) x^2 below (error O(x^3)); exact :func:`afmfit.reference.sneddon_force`
+    above (beyond any table). Some 5x faster than the exact inversion delta -> a.
+    """
+    lx0, h, coef = _sneddon_poly()
+    x = np.asarray(x, dtype=float)
+    if x.ndim != 1:
+        S, Sx = sneddon_log_ratio(x.reshape(-1))
+        return S.reshape(x.shape), Sx.reshape(x.shape)
+    lx = np.log(x)
+    q = (lx - lx0) / h
+    j = np.clip(q.astype(np.intp), 0, coef.shape[0] - 1)
+    S, dS = _horner(coef[j], q - j)
+    Sx = dS / h
+    lo = x < _SNEDDON_X[0]
+    if np.any(lo):
+        xl = x[lo]
+        S[lo] = -0.1 * xl - _SNEDDON_C2 * xl * xl
+        Sx[lo] = -0.1 * xl - 2.0 * _SNEDDON_C2 * xl * xl
+    hi = x > _SNEDDON_X[1]
+    if np.any(hi):
+        xh = x[hi]
+        F, dF = ref.sneddon_force_grad(xh, 1.0, 1.0)
+        S[hi] = np.log(F / ref.hertz_force(xh, 1.0, 1.0))
+        Sx[hi] = xh * dF / F - 1.5
+    return S, Sx
 
 
 def default_table_path() -> Path:
@@ -77,6 +147,7 @@ class TableSlice:
     log_ratio: np.ndarray
     attrs: dict = field(default_factory=dict)
     _spline: object = None
+    _cells: object = None       # bicubic coefficients per grid cell (see ForceTable._cells)
 
 
 class ForceTable:
@@ -92,6 +163,7 @@ class ForceTable:
         self.accuracy = float(attrs.get("accuracy", np.nan))
         self._lt = np.log(self.tau)
         self._ld = np.log(self.delta)
+        self._slices_cache: dict = {}
 
     # ---- lookup -------------------------------------------------------------------------
     def contacts(self) -> list:
@@ -103,6 +175,15 @@ class ForceTable:
         A slice stored with attrs['nu_independent'] (frictionless, linear tension: nu enters
         only through E*) serves every nu.
         """
+        key = (float(nu), contact)
+        hit = self._slices_cache.get(key)
+        if hit is not None:
+            return hit
+        out = self._slices_for_uncached(float(nu), contact)
+        self._slices_cache[key] = out
+        return out
+
+    def _slices_for_uncached(self, nu: float, contact: str) -> list[tuple[TableSlice, float]]:
         cands = [s for s in self.slices.values() if s.contact == contact]
         if not cands:
             raise OutOfRangeError(f"the table {self.path} has no {contact!r} contact; it has "
@@ -129,22 +210,156 @@ class ForceTable:
             sl._spline = RectBivariateSpline(self._lt, self._ld, sl.log_ratio, kx=3, ky=3)
         return sl._spline
 
-    def log_ratio(self, delta_over_r, tau, nu: float = 0.5, contact: str = "frictionless"):
-        """ln(F / F_Sneddon) at (delta/r, tau); arrays broadcast. Outside the grid see module
-        docstring."""
+    def _cells(self, sl: TableSlice) -> np.ndarray:
+        """Bicubic coefficients of the spline on every grid cell, (n_tau-1, n_delta-1, 4, 4).
+
+        Each grid cell lies inside one polynomial piece of the spline, so the bicubic Hermite
+        interpolant of its corner values and derivatives (f, f_tau, f_delta, f_tau_delta, in
+        the logarithms) *is* the spline there (tests/test_table.py: to 1e-12). Evaluating it
+        costs a few array operations per point instead of a FITPACK call.
+        """
+        if sl._cells is None:
+            spl = self._spline(sl)
+            X, Y = self._lt, self._ld
+            hx = np.diff(X)[:, None]
+            hy = np.diff(Y)[None, :]
+            f, fx = spl(X, Y), spl(X, Y, dx=1)
+            fy, fxy = spl(X, Y, dy=1), spl(X, Y, dx=1, dy=1)
+            F = np.empty((X.size - 1, Y.size - 1, 4, 4))
+            for a, (ia, sa) in enumerate(((0, 0), (1, 0), (0, 1), (1, 1))):
+                for b, (jb, sb) in enumerate(((0, 0), (1, 0), (0, 1), (1, 1))):
+                    src = (f, fy, fx, fxy)[2 * sa + sb]
+                    val = src[ia:ia + X.size - 1, jb:jb + Y.size - 1]
+                    F[:, :, a, b] = val * (hx if sa else 1.0) * (hy if sb else 1.0)
+            sl._cells = np.einsum("ab,ijbc,dc->ijad", _HERMITE, F, _HERMITE)
+        return sl._cells
+
+    def _scalar_tau_grad(self, d, tau: float, nu: float, contact: str, need_lt: bool):
+        """(ln R, d ln R/d ln tau or None, d ln R/d ln delta) for one tau inside the grid."""
+        if d.ndim != 1:
+            out = self._scalar_tau_grad(d.reshape(-1), tau, nu, contact, need_lt)
+            return tuple(None if a is None else a.reshape(d.shape) for a in out)
+        lt = math.log(tau)
+        X, Y = self._lt, self._ld
+        i = min(max(int(np.searchsorted(X, lt)) - 1, 0), X.size - 2)
+        hx = X[i + 1] - X[i]
+        sx = (lt - X[i]) / hx
+        pw = np.array([1.0, sx, sx * sx, sx * sx * sx])
+        dpw = np.array([0.0, 1.0, 2.0 * sx, 3.0 * sx * sx]) / hx
+        ld = np.log(d)
+        ldc = np.clip(ld, Y[0], Y[-1])
+        j = np.clip(np.searchsorted(Y, ldc) - 1, 0, Y.size - 2)
+        hy = (Y[j + 1] - Y[j])
+        u = (ldc - Y[j]) / hy
+        below = ld < Y[0]
+        L = np.zeros(d.shape)
+        Ld = np.zeros(d.shape)
+        Lt = np.zeros(d.shape) if need_lt else None
+        for sl, w in self._slices_for(nu, contact):
+            A = self._cells(sl)[i]                       # (n_delta-1, 4, 4)
+            C = pw @ A                                   # coefficients in u per delta cell
+            v, dv = _horner(C[j], u)
+            L += w * v
+            Ld += w * dv / hy
+            if need_lt:
+                Ct = dpw @ A
+                vt, _ = _horner(Ct[j], u)
+                Lt += w * vt
+            if np.any(below):
+                ext = ld[below] - Y[0]
+                h0 = Y[1] - Y[0]
+                L[below] += w * (C[0, 1] / h0) * ext
+                if need_lt:
+                    Lt[below] += w * (Ct[0, 1] / h0) * ext
+        return L, Lt, Ld
+
+    def _checked_depths(self, delta_over_r):
+        d = np.asarray(delta_over_r, dtype=float)
+        if d.size and d.max() > self.delta[-1] * (1 + 1e-9):
+            self._checked(d, 0.0)
+        return d
+
+    def _checked(self, delta_over_r, tau):
         d = np.asarray(delta_over_r, dtype=float)
         t = np.asarray(tau, dtype=float)
         d, t = np.broadcast_arrays(d, t)
-        if np.any(d > self.delta[-1] * (1 + 1e-9)):
+        if d.size and d.max() > self.delta[-1] * (1 + 1e-9):
             raise OutOfRangeError(f"delta/r up to {d.max():.3g} is beyond the table's "
                                   f"delta/r <= {self.delta[-1]:.3g} ({self.path}); fit a "
                                   "shallower range (--range) or build a deeper table")
-        if np.any(t < 0) or not np.all(np.isfinite(t)):
+        if t.size and not (t.min() >= 0 and np.isfinite(t.max())):
             raise OutOfRangeError("tau must be finite and >= 0")
+        return d, t
+
+    def log_ratio(self, delta_over_r, tau, nu: float = 0.5, contact: str = "frictionless"):
+        """ln(F / F_Sneddon) at (delta/r, tau); arrays broadcast. Outside the grid see module
+        docstring."""
+        if np.ndim(tau) == 0 and self.tau[0] <= tau <= self.tau[-1]:
+            d = self._checked_depths(delta_over_r)
+            return self._scalar_tau_grad(d, float(tau), nu, contact, False)[0]
+        d, t = self._checked(delta_over_r, tau)
         out = np.zeros(d.shape)
         for sl, w in self._slices_for(nu, contact):
             out += w * self._slice_log_ratio(sl, d, t)
         return out
+
+    def log_ratio_grad(self, delta_over_r, tau, nu: float = 0.5,
+                       contact: str = "frictionless"):
+        """(ln R, d ln R/d ln tau, d ln R/d ln(delta/r)), R = F/F_Sneddon; arrays broadcast.
+
+        On the grid the derivatives are the spline's own (exact for the interpolant); in the
+        extensions outside it (below tau_min or delta_min, above tau_max) central differences
+        of step 1e-5 in the logarithms. d ln R/d ln tau is 0 at tau = 0.
+        """
+        if np.ndim(tau) == 0 and self.tau[0] <= tau <= self.tau[-1]:
+            d = self._checked_depths(delta_over_r)
+            return self._scalar_tau_grad(d, float(tau), nu, contact, True)
+        d, t = self._checked(delta_over_r, tau)
+        L, Lt, Ld = np.zeros(d.shape), np.zeros(d.shape), np.zeros(d.shape)
+        for sl, w in self._slices_for(nu, contact):
+            a, b, c = self._slice_grad(sl, d, t)
+            L += w * a
+            Lt += w * b
+            Ld += w * c
+        return L, Lt, Ld
+
+    def _slice_grad(self, sl, d, t):
+        spl = self._spline(sl)
+        L, Lt, Ld = np.empty(d.shape), np.zeros(d.shape), np.empty(d.shape)
+        inside = (t >= self.tau[0]) & (t <= self.tau[-1])
+        if np.any(inside):
+            # on the grid, and below delta_min its linear extension in ln delta (as in
+            # _slice_log_ratio), both from the spline and its derivatives
+            lt = np.log(t[inside])
+            ld = np.log(d[inside])
+            below = ld < self._ld[0]
+            ldc = np.maximum(ld, self._ld[0])
+            L[inside] = spl.ev(lt, ldc)
+            Lt[inside] = spl.ev(lt, ldc, dx=1)
+            Ld[inside] = spl.ev(lt, ldc, dy=1)
+            if np.any(below):
+                ext = ld - self._ld[0]
+                idx = np.flatnonzero(inside)[below]
+                L[idx] += Ld[idx] * ext[below]
+                Lt[idx] += spl.ev(lt[below], ldc[below], dx=1, dy=1) * ext[below]
+        ext = ~inside
+        if np.any(ext):
+            # below tau_min / above tau_max: central differences of the extensions
+            de, te = d[ext], t[ext]
+            h = 1e-5
+            L[ext] = self._slice_log_ratio(sl, de, te)
+            up = np.minimum(de * math.exp(h), self.delta[-1])
+            dn = de * math.exp(-h)
+            Ld[ext] = ((self._slice_log_ratio(sl, up, te) - self._slice_log_ratio(sl, dn, te))
+                       / np.log(up / dn))
+            tpos = te > 0
+            Lt_ext = np.zeros(de.shape)
+            if np.any(tpos):
+                dp, tp = de[tpos], te[tpos]
+                Lt_ext[tpos] = (self._slice_log_ratio(sl, dp, tp * math.exp(h))
+                                - self._slice_log_ratio(sl, dp, tp * math.exp(-h))) / (2 * h)
+            Lt[ext] = Lt_ext
+        return L, Lt, Ld
 
     def _slice_log_ratio(self, sl, d, t):
         spl = self._spline(sl)
@@ -188,17 +403,56 @@ class ForceTable:
 
     def force(self, delta, r, E, t, nu: float = 0.5, contact: str = "frictionless"):
         """Indentation force (N) at depth delta (m) for tip radius r (m), Young's modulus E
-        (Pa), surface tension t (N/m), Poisson's ratio nu; F = 0 for delta <= 0."""
+        (Pa), surface tension t (N/m), Poisson's ratio nu; F = 0 for delta <= 0.
+
+        F = F_Hertz(delta) exp(S(delta/r) + ln R), S = ln(F_Sneddon/F_Hertz) from
+        :func:`sneddon_log_ratio` (a spline, 1e-10 of the exact Sneddon force).
+        """
         delta = np.asarray(delta, dtype=float)
-        E_star = ref.reduced_modulus(E, nu)
+        E_star = E / (1.0 - nu * nu)
         tau = t / (r * E_star)
         pos = delta > 0
+        if pos.all():
+            x = delta / r
+            return _hertz_unit(x, E_star * r * r) * np.exp(
+                sneddon_log_ratio(x)[0] + self.log_ratio(x, tau, nu, contact))
         out = np.zeros(delta.shape)
         if np.any(pos):
-            dr = delta[pos] / r
-            out[pos] = ref.sneddon_force(delta[pos], r, E_star) * np.exp(
-                self.log_ratio(dr, tau, nu, contact))
+            x = delta[pos] / r
+            out[pos] = _hertz_unit(x, E_star * r * r) * np.exp(
+                sneddon_log_ratio(x)[0] + self.log_ratio(x, tau, nu, contact))
         return out
+
+    def force_grad(self, delta, r, E, t, nu: float = 0.5, contact: str = "frictionless",
+                   wrt=("E",)):
+        """F [N] and its derivatives at depths delta > 0 [m] (see :meth:`force`).
+
+        Returns ``(F, dF/ddelta [N/m], {p: dF/dp})`` for p in `wrt` (a subset of E, t, r;
+        SI). With x = delta/r, tau = t/(r E*) and ln F = ln E* + 2 ln r + ln Phi_S(x) + ln R:
+        d ln F/d ln E = 1 − L_tau, d ln F/d ln t = L_tau, d ln F/d ln r = 2 − L_x − L_tau,
+        where L_tau = d ln R/d ln tau and L_x = d ln F/d ln x = 3/2 + dS/d ln x + d ln R/d ln x.
+        """
+        delta = np.asarray(delta, dtype=float)
+        if not np.all(delta > 0):
+            raise OutOfRangeError("force_grad needs depths delta > 0")
+        E_star = E / (1.0 - nu * nu)
+        tau = t / (r * E_star)
+        x = delta / r
+        S, Sx = sneddon_log_ratio(x)
+        L, Lt, Ld = self.log_ratio_grad(x, tau, nu, contact)
+        F = _hertz_unit(x, E_star * r * r) * np.exp(S + L)
+        Lx = 1.5 + Sx + Ld
+        parts = {}
+        for p in wrt:
+            if p == "E":
+                parts[p] = F / E * (1.0 - Lt)
+            elif p == "t":
+                parts[p] = F / t * Lt if t > 0 else np.full(F.shape, np.nan)
+            elif p == "r":
+                parts[p] = F / r * (2.0 - Lx - Lt)
+            else:
+                raise OutOfRangeError(f"force_grad: no derivative with respect to {p!r}")
+        return F, F * Lx / delta, parts
 
     def describe(self) -> str:
         return (f"{self.path} (sha256 {self.content_hash[:12]}, tau in [{self.tau[0]:.3g}, "

@@ -15,7 +15,6 @@ import os
 import shutil
 import sys
 import time
-from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +23,7 @@ from . import __version__
 from . import reference as ref
 from .atomic import atomic_path
 from .errors import InputError
+from .parallel import pin_blas_threads, single_blas_thread_env
 from .scene import Scene, plan
 from .table import SCHEMA, SCHEMA_VERSION, content_hash, slice_name
 
@@ -47,12 +47,7 @@ def group_settings(nu: float, contact: str, tau_max: float, delta_min: float, ac
 def _run_group(job: dict, queue=None) -> dict:
     """Worker: all slices of one group; returns its check errors (runs in a subprocess)."""
     if job.get("pin_threads"):
-        # the workers inherit *_NUM_THREADS=1 from _execute; this also covers BLAS libraries
-        # already loaded (threadpool_limits acts only on loaded ones, hence the import first)
-        import scipy.linalg  # noqa: F401
-        from threadpoolctl import threadpool_limits
-
-        threadpool_limits(1)
+        pin_blas_threads()  # and the workers inherit *_NUM_THREADS=1 from _execute
     from .fem.solve import IndentationModel, SolverSettings
 
     part = Path(job["partial"])
@@ -199,29 +194,6 @@ def build_table(out, *, tau_min=1e-4, tau_max=1e3, n_tau=43, delta_min=1e-3, del
     return out
 
 
-#: environment variables that size the BLAS/OpenMP thread pools of a new process
-_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-
-
-@contextmanager
-def _single_threaded_blas_env():
-    """One BLAS thread in every process spawned inside the block.
-
-    Two workers on two cores, each with an OpenBLAS pool of two busy-waiting threads, ran the
-    bonded slices ~30x slower than one process alone (measured: 30 s instead of 1 s a slice).
-    """
-    old = {v: os.environ.get(v) for v in _THREAD_VARS}
-    os.environ.update({v: "1" for v in _THREAD_VARS})
-    try:
-        yield
-    finally:
-        for v, val in old.items():
-            if val is None:
-                os.environ.pop(v, None)
-            else:
-                os.environ[v] = val
-
-
 def _execute(jobs_list, jobs, total, progress):
     from tqdm import tqdm
 
@@ -237,7 +209,7 @@ def _execute(jobs_list, jobs, total, progress):
         from concurrent.futures import ProcessPoolExecutor
 
         ctx = mp.get_context("spawn")
-        with _single_threaded_blas_env(), ctx.Manager() as manager:
+        with single_blas_thread_env(), ctx.Manager() as manager:
             q = manager.Queue()
             with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as ex:
                 futs = [ex.submit(_run_group, j, q) for j in jobs_list]

@@ -142,15 +142,15 @@ def costs(repeat: int) -> dict[str, float]:
         lambda: fitting.fit_curve(p, **kw), repeat)
     out["without onset sensitivity"] = best_of(
         lambda: fitting.fit_curve(p, sensitivity_shifts=(), **kw), repeat)
-    real = fitting._central_jacobian
+    real = fitting._final_jacobian
     try:
-        fitting._central_jacobian = lambda fun, theta, lb, ub, rel=1e-5: np.eye(theta.size)
+        fitting._final_jacobian = lambda prob, theta, lb, ub: np.eye(theta.size)
         out["without Jacobian interval (stubbed)"] = best_of(
             lambda: fitting.fit_curve(p, **kw), repeat)
         out["without both"] = best_of(
             lambda: fitting.fit_curve(p, sensitivity_shifts=(), **kw), repeat)
     finally:
-        fitting._central_jacobian = real
+        fitting._final_jacobian = real
     out["profile interval instead (with sensitivity)"] = best_of(
         lambda: fitting.fit_curve(p, interval="profile", **kw), repeat)
     return out

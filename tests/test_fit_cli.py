@@ -8,6 +8,7 @@ when none exists. Real-file runs use --t 0 (Sneddon), which needs no table.
 import csv
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -204,6 +205,23 @@ def test_jobs_2_gives_the_same_rows():
     b = json.loads(run(*args, "--jobs", "2", env={}).stdout)
     assert len(a) == 3
     assert [r["E_Pa"] for r in a] == pytest.approx([r["E_Pa"] for r in b], rel=1e-9)
+
+
+@needs_table
+def test_many_files_parallel_by_file_keep_order_and_error_rows(tmp_path):
+    """With >= 4 files per job each worker loads and fits whole files: the rows come back in
+    the order of the paths, equal to the serial ones, and a bad file stays one error row."""
+    for i in range(9):
+        shutil.copy(PDMS, tmp_path / f"c{i}.csv")
+    (tmp_path / "c4.csv").write_text("not a force curve\n1,2\n")
+    args = (tmp_path, "--r", "50e-9", "--t", "4.333e-3", "--json")
+    a = run(*args)
+    b = run(*args, "--jobs", "2")
+    assert a.exit_code == b.exit_code == 1
+    ra, rb = json.loads(a.stdout), json.loads(b.stdout)
+    assert [Path(r["file"]).name for r in rb] == [f"c{i}.csv" for i in range(9)]
+    assert [r["error"] is None for r in rb] == [i != 4 for i in range(9)]
+    assert [r["E_Pa"] for r in ra] == [r["E_Pa"] for r in rb]
 
 
 def test_fit_cli_imports_light():

@@ -285,3 +285,73 @@ def test_errors():
     assert rec.error and rec.to_dict()["E_Pa"] is None
     with pytest.raises(InputError, match="no surface tension"):
         F.sneddon_model(1e-9, RADIUS, E_TRUE, NU, t=0.01)
+
+
+# ---- analytic derivatives and the Gauss-Newton path --------------------------------------
+def _problem(model, names, fixed, z, f, contact=None):
+    d = F._data((z, f))
+    return F._Problem(z, f, model, names, [True] * len(names), [1.0] * len(names), fixed,
+                      contact, zref=Z_C, L=float(np.ptp(z)), w=d.noise)
+
+
+def _table_or_skip():
+    from afmfit.table import default_table_path, load_table
+
+    if not default_table_path().exists():
+        pytest.skip("no shipped table")
+    return load_table()
+
+
+@pytest.mark.parametrize("which", ["hertz", "sneddon", "table"])
+def test_analytic_jacobian_equals_central_differences(which):
+    """The residual Jacobian from the models' gradients (E and the contact point, which
+    makes points enter contact) against central differences, away from the optimum."""
+    z, f = synthetic(F.sneddon_model, seed=11, r=RADIUS, E=E_TRUE, nu=NU)
+    if which == "table":
+        tab = _table_or_skip()
+        model, fixed = tab.force, {"r": RADIUS, "nu": NU, "t": T_TRUE, "contact": "bonded"}
+    else:
+        model = F.hertz_model if which == "hertz" else F.sneddon_model
+        fixed = dict(FIXED)
+    prob = _problem(model, ["E"], fixed, z, f)
+    assert prob.grad is not None
+    theta = prob.to_theta({"E": 1.3 * E_TRUE}, Z_C + 3e-9)
+    J = prob.jac(theta)
+    prob_fd = _problem(model, ["E"], fixed, z, f)
+    prob_fd.grad = None
+    Jn = F._central_jacobian(prob_fd.resid, theta, np.full(2, -np.inf), np.full(2, np.inf),
+                             rel=1e-7)
+    for k in range(2):
+        assert np.abs(J[:, k] - Jn[:, k]).max() <= 1e-5 * np.abs(Jn[:, k]).max()
+
+
+def test_gauss_newton_and_least_squares_agree(monkeypatch):
+    """The fit with the Gauss-Newton path and with scipy's least_squares only (GN disabled)
+    give the same optimum and interval (table model, E and the contact free)."""
+    tab = _table_or_skip()
+    fixed = {"r": RADIUS, "nu": NU, "t": T_TRUE, "contact": "frictionless"}
+    z, f = synthetic(tab.force, seed=12, r=RADIUS, E=E_TRUE, t=T_TRUE, nu=NU,
+                     contact="frictionless")
+    gn = F.fit_model((z, f), tab.force, {"E": None}, fixed)
+    monkeypatch.setattr(F, "_gauss_newton", lambda *a, **k: None)
+    ls = F.fit_model((z, f), tab.force, {"E": None}, fixed)
+    assert gn.message == "Gauss-Newton converged" and gn.message != ls.message
+    assert gn.values["E"] == pytest.approx(ls.values["E"], rel=1e-6)
+    assert gn.contact_point_m == pytest.approx(ls.contact_point_m, abs=1e-6 * DEPTH)
+    assert gn.intervals["E"] == pytest.approx(ls.intervals["E"], rel=1e-5)
+    assert within(gn, "E", E_TRUE)
+
+
+def test_lean_onset_sensitivity_equals_full_refits():
+    """The warm-started Gauss-Newton re-fits of onset_sensitivity give what fit_model with
+    the contact held gives (n_grid forces the general path)."""
+    tab = _table_or_skip()
+    fixed = {"r": RADIUS, "nu": NU, "t": T_TRUE, "contact": "frictionless"}
+    z, f = synthetic(tab.force, seed=13, r=RADIUS, E=E_TRUE, t=T_TRUE, nu=NU,
+                     contact="frictionless")
+    kw = dict(contact_point_m=Z_C, shift_m=2e-9, shifts=(-3, -2, -1, 0, 1, 2, 3))
+    s1, lean = F.onset_sensitivity((z, f), tab.force, {"E": E_TRUE}, fixed, **kw)
+    s2, full = F.onset_sensitivity((z, f), tab.force, {"E": E_TRUE}, fixed, n_grid=9, **kw)
+    assert np.array_equal(s1, s2) and np.all(np.isfinite(lean))
+    np.testing.assert_allclose(lean, full, rtol=1e-6)
+    assert np.all(np.diff(lean) < 0)

@@ -399,3 +399,14 @@ def test_drum_contact_radius_broadcasts_over_r_and_D():
         for j in range(3):
             assert a[i, j] == pytest.approx(R.drum_contact_radius(2e-9, r[j], D[i, 0]), rel=1e-15)
     np.testing.assert_allclose(R.drum_delta(a, r, D), 2e-9, rtol=1e-12)
+
+
+def test_sneddon_force_grad_is_2_E_star_a():
+    d = np.geomspace(1e-8, 2.0, 400)
+    F, dF = R.sneddon_force_grad(d, 1.0, 3.0)
+    assert np.array_equal(F, R.sneddon_force(d, 1.0, 3.0))
+    h = 1e-6
+    num = (R.sneddon_force(d * (1 + h), 1.0, 3.0) - R.sneddon_force(d * (1 - h), 1.0, 3.0)) / (
+        2 * h * d)
+    assert np.allclose(dF, num, rtol=1e-8)
+    assert np.allclose(dF, 2 * 3.0 * R.sneddon_contact_radius(d, 1.0), rtol=1e-14)

@@ -1,6 +1,7 @@
 """The force table: schema, validation, interpolation accuracy, edges and resumable builds."""
 
 import json
+import math
 import os
 import shutil
 import signal
@@ -184,3 +185,67 @@ def test_interrupted_build_resumes(tmp_path):
     subprocess.run(fresh_cmd, check=True, capture_output=True)
     assert load_table(out).content_hash == load_table(fresh).content_hash
     assert not [p for p in os.listdir(tmp_path) if p.endswith(".tmp")]
+
+
+# ---- fast evaluation and derivatives (used by the fitter's analytic Jacobian) ------------
+@needs_shipped
+def test_cell_polynomials_reproduce_the_spline():
+    """The per-cell bicubic form equals the bicubic spline and its derivatives, also below
+    delta_min (linear extension in ln delta) — checked at random points, 1e-10."""
+    tab = load_table()
+    rng = np.random.default_rng(7)
+    for sl in tab.slices.values():
+        spl = tab._spline(sl)
+        for lt in rng.uniform(tab._lt[0], tab._lt[-1], 6).tolist() + [tab._lt[0], tab._lt[-1]]:
+            ld = np.concatenate([rng.uniform(tab._ld[0] - 3.0, tab._ld[-1], 300), tab._ld])
+            L, Lt, Ld = tab._scalar_tau_grad(np.exp(ld), math.exp(lt), sl.nu, sl.contact, True)
+            ldc = np.maximum(ld, tab._ld[0])
+            x = np.full(ld.size, lt)
+            want_L, want_Ld = spl.ev(x, ldc), spl.ev(x, ldc, dy=1)
+            want_Lt = spl.ev(x, ldc, dx=1)
+            ext = ld - ldc
+            want_L = want_L + want_Ld * ext
+            want_Lt = want_Lt + spl.ev(x, ldc, dx=1, dy=1) * ext
+            for got, want in ((L, want_L), (Lt, want_Lt), (Ld, want_Ld)):
+                assert np.abs(got - want).max() < 1e-10
+
+
+def test_sneddon_log_ratio_matches_the_exact_force():
+    from afmfit.table import sneddon_log_ratio
+
+    x = np.geomspace(1e-10, 1.0, 30001)
+    S, Sx = sneddon_log_ratio(x)
+    F, dF = ref.sneddon_force_grad(x, 1.0, 1.0)
+    assert np.abs(S - np.log(F / ref.hertz_force(x, 1.0, 1.0))).max() < 1e-9
+    assert np.abs(Sx - (x * dF / F - 1.5)).max() < 1e-7
+    assert np.allclose(F, ref.sneddon_force(x, 1.0, 1.0), rtol=1e-15, atol=0)
+
+
+@needs_shipped
+@pytest.mark.parametrize("contact,nu", [("frictionless", 0.5), ("bonded", 0.47)])
+@pytest.mark.parametrize("tau", [5e-5, 3e-3, 0.5, 40.0])
+def test_force_grad_matches_central_differences(contact, nu, tau):
+    """force_grad's dF/d(delta, E, t, r) against central differences of force (step 1e-6
+    relative; tolerance 1e-6 of the largest value), on and off the grid (tau = 5e-5 is the
+    first-order extension below tau_min)."""
+    tab = load_table()
+    r, E = 1e-6, 1e4
+    t = tau * r * E / (1 - nu * nu)
+    d = np.geomspace(1e-4 * r, 0.49 * r, 200)
+    F, Fd, parts = tab.force_grad(d, r, E, t, nu, contact, wrt=("E", "t", "r"))
+    assert np.allclose(F, tab.force(d, r, E, t, nu, contact), rtol=1e-14, atol=0)
+    h = 1e-6
+
+    def central(**kw):
+        up = {k: v * (1 + h) for k, v in kw.items()}
+        dn = {k: v * (1 - h) for k, v in kw.items()}
+        base = dict(delta=d, r=r, E=E, t=t)
+        (name, v), = kw.items()
+        return (tab.force(**{**base, **up}, nu=nu, contact=contact)
+                - tab.force(**{**base, **dn}, nu=nu, contact=contact)) / (2 * h * v)
+
+    num = {"E": central(E=E), "t": central(t=t), "r": central(r=r)}
+    for k, v in num.items():
+        assert np.abs(parts[k] - v).max() <= 1e-6 * np.abs(v).max(), k
+    nd = central(delta=d)
+    assert np.abs(Fd - nd).max() <= 1e-6 * np.abs(nd).max()

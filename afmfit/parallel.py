@@ -1,0 +1,42 @@
+"""Worker processes with one BLAS thread each (used by `fit --jobs` and `build-table --jobs`).
+
+Two workers on two cores, each with an OpenBLAS pool of two busy-waiting threads, ran the
+bonded table slices some 30x slower than one process alone (measured: ~30 s instead of ~1 s a
+slice). Setting the thread counts in the environment before the workers start fixes it for
+libraries they load; :func:`pin_blas_threads` covers the ones already loaded (forked workers).
+"""
+
+from __future__ import annotations
+
+import os
+from contextlib import contextmanager
+
+#: environment variables that size the BLAS/OpenMP thread pools of a new process
+THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+@contextmanager
+def single_blas_thread_env():
+    """*_NUM_THREADS=1 inside the block, for the processes started in it; restored after."""
+    old = {v: os.environ.get(v) for v in THREAD_VARS}
+    os.environ.update({v: "1" for v in THREAD_VARS})
+    try:
+        yield
+    finally:
+        for v, val in old.items():
+            if val is None:
+                os.environ.pop(v, None)
+            else:
+                os.environ[v] = val
+
+
+def pin_blas_threads() -> None:
+    """One thread in every BLAS library loaded in this process (threadpoolctl acts only on
+    libraries already loaded, hence scipy.linalg first). Best effort."""
+    try:
+        import scipy.linalg  # noqa: F401
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(1)
+    except Exception:  # noqa: BLE001 - best effort
+        pass
