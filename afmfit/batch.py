@@ -39,8 +39,10 @@ Calibration uncertainties (``k_err``, ``invols_err``, ``r_err``; relative, 1 σ)
     on the tip position (z = h + F/k) is not propagated (second order for the usual stiff
     cantilever). Row key `calibration` records the sensitivities and contributions.
 
-Fit range (``fit_range``: ``"0:12nm"``, ``"0:0.25r"``)
-    Indentations from 0 up to the upper limit are fitted (a lower limit > 0 is refused);
+Fit range (``fit_range``: ``"0:12nm"``, ``"0:0.25r"``, ``"2nm:0.25r"``)
+    Indentations up to the upper limit are fitted; a lower limit > 0 leaves the contact
+    points shallower than it out of the model fits (the pre-contact part, fitted as zero
+    force, and the free contact point stay; the power law keeps its own 0 < δ ≤ r/4);
     a fraction of r uses r, or, when r is solved for, the current estimate (iterated up to
     three times). Table models are capped at the table's deepest δ/r.
 
@@ -60,7 +62,7 @@ import os
 import re
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from . import __version__
 from .errors import AfmfitError, InputError
@@ -133,22 +135,32 @@ def _parse_end(text: str) -> tuple[float, str]:
     return v * _LEN_UNITS[u], "m"
 
 
-def parse_range(text: str | None) -> tuple[float, str] | None:
-    """``'0:12nm'`` -> (12e-9, 'm'); ``'0:0.25r'`` -> (0.25, 'r'); None -> None.
+class FitRange(NamedTuple):
+    """``--range LOW:HIGH``: each end a length (kind 'm', in m) or a fraction of r ('r')."""
 
-    The lower end must be 0 (the fit starts at the contact, which is fitted)."""
+    low: float
+    low_kind: str
+    high: float
+    high_kind: str
+
+
+def parse_range(text: str | None) -> FitRange | None:
+    """``'0:12nm'`` -> FitRange(0, 'm', 12e-9, 'm'); ``'2nm:0.25r'`` -> (2e-9, 'm', 0.25, 'r');
+    None -> None. 0 <= LOW < HIGH; a LOW > 0 leaves the shallow contact points out of the
+    model fits (the non-contact part and the fitted contact point stay)."""
     if text is None or not str(text).strip():
         return None
     parts = str(text).split(":")
     if len(parts) != 2:
         raise InputError(f"--range takes LOW:HIGH, e.g. 0:12nm or 0:0.25r; got {text!r}")
     lo, hi = _parse_end(parts[0]), _parse_end(parts[1])
-    if lo[0] != 0:
-        raise InputError(f"--range {text}: the lower end must be 0 (the fit starts at the "
-                         "fitted contact point)")
+    if not lo[0] >= 0 or not math.isfinite(lo[0]):
+        raise InputError(f"--range {text}: the lower end must be >= 0")
     if not hi[0] > 0 or not math.isfinite(hi[0]):
         raise InputError(f"--range {text}: the upper end must be > 0")
-    return hi
+    if lo[1] == hi[1] and lo[0] >= hi[0]:
+        raise InputError(f"--range {text}: the lower end must be below the upper end")
+    return FitRange(lo[0], lo[1], hi[0], hi[1])
 
 
 def _check_positive(name: str, v, allow_zero=False):
@@ -170,7 +182,7 @@ def _base_row(settings: dict, file: str, curve: int | None) -> dict[str, Any]:
                afmfit_version=__version__)
     row["settings"] = {k: settings.get(k) for k in (
         "r", "E", "t", "nu", "contact", "onset", "fit_range", "segment", "k", "invols",
-        "units", "interval", "k_err", "invols_err", "r_err")}
+        "units", "interval", "k_err", "invols_err", "r_err", "sensitivity")}
     return row
 
 
@@ -229,13 +241,17 @@ def _rss_of(fit) -> float:
     return float(fit.rms_N) ** 2 * fit.n_points
 
 
-def _rss_held(prepared, model, params, z0, delta_max) -> tuple[float, int]:
-    """RSS of model(params) on the curve with the contact held at z0 (no free parameter)."""
+def _rss_held(prepared, model, params, z0, window) -> tuple[float, int]:
+    """RSS of model(params) on the curve with the contact held at z0 (no free parameter),
+    on the fit window (dict of delta_max, delta_min; see fitting.fit_model)."""
     import numpy as np
 
     z, f = prepared.tip_position_m, prepared.force_N
     d = z0 - z
-    keep = np.ones(z.size, bool) if delta_max is None else d <= delta_max
+    dmax, dmin = window.get("delta_max"), window.get("delta_min")
+    keep = np.ones(z.size, bool) if dmax is None else d <= dmax
+    if dmin:
+        keep &= ~((d > 0) & (d < dmin))
     d, f = d[keep], f[keep]
     pred = np.zeros_like(d)
     m = d > 0
@@ -244,20 +260,20 @@ def _rss_held(prepared, model, params, z0, delta_max) -> tuple[float, int]:
     return float(np.sum((pred - f) ** 2)), int(d.size)
 
 
-def _profile_rss(prepared, model, fixed, free_E, onset_held, z0, delta_max, E0):
+def _profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0):
     """RSS with t fixed (in `fixed`), E re-fitted if `free_E`, contact free unless held."""
     from . import fitting as F
 
     if not free_E and onset_held:
-        return _rss_held(prepared, model, fixed, z0, delta_max)[0]
+        return _rss_held(prepared, model, fixed, z0, window)[0]
     kw = {"contact_point_m": z0} if onset_held else {"start_contact_m": z0}
     fit = F.fit_model(prepared, model, {"E": E0} if free_E else {}, fixed,
-                      delta_max=delta_max, n_grid=3, **kw)
+                      n_grid=3, **window, **kw)
     return _rss_of(fit)
 
 
 def _t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held, z0,
-                   delta_max, rss_min, thresh):
+                   window, rss_min, thresh):
     """Largest t with RSS_profile(t) − RSS_min ≤ thresh (log grid in τ); None if not found."""
     import numpy as np
 
@@ -272,7 +288,7 @@ def _t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held
         if not free_E:
             fixed["E"] = E0
         try:
-            g = _profile_rss(prepared, model, fixed, free_E, onset_held, z0, delta_max,
+            g = _profile_rss(prepared, model, fixed, free_E, onset_held, z0, window,
                              E0) - rss_min - thresh
         except AfmfitError:
             return None
@@ -285,7 +301,7 @@ def _t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held
     return None
 
 
-def _calibration(prepared, model, res, solve, fixed, settings, delta_max):
+def _calibration(prepared, model, res, solve, fixed, settings, window):
     """Sensitivities of ln p to the force scale and r; widened intervals (module docstring)."""
     from . import fitting as F
 
@@ -298,17 +314,17 @@ def _calibration(prepared, model, res, solve, fixed, settings, delta_max):
     if any(v is None for v in start.values()):
         return None
     base = F.fit_model(prepared, model, start, fixed, contact_point_m=res.contact_point_m,
-                       delta_max=delta_max)
+                       **window)
     out = {"force_scale_rel_err": eF, "r_rel_err": er, "method": "refit (contact held), "
            "1 % steps; added in quadrature in log space", "parameters": {}}
     scaled = dataclasses.replace(prepared, force_N=prepared.force_N * (1 + h))
     fF = F.fit_model(scaled, model, start, fixed, contact_point_m=res.contact_point_m,
-                     delta_max=delta_max)
+                     **window)
     fr = None
     if er and "r" in fixed:
         fixed_r = dict(fixed, r=fixed["r"] * (1 + h))
         fr = F.fit_model(prepared, model, start, fixed_r, contact_point_m=res.contact_point_m,
-                         delta_max=delta_max)
+                         **window)
     q = F._tq(max(res.n_points - len(solve) - 1, 1), 0.95)
     for p in solve:
         v0 = base.values[p]
@@ -334,12 +350,18 @@ def _calibration(prepared, model, res, solve, fixed, settings, delta_max):
 def _delta_max_for(fit_range, r, cap_over_r):
     dm = None
     if fit_range is not None:
-        v, kind = fit_range
+        v, kind = fit_range.high, fit_range.high_kind
         dm = v * r if kind == "r" else v
     if cap_over_r is not None:
         cap = cap_over_r * r
         dm = cap if dm is None else min(dm, cap)
     return dm
+
+
+def _delta_min_for(fit_range, r):
+    if fit_range is None or not fit_range.low:
+        return None
+    return fit_range.low * r if fit_range.low_kind == "r" else fit_range.low
 
 
 def fit_one(curve, settings: dict) -> dict[str, Any]:
@@ -400,14 +422,22 @@ def _fit_one(curve, settings, how, row, F, prepare):
     r_cur = r
     for _ in range(3 if "r" in solve and (fit_range or cap) else 1):
         dmax = _delta_max_for(fit_range, r_cur, cap)
+        dmin = _delta_min_for(fit_range, r_cur)
+        if dmin is not None and dmax is not None and dmin >= dmax:
+            raise InputError(f"--range: the lower end {dmin:.3g} m is not below the upper "
+                             f"end {dmax:.3g} m (with r = {r_cur:.3g} m and the table's depth)")
         res = F.fit_curve(prepared, r=r_cur, nu=nu, solve_for=solve, model=model,
                           model_name=model_name, model_kwargs=model_kwargs, E=E, t=t,
                           onset=onset, interval=settings["interval"], delta_max=dmax,
+                          delta_min=dmin,
+                          sensitivity_shifts=F.DEFAULT_SHIFTS if settings.get(
+                              "sensitivity", True) else (),
                           retract=retract, label=curve.label)
         if "r" not in solve or abs(res.r_m / r_cur - 1) < 1e-3:
             break
         r_cur = res.r_m
     res_r = res.r_m
+    window = {"delta_max": dmax, "delta_min": dmin}
     deepest = float(np.max(res.contact_point_m - prepared.tip_position_m))
     if cap is not None and deepest > cap * res_r and (
             fit_range is None or _delta_max_for(fit_range, res_r, None) > cap * res_r):
@@ -430,7 +460,7 @@ def _fit_one(curve, settings, how, row, F, prepare):
         free_E = "E" in solve
         E0 = res.sneddon_E_Pa if free_E else E
         rss0 = _profile_rss(prepared, model, fixed0 if free_E else dict(fixed0, E=E),
-                            free_E, onset_held, res.contact_point_m, dmax, E0)
+                            free_E, onset_held, res.contact_point_m, window, E0)
         rss_min = min(rss_min, rss0)
         lr = rss0 - rss_min
         row["tension_lr"] = {"delta_rss_over_s2": lr / s2, "threshold": q * q}
@@ -439,7 +469,7 @@ def _fit_one(curve, settings, how, row, F, prepare):
         if lr < thresh or wide:
             ub = _t_upper_bound(prepared, model, {k: v for k, v in fixed.items() if k != "t"},
                                 free_E=free_E, E0=E0, r=res_r, nu=nu, onset_held=onset_held,
-                                z0=res.contact_point_m, delta_max=dmax, rss_min=rss_min,
+                                z0=res.contact_point_m, window=window, rss_min=rss_min,
                                 thresh=thresh)
             why = (f"t is not determined: tension changes the force by less than the noise "
                    f"(RSS(t = 0) − RSS_min = {lr / s2:.2g} s² < {q * q:.2g} s²)"
@@ -479,7 +509,7 @@ def _fit_one(curve, settings, how, row, F, prepare):
         cal_model, cal_fixed = model, fixed
         if res.model == "sneddon (t = 0)":
             cal_fixed = dict(fixed, t=0.0)
-        cal = _calibration(prepared, cal_model, res, solved, cal_fixed, settings, dmax)
+        cal = _calibration(prepared, cal_model, res, solved, cal_fixed, settings, window)
     except AfmfitError as exc:
         warnings.append(f"calibration uncertainty not propagated: {exc}")
 
@@ -499,7 +529,7 @@ def _fit_one(curve, settings, how, row, F, prepare):
     row.update(
         bound=bound, calibration=cal, regime=regime,
         onset_method=res.contact_method, onset_value_m=res.contact_point_m,
-        fit_range=settings.get("fit_range_text"), fit_delta_max_m=dmax,
+        fit_range=settings.get("fit_range_text"), fit_delta_max_m=dmax, fit_delta_min_m=dmin,
         nu=nu, contact=contact, model=res.model, r_source=how["r_source"],
         preprocessing={
             "segment": prepared.segment,
@@ -554,7 +584,8 @@ def _work_file(args) -> list[dict]:
 def fit_paths(
     paths: list[str], *, r=None, E=None, t=None, nu=0.5, contact="frictionless", onset="fit",
     fit_range=None, segment="approach", k=None, invols=None, units=None, table=None,
-    interval="jacobian", k_err=None, invols_err=None, r_err=None, jobs=1, progress=True,
+    interval="jacobian", k_err=None, invols_err=None, r_err=None, sensitivity=True, jobs=1,
+    progress=True,
 ) -> list[dict]:
     """One row per curve of every file in `paths` (see the module docstring). SI units.
 
@@ -583,7 +614,7 @@ def fit_paths(
     settings = dict(r=r, E=E, t=t, nu=nu, contact=contact, onset=onset, fit_range=rng,
                     fit_range_text=fit_range, segment=segment, k=k, invols=invols, units=units,
                     table=table, interval=interval, k_err=k_err, invols_err=invols_err,
-                    r_err=r_err)
+                    r_err=r_err, sensitivity=bool(sensitivity))
     if t != 0 or E is not None:  # a table model may be needed: fail early and once
         from .table import load_table
 

@@ -114,8 +114,9 @@ def _fail(msg, code=2):
               type=click.Choice(["fit", "min-force", "baseline", "rov"]),
               help="contact point: fitted with the model (fit) or found first")
 @click.option("--range", "fit_range", default=None,
-              help="indentation range fitted, 0:12nm or 0:0.25r (default: the whole curve, "
-                   "within the table)")
+              help="indentation range fitted, LOW:HIGH in lengths or fractions of r: 0:12nm, "
+                   "0:0.25r, 2nm:0.25r (LOW > 0 leaves shallower contact points out; default: "
+                   "the whole curve, within the table)")
 @click.option("--segment", type=click.Choice(["approach", "retract"]), default="approach",
               show_default=True)
 @click.option("--k", type=float, default=None, help="spring constant in N/m (overrides the file)")
@@ -130,6 +131,9 @@ def _fail(msg, code=2):
 @click.option("--k-err", type=float, default=None, help="relative 1-sigma error of k (0.1 = 10 %)")
 @click.option("--invols-err", type=float, default=None, help="relative 1-sigma error of InvOLS")
 @click.option("--r-err", type=float, default=None, help="relative 1-sigma error of r")
+@click.option("--sensitivity/--no-sensitivity", default=True, show_default=True,
+              help="onset sensitivity: re-fit with the contact point held at 0, ±1, ±2, ±3 "
+                   "noise widths (seed fig. 12); off saves ~40 %% of the time on large maps")
 @click.option("--jobs", type=int, default=1, show_default=True, help="parallel processes")
 @click.option("--json", "as_json", is_flag=True,
               help="print a JSON list, one object per curve (SI units)")
@@ -137,7 +141,7 @@ def _fail(msg, code=2):
               help="write the results as CSV (one row per curve, SI units)")
 @click.option("--quiet", is_flag=True, help="no progress bar")
 def fit(files, r, E, t, nu, contact, onset, fit_range, segment, k, invols, units, table,
-        interval, k_err, invols_err, r_err, jobs, as_json, out, quiet):
+        interval, k_err, invols_err, r_err, sensitivity, jobs, as_json, out, quiet):
     """Fit force curves in FILES (files, globs, folders, force maps) and deduce the missing
     one of r, E, t; with only r, E and t together when the data determine t.
 
@@ -158,7 +162,8 @@ def fit(files, r, E, t, nu, contact, onset, fit_range, segment, k, invols, units
         rows = fit_paths(list(files), r=r, E=E, t=t, nu=nu, contact=contact, onset=onset,
                          fit_range=fit_range, segment=segment, k=k, invols=invols, units=units,
                          table=table, interval=interval, k_err=k_err, invols_err=invols_err,
-                         r_err=r_err, jobs=jobs, progress=not quiet)
+                         r_err=r_err, sensitivity=sensitivity, jobs=jobs,
+                         progress=not quiet)
     except AfmfitError as exc:
         _fail(str(exc), exc.exit_code)
     except KeyboardInterrupt:

@@ -541,7 +541,9 @@ class _Problem:
         if self.grad is not None and not hold:
             # analytic gradient: Gauss-Newton first (one model call per iteration), the
             # MINPACK/TRF solvers below only when it cannot make progress
-            th = _gauss_newton(self, x0, lb, ub, tol=tol, max_iter=60)
+            # θ to 1e-8 (E to 1e-8 relative, the contact to 1e-8 of the z range): far below
+            # the statistical errors; the contact point makes convergence only linear
+            th = _gauss_newton(self, x0, lb, ub, tol=max(tol, 1e-8), max_iter=60)
             if th is not None:
                 r = self.resid(th)
                 return th, 0.5 * float(r @ r), _Solved(True, "Gauss-Newton converged")
@@ -672,6 +674,7 @@ def fit_model(
     *,
     contact_point_m: float | None = None,
     delta_max: float | None = None,
+    delta_min: float | None = None,
     precontact_m: float | None = None,
     log_params: Sequence[str] | None = None,
     bounds: Mapping[str, tuple[float, float]] | None = None,
@@ -686,8 +689,9 @@ def fit_model(
     `params`: the free model parameters and their initial values (None: estimated from a
     Hertz fit for ``E``, ``E_star``, ``t``); `fixed`: further keyword arguments of the model
     (e.g. ``r``, ``nu``, a table's ``contact``). `contact_point_m`: hold the contact point
-    there (default: free, fitted). `delta_max`: fit only points with δ ≤ delta_max (with
-    respect to the fitted contact; iterated until the selection is stable);
+    there (default: free, fitted). `delta_max`: fit only points with δ ≤ delta_max, and
+    `delta_min`: leave out the contact points with 0 < δ < delta_min (the non-contact part
+    stays) — both with respect to the fitted contact, iterated until the selection is stable;
     `precontact_m`: keep only this length of the non-contact part (default: all of it).
     `log_params`: names fitted as logarithms (default: those in :data:`POSITIVE_PARAMS`).
     `bounds`: SI bounds per parameter (default: a factor 10⁶ around the start for log
@@ -729,6 +733,9 @@ def fit_model(
         keep = np.ones(z_all.size, dtype=bool)
         if delta_max is not None:
             keep &= (z0 - z_all) <= delta_max
+        if delta_min:
+            d0 = z0 - z_all
+            keep &= ~((d0 > 0) & (d0 < delta_min))
         if precontact_m is not None:
             keep &= (z_all - z0) <= precontact_m
         return keep
@@ -1052,9 +1059,30 @@ def hertz_E_Pa(data: CurveLike, r: float, nu: float = 0.5, **kw) -> ModelFit:
     return fit_model(data, hertz_model, {"E": None}, {"r": r, "nu": nu}, **kw)
 
 
-def sneddon_E_Pa(data: CurveLike, r: float, nu: float = 0.5, **kw) -> ModelFit:
-    """Sneddon (exact rigid sphere) fit of E, contact point free unless given."""
-    return fit_model(data, sneddon_model, {"E": None}, {"r": r, "nu": nu}, **kw)
+def sneddon_E_Pa(data: CurveLike, r: float, nu: float = 0.5, start_E: float | None = None,
+                 **kw) -> ModelFit:
+    """Sneddon (exact rigid sphere) fit of E, contact point free unless given; `start_E`: a
+    first guess of E (default: from the Hertz scan)."""
+    return fit_model(data, sneddon_model, {"E": start_E}, {"r": r, "nu": nu}, **kw)
+
+
+def _matched_E(model, fixed, E0: float, f_ref: float, depth: float) -> float:
+    """E at which ``model(depth, E=E, **fixed)`` equals `f_ref` (a start value; three
+    fixed-point steps E <- E f_ref/F(E), exact for a force proportional to E, and close when
+    tension makes it sub-linear). E0 if that fails."""
+    E = float(E0)
+    if not (depth > 0 and f_ref > 0 and E > 0):
+        return E0
+    try:
+        for _ in range(3):
+            with np.errstate(all="ignore"):
+                f = float(np.asarray(model(np.array([depth]), E=E, **fixed))[0])
+            if not (f > 0 and math.isfinite(f)):
+                return E0
+            E *= f_ref / f
+    except AfmfitError:
+        return E0
+    return E if E > 0 and math.isfinite(E) else E0
 
 
 def noise_shift_m(fit: ModelFit, model: ModelFn, noise_N: float) -> float:
@@ -1094,7 +1122,7 @@ def onset_sensitivity(
         start = {k: base.values[k] for k in params}
     ks = np.asarray(shifts, dtype=float)
     out = np.full(ks.size, np.nan)
-    lean = set(kw) <= {"delta_max", "log_params", "bounds"} and all(
+    lean = set(kw) <= {"delta_max", "delta_min", "log_params", "bounds"} and all(
         v is not None for v in start.values())
     d = _data(data) if lean else None
     # from the unshifted onset outwards, each re-fit started from its solved neighbour
@@ -1133,13 +1161,15 @@ def _log_set(kw) -> set:
     return set(POSITIVE_PARAMS if lp is None else lp)
 
 
-def _held_refit(d: _Data, model, start, fixed, z0, delta_max=None, log_params=None,
-                bounds=None) -> dict[str, float]:
+def _held_refit(d: _Data, model, start, fixed, z0, delta_max=None, delta_min=None,
+                log_params=None, bounds=None) -> dict[str, float]:
     """The free parameters re-fitted with the contact held at z0: what
     ``fit_model(..., contact_point_m=z0).values`` returns, without its intervals."""
     log_set = set(POSITIVE_PARAMS if log_params is None else log_params)
     names = list(start)
     keep = np.ones(d.z.size, dtype=bool) if delta_max is None else (z0 - d.z) <= delta_max
+    if delta_min:
+        keep &= ~((z0 - d.z > 0) & (z0 - d.z < delta_min))
     z, f = d.z[keep], d.f[keep]
     if z.size < 3 + len(names):
         raise InputError(f"{d.label}: {z.size} points in the fit window")
@@ -1149,7 +1179,8 @@ def _held_refit(d: _Data, model, start, fixed, z0, delta_max=None, log_params=No
                     w=d.noise)
     lb, ub = _bounds(prob, start, bounds, z)
     theta0 = np.clip(prob.to_theta(start, None), lb, ub)
-    theta = _gauss_newton(prob, theta0, lb, ub) if prob.grad is not None else None
+    # tol 1e-6 in the log parameters: the shifted values are shown to a few digits
+    theta = _gauss_newton(prob, theta0, lb, ub, tol=1e-6) if prob.grad is not None else None
     if theta is None:
         try:
             theta, _, _ = prob.solve(theta0, lb, ub, tol=1e-8)
@@ -1434,6 +1465,7 @@ def fit_curve(
     interval: str = "jacobian",
     level: float = 0.95,
     delta_max: float | None = None,
+    delta_min: float | None = None,
     powerlaw_delta_max: float | None = None,
     sensitivity_shifts: Sequence[float] = DEFAULT_SHIFTS,
     sensitivity_shift_m: float | None = None,
@@ -1448,14 +1480,16 @@ def fit_curve(
     others are held at `r`, `E`, `t` (t default 0). Without `model`, Sneddon (t = 0).
     `r` is also the start value when r is solved for. `onset`: ``'fit'`` (contact point a
     free parameter of each fit), a method of :func:`afmfit.curves.contact_point`, or a
-    tip position in m (held). `delta_max`: deepest indentation fitted (default: all).
+    tip position in m (held). `delta_max`: deepest indentation fitted (default: all);
+    `delta_min`: shallowest (contact points above it are left out of the model fits, not of
+    the power law, whose range is its own).
     `on_error`: ``'raise'`` or ``'record'`` (return a FitResult with `error` set).
     """
     try:
         return _fit_curve(
             data, r=r, nu=nu, solve_for=solve_for, model=model, model_name=model_name,
             model_kwargs=model_kwargs, E=E, t=t, onset=onset, interval=interval, level=level,
-            delta_max=delta_max, powerlaw_delta_max=powerlaw_delta_max,
+            delta_max=delta_max, delta_min=delta_min, powerlaw_delta_max=powerlaw_delta_max,
             sensitivity_shifts=sensitivity_shifts, sensitivity_shift_m=sensitivity_shift_m,
             retract=retract, label=label,
         )
@@ -1466,7 +1500,7 @@ def fit_curve(
 
 
 def _fit_curve(data, *, r, nu, solve_for, model, model_name, model_kwargs, E, t, onset,
-               interval, level, delta_max, powerlaw_delta_max, sensitivity_shifts,
+               interval, level, delta_max, delta_min, powerlaw_delta_max, sensitivity_shifts,
                sensitivity_shift_m, retract, label) -> FitResult:
     solve_for = list(dict.fromkeys(solve_for))
     bad = [s for s in solve_for if s not in _SI_KEY]
@@ -1495,9 +1529,13 @@ def _fit_curve(data, *, r, nu, solve_for, model, model_name, model_kwargs, E, t,
         method = "given"
 
     # t = 0 references
+    contact_kw["delta_min"] = delta_min
     hz = hertz_E_Pa(prepared, r, nu, delta_max=delta_max, **contact_kw)
+    depth = 0.5 * hz.delta_max_m  # where the starts below match the previous fit's force
+    sn_start = _matched_E(sneddon_model, {"r": r, "nu": nu}, hz.values["E"],
+                          hertz_model(depth, r, hz.values["E"], nu), depth)
     sn = sneddon_E_Pa(prepared, r, nu, delta_max=delta_max, start_contact_m=hz.contact_point_m,
-                      **contact_kw)
+                      start_E=sn_start, **contact_kw)
 
     # the main model
     held = {"r": r, "E": E, "t": 0.0 if t is None else t}
@@ -1509,6 +1547,9 @@ def _fit_curve(data, *, r, nu, solve_for, model, model_name, model_kwargs, E, t,
     start = {k: (r if k == "r" else (E if k == "E" else t)) for k in solve_for}
     if "E" in start and start["E"] is None:
         start["E"] = sn.values["E"]
+        if solve_for == ["E"]:  # the E at which the model matches the Sneddon fit's force
+            f_ref = float(sneddon_model(depth, r, sn.values["E"], nu))
+            start["E"] = _matched_E(model, fixed, sn.values["E"], f_ref, depth)
     if model is sneddon_model and solve_for == ["E"]:
         main = sn
     else:
@@ -1565,20 +1606,22 @@ def _fit_curve(data, *, r, nu, solve_for, model, model_name, model_kwargs, E, t,
         warnings.append(f"power law not fitted: {exc}")
 
     # onset sensitivity (the first solved parameter, others re-fitted)
-    try:
-        par = solve_for[0]
-        shift = sensitivity_shift_m
-        if shift is None:
-            shift = noise_shift_m(main, model, d.noise)
-        s, v = onset_sensitivity(
-            prepared, model, {k: main.values[k] for k in solve_for}, fixed,
-            contact_point_m=contact, parameter=par, shift_m=shift,
-            shifts=sensitivity_shifts, delta_max=delta_max, value_at_zero=main.values[par],
-        )
-        res.onset_sensitivity = {"parameter": par, "unit_shift_m": shift,
-                                 "shift_m": s, "value": v}
-    except AfmfitError as exc:
-        warnings.append(f"onset sensitivity not computed: {exc}")
+    if len(sensitivity_shifts):  # () skips it (afmfit fit --no-sensitivity)
+        try:
+            par = solve_for[0]
+            shift = sensitivity_shift_m
+            if shift is None:
+                shift = noise_shift_m(main, model, d.noise)
+            s, v = onset_sensitivity(
+                prepared, model, {k: main.values[k] for k in solve_for}, fixed,
+                contact_point_m=contact, parameter=par, shift_m=shift,
+                shifts=sensitivity_shifts, delta_max=delta_max, delta_min=delta_min,
+                value_at_zero=main.values[par],
+            )
+            res.onset_sensitivity = {"parameter": par, "unit_shift_m": shift,
+                                     "shift_m": s, "value": v}
+        except AfmfitError as exc:
+            warnings.append(f"onset sensitivity not computed: {exc}")
 
     try:
         dep, e_app = apparent_E(prepared, contact, res.r_m, nu)

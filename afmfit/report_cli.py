@@ -32,7 +32,7 @@ from afmfit.errors import friendly_errors
 @click.option("--onset", default="fit", show_default=True,
               help="fit, min-force, baseline or rov")
 @click.option("--range", "fit_range", default=None,
-              help="fit range, e.g. 0:12nm or 0:0.25r (as for 'afmfit fit')")
+              help="fit range, e.g. 0:12nm, 0:0.25r or 2nm:0.25r (as for 'afmfit fit')")
 @click.option("--segment", type=click.Choice(["approach", "retract"]), default="approach",
               show_default=True)
 @click.option("--k", "k", type=float, default=None, help="spring constant (N/m)")

@@ -1,25 +1,29 @@
 """Speed of ``afmfit fit`` (issue 4, "Speed"): whole process, batches, and what costs what.
 
-    OMP_NUM_THREADS=1 python benchmarks/fit_speed.py [--n-sim 200] [--n-jpk 100] [--jobs 2]
-                                                     [--out benchmarks/results/fit_speed.txt]
+    OMP_NUM_THREADS=1 python benchmarks/fit_speed.py [--n-sim 1000] [--n-jpk 100] [--jobs 2]
+                      [--batch-repeat 2] [--out benchmarks/results/fit_speed.txt]
 
-Measured (wall clock, this machine; best of `--repeat` unless said otherwise):
+Measured (wall clock, this machine; best of `--repeat` / `--batch-repeat` runs):
 
 1. one ``afmfit fit sample_curves/pdms_sharp_tip.csv --r 50e-9 --t 4.333e-3`` process, start-up
    included (subprocess), and the import of numpy + scipy.optimize alone for scale;
 2. curves per second, whole ``afmfit fit DIR --jobs N --json --quiet`` process, on `--n-sim`
-   simulated curves (table model, t given, E solved for, onset free, Jacobian interval;
-   :func:`afmfit.synthetic.synth_curve` + :func:`~afmfit.synthetic.write_curve_csv`, the
-   sample_curves/pdms_sharp_tip.csv scene with independent noise seeds) and on `--n-jpk` copies
-   of tests/data/fmt-jpk-fd_spot3-0192.jpk-force (Sneddon, t = 0, r = 5 um); plus the
-   in-process per-curve time (one process, no start-up) of :func:`afmfit.batch.fit_one`;
+   simulated curves, one CSV file each (table model, t given, E solved for, onset free,
+   Jacobian interval; :func:`afmfit.synthetic.synth_curve` +
+   :func:`~afmfit.synthetic.write_curve_csv`, the sample_curves/pdms_sharp_tip.csv scene with
+   independent noise seeds), with the default onset sensitivity and with
+   ``--no-sensitivity``; and on `--n-jpk` copies of tests/data/fmt-jpk-fd_spot3-0192.jpk-force
+   (Sneddon, t = 0, r = 5 um); plus the in-process per-curve time (one process, no start-up)
+   of :func:`afmfit.batch.fit_one`;
 3. the costs inside :func:`afmfit.fitting.fit_curve` (table model, onset free): full;
    without the onset sensitivity (``sensitivity_shifts=()``); without the Jacobian interval
-   (the central-difference Jacobian stubbed out, so its cost is the difference); and the
+   (``fitting._final_jacobian`` stubbed out, so its cost is the difference); and the
    profile-likelihood interval for comparison.
 
 Targets (issue 4): one CSV curve <= 1.0 s whole process; >= 200 curves/s for the table model
-with the onset free and a Jacobian interval (--jobs 2, 2 cores).
+with the onset free and a Jacobian interval (--jobs 2, 2 cores). This is a shared virtual
+machine: the same run varies by up to ~2x from one minute to the next (measured), hence the
+best of several runs and the load average printed with the results.
 """
 
 from __future__ import annotations
@@ -158,10 +162,11 @@ def costs(repeat: int) -> dict[str, float]:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--n-sim", type=int, default=200, help="simulated curves (issue: 1000)")
+    ap.add_argument("--n-sim", type=int, default=1000, help="simulated curves (issue: 1000)")
     ap.add_argument("--n-jpk", type=int, default=100, help="copies of the real JPK file")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--batch-repeat", type=int, default=2, help="runs of each batch (best)")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "fit_speed.txt"))
     ap.add_argument("--skip-batches", action="store_true", help="only parts 1 and 3")
     args = ap.parse_args(argv)
@@ -198,17 +203,21 @@ def main(argv=None) -> int:
             gen = time.perf_counter() - t0
             for i in range(args.n_jpk):
                 shutil.copy(JPK, jpk / f"spot3_{i:03d}.jpk-force")
-            say(f"2. batches, whole process, --jobs {args.jobs} (one run each; "
+            say(f"2. batches, whole process, --jobs {args.jobs} (best of {args.batch_repeat}; "
                 f"{args.n_sim} simulated curves written in {gen:.1f} s)")
-            ws, rs = wall([AFMFIT, "fit", str(sim), "--r", repr(R), "--t", repr(t), "--jobs",
-                           str(args.jobs), "--json", "--quiet"], 1)
-            n_err = rs.stdout.count('"error": "')
-            rate = args.n_sim / ws
-            say(f"   {args.n_sim} simulated curves, table model, onset free, Jacobian interval: "
-                f"{ws:.2f} s = {rate:.1f} curves/s (target >= {TARGET_RATE:.0f}: "
-                f"{'met' if rate >= TARGET_RATE else 'MISSED'}); {n_err} errors")
+            base = [AFMFIT, "fit", str(sim), "--r", repr(R), "--t", repr(t), "--jobs",
+                    str(args.jobs), "--json", "--quiet"]
+            for label, extra in (("onset sensitivity on (default)", []),
+                                 ("--no-sensitivity", ["--no-sensitivity"])):
+                ws, rs = wall(base + extra, args.batch_repeat)
+                n_err = rs.stdout.count('"error": "')
+                rate = args.n_sim / ws
+                say(f"   {args.n_sim} simulated curves, table model, onset free, Jacobian "
+                    f"interval, {label}: {ws:.2f} s = {rate:.1f} curves/s (target >= "
+                    f"{TARGET_RATE:.0f}: {'met' if rate >= TARGET_RATE else 'MISSED'}); "
+                    f"{n_err} errors")
             wj, rj = wall([AFMFIT, "fit", str(jpk), "--r", "5e-6", "--t", "0", "--jobs",
-                           str(args.jobs), "--json", "--quiet"], 1)
+                           str(args.jobs), "--json", "--quiet"], args.batch_repeat)
             n_err = rj.stdout.count('"error": "')
             say(f"   {args.n_jpk} copies of the JPK spot3 curve, Sneddon (t = 0): {wj:.2f} s = "
                 f"{args.n_jpk / wj:.1f} curves/s; {n_err} errors")

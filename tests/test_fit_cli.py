@@ -148,7 +148,7 @@ def test_missing_radius_names_the_option(tmp_path):
 @pytest.mark.parametrize("args, word", [
     (["--r", "1e-6", "--E", "1e3", "--t", "0.01"], "nothing to solve"),
     (["--r", "1e-6", "--t", "0", "--range", "0:12"], "unit"),
-    (["--r", "1e-6", "--t", "0", "--range", "5nm:12nm"], "lower end"),
+    (["--r", "1e-6", "--t", "0", "--range", "12nm:5nm"], "lower end"),
     (["--r", "-1", "--t", "0"], "--r"),
     (["--r", "1e-6", "--t", "0", "--jobs", "0"], "--jobs"),
 ])
@@ -160,13 +160,31 @@ def test_bad_usage_exits_2(args, word):
 
 
 def test_parse_range():
-    assert parse_range("0:12nm") == pytest.approx((12e-9, "m"))
-    assert parse_range("0:0.25r") == (0.25, "r")
-    assert parse_range("0 : 1.5 um") == pytest.approx((1.5e-6, "m"))
+    assert parse_range("0:12nm") == pytest.approx((0.0, "m", 12e-9, "m"))
+    assert parse_range("0:0.25r") == (0.0, "m", 0.25, "r")
+    assert parse_range("0 : 1.5 um") == pytest.approx((0.0, "m", 1.5e-6, "m"))
+    assert parse_range("2nm:0.25r") == pytest.approx((2e-9, "m", 0.25, "r"))
     assert parse_range(None) is None
-    for bad in ("12nm", "0:x", "0:-3nm", "1nm:2nm"):
+    for bad in ("12nm", "0:12", "0:-1nm", "a:b", "0:0nm", "5nm:2nm", "-1nm:5nm"):
         with pytest.raises(InputError):
             parse_range(bad)
+
+
+@needs_table
+def test_range_lower_end_leaves_shallow_points_out():
+    """--range 3nm:0.3r: fewer points, the same E within its interval, and the window in
+    the row; the lower end above the upper one is one clear error."""
+    args = (PDMS, "--r", "50e-9", "--t", "4.333e-3", "--json", "--no-sensitivity")
+    full = json.loads(run(*args, "--range", "0:0.3r").stdout)[0]
+    cut = json.loads(run(*args, "--range", "3nm:0.3r").stdout)[0]
+    assert cut["error"] is None and cut["fit_delta_min_m"] == pytest.approx(3e-9)
+    assert full["fit_delta_min_m"] is None
+    # the contact points with 0 < delta < 3 nm are gone (about 3/15 of the contact part)
+    assert 0 < full["n_points"] - cut["n_points"] < 0.5 * full["n_points"]
+    lo, hi = cut["interval_E_Pa"]
+    assert lo < full["E_Pa"] < hi
+    res = run(*args, "--range", "20nm:0.3r")
+    assert res.exit_code == 1 and "not below the upper end" in res.stdout
 
 
 @pytest.mark.parametrize("name, n", [
@@ -228,3 +246,13 @@ def test_fit_cli_imports_light():
     code = ("import afmfit.fit_cli, sys; bad = [m for m in ('numpy', 'scipy', 'skfem', "
             "'matplotlib', 'h5py') if m in sys.modules]; assert not bad, bad")
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+@needs_table
+def test_no_sensitivity_skips_only_the_onset_refits():
+    args = (PDMS, "--r", "50e-9", "--t", "4.333e-3", "--json")
+    on = json.loads(run(*args).stdout)[0]
+    off = json.loads(run(*args, "--no-sensitivity").stdout)[0]
+    assert len(on["onset_sensitivity"]["value"]) == 7 and not off["onset_sensitivity"]
+    assert off["settings"]["sensitivity"] is False and on["settings"]["sensitivity"] is True
+    assert off["E_Pa"] == on["E_Pa"] and off["interval_E_Pa"] == on["interval_E_Pa"]
