@@ -150,3 +150,4 @@ def test_no_contact_and_bad_method(tmp_path):
     assert issubclass(NoContactError, InputError)
     with pytest.raises(InputError, match="unknown contact-point method"):
         contact_point(c, "magic")
+

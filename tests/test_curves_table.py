@@ -1,6 +1,7 @@
 """Plain CSV/TSV tables: layouts, header units, '# key: value' metadata, overrides, bad input."""
 
 import string
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -8,8 +9,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from afmfit.curves import load_curves, prepare
+from afmfit.curves import table as table_reader
 from afmfit.curves.model import SENSITIVITY, SPRING_CONSTANT, TIP_RADIUS
 from afmfit.errors import InputError
+
+SAMPLES = Path(__file__).parent.parent / "sample_curves"
 
 
 def write(tmp_path, text, name="c.csv"):
@@ -303,3 +307,113 @@ def test_valid_tables_load_exactly(
     np.testing.assert_allclose(curve.approach.force_N, force * _FORCE[funit], rtol=1e-12)
     assert curve.retract is None
     assert curve.spring_constant == 0.1
+
+
+# ------------------------------------------------------- whole-column and line-by-line readers
+
+
+def _arrays(curve):
+    return {
+        (seg.name, name): getattr(seg, name)
+        for seg in (curve.approach, curve.retract)
+        if seg is not None
+        for name in seg.columns
+    }
+
+
+def test_sample_files_are_read_column_by_column(monkeypatch):
+    def line_by_line(*args, **kwargs):
+        raise AssertionError("the line-by-line reader was used")
+
+    monkeypatch.setattr(table_reader, "_read_rows_checked", line_by_line)
+    for path in sorted(SAMPLES.glob("*.csv")):
+        (curve,) = load_curves(path)
+        assert len(curve.approach) == 400 and len(curve.retract) == 400
+
+
+def test_blank_and_comment_rows_crlf_and_bom_give_the_same_curve(tmp_path):
+    text = (SAMPLES / "pdms_sharp_tip.csv").read_text(encoding="utf-8")
+    (ref,) = load_curves(SAMPLES / "pdms_sharp_tip.csv")
+    lines = text.split("\n")
+    lines.insert(20, "")
+    lines.insert(30, "   ")
+    lines.insert(40, "  # a comment, between rows")
+    variants = {
+        "gaps.csv": "\n".join(lines).encode(),
+        "crlf.csv": text.replace("\n", "\r\n").encode(),
+        "bom.csv": b"\xef\xbb\xbf" + text.encode(),
+        "tab.tsv": text.replace(", ", "\t").encode(),
+    }
+    for name, data in variants.items():
+        (tmp_path / name).write_bytes(data)
+        (curve,) = load_curves(tmp_path / name)
+        got, want = _arrays(curve), _arrays(ref)
+        assert got.keys() == want.keys()
+        for key in want:
+            assert got[key].tobytes() == want[key].tobytes(), (name, key)
+
+
+_ROW_HEADERS = [
+    "height (nm),force (nN),segment",
+    "foo,tip position [um],force (pN)",
+    "indentation (m),force (N),time (ms)",
+    "z (pm),defl (V),segment,bar",
+]
+_GOOD = {
+    None: st.text(alphabet=string.ascii_letters + string.digits + " .", max_size=5),
+    "segment": st.sampled_from(["approach", "retract", " Approach", "RETRACT ", "0", "1", "1.0"]),
+}
+_ODD_CELLS = st.sampled_from(
+    ["", " ", "nan", "inf", "-inf", "1e400", "1,5", "#", "# 2", "1_0", "\x1c2", " 3 ", "x", "up",
+     "0x10", "+.5", "5.", "١٢", "µ", "1e-400", "2\r"]
+)
+
+
+@_SETTINGS
+@given(
+    header=st.sampled_from(_ROW_HEADERS),
+    data=st.data(),
+    sep=st.sampled_from([",", "\t", ";"]),
+    newline=st.sampled_from(["\n", "\r\n"]),
+)
+def test_column_reader_agrees_with_line_by_line(header, data, sep, newline):
+    """Whole-column reading gives the line-by-line reader's arrays bitwise, or defers to it."""
+    path = Path("t.csv")
+    columns = table_reader._parse_header(header.split(","), path, 1, {})
+    number = st.floats(-2e3, 2e3, allow_nan=False).map(repr)
+    rows = data.draw(
+        st.lists(
+            st.tuples(*(_GOOD.get(canon, number) for canon, _, _ in columns)).map(list),
+            max_size=12,
+        )
+    )
+    spoiled = False
+    for _ in range(data.draw(st.integers(0, 2))):  # spoil a few cells or rows
+        if rows:
+            spoiled = True
+            row = rows[data.draw(st.integers(0, len(rows) - 1))]
+            action = data.draw(st.sampled_from(["cell", "append", "pop"]))
+            if action == "cell":
+                row[data.draw(st.integers(0, len(row) - 1))] = data.draw(_ODD_CELLS)
+            elif action == "append":
+                row.append(data.draw(_ODD_CELLS))
+            elif len(row) > 1:
+                row.pop()
+    lines = [sep.join(r) for r in rows]
+    clean = not spoiled and all(line.strip() for line in lines)
+    for extra in data.draw(st.lists(st.sampled_from(["", "  ", "# note", " # a, b", "\r"]))):
+        lines.insert(data.draw(st.integers(0, len(lines))), extra)
+    body = newline.join(lines) + data.draw(st.sampled_from(["", newline, newline * 2]))
+
+    fast = table_reader._read_rows_fast(body, sep, columns)
+    try:
+        slow = table_reader._read_rows_checked(body, path, 1, sep, columns)
+    except InputError:
+        assert fast is None
+        return
+    if fast is None:  # deferred to the line-by-line reader: never for plain valid rows
+        assert not (clean and rows)
+        return
+    assert fast.keys() == slow.keys()
+    for key, value in slow.items():
+        assert fast[key].dtype == value.dtype and fast[key].tobytes() == value.tobytes()

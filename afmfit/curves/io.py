@@ -39,6 +39,8 @@ from afmfit.curves.model import (
     Curve,
     Segment,
 )
+from afmfit.curves.preprocess import check_convertible
+from afmfit.curves.table import read_table
 from afmfit.errors import InputError
 
 VENDOR_SUFFIXES = (
@@ -79,22 +81,25 @@ def _check_override(key: str, value: Any) -> float | None:
     return number
 
 
-def _sniff_kind(path: Path, suffix: str) -> str:
-    """'vendor' or 'table' for the ambiguous text suffixes."""
-    if suffix not in (".csv", ".txt"):
-        return "table"
+def _read_bytes(path: Path) -> bytes:
     try:
-        with path.open("rb") as fh:
-            head = fh.read(4096).decode("utf-8", errors="replace")
+        return path.read_bytes()
     except OSError as exc:
         raise InputError(f"{path}: cannot read the file ({exc.strerror or exc})") from None
-    lines = [ln.strip() for ln in head.splitlines() if ln.strip()]
-    if not lines:
+
+
+def _sniff_kind(data: bytes, suffix: str) -> str:
+    """'vendor' or 'table' for the ambiguous text suffixes, from the file's first 4 kB."""
+    if suffix not in (".csv", ".txt"):
+        return "table"
+    head = data[:4096].decode("utf-8", errors="replace")
+    first = next((s for ln in head.splitlines() if (s := ln.strip())), None)
+    if first is None:
         return "table"
     if suffix == ".csv":
-        return "vendor" if "Force-Distance Curve" in lines[0] else "table"
+        return "vendor" if "Force-Distance Curve" in first else "table"
     # NT-MDT Nova export: tab-separated numbers with decimal commas, no header
-    fields = lines[0].replace(",", ".").split()
+    fields = first.replace(",", ".").split()
     try:
         [float(f) for f in fields]
     except ValueError:
@@ -120,7 +125,8 @@ def load_curves(
     strict: check now that tip position and force can be computed (else InputError naming
     the missing quantity and the option that supplies it).
     """
-    path = Path(path)
+    if not isinstance(path, Path):
+        path = Path(path)
     overrides = {
         SPRING_CONSTANT: _check_override(SPRING_CONSTANT, k),
         SENSITIVITY: _check_override(SENSITIVITY, invols),
@@ -138,7 +144,14 @@ def load_curves(
             f"{path}: unsupported file type '{path.suffix}'; supported: "
             + ", ".join(SUPPORTED_SUFFIXES)
         )
-    kind = "vendor" if suffix in VENDOR_SUFFIXES else _sniff_kind(path, suffix)
+    data = None  # the file's bytes, read once for the suffixes that need a look inside
+    if suffix in VENDOR_SUFFIXES:
+        kind = "vendor"
+    elif suffix in (".csv", ".txt"):
+        data = _read_bytes(path)
+        kind = _sniff_kind(data, suffix)
+    else:
+        kind = "table"
     if kind == "vendor":
         if units:
             raise InputError(
@@ -147,16 +160,12 @@ def load_curves(
             )
         curves = _load_vendor(path, overrides)
     else:
-        from afmfit.curves.table import read_table
-
-        curve = read_table(path, units=units)
+        curve = read_table(path, units=units, data=data)
         for key, value in overrides.items():
             curve.metadata[key] = value
             curve.provenance[key] = f"option {_OPTION[key][0]}"
         curves = [curve]
     if strict:
-        from afmfit.curves.preprocess import check_convertible
-
         for curve in curves:
             check_convertible(curve)
     return curves

@@ -114,7 +114,8 @@ class Curve:
     format: str = "table"
 
     def __post_init__(self) -> None:
-        self.source = Path(self.source)
+        if not isinstance(self.source, Path):
+            self.source = Path(self.source)
 
     @property
     def label(self) -> str:

@@ -168,15 +168,16 @@ def fit_baseline(x: np.ndarray, force: np.ndarray, *, tilt: bool = True) -> Base
     m = max(min(n, 5), int(INITIAL_BASELINE_FRACTION * n))
     slope = offset = 0.0
     sigma = 0.0
+    noise = robust_noise(force)  # the same in every iteration
     for _ in range(3):
         xs, fs = x[:m], force[:m]
-        if tilt and m >= 3 and np.ptp(xs) > 0:
+        if tilt and m >= 3 and xs.max() > xs.min():  # np.ptp(xs) > 0
             slope, offset = (float(v) for v in np.polyfit(xs, fs, 1))
         else:
             slope, offset = 0.0, float(np.mean(fs))
         resid = force - (slope * x + offset)
         sigma = float(np.std(resid[:m], ddof=min(2, m - 1)))
-        threshold = BASELINE_THRESHOLD_SIGMA * max(sigma, robust_noise(force))
+        threshold = BASELINE_THRESHOLD_SIGMA * max(sigma, noise)
         below = np.flatnonzero(resid <= threshold)
         contact = int(below[-1]) + 1 if below.size else 0
         new_m = max(min(n, 5), int(0.85 * contact))
@@ -217,8 +218,11 @@ def prepare(
     if not curve.is_table or kind == "indentation":
         x_sign = 1  # afmformats and processed curves have a defined position convention
 
-    x, kind = _raw_position(curve, seg)
-    force = _raw_force(curve, seg)
+    if seg is app:
+        x, force = x_app, f_app
+    else:
+        x, kind = _raw_position(curve, seg)
+        force = _raw_force(curve, seg)
     x = x * x_sign
     force = force * f_sign
     x, force = _far_to_near(x, force, x=x)

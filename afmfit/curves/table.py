@@ -79,6 +79,7 @@ Example::
 
 from __future__ import annotations
 
+import math
 import re
 from pathlib import Path
 
@@ -244,7 +245,7 @@ def _parse_metadata_line(content: str, path: Path, lineno: int, meta: dict, prov
             f"{path}, line {lineno}: cannot read the {canon} '{_short(value)}': {exc}; "
             f"write e.g. '{example}'"
         ) from None
-    if not np.isfinite(number) or number <= 0 and dimension != "dimensionless":
+    if not math.isfinite(number) or number <= 0 and dimension != "dimensionless":
         raise InputError(
             f"{path}, line {lineno}: the {canon} must be a positive finite number, "
             f"got '{_short(value)}'"
@@ -329,19 +330,10 @@ def _layout(present: dict[str, str | None], path: Path, header_line: int) -> tup
     return position, load
 
 
-def read_table(path: str | Path, *, units=None) -> Curve:
-    """Read one force curve from a plain CSV/TSV file (layouts in the module docstring).
-
-    Calibration overrides are applied by :func:`afmfit.curves.io.load_curves`.
-    """
-    path = Path(path)
-    unit_opt = _parse_units_option(units)
+def _decode(data: bytes, path: Path) -> str:
+    """The file's text (UTF-8, optional BOM); InputError if it is not a text table."""
     try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read the file ({exc.strerror or exc})") from None
-    try:
-        text = raw.decode("utf-8-sig")
+        text = data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         raise InputError(
             f"{path}: not a UTF-8 text file (undecodable byte at offset {exc.start}); "
@@ -349,31 +341,99 @@ def read_table(path: str | Path, *, units=None) -> Curve:
         ) from None
     if "\x00" in text:
         raise InputError(f"{path}: contains NUL bytes, not a text table; save it as CSV or TSV")
+    return text
 
-    meta: dict = {}
-    prov: dict[str, str] = {}
-    header = None
-    header_line = 0
-    delim = ","
-    columns: list = []
-    values: list[list] = []
-    row_lines: list[int] = []
-    for lineno, line in enumerate(text.split("\n"), start=1):
+
+def _rows_aligned(body: str, delim: str, ncols: int) -> bool:
+    """True if every line of `body` has exactly `ncols` `delim`-separated fields.
+
+    Checked on the UTF-8 bytes (a multi-byte character never contains a newline or a
+    delimiter byte): of the separators (newlines and delimiters) in order, exactly every
+    `ncols`-th one must be a newline.
+    """
+    b = np.frombuffer(body.encode("utf-8"), dtype=np.uint8)
+    is_newline = b == 10
+    separators = np.flatnonzero(is_newline | (b == ord(delim)))
+    nrows, rest = divmod(separators.size + 1, ncols)
+    if rest:
+        return False
+    ends = is_newline[separators]
+    return bool(ends[ncols - 1 :: ncols].all()) and int(np.count_nonzero(ends)) == nrows - 1
+
+
+def _segment_flags(cells: list[str]) -> np.ndarray | None:
+    """True for the retract cells of a segment column; None if a cell is not a segment name."""
+    n = len(cells)
+    head = cells[0]
+    turn = cells.count(head)
+    tail = cells[turn] if turn < n else head
+    # the usual file: the rows of one text, then the rows of one other text (counted, not hashed)
+    two_blocks = cells[:turn].count(head) == turn and cells[turn:].count(tail) == n - turn
+    is_retract = {}
+    for cell in (head, tail) if two_blocks else set(cells):
+        seg = _SEGMENT_TOKENS.get(cell.strip().lower())
+        if seg is None:
+            return None
+        is_retract[cell] = seg == "retract"
+    if two_blocks:
+        flags = np.empty(n, dtype=bool)
+        flags[:turn] = is_retract[head]
+        flags[turn:] = is_retract[tail]
+        return flags
+    return np.fromiter(map(is_retract.__getitem__, cells), dtype=bool, count=n)
+
+
+def _read_rows_fast(body: str, delim: str, columns: list) -> dict[str, np.ndarray] | None:
+    """The data rows of `body` (the text after the header line), column by column.
+
+    Whole columns go through ``float`` at once (the values of :func:`_read_rows_checked`,
+    bitwise). Returns None whenever a row is not plainly valid (wrong field count, a cell
+    that is not a finite number, an implausible value, an unknown segment): the line-by-line
+    reader then decides, and reports the first bad line.
+    """
+    ncols = len(columns)
+    body = body.rstrip("\r\n")
+    if "#" in body or not _rows_aligned(body, delim, ncols):
+        # blank and '#' lines between the rows are skipped, as line by line
+        kept = [ln for ln in body.split("\n") if (s := ln.strip()) and not s.startswith("#")]
+        body = "\n".join(kept)
+        if not kept or not _rows_aligned(body, delim, ncols):
+            return None
+    cells = body.replace("\n", delim).split(delim)
+    nrows = len(cells) // ncols
+    arrays: dict[str, np.ndarray] = {}
+    for j, (canon, fac, dim) in enumerate(columns):
+        if canon is None:
+            continue
+        col = cells[j::ncols]
+        if canon == "segment":
+            segments = _segment_flags(col)
+            if segments is None:
+                return None
+            arrays[canon] = segments
+            continue
+        try:
+            number = np.fromiter(map(float, col), dtype=float, count=nrows)
+        except ValueError:
+            return None
+        if not np.isfinite(number).all():
+            return None
+        number *= fac
+        if (np.abs(number) > _LIMITS[dim]).any():
+            return None
+        arrays[canon] = number
+    return arrays
+
+
+def _read_rows_checked(
+    body: str, path: Path, header_line: int, delim: str, columns: list
+) -> dict[str, np.ndarray]:
+    """The data rows of `body`, line by line; InputError naming the first bad line."""
+    values: list[list] = [[] for _ in columns]
+    for lineno, line in enumerate(body.split("\n"), start=header_line + 1):
         line = line.rstrip("\r")
         stripped = line.strip()
-        if not stripped:
-            continue
-        if stripped.startswith("#"):
-            if header is None:
-                _parse_metadata_line(stripped[1:], path, lineno, meta, prov)
-            continue
-        if header is None:
-            header, header_line = line, lineno
-            delim = _choose_delimiter(line, path, lineno)
-            columns = _parse_header(line.split(delim), path, lineno, unit_opt)
-            present = {c: d for c, _, d in columns if c is not None}
-            position, load = _layout(present, path, lineno)
-            values = [[] for _ in columns]
+        if not stripped or stripped.startswith("#"):
             continue
         fields = line.split(delim)
         if len(fields) != len(columns):
@@ -414,20 +474,67 @@ def read_table(path: str | Path, *, units=None) -> Curve:
                     "check the unit in the header (e.g. '(nm)', '(nN)')"
                 )
             values[j].append(number)
-        row_lines.append(lineno)
+    return {
+        canon: np.asarray(values[j], dtype=bool if canon == "segment" else float)
+        for j, (canon, _fac, _dim) in enumerate(columns)
+        if canon is not None
+    }
 
-    if header is None:
+
+def read_table(path: str | Path, *, units=None, data: bytes | None = None) -> Curve:
+    """Read one force curve from a plain CSV/TSV file (layouts in the module docstring).
+
+    `data`: the file's bytes if already read. Calibration overrides are applied by
+    :func:`afmfit.curves.io.load_curves`.
+    """
+    if not isinstance(path, Path):
+        path = Path(path)
+    unit_opt = _parse_units_option(units)
+    if data is None:
+        try:
+            data = path.read_bytes()
+        except OSError as exc:
+            raise InputError(f"{path}: cannot read the file ({exc.strerror or exc})") from None
+    text = _decode(data, path)
+
+    # '#' lines and the column header, line by line up to the header
+    meta: dict = {}
+    prov: dict[str, str] = {}
+    columns: list | None = None
+    header_line = 0
+    delim = ","
+    offset, lineno, size = 0, 0, len(text)
+    while offset <= size:
+        stop = text.find("\n", offset)
+        if stop < 0:
+            stop = size
+        line = text[offset:stop].rstrip("\r")
+        offset = stop + 1
+        lineno += 1
+        stripped = line.strip()
+        if not stripped:
+            continue
+        if stripped.startswith("#"):
+            _parse_metadata_line(stripped[1:], path, lineno, meta, prov)
+            continue
+        header_line = lineno
+        delim = _choose_delimiter(line, path, lineno)
+        columns = _parse_header(line.split(delim), path, lineno, unit_opt)
+        present = {c: d for c, _, d in columns if c is not None}
+        position, load = _layout(present, path, lineno)
+        break
+    if columns is None:
         raise InputError(
             f"{path}: no column header found; the first non-'#' line must name the columns, "
             "e.g. 'height (m), force (N)'"
         )
-    arrays: dict[str, np.ndarray] = {}
-    dims: dict[str, str | None] = {}
-    for j, (canon, _fac, dim) in enumerate(columns):
-        if canon is not None:
-            arrays[canon] = np.asarray(values[j], dtype=bool if canon == "segment" else float)
-            dims[canon] = dim
-    n = len(row_lines)
+
+    body = text[offset:]
+    arrays = _read_rows_fast(body, delim, columns)
+    if arrays is None:
+        arrays = _read_rows_checked(body, path, header_line, delim, columns)
+    dims: dict[str, str | None] = {c: d for c, _, d in columns if c is not None}
+    n = arrays[position].size
     if n < 2:
         raise InputError(
             f"{path}: {n} data row(s) after the header (line {header_line}); a force curve needs "
