@@ -515,7 +515,7 @@ def _fit_one(curve, settings, how, row, F, prepare):
 
     if res.E_Pa and res.t_N_per_m is not None and res.r_m:
         res.tau = float(res.t_N_per_m / (res.r_m * reference.reduced_modulus(res.E_Pa, nu)))
-    d = res.to_dict()
+    d = {k: getattr(res, k) for k in res.__dataclass_fields__}  # made plain once, below
     d.pop("label", None)
     d["warnings"] = warnings + list(d.get("warnings") or [])
     row.update(d)

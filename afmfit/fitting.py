@@ -108,11 +108,28 @@ def hertz_model(delta, r, E, nu=0.5, t=0.0):
 
 
 def sneddon_model(delta, r, E, nu=0.5, t=0.0):
-    """Sneddon force of a rigid sphere (exact spherical gap) [N]; t must be 0."""
+    """Sneddon force of a rigid sphere (exact spherical gap) [N]; t must be 0.
+
+    Evaluated as F_Hertz exp(S(δ/r)) with :func:`afmfit.table.sneddon_log_ratio` (within
+    4e-10 of :func:`afmfit.reference.sneddon_force`, three times faster); 0 for δ <= 0.
+    """
+    return _sneddon_fast(delta, r, E, nu, t)[0]
+
+
+def _sneddon_fast(delta, r, E, nu, t):
     from afmfit import reference
+    from afmfit.table import sneddon_log_ratio
 
     _no_tension("Sneddon", t)
-    return reference.sneddon_force(delta, r, reference.reduced_modulus(E, nu))
+    d = np.asarray(delta, dtype=float)
+    x = np.maximum(d, 0.0) / r
+    pos = x > 0
+    E_star = reference.reduced_modulus(E, nu)
+    S, Sx = sneddon_log_ratio(np.where(pos, x, 1.0))
+    F = np.where(pos, 4.0 / 3.0 * E_star * r * r * x * np.sqrt(x) * np.exp(S), 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        Fd = np.where(pos, F * (1.5 + Sx) / np.where(pos, d, 1.0), 0.0)
+    return F, Fd
 
 
 def _hertz_grad(delta, r, E, nu=0.5, t=0.0, wrt=("E",)):
@@ -130,12 +147,9 @@ def _hertz_grad(delta, r, E, nu=0.5, t=0.0, wrt=("E",)):
 
 
 def _sneddon_grad(delta, r, E, nu=0.5, t=0.0, wrt=("E",)):
-    """(F, dF/dδ, {p: ∂F/∂p}) of :func:`sneddon_model` at δ > 0 (p in E, r);
-    dF/dδ = 2 E* a, and F = E* r² g(δ/r) gives ∂F/∂r = 2F/r − (δ/r) dF/dδ."""
-    from afmfit import reference
-
-    _no_tension("Sneddon", t)
-    F, Fd = reference.sneddon_force_grad(delta, r, reference.reduced_modulus(E, nu))
+    """(F, dF/dδ, {p: ∂F/∂p}) of :func:`sneddon_model` at δ > 0 (p in E, r); F = E* r²
+    g(δ/r) gives ∂F/∂r = 2F/r − (δ/r) dF/dδ (dF/dδ = 2 E* a, here from the same spline)."""
+    F, Fd = _sneddon_fast(delta, r, E, nu, t)
     parts = {}
     for p in wrt:
         if p == "E":
@@ -149,6 +163,7 @@ def _sneddon_grad(delta, r, E, nu=0.5, t=0.0, wrt=("E",)):
 
 hertz_model.grad = _hertz_grad
 sneddon_model.grad = _sneddon_grad
+_hertz_grad.array_params = _sneddon_grad.array_params = True  # E, r may be arrays
 
 
 def model_gradient(model: ModelFn):
@@ -263,8 +278,9 @@ def _onset_guesses(d: _Data) -> list[float]:
 # --------------------------------------------------------------------------------------
 def _hertz_profile(z, f, z0s):
     """For each contact point in z0s: (RSS, c) of the best ``c·max(z0−z, 0)^1.5``."""
-    g = np.clip(z0s[:, None] - z[None, :], 0.0, None) ** 1.5
-    gg = np.sum(g * g, axis=1)
+    g = np.maximum(z0s[:, None] - z[None, :], 0.0)
+    g *= np.sqrt(g)                                    # δ^1.5 (faster than ** 1.5)
+    gg = np.einsum("ij,ij->i", g, g)
     gf = g @ f
     with np.errstate(divide="ignore", invalid="ignore"):
         c = np.where(gg > 0, gf / gg, 0.0)
@@ -791,16 +807,19 @@ def fit_model(
     s2 = rss_scaled / dof
     J = _final_jacobian(prob, theta, lb, ub)
     JTJ = J.T @ J
-    try:
-        cond = np.linalg.cond(JTJ)
+    try:  # one SVD for the condition number and the pseudo-inverse
+        U, sv, Vt = np.linalg.svd(JTJ)
+        cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else np.inf
+        keep = sv > 1e-15 * sv[0]
+        pinv = (Vt[keep].T / sv[keep]) @ U[:, keep].T
     except np.linalg.LinAlgError:
-        cond = np.inf
+        cond, pinv = np.inf, np.linalg.pinv(JTJ)
     if not np.isfinite(cond) or cond > 1e14:
         warnings.append(
             "the parameters are not all determined by this curve (singular Jacobian): "
             "intervals are unreliable; fix a parameter or fit a deeper curve"
         )
-    cov = s2 * np.linalg.pinv(JTJ)
+    cov = s2 * pinv
     se_th = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     with np.errstate(divide="ignore", invalid="ignore"):
         corr = cov / np.outer(se_th, se_th)
@@ -834,8 +853,7 @@ def fit_model(
         _, intervals[target] = _to_si(prob, j, theta[j], se_th[j], lo_th, hi_th)
         methods[target] = "profile"
 
-    pred = prob.predict(vals, z0)
-    resid_si = pred - prob.f
+    resid_si = rfit * prob.w  # = prediction - data, N
     rss = float(resid_si @ resid_si)
     tss = float(np.sum((prob.f - np.mean(prob.f)) ** 2))
     dmax_fit = float(np.max(z0 - prob.z)) if n else 0.0
@@ -1066,15 +1084,15 @@ def sneddon_E_Pa(data: CurveLike, r: float, nu: float = 0.5, start_E: float | No
     return fit_model(data, sneddon_model, {"E": start_E}, {"r": r, "nu": nu}, **kw)
 
 
-def _matched_E(model, fixed, E0: float, f_ref: float, depth: float) -> float:
-    """E at which ``model(depth, E=E, **fixed)`` equals `f_ref` (a start value; three
-    fixed-point steps E <- E f_ref/F(E), exact for a force proportional to E, and close when
-    tension makes it sub-linear). E0 if that fails."""
+def _matched_E(model, fixed, E0: float, f_ref: float, depth: float, steps: int = 2) -> float:
+    """E at which ``model(depth, E=E, **fixed)`` equals `f_ref` (a start value): `steps`
+    fixed-point steps E <- E f_ref/F(E), the first exact for a force proportional to E, the
+    next ones closing in when tension makes it sub-linear. E0 if that fails."""
     E = float(E0)
     if not (depth > 0 and f_ref > 0 and E > 0):
         return E0
     try:
-        for _ in range(3):
+        for _ in range(steps):
             with np.errstate(all="ignore"):
                 f = float(np.asarray(model(np.array([depth]), E=E, **fixed))[0])
             if not (f > 0 and math.isfinite(f)):
@@ -1125,7 +1143,16 @@ def onset_sensitivity(
     lean = set(kw) <= {"delta_max", "delta_min", "log_params", "bounds"} and all(
         v is not None for v in start.values())
     d = _data(data) if lean else None
-    # from the unshifted onset outwards, each re-fit started from its solved neighbour
+    todo = [i for i in range(ks.size) if not (ks[i] == 0 and value_at_zero is not None)]
+    if lean and todo and getattr(model_gradient(model), "array_params", False):
+        got = _held_refits_batched(d, model, start, fixed or {}, contact_point_m,
+                                   ks[todo] * shift_m, **kw)
+        if got is not None:
+            out[todo] = got[:, list(start).index(parameter)]
+            if value_at_zero is not None:
+                out[ks == 0] = float(value_at_zero)
+            return ks * shift_m, out
+    # one at a time, from the unshifted onset outwards, each started from its neighbour
     order = sorted(range(ks.size), key=lambda i: (abs(ks[i]), ks[i]))
     solved: dict[float, dict[str, float]] = {0.0: dict(start)}
     for i in order:
@@ -1154,6 +1181,105 @@ def onset_sensitivity(
         solved[k] = {n: vals[n] for n in start}
         out[i] = vals[parameter]
     return ks * shift_m, out
+
+
+def _held_refits_batched(d: _Data, model, start, fixed, z0, shifts_m, delta_max=None,
+                         delta_min=None, log_params=None, bounds=None, tol=1e-6,
+                         max_iter=30) -> np.ndarray | None:
+    """The onset-held re-fits at z0 + shifts_m, all at once: SI values (K, p), or None.
+
+    Gauss-Newton with per-problem step halving on the stacked problems, one model-gradient
+    call for all of them per iteration (the model's gradient must take array parameters,
+    ``grad.array_params``); started from the linear response dθ/dz0 of the fit at z0.
+    Same windows, bounds and tolerance as :func:`_held_refit` (tests: equal to 1e-6). None
+    when any problem cannot make progress: the caller re-fits one at a time.
+    """
+    grad = model_gradient(model)
+    log_set = set(POSITIVE_PARAMS if log_params is None else log_params)
+    names = list(start)
+    p = len(names)
+    logs = np.array([n in log_set for n in names])
+    scales = np.array([1.0 if lg else (abs(start[n]) or 1.0) for n, lg in zip(
+        names, logs, strict=True)])
+    z0s = z0 + np.asarray(shifts_m, dtype=float)
+
+    def window(zc):
+        dd = zc - d.z
+        keep = np.ones(d.z.size, bool) if delta_max is None else dd <= delta_max
+        if delta_min:
+            keep &= ~((dd > 0) & (dd < delta_min))
+        return keep
+
+    keeps = [window(zc) for zc in z0s]
+    sizes = np.array([int(k.sum()) for k in keeps])
+    if np.any(sizes < 3 + p):
+        return None
+    seg = np.repeat(np.arange(z0s.size), sizes)
+    zc = np.concatenate([d.z[k] for k in keeps])
+    fc = np.concatenate([d.f[k] for k in keeps])
+    offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    dl = z0s[seg] - zc
+    m = dl > 0
+    dm = dl[m]
+    L = max(float(np.ptp(d.z)), 1e-12)
+    prob0 = _Problem(d.z[keeps[0]], d.f[keeps[0]], model, names, list(logs), list(scales),
+                     fixed, None, zref=float(z0), L=L, w=d.noise)
+    lb, ub = _bounds(prob0, start, bounds, prob0.z)
+    lb, ub = lb[:p], ub[:p]
+    th0 = prob0.to_theta(start, float(z0))
+
+    def evaluate(th):
+        v = np.where(logs, np.exp(th), th * scales)            # (K, p) SI values
+        vp = v[seg][m]
+        with np.errstate(all="ignore"):
+            F, _, parts = grad(dm, wrt=tuple(names), **{n: vp[:, i] for i, n in
+                                                         enumerate(names)}, **fixed)
+        pred = np.zeros(zc.size)
+        pred[m] = F
+        r = (pred - fc) / d.noise
+        J = np.zeros((zc.size, p))
+        for i, n in enumerate(names):
+            J[m, i] = parts[n] * (vp[:, i] if logs[i] else scales[i]) / d.noise
+        if not (np.all(np.isfinite(r)) and np.all(np.isfinite(J))):
+            raise _NonFinite("non-finite model values in the batched re-fits")
+        cost = np.add.reduceat(r * r, offsets)
+        g = np.add.reduceat(J * r[:, None], offsets, axis=0)
+        H = np.add.reduceat(J[:, :, None] * J[:, None, :], offsets, axis=0)
+        return cost, g, H
+
+    def gn_step(g, H):
+        return np.linalg.solve(H, -g[..., None])[..., 0]
+
+    try:
+        # start: the linear response of the free parameters to the contact point at z0
+        J0 = prob0.jac(th0)
+        slope = np.linalg.lstsq(J0[:, :p], -J0[:, p], rcond=None)[0] / L
+        th = np.clip(th0[:p][None, :] + np.outer(z0s - z0, slope), lb, ub)
+        cost, g, H = evaluate(th)
+        step = gn_step(g, H)
+        lam = np.ones(z0s.size)
+        done = np.zeros(z0s.size, dtype=bool)
+        for _ in range(max_iter):
+            small = ~done & (np.abs(step).max(axis=1) <= tol)
+            th[small] = np.clip(th[small] + step[small], lb, ub)
+            done |= small
+            if done.all():
+                return np.where(logs, np.exp(th), th * scales)
+            act = ~done
+            trial = th.copy()
+            trial[act] = np.clip(th[act] + lam[act, None] * step[act], lb, ub)
+            ct, gt, Ht = evaluate(trial)
+            acc = act & (ct <= cost * (1.0 + 1e-12))
+            th[acc], cost[acc], g[acc], H[acc] = trial[acc], ct[acc], gt[acc], Ht[acc]
+            lam[acc] = 1.0
+            if np.any(acc):
+                step[acc] = gn_step(g[acc], H[acc])
+            lam[act & ~acc] *= 0.5
+            if np.any(lam < 1e-3):
+                return None
+    except (_NonFinite, AfmfitError, np.linalg.LinAlgError):
+        return None
+    return None
 
 
 def _log_set(kw) -> set:
@@ -1382,6 +1508,8 @@ def _jsonable(obj):
     if isinstance(obj, Mapping):
         return {str(k): _jsonable(v) for k, v in obj.items()}
     if isinstance(obj, np.ndarray):
+        if obj.dtype.kind == "f" and obj.ndim == 1:
+            return [v if math.isfinite(v) else None for v in obj.tolist()]
         return [_jsonable(v) for v in obj.tolist()]
     if isinstance(obj, list | tuple):
         return [_jsonable(v) for v in obj]
@@ -1533,7 +1661,7 @@ def _fit_curve(data, *, r, nu, solve_for, model, model_name, model_kwargs, E, t,
     hz = hertz_E_Pa(prepared, r, nu, delta_max=delta_max, **contact_kw)
     depth = 0.5 * hz.delta_max_m  # where the starts below match the previous fit's force
     sn_start = _matched_E(sneddon_model, {"r": r, "nu": nu}, hz.values["E"],
-                          hertz_model(depth, r, hz.values["E"], nu), depth)
+                          hertz_model(depth, r, hz.values["E"], nu), depth, steps=1)
     sn = sneddon_E_Pa(prepared, r, nu, delta_max=delta_max, start_contact_m=hz.contact_point_m,
                       start_E=sn_start, **contact_kw)
 

@@ -234,6 +234,35 @@ class ForceTable:
             sl._cells = np.einsum("ab,ijbc,dc->ijad", _HERMITE, F, _HERMITE)
         return sl._cells
 
+    def _cell_grad(self, sl, lt, ld):
+        """(ln R, d/d ln tau, d/d ln delta) at points (lt, ld) inside the tau range, from the
+        cell polynomials (each point its own cell); below delta_min linear in ln delta."""
+        X, Y = self._lt, self._ld
+        i = np.clip(np.searchsorted(X, lt) - 1, 0, X.size - 2)
+        ldc = np.clip(ld, Y[0], Y[-1])
+        j = np.clip(np.searchsorted(Y, ldc) - 1, 0, Y.size - 2)
+        hx = X[i + 1] - X[i]
+        hy = Y[j + 1] - Y[j]
+        s = (lt - X[i]) / hx
+        u = (ldc - Y[j]) / hy
+        A = self._cells(sl)[i, j]                          # (n, 4, 4)
+        one = np.ones_like(s)
+        S = np.stack([one, s, s * s, s * s * s], axis=1)
+        dS = np.stack([0 * s, one, 2 * s, 3 * s * s], axis=1) / hx[:, None]
+        U = np.stack([one, u, u * u, u * u * u], axis=1)
+        dU = np.stack([0 * u, one, 2 * u, 3 * u * u], axis=1) / hy[:, None]
+        SA = np.einsum("na,nab->nb", S, A)
+        L = np.einsum("nb,nb->n", SA, U)
+        Ld = np.einsum("nb,nb->n", SA, dU)
+        dSA = np.einsum("na,nab->nb", dS, A)
+        Lt = np.einsum("nb,nb->n", dSA, U)
+        below = ld < Y[0]
+        if np.any(below):
+            ext = ld[below] - Y[0]
+            L[below] += Ld[below] * ext
+            Lt[below] += np.einsum("nb,nb->n", dSA[below], dU[below]) * ext
+        return L, Lt, Ld
+
     def _scalar_tau_grad(self, d, tau: float, nu: float, contact: str, need_lt: bool):
         """(ln R, d ln R/d ln tau or None, d ln R/d ln delta) for one tau inside the grid."""
         if d.ndim != 1:
@@ -324,24 +353,13 @@ class ForceTable:
         return L, Lt, Ld
 
     def _slice_grad(self, sl, d, t):
-        spl = self._spline(sl)
         L, Lt, Ld = np.empty(d.shape), np.zeros(d.shape), np.empty(d.shape)
         inside = (t >= self.tau[0]) & (t <= self.tau[-1])
         if np.any(inside):
             # on the grid, and below delta_min its linear extension in ln delta (as in
-            # _slice_log_ratio), both from the spline and its derivatives
-            lt = np.log(t[inside])
-            ld = np.log(d[inside])
-            below = ld < self._ld[0]
-            ldc = np.maximum(ld, self._ld[0])
-            L[inside] = spl.ev(lt, ldc)
-            Lt[inside] = spl.ev(lt, ldc, dx=1)
-            Ld[inside] = spl.ev(lt, ldc, dy=1)
-            if np.any(below):
-                ext = ld - self._ld[0]
-                idx = np.flatnonzero(inside)[below]
-                L[idx] += Ld[idx] * ext[below]
-                Lt[idx] += spl.ev(lt[below], ldc[below], dx=1, dy=1) * ext[below]
+            # _slice_log_ratio): the cell polynomials at each point's own tau
+            a, b, c = self._cell_grad(sl, np.log(t[inside]), np.log(d[inside]))
+            L[inside], Lt[inside], Ld[inside] = a, b, c
         ext = ~inside
         if np.any(ext):
             # below tau_min / above tau_max: central differences of the extensions
@@ -447,7 +465,9 @@ class ForceTable:
             if p == "E":
                 parts[p] = F / E * (1.0 - Lt)
             elif p == "t":
-                parts[p] = F / t * Lt if t > 0 else np.full(F.shape, np.nan)
+                tt = np.asarray(t, dtype=float)
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    parts[p] = np.where(tt > 0, F * Lt / tt, np.nan)
             elif p == "r":
                 parts[p] = F / r * (2.0 - Lx - Lt)
             else:
@@ -459,6 +479,9 @@ class ForceTable:
                 f"{self.tau[-1]:.3g}], delta/r in [{self.delta[0]:.3g}, {self.delta[-1]:.3g}], "
                 f"accuracy {self.accuracy:.2g})")
 
+
+#: force_grad takes arrays of E, t, r (one per depth): fitting's batched re-fits use that
+ForceTable.force_grad.array_params = True
 
 _CACHE: dict = {}
 

@@ -343,14 +343,21 @@ def test_gauss_newton_and_least_squares_agree(monkeypatch):
 
 
 def test_lean_onset_sensitivity_equals_full_refits():
-    """The warm-started Gauss-Newton re-fits of onset_sensitivity give what fit_model with
-    the contact held gives (n_grid forces the general path)."""
+    """The batched Gauss-Newton re-fits of onset_sensitivity give what fit_model with the
+    contact held gives (n_grid forces the general path)."""
     tab = _table_or_skip()
     fixed = {"r": RADIUS, "nu": NU, "t": T_TRUE, "contact": "frictionless"}
     z, f = synthetic(tab.force, seed=13, r=RADIUS, E=E_TRUE, t=T_TRUE, nu=NU,
                      contact="frictionless")
     kw = dict(contact_point_m=Z_C, shift_m=2e-9, shifts=(-3, -2, -1, 0, 1, 2, 3))
     s1, lean = F.onset_sensitivity((z, f), tab.force, {"E": E_TRUE}, fixed, **kw)
+    held = F._held_refit
+    try:  # the table's gradient takes array parameters: all shifts in one batched solve
+        F._held_refit = None
+        _, batched = F.onset_sensitivity((z, f), tab.force, {"E": E_TRUE}, fixed, **kw)
+    finally:
+        F._held_refit = held
+    np.testing.assert_array_equal(batched, lean)
     s2, full = F.onset_sensitivity((z, f), tab.force, {"E": E_TRUE}, fixed, n_grid=9, **kw)
     assert np.array_equal(s1, s2) and np.all(np.isfinite(lean))
     np.testing.assert_allclose(lean, full, rtol=1e-6)
