@@ -516,7 +516,7 @@ class _Problem:
         m = delta > 0
         pred = np.zeros(self.z.size)
         J = np.zeros((self.z.size, self.size))
-        if np.any(m):
+        if m.any():
             with np.errstate(all="ignore"):
                 try:
                     F, Fd, parts = self.grad(delta[m], wrt=tuple(self.names), **vals,
@@ -532,7 +532,7 @@ class _Problem:
         self.nfev += 1
         r = (pred - self.f) / self.w
         J /= self.w
-        if not (np.all(np.isfinite(r)) and np.all(np.isfinite(J))):
+        if not (np.isfinite(r).all() and np.isfinite(J).all()):
             bad = {k: f"{v:.4g}" for k, v in vals.items()}
             raise _NonFinite(f"the model returned non-finite forces or derivatives at {bad}, "
                              f"z0 = {z0:.4g} m")
@@ -1337,10 +1337,10 @@ def _gauss_newton(prob: _Problem, theta0, lb, ub, tol: float = 1e-8, max_iter: i
         except np.linalg.LinAlgError:
             return None
         if float(np.max(np.abs(step))) <= tol:  # converged (quadratically): take it as is
-            return np.clip(th + step, lb, ub)
+            return np.minimum(np.maximum(th + step, lb), ub)
         lam = 1.0
         while True:
-            tn = np.clip(th + lam * step, lb, ub)
+            tn = np.minimum(np.maximum(th + lam * step, lb), ub)
             try:
                 rn, Jn = prob._with_jac(tn)
                 cn = float(rn @ rn)

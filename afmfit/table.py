@@ -96,16 +96,16 @@ def sneddon_log_ratio(x):
         return S.reshape(x.shape), Sx.reshape(x.shape)
     lx = np.log(x)
     q = (lx - lx0) / h
-    j = np.clip(q.astype(np.intp), 0, coef.shape[0] - 1)
+    j = np.minimum(np.maximum(q, 0.0).astype(np.intp), coef.shape[0] - 1)
     S, dS = _horner(coef[j], q - j)
     Sx = dS / h
     lo = x < _SNEDDON_X[0]
-    if np.any(lo):
+    if lo.any():
         xl = x[lo]
         S[lo] = -0.1 * xl - _SNEDDON_C2 * xl * xl
         Sx[lo] = -0.1 * xl - 2.0 * _SNEDDON_C2 * xl * xl
     hi = x > _SNEDDON_X[1]
-    if np.any(hi):
+    if hi.any():
         xh = x[hi]
         F, dF = ref.sneddon_force_grad(xh, 1.0, 1.0)
         S[hi] = np.log(F / ref.hertz_force(xh, 1.0, 1.0))
@@ -238,9 +238,9 @@ class ForceTable:
         """(ln R, d/d ln tau, d/d ln delta) at points (lt, ld) inside the tau range, from the
         cell polynomials (each point its own cell); below delta_min linear in ln delta."""
         X, Y = self._lt, self._ld
-        i = np.clip(np.searchsorted(X, lt) - 1, 0, X.size - 2)
-        ldc = np.clip(ld, Y[0], Y[-1])
-        j = np.clip(np.searchsorted(Y, ldc) - 1, 0, Y.size - 2)
+        i = np.minimum(np.maximum(np.searchsorted(X, lt) - 1, 0), X.size - 2)
+        ldc = np.minimum(np.maximum(ld, Y[0]), Y[-1])
+        j = np.minimum(np.maximum(np.searchsorted(Y, ldc) - 1, 0), Y.size - 2)
         hx = X[i + 1] - X[i]
         hy = Y[j + 1] - Y[j]
         s = (lt - X[i]) / hx
@@ -257,7 +257,7 @@ class ForceTable:
         dSA = np.einsum("na,nab->nb", dS, A)
         Lt = np.einsum("nb,nb->n", dSA, U)
         below = ld < Y[0]
-        if np.any(below):
+        if below.any():
             ext = ld[below] - Y[0]
             L[below] += Ld[below] * ext
             Lt[below] += np.einsum("nb,nb->n", dSA[below], dU[below]) * ext
@@ -276,8 +276,8 @@ class ForceTable:
         pw = np.array([1.0, sx, sx * sx, sx * sx * sx])
         dpw = np.array([0.0, 1.0, 2.0 * sx, 3.0 * sx * sx]) / hx
         ld = np.log(d)
-        ldc = np.clip(ld, Y[0], Y[-1])
-        j = np.clip(np.searchsorted(Y, ldc) - 1, 0, Y.size - 2)
+        ldc = np.minimum(np.maximum(ld, Y[0]), Y[-1])
+        j = np.minimum(np.maximum(np.searchsorted(Y, ldc) - 1, 0), Y.size - 2)
         hy = (Y[j + 1] - Y[j])
         u = (ldc - Y[j]) / hy
         below = ld < Y[0]
@@ -294,7 +294,7 @@ class ForceTable:
                 Ct = dpw @ A
                 vt, _ = _horner(Ct[j], u)
                 Lt += w * vt
-            if np.any(below):
+            if below.any():
                 ext = ld[below] - Y[0]
                 h0 = Y[1] - Y[0]
                 L[below] += w * (C[0, 1] / h0) * ext
