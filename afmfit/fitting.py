@@ -557,9 +557,9 @@ class _Problem:
         if self.grad is not None and not hold:
             # analytic gradient: Gauss-Newton first (one model call per iteration), the
             # MINPACK/TRF solvers below only when it cannot make progress
-            # θ to 1e-8 (E to 1e-8 relative, the contact to 1e-8 of the z range): far below
+            # θ to 1e-7 (E to 1e-7 relative, the contact to 1e-7 of the z range): far below
             # the statistical errors; the contact point makes convergence only linear
-            th = _gauss_newton(self, x0, lb, ub, tol=max(tol, 1e-8), max_iter=60)
+            th = _gauss_newton(self, x0, lb, ub, tol=max(tol, 1e-7), max_iter=60)
             if th is not None:
                 r = self.resid(th)
                 return th, 0.5 * float(r @ r), _Solved(True, "Gauss-Newton converged")
@@ -774,20 +774,24 @@ def fit_model(
         lb, ub = _bounds(prob, values0, bounds, z)
         if prev is None:
             extra = [start_contact_m] if start_contact_m is not None else []
-            theta = None
+            quick = None
             if prob.contact_free and n_grid > 1:
                 # Hertz at the scan's contact point, on this window: the bar for "good"
                 rss_h = float(_hertz_profile(z, f, np.array([z0h]))[0][0])
-                theta = _quick_start(prob, values0, extra[0] if extra else z0_start, lb, ub,
+                quick = _quick_start(prob, values0, extra[0] if extra else z0_start, lb, ub,
                                      rss_h)
-            if theta is None:
+            if quick is None:
                 theta = _start(prob, values0, z0_start, lb, ub, d, n_grid, extra)
         else:
+            quick = None
             theta = np.clip(prob.to_theta(*prev), lb, ub)
-        try:
-            theta, _cost, res = prob.solve(theta, lb, ub)
-        except _NonFinite as exc:
-            raise InputError(f"{d.label}: {exc}") from None
+        if quick is not None:  # the quick start is already the full fit on this window
+            theta, res = quick
+        else:
+            try:
+                theta, _cost, res = prob.solve(theta, lb, ub)
+            except _NonFinite as exc:
+                raise InputError(f"{d.label}: {exc}") from None
         prev = prob.from_theta(theta)
         new_keep = select(prev[1])
         if np.array_equal(new_keep, keep):
@@ -930,8 +934,9 @@ def _bounds(prob: _Problem, values0, bounds, z) -> tuple[np.ndarray, np.ndarray]
 QUICK_CHI2 = 1.5
 
 
-def _quick_start(prob: _Problem, values0, z0, lb, ub, rss_hertz) -> np.ndarray | None:
-    """One full fit from the best single guess of the contact point; None unless good.
+def _quick_start(prob: _Problem, values0, z0, lb, ub, rss_hertz):
+    """One full fit from the best single guess of the contact point: (θ, result), or None
+    unless good.
 
     "Good": consistent with the noise (reduced chi-square <= :data:`QUICK_CHI2`), or at
     least as good as the global Hertz optimum `rss_hertz` (scan over every contact point).
@@ -946,16 +951,16 @@ def _quick_start(prob: _Problem, values0, z0, lb, ub, rss_hertz) -> np.ndarray |
         if prob.grad is None:  # finite differences: a cheap sub-fit first pays off
             th0, _, _ = prob.solve(th0, lb, ub, hold=(j,),
                                    max_nfev=20 * max(len(prob.names), 1), tol=1e-6)
-        th, cost, _ = prob.solve(th0, lb, ub)
+        th, cost, res = prob.solve(th0, lb, ub)
     except (_NonFinite, ValueError, FloatingPointError, InputError):
         return None
     if not np.isfinite(cost) or cost >= 0.5 * _PENALTY ** 2:
         return None
     dof = max(prob.z.size - prob.size, 1)
     if 2.0 * cost / dof <= QUICK_CHI2:
-        return th
+        return th, res
     if rss_hertz is not None and 2.0 * cost * prob.w ** 2 <= rss_hertz * (1.0 + 1e-3):
-        return th
+        return th, res
     return None
 
 
@@ -1348,6 +1353,8 @@ def _gauss_newton(prob: _Problem, theta0, lb, ub, tol: float = 1e-8, max_iter: i
                 cn = math.inf
             if cn <= cost * (1.0 + 1e-12):
                 break
+            if float(np.max(np.abs(lam * step))) <= tol:  # no better point within tol
+                return th
             lam *= 0.5
             if lam < 1e-3:
                 return th if float(np.max(np.abs(step))) <= 1e3 * tol else None
