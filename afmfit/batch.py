@@ -661,7 +661,8 @@ def fit_paths(
             fn = _work_file if by_file else _work
             with single_blas_thread_env(), ProcessPoolExecutor(
                     max_workers=int(jobs), initializer=pin_blas_threads) as ex:
-                chunk = max(1, len(tasks) // (8 * int(jobs)))
+                # small chunks: the last ones do not leave a worker idle for long
+                chunk = max(1, min(16, len(tasks) // (8 * int(jobs))))
                 results = ex.map(fn, [(x, settings) for _, x in tasks], chunksize=chunk)
                 for (i, _), res in zip(tasks, results, strict=True):
                     slots[i] = res if by_file else [res]
