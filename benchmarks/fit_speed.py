@@ -1,7 +1,7 @@
 """Speed of ``afmfit fit`` (issue 4, "Speed"): whole process, batches, and what costs what.
 
     OMP_NUM_THREADS=1 python benchmarks/fit_speed.py [--n-sim 1000] [--n-jpk 100] [--jobs 2]
-                      [--batch-repeat 2] [--out benchmarks/results/fit_speed.txt]
+                      [--batch-repeat 4] [--out benchmarks/results/fit_speed.txt]
 
 Measured (wall clock, this machine; best of `--repeat` / `--batch-repeat` runs):
 
@@ -22,8 +22,9 @@ Measured (wall clock, this machine; best of `--repeat` / `--batch-repeat` runs):
 
 Targets (issue 4): one CSV curve <= 1.0 s whole process; >= 200 curves/s for the table model
 with the onset free and a Jacobian interval (--jobs 2, 2 cores). This is a shared virtual
-machine: the same run varies by up to ~2x from one minute to the next (measured), hence the
-best of several runs and the load average printed with the results.
+machine that alternates between a fast and a slow state (the same 1000-curve batch, back to
+back: 5.5 s or 8.5 s; a lone process barely changes, so it is the second vCPU that slows),
+hence the best of several runs, every run's time and the load average in the results.
 """
 
 from __future__ import annotations
@@ -58,15 +59,21 @@ def env1() -> dict:
 
 
 def wall(cmd, repeat: int) -> tuple[float, subprocess.CompletedProcess]:
-    best, last = math.inf, None
+    best, last, _ = walls(cmd, repeat)
+    return best, last
+
+
+def walls(cmd, repeat: int) -> tuple[float, subprocess.CompletedProcess, list[float]]:
+    """(best, last result, every run's wall time) of `repeat` runs of `cmd`."""
+    times, last = [], None
     for _ in range(repeat):
         t0 = time.perf_counter()
         last = subprocess.run(cmd, capture_output=True, text=True, env=env1(), check=False)
-        best = min(best, time.perf_counter() - t0)
+        times.append(time.perf_counter() - t0)
         if last.returncode not in (0, 1):
             raise SystemExit(f"{' '.join(map(str, cmd))} failed ({last.returncode}):\n"
                              f"{last.stderr[-2000:]}")
-    return best, last
+    return min(times), last, times
 
 
 def make_sim(outdir: Path, n: int) -> float:
@@ -166,7 +173,7 @@ def main(argv=None) -> int:
     ap.add_argument("--n-jpk", type=int, default=100, help="copies of the real JPK file")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--batch-repeat", type=int, default=2, help="runs of each batch (best)")
+    ap.add_argument("--batch-repeat", type=int, default=4, help="runs of each batch (best)")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "fit_speed.txt"))
     ap.add_argument("--skip-batches", action="store_true", help="only parts 1 and 3")
     args = ap.parse_args(argv)
@@ -209,13 +216,13 @@ def main(argv=None) -> int:
                     str(args.jobs), "--json", "--quiet"]
             for label, extra in (("onset sensitivity on (default)", []),
                                  ("--no-sensitivity", ["--no-sensitivity"])):
-                ws, rs = wall(base + extra, args.batch_repeat)
+                ws, rs, each = walls(base + extra, args.batch_repeat)
                 n_err = rs.stdout.count('"error": "')
                 rate = args.n_sim / ws
                 say(f"   {args.n_sim} simulated curves, table model, onset free, Jacobian "
                     f"interval, {label}: {ws:.2f} s = {rate:.1f} curves/s (target >= "
                     f"{TARGET_RATE:.0f}: {'met' if rate >= TARGET_RATE else 'MISSED'}); "
-                    f"{n_err} errors")
+                    f"{n_err} errors; every run: {', '.join(f'{w:.2f}' for w in each)} s")
             wj, rj = wall([AFMFIT, "fit", str(jpk), "--r", "5e-6", "--t", "0", "--jobs",
                            str(args.jobs), "--json", "--quiet"], args.batch_repeat)
             n_err = rj.stdout.count('"error": "')
