@@ -27,8 +27,10 @@ Models
 
 Intervals (``level``, default 95 %)
     ``'jacobian'``: Wald interval in the fitted (log) parameter space,
-    ``θ̂ ± t_{n−p} · se(θ̂)`` with ``cov = s² (JᵀJ)⁻¹`` from a central-difference Jacobian at
-    the optimum, mapped back by ``exp`` for log parameters (hence asymmetric in SI and never
+    ``θ̂ ± t_{n−p} · se(θ̂)`` with the heteroscedasticity-consistent (HC1, sandwich)
+    covariance ``(JᵀJ)⁻¹ Jᵀ diag(r²) J (JᵀJ)⁻¹ · n/(n−p)`` (the noise grows in contact, see
+    fit_model), J the analytic Jacobian at the optimum (central differences for models
+    without a gradient), mapped back by ``exp`` for log parameters (hence asymmetric in SI and never
     below zero). ``'profile'``: profile-likelihood interval of one parameter (the others,
     contact point included, re-optimised at each trial value): the set where
     ``RSS(θ_j) − RSS_min ≤ t²_{n−p} s²`` (equal to the Wald interval for a linear model);
@@ -823,7 +825,12 @@ def fit_model(
             "the parameters are not all determined by this curve (singular Jacobian): "
             "intervals are unreliable; fix a parameter or fit a deeper curve"
         )
-    cov = s2 * pinv
+    # heteroscedasticity-consistent (HC1, "sandwich") covariance: in contact the residual
+    # noise is (1 + S/k) x the baseline's, S = dF/dδ, because the deflection noise enters the
+    # tip position z = h - d too (measured: 1.17 x at the deep end of the PDMS sample scene,
+    # 1 + S/k = 1.16-1.18); one s² for all points made E's interval ~10 % too narrow
+    meat = (J * (rfit * rfit)[:, None]).T @ J
+    cov = pinv @ meat @ pinv * (n / dof)
     se_th = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     with np.errstate(divide="ignore", invalid="ignore"):
         corr = cov / np.outer(se_th, se_th)

@@ -129,4 +129,5 @@ def test_interval_coverage(tmp_path, solve):
         row = fit_paths([str(f)], table=TABLE, progress=False, **given)[0]
         lo, hi = row["interval_" + key]
         hit += lo <= truth[solve] <= hi
+    print(f"\ncoverage of the 95 % interval of {solve} over {n} replicates: {hit}/{n}")
     assert hit >= 0.9 * n, hit
