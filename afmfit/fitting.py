@@ -1229,10 +1229,8 @@ def _held_refits_batched(d: _Data, model, start, fixed, z0, shifts_m, delta_max=
     seg = np.repeat(np.arange(z0s.size), sizes)
     zc = np.concatenate([d.z[k] for k in keeps])
     fc = np.concatenate([d.f[k] for k in keeps])
-    offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]])
     dl = z0s[seg] - zc
     m = dl > 0
-    dm = dl[m]
     L = max(float(np.ptp(d.z)), 1e-12)
     prob0 = _Problem(d.z[keeps[0]], d.f[keeps[0]], model, names, list(logs), list(scales),
                      fixed, None, zref=float(z0), L=L, w=d.noise)
@@ -1240,23 +1238,28 @@ def _held_refits_batched(d: _Data, model, start, fixed, z0, shifts_m, delta_max=
     lb, ub = lb[:p], ub[:p]
     th0 = prob0.to_theta(start, float(z0))
 
-    def evaluate(th):
-        v = np.where(logs, np.exp(th), th * scales)            # (K, p) SI values
-        vp = v[seg][m]
+    def evaluate(th, act):
+        """(cost, g = Jᵀr, H = JᵀJ) of the problems in `act` (bool, K) at their θ rows."""
+        pts = act[seg]                                       # the points of those problems
+        ma = m[pts]
+        v = np.where(logs, np.exp(th[act]), th[act] * scales)  # (K_act, p) SI values
+        va = v[np.cumsum(act)[seg[pts]] - 1][ma]
         with np.errstate(all="ignore"):
-            F, _, parts = grad(dm, wrt=tuple(names), **{n: vp[:, i] for i, n in
-                                                         enumerate(names)}, **fixed)
-        pred = np.zeros(zc.size)
-        pred[m] = F
-        r = (pred - fc) / d.noise
-        J = np.zeros((zc.size, p))
+            F, _, parts = grad(dl[pts][ma], wrt=tuple(names),
+                               **{n: va[:, i] for i, n in enumerate(names)}, **fixed)
+        n_pts = int(pts.sum())
+        pred = np.zeros(n_pts)
+        pred[ma] = F
+        r = (pred - fc[pts]) / d.noise
+        J = np.zeros((n_pts, p))
         for i, n in enumerate(names):
-            J[m, i] = parts[n] * (vp[:, i] if logs[i] else scales[i]) / d.noise
-        if not (np.all(np.isfinite(r)) and np.all(np.isfinite(J))):
+            J[ma, i] = parts[n] * (va[:, i] if logs[i] else scales[i]) / d.noise
+        if not (np.isfinite(r).all() and np.isfinite(J).all()):
             raise _NonFinite("non-finite model values in the batched re-fits")
-        cost = np.add.reduceat(r * r, offsets)
-        g = np.add.reduceat(J * r[:, None], offsets, axis=0)
-        H = np.add.reduceat(J[:, :, None] * J[:, None, :], offsets, axis=0)
+        offs = np.concatenate([[0], np.cumsum(sizes[act])[:-1]])
+        cost = np.add.reduceat(r * r, offs)
+        g = np.add.reduceat(J * r[:, None], offs, axis=0)
+        H = np.add.reduceat(J[:, :, None] * J[:, None, :], offs, axis=0)
         return cost, g, H
 
     def gn_step(g, H):
@@ -1267,7 +1270,7 @@ def _held_refits_batched(d: _Data, model, start, fixed, z0, shifts_m, delta_max=
         J0 = prob0.jac(th0)
         slope = np.linalg.lstsq(J0[:, :p], -J0[:, p], rcond=None)[0] / L
         th = np.clip(th0[:p][None, :] + np.outer(z0s - z0, slope), lb, ub)
-        cost, g, H = evaluate(th)
+        cost, g, H = evaluate(th, np.ones(z0s.size, dtype=bool))
         step = gn_step(g, H)
         lam = np.ones(z0s.size)
         done = np.zeros(z0s.size, dtype=bool)
@@ -1280,7 +1283,8 @@ def _held_refits_batched(d: _Data, model, start, fixed, z0, shifts_m, delta_max=
             act = ~done
             trial = th.copy()
             trial[act] = np.clip(th[act] + lam[act, None] * step[act], lb, ub)
-            ct, gt, Ht = evaluate(trial)
+            ct, gt, Ht = np.full(z0s.size, np.inf), np.zeros_like(g), np.zeros_like(H)
+            ct[act], gt[act], Ht[act] = evaluate(trial, act)  # the unfinished ones only
             acc = act & (ct <= cost * (1.0 + 1e-12))
             th[acc], cost[acc], g[acc], H[acc] = trial[acc], ct[acc], gt[acc], Ht[acc]
             lam[acc] = 1.0

@@ -155,7 +155,7 @@ def costs(repeat: int) -> dict[str, float]:
         lambda: fitting.fit_curve(p, sensitivity_shifts=(), **kw), repeat)
     real = fitting._final_jacobian
     try:
-        fitting._final_jacobian = lambda prob, theta, lb, ub: np.eye(theta.size)
+        fitting._final_jacobian = lambda prob, theta, lb, ub: np.eye(prob.z.size, theta.size)
         out["without Jacobian interval (stubbed)"] = best_of(
             lambda: fitting.fit_curve(p, **kw), repeat)
         out["without both"] = best_of(
