@@ -318,22 +318,18 @@ def _hertz_scan_uncached(z, f, n1: int, n2: int) -> tuple[float, float]:
     rss, c = _hertz_profile(z, f, z0s)
     rss = np.where(c > 0, rss, np.inf)
     i = int(np.argmin(rss))
-    step = z0s[1] - z0s[0]
-    from scipy.optimize import minimize_scalar
-
-    a, b = max(lo, z0s[i] - step), min(hi, z0s[i] + step)
-    if b > a:
-        res = minimize_scalar(
-            lambda x: _hertz_profile(z, f, np.array([x]))[0][0],
-            bounds=(a, b),
-            method="bounded",
-            options={"xatol": 1e-6 * step},
-        )
-        z0 = float(res.x) if res.fun <= rss[i] else float(z0s[i])
-    else:
-        z0 = float(z0s[i])
-    c0 = float(_hertz_profile(z, f, np.array([z0]))[1][0])
-    return z0, c0
+    z0 = float(z0s[i])
+    if 0 < i < n2 - 1 and np.all(np.isfinite(rss[i - 1:i + 2])):
+        # vertex of the parabola through the grid minimum and its neighbours (the fits
+        # started from it refine the contact point; kept only if it lowers the RSS)
+        r0, r1, r2 = rss[i - 1], rss[i], rss[i + 1]
+        den = r0 - 2.0 * r1 + r2
+        if den > 0:
+            zv = z0 + 0.5 * (z0s[1] - z0s[0]) * (r0 - r2) / den
+            rv, cv = _hertz_profile(z, f, np.array([zv]))
+            if cv[0] > 0 and rv[0] <= r1:
+                return float(zv), float(cv[0])
+    return z0, float(c[i])
 
 
 def _noise_depth(model: ModelFn, values: Mapping[str, Any], sigma: float, dmax: float) -> float:
