@@ -127,13 +127,15 @@ def _fail(msg, code=2):
 @click.option("--table", "table", type=click.Path(dir_okay=False), default=None,
               help="force table (default: $AFMFIT_TABLE or the shipped one)")
 @click.option("--interval", type=click.Choice(["jacobian", "profile"]), default="jacobian",
-              show_default=True, help="95 %% interval: Wald in log space, or profile likelihood")
+              show_default=True,
+              help="95 % interval: Wald in log space (sandwich covariance), or profile "
+                   "likelihood")
 @click.option("--k-err", type=float, default=None, help="relative 1-sigma error of k (0.1 = 10 %)")
 @click.option("--invols-err", type=float, default=None, help="relative 1-sigma error of InvOLS")
 @click.option("--r-err", type=float, default=None, help="relative 1-sigma error of r")
 @click.option("--sensitivity/--no-sensitivity", default=True, show_default=True,
               help="onset sensitivity: re-fit with the contact point held at 0, ±1, ±2, ±3 "
-                   "noise widths (seed fig. 12); off saves ~40 %% of the time on large maps")
+                   "noise widths (seed fig. 12); off saves ~20 % of a batch's time")
 @click.option("--jobs", type=int, default=1, show_default=True, help="parallel processes")
 @click.option("--json", "as_json", is_flag=True,
               help="print a JSON list, one object per curve (SI units)")
