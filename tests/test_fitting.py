@@ -362,3 +362,20 @@ def test_lean_onset_sensitivity_equals_full_refits():
     assert np.array_equal(s1, s2) and np.all(np.isfinite(lean))
     np.testing.assert_allclose(lean, full, rtol=1e-6)
     assert np.all(np.diff(lean) < 0)
+
+
+@pytest.mark.parametrize("free", [("E", "t"), ("r",)])
+def test_batched_onset_refits_with_other_free_parameters(free):
+    """E and t together, or r alone: the batched re-fits equal one-at-a-time fit_model ones."""
+    tab = _table_or_skip()
+    truth = {"r": RADIUS, "E": E_TRUE, "t": T_TRUE}
+    z, f = synthetic(tab.force, seed=14, r=RADIUS, E=E_TRUE, t=T_TRUE, nu=NU,
+                     contact="frictionless")
+    fixed = {k: v for k, v in truth.items() if k not in free}
+    fixed.update(nu=NU, contact="frictionless")
+    start = {k: truth[k] for k in free}
+    kw = dict(contact_point_m=Z_C, shift_m=2e-9, shifts=(-2, -1, 1, 2))
+    _, batched = F.onset_sensitivity((z, f), tab.force, start, fixed, **kw)
+    _, full = F.onset_sensitivity((z, f), tab.force, start, fixed, n_grid=9, **kw)
+    assert np.all(np.isfinite(batched))
+    np.testing.assert_allclose(batched, full, rtol=1e-6)  # measured: ~1e-11
