@@ -382,6 +382,10 @@ def fit_one(curve, settings: dict) -> dict[str, Any]:
     except (ValueError, FloatingPointError, ArithmeticError, IndexError) as exc:
         return _error_row(settings, file, curve.index,
                           f"{curve.label}: fit failed ({type(exc).__name__}: {exc})", "fit")
+    except Exception as exc:  # noqa: BLE001 - a bug must not cost the batch its other rows
+        return _error_row(settings, file, curve.index,
+                          f"{curve.label}: fit failed with an unexpected error "
+                          f"({type(exc).__name__}: {str(exc)[:200]}); please report it", "fit")
 
 
 def _fit_one(curve, settings, how, row, F, prepare):

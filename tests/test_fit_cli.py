@@ -256,3 +256,23 @@ def test_no_sensitivity_skips_only_the_onset_refits():
     assert len(on["onset_sensitivity"]["value"]) == 7 and not off["onset_sensitivity"]
     assert off["settings"]["sensitivity"] is False and on["settings"]["sensitivity"] is True
     assert off["E_Pa"] == on["E_Pa"] and off["interval_E_Pa"] == on["interval_E_Pa"]
+
+
+def test_an_unexpected_error_in_one_curve_is_an_error_row(tmp_path, monkeypatch):
+    """A bug hit by one curve (here a TypeError) costs only that curve its result."""
+    from afmfit import batch
+    from afmfit import fitting as F
+
+    for i in range(3):
+        shutil.copy(PDMS, tmp_path / f"c{i}.csv")
+    real = F.fit_curve
+
+    def flaky(data, **kw):
+        if kw.get("label", "").startswith("c1"):
+            raise TypeError("boom")
+        return real(data, **kw)
+
+    monkeypatch.setattr(F, "fit_curve", flaky)
+    rows = batch.fit_paths([str(tmp_path)], r=50e-9, t=0.0, progress=False)
+    assert [r["error"] is None for r in rows] == [True, False, True]
+    assert "unexpected error (TypeError: boom)" in rows[1]["error"]
