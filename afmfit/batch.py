@@ -246,13 +246,11 @@ def _rss_held(prepared, model, params, z0, window) -> tuple[float, int]:
     on the fit window (dict of delta_max, delta_min; see fitting.fit_model)."""
     import numpy as np
 
+    from .fitting import fit_window
+
     z, f = prepared.tip_position_m, prepared.force_N
-    d = z0 - z
-    dmax, dmin = window.get("delta_max"), window.get("delta_min")
-    keep = np.ones(z.size, bool) if dmax is None else d <= dmax
-    if dmin:
-        keep &= ~((d > 0) & (d < dmin))
-    d, f = d[keep], f[keep]
+    keep = fit_window(z, z0, window.get("delta_max"), window.get("delta_min"))
+    d, f = z0 - z[keep], f[keep]
     pred = np.zeros_like(d)
     m = d > 0
     if np.any(m):

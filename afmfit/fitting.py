@@ -70,6 +70,7 @@ __all__ = [
     "hertz_E_Pa",
     "sneddon_E_Pa",
     "fit_model",
+    "fit_window",
     "noise_shift_m",
     "onset_sensitivity",
     "apparent_E",
@@ -744,12 +745,7 @@ def fit_model(
     z0_start = float(contact_point_m) if contact_point_m is not None else z0h
 
     def select(z0):
-        keep = np.ones(z_all.size, dtype=bool)
-        if delta_max is not None:
-            keep &= (z0 - z_all) <= delta_max
-        if delta_min:
-            d0 = z0 - z_all
-            keep &= ~((d0 > 0) & (d0 < delta_min))
+        keep = fit_window(z_all, z0, delta_max, delta_min)
         if precontact_m is not None:
             keep &= (z_all - z0) <= precontact_m
         return keep
@@ -1191,6 +1187,16 @@ def onset_sensitivity(
     return ks * shift_m, out
 
 
+def fit_window(z, z0, delta_max=None, delta_min=None) -> np.ndarray:
+    """The points fitted for contact point z0: δ = z0 − z ≤ `delta_max` (all if None), and
+    not 0 < δ < `delta_min` (the non-contact part always stays). Boolean mask."""
+    dd = z0 - np.asarray(z)
+    keep = np.ones(dd.size, dtype=bool) if delta_max is None else dd <= delta_max
+    if delta_min:
+        keep &= ~((dd > 0) & (dd < delta_min))
+    return keep
+
+
 def _held_refits_batched(d: _Data, model, start, fixed, z0, shifts_m, delta_max=None,
                          delta_min=None, log_params=None, bounds=None, tol=1e-6,
                          max_iter=30) -> np.ndarray | None:
@@ -1211,14 +1217,7 @@ def _held_refits_batched(d: _Data, model, start, fixed, z0, shifts_m, delta_max=
         names, logs, strict=True)])
     z0s = z0 + np.asarray(shifts_m, dtype=float)
 
-    def window(zc):
-        dd = zc - d.z
-        keep = np.ones(d.z.size, bool) if delta_max is None else dd <= delta_max
-        if delta_min:
-            keep &= ~((dd > 0) & (dd < delta_min))
-        return keep
-
-    keeps = [window(zc) for zc in z0s]
+    keeps = [fit_window(d.z, zc, delta_max, delta_min) for zc in z0s]
     sizes = np.array([int(k.sum()) for k in keeps])
     if np.any(sizes < 3 + p):
         return None
@@ -1228,7 +1227,8 @@ def _held_refits_batched(d: _Data, model, start, fixed, z0, shifts_m, delta_max=
     dl = z0s[seg] - zc
     m = dl > 0
     L = max(float(np.ptp(d.z)), 1e-12)
-    prob0 = _Problem(d.z[keeps[0]], d.f[keeps[0]], model, names, list(logs), list(scales),
+    keep0 = fit_window(d.z, z0, delta_max, delta_min)
+    prob0 = _Problem(d.z[keep0], d.f[keep0], model, names, list(logs), list(scales),
                      fixed, None, zref=float(z0), L=L, w=d.noise)
     lb, ub = _bounds(prob0, start, bounds, prob0.z)
     lb, ub = lb[:p], ub[:p]
@@ -1305,9 +1305,7 @@ def _held_refit(d: _Data, model, start, fixed, z0, delta_max=None, delta_min=Non
     ``fit_model(..., contact_point_m=z0).values`` returns, without its intervals."""
     log_set = set(POSITIVE_PARAMS if log_params is None else log_params)
     names = list(start)
-    keep = np.ones(d.z.size, dtype=bool) if delta_max is None else (z0 - d.z) <= delta_max
-    if delta_min:
-        keep &= ~((z0 - d.z > 0) & (z0 - d.z < delta_min))
+    keep = fit_window(d.z, z0, delta_max, delta_min)
     z, f = d.z[keep], d.f[keep]
     if z.size < 3 + len(names):
         raise InputError(f"{d.label}: {z.size} points in the fit window")
