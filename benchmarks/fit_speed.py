@@ -15,7 +15,8 @@ Measured (wall clock, this machine; best of `--repeat` / `--batch-repeat` runs):
    ``--no-sensitivity``; and on `--n-jpk` copies of tests/data/fmt-jpk-fd_spot3-0192.jpk-force
    (Sneddon, t = 0, r = 5 um); plus the in-process per-curve time (one process, no start-up)
    of :func:`afmfit.batch.fit_one`;
-3. the costs inside :func:`afmfit.fitting.fit_curve` (table model, onset free): full;
+3. loading and preparing the sample CSV, then the costs inside
+   :func:`afmfit.fitting.fit_curve` (table model, onset free): full;
    without the onset sensitivity (``sensitivity_shifts=()``); without the Jacobian interval
    (``fitting._final_jacobian`` stubbed out, so its cost is the difference); and the
    profile-likelihood interval for comparison.
@@ -149,6 +150,10 @@ def costs(repeat: int) -> dict[str, float]:
               model_kwargs={"contact": "frictionless"}, t=t, onset="fit",
               delta_max=float(tab.delta[-1]) * (1 - 1e-3) * R)
     out = {}
+    out["load_curves of the CSV file (outside fit_curve)"] = best_of(
+        lambda: load_curves(str(SAMPLE)), repeat)
+    out["prepare approach + retract (outside fit_curve)"] = best_of(
+        lambda: (prepare(curve, "approach"), prepare(curve, "retract")), repeat)
     out["full (Jacobian interval, onset sensitivity)"] = best_of(
         lambda: fitting.fit_curve(p, **kw), repeat)
     out["without onset sensitivity"] = best_of(
