@@ -131,7 +131,8 @@ def simulate(r, E, nu, t, delta_max, delta_min, n_depths, deltas, accuracy, cont
 
 @main.command("build-table")
 @click.option("--out", "out", type=click.Path(dir_okay=False), default=None,
-              help="output HDF5 file (default: the shipped precomputed/ table path)")
+              help="output HDF5 file (default: afmfit_table.h5 in the current folder; use it "
+                   "with fit --table or $AFMFIT_TABLE)")
 @click.option("--tau-min", type=float, default=1e-4, show_default=True)
 @click.option("--tau-max", type=float, default=1e3, show_default=True)
 @click.option("--n-tau", type=int, default=43, show_default=True)
@@ -154,10 +155,10 @@ def build_table_cmd(out, tau_min, tau_max, n_tau, delta_min, delta_max, n_delta,
     """Compute the HDF5 force table F/(E* r^2)(tau, delta/r) with the FEM."""
     import shlex
 
-    from .table import default_table_path, load_table
+    from .table import load_table
     from .table_build import build_table
 
-    path = build_table(out or default_table_path(), tau_min=tau_min, tau_max=tau_max,
+    path = build_table(out or "afmfit_table.h5", tau_min=tau_min, tau_max=tau_max,
                        n_tau=n_tau, delta_min=delta_min, delta_max=delta_max, n_delta=n_delta,
                        nus=nus or (0.5,), contacts=contacts or ("frictionless",),
                        accuracy=accuracy, jobs=jobs, resume=resume,

@@ -114,16 +114,22 @@ def sneddon_log_ratio(x):
 
 
 def default_table_path() -> Path:
-    """$AFMFIT_TABLE, else precomputed/afmfit_default_table.h5 beside the package."""
+    """The force table ``fit`` and ``simulate --model table`` use when none is given.
+
+    Returns
+    -------
+    Path
+        ``$AFMFIT_TABLE`` when set, else the table shipped inside the package
+        (``afmfit/data/afmfit_default_table.h5``, found through :mod:`importlib.resources`, so
+        wheel, sdist and editable installs find the same file; ``precomputed/`` in the
+        repository links to it).
+    """
     env = os.environ.get("AFMFIT_TABLE")
     if env:
         return Path(env)
-    here = Path(__file__).resolve().parent
-    for cand in (here / "precomputed" / DEFAULT_TABLE_NAME,
-                 here.parent / "precomputed" / DEFAULT_TABLE_NAME):
-        if cand.exists():
-            return cand
-    return here.parent / "precomputed" / DEFAULT_TABLE_NAME
+    from importlib.resources import files
+
+    return Path(str(files("afmfit") / "data" / DEFAULT_TABLE_NAME))
 
 
 def slice_name(nu: float, contact: str) -> str:
