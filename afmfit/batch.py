@@ -68,7 +68,7 @@ from . import __version__
 from .errors import AfmfitError, InputError
 from .parallel import pin_blas_threads, single_blas_thread_env
 
-__all__ = ["STABLE_KEYS", "expand_paths", "parse_range", "fit_paths", "fit_one"]
+__all__ = ["STABLE_KEYS", "expand_paths", "fit_one", "fit_paths", "load_file", "parse_range"]
 
 #: keys every row has, documented in issue 4 (SI)
 STABLE_KEYS = (
@@ -88,11 +88,15 @@ _PARAM_KEY = {"E": "E_Pa", "t": "t_N_per_m", "r": "r_m"}
 # --------------------------------------------------------------------------------------
 def expand_paths(paths: list[str]) -> list[tuple[str, str | None]]:
     """(path, problem) pairs: globs and folders expanded (folders: supported files, sorted,
-    recursively); a pattern matching nothing gives (pattern, 'no such file ...')."""
+    recursively); a pattern matching nothing gives (pattern, 'no such file ...'). Items that
+    are not strings (curves loaded by the Python API) pass through as (curve, None)."""
     from .curves.io import SUPPORTED_SUFFIXES
 
     out: list[tuple[str, str | None]] = []
     for p in paths:
+        if not isinstance(p, str):  # a curve loaded already (the Python API)
+            out.append((p, None))
+            continue
         if any(c in p for c in "*?[") and not os.path.exists(p):
             hits = sorted(_glob.glob(p, recursive=True))
             if not hits:
@@ -559,19 +563,28 @@ def _work(args):
     return fit_one(curve, settings)
 
 
-def _load(path: str, settings: dict) -> tuple[list, dict | None]:
-    """(curves, None) or ([], error row) for one file."""
+def load_file(path: str, *, k=None, invols=None, units=None) -> tuple[list, str | None]:
+    """(curves, None) or ([], message) for one file: never raises for a bad file."""
     from .curves import load_curves
 
     try:
-        return load_curves(path, k=settings["k"], invols=settings["invols"],
-                           units=settings["units"]), None
+        return load_curves(path, k=k, invols=invols, units=units), None
     except AfmfitError as exc:
-        return [], _error_row(settings, path, None, str(exc), "load")
+        return [], str(exc)
     except Exception as exc:  # noqa: BLE001 - vendor readers raise anything
-        return [], _error_row(settings, path, None,
-                              f"{path}: cannot read the file ({type(exc).__name__}: "
-                              f"{str(exc)[:200]})", "load")
+        return [], (f"{path}: cannot read the file ({type(exc).__name__}: "
+                    f"{str(exc)[:200]})")
+
+
+def _load(path, settings: dict) -> tuple[list, dict | None]:
+    """(curves, None) or ([], error row) for one file; an already loaded curve is itself."""
+    if not isinstance(path, str):
+        return [path], None
+    curves, err = load_file(path, k=settings["k"], invols=settings["invols"],
+                            units=settings["units"])
+    if err is not None:
+        return [], _error_row(settings, path, None, err, "load")
+    return curves, None
 
 
 def _work_file(args) -> list[dict]:

@@ -89,23 +89,19 @@ def simulate(r, E, nu, t, delta_max, delta_min, n_depths, deltas, accuracy, cont
     With --raw, also writes a synthetic raw AFM curve of the scene (for planning experiments
     and round-trip tests): the cantilever equilibrium is solved at uniformly spaced heights.
     """
-    import numpy as np
-
+    from . import api
     from .errors import InputError
-    from .scene import Scene
-    from .simulate import simulate as run
 
     fr = parse_fractions(deltas, "--deltas")
-    if n_depths < 1:
-        raise InputError("--n must be >= 1")
     if not (delta_max > 0):
         raise InputError("--delta-max must be > 0 (a fraction of r)")
-    scene = Scene(r=r, E=E, nu=nu, t=t, contact=contact, delta_max=delta_max * r,
-                  delta_min=None if delta_min is None else delta_min * r, accuracy=accuracy,
-                  sample_radius=sample_radius, sample_thickness=sample_thickness,
-                  surface=surface)
-    d = np.array(fr) * r if fr is not None else scene.depths(n_depths)
-    sim = run(scene, d, model=model, table=table_path)
+    sim = api.simulate(r, E, nu=nu, t=t, deltas=None if fr is None else [x * r for x in fr],
+                       delta_max=delta_max * r,
+                       delta_min=None if delta_min is None else delta_min * r, n=n_depths,
+                       accuracy=accuracy, contact=contact, surface=surface, model=model,
+                       table=table_path, sample_radius=sample_radius,
+                       sample_thickness=sample_thickness)
+    scene = sim.scene
     if raw_path is not None:
         _write_raw(scene, raw_path, model, table_path, k, noise, tilt, onset, approach,
                    n_points, seed)
@@ -155,16 +151,15 @@ def build_table_cmd(out, tau_min, tau_max, n_tau, delta_min, delta_max, n_delta,
     """Compute the HDF5 force table F/(E* r^2)(tau, delta/r) with the FEM."""
     import shlex
 
-    from .table import load_table
-    from .table_build import build_table
+    from . import api
 
-    path = build_table(out or "afmfit_table.h5", tau_min=tau_min, tau_max=tau_max,
-                       n_tau=n_tau, delta_min=delta_min, delta_max=delta_max, n_delta=n_delta,
-                       nus=nus or (0.5,), contacts=contacts or ("frictionless",),
-                       accuracy=accuracy, jobs=jobs, resume=resume,
-                       command_line="afmfit " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
-                       progress=not quiet)
-    tab = load_table(path)
+    tab = api.build_table(out or "afmfit_table.h5", tau_min=tau_min, tau_max=tau_max,
+                          n_tau=n_tau, delta_min=delta_min, delta_max=delta_max,
+                          n_delta=n_delta, nus=nus or (0.5,),
+                          contacts=contacts or ("frictionless",), accuracy=accuracy, jobs=jobs,
+                          resume=resume, progress=not quiet,
+                          command_line="afmfit " + " ".join(shlex.quote(a)
+                                                            for a in sys.argv[1:]))
     click.echo(f"wrote {tab.describe()}")
     click.echo(f"build time {tab.attrs['build_wall_time_s']:.1f} s")
 
@@ -174,7 +169,7 @@ def _write_raw(scene, path, model, table_path, k, noise, tilt, onset, approach, 
     import numpy as np
     from scipy.interpolate import PchipInterpolator
 
-    from .simulate import simulate as run
+    from .simulation import simulate as run
     from .synthetic import synth_curve, write_curve_csv
 
     dmax = scene.delta_max

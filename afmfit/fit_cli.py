@@ -1,7 +1,7 @@
-"""``afmfit fit``: fit AFM force curves and deduce the missing one of r, E, t (issue 4).
+"""``afmfit fit``: fit AFM force curves and deduce the missing one of r, E, t.
 
-Registered by afmfit.cli with ``main.add_command(fit)``. Module level imports only click,
-json and sys; the library (numpy, scipy, h5py for the table) is imported inside the command.
+Registered by afmfit.cli with ``main.add_command(fit)``; a thin layer on :func:`afmfit.api.fit`.
+Module level imports only click, json and sys; the library is imported inside the command.
 Exit codes: 0 every curve fitted, 1 some failed (their rows say why), 2 bad usage or nothing
 could be read. Errors are one line on stderr, never a traceback.
 """
@@ -154,22 +154,23 @@ def fit(files, r, E, t, nu, contact, onset, fit_range, segment, k, invols, units
     could be read.
     """
     try:
-        from .batch import fit_paths
+        from .api import fit as fit_api
         from .errors import AfmfitError
     except KeyboardInterrupt:  # pragma: no cover
         sys.exit(130)
     if jobs < 1:
         _fail("--jobs must be >= 1")
     try:
-        rows = fit_paths(list(files), r=r, E=E, t=t, nu=nu, contact=contact, onset=onset,
-                         fit_range=fit_range, segment=segment, k=k, invols=invols, units=units,
-                         table=table, interval=interval, k_err=k_err, invols_err=invols_err,
-                         r_err=r_err, sensitivity=sensitivity, jobs=jobs,
-                         progress=not quiet)
+        results = fit_api(list(files), r=r, E=E, t=t, nu=nu, contact=contact, onset=onset,
+                          fit_range=fit_range, segment=segment, k=k, invols=invols,
+                          units=units, table=table, interval=interval, k_err=k_err,
+                          invols_err=invols_err, r_err=r_err, sensitivity=sensitivity,
+                          jobs=jobs, progress=not quiet)
     except AfmfitError as exc:
         _fail(str(exc), exc.exit_code)
     except KeyboardInterrupt:
         _fail("interrupted", 130)
+    rows = results.rows
     n_err = sum(1 for row in rows if row.get("error"))
     if as_json:
         click.echo(json.dumps(rows, allow_nan=False))

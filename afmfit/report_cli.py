@@ -57,7 +57,7 @@ def report(inputs, pdf_path, max_curves, png_dir, r, E, t, nu, contact, onset, f
         is_json = [str(p).lower().endswith(".json") for p in inputs]
         if any(is_json) and not all(is_json):
             raise InputError("give either saved results (.json) or curve files, not both")
-        from afmfit import report as rep
+        from afmfit import api
 
         if all(is_json):
             given = [name for name, v in (("--r", r), ("--E", E), ("--t", t), ("--range",
@@ -65,26 +65,23 @@ def report(inputs, pdf_path, max_curves, png_dir, r, E, t, nu, contact, onset, f
             if given:
                 click.echo(f"afmfit: note: {', '.join(given)} ignored: reporting saved "
                            "results (re-fit the curve files to change them)", err=True)
+            from afmfit import reporting as rep
+
             rows = []
             for p in inputs:
                 rows += rep.load_rows(p)
             base_dir = Path(inputs[0]).resolve().parent
         else:
-            try:
-                from afmfit.batch import fit_paths
-            except ImportError as exc:
-                raise InputError(f"fitting curve files needs afmfit.batch ({exc}); report "
-                                 "saved results (.json) instead") from None
-            rows = fit_paths(list(inputs), r=r, E=E, t=t, nu=nu, contact=contact,
-                             onset=onset, fit_range=fit_range, segment=segment,
-                             k=k, invols=invols, table=table_path, jobs=jobs,
-                             progress=not quiet)
+            rows = api.fit(list(inputs), r=r, E=E, t=t, nu=nu, contact=contact, onset=onset,
+                           fit_range=fit_range, segment=segment, k=k, invols=invols,
+                           table=table_path, jobs=jobs, progress=not quiet).rows
             base_dir = None
-        info = rep.write_report(rows, pdf_path, table=table_path, max_curves=max_curves,
-                                progress=False if quiet else None, base_dir=base_dir,
-                                png_dir=png_dir)
-    except OSError as exc:
-        click.echo(f"afmfit: error: cannot write {pdf_path}: {exc.strerror or exc}", err=True)
+        info = api.report(rows, pdf_path, table=table_path, max_curves=max_curves,
+                          progress=False if quiet else None, base_dir=base_dir,
+                          png_dir=png_dir)
+    except OSError as exc:  # the PNG folder
+        click.echo(f"afmfit: error: cannot write {png_dir or pdf_path}: "
+                   f"{exc.strerror or exc}", err=True)
         sys.exit(2)
     n_bad = info["n_failed"]
     msg = (f"wrote {info['path']}: {len(info['pages'])} pages, {info['n_curves']} curves"

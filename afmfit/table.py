@@ -171,6 +171,27 @@ class ForceTable:
         self._ld = np.log(self.delta)
         self._slices_cache: dict = {}
 
+    @classmethod
+    def default(cls) -> ForceTable:
+        """The default table: ``$AFMFIT_TABLE``, else the one shipped inside the package.
+
+        Returns
+        -------
+        ForceTable
+            Loaded and validated (cached).
+
+        Raises
+        ------
+        TableError
+            A missing, truncated, corrupted, foreign or newer-schema file.
+        """
+        return load_table(None)
+
+    @classmethod
+    def load(cls, path) -> ForceTable:
+        """The table in the HDF5 file `path` (see :func:`load_table`)."""
+        return load_table(path)
+
     # ---- lookup -------------------------------------------------------------------------
     def contacts(self) -> list:
         return sorted({s.contact for s in self.slices.values()})

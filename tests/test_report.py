@@ -20,7 +20,7 @@ import pytest
 from click.testing import CliRunner
 
 from afmfit import reference, synthetic
-from afmfit import report as rep
+from afmfit import reporting as rep
 from afmfit.curves import load_curves
 from afmfit.fitting import fit_curve
 from afmfit.report_cli import report as report_cmd
@@ -227,7 +227,7 @@ def test_refit_files_through_batch(rows, tmp_path):
 
 
 def test_cli_module_imports_no_matplotlib():
-    code = ("import sys, afmfit.report_cli, afmfit.report; "
+    code = ("import sys, afmfit.report_cli, afmfit.reporting; "
             "print('matplotlib' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.strip()

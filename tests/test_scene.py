@@ -6,7 +6,7 @@ import pytest
 from afmfit import reference as ref
 from afmfit.errors import InputError
 from afmfit.scene import Scene, plan, tension_share_bound
-from afmfit.simulate import simulate
+from afmfit.simulation import simulate
 
 
 def test_tiny_tau_uses_sneddon_within_bound_of_fem():

@@ -1,0 +1,440 @@
+"""The Python API: what ``import afmfit`` offers, and what the command line is a thin layer on.
+
+Names and keys are the CLI's: the keyword arguments of :func:`fit` are the options of
+``afmfit fit`` (without the dashes), the rows' keys are the columns of ``afmfit fit --out``,
+all in SI units (m, N, Pa, N/m). Problems the user can fix raise the package's own
+exceptions (:class:`afmfit.errors.AfmfitError` and its subclasses) with the messages the CLI
+prints; a curve that cannot be fitted is not an exception but a result whose ``error`` says why,
+so one bad curve never costs the others theirs.
+
+Only the standard library is imported here at module level; numpy, scipy, h5py, pandas and
+matplotlib are imported by the functions that need them.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from .errors import InputError
+
+__all__ = ["CurveResult", "FitResults", "build_table", "fit", "load", "report", "simulate"]
+
+
+# --------------------------------------------------------------------------------------
+# results
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class CurveResult:
+    """One fitted curve: the row of ``afmfit fit --out`` with its main fields typed (SI).
+
+    Attributes
+    ----------
+    file : str
+        The file the curve came from (as given).
+    curve : int or None
+        Index of the curve in its file (force maps, QI series); None for a file error.
+    solved_for : list of str
+        The deduced parameters, e.g. ``["E"]`` or ``["E", "t"]``.
+    r_m, E_Pa, t_N_per_m : float or None
+        Tip radius (m), Young's modulus (Pa), surface tension (N/m): given or deduced.
+    interval_r_m, interval_E_Pa, interval_t_N_per_m : list of two floats, or None
+        95 % intervals of the deduced parameters.
+    hertz_E_Pa, sneddon_E_Pa : float or None
+        E of the plain Hertz (paraboloid) and Sneddon (sphere) fits, no tension (Pa).
+    error : str or None
+        Why the curve could not be fitted (None when it was).
+    row : dict
+        The whole row: every key of ``afmfit fit --json`` (see ``docs/user-guide.md``).
+    """
+
+    file: str
+    curve: int | None
+    solved_for: list
+    r_m: float | None
+    E_Pa: float | None
+    t_N_per_m: float | None
+    interval_r_m: list | None
+    interval_E_Pa: list | None
+    interval_t_N_per_m: list | None
+    hertz_E_Pa: float | None
+    sneddon_E_Pa: float | None
+    error: str | None
+    row: dict = field(repr=False, compare=True)
+
+    @classmethod
+    def from_row(cls, row: Mapping[str, Any]) -> CurveResult:
+        """The result of one row (a dict as ``afmfit fit --json`` prints it)."""
+        row = dict(row)
+        return cls(file=row.get("file"), curve=row.get("curve"),
+                   solved_for=list(row.get("solved_for") or []),
+                   r_m=row.get("r_m"), E_Pa=row.get("E_Pa"), t_N_per_m=row.get("t_N_per_m"),
+                   interval_r_m=row.get("interval_r_m"), interval_E_Pa=row.get("interval_E_Pa"),
+                   interval_t_N_per_m=row.get("interval_t_N_per_m"),
+                   hertz_E_Pa=row.get("hertz_E_Pa"), sneddon_E_Pa=row.get("sneddon_E_Pa"),
+                   error=row.get("error"), row=row)
+
+    @property
+    def ok(self) -> bool:
+        """True when the curve was fitted (no ``error``)."""
+        return not self.error
+
+    def __getitem__(self, key: str) -> Any:
+        """Any key of the row, e.g. ``res["tau"]``."""
+        return self.row[key]
+
+    def to_dict(self) -> dict:
+        """The row as a plain, JSON-able dict (SI units)."""
+        return dict(self.row)
+
+
+class FitResults(Sequence):
+    """The results of :func:`fit`: a sequence of :class:`CurveResult`, one per curve.
+
+    ``results[0].E_Pa``, ``results.to_dataframe()`` (pandas, the columns of
+    ``afmfit fit --out``), ``results.to_csv(path)``, ``results.to_json()``.
+    """
+
+    def __init__(self, rows: Iterable[Mapping[str, Any]]):
+        self._results = [CurveResult.from_row(r) for r in rows]
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return FitResults(r.row for r in self._results[i])
+        return self._results[i]
+
+    def __len__(self) -> int:
+        return len(self._results)
+
+    def __iter__(self) -> Iterator[CurveResult]:
+        return iter(self._results)
+
+    def __repr__(self) -> str:
+        return f"<FitResults: {len(self)} curves, {len(self.failed)} failed>"
+
+    @property
+    def rows(self) -> list[dict]:
+        """The rows as plain dicts (what ``afmfit fit --json`` prints)."""
+        return [r.row for r in self._results]
+
+    @property
+    def failed(self) -> list[CurveResult]:
+        """The curves that could not be fitted (their ``error`` says why)."""
+        return [r for r in self._results if r.error]
+
+    def columns(self) -> list[str]:
+        """Column names of the CSV / DataFrame: the stable keys first, then the rest."""
+        from .batch import STABLE_KEYS
+
+        keys = list(STABLE_KEYS)
+        for row in self.rows:
+            for k in row:
+                if k not in keys:
+                    keys.append(k)
+        return keys
+
+    def to_dataframe(self):
+        """A pandas DataFrame, one row per curve, the columns of ``afmfit fit --out`` (SI).
+
+        Nested values (intervals, bounds, settings) stay Python lists and dicts; the CSV
+        holds them as JSON text.
+        """
+        import pandas as pd
+
+        cols = self.columns()
+        return pd.DataFrame([[row.get(k) for k in cols] for row in self.rows], columns=cols)
+
+    def to_csv(self, path) -> None:
+        """Write the rows as ``afmfit fit --out`` does (atomically, nested values as JSON)."""
+        from .fit_cli import write_csv
+
+        write_csv(self.rows, path)
+
+    def to_json(self, path=None) -> str:
+        """The rows as ``afmfit fit --json`` prints them; also written to `path` if given."""
+        text = json.dumps(self.rows, allow_nan=False)
+        if path is not None:
+            from .atomic import atomic_path
+
+            with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8") as fh:
+                fh.write(text)
+        return text
+
+
+# --------------------------------------------------------------------------------------
+# functions
+# --------------------------------------------------------------------------------------
+def load(path, *, k: float | None = None, invols: float | None = None,
+         units: str | None = None) -> list:
+    """Force curves of one file (a single curve, a force map or a QI series).
+
+    Parameters
+    ----------
+    path : str or path-like
+        JPK, Asylum, AFM Workshop, NT-MDT or afmformats files, or a CSV/TSV table in one of
+        the layouts of ``docs/user-guide.md``.
+    k : float, optional
+        Spring constant (N/m); overrides the file's.
+    invols : float, optional
+        Deflection sensitivity (m/V); overrides the file's.
+    units : str, optional
+        Units of CSV columns without one, e.g. ``"force=nN,height=nm"``.
+
+    Returns
+    -------
+    list of afmfit.curves.Curve
+        One per curve in the file (SI units).
+
+    Raises
+    ------
+    InputError
+        The file cannot be read; the message says why and how to fix it.
+    """
+    from .batch import load_file
+
+    curves, err = load_file(os.fspath(path), k=k, invols=invols, units=units)
+    if err is not None:
+        raise InputError(err)
+    return curves
+
+
+def fit(data, *, r: float | None = None, E: float | None = None, t: float | None = None,
+        nu: float = 0.5, contact: str = "frictionless", onset: str = "fit",
+        fit_range: str | None = None, segment: str = "approach", k: float | None = None,
+        invols: float | None = None, units: str | None = None, table=None,
+        interval: str = "jacobian", k_err: float | None = None,
+        invols_err: float | None = None, r_err: float | None = None,
+        sensitivity: bool = True, jobs: int = 1, progress: bool = False) -> FitResults:
+    """Fit force curves and deduce the missing one of r, E, t (``afmfit fit``).
+
+    Give two of r, E, t to deduce the third; r alone deduces E and t together when the data
+    determine t (else E at t = 0 and an upper bound on t). r defaults to the file's
+    ``# tip radius``.
+
+    Parameters
+    ----------
+    data : path, curve, or a list of them
+        Files, globs, folders, force maps (str or path-like), or curves from :func:`load`.
+    r : float, optional
+        Tip radius (m).
+    E : float, optional
+        Young's modulus (Pa; E, not E*).
+    t : float, optional
+        Surface tension of the solid (N/m).
+    nu : float
+        Poisson's ratio.
+    contact : {"frictionless", "bonded"}
+        Tip-sample contact condition.
+    onset : {"fit", "min-force", "baseline", "rov"}
+        Contact point: fitted with the model, or found first by that method.
+    fit_range : str, optional
+        Indentations fitted, ``"LOW:HIGH"`` in lengths or fractions of r (``"0:0.25r"``).
+    segment : {"approach", "retract"}
+        The segment fitted.
+    k, invols : float, optional
+        Spring constant (N/m) and deflection sensitivity (m/V), overriding the files'.
+    units : str, optional
+        Units of CSV columns without one, e.g. ``"force=nN,height=nm"``.
+    table : str, path-like or ForceTable, optional
+        Force table (default: ``$AFMFIT_TABLE`` or the shipped one).
+    interval : {"jacobian", "profile"}
+        How the 95 % intervals are computed.
+    k_err, invols_err, r_err : float, optional
+        Relative 1-sigma calibration errors (0.1 = 10 %), added to the intervals.
+    sensitivity : bool
+        Re-fit with the contact point held at 0, ±1, ±2, ±3 noise widths.
+    jobs : int
+        Parallel processes.
+    progress : bool
+        A progress bar on stderr for more than a few curves.
+
+    Returns
+    -------
+    FitResults
+        One :class:`CurveResult` per curve, in the order of `data`.
+
+    Raises
+    ------
+    InputError, TableError
+        Settings that no curve can be fitted with (the CLI's exit code 2). Problems of one
+        file or curve are results with ``error`` set instead.
+    """
+    from .batch import fit_paths
+
+    items = [data] if isinstance(data, (str, os.PathLike)) or not isinstance(
+        data, Iterable) else list(data)
+    items = [os.fspath(x) if isinstance(x, os.PathLike) else x for x in items]
+    if not items:
+        raise InputError("nothing to fit: give at least one file or curve")
+    if table is not None and not isinstance(table, (str, os.PathLike)):
+        table = getattr(table, "path", table)
+    if not isinstance(jobs, int) or jobs < 1:
+        raise InputError("--jobs must be >= 1")
+    rows = fit_paths(items, r=r, E=E, t=t, nu=nu, contact=contact, onset=onset,
+                     fit_range=fit_range, segment=segment, k=k, invols=invols, units=units,
+                     table=table, interval=interval, k_err=k_err, invols_err=invols_err,
+                     r_err=r_err, sensitivity=sensitivity, jobs=jobs, progress=progress)
+    return FitResults(rows)
+
+
+def simulate(r: float, E: float, *, nu: float = 0.5, t: float = 0.0, deltas=None,
+             delta_max: float | None = None, delta_min: float | None = None, n: int = 50,
+             accuracy: float = 1e-3, contact: str = "frictionless", surface: str = "auto",
+             model: str = "auto", table=None, sample_radius: float | None = None,
+             sample_thickness: float | None = None):
+    """Force-depth curve F(δ) of a scene by the cheapest model meeting the accuracy.
+
+    Parameters
+    ----------
+    r, E : float
+        Tip radius (m) and Young's modulus (Pa).
+    nu : float
+        Poisson's ratio.
+    t : float
+        Surface tension (N/m).
+    deltas : array_like, optional
+        Depths (m). Default: `n` depths from `delta_min` to `delta_max`.
+    delta_max, delta_min : float, optional
+        Depth range (m); default delta_max = r/4, delta_min = delta_max/n.
+    n : int
+        Number of depths when `deltas` is not given.
+    accuracy : float
+        Wanted relative accuracy of the force.
+    contact : {"frictionless", "bonded"}
+    surface : {"auto", "linear", "exact"}
+        Surface-area model of the FEM.
+    model : {"auto", "analytic", "fem", "table"}
+    table : path or ForceTable, optional
+        For ``model="table"`` (default: the shipped table).
+    sample_radius, sample_thickness : float, optional
+        A finite sample (m); None is a half-space.
+
+    Returns
+    -------
+    afmfit.simulation.Simulation
+        ``delta_m`` (m), ``force_N`` (N), ``plan`` (model and reasons), ``warnings``;
+        ``to_dict()`` is what ``afmfit simulate --json`` prints.
+
+    Raises
+    ------
+    InputError, OutOfRangeError, TableError
+    """
+    import numpy as np
+
+    from .scene import Scene
+    from .simulation import simulate as run
+
+    if not isinstance(n, int) or n < 1:
+        raise InputError("--n must be >= 1")
+    if delta_max is not None and not delta_max > 0:
+        raise InputError("--delta-max must be > 0")
+    scene = Scene(r=r, E=E, nu=nu, t=t, contact=contact, delta_max=delta_max,
+                  delta_min=delta_min, accuracy=accuracy, sample_radius=sample_radius,
+                  sample_thickness=sample_thickness, surface=surface)
+    d = scene.depths(n) if deltas is None else np.atleast_1d(np.asarray(deltas, dtype=float))
+    if d.size == 0 or not np.all(np.isfinite(d)) or np.any(d < 0):
+        raise InputError("the depths must be finite and >= 0 (m)")
+    return run(scene, d, model=model, table=table)
+
+
+def report(results, pdf, *, max_curves: int | None = None, png_dir=None, table=None,
+           progress: bool | None = False, base_dir=None) -> dict:
+    """Write the PDF report of fitted curves (``afmfit report``).
+
+    Parameters
+    ----------
+    results : FitResults, list of CurveResult or of row dicts, or a path to saved JSON
+        What to report (the JSON of ``afmfit fit --json`` or :meth:`FitResults.to_json`).
+    pdf : str or path-like
+        Output PDF, written atomically.
+    max_curves : int, optional
+        Draw at most this many per-curve pages.
+    png_dir : str or path-like, optional
+        Also save every page as a PNG in this folder.
+    table : path or ForceTable, optional
+        Force table for the model pages (default: the rows', else the shipped one).
+    progress : bool, optional
+        A progress bar on stderr (None: when there are more than 5 pages).
+    base_dir : path, optional
+        Folder relative file names in the rows are resolved against.
+
+    Returns
+    -------
+    dict
+        ``{"path", "pages", "n_curves", "n_failed", "png"}``.
+
+    Raises
+    ------
+    InputError
+        No rows, an unwritable PDF, a bad results file.
+    """
+    from . import reporting as rep
+
+    if isinstance(results, (str, os.PathLike)):
+        from pathlib import Path
+
+        rows = rep.load_rows(results)
+        base_dir = base_dir or Path(results).resolve().parent
+    else:
+        rows = [r.row if isinstance(r, CurveResult) else dict(r) for r in results]
+    if table is not None and not isinstance(table, (str, os.PathLike)):
+        table = getattr(table, "path", table)
+    try:
+        return rep.write_report(rows, pdf, table=table, max_curves=max_curves,
+                                progress=progress, base_dir=base_dir, png_dir=png_dir)
+    except OSError as exc:
+        where = exc.filename or os.fspath(pdf)
+        raise InputError(f"cannot write {where}: {exc.strerror or exc}") from None
+
+
+def build_table(out, *, tau_min: float = 1e-4, tau_max: float = 1e3, n_tau: int = 43,
+                delta_min: float = 1e-3, delta_max: float = 0.5, n_delta: int = 100,
+                nus: Sequence[float] = (0.5,), contacts: Sequence[str] = ("frictionless",),
+                accuracy: float = 1e-3, jobs: int = 1, resume: bool = False,
+                progress: bool = True, command_line: str = ""):
+    """Compute a force table F/(E* r²)(τ, δ/r) with the FEM (``afmfit build-table``).
+
+    Parameters
+    ----------
+    out : str or path-like
+        Output HDF5 file (written atomically; checkpoints beside it).
+    tau_min, tau_max, n_tau : float, float, int
+        τ = t/(r E*) grid (log-spaced).
+    delta_min, delta_max, n_delta : float, float, int
+        δ/r grid (log-spaced, fractions of r).
+    nus : sequence of float
+        Poisson's ratios.
+    contacts : sequence of {"frictionless", "bonded"}
+    accuracy : float
+        Wanted relative accuracy of the solver.
+    jobs : int
+        Parallel processes (one per (ν, contact) group).
+    resume : bool
+        Continue an interrupted build from its checkpoints.
+    progress : bool
+        A progress bar on stderr.
+    command_line : str
+        Stored in the file's ``command_line`` attribute.
+
+    Returns
+    -------
+    afmfit.table.ForceTable
+        The table, loaded and validated.
+
+    Raises
+    ------
+    InputError
+        A bad grid or option.
+    """
+    from .table import load_table
+    from .table_build import build_table as run
+
+    path = run(out, tau_min=tau_min, tau_max=tau_max, n_tau=n_tau, delta_min=delta_min,
+               delta_max=delta_max, n_delta=n_delta, nus=tuple(nus), contacts=tuple(contacts),
+               accuracy=accuracy, jobs=jobs, resume=resume, command_line=command_line,
+               progress=progress)
+    return load_table(path)
+
