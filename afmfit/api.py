@@ -269,6 +269,12 @@ def fit(data, *, r: float | None = None, E: float | None = None, t: float | None
     items = [os.fspath(x) if isinstance(x, os.PathLike) else x for x in items]
     if not items:
         raise InputError("nothing to fit: give at least one file or curve")
+    from .curves import Curve
+
+    for x in items:
+        if not isinstance(x, (str, Curve)):
+            raise InputError(f"afmfit.fit takes file paths or curves from afmfit.load; got "
+                             f"{type(x).__name__} {str(x)[:40]!r}")
     if table is not None and not isinstance(table, (str, os.PathLike)):
         table = getattr(table, "path", table)
     if not isinstance(jobs, int) or jobs < 1:

@@ -80,6 +80,10 @@ def test_errors_are_the_packages_with_the_cli_message():
     with pytest.raises(afmfit.InputError, match="no such file"):
         afmfit.load("no/such/file.csv")
     assert issubclass(afmfit.TableError, afmfit.AfmfitError)
+    with pytest.raises(afmfit.InputError, match="takes file paths or curves"):
+        afmfit.fit([PDMS, 3.5], r=50e-9)
+    with pytest.raises(afmfit.InputError, match="nothing to fit"):
+        afmfit.fit([], r=50e-9)
 
 
 def test_a_bad_file_is_a_failed_result_not_an_exception(tmp_path):
