@@ -207,7 +207,8 @@ def fit(data, *, r: float | None = None, E: float | None = None, t: float | None
         invols: float | None = None, units: str | None = None, table=None,
         interval: str = "jacobian", k_err: float | None = None,
         invols_err: float | None = None, r_err: float | None = None,
-        sensitivity: bool = True, jobs: int = 1, progress: bool = False) -> FitResults:
+        sensitivity: bool = True, jobs: int = 1, progress: bool = False, client=None,
+        journal=None, resume: bool = False) -> FitResults:
     """Fit force curves and deduce the missing one of r, E, t (``afmfit fit``).
 
     Give two of r, E, t to deduce the third; r alone deduces E and t together when the data
@@ -250,6 +251,15 @@ def fit(data, *, r: float | None = None, E: float | None = None, t: float | None
         Parallel processes.
     progress : bool
         A progress bar on stderr for more than a few curves.
+    client : distributed.Client, optional
+        Fit on this Dask cluster's workers (they read the files: the paths must be reachable
+        from them) instead of `jobs` local processes.
+    journal : path-like, optional
+        Append every finished file (or curve) to this file as it completes, so that an
+        interrupted batch loses nothing (``afmfit fit --out X`` uses ``X.journal``).
+    resume : bool
+        Read back the `journal` of an interrupted run of the same batch and fit only what is
+        missing.
 
     Returns
     -------
@@ -282,7 +292,8 @@ def fit(data, *, r: float | None = None, E: float | None = None, t: float | None
     rows = fit_paths(items, r=r, E=E, t=t, nu=nu, contact=contact, onset=onset,
                      fit_range=fit_range, segment=segment, k=k, invols=invols, units=units,
                      table=table, interval=interval, k_err=k_err, invols_err=invols_err,
-                     r_err=r_err, sensitivity=sensitivity, jobs=jobs, progress=progress)
+                     r_err=r_err, sensitivity=sensitivity, jobs=jobs, progress=progress,
+                     client=client, journal=journal, resume=resume)
     return FitResults(rows)
 
 

@@ -66,7 +66,7 @@ from typing import Any, NamedTuple
 
 from . import __version__
 from .errors import AfmfitError, InputError
-from .parallel import pin_blas_threads, single_blas_thread_env
+from .parallel import one_blas_thread, pin_blas_threads, single_blas_thread_env
 
 __all__ = ["STABLE_KEYS", "expand_paths", "fit_one", "fit_paths", "load_file", "parse_range"]
 
@@ -596,13 +596,26 @@ def _work_file(args) -> list[dict]:
     return [fit_one(c, settings) for c in curves]
 
 
+def _fingerprint(settings: dict, entries) -> dict:
+    """What a journal must match to be resumed: the settings and the paths, JSON-plain."""
+    plain = {k: (list(v) if isinstance(v, tuple) else v) for k, v in settings.items()}
+    return {"settings": plain, "paths": [str(p) for p, _ in entries],
+            "afmfit_version": __version__}
+
+
 def fit_paths(
     paths: list[str], *, r=None, E=None, t=None, nu=0.5, contact="frictionless", onset="fit",
     fit_range=None, segment="approach", k=None, invols=None, units=None, table=None,
     interval="jacobian", k_err=None, invols_err=None, r_err=None, sensitivity=True, jobs=1,
-    progress=True,
+    progress=True, client=None, journal=None, resume=False,
 ) -> list[dict]:
     """One row per curve of every file in `paths` (see the module docstring). SI units.
+
+    `client`: a ``distributed.Client``: files are fitted on its workers
+    (:mod:`afmfit.distributed`) instead of `jobs` local processes. `journal`: a path; every
+    finished file (or curve) is appended to it as it completes (:mod:`afmfit.journal`), and
+    with `resume` a journal left by an interrupted run of the same batch is read back and
+    only what is missing is fitted.
 
     Raises InputError/TableError only for bad settings (a usage error for the whole batch);
     problems with one file or curve become error rows.
@@ -637,27 +650,49 @@ def fit_paths(
         tab._slices_for(0.5 if nu is None else float(nu), contact)
         settings["table"] = tab.path
     entries = expand_paths(list(paths))
+    jrn = None
+    if journal is not None:
+        from .journal import Journal
+
+        jrn = Journal(journal, _fingerprint(settings, entries), resume=resume)
     files = [p for p, problem in entries if not problem]
     parallel = bool(jobs and jobs > 1)
     # many files: each worker loads and fits whole files (only paths cross processes);
-    # few files (e.g. one force map): load here and spread the curves over the workers
-    by_file = parallel and len(files) >= 4 * int(jobs)
+    # few files (e.g. one force map): load here and spread the curves over the workers;
+    # on a Dask cluster, always whole files (the workers read them)
+    by_file = client is not None or (parallel and len(files) >= 4 * int(jobs))
     slots: list[Any] = []       # per entry: a row list, or None (filled by the workers)
-    tasks = []
+    tasks = []                  # (slot, path or curve, journal unit)
     for path, problem in entries:
         if problem:
             slots.append([_error_row(settings, path, None, problem, "load")])
         elif by_file:
-            slots.append(None)
-            tasks.append((len(slots) - 1, path))
+            slots.append(jrn.get(path) if jrn else None)
+            if slots[-1] is None:
+                tasks.append((len(slots) - 1, path, path))
         else:
             curves, err = _load(path, settings)
             if err is not None:
                 slots.append([err])
                 continue
             for c in curves:
-                slots.append(None)
-                tasks.append((len(slots) - 1, c))
+                unit = f"{c.source}#{c.index}"
+                rows = jrn.get(unit) if jrn else None
+                slots.append(None if rows is None else rows)
+                if rows is None:
+                    tasks.append((len(slots) - 1, c, unit))
+    def done(slot, unit, rows):
+        slots[slot] = rows
+        if jrn is not None:
+            jrn.record(unit, rows)
+
+    if client is not None:
+        from .distributed import fit_files_on_dask
+
+        fit_files_on_dask(client, [(i, p) for i, p, _ in tasks], settings,
+                          on_result=lambda slot, path, rows: done(slot, path, rows),
+                          progress=progress and len(tasks) > PROGRESS_MIN)
+        return [row for rows in slots if rows for row in rows]
     n_bar = len(tasks)
     bar = None
     if progress and n_bar > PROGRESS_MIN:
@@ -678,16 +713,18 @@ def fit_paths(
                     max_workers=int(jobs), initializer=pin_blas_threads) as ex:
                 # small chunks: the last ones do not leave a worker idle for long
                 chunk = max(1, min(16, len(tasks) // (8 * int(jobs))))
-                results = ex.map(fn, [(x, settings) for _, x in tasks], chunksize=chunk)
-                for (i, _), res in zip(tasks, results, strict=True):
-                    slots[i] = res if by_file else [res]
+                results = ex.map(fn, [(x, settings) for _, x, _ in tasks], chunksize=chunk)
+                for (i, _, unit), res in zip(tasks, results, strict=True):
+                    done(i, unit, res if by_file else [res])
                     if bar:
                         bar.update(1)
         else:
-            for i, c in tasks:
-                slots[i] = [fit_one(c, settings)]
-                if bar:
-                    bar.update(1)
+            with one_blas_thread():
+                for i, c, unit in tasks:
+                    done(i, unit,
+                         _work_file((c, settings)) if by_file else [fit_one(c, settings)])
+                    if bar:
+                        bar.update(1)
     finally:
         if bar:
             bar.close()

@@ -137,13 +137,21 @@ def _fail(msg, code=2):
               help="onset sensitivity: re-fit with the contact point held at 0, ±1, ±2, ±3 "
                    "noise widths (seed fig. 12); off saves ~20 % of a batch's time")
 @click.option("--jobs", type=int, default=1, show_default=True, help="parallel processes")
+@click.option("--dask", "dask", default=None, metavar="ADDRESS|local[:N]",
+              help="fit on a Dask cluster: a scheduler address (tcp://host:8786) or local:N "
+                   "worker processes; the workers read the files, so paths must be "
+                   "reachable from them (pip install 'afmfit[dask]')")
+@click.option("--resume", is_flag=True,
+              help="continue an interrupted --out batch from its journal (OUT.journal), "
+                   "fitting only what is missing")
 @click.option("--json", "as_json", is_flag=True,
               help="print a JSON list, one object per curve (SI units)")
 @click.option("--out", "out", type=click.Path(dir_okay=False), default=None,
               help="write the results as CSV (one row per curve, SI units)")
 @click.option("--quiet", is_flag=True, help="no progress bar")
 def fit(files, r, E, t, nu, contact, onset, fit_range, segment, k, invols, units, table,
-        interval, k_err, invols_err, r_err, sensitivity, jobs, as_json, out, quiet):
+        interval, k_err, invols_err, r_err, sensitivity, jobs, dask, resume, as_json, out,
+        quiet):
     """Fit force curves in FILES (files, globs, folders, force maps) and deduce the missing
     one of r, E, t; with only r, E and t together when the data determine t.
 
@@ -160,16 +168,33 @@ def fit(files, r, E, t, nu, contact, onset, fit_range, segment, k, invols, units
         sys.exit(130)
     if jobs < 1:
         _fail("--jobs must be >= 1")
+    if resume and not out:
+        _fail("--resume continues an interrupted --out batch: give the same --out FILE")
+    from contextlib import nullcontext
+
+    from .journal import journal_path
+
+    journal = journal_path(out) if out else None
     try:
-        results = fit_api(list(files), r=r, E=E, t=t, nu=nu, contact=contact, onset=onset,
-                          fit_range=fit_range, segment=segment, k=k, invols=invols,
-                          units=units, table=table, interval=interval, k_err=k_err,
-                          invols_err=invols_err, r_err=r_err, sensitivity=sensitivity,
-                          jobs=jobs, progress=not quiet)
+        if dask:
+            from .distributed import dask_client
+
+            cluster = dask_client(dask)
+        else:
+            cluster = nullcontext()
+        with cluster as client:
+            results = fit_api(list(files), r=r, E=E, t=t, nu=nu, contact=contact,
+                              onset=onset, fit_range=fit_range, segment=segment, k=k,
+                              invols=invols, units=units, table=table, interval=interval,
+                              k_err=k_err, invols_err=invols_err, r_err=r_err,
+                              sensitivity=sensitivity, jobs=jobs, progress=not quiet,
+                              client=client, journal=journal, resume=resume)
     except AfmfitError as exc:
         _fail(str(exc), exc.exit_code)
     except KeyboardInterrupt:
-        _fail("interrupted", 130)
+        kept = (f"; the finished curves are kept in {journal}: rerun the same command with "
+                "--resume to fit only the rest") if journal and journal.exists() else ""
+        _fail(f"interrupted{kept}", 130)
     rows = results.rows
     n_err = sum(1 for row in rows if row.get("error"))
     if as_json:
@@ -183,6 +208,7 @@ def fit(files, r, E, t, nu, contact, onset, fit_range, segment, k, invols, units
             write_csv(rows, out)
         except OSError as exc:
             _fail(f"cannot write {out}: {exc.strerror or exc}")
+        journal.unlink(missing_ok=True)  # the CSV is complete: the journal has done its job
     if n_err:
         nothing = all(row.get("error_stage") in ("load", "settings") for row in rows)
         if nothing:

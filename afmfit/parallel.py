@@ -40,3 +40,18 @@ def pin_blas_threads() -> None:
         threadpool_limits(1)
     except Exception:  # noqa: BLE001 - best effort
         pass
+
+
+@contextmanager
+def one_blas_thread():
+    """One BLAS thread inside the block, in this process: the in-process fit then does the
+    same arithmetic as the pinned workers, so rows are bitwise the same for every --jobs and
+    --dask (a two-thread BLAS sums in another order: ~1 ulp apart). Best effort."""
+    try:
+        import scipy.linalg  # noqa: F401
+        from threadpoolctl import threadpool_limits
+    except Exception:  # noqa: BLE001 - best effort
+        yield
+        return
+    with threadpool_limits(1):
+        yield

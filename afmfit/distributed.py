@@ -1,0 +1,215 @@
+"""Fitting on a Dask cluster (``afmfit fit --dask ADDRESS`` or ``--dask local[:N]``).
+
+Work is shipped in chunks of whole files; the workers load the files themselves, so the paths
+must be reachable from them (a shared file system; give absolute paths to a remote cluster):
+the first chunk's paths are checked on a worker before anything is fitted. Results stream back
+as chunks complete, are journaled (:mod:`afmfit.journal`) and advance the progress bar. A
+chunk whose worker dies is run once more by Dask on another worker; a chunk that fails again is
+split into its files, each tried alone, and a file that kills its workers again becomes that
+file's error row: the batch goes on. Every worker runs one BLAS thread (:mod:`afmfit.parallel`).
+
+dask.distributed is an optional dependency (``pip install 'afmfit[dask]'``), imported here only.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import uuid
+from contextlib import contextmanager
+from typing import Any
+
+from .errors import InputError
+
+INSTALL_HINT = "--dask needs dask.distributed: pip install 'afmfit[dask]'"
+#: chunks per worker: enough that the last chunks leave no worker idle for long
+CHUNKS_PER_WORKER = 4
+MAX_CHUNK_FILES = 16
+#: worker deaths a task may cause before Dask gives up on it (local clusters)
+ALLOWED_FAILURES = 1
+
+
+def _import_distributed():
+    try:
+        import distributed
+    except ImportError:
+        raise InputError(INSTALL_HINT) from None
+    return distributed
+
+
+def parse_dask(text: str) -> tuple[str, Any]:
+    """``"local"`` -> ("local", None), ``"local:3"`` -> ("local", 3), else ("address", text)."""
+    text = (text or "").strip()
+    if text == "local":
+        return "local", None
+    if text.startswith("local:"):
+        n = text.split(":", 1)[1]
+        if not n.isdigit() or int(n) < 1:
+            raise InputError(f"--dask {text}: give local:N with N >= 1 worker processes")
+        return "local", int(n)
+    if not text:
+        raise InputError("--dask needs a scheduler address (tcp://host:8786) or local[:N]")
+    return "address", text
+
+
+def _pin_blas(worker=None) -> None:
+    from .parallel import pin_blas_threads
+
+    pin_blas_threads()
+
+
+@contextmanager
+def dask_client(spec: str):
+    """A connected ``distributed.Client`` for ``--dask`` `spec`; a LocalCluster is closed after.
+
+    Raises
+    ------
+    InputError
+        dask is not installed, or the scheduler cannot be reached.
+    """
+    distributed = _import_distributed()
+    kind, value = parse_dask(spec)
+    cluster = None
+    try:
+        if kind == "local":
+            import dask
+
+            from .parallel import single_blas_thread_env
+
+            n = value or os.cpu_count() or 1
+            # a task whose worker dies is run once more elsewhere, then reported: a file that
+            # kills its worker twice becomes its error row (the default, 3, wastes workers)
+            with single_blas_thread_env(), dask.config.set(
+                    {"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}):
+                cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1,
+                                                   processes=True, dashboard_address=None)
+            client = distributed.Client(cluster)
+        else:
+            try:
+                client = distributed.Client(value, timeout="10s")
+            except (OSError, TimeoutError) as exc:
+                raise InputError(f"--dask {value}: cannot reach the scheduler ({exc}); start "
+                                 "one (dask scheduler) or use --dask local") from None
+    except InputError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - cluster start-up raises many kinds
+        if cluster is not None:
+            cluster.close()
+        raise InputError(f"--dask {spec}: cannot start the cluster ({exc})") from None
+    try:
+        prepare_client(client)
+        yield client
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def prepare_client(client) -> None:
+    """Pin one BLAS thread in `client`'s workers, also in workers that start later."""
+    from distributed.diagnostics.plugin import WorkerPlugin
+
+    class PinBlas(WorkerPlugin):
+        name = "afmfit-pin-blas"
+
+        def setup(self, worker):
+            _pin_blas(worker)
+
+    client.register_plugin(PinBlas(), name=PinBlas.name)
+
+
+def _n_workers(client) -> int:
+    try:
+        return max(1, len(client.scheduler_info().get("workers", {})))
+    except Exception:  # noqa: BLE001
+        return 1
+
+
+def _missing_paths(paths: list[str]) -> list[str]:
+    """On a worker: the paths it cannot open."""
+    return [p for p in paths if not os.path.isfile(p)]
+
+
+def _fit_files(paths: list[str], settings: dict) -> list[list[dict]]:
+    """On a worker: load and fit whole files; one row list per file."""
+    from .batch import _work_file
+
+    return [_work_file((p, settings)) for p in paths]
+
+
+#: the function the workers run on a chunk of paths (a module attribute, so tests can inject
+#: faults into it)
+WORK = _fit_files
+
+
+def _died_row(settings, path, exc) -> dict:
+    from .batch import _error_row
+
+    why = " ".join(str(exc).split())[:200]
+    return _error_row(settings, path, None,
+                      f"{path}: the Dask workers died each time they fitted this file "
+                      f"({why}); it may crash the reader or exhaust a worker's memory", "fit")
+
+
+def fit_files_on_dask(client, files: list[tuple[int, str]], settings: dict, *,
+                      on_result, progress: bool = True) -> None:
+    """Fit `files` ((slot, path) pairs) on `client`; ``on_result(slot, path, rows)`` per file.
+
+    Raises
+    ------
+    InputError
+        The workers cannot see the first chunk's files.
+    """
+    if not files:
+        return
+    distributed = _import_distributed()
+    n_workers = _n_workers(client)
+    size = max(1, min(MAX_CHUNK_FILES,
+                      math.ceil(len(files) / (CHUNKS_PER_WORKER * n_workers))))
+    chunks = [files[i:i + size] for i in range(0, len(files), size)]
+    first = [p for _, p in chunks[0]]
+    missing = client.submit(_missing_paths, first, pure=False).result()
+    if missing:
+        raise InputError(f"the Dask workers cannot open {missing[0]}"
+                         + (f" (and {len(missing) - 1} more)" if len(missing) > 1 else "")
+                         + ": the paths must be reachable from the workers (a shared file "
+                           "system; give absolute paths to a remote cluster)")
+    token = uuid.uuid4().hex[:8]
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(files), file=sys.stderr, unit="file", desc="afmfit fit (dask)")
+    futures = {}
+    for i, chunk in enumerate(chunks):
+        fut = client.submit(WORK, [p for _, p in chunk], settings, retries=1,
+                            pure=False, key=f"afmfit-fit-{token}-{i}")
+        futures[fut] = (chunk, True)
+    pending = distributed.as_completed(list(futures))
+    try:
+        for fut in pending:
+            chunk, splittable = futures.pop(fut)
+            try:
+                results = fut.result()
+            except Exception as exc:  # noqa: BLE001 - KilledWorker, a crashed worker...
+                if splittable and len(chunk) > 1:
+                    for j, item in enumerate(chunk):
+                        sub = client.submit(WORK, [item[1]], settings, retries=0,
+                                            pure=False, key=f"{fut.key}-{j}")
+                        futures[sub] = ([item], False)
+                        pending.add(sub)
+                    continue
+                # one file that failed on two workers (Dask's retry, or the split's try)
+                results = [[_died_row(settings, chunk[0][1], exc)]]
+            finally:
+                fut.release()
+            for (slot, path), rows in zip(chunk, results, strict=True):
+                on_result(slot, path, rows)
+            if bar:
+                bar.update(len(chunk))
+    finally:
+        for fut in list(futures):
+            fut.cancel()
+        if bar:
+            bar.close()

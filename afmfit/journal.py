@@ -1,0 +1,105 @@
+"""The journal of a batch fit: finished work written as it completes, so that nothing is lost.
+
+``afmfit fit ... --out results.csv`` appends every finished unit of work (a file, or one curve
+of a file) to ``results.csv.journal`` as one JSON line, flushed and synced; the CSV itself
+appears atomically when the batch is complete, and the journal is then removed. An interrupted
+batch (Ctrl-C, a killed client, lost workers) leaves the journal; ``--resume`` reads it back and
+fits only what is missing. The journal's first line records the batch's settings and paths:
+resuming with other ones is refused, since the rows would not belong together.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+from .errors import InputError
+
+FORMAT = "afmfit-fit-journal"
+VERSION = 1
+
+
+def journal_path(out) -> Path:
+    """The journal beside the output file `out`."""
+    return Path(str(out) + ".journal")
+
+
+class Journal:
+    """Append-only record of finished units: ``{"unit": key, "rows": [...]}`` per line.
+
+    Parameters
+    ----------
+    path : path-like
+        The journal file.
+    fingerprint : dict
+        JSON-able description of the batch (settings, paths); a resumed journal must match.
+    resume : bool
+        Continue the journal at `path` (an error if it was written for another batch); without
+        it an existing journal is an error too, so that an interrupted batch is never
+        silently thrown away.
+    """
+
+    def __init__(self, path, fingerprint: dict[str, Any], *, resume: bool = False):
+        self.path = Path(path)
+        self.fingerprint = json.loads(json.dumps(fingerprint))
+        self.done: dict[str, list[dict]] = {}
+        if self.path.exists():
+            if not resume:
+                raise InputError(f"{self.path} holds an interrupted batch: rerun with --resume "
+                                 "to continue it, or delete it to start again")
+            self._read()
+        elif resume and not self.path.parent.exists():
+            raise InputError(f"{self.path.parent}: no such folder for the output")
+        if not self.path.exists():
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._append({"format": FORMAT, "version": VERSION,
+                          "fingerprint": self.fingerprint})
+
+    def _read(self) -> None:
+        lines = self.path.read_bytes().split(b"\n")
+        try:
+            head = json.loads(lines[0])
+        except (ValueError, IndexError):
+            raise InputError(f"{self.path} is not an afmfit journal; delete it to start "
+                             "again") from None
+        if head.get("format") != FORMAT or head.get("version") != VERSION:
+            raise InputError(f"{self.path} is not an afmfit journal of version {VERSION}; "
+                             "delete it to start again")
+        if head.get("fingerprint") != self.fingerprint:
+            raise InputError(f"{self.path} was written by a batch with other settings or "
+                             "files: resume with the same command, or delete it to start again")
+        good = len(lines[0]) + 1
+        for line in lines[1:]:
+            if not line.strip():
+                good += len(line) + 1
+                continue
+            try:
+                entry = json.loads(line)
+            except ValueError:
+                break  # the last line of a killed run, half written: that unit is redone
+            self.done[entry["unit"]] = entry["rows"]
+            good += len(line) + 1
+        with open(self.path, "r+b") as fh:  # drop a half-written tail before appending
+            fh.truncate(min(good, os.path.getsize(self.path)))
+
+    def _append(self, obj) -> None:
+        data = (json.dumps(obj, allow_nan=False) + "\n").encode()
+        with open(self.path, "ab") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+
+    def get(self, unit: str) -> list[dict] | None:
+        """The rows of a finished unit, or None."""
+        return self.done.get(unit)
+
+    def record(self, unit: str, rows: list[dict]) -> None:
+        """Write a finished unit (durable before this returns)."""
+        self._append({"unit": unit, "rows": rows})
+        self.done[unit] = rows
+
+    def remove(self) -> None:
+        """The batch is complete and its output written: the journal is no longer needed."""
+        self.path.unlink(missing_ok=True)

@@ -1,0 +1,181 @@
+"""Fitting on a real Dask LocalCluster (2 worker processes) and batches that survive interruption:
+the same rows as one local process, a lost worker loses no row, a file that kills its worker twice
+becomes its error row, and a killed client resumes to the same final file."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+import afmfit
+from afmfit.batch import fit_paths
+from afmfit.cli import main
+from afmfit.journal import Journal
+
+distributed = pytest.importorskip("distributed")
+
+ROOT = Path(__file__).resolve().parent.parent
+SAMPLES = sorted(str(p) for p in (ROOT / "sample_curves").glob("*.csv"))
+DATA = sorted(str(p) for p in (ROOT / "tests" / "data").iterdir()
+              if not p.name.startswith("LICENSE"))
+SPOT3 = ROOT / "tests" / "data" / "fmt-jpk-fd_spot3-0192.jpk-force"
+PDMS = ROOT / "sample_curves" / "pdms_sharp_tip.csv"
+
+
+@pytest.fixture(scope="module")
+def client():
+    from afmfit.distributed import dask_client
+
+    with dask_client("local:2") as c:
+        yield c
+
+
+def test_dask_rows_equal_local_rows(client):
+    """Sample curves (their header r) and the real files (r = 10 µm, t = 0): identical rows."""
+    for paths, kw in ((SAMPLES, {"sensitivity": False}),
+                      (DATA, {"r": 10e-6, "t": 0.0, "sensitivity": False})):
+        local = fit_paths(paths, progress=False, **kw)
+        remote = fit_paths(paths, progress=False, client=client, **kw)
+        assert len(remote) == len(local) > len(paths) - 1
+        assert json.dumps(remote) == json.dumps(local)
+
+
+def _copies(tmp_path, src, n):
+    folder = tmp_path / "batch"
+    folder.mkdir()
+    for i in range(n):
+        shutil.copy(src, folder / f"c{i:03d}{src.suffix}")
+    return sorted(str(p) for p in folder.iterdir())
+
+
+def test_a_worker_lost_mid_batch_loses_no_row(client, tmp_path, monkeypatch):
+    """The worker fitting one chunk is killed (SIGKILL) the first time: Dask retries it."""
+    import cloudpickle
+
+    import afmfit.distributed as D
+
+    paths = _copies(tmp_path, PDMS, 12)
+    marker = tmp_path / "killed-once"
+    victim = paths[5]
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+
+    def work(chunk, settings):
+        if victim in chunk and not marker.exists():
+            marker.write_text("x")
+            os.kill(os.getpid(), signal.SIGKILL)
+        return D._fit_files(chunk, settings)
+
+    monkeypatch.setattr(D, "WORK", work)
+    rows = fit_paths(paths, sensitivity=False, progress=False, client=client)
+    assert marker.exists(), "the worker was not killed: the test did not test anything"
+    local = fit_paths(paths, sensitivity=False, progress=False)
+    assert json.dumps(rows) == json.dumps(local)
+    client.wait_for_workers(2, timeout=60)
+
+
+def test_a_file_that_kills_its_worker_twice_is_its_error_row(client, tmp_path, monkeypatch):
+    import cloudpickle
+
+    import afmfit.distributed as D
+
+    paths = _copies(tmp_path, PDMS, 6)
+    poison = paths[2]
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+
+    def work(chunk, settings):
+        if poison in chunk:
+            os.kill(os.getpid(), signal.SIGKILL)
+        return D._fit_files(chunk, settings)
+
+    monkeypatch.setattr(D, "WORK", work)
+    rows = fit_paths(paths, sensitivity=False, progress=False, client=client)
+    assert [r["file"] for r in rows] == paths
+    bad = [r for r in rows if r["error"]]
+    assert [r["file"] for r in bad] == [poison]
+    assert "died each time" in bad[0]["error"]
+    good = [r for r in rows if not r["error"]]
+    assert len({r["E_Pa"] for r in good}) == 1  # the same curve five times, the same answer
+    client.wait_for_workers(2, timeout=60)
+
+
+def test_unreachable_paths_fail_clearly(client, tmp_path):
+    from afmfit.distributed import fit_files_on_dask
+
+    with pytest.raises(afmfit.InputError, match="reachable from the workers"):
+        fit_files_on_dask(client, [(0, str(tmp_path / "gone.csv"))], {}, on_result=print,
+                          progress=False)
+
+
+def test_cli_dask_option_and_missing_dask(monkeypatch, tmp_path):
+    res = CliRunner().invoke(main, ["fit", str(PDMS), "--dask", "local:0"])
+    assert res.exit_code == 2 and "local:N with N >= 1" in res.stderr
+    monkeypatch.setitem(sys.modules, "distributed", None)
+    res = CliRunner().invoke(main, ["fit", str(PDMS), "--dask", "local:2"])
+    assert res.exit_code == 2
+    assert res.stderr.strip() == ("afmfit: error: --dask needs dask.distributed: "
+                                  "pip install 'afmfit[dask]'")
+
+
+# ---------------------------------------------------------------------------- the journal
+def test_journal_keeps_units_and_drops_a_half_written_tail(tmp_path):
+    path = tmp_path / "out.csv.journal"
+    j = Journal(path, {"a": 1})
+    j.record("f1", [{"E_Pa": 1.0}])
+    j.record("f2", [{"E_Pa": 2.0}])
+    with open(path, "ab") as fh:
+        fh.write(b'{"unit": "f3", "rows": [{"E_')  # killed while writing
+    with pytest.raises(afmfit.InputError, match="--resume"):
+        Journal(path, {"a": 1})
+    with pytest.raises(afmfit.InputError, match="other settings"):
+        Journal(path, {"a": 2}, resume=True)
+    again = Journal(path, {"a": 1}, resume=True)
+    assert again.done == {"f1": [{"E_Pa": 1.0}], "f2": [{"E_Pa": 2.0}]}
+    again.record("f3", [{"E_Pa": 3.0}])
+    assert Journal(path, {"a": 1}, resume=True).get("f3") == [{"E_Pa": 3.0}]
+
+
+def _read_csv(path):
+    with open(path, newline="", encoding="utf-8") as fh:
+        return list(csv.reader(fh))
+
+
+def test_killed_client_resumes_to_the_same_file(tmp_path):
+    """SIGKILL the CLI mid-batch; --resume fits only the rest; the CSV equals an uninterrupted
+    run's, byte for byte."""
+    paths = _copies(tmp_path, SPOT3, 30)
+    args = [*paths, "--r", "10e-6", "--t", "0", "--quiet"]
+    full = tmp_path / "full.csv"
+    res = CliRunner().invoke(main, ["fit", *args, "--out", str(full)])
+    assert res.exit_code == 0, res.stderr
+    out = tmp_path / "cut.csv"
+    journal = Path(str(out) + ".journal")
+    cmd = [sys.executable, "-m", "afmfit", "fit", *args, "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if journal.exists() and journal.read_bytes().count(b"\n") >= 6:
+            break
+        time.sleep(0.02)
+    assert proc.poll() is None, "the batch ended before it could be killed"
+    proc.kill()
+    proc.wait()
+    assert not out.exists() and journal.exists()
+    n_done = journal.read_bytes().count(b"\n") - 1
+    assert 5 <= n_done < len(paths)
+    res = CliRunner().invoke(main, ["fit", *args, "--out", str(out)])
+    assert res.exit_code == 2 and "--resume" in res.stderr
+    res = CliRunner().invoke(main, ["fit", *args, "--out", str(out), "--resume"])
+    assert res.exit_code == 0, res.stderr
+    assert out.read_bytes() == full.read_bytes()
+    assert not journal.exists()
+    assert _read_csv(out)[0][0] == "file"
