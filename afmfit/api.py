@@ -411,7 +411,7 @@ def build_table(out, *, tau_min: float = 1e-4, tau_max: float = 1e3, n_tau: int 
                 delta_min: float = 1e-3, delta_max: float = 0.5, n_delta: int = 100,
                 nus: Sequence[float] = (0.5,), contacts: Sequence[str] = ("frictionless",),
                 accuracy: float = 1e-3, jobs: int = 1, resume: bool = False,
-                progress: bool = True, command_line: str = ""):
+                progress: bool = True, command_line: str = "", client=None):
     """Compute a force table F/(E* r²)(τ, δ/r) with the FEM (``afmfit build-table``).
 
     Parameters
@@ -435,6 +435,9 @@ def build_table(out, *, tau_min: float = 1e-4, tau_max: float = 1e3, n_tau: int 
         A progress bar on stderr.
     command_line : str
         Stored in the file's ``command_line`` attribute.
+    client : distributed.Client, optional
+        Compute the τ slices on this Dask cluster (the folder of `out` must be reachable
+        from its workers, which write the checkpoints there).
 
     Returns
     -------
@@ -452,6 +455,6 @@ def build_table(out, *, tau_min: float = 1e-4, tau_max: float = 1e3, n_tau: int 
     path = run(out, tau_min=tau_min, tau_max=tau_max, n_tau=n_tau, delta_min=delta_min,
                delta_max=delta_max, n_delta=n_delta, nus=tuple(nus), contacts=tuple(contacts),
                accuracy=accuracy, jobs=jobs, resume=resume, command_line=command_line,
-               progress=progress)
+               progress=progress, client=client)
     return load_table(path)
 

@@ -143,23 +143,33 @@ def simulate(r, E, nu, t, delta_max, delta_min, n_depths, deltas, accuracy, cont
 @click.option("--accuracy", type=float, default=1e-3, show_default=True)
 @click.option("--jobs", type=int, default=1, show_default=True,
               help="parallel processes (one per nu/contact group)")
+@click.option("--dask", "dask", default=None, metavar="ADDRESS|local[:N]",
+              help="compute the tau slices on a Dask cluster (scheduler address or local:N); "
+                   "the workers write the checkpoints beside --out, which must be reachable "
+                   "from them (pip install 'afmfit[dask]')")
 @click.option("--resume", is_flag=True, help="continue an interrupted build")
 @click.option("--quiet", is_flag=True, help="no progress bar")
 @friendly_errors
 def build_table_cmd(out, tau_min, tau_max, n_tau, delta_min, delta_max, n_delta, nus,
-                    contacts, accuracy, jobs, resume, quiet):
+                    contacts, accuracy, jobs, dask, resume, quiet):
     """Compute the HDF5 force table F/(E* r^2)(tau, delta/r) with the FEM."""
     import shlex
+    from contextlib import nullcontext
 
     from . import api
 
-    tab = api.build_table(out or "afmfit_table.h5", tau_min=tau_min, tau_max=tau_max,
-                          n_tau=n_tau, delta_min=delta_min, delta_max=delta_max,
-                          n_delta=n_delta, nus=nus or (0.5,),
-                          contacts=contacts or ("frictionless",), accuracy=accuracy, jobs=jobs,
-                          resume=resume, progress=not quiet,
-                          command_line="afmfit " + " ".join(shlex.quote(a)
-                                                            for a in sys.argv[1:]))
+    if dask:
+        from .distributed import dask_client
+
+        cluster = dask_client(dask)
+    else:
+        cluster = nullcontext()
+    with cluster as client:
+        tab = api.build_table(out or "afmfit_table.h5", tau_min=tau_min, tau_max=tau_max,
+            n_tau=n_tau, delta_min=delta_min, delta_max=delta_max, n_delta=n_delta,
+            nus=nus or (0.5,), contacts=contacts or ("frictionless",), accuracy=accuracy,
+            jobs=jobs, resume=resume, progress=not quiet, client=client,
+            command_line="afmfit " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
     click.echo(f"wrote {tab.describe()}")
     click.echo(f"build time {tab.attrs['build_wall_time_s']:.1f} s")
 

@@ -1,4 +1,4 @@
-"""Fitting on a Dask cluster (``afmfit fit --dask ADDRESS`` or ``--dask local[:N]``).
+"""Dask clusters for `afmfit fit` and `afmfit build-table` (--dask ADDRESS or local[:N]).
 
 Work is shipped in chunks of whole files; the workers load the files themselves, so the paths
 must be reachable from them (a shared file system; give absolute paths to a remote cluster):
@@ -119,16 +119,28 @@ def prepare_client(client) -> None:
     client.register_plugin(PinBlas(), name=PinBlas.name)
 
 
-def _n_workers(client) -> int:
+def n_workers(client) -> int:
+    """The number of workers the scheduler knows (at least 1)."""
     try:
         return max(1, len(client.scheduler_info().get("workers", {})))
     except Exception:  # noqa: BLE001
         return 1
 
 
-def _missing_paths(paths: list[str]) -> list[str]:
-    """On a worker: the paths it cannot open."""
-    return [p for p in paths if not os.path.isfile(p)]
+def _missing_paths(paths: list[str], folder: bool = False) -> list[str]:
+    """On a worker: the paths it cannot open (files; folders with `folder`)."""
+    ok = os.path.isdir if folder else os.path.isfile
+    return [p for p in paths if not ok(p)]
+
+
+def check_reachable(client, paths: list[str], *, folder: bool = False) -> None:
+    """InputError unless a worker can open `paths` (files, or folders with `folder`)."""
+    missing = client.submit(_missing_paths, paths, folder, pure=False).result()
+    if missing:
+        raise InputError(f"the Dask workers cannot open {missing[0]}"
+                         + (f" (and {len(missing) - 1} more)" if len(missing) > 1 else "")
+                         + ": the paths must be reachable from the workers (a shared file "
+                           "system; give absolute paths to a remote cluster)")
 
 
 def _fit_files(paths: list[str], settings: dict) -> list[list[dict]]:
@@ -164,17 +176,10 @@ def fit_files_on_dask(client, files: list[tuple[int, str]], settings: dict, *,
     if not files:
         return
     distributed = _import_distributed()
-    n_workers = _n_workers(client)
     size = max(1, min(MAX_CHUNK_FILES,
-                      math.ceil(len(files) / (CHUNKS_PER_WORKER * n_workers))))
+                      math.ceil(len(files) / (CHUNKS_PER_WORKER * n_workers(client)))))
     chunks = [files[i:i + size] for i in range(0, len(files), size)]
-    first = [p for _, p in chunks[0]]
-    missing = client.submit(_missing_paths, first, pure=False).result()
-    if missing:
-        raise InputError(f"the Dask workers cannot open {missing[0]}"
-                         + (f" (and {len(missing) - 1} more)" if len(missing) > 1 else "")
-                         + ": the paths must be reachable from the workers (a shared file "
-                           "system; give absolute paths to a remote cluster)")
+    check_reachable(client, [p for _, p in chunks[0]])
     token = uuid.uuid4().hex[:8]
     bar = None
     if progress:

@@ -23,7 +23,7 @@ from . import __version__
 from . import reference as ref
 from .atomic import atomic_path
 from .errors import InputError
-from .parallel import pin_blas_threads, single_blas_thread_env
+from .parallel import one_blas_thread, pin_blas_threads, single_blas_thread_env
 from .scene import Scene, plan
 from .table import SCHEMA, SCHEMA_VERSION, content_hash, slice_name
 
@@ -44,29 +44,35 @@ def group_settings(nu: float, contact: str, tau_max: float, delta_min: float, ac
     return p.settings, p.reasons
 
 
-def _run_group(job: dict, queue=None) -> dict:
-    """Worker: all slices of one group; returns its check errors (runs in a subprocess)."""
-    if job.get("pin_threads"):
-        pin_blas_threads()  # and the workers inherit *_NUM_THREADS=1 from _execute
+def _model(job: dict):
     from .fem.solve import IndentationModel, SolverSettings
 
+    return IndentationModel(SolverSettings(**job["settings"]))
+
+
+def _run_slices(job: dict, model, indices, queue=None) -> None:
+    """The τ slices `indices` of one group, each checkpointed atomically (skipped if done)."""
     part = Path(job["partial"])
     part.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    model = IndentationModel(SolverSettings(**job["settings"]))
     taus = np.array(job["tau"])
     deltas = np.array(job["delta"])
     sned = ref.sneddon_force(deltas, 1.0, 1.0)
-    for i, tau in enumerate(taus):
+    for i in indices:
         f = part / f"tau_{i:04d}.npy"
         if not f.exists():
-            res = model.sweep(float(tau), deltas)
+            res = model.sweep(float(taus[i]), deltas)
             if not np.all(res.force > 0):
-                raise RuntimeError(f"non-positive force in slice {job['name']} tau={tau:g}")
+                raise RuntimeError(f"non-positive force in slice {job['name']} tau={taus[i]:g}")
             _atomic_save_npy(f, np.log(res.force / sned))
         if queue is not None:
             queue.put(1)
-    # checks: direct solves at mid-cells (tau and delta between grid points), t = 0 edge
+
+
+def _run_checks(job: dict, model) -> dict:
+    """Direct solves at mid-cells (τ and δ between grid points), the t = 0 edge, the ν check."""
+    taus = np.array(job["tau"])
+    deltas = np.array(job["delta"])
+    sned = ref.sneddon_force(deltas, 1.0, 1.0)
     lt, ld = np.log(taus), np.log(deltas)
     t_mid = np.exp(0.5 * (lt[1:] + lt[:-1]))[:: max(1, len(taus) // 8)]
     d_mid = np.exp(0.5 * (ld[1:] + ld[:-1]))[:: max(1, len(deltas) // 10)]
@@ -78,13 +84,12 @@ def _run_group(job: dict, queue=None) -> dict:
     edge_err = float(np.abs(edge.force / sned - 1).max())
     out = {"name": job["name"], "t_mid": t_mid.tolist(), "d_mid": d_mid.tolist(),
            "checks": np.array(checks).tolist(), "sneddon_edge_error": edge_err,
-           "build_s": time.perf_counter() - t0, "timings": model.timings,
-           "n_dofs": model.n_dofs}
+           "timings": model.timings, "n_dofs": model.n_dofs}
     if job.get("nu_check") is not None:
-        from .fem.solve import IndentationModel as IM
+        from .fem.solve import IndentationModel, SolverSettings
 
-        other = IM(SolverSettings(**{**job["settings"], "nu": job["nu_check"],
-                                     "mixed": None}))
+        other = IndentationModel(SolverSettings(**{**job["settings"], "nu": job["nu_check"],
+                                                   "mixed": None}))
         diffs = []
         for tau in t_mid[:: max(1, len(t_mid) // 3)]:
             a = model.sweep(float(tau), d_mid).force
@@ -94,10 +99,40 @@ def _run_group(job: dict, queue=None) -> dict:
     return out
 
 
+def _run_group(job: dict, queue=None) -> dict:
+    """Worker: all slices of one group; returns its check errors (runs in a subprocess)."""
+    if job.get("pin_threads"):
+        pin_blas_threads()  # and the workers inherit *_NUM_THREADS=1 from _execute
+    t0 = time.perf_counter()
+    model = _model(job)
+    _run_slices(job, model, range(len(job["tau"])), queue)
+    out = _run_checks(job, model)
+    out["build_s"] = time.perf_counter() - t0
+    return out
+
+
+def _dask_slices(job: dict, indices: list[int]) -> int:
+    """On a Dask worker: a chunk of one group's slices (the model is built per chunk)."""
+    _run_slices(job, _model(job), indices)
+    return len(indices)
+
+
+def _dask_checks(job: dict) -> dict:
+    """On a Dask worker: one group's checks."""
+    t0 = time.perf_counter()
+    out = _run_checks(job, _model(job))
+    out["build_s"] = time.perf_counter() - t0
+    return out
+
+
 def build_table(out, *, tau_min=1e-4, tau_max=1e3, n_tau=43, delta_min=1e-3, delta_max=0.5,
                 n_delta=100, nus=(0.5,), contacts=("frictionless",), accuracy=1e-3, jobs=1,
-                resume=False, command_line="", progress=True) -> Path:
-    """Build the table into `out` (see afmfit.table for the schema); returns the path."""
+                resume=False, command_line="", progress=True, client=None) -> Path:
+    """Build the table into `out` (see afmfit.table for the schema); returns the path.
+
+    `client`: a ``distributed.Client``: the τ slices are computed on its workers in chunks
+    (the workers write the checkpoints, so `out`'s folder must be reachable from them).
+    """
     out = Path(out)
     if not (0 < tau_min < tau_max) or n_tau < 4 or n_delta < 4:
         raise InputError("need 0 < --tau-min < --tau-max, --n-tau >= 4 and --n-delta >= 4")
@@ -141,7 +176,10 @@ def build_table(out, *, tau_min=1e-4, tau_max=1e3, n_tau=43, delta_min=1e-3, del
     jobs_list = [{**g, "tau": taus.tolist(), "delta": deltas.tolist(),
                   "partial": str(partial / g["name"]), "pin_threads": jobs > 1}
                  for g in groups]
-    results = _execute(jobs_list, jobs, total, progress)
+    if client is not None:
+        results = _execute_dask(client, jobs_list, total, progress)
+    else:
+        results = _execute(jobs_list, jobs, total, progress)
     # assemble
     slices, attrs_by = {}, {}
     for g, res in zip(groups, results, strict=True):
@@ -204,7 +242,9 @@ def _execute(jobs_list, jobs, total, progress):
             class _Q:
                 def put(self, n):
                     bar.update(n)
-            return [_run_group(j, _Q()) for j in jobs_list]
+            # one BLAS thread, as in the workers: the same bits for every --jobs and --dask
+            with one_blas_thread():
+                return [_run_group(j, _Q()) for j in jobs_list]
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
 
@@ -224,3 +264,39 @@ def _execute(jobs_list, jobs, total, progress):
                 return [f.result() for f in futs]
     finally:
         bar.close()
+
+
+def _execute_dask(client, jobs_list, total, progress):
+    """The groups' slices in chunks and their checks on a Dask cluster; the checks per group."""
+    import math
+
+    from distributed import as_completed
+    from tqdm import tqdm
+
+    from .distributed import check_reachable, n_workers
+
+    check_reachable(client, [str(Path(jobs_list[0]["partial"]).parent)], folder=True)
+    n_tau = len(jobs_list[0]["tau"])
+    size = max(1, math.ceil(n_tau * len(jobs_list) / (4 * n_workers(client))))
+    futures = {}
+    for g, job in enumerate(jobs_list):
+        for start in range(0, n_tau, size):
+            idx = list(range(start, min(n_tau, start + size)))
+            futures[client.submit(_dask_slices, job, idx, pure=False, retries=1)] = None
+        futures[client.submit(_dask_checks, job, pure=False, retries=1)] = g
+    bar = tqdm(total=total, desc="tau slices", unit="slice", file=sys.stderr,
+               disable=not progress)
+    results: list = [None] * len(jobs_list)
+    try:
+        for fut in as_completed(list(futures)):
+            g = futures[fut]
+            value = fut.result()
+            if g is None:
+                bar.update(value)
+            else:
+                results[g] = value
+    finally:
+        bar.close()
+        for fut in futures:
+            fut.cancel()
+    return results

@@ -179,3 +179,16 @@ def test_killed_client_resumes_to_the_same_file(tmp_path):
     assert out.read_bytes() == full.read_bytes()
     assert not journal.exists()
     assert _read_csv(out)[0][0] == "file"
+
+
+# ---------------------------------------------------------------------------- build-table
+def test_dask_table_build_equals_local_build(client, tmp_path):
+    """The same small grid (two groups) built locally and on the cluster: the same content
+    hash, i.e. the same bits in every slice."""
+    kw = dict(n_tau=6, n_delta=6, accuracy=3e-2, nus=(0.5,), contacts=("frictionless",
+              "bonded"), progress=False)
+    local = afmfit.build_table(tmp_path / "local.h5", **kw)
+    remote = afmfit.build_table(tmp_path / "dask.h5", client=client, **kw)
+    assert sorted(remote.slices) == sorted(local.slices) and len(local.slices) == 2
+    assert remote.content_hash == local.content_hash
+    assert remote.accuracy == local.accuracy
