@@ -27,13 +27,15 @@ __all__ = [
     "__version__",
     "build_table",
     "fit",
+    "iter_fit",
     "load",
     "report",
     "simulate",
 ]
 
 _LAZY = {
-    "fit": "api", "load": "api", "report": "api", "simulate": "api", "build_table": "api",
+    "fit": "api", "iter_fit": "api", "load": "api", "report": "api", "simulate": "api",
+    "build_table": "api",
     "CurveResult": "api", "FitResults": "api", "ForceTable": "table",
     "AfmfitError": "errors", "InputError": "errors", "OutOfRangeError": "errors",
     "TableError": "errors",

@@ -21,7 +21,8 @@ from typing import Any
 
 from .errors import InputError
 
-__all__ = ["CurveResult", "FitResults", "build_table", "fit", "load", "report", "simulate"]
+__all__ = ["CurveResult", "FitResults", "build_table", "fit", "iter_fit", "load", "report",
+           "simulate"]
 
 
 # --------------------------------------------------------------------------------------
@@ -274,27 +275,58 @@ def fit(data, *, r: float | None = None, E: float | None = None, t: float | None
     """
     from .batch import fit_paths
 
+    items, kw = _fit_arguments(data, r=r, E=E, t=t, nu=nu, contact=contact, onset=onset,
+                               fit_range=fit_range, segment=segment, k=k, invols=invols,
+                               units=units, table=table, interval=interval, k_err=k_err,
+                               invols_err=invols_err, r_err=r_err, sensitivity=sensitivity,
+                               jobs=jobs, progress=progress, client=client, journal=journal,
+                               resume=resume)
+    rows = fit_paths(items, **kw)
+    return FitResults(rows)
+
+
+def iter_fit(data, **options) -> Iterator[CurveResult]:
+    """The results of :func:`fit` one at a time, in order, as they are done.
+
+    Takes the arguments of :func:`fit`. Each result is handed on as soon as it and all before
+    it are done and is not kept, so a batch of 10⁶ curves does not fill the memory (with
+    ``journal=`` nothing is lost if the loop is interrupted).
+
+    Yields
+    ------
+    CurveResult
+
+    Raises
+    ------
+    InputError, TableError
+        As :func:`fit`, before the first result.
+    """
+    from .batch import iter_fit_paths
+
+    items, kw = _fit_arguments(data, **options)
+    return (CurveResult.from_row(row) for row in iter_fit_paths(items, **kw))
+
+
+def _fit_arguments(data, **kw) -> tuple[list, dict]:
+    """`data` as a list of paths (str) and curves, and the options checked; InputError."""
+    from .curves import Curve
+
     items = [data] if isinstance(data, (str, os.PathLike)) or not isinstance(
         data, Iterable) else list(data)
     items = [os.fspath(x) if isinstance(x, os.PathLike) else x for x in items]
     if not items:
         raise InputError("nothing to fit: give at least one file or curve")
-    from .curves import Curve
-
     for x in items:
         if not isinstance(x, (str, Curve)):
             raise InputError(f"afmfit.fit takes file paths or curves from afmfit.load; got "
                              f"{type(x).__name__} {str(x)[:40]!r}")
+    table = kw.get("table")
     if table is not None and not isinstance(table, (str, os.PathLike)):
-        table = getattr(table, "path", table)
+        kw["table"] = getattr(table, "path", table)
+    jobs = kw.get("jobs", 1)
     if not isinstance(jobs, int) or jobs < 1:
         raise InputError("--jobs must be >= 1")
-    rows = fit_paths(items, r=r, E=E, t=t, nu=nu, contact=contact, onset=onset,
-                     fit_range=fit_range, segment=segment, k=k, invols=invols, units=units,
-                     table=table, interval=interval, k_err=k_err, invols_err=invols_err,
-                     r_err=r_err, sensitivity=sensitivity, jobs=jobs, progress=progress,
-                     client=client, journal=journal, resume=resume)
-    return FitResults(rows)
+    return items, kw
 
 
 def simulate(r: float, E: float, *, nu: float = 0.5, t: float = 0.0, deltas=None,

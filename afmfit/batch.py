@@ -61,6 +61,7 @@ import math
 import os
 import re
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -68,7 +69,8 @@ from . import __version__
 from .errors import AfmfitError, InputError
 from .parallel import one_blas_thread, pin_blas_threads, single_blas_thread_env
 
-__all__ = ["STABLE_KEYS", "expand_paths", "fit_one", "fit_paths", "load_file", "parse_range"]
+__all__ = ["STABLE_KEYS", "expand_paths", "fit_one", "fit_paths", "iter_fit_paths", "load_file",
+           "parse_range"]
 
 #: keys every row has, documented in issue 4 (SI)
 STABLE_KEYS = (
@@ -603,25 +605,36 @@ def _fingerprint(settings: dict, entries) -> dict:
             "afmfit_version": __version__}
 
 
-def fit_paths(
-    paths: list[str], *, r=None, E=None, t=None, nu=0.5, contact="frictionless", onset="fit",
+def fit_paths(paths: list, **options) -> list[dict]:
+    """One row per curve of every file in `paths` (see the module docstring). SI units.
+
+    The keyword options are those of :func:`iter_fit_paths`; this is its list.
+
+    Raises InputError/TableError only for bad settings (a usage error for the whole batch);
+    problems with one file or curve become error rows.
+    """
+    return list(iter_fit_paths(paths, **options))
+
+
+def iter_fit_paths(
+    paths: list, *, r=None, E=None, t=None, nu=0.5, contact="frictionless", onset="fit",
     fit_range=None, segment="approach", k=None, invols=None, units=None, table=None,
     interval="jacobian", k_err=None, invols_err=None, r_err=None, sensitivity=True, jobs=1,
     progress=True, client=None, journal=None, resume=False,
-) -> list[dict]:
-    """One row per curve of every file in `paths` (see the module docstring). SI units.
+) -> Iterator[dict]:
+    """The rows of :func:`fit_paths` one at a time, in the order of `paths`, as they are done.
+
+    A row is handed on as soon as it and every row before it are done and then dropped, so
+    the caller's memory does not grow with the number of curves (files are planned up front;
+    with few files and ``jobs > 1`` their curves are loaded up front to be shared out).
+    Settings are checked before this returns (InputError, TableError).
 
     `client`: a ``distributed.Client``: files are fitted on its workers
     (:mod:`afmfit.distributed`) instead of `jobs` local processes. `journal`: a path; every
     finished file (or curve) is appended to it as it completes (:mod:`afmfit.journal`), and
     with `resume` a journal left by an interrupted run of the same batch is read back and
     only what is missing is fitted.
-
-    Raises InputError/TableError only for bad settings (a usage error for the whole batch);
-    problems with one file or curve become error rows.
     """
-    import numpy as np
-
     from .curves import METHODS
 
     r = _check_positive("--r", r)
@@ -681,18 +694,37 @@ def fit_paths(
                 slots.append(None if rows is None else rows)
                 if rows is None:
                     tasks.append((len(slots) - 1, c, unit))
+    return _run(slots, tasks, settings, jrn, by_file, parallel, jobs, client, progress)
+
+
+def _run(slots, tasks, settings, jrn, by_file, parallel, jobs, client, progress):
+    """Generator behind :func:`iter_fit_paths`: fills `slots`, hands rows on in order."""
+    import numpy as np
+
+    emitted = 0
+
+    def ready():
+        nonlocal emitted
+        while emitted < len(slots) and slots[emitted] is not None:
+            rows, slots[emitted] = slots[emitted], ()  # handed on: drop our reference
+            emitted += 1
+            yield from rows
+
     def done(slot, unit, rows):
         slots[slot] = rows
         if jrn is not None:
             jrn.record(unit, rows)
 
+    yield from ready()  # the rows known already: unreadable paths, a resumed journal
     if client is not None:
         from .distributed import fit_files_on_dask
 
-        fit_files_on_dask(client, [(i, p) for i, p, _ in tasks], settings,
-                          on_result=lambda slot, path, rows: done(slot, path, rows),
-                          progress=progress and len(tasks) > PROGRESS_MIN)
-        return [row for rows in slots if rows for row in rows]
+        for slot, path, rows in fit_files_on_dask(
+                client, [(i, p) for i, p, _ in tasks], settings,
+                progress=progress and len(tasks) > PROGRESS_MIN):
+            done(slot, path, rows)
+            yield from ready()
+        return
     n_bar = len(tasks)
     bar = None
     if progress and n_bar > PROGRESS_MIN:
@@ -718,6 +750,7 @@ def fit_paths(
                     done(i, unit, res if by_file else [res])
                     if bar:
                         bar.update(1)
+                    yield from ready()
         else:
             with one_blas_thread():
                 for i, c, unit in tasks:
@@ -725,7 +758,8 @@ def fit_paths(
                          _work_file((c, settings)) if by_file else [fit_one(c, settings)])
                     if bar:
                         bar.update(1)
+                    yield from ready()
     finally:
         if bar:
             bar.close()
-    return [row for rows in slots if rows for row in rows]
+    yield from ready()

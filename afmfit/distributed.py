@@ -17,6 +17,7 @@ import math
 import os
 import sys
 import uuid
+from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
@@ -165,8 +166,9 @@ def _died_row(settings, path, exc) -> dict:
 
 
 def fit_files_on_dask(client, files: list[tuple[int, str]], settings: dict, *,
-                      on_result, progress: bool = True) -> None:
-    """Fit `files` ((slot, path) pairs) on `client`; ``on_result(slot, path, rows)`` per file.
+                      progress: bool = True) -> Iterator[tuple[int, str, list[dict]]]:
+    """Fit `files` ((slot, path) pairs) on `client`; yields (slot, path, rows) per file, as
+    the chunks complete (in no particular order).
 
     Raises
     ------
@@ -210,7 +212,7 @@ def fit_files_on_dask(client, files: list[tuple[int, str]], settings: dict, *,
             finally:
                 fut.release()
             for (slot, path), rows in zip(chunk, results, strict=True):
-                on_result(slot, path, rows)
+                yield slot, path, rows
             if bar:
                 bar.update(len(chunk))
     finally:

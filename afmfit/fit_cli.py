@@ -74,23 +74,54 @@ def _csv_value(v):
 
 
 def write_csv(rows, path) -> None:
-    """All rows, one per curve; nested values as JSON; written atomically (temp + replace)."""
+    """All rows, one per curve; nested values as JSON; written atomically (temp + replace).
+
+    `rows`: a list of row dicts, or a callable returning a fresh iterator over them (called
+    twice: once for the columns, once for the rows, so a long batch need not be in memory).
+    """
     import csv
 
+    from .atomic import atomic_path
     from .batch import STABLE_KEYS
 
+    again = rows if callable(rows) else (lambda: iter(rows))
     keys = list(STABLE_KEYS)
-    for row in rows:
+    known = set(keys)
+    for row in again():
         for k in row:
-            if k not in keys:
+            if k not in known:
                 keys.append(k)
-    from .atomic import atomic_path
-
+                known.add(k)
     with atomic_path(path) as tmp, open(tmp, "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
         w.writerow(keys)
-        for row in rows:
+        for row in again():
             w.writerow([_csv_value(row.get(k)) for k in keys])
+
+
+class _Spool:
+    """Rows on disk beside the output, in order, read back to write the CSV (flat memory)."""
+
+    def __init__(self, out):
+        from pathlib import Path
+
+        self.path = Path(str(out) + ".rows.tmp")
+        self.fh = open(self.path, "w", encoding="utf-8")  # noqa: SIM115 - closed in finish
+
+    def add(self, row) -> None:
+        self.fh.write(json.dumps(row, allow_nan=False) + "\n")
+
+    def rows(self):
+        with open(self.path, encoding="utf-8") as fh:
+            for line in fh:
+                yield json.loads(line)
+
+    def finish(self) -> None:
+        self.fh.close()
+
+    def remove(self) -> None:
+        self.fh.close()
+        self.path.unlink(missing_ok=True)
 
 
 def _fail(msg, code=2):
@@ -162,7 +193,7 @@ def fit(files, r, E, t, nu, contact, onset, fit_range, segment, k, invols, units
     could be read.
     """
     try:
-        from .api import fit as fit_api
+        from .api import iter_fit as iter_api
         from .errors import AfmfitError
     except KeyboardInterrupt:  # pragma: no cover
         sys.exit(130)
@@ -175,6 +206,12 @@ def fit(files, r, E, t, nu, contact, onset, fit_range, segment, k, invols, units
     from .journal import journal_path
 
     journal = journal_path(out) if out else None
+    spool = None
+    if out:
+        try:
+            spool = _Spool(out)
+        except OSError as exc:
+            _fail(f"cannot write {out}: {exc.strerror or exc}")
     try:
         if dask:
             from .distributed import dask_client
@@ -183,37 +220,64 @@ def fit(files, r, E, t, nu, contact, onset, fit_range, segment, k, invols, units
         else:
             cluster = nullcontext()
         with cluster as client:
-            results = fit_api(list(files), r=r, E=E, t=t, nu=nu, contact=contact,
-                              onset=onset, fit_range=fit_range, segment=segment, k=k,
-                              invols=invols, units=units, table=table, interval=interval,
-                              k_err=k_err, invols_err=invols_err, r_err=r_err,
-                              sensitivity=sensitivity, jobs=jobs, progress=not quiet,
-                              client=client, journal=journal, resume=resume)
+            results = iter_api(list(files), r=r, E=E, t=t, nu=nu, contact=contact,
+                               onset=onset, fit_range=fit_range, segment=segment, k=k,
+                               invols=invols, units=units, table=table, interval=interval,
+                               k_err=k_err, invols_err=invols_err, r_err=r_err,
+                               sensitivity=sensitivity, jobs=jobs, progress=not quiet,
+                               client=client, journal=journal, resume=resume)
+            counts = _print_rows(results, as_json, spool)
     except AfmfitError as exc:
+        if spool is not None:
+            spool.remove()
         _fail(str(exc), exc.exit_code)
     except KeyboardInterrupt:
+        if spool is not None:
+            spool.remove()  # the journal holds what was done
         kept = (f"; the finished curves are kept in {journal}: rerun the same command with "
                 "--resume to fit only the rest") if journal and journal.exists() else ""
         _fail(f"interrupted{kept}", 130)
-    rows = results.rows
-    n_err = sum(1 for row in rows if row.get("error"))
-    if as_json:
-        click.echo(json.dumps(rows, allow_nan=False))
-    else:
-        for row in rows:
-            for line in _summary(row):
-                click.echo(line)
+    finally:
+        if spool is not None:
+            spool.finish()
+    n_rows, n_err, only_input_errors, first_error = counts
     if out:
         try:
-            write_csv(rows, out)
+            write_csv(spool.rows, out)
         except OSError as exc:
             _fail(f"cannot write {out}: {exc.strerror or exc}")
+        finally:
+            spool.remove()
         journal.unlink(missing_ok=True)  # the CSV is complete: the journal has done its job
     if n_err:
-        nothing = all(row.get("error_stage") in ("load", "settings") for row in rows)
-        if nothing:
-            first = next(row["error"] for row in rows if row.get("error"))
+        if only_input_errors:
             more = f" (and {n_err - 1} more)" if n_err > 1 else ""
-            _fail(f"nothing could be fitted: {first}{more}", 2)
-        click.echo(f"afmfit: {n_err} of {len(rows)} curves failed (see their rows)", err=True)
+            _fail(f"nothing could be fitted: {first_error}{more}", 2)
+        click.echo(f"afmfit: {n_err} of {n_rows} curves failed (see their rows)", err=True)
         sys.exit(1)
+
+
+def _print_rows(results, as_json: bool, spool) -> tuple[int, int, bool, str | None]:
+    """Print each row as it comes (JSON list or summary), spool it; return the counts
+    (rows, errors, whether every row is a load/settings error, the first error)."""
+    n_rows = n_err = 0
+    only_input_errors, first_error = True, None
+    for res in results:
+        row = res.row
+        if as_json:
+            click.echo(("[" if n_rows == 0 else ", ") + json.dumps(row, allow_nan=False),
+                       nl=False)
+        else:
+            for line in _summary(row):
+                click.echo(line)
+        if spool is not None:
+            spool.add(row)
+        n_rows += 1
+        if row.get("error"):
+            n_err += 1
+            first_error = first_error or row["error"]
+        if row.get("error_stage") not in ("load", "settings"):
+            only_input_errors = False
+    if as_json:
+        click.echo("[]" if n_rows == 0 else "]")
+    return n_rows, n_err, only_input_errors, first_error

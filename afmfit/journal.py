@@ -50,10 +50,10 @@ class Journal:
                 raise InputError(f"{self.path} holds an interrupted batch: rerun with --resume "
                                  "to continue it, or delete it to start again")
             self._read()
-        elif resume and not self.path.parent.exists():
-            raise InputError(f"{self.path.parent}: no such folder for the output")
+        elif not self.path.parent.is_dir():
+            raise InputError(f"cannot write {self.path}: the folder {self.path.parent} does "
+                             "not exist")
         if not self.path.exists():
-            self.path.parent.mkdir(parents=True, exist_ok=True)
             self._append({"format": FORMAT, "version": VERSION,
                           "fingerprint": self.fingerprint})
 
@@ -97,8 +97,7 @@ class Journal:
 
     def record(self, unit: str, rows: list[dict]) -> None:
         """Write a finished unit (durable before this returns)."""
-        self._append({"unit": unit, "rows": rows})
-        self.done[unit] = rows
+        self._append({"unit": unit, "rows": rows})  # not kept here: memory stays flat
 
     def remove(self) -> None:
         """The batch is complete and its output written: the journal is no longer needed."""

@@ -112,8 +112,8 @@ def test_unreachable_paths_fail_clearly(client, tmp_path):
     from afmfit.distributed import fit_files_on_dask
 
     with pytest.raises(afmfit.InputError, match="reachable from the workers"):
-        fit_files_on_dask(client, [(0, str(tmp_path / "gone.csv"))], {}, on_result=print,
-                          progress=False)
+        next(fit_files_on_dask(client, [(0, str(tmp_path / "gone.csv"))], {},
+                               progress=False))
 
 
 def test_cli_dask_option_and_missing_dask(monkeypatch, tmp_path):
@@ -141,6 +141,7 @@ def test_journal_keeps_units_and_drops_a_half_written_tail(tmp_path):
     again = Journal(path, {"a": 1}, resume=True)
     assert again.done == {"f1": [{"E_Pa": 1.0}], "f2": [{"E_Pa": 2.0}]}
     again.record("f3", [{"E_Pa": 3.0}])
+    assert again.get("f3") is None  # recorded on disk, not kept in memory
     assert Journal(path, {"a": 1}, resume=True).get("f3") == [{"E_Pa": 3.0}]
 
 
