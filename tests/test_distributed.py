@@ -193,3 +193,31 @@ def test_dask_table_build_equals_local_build(client, tmp_path):
     assert sorted(remote.slices) == sorted(local.slices) and len(local.slices) == 2
     assert remote.content_hash == local.content_hash
     assert remote.accuracy == local.accuracy
+
+
+def test_ctrl_c_on_a_dask_batch_resumes_to_the_same_file(tmp_path):
+    """Ctrl-C (SIGINT) the client of a --dask local:2 batch: it says how to resume, keeps the
+    journal, shuts its cluster down; --resume (on the cluster again) gives the uninterrupted
+    file."""
+    paths = _copies(tmp_path, SPOT3, 40)
+    args = [*paths, "--r", "10e-6", "--t", "0", "--quiet"]
+    full = tmp_path / "full.csv"
+    assert CliRunner().invoke(main, ["fit", *args, "--out", str(full)]).exit_code == 0
+    out = tmp_path / "cut.csv"
+    journal = Path(str(out) + ".journal")
+    cmd = [sys.executable, "-m", "afmfit", "fit", *args, "--out", str(out), "--dask", "local:2"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 180
+    while time.monotonic() < deadline and proc.poll() is None:
+        if journal.exists() and journal.read_bytes().count(b"\n") >= 3:
+            break
+        time.sleep(0.02)
+    assert proc.poll() is None, "the batch ended before it could be interrupted"
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "--resume" in err.splitlines()[-1] and "Traceback" not in err
+    assert not out.exists() and journal.exists()
+    res = subprocess.run([*cmd, "--resume"], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert out.read_bytes() == full.read_bytes()
