@@ -179,7 +179,9 @@ def _fail(msg, code=2):
               help="print a JSON list, one object per curve (SI units)")
 @click.option("--out", "out", type=click.Path(dir_okay=False), default=None,
               help="write the results as CSV (one row per curve, SI units)")
-@click.option("--quiet", is_flag=True, help="no progress bar")
+@click.option("--quiet", is_flag=True,
+              help="no progress bar; for a batch (more than 5 curves) only the closing "
+                   "summary")
 def fit(files, r, E, t, nu, contact, onset, fit_range, segment, k, invols, units, table,
         interval, k_err, invols_err, r_err, sensitivity, jobs, dask, resume, as_json, out,
         quiet):
@@ -226,7 +228,7 @@ def fit(files, r, E, t, nu, contact, onset, fit_range, segment, k, invols, units
                                k_err=k_err, invols_err=invols_err, r_err=r_err,
                                sensitivity=sensitivity, jobs=jobs, progress=not quiet,
                                client=client, journal=journal, resume=resume)
-            counts = _print_rows(results, as_json, spool)
+            counts = _print_rows(results, as_json, spool, quiet)
     except AfmfitError as exc:
         if spool is not None:
             spool.remove()
@@ -257,27 +259,117 @@ def fit(files, r, E, t, nu, contact, onset, fit_range, segment, k, invols, units
         sys.exit(1)
 
 
-def _print_rows(results, as_json: bool, spool) -> tuple[int, int, bool, str | None]:
-    """Print each row as it comes (JSON list or summary), spool it; return the counts
-    (rows, errors, whether every row is a load/settings error, the first error)."""
-    n_rows = n_err = 0
+#: more curves than this: one line per curve instead of a block, and a closing summary
+BLOCK_MAX = 5
+_UNITS = {"E": ("E_Pa", 1e-3, "kPa"), "t": ("t_N_per_m", 1e3, "mN/m"), "r": ("r_m", 1e9, "nm")}
+
+
+def _one_line(row) -> str:
+    """The batch line of a curve: file, index, the deduced values with intervals, quality."""
+    name = row["file"] + (f" #{row['curve']}" if row.get("curve") is not None else "")
+    if row.get("error"):
+        return f"{name}: ERROR {row['error']}"
+    parts = []
+    for p in row.get("solved_for") or []:
+        key, scale, unit = _UNITS[p]
+        b = row.get("bound")
+        if b and b.get("parameter") == p and row.get(key) is None:
+            val = "-" if b.get("value") is None else f"{b['value'] * scale:.4g} {unit}"
+            parts.append(f"{p} {'<=' if b.get('side') == 'upper' else '>='} {val}")
+        else:
+            parts.append(f"{p} = {_fmt(row.get(key), scale, unit)}"
+                         f"{_fmt_iv(row.get('interval_' + key), scale)}")
+    b = row.get("bound")
+    solved = row.get("solved_for") or []
+    if b and b.get("parameter") in _UNITS and b.get("parameter") not in solved:
+        _, scale, unit = _UNITS[b["parameter"]]
+        val = "-" if b.get("value") is None else f"{b['value'] * scale:.4g} {unit}"
+        parts.append(f"{b['parameter']} {'<=' if b.get('side') == 'upper' else '>='} {val}")
+    q = row.get("quality")
+    return f"{name}: {'   '.join(parts)}" + (f"   ({q})" if q else "")
+
+
+class _Tally:
+    """Counts and the deduced values of a batch, for the closing summary."""
+
+    def __init__(self):
+        self.n = self.n_err = self.n_poor = 0
+        self.values: dict[str, list[float]] = {}
+
+    def add(self, row) -> None:
+        self.n += 1
+        if row.get("error"):
+            self.n_err += 1
+            return
+        if row.get("quality") == "poor":
+            self.n_poor += 1
+        for p in row.get("solved_for") or []:
+            v = row.get(_UNITS[p][0])
+            if isinstance(v, (int, float)):
+                self.values.setdefault(p, []).append(float(v))
+
+    def lines(self) -> list[str]:
+        import statistics
+
+        out = [f"{self.n} curves: {self.n - self.n_err} fitted ({self.n_poor} flagged poor), "
+               f"{self.n_err} failed"]
+        for p, vals in self.values.items():
+            _, scale, unit = _UNITS[p]
+            if len(vals) >= 4:
+                q1, med, q3 = statistics.quantiles(vals, n=4, method="inclusive")
+            else:
+                q1 = q3 = None
+                med = statistics.median(vals)
+            iqr = "" if q1 is None else f", IQR [{q1 * scale:.4g}, {q3 * scale:.4g}]"
+            out.append(f"  {p}: median {med * scale:.4g} {unit}{iqr} over {len(vals)} curves")
+        return out
+
+
+def _print_rows(results, as_json: bool, spool, quiet: bool = False
+                ) -> tuple[int, int, bool, str | None]:
+    """Print each row as it comes (JSON list, a block per curve, or for more than BLOCK_MAX
+    curves a line per curve and a closing summary; --quiet: then the summary only), spool it;
+    return the counts (rows, errors, whether every row is a load/settings error, the first
+    error)."""
     only_input_errors, first_error = True, None
-    for res in results:
-        row = res.row
+    tally = _Tally()
+    held: list[dict] = []  # the first rows, until we know whether this is a batch
+    batch = False
+
+    def show(row):
         if as_json:
-            click.echo(("[" if n_rows == 0 else ", ") + json.dumps(row, allow_nan=False),
+            click.echo(("[" if tally.n == 1 else ", ") + json.dumps(row, allow_nan=False),
                        nl=False)
+        elif batch:
+            if not quiet:
+                click.echo(_one_line(row))
         else:
             for line in _summary(row):
                 click.echo(line)
+
+    for res in results:
+        row = res.row
         if spool is not None:
             spool.add(row)
-        n_rows += 1
+        tally.add(row)
         if row.get("error"):
-            n_err += 1
             first_error = first_error or row["error"]
         if row.get("error_stage") not in ("load", "settings"):
             only_input_errors = False
+        if batch or as_json:
+            show(row)
+            continue
+        held.append(row)
+        if len(held) > BLOCK_MAX:
+            batch = True
+            for r in held:
+                show(r)
+            held = []
+    for r in held:
+        show(r)
     if as_json:
-        click.echo("[]" if n_rows == 0 else "]")
-    return n_rows, n_err, only_input_errors, first_error
+        click.echo("[]" if tally.n == 0 else "]")
+    elif batch:
+        for line in tally.lines():
+            click.echo(line)
+    return tally.n, tally.n_err, only_input_errors, first_error

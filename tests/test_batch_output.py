@@ -1,0 +1,57 @@
+"""What `afmfit fit` prints for a batch: a line per curve past a few curves, a closing summary
+(counts, median and IQR of each deduced value) computed from the rows themselves; --quiet
+prints the summary only; blocks for a few curves."""
+
+from __future__ import annotations
+
+import json
+import statistics
+from pathlib import Path
+
+from click.testing import CliRunner
+
+from afmfit.cli import main
+from afmfit.fit_cli import BLOCK_MAX
+
+ROOT = Path(__file__).resolve().parent.parent
+SAMPLES = sorted(str(p) for p in (ROOT / "sample_curves").glob("*.csv"))
+BAD = str(ROOT / "no_such_file.csv")
+
+
+def _run(*args):
+    res = CliRunner().invoke(main, ["fit", *args, "--no-sensitivity"])
+    return res
+
+
+def test_batch_lines_and_summary(tmp_path):
+    files = SAMPLES + [SAMPLES[0], BAD]
+    assert len(files) > BLOCK_MAX
+    rows = json.loads(_run(*files, "--json", "--quiet").stdout)
+    res = _run(*files)
+    assert res.exit_code == 1  # one failed
+    lines = res.stdout.splitlines()
+    assert len(lines) >= len(rows) + 1
+    for row, line in zip(rows, lines, strict=False):
+        assert line.startswith(row["file"])
+        if row["error"]:
+            assert "ERROR" in line
+        else:
+            assert f"E = {row['E_Pa'] / 1e3:.4g} kPa" in line
+    summary = lines[len(rows):]
+    n_bad = sum(1 for r in rows if r["error"])
+    assert summary[0] == (f"{len(rows)} curves: {len(rows) - n_bad} fitted "
+                          f"({sum(1 for r in rows if r.get('quality') == 'poor')} flagged poor)"
+                          f", {n_bad} failed")
+    es = [r["E_Pa"] for r in rows if not r["error"] and "E" in r["solved_for"]]
+    q1, med, q3 = statistics.quantiles(es, n=4, method="inclusive")
+    assert summary[1] == (f"  E: median {med / 1e3:.4g} kPa, IQR [{q1 / 1e3:.4g}, "
+                          f"{q3 / 1e3:.4g}] over {len(es)} curves")
+    quiet = _run(*files, "--quiet")
+    assert quiet.stdout.splitlines() == summary
+
+
+def test_few_curves_get_blocks():
+    res = _run(SAMPLES[0])
+    assert res.exit_code == 0
+    assert "solved for" in res.stdout.splitlines()[0]
+    assert "curves:" not in res.stdout
