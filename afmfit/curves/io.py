@@ -11,6 +11,8 @@ file                                   read by
 ``.txt`` of bare numbers               afmformats (NT-MDT Nova export: height in nm and
                                        deflection in nA; needs ``k`` and ``invols``, the
                                        latter in m/A as afmformats expects)
+``.txt`` with ``Device: Chiaro``       afmformats (Optics11 Chiaro indenter export; its
+                                       tip position is used)
 ``.tab``, ``.h5``                      afmformats' own export formats
 any other ``.csv``, ``.tsv``,          :mod:`afmfit.curves.table` (layouts, units and
 ``.txt``, ``.dat``                     ``# key: value`` metadata documented there)
@@ -98,6 +100,8 @@ def _sniff_kind(data: bytes, suffix: str) -> str:
         return "table"
     if suffix == ".csv":
         return "vendor" if "Force-Distance Curve" in first else "table"
+    if "Device:\tChiaro" in head:  # Optics11 Chiaro indenter export
+        return "vendor"
     # NT-MDT Nova export: tab-separated numbers with decimal commas, no header
     fields = first.replace(",", ".").split()
     try:
@@ -192,6 +196,72 @@ def _afmformats_call(path: Path, meta_override: dict | None = None):
         logger.setLevel(level)
 
 
+#: afmformats' modality -> what the message calls it (afmfit fits force-distance only)
+MODALITY_NAMES = {
+    "creep-compliance": "a creep-compliance curve (approach, constant-force pause, retract)",
+    "stress-relaxation": "a stress-relaxation curve (approach, constant-height pause, retract)",
+    "calibration": (
+        "a calibration curve (a JPK calibration save: deflection in volts, no sensitivity or "
+        "force conversion defined)"
+    ),
+}
+
+
+def _jpk_is_calibration(path: Path) -> bool:
+    """True for a JPK file whose deflection has no distance conversion (JPK calibration save).
+
+    afmformats calls such a file force-distance; the undefined sensitivity marks the curve
+    recorded to calibrate the cantilever (e.g. on glass), not a measurement of a sample.
+    """
+    try:
+        from afmformats.formats.fmt_jpk.jpk_reader import JPKReader
+
+        prop = JPKReader(path)._get_index_segment_properties(0, 0)
+    except (KeyboardInterrupt, SystemExit):
+        raise
+    except BaseException:  # noqa: BLE001 - private afmformats API: no answer, no verdict
+        return False
+    key = "channel.vDeflection.conversion-set.conversion.distance.defined"
+    return str(prop.get(key, "true")).strip().lower() == "false"
+
+
+def file_modality(path: Path) -> str | None:
+    """The acquisition modality of a vendor file, as afmformats detects it (or None).
+
+    ``"force-distance"``, ``"creep-compliance"``, ``"stress-relaxation"`` (from the recipe's
+    ``modalities`` and, for JPK, the number and pause type of the segments), or
+    ``"calibration"`` for a JPK calibration save (:func:`_jpk_is_calibration`).
+    """
+    import afmformats.formats as af_formats  # lazy: pulls in h5py
+
+    logger = logging.getLogger("afmformats")
+    level = logger.level
+    logger.setLevel(logging.CRITICAL + 1)
+    try:
+        recipe = af_formats.get_recipe(path)
+        modality = recipe.get_modality(path)
+    except (KeyboardInterrupt, SystemExit):
+        raise
+    except BaseException:  # noqa: BLE001 - the loader then reports what is wrong
+        return None
+    finally:
+        logger.setLevel(level)
+    if modality == "force-distance" and recipe.suffix.startswith(".jpk"):
+        if _jpk_is_calibration(path):
+            return "calibration"
+    return modality
+
+
+def _check_modality(path: Path, modality: str | None) -> None:
+    if modality is None or modality == "force-distance":
+        return
+    what = MODALITY_NAMES.get(modality, f"a '{modality}' curve")
+    raise InputError(
+        f"{path}: the file holds {what}, not a force-distance curve; afmfit fits "
+        "force-distance curves only: give an approach/retract force-distance file"
+    )
+
+
 def _load_vendor(path: Path, overrides: dict[str, float]) -> list[Curve]:
     try:
         from afmformats import errors as af_errors
@@ -200,6 +270,7 @@ def _load_vendor(path: Path, overrides: dict[str, float]) -> list[Curve]:
             f"{path}: reading '{path.suffix}' files needs the afmformats package: "
             "pip install afmformats"
         ) from None
+    _check_modality(path, file_modality(path))
     passed: set[str] = set()
     try:
         try:
@@ -232,6 +303,8 @@ def _load_vendor(path: Path, overrides: dict[str, float]) -> list[Curve]:
         ) from None
     if not datasets:
         raise InputError(f"{path}: the file holds no force-distance curves")
+    for d in datasets:  # the datasets' own word, for recipes that detect per curve
+        _check_modality(path, d.metadata.get("imaging mode"))
     n = len(datasets)
     return [_curve_from_afm(path, i, d, overrides, passed, n) for i, d in enumerate(datasets)]
 
