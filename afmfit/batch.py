@@ -533,19 +533,7 @@ def _fit_one(curve, settings, how, row, F, prepare):
         onset_method=res.contact_method, onset_value_m=res.contact_point_m,
         fit_range=settings.get("fit_range_text"), fit_delta_max_m=dmax, fit_delta_min_m=dmin,
         nu=nu, contact=contact, model=res.model, r_source=how["r_source"],
-        preprocessing={
-            "segment": prepared.segment,
-            "baseline": "line (offset and tilt) on the pre-contact part",
-            "baseline_slope_N_per_m": prepared.baseline.slope_N_per_m,
-            "baseline_offset_N": prepared.baseline.offset_N,
-            "baseline_noise_N": prepared.baseline.noise_N,
-            "baseline_points": prepared.baseline.n_points,
-            "force_flipped": prepared.force_flipped,
-            "height_flipped": prepared.height_flipped,
-            "processed_input": prepared.processed,
-            "spring_constant_N_per_m": curve.spring_constant,
-            "sensitivity_m_per_V": curve.sensitivity,
-        },
+        preprocessing=prepared.describe(curve),
         error=None, error_stage=None,
     )
     return F._jsonable(row)

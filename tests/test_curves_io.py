@@ -1,5 +1,6 @@
 """Loading the real example files (copies in tests/data, from afmformats, MIT licence)."""
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -17,26 +18,61 @@ MAP = DATA / "fmt-jpk-fd_map2x2_extracted.jpk-force-map"
 SPOT = DATA / "fmt-jpk-fd_spot3-0192.jpk-force"
 NTMDT = DATA / "fmt-ntmdt-txt-fd_2015_01_17_gel4-0,1_mQ_adh_6B_Curve_DFL_Height_51.txt"
 TAB = DATA / "fmt-tab-fd_version_0.13.3.tab"
+CHIARO = DATA / "fmt-chiaro-txt_AEBP1_Indentation_002.txt"
+QI_DATA = DATA / "fmt-jpk-fd_2020.02.07-16.29.05.036.jpk-qi-data"
+WORKSHOP_17 = DATA / "fmt-afm-workshop-fd_single_2021-01-15.csv"
+MODIFIED = DATA / "fmt-jpk-fd_single-modified_2023.jpk-force"
+#: AFM Workshop files record neither; afmformats' own tests use k = 20 N/m, s = 10 nm/V
+WS_CAL = {"k": 20.0, "invols": 1e-8}
 
-#: file -> (options it needs, number of curves, approach points of curve 0, has retract)
+#: force-distance file -> (options it needs, number of curves, approach points of curve 0,
+#: has retract)
 REAL = {
     WORKSHOP: ({"k": 0.1}, 1, 1217, True),
+    DATA / "fmt-afm-workshop-fd_mapping_16_2018-08-01_13.07.zip": (WS_CAL, 16, 391, True),
+    DATA / "fmt-afm-workshop-fd_single_2018-08-01_13.06.09.csv": (WS_CAL, 1, 570, True),
+    DATA / "fmt-afm-workshop-fd_single_2020-02-14_13.41.25.csv": ({"k": 20.0}, 1, 1015, True),
+    WORKSHOP_17: (WS_CAL, 1, 3369, True),
+    CHIARO: ({}, 1, 12664, True),
+    DATA / "fmt-hdf5-fd_version_0.13.3.h5": ({}, 1, 5396, True),
+    DATA / "fmt-igor-fd_SiN_FD_plot.ibw": ({}, 1, 1009, True),
     IGOR: ({}, 1, 5060, True),
+    QI_DATA: ({}, 4, 300, True),
     FLIPSIGN: ({}, 1, 10000, True),
+    DATA / "fmt-jpk-fd_map-data-reference-points.jpk-force-map": ({}, 3, 10000, True),
+    DATA / "fmt-jpk-fd_map0d_extracted.jpk-force-map": ({}, 1, 12030, True),
     MAP: ({}, 4, 12030, True),
+    DATA / "fmt-jpk-fd_qi-data-2021.04.13.jpk-qi-series": ({}, 1, 1000, True),
+    MODIFIED: ({"k": 0.1}, 1, 10000, True),
     SPOT: ({}, 1, 2000, True),
     NTMDT: ({"k": 0.1, "invols": 50.0}, 1, 822, True),
     TAB: ({}, 1, 3146, True),
+}
+#: files of other modalities (tests/test_curves_modality.py) -> the modality they hold
+NON_FD = {
+    DATA / "fmt-jpk-cc_pr14-brain-2021.06.30.jpk-force": "creep-compliance",
+    DATA / "fmt-jpk-cc_pr14-polymergel-2021.06.30.jpk-force": "creep-compliance",
+    DATA / "fmt-jpk-cl_calibration_force-save-2015.02.04-11.25.21.294.jpk-force": "calibration",
+    DATA / "fmt-jpk-sr_cell1-0008.jpk-force": "stress-relaxation",
+}
+#: force-distance files whose approach does not reach 10 σ of contact force over a clean
+#: baseline, and why (looked at: force against point index, window and contact marked)
+UNCLEAR = {
+    QI_DATA: "QI curves with a setpoint of ~8 σ of the baseline noise",
+    WORKSHOP_17: "afmformats issue 17 file: the deflection drifts over the whole sweep, no "
+                 "flat baseline",
+    MODIFIED: "the approach ends within ~50 points of touching: the force barely leaves "
+              "the noise",
 }
 
 
 def test_every_real_file_is_covered():
     real = {p.name for p in DATA.glob("fmt-*")}
-    assert real == {p.name for p in REAL}
+    assert real == {p.name for p in REAL} | {p.name for p in NON_FD}
     assert (DATA / "LICENSE.afmformats").exists()
 
 
-@pytest.mark.parametrize("path", list(REAL), ids=lambda p: p.suffix)
+@pytest.mark.parametrize("path", list(REAL), ids=lambda p: p.name[:24])
 def test_real_file_loads_and_prepares(path):
     options, n_curves, n_app, has_retract = REAL[path]
     curves = load_curves(path, **options)
@@ -51,6 +87,8 @@ def test_real_file_loads_and_prepares(path):
             assert np.all(np.isfinite(p.tip_position_m)) and np.all(np.isfinite(p.force_N))
             # far to near: the far end is the baseline, the near end is in contact
             assert p.tip_position_m[0] > p.tip_position_m[-1]
+        if path in UNCLEAR:
+            continue
         p = prepare(curve)
         assert not p.force_flipped
         n = len(p)
@@ -58,6 +96,31 @@ def test_real_file_loads_and_prepares(path):
         far = p.force_N[: n // 5]
         assert abs(np.median(far)) < 3 * p.noise_N + 1e-15
         assert p.force_N[-20:].mean() > 10 * p.noise_N
+
+
+@pytest.mark.parametrize("path", list(REAL), ids=lambda p: p.name[:24])
+def test_real_baseline_window_ends_before_the_contact(path):
+    """On every real curve with a contact: the window ends before the contact estimate (in
+    points and in tip position), and the record is plain JSON. Files with a clear contact
+    (not in UNCLEAR) must have one found on the approach."""
+    for curve in load_curves(path, **REAL[path][0]):
+        for segment in ("approach", "retract"):
+            p = prepare(curve, segment)
+            rec = p.describe(curve)
+            json.dumps(rec)
+            assert rec["baseline_method"] in ("offset+tilt", "offset")
+            assert rec["baseline_reason"]
+            ci = p.baseline.contact_index
+            if ci is None:
+                assert segment == "retract" or path in UNCLEAR, curve.label
+                assert rec["baseline_points"] == len(p)
+                continue
+            if ci < 10:  # no baseline at all (the minimum window): said so
+                assert path in UNCLEAR and "no usable baseline" in rec["baseline_reason"]
+                continue
+            assert rec["baseline_points"] - 1 < ci
+            if path not in UNCLEAR:
+                assert rec["baseline_margin_m"] > 0, (curve.label, segment)
 
 
 @pytest.mark.parametrize("path", [FLIPSIGN, SPOT, MAP], ids=lambda p: p.name[:20])
@@ -169,3 +232,19 @@ def test_import_is_light():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 0, out.stdout + out.stderr
+
+
+def test_chiaro_hertz_E_agrees_with_the_instruments_own_fit():
+    """The Chiaro export records the tip radius and its software's Hertz E (ν = 0.5); our
+    Hertz E from the same curve, with that r, agrees within 3 % (the instrument's fitting
+    window and contact criterion are not recorded, so they need not be ours)."""
+    from afmfit.batch import fit_paths
+
+    head = CHIARO.read_text(encoding="latin-1").splitlines()[:40]
+    field = {ln.split("\t")[0].strip(): ln.split("\t")[1] for ln in head if "\t" in ln}
+    r = float(field["Tip radius (um)"]) * 1e-6
+    e_file = float(field["E[v=0.500] (Pa)"])
+    (row,) = fit_paths([str(CHIARO)], r=r, t=0.0, nu=0.5, sensitivity=False, progress=False)
+    assert row["error"] is None
+    assert row["preprocessing"]["baseline_margin_m"] > 0
+    assert row["hertz_E_Pa"] == pytest.approx(e_file, rel=0.03)
