@@ -1,13 +1,15 @@
 """Baseline and onset on raw synthetic curves: E through the real pipeline (batch.fit_paths).
 
-Scenes: a sphere (r = 5 µm) on a Sneddon solid (E = 5 kPa, ν = 0.5, t = 0),
-cantilever k = 0.02 N/m, indented to δ = 0.3 r, 1000 points per segment in height, Gaussian
-noise 0.5 % of the maximum force. Baselines: short (0.1 r and 0.15 r of approach before
-contact), long (10 r), tilted, offset, drifting (a slow quadratic in time). Both CSV layouts:
-``height (m), force (N)`` (with the spring constant in the header) and ``indentation (m),
-force (N)`` (δ = true contact − (h + F/k) from the measured force, i.e. processed by someone
-who knew the contact point but not the artefacts). The fit is given r and t = 0 and solves E
-with the contact point free (the default ``--onset fit``).
+Scenes: a sphere (r = 5 µm) on a Sneddon solid (E = 5 kPa, ν = 0.5, t = 0), cantilever
+k = 0.02 N/m, indented to δ = 0.3 r, 1000 points per segment in height, Gaussian noise 0.5 %
+of the maximum force. Baselines: short (0.1 r and 0.15 r of approach before contact), long
+(10 r), tilted, offset, drifting (a slow quadratic in time). Both CSV layouts, each with the
+spring constant in its header: ``height (m), force (N)`` and ``indentation (m), force (N)``
+(δ = true contact − (h + F/k) from the measured force, i.e. processed by someone who knew
+the contact point but removed no baseline; with k, preprocessing recovers the base height
+and removes a tilt against it; without k a tilt also scales δ by ~(1 + tilt/k), which no
+force-only correction undoes). The fit is given r and t = 0 and solves E with the contact
+point free (the default ``--onset fit``).
 
 Run ``python tests/test_baseline.py [SEEDS...]`` to print the table of E errors (default
 seeds 1 2 3), ``python tests/test_baseline.py eiv`` for the errors-in-variables study.
@@ -26,7 +28,6 @@ import pytest
 from afmfit import reference, synthetic
 from afmfit.batch import fit_paths
 from afmfit.curves import load_curves, prepare
-from afmfit.curves.preprocess import TILT_SIGNIFICANCE, fit_baseline
 
 R = 5e-6
 E = 5e3
@@ -117,6 +118,8 @@ def test_E_within_2_percent(tmp_path, case, layout):
 def test_window_ends_before_the_true_contact(tmp_path, case):
     """Height layout: z is the true tip position (to noise/k), the true contact is z = 0:
     the window holds no contact point (its end is at z > 0)."""
+    from afmfit.curves.preprocess import TILT_SIGNIFICANCE  # (the table runs on older code)
+
     (curve,) = load_curves(write_case(tmp_path / "c.csv", case, "height"))
     p = prepare(curve)
     rec = p.describe(curve)
@@ -141,6 +144,8 @@ def test_window_ends_before_the_true_contact(tmp_path, case):
 
 def test_tilt_decision_follows_the_slope_significance():
     """A pure noisy baseline with a known slope: corrected when > 3 standard errors."""
+    from afmfit.curves.preprocess import fit_baseline
+
     rng = np.random.default_rng(3)
     x = np.linspace(1e-6, 0.0, 400)
     sigma = 1e-11
@@ -199,7 +204,7 @@ def table(tmp: Path, seeds=(1, 2, 3)) -> list[str]:
                     end = pp.get("baseline_window_end_m")
                     info = (f"{pp.get('baseline_method', pp.get('baseline', ''))}, "
                             f"{pp.get('baseline_points')} pts"
-                            + ("" if end is None else f", ends {end * 1e9:.0f} nm before"))
+                            + ("" if end is None else f", ends {end * 1e9:.0f} nm before contact"))
             tag = " (limit, not asserted)" if case in LIMIT_CASES else ""
             lines.append(f"{case:28} {layout:12} " + " ".join(errs) + "  " + info + tag)
     return lines
