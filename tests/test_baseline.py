@@ -142,6 +142,28 @@ def test_window_ends_before_the_true_contact(tmp_path, case):
     json.dumps(rec)  # plain values only
 
 
+#: the record's keys before this change (kept: the team's docs and scripts read them)
+OLD_KEYS = ("segment", "baseline", "baseline_slope_N_per_m", "baseline_offset_N",
+            "baseline_noise_N", "baseline_points", "force_flipped", "height_flipped",
+            "processed_input", "spring_constant_N_per_m", "sensitivity_m_per_V")
+NEW_KEYS = ("baseline_method", "baseline_reason", "baseline_slope_se_N_per_m",
+            "baseline_tilt_significance", "baseline_abscissa", "baseline_window_end_m",
+            "baseline_contact_estimate_m", "baseline_margin_m", "baseline_iterations",
+            "baseline_converged")
+
+
+def test_batch_row_carries_the_preprocessing_record(tmp_path):
+    row = fit_case(tmp_path, "tilted 1 r", "height")
+    rec = row["preprocessing"]
+    assert set(OLD_KEYS) | set(NEW_KEYS) == set(rec)
+    assert rec["baseline_method"] == "offset+tilt"
+    assert rec["spring_constant_N_per_m"] == K
+    # the margin is measured in the same tip-position frame as the fitted contact point
+    assert rec["baseline_window_end_m"] > row["contact_point_m"]
+    assert rec["baseline_margin_m"] == pytest.approx(
+        rec["baseline_window_end_m"] - rec["baseline_contact_estimate_m"])
+
+
 def test_tilt_decision_follows_the_slope_significance():
     """A pure noisy baseline with a known slope: corrected when > 3 standard errors."""
     from afmfit.curves.preprocess import fit_baseline

@@ -248,3 +248,34 @@ def test_chiaro_hertz_E_agrees_with_the_instruments_own_fit():
     assert row["error"] is None
     assert row["preprocessing"]["baseline_margin_m"] > 0
     assert row["hertz_E_Pa"] == pytest.approx(e_file, rel=0.03)
+
+
+def real_file_table(r: float = 5e-6) -> list[str]:
+    """Per real force-distance curve (approach): baseline method, window points, margin from
+    the window's end to the contact estimate (nm, tip position), and Hertz E (Pa) fitted with
+    `r` and t = 0.
+    Runs on older afmfit too (then without the record's new keys)."""
+    from afmfit.batch import fit_paths
+
+    lines = [f"{'curve':44} {'method':11} {'window':>7} {'margin nm':>9} "
+             f"{'Hertz E (r = 5 um, Pa)':>22}"]
+    for path, (options, *_rest) in REAL.items():
+        rows = fit_paths([str(path)], r=r, t=0.0, sensitivity=False, progress=False,
+                         **options)
+        for row in rows:
+            pp = row.get("preprocessing") or {}
+            margin = pp.get("baseline_margin_m")
+            hz = row.get("hertz_E_Pa")
+            name = path.name[:40] + ("" if row["curve"] in (None, 0) and len(rows) == 1
+                                     else f"#{row['curve']}")
+            lines.append(
+                f"{name:44} {pp.get('baseline_method', '-'):11} "
+                f"{pp.get('baseline_points', '-')!s:>7} "
+                f"{'-' if margin is None else format(margin * 1e9, '.0f'):>9} "
+                f"{'-' if hz is None else format(hz, '.5g'):>22}"
+                + ("" if not row.get("error") else "  error: " + row["error"][:60]))
+    return lines
+
+
+if __name__ == "__main__":
+    print("\n".join(real_file_table()))
