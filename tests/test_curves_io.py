@@ -250,6 +250,21 @@ def test_chiaro_hertz_E_agrees_with_the_instruments_own_fit():
     assert row["hertz_E_Pa"] == pytest.approx(e_file, rel=0.03)
 
 
+def test_vendor_contact_end_is_the_low_height_end():
+    """afmformats' height decreases toward the sample, so the contact is the low-height end
+    even when a baseline drift makes the far end depart more from the median force (the
+    end-comparison heuristic, kept for plain tables, would then negate the curve)."""
+    c = load_curves(SPOT)[0]
+    h = c.approach.height_m
+    fmax = float(np.max(c.approach.force_N))
+    span = float(np.ptp(h))
+    # a drift that takes the far end 3 F_max below the near end's baseline
+    c.approach.force_N = c.approach.force_N - 3 * fmax * ((h - h.min()) / span) ** 4
+    p = prepare(c)
+    assert not p.force_flipped
+    assert p.force_N[-1] > 0  # the sample pushes the tip at the deepest point (negated: < 0)
+
+
 def real_file_table(r: float = 5e-6) -> list[str]:
     """Per real force-distance curve (approach): baseline method, window points, margin from
     the window's end to the contact estimate (nm, tip position), and Hertz E (Pa) fitted with
