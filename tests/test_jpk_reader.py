@@ -18,6 +18,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from afmfit.curves import io as curves_io
 from afmfit.curves import jpk
@@ -216,12 +218,31 @@ def test_parser_syntax(newline):
     assert jprops.load_properties(io.BytesIO(raw)) == SYNTAX_JAVA
 
 
+# any text but the whitespace on which Java and Python's str.strip disagree (declined, below)
+_TEXT = st.text(st.characters(blacklist_characters="\x0b\x1c\x1d\x1e\x1f\x85\xa0",
+                              blacklist_categories=("Cs",), max_codepoint=0xFFFF),
+                max_size=12)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.dictionaries(_TEXT.filter(lambda k: not k.endswith("\\")), _TEXT, max_size=6))
+def test_parser_round_trip(props):
+    """What a properties writer escapes (jprops.store_properties: '\\:', '\\=', '\\ ',
+    '\\\\', '\\t', '\\uXXXX', ...) reads back as written. (A key ending in a backslash is
+    declined: jprops itself misreads it, see DIVERGENT.)"""
+    jprops = pytest.importorskip("jprops")
+    buf = io.BytesIO()
+    jprops.store_properties(buf, props, comment="a comment\nover two lines")
+    assert jpk.parse_properties(buf.getvalue()) == props
+
+
 # constructs where jprops (afmformats' parser) and Java disagree: the reader declines
 DIVERGENT = [
     ("#comment \\\nnext=1\n", lambda p: "next" not in p),  # jprops continues the comment
     ("a=b\\\n\nc=d\n", lambda p: p.get("a") == "bc=d"),  # jprops skips the blank line
     ("a=b\\", lambda p: "a" not in p),  # continuation at the end of the file
     ("a\\\\=b\n", lambda p: "a\\" not in p),  # escaped backslash ending a key
+    ("a\\\\ b\n", lambda p: "a\\" not in p),
     ("a=\\u0074\n", lambda p: p["a"] == "\t"),  # \u0074 is 't', jprops makes it a tab
     ("a=\\u00g1\n", lambda p: p["a"] == "u00g1"),  # malformed: Java throws
     ("a=\xa0b\n", lambda p: p["a"] == "b"),  # str.lstrip strips NBSP, Java does not

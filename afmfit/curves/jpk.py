@@ -22,6 +22,7 @@ computed "z range", which afmformats' loader does not evaluate either.
 
 from __future__ import annotations
 
+import logging
 import math
 import re
 import zipfile
@@ -79,6 +80,7 @@ _DATA_TYPES = {
     "long": ("signedlong",),
     "long-data": ("signedlong",),
 }
+logger = logging.getLogger(__name__)
 _MAX_CONVERSIONS = 16  # a longer chain is a cycle in the header
 
 _SERIES = (
@@ -178,12 +180,12 @@ def _split_escaped(line: str) -> tuple[str, str]:
     while j < n:
         c = line[j]
         if c == "\\":
-            if line[j + 1 : j + 2] == "\\":
-                # jprops ends such a key differently from Java
-                raise JPKNotUnderstood("escaped backslash in a header key")
             j += 2
             continue
         if c in "=: \t\f":
+            if j and line[j - 1] == "\\":
+                # an escaped backslash ends the key here for Java; jprops reads on
+                raise JPKNotUnderstood("a header key ends in an escaped backslash")
             break
         j += 1
     key = line[:j]
@@ -270,42 +272,22 @@ def _one_of(*allowed: str):
     return check
 
 
+# afmformats' metadata keys and how its MetaData parses each value
+_FLOATS = (
+    "sensitivity, spring constant, duration, setpoint, z range, grid center x, grid center y, "
+    "grid size x, grid size y, position x, position y, duration approach, duration retract, "
+    "duration intermediate, rate approach, rate retract, speed approach, speed retract"
+)
+_INTS = "enum, point count, segment count, grid index x, grid index y, grid shape x, grid shape y"
+_STRS = "instrument, software, software version, curve id, date, format, session id, time"
 _PARSE: dict[str, Any] = {
     "feedback mode": _one_of("contact", "force-modulation"),
     "imaging mode": _one_of("creep-compliance", "force-distance", "stress-relaxation"),
     "path": Path,
+    **{k: float for k in _FLOATS.split(", ")},
+    **{k: _fint for k in _INTS.split(", ")},
+    **{k: str for k in _STRS.split(", ")},
 }
-for _k in (
-    "sensitivity",
-    "spring constant",
-    "duration",
-    "setpoint",
-    "z range",
-    "grid center x",
-    "grid center y",
-    "grid size x",
-    "grid size y",
-    "position x",
-    "position y",
-) + tuple(f"{w} {s}" for w in ("duration", "rate", "speed") for s in ("approach", "retract")) + (
-    "duration intermediate",
-):
-    _PARSE[_k] = float
-for _k in ("enum", "point count", "segment count") + tuple(
-    f"grid {w} {a}" for w in ("index", "shape") for a in "xy"
-):
-    _PARSE[_k] = _fint
-for _k in (
-    "instrument",
-    "software",
-    "software version",
-    "curve id",
-    "date",
-    "format",
-    "session id",
-    "time",
-):
-    _PARSE[_k] = str
 
 
 def _parse_time(value: str) -> str:
@@ -405,6 +387,13 @@ class _JPKArchive:
         self.path = path
         self.format = JPK_SUFFIXES[path.suffix]
         self.zip = zipfile.ZipFile(path)
+        try:
+            self._layout()
+        except BaseException:
+            self.zip.close()
+            raise
+
+    def _layout(self) -> None:
         names = self.zip.namelist()
         if not names:
             raise JPKNotUnderstood("empty archive")
@@ -740,7 +729,8 @@ def read_jpk(path: str | Path) -> list[dict[str, Any]] | None:
     """
     try:
         return read_jpk_strict(path)
-    except JPKNotUnderstood:
+    except JPKNotUnderstood as exc:
+        logger.debug("%s: fast JPK reader declines: %s", path, exc)
         return None
 
 
