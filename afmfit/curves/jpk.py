@@ -669,10 +669,19 @@ class _JPKArchive:
 def iter_jpk(path: str | Path) -> Iterator[dict[str, Any]]:
     """Curves of a JPK file one at a time, the archive opened once (streams large maps).
 
-    Yields ``{"metadata": dict, "data": {column: ndarray}}`` per curve, in afmformats' order,
-    columns "force" (N), "height (measured)" and "height (piezo)" (m), "segment" (uint8: 0
-    approach, 1 retract for force-distance; 0, 1, 2(, 3) for creep-compliance and
-    stress-relaxation) and "time" (s).
+    Parameters
+    ----------
+    path
+        a ``.jpk-force``, ``.jpk-force-map``, ``.jpk-qi-data`` or ``.jpk-qi-series`` file.
+
+    Yields
+    ------
+    dict
+        ``{"metadata": dict, "data": {column: ndarray}}`` per curve, in afmformats' order;
+        columns "force" (N), "height (measured)" and "height (piezo)" (m), "segment" (uint8:
+        0 approach, 1 retract for force-distance; 0, 1, 2(, 3) for creep-compliance and
+        stress-relaxation) and "time" (s); metadata as afmformats' (SI), "imaging mode" the
+        modality.
 
     Raises
     ------
