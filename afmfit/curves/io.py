@@ -1,10 +1,10 @@
-"""Load force curves from vendor files (through afmformats) and plain CSV/TSV tables.
+"""Load force curves from vendor files (JPK fast reader, afmformats) and plain CSV/TSV tables.
 
 =====================================  ===========================================
 file                                   read by
 =====================================  ===========================================
-``.jpk-force``, ``.jpk-force-map``,    afmformats (JPK single curves, force maps, QI)
-``.jpk-qi-data``, ``.jpk-qi-series``
+``.jpk-force``, ``.jpk-force-map``,    :mod:`afmfit.curves.jpk` (JPK single curves, force maps,
+``.jpk-qi-data``, ``.jpk-qi-series``   QI); afmformats for what it declines
 ``.ibw``                               afmformats (Asylum Research Igor binary wave)
 ``.csv`` starting with                 afmformats (AFM Workshop); ``.zip``: AFM Workshop map
 ``Force-Distance Curve``
@@ -263,6 +263,12 @@ def _check_modality(path: Path, modality: str | None) -> None:
 
 
 def _load_vendor(path: Path, overrides: dict[str, float]) -> list[Curve]:
+    from afmfit.curves.jpk import jpk_datasets  # fast JPK reader; None: afmformats reads it
+
+    fast = jpk_datasets(path)  # force-distance JPK files it fully understands, else None
+    if fast is not None:
+        n = len(fast)
+        return [_curve_from_afm(path, i, d, overrides, set(), n) for i, d in enumerate(fast)]
     try:
         from afmformats import errors as af_errors
     except ImportError:
