@@ -258,20 +258,22 @@ def _rss_held(prepared, model, params, z0, window) -> tuple[float, int]:
     return float(np.sum((pred - f) ** 2)), int(d.size)
 
 
-def _profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0):
-    """RSS with t fixed (in `fixed`), E re-fitted if `free_E`, contact free unless held."""
+def _profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
+                 e_bounds=None):
+    """RSS with t fixed (in `fixed`), E re-fitted if `free_E` (within `e_bounds`, the main
+    fit's), contact free unless held."""
     from . import fitting as F
 
     if not free_E and onset_held:
         return _rss_held(prepared, model, fixed, z0, window)[0]
     kw = {"contact_point_m": z0} if onset_held else {"start_contact_m": z0}
     fit = F.fit_model(prepared, model, {"E": E0} if free_E else {}, fixed,
-                      n_grid=3, **window, **kw)
+                      n_grid=3, bounds=e_bounds if free_E else None, **window, **kw)
     return _rss_of(fit)
 
 
 def _t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held, z0,
-                   window, rss_min, thresh):
+                   window, rss_min, thresh, e_bounds=None):
     """Largest t with RSS_profile(t) − RSS_min ≤ thresh (log grid in τ); None if not found."""
     import numpy as np
 
@@ -287,7 +289,7 @@ def _t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held
             fixed["E"] = E0
         try:
             g = _profile_rss(prepared, model, fixed, free_E, onset_held, z0, window,
-                             E0) - rss_min - thresh
+                             E0, e_bounds) - rss_min - thresh
         except AfmfitError:
             return None
         if g > 0:
@@ -311,18 +313,20 @@ def _calibration(prepared, model, res, solve, fixed, settings, window):
     start = {p: getattr(res, _PARAM_KEY[p]) for p in solve}
     if any(v is None for v in start.values()):
         return None
+    # from the main fit, within its bounds
+    bnd = {p: tuple(v) for p, v in (res.fit_bounds or {}).items() if p in start}
     base = F.fit_model(prepared, model, start, fixed, contact_point_m=res.contact_point_m,
-                       **window)
+                       bounds=bnd or None, **window)
     out = {"force_scale_rel_err": eF, "r_rel_err": er, "method": "refit (contact held), "
            "1 % steps; added in quadrature in log space", "parameters": {}}
     scaled = dataclasses.replace(prepared, force_N=prepared.force_N * (1 + h))
     fF = F.fit_model(scaled, model, start, fixed, contact_point_m=res.contact_point_m,
-                     **window)
+                     bounds=bnd or None, **window)
     fr = None
     if er and "r" in fixed:
         fixed_r = dict(fixed, r=fixed["r"] * (1 + h))
         fr = F.fit_model(prepared, model, start, fixed_r, contact_point_m=res.contact_point_m,
-                         **window)
+                         bounds=bnd or None, **window)
     q = F._tq(max(res.n_points - len(solve) - 1, 1), 0.95)
     for p in solve:
         v0 = base.values[p]
@@ -374,16 +378,17 @@ def fit_one(curve, settings: dict) -> dict[str, Any]:
     except AfmfitError as exc:
         return _error_row(settings, file, curve.index, str(exc), "settings")
     try:
-        return _fit_one(curve, settings, how, row, F, prepare)
+        import numpy as np
+
+        with np.errstate(all="ignore"):
+            return _fit_one(curve, settings, how, row, F, prepare)
     except AfmfitError as exc:
-        return _error_row(settings, file, curve.index, str(exc), "fit")
-    except (ValueError, FloatingPointError, ArithmeticError, IndexError) as exc:
-        return _error_row(settings, file, curve.index,
-                          f"{curve.label}: fit failed ({type(exc).__name__}: {exc})", "fit")
+        return _error_row(settings, file, curve.index, str(exc), getattr(exc, "stage", "fit"))
     except Exception as exc:  # noqa: BLE001 - a bug must not cost the batch its other rows
         return _error_row(settings, file, curve.index,
-                          f"{curve.label}: fit failed with an unexpected error "
-                          f"({type(exc).__name__}: {str(exc)[:200]}); please report it", "fit")
+                          f"{curve.label}: an internal error stopped the fit "
+                          f"({str(exc)[:200] or 'no message'}); please report it with the file",
+                          "internal")
 
 
 def _fit_one(curve, settings, how, row, F, prepare):
@@ -395,7 +400,9 @@ def _fit_one(curve, settings, how, row, F, prepare):
     E, t = how["E"], how["t"]
     contact = settings["contact"]
     warnings = list(how["notes"])
-    prepared = prepare(curve, settings["segment"])
+    errors: dict[str, str] = {}
+    prepared = F.run_stage(errors, "preprocess", lambda: prepare(curve, settings["segment"]),
+                           required=True)
     retract = None
     if settings["segment"] == "approach" and curve.retract is not None and len(curve.retract):
         try:
@@ -419,8 +426,14 @@ def _fit_one(curve, settings, how, row, F, prepare):
     fit_range = settings["fit_range"]
 
     if r is None:  # solving r without a start: from Hertz with E known (E_h ∝ r^-1/2)
-        hz1 = F.hertz_E_Pa(prepared, 1.0, nu)
+        hz1 = F.run_stage(errors, "start", lambda: F.hertz_E_Pa(prepared, 1.0, nu),
+                          required=True)
         r = (hz1.values["E"] / E) ** 2
+        lo_r, hi_r = F.PHYSICAL_BOUNDS["r"]
+        if not lo_r <= r <= hi_r:
+            raise InputError(f"{curve.label}: with E = {E:.3g} Pa the Hertz fit asks for "
+                             f"r ≈ {r:.3g} m, outside [{lo_r:g}, {hi_r:g}] m: check E and "
+                             "the units of the file")
     r_cur = r
     for _ in range(3 if "r" in solve and (fit_range or cap) else 1):
         dmax = _delta_max_for(fit_range, r_cur, cap)
@@ -434,10 +447,21 @@ def _fit_one(curve, settings, how, row, F, prepare):
                           delta_min=dmin,
                           sensitivity_shifts=F.DEFAULT_SHIFTS if settings.get(
                               "sensitivity", True) else (),
-                          retract=retract, label=curve.label)
-        if "r" not in solve or abs(res.r_m / r_cur - 1) < 1e-3:
+                          retract=retract, label=curve.label, on_error="record",
+                          spring_constant=curve.spring_constant)
+        if res.error or "r" not in solve or abs(res.r_m / r_cur - 1) < 1e-3:
             break
         r_cur = res.r_m
+    errors.update(res.errors or {})
+    res.errors = errors
+    if res.error:  # a stage the answer needs failed: the row keeps what the others found
+        d = {k: getattr(res, k) for k in res.__dataclass_fields__}
+        d.pop("label", None)
+        d["warnings"] = warnings + list(d.get("warnings") or [])
+        row.update(d)
+        row.update(model=res.model or model_name, nu=nu, contact=contact,
+                   r_source=how["r_source"])
+        return F._jsonable(row)
     res_r = res.r_m
     window = {"delta_max": dmax, "delta_min": dmin}
     deepest = float(np.max(res.contact_point_m - prepared.tip_position_m))
@@ -454,45 +478,62 @@ def _fit_one(curve, settings, how, row, F, prepare):
     q = F._tq(max((res.n_points or 0) - len(solve) - (0 if onset_held else 1), 1), 0.95)
 
     # identifiability of t
-    if "t" in solve and res.error is None:
+    def tension_test():
         s2 = res.rms_N ** 2 * res.n_points / max(res.n_points - len(solve) - 1, 1)
         thresh = q * q * s2
         rss_min = res.rms_N ** 2 * res.n_points
         fixed0 = dict(fixed, t=0.0)
         free_E = "E" in solve
         E0 = res.sneddon_E_Pa if free_E else E
+        if E0 is None:
+            raise InputError("no t = 0 reference (the Sneddon fit failed)")
+        e_bounds = {"E": tuple(res.fit_bounds["E"])} if "E" in (res.fit_bounds or {}) \
+            else None
         rss0 = _profile_rss(prepared, model, fixed0 if free_E else dict(fixed0, E=E),
-                            free_E, onset_held, res.contact_point_m, window, E0)
+                            free_E, onset_held, res.contact_point_m, window, E0, e_bounds)
         rss_min = min(rss_min, rss0)
         lr = rss0 - rss_min
         row["tension_lr"] = {"delta_rss_over_s2": lr / s2, "threshold": q * q}
         iv = res.interval_t_N_per_m
         wide = bool(iv and iv[0] > 0 and iv[1] / iv[0] > UNDETERMINED_FACTOR ** 2)
-        if lr < thresh or wide:
-            ub = _t_upper_bound(prepared, model, {k: v for k, v in fixed.items() if k != "t"},
-                                free_E=free_E, E0=E0, r=res_r, nu=nu, onset_held=onset_held,
-                                z0=res.contact_point_m, window=window, rss_min=rss_min,
-                                thresh=thresh)
-            why = (f"t is not determined: tension changes the force by less than the noise "
-                   f"(RSS(t = 0) − RSS_min = {lr / s2:.2g} s² < {q * q:.2g} s²)"
-                   if lr < thresh else "t is not determined: its interval spans more than a "
-                   f"factor {UNDETERMINED_FACTOR ** 2:g}")
-            bound = {"parameter": "t", "side": "upper", "value": ub, "unit": "N/m",
-                     "level": 0.95, "reason": why}
-            warnings.append(why + (f"; t ≤ {ub:.3g} N/m (95 %)" if ub else
-                                   "; no upper bound found within the table"))
-            res.t_N_per_m = None
-            res.interval_t_N_per_m = None
-            res.se_t_N_per_m = None
-            if free_E:  # report E at t = 0
-                res.solved_for = ["E"]
-                res.E_Pa = res.sneddon_E_Pa
-                res.interval_E_Pa = None
-                res.corr_E_t = None
-                res.model = "sneddon (t = 0)"
-                warnings.append("E reported at t = 0 (Sneddon; Hertz E beside it); its "
-                                "interval is not computed in this case")
-                res.tau = None
+        if not (lr < thresh or wide):
+            return None
+        ub = _t_upper_bound(prepared, model, {k: v for k, v in fixed.items() if k != "t"},
+                            free_E=free_E, E0=E0, r=res_r, nu=nu, onset_held=onset_held,
+                            z0=res.contact_point_m, window=window, rss_min=rss_min,
+                            thresh=thresh, e_bounds=e_bounds)
+        why = (f"t is not determined: tension changes the force by less than the noise "
+               f"(RSS(t = 0) − RSS_min = {lr / s2:.2g} s² < {q * q:.2g} s²)"
+               if lr < thresh else "t is not determined: its interval spans more than a "
+               f"factor {UNDETERMINED_FACTOR ** 2:g}")
+        warnings.append(why + (f"; t ≤ {ub:.3g} N/m (95 %)" if ub else
+                               "; no upper bound found within the table"))
+        res.t_N_per_m = None
+        res.interval_t_N_per_m = None
+        res.se_t_N_per_m = None
+        if free_E:  # report E at t = 0: the Sneddon fit, with its own interval
+            res.solved_for = ["E"]
+            res.E_Pa = res.sneddon_E_Pa
+            res.interval_E_Pa = res.sneddon_interval_E_Pa
+            res.se_E_Pa = res.sneddon_se_E_Pa
+            res.interval_method = {"E": "jacobian"}
+            res.corr_E_t = None
+            res.model = "sneddon (t = 0)"
+            res.at_bound = [p for p in res.at_bound if p != "E"]
+            # the joint fit is discarded: its warnings (t on its bound, a singular
+            # Jacobian, corr(E, t) = 1) describe the t = 0 limit just reported
+            res.warnings = [w for w in res.warnings if not (
+                w.startswith(f"{model_name} fit:") or w.startswith("E and t are strongly"))]
+            warnings.append("E reported at t = 0 (Sneddon, with its interval; Hertz E "
+                            "beside it)")
+            res.tau = None
+        return {"parameter": "t", "side": "upper", "value": ub, "unit": "N/m",
+                "level": 0.95, "reason": why}
+
+    if "t" in solve:
+        bound = F.run_stage(errors, "tension", tension_test)
+        if "tension" in errors:
+            warnings.append(f"identifiability of t not tested: {errors['tension']}")
     # E in the membrane limit
     if "E" in res.solved_for and bound is None and res.interval_E_Pa:
         lo, hi = res.interval_E_Pa
@@ -505,15 +546,18 @@ def _fit_one(curve, settings, how, row, F, prepare):
             res.E_Pa = None
             res.interval_E_Pa = None
 
-    cal = None
-    try:
+    def calibration():
         solved = [p for p in res.solved_for if getattr(res, _PARAM_KEY[p]) is not None]
         cal_model, cal_fixed = model, fixed
         if res.model == "sneddon (t = 0)":
             cal_fixed = dict(fixed, t=0.0)
-        cal = _calibration(prepared, cal_model, res, solved, cal_fixed, settings, window)
-    except AfmfitError as exc:
-        warnings.append(f"calibration uncertainty not propagated: {exc}")
+        return _calibration(prepared, cal_model, res, solved, cal_fixed, settings, window)
+
+    cal = F.run_stage(errors, "calibration", calibration)
+    if "calibration" in errors:
+        warnings.append(f"calibration uncertainty not propagated: {errors['calibration']}")
+    res.errors = errors
+    res.quality, res.quality_reasons = F.fit_quality(res)
 
     if res.E_Pa and res.t_N_per_m is not None and res.r_m:
         res.tau = float(res.t_N_per_m / (res.r_m * reference.reduced_modulus(res.E_Pa, nu)))

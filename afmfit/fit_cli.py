@@ -29,7 +29,14 @@ def _fmt_iv(iv, scale):
 def _summary(row) -> list[str]:
     name = row["file"] + (f" #{row['curve']}" if row.get("curve") not in (None, 0) else "")
     if row.get("error"):
-        return [f"{name}: ERROR {row['error']}"]
+        lines = [f"{name}: ERROR {row['error']}"]
+        if row.get("hertz_E_Pa") is not None or row.get("sneddon_E_Pa") is not None:
+            lines.append("  before it stopped: Hertz E = "
+                         f"{_fmt(row.get('hertz_E_Pa'), 1e-3, 'kPa')}   Sneddon E = "
+                         f"{_fmt(row.get('sneddon_E_Pa'), 1e-3, 'kPa')}"
+                         f"{_fmt_iv(row.get('sneddon_interval_E_Pa'), 1e-3)}")
+        lines += _stage_lines(row, skip=row.get("error_stage"))
+        return lines
     solved = ", ".join(row.get("solved_for") or [])
     lines = [f"{name}: solved for {solved} ({row.get('model')}, onset {row.get('onset_method')}"
              f", nu = {row.get('nu')}, {row.get('contact')})"]
@@ -60,9 +67,20 @@ def _summary(row) -> list[str]:
     lines.append(f"  contact point = {_fmt(cp, 1e9, 'nm')}   residual RMS = "
                  f"{_fmt(rms, 1e12, 'pN')}   R2 = {'-' if r2 is None else format(r2, '.5f')}"
                  f"   points = {row.get('n_points')}")
+    q = row.get("quality")
+    if q:
+        reasons = row.get("quality_reasons") or []
+        lines.append(f"  quality: {q}" + (": " + "; ".join(reasons) if reasons else ""))
+    lines += _stage_lines(row)
     for w in row.get("warnings") or []:
         lines.append(f"  warning: {w}")
     return lines
+
+
+def _stage_lines(row, skip=None) -> list[str]:
+    """One line per failed side stage (`errors`), the stopping one left out."""
+    return [f"  not computed: {stage}: {msg}" for stage, msg in (row.get("errors") or {}).items()
+            if stage != skip]
 
 
 def _csv_value(v):

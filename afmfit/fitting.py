@@ -86,6 +86,14 @@ INTERVAL_METHODS = ("jacobian", "profile")
 ADHESION_WARN_FRACTION = 0.10
 #: default multiples of the unit shift in :func:`onset_sensitivity`
 DEFAULT_SHIFTS = (-3, -2, -1, 0, 1, 2, 3)
+#: physical bounds (SI) of every fitted parameter, intersected with any other bound: no fit,
+#: re-fit or profile can leave them, so no exp/division can overflow. E: from a foam to
+#: diamond; t: zero to ten times water's; r: an atom to a millimetre colloid; the lower
+#: end of t in log space (1e-9 N/m) is far below any measurable tension (t = 0 itself is
+#: tested by batch's likelihood-ratio step)
+PHYSICAL_BOUNDS = {"E": (1e-3, 1e12), "E_star": (1e-3, 4e12), "t": (1e-9, 10.0),
+                   "r": (1e-10, 1e-3)}
+_LOG_PHYSICAL = {k: (math.log(lo), math.log(hi)) for k, (lo, hi) in PHYSICAL_BOUNDS.items()}
 
 ModelFn = Callable[..., np.ndarray]
 CurveLike = Prepared | Curve | Sequence[np.ndarray]
@@ -388,6 +396,12 @@ class ModelFit:
     nfev: int
     warnings: list[str] = field(default_factory=list)
     log_params: tuple[str, ...] = ()
+    #: SI bounds of the free model parameters (re-fits from this fit stay within them)
+    bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
+    #: free parameters that ended on a bound (not a minimum inside the range)
+    at_bound: list[str] = field(default_factory=list)
+    #: why the profile interval was not computed (the Jacobian one is kept), else None
+    interval_error: str | None = None
 
     @property
     def params(self) -> dict[str, Any]:
@@ -464,7 +478,13 @@ class _Problem:
     def from_theta(self, theta) -> tuple[dict[str, float], float]:
         vals = {}
         for i, (n, lg, s) in enumerate(zip(self.names, self.log, self.scales, strict=True)):
-            vals[n] = math.exp(theta[i]) if lg else theta[i] * s
+            # an unbounded solver (Levenberg-Marquardt) may step anywhere: clipped to the
+            # physical range, so exp cannot overflow (its result is rejected if outside)
+            v = float(theta[i])
+            lim = _LOG_PHYSICAL.get(n) if lg else None
+            if lim is not None:
+                v = min(max(v, lim[0]), lim[1])
+            vals[n] = math.exp(min(max(v, -700.0), 700.0)) if lg else v * s
         z0 = self.zref + self.L * theta[-1] if self.contact_free else self.contact
         return vals, float(z0)
 
@@ -615,6 +635,8 @@ class _Solved(NamedTuple):
     message: str
 
 
+#: largest Gauss-Newton step of the re-fits in θ (log parameters: e-folds)
+_MAX_STEP = 2.0
 #: residual returned for parameter values outside the model's range (see _Problem.solve)
 _PENALTY = 1e8
 
@@ -804,14 +826,20 @@ def fit_model(
     rss_scaled = float(rfit @ rfit)
     s2 = rss_scaled / dof
     J = _final_jacobian(prob, theta, lb, ub)
-    JTJ = J.T @ J
-    try:  # one SVD for the condition number and the pseudo-inverse
-        U, sv, Vt = np.linalg.svd(JTJ)
-        cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else np.inf
-        keep = sv > 1e-15 * sv[0]
-        pinv = (Vt[keep].T / sv[keep]) @ U[:, keep].T
-    except np.linalg.LinAlgError:
-        cond, pinv = np.inf, np.linalg.pinv(JTJ)
+    with np.errstate(all="ignore"):
+        JTJ = J.T @ J
+    if not np.all(np.isfinite(JTJ)):
+        # never hand NaN/inf to LAPACK (it prints to stderr): no interval from this J
+        cond, pinv = np.inf, np.full(JTJ.shape, np.nan)
+        J = np.where(np.isfinite(J), J, 0.0)
+    else:
+        try:  # one SVD for the condition number and the pseudo-inverse
+            U, sv, Vt = np.linalg.svd(JTJ)
+            cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else np.inf
+            keep = sv > 1e-15 * sv[0]
+            pinv = (Vt[keep].T / sv[keep]) @ U[:, keep].T
+        except np.linalg.LinAlgError:
+            cond, pinv = np.inf, np.full(JTJ.shape, np.nan)
     if not np.isfinite(cond) or cond > 1e14:
         warnings.append(
             "the parameters are not all determined by this curve (singular Jacobian): "
@@ -836,6 +864,7 @@ def fit_model(
     se: dict[str, float] = {}
     intervals: dict[str, tuple[float, float]] = {}
     methods: dict[str, str] = {}
+    at_bound: list[str] = []
     for i, name in enumerate(all_names):
         lo_th, hi_th = theta[i] - q * se_th[i], theta[i] + q * se_th[i]
         se[name], intervals[name] = _to_si(prob, i, theta[i], se_th[i], lo_th, hi_th)
@@ -844,17 +873,26 @@ def fit_model(
             theta[i], ub[i], rtol=0, atol=1e-6 * max(1, abs(ub[i]))
         ):
             warnings.append(f"'{name}' ended on its bound ({values[name]:.4g}): not a minimum")
+            at_bound.append(name)
 
+    interval_error = None
     if interval == "profile" and all_names:
         target = profile_param or (names[0] if names else "contact_point_m")
         if target not in all_names:
             raise InputError(f"cannot profile '{target}': free parameters are {all_names}")
         j = all_names.index(target)
-        lo_th, hi_th, notes = _profile_interval(prob, theta, j, lb, ub, rss_scaled,
-                                                q * q * s2, max(se_th[j], 1e-6))
-        warnings.extend(notes)
-        _, intervals[target] = _to_si(prob, j, theta[j], se_th[j], lo_th, hi_th)
-        methods[target] = "profile"
+        try:
+            with np.errstate(all="ignore"):
+                lo_th, hi_th, notes = _profile_interval(prob, theta, j, lb, ub, rss_scaled,
+                                                        q * q * s2, max(se_th[j], 1e-6))
+        except (_NonFinite, AfmfitError, ArithmeticError, ValueError) as exc:
+            interval_error = (f"profile interval of {target} not computed "
+                              f"({stage_message(exc)}); the Jacobian interval is kept")
+            warnings.append(interval_error)
+        else:
+            warnings.extend(notes)
+            _, intervals[target] = _to_si(prob, j, theta[j], se_th[j], lo_th, hi_th)
+            methods[target] = "profile"
 
     resid_si = rfit * prob.w  # = prediction - data, N
     rss = float(resid_si @ resid_si)
@@ -883,6 +921,9 @@ def fit_model(
         nfev=prob.nfev,
         warnings=warnings,
         log_params=tuple(n for n in names if n in log_set),
+        bounds=_si_bounds(prob, lb, ub),
+        at_bound=at_bound,
+        interval_error=interval_error,
     )
 
 
@@ -905,27 +946,47 @@ def _to_si(prob: _Problem, i: int, th: float, se_th: float, lo_th: float, hi_th:
 
 
 def _bounds(prob: _Problem, values0, bounds, z) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds of θ: `bounds` (SI) or a factor 10⁶ around the start for log parameters,
+    always intersected with :data:`PHYSICAL_BOUNDS`; the contact point within the z range."""
     bounds = dict(bounds or {})
     lb, ub = [], []
     for name, lg, s in zip(prob.names, prob.log, prob.scales, strict=True):
         v = values0[name]
+        phys = PHYSICAL_BOUNDS.get(name, (-np.inf, np.inf))
         if name in bounds:
-            lo, hi = bounds[name]
-            if lg:
-                lo = math.log(lo) if lo > 0 else -np.inf
-                hi = math.log(hi) if np.isfinite(hi) else np.inf
-            else:
-                lo, hi = lo / s, hi / s
+            lo, hi = (float(b) for b in bounds[name])
         elif lg:
-            lo, hi = math.log(v) - math.log(1e6), math.log(v) + math.log(1e6)
+            lo, hi = v * 1e-6, v * 1e6
         else:
             lo, hi = -np.inf, np.inf
+        lo, hi = max(lo, phys[0]), min(hi, phys[1])
+        if not lo < hi:  # a start outside the physical range: the physical range
+            lo, hi = phys
+        if lg:
+            lo = math.log(lo) if lo > 0 else -np.inf
+            hi = math.log(hi) if np.isfinite(hi) else np.inf
+        else:
+            lo, hi = lo / s, hi / s
+            if s < 0:
+                lo, hi = hi, lo
         lb.append(lo)
         ub.append(hi)
     if prob.contact_free:
         lb.append((float(np.min(z)) - prob.zref) / prob.L)
         ub.append((float(np.max(z)) - prob.zref) / prob.L)
     return np.array(lb, dtype=float), np.array(ub, dtype=float)
+
+
+def _si_bounds(prob: _Problem, lb, ub) -> dict[str, tuple[float, float]]:
+    """The parameter bounds of θ back in SI (what re-fits started from this fit reuse)."""
+    out = {}
+    for i, (name, lg, s) in enumerate(zip(prob.names, prob.log, prob.scales, strict=True)):
+        if lg:
+            out[name] = (_safe_exp(lb[i]) if np.isfinite(lb[i]) else 0.0,
+                         _safe_exp(ub[i]) if np.isfinite(ub[i]) else math.inf)
+        else:
+            out[name] = tuple(sorted((float(lb[i]) * s, float(ub[i]) * s)))
+    return out
 
 
 #: a first fit whose reduced chi-square (residuals in units of the baseline noise) is below
@@ -1148,6 +1209,7 @@ def onset_sensitivity(
         v is not None for v in start.values())
     d = _data(data) if lean else None
     todo = [i for i in range(ks.size) if not (ks[i] == 0 and value_at_zero is not None)]
+    pre_solved: dict[float, dict[str, float]] = {}
     if lean and todo and getattr(model_gradient(model), "array_params", False):
         got = _held_refits_batched(d, model, start, fixed or {}, contact_point_m,
                                    ks[todo] * shift_m, **kw)
@@ -1155,14 +1217,22 @@ def onset_sensitivity(
             out[todo] = got[:, list(start).index(parameter)]
             if value_at_zero is not None:
                 out[ks == 0] = float(value_at_zero)
-            return ks * shift_m, out
+            if np.all(np.isfinite(out)):
+                return ks * shift_m, out
+            # the ones the batch left: one at a time below, keeping the batch's others
+            for j, i in enumerate(todo):
+                if np.all(np.isfinite(got[j])) and ks[i] != 0:
+                    pre_solved[float(ks[i])] = dict(zip(start, got[j], strict=True))
     # one at a time, from the unshifted onset outwards, each started from its neighbour
     order = sorted(range(ks.size), key=lambda i: (abs(ks[i]), ks[i]))
-    solved: dict[float, dict[str, float]] = {0.0: dict(start)}
+    solved: dict[float, dict[str, float]] = {0.0: dict(start), **pre_solved}
     for i in order:
         k = float(ks[i])
         if k == 0 and value_at_zero is not None:
             out[i] = float(value_at_zero)
+            continue
+        if k in pre_solved:
+            out[i] = pre_solved[k][parameter]
             continue
         near = min(solved, key=lambda q: (abs(q - k), -abs(q)))
         guess = dict(solved[near])
@@ -1258,40 +1328,73 @@ def _held_refits_batched(d: _Data, model, start, fixed, z0, shifts_m, delta_max=
         H = np.add.reduceat(J[:, :, None] * J[:, None, :], offs, axis=0)
         return cost, g, H
 
-    def gn_step(g, H):
-        return np.linalg.solve(H, -g[..., None])[..., 0]
+    def gn_step(g, H, th):
+        # projected Gauss-Newton: a component on its bound whose descent direction leaves
+        # the box is frozen (so a re-fit that runs to a bound converges there)
+        frozen = ((th <= lb + 1e-12) & (g > 0)) | ((th >= ub - 1e-12) & (g < 0))
+        if np.any(frozen):
+            H = H.copy()
+            g = np.where(frozen, 0.0, g)
+            fr = frozen[:, :, None] | frozen[:, None, :]
+            H[fr] = 0.0
+            idx = np.arange(p)
+            H[:, idx, idx] = np.where(frozen, 1.0, H[:, idx, idx])
+        st = np.linalg.solve(H, -g[..., None])[..., 0]
+        # a trust radius of MAX_STEP in θ (e-folds of a log parameter): a re-fit running
+        # to a bound walks there in a few accepted steps instead of many halvings
+        big = np.abs(st).max(axis=1, keepdims=True)
+        return st * np.minimum(1.0, _MAX_STEP / np.maximum(big, 1e-300))
 
     try:
         # start: the linear response of the free parameters to the contact point at z0
         J0 = prob0.jac(th0)
+        if not np.all(np.isfinite(J0)):
+            return None
         slope = np.linalg.lstsq(J0[:, :p], -J0[:, p], rcond=None)[0] / L
         th = np.clip(th0[:p][None, :] + np.outer(z0s - z0, slope), lb, ub)
         cost, g, H = evaluate(th, np.ones(z0s.size, dtype=bool))
-        step = gn_step(g, H)
+        step = gn_step(g, H, th)
         lam = np.ones(z0s.size)
         done = np.zeros(z0s.size, dtype=bool)
+        failed = np.zeros(z0s.size, dtype=bool)
         for _ in range(max_iter):
-            small = ~done & (np.abs(step).max(axis=1) <= tol)
+            small = ~done & ~failed & (np.abs(step).max(axis=1) <= tol)
             th[small] = np.clip(th[small] + step[small], lb, ub)
             done |= small
-            if done.all():
-                return np.where(logs, np.exp(th), th * scales)
-            act = ~done
+            if (done | failed).all():
+                break
+            act = ~done & ~failed
             trial = th.copy()
-            trial[act] = np.clip(th[act] + lam[act, None] * step[act], lb, ub)
+            # along the step only as far as the box allows (clipping would turn it)
+            trial[act] = np.clip(th[act] + (lam[act] * _feasible(th[act], step[act], lb, ub))[
+                :, None] * step[act], lb, ub)
             ct, gt, Ht = np.full(z0s.size, np.inf), np.zeros_like(g), np.zeros_like(H)
             ct[act], gt[act], Ht[act] = evaluate(trial, act)  # the unfinished ones only
             acc = act & (ct <= cost * (1.0 + 1e-12))
+            # no better point within tol of the current one: converged (at a bound)
+            stuck = act & ~acc & (np.abs(lam[:, None] * step).max(axis=1) <= tol)
+            done |= stuck
             th[acc], cost[acc], g[acc], H[acc] = trial[acc], ct[acc], gt[acc], Ht[acc]
             lam[acc] = 1.0
             if np.any(acc):
-                step[acc] = gn_step(g[acc], H[acc])
-            lam[act & ~acc] *= 0.5
-            if np.any(lam < 1e-3):
-                return None
+                step[acc] = gn_step(g[acc], H[acc], th[acc])
+            lam[act & ~acc & ~stuck] *= 0.5
+            failed |= act & (lam < 1e-3)
     except (_NonFinite, AfmfitError, np.linalg.LinAlgError):
         return None
-    return None
+    out = np.where(logs, np.exp(np.clip(th, -700.0, 700.0)), th * scales)
+    out[~done] = np.nan  # not converged: the caller re-fits these one at a time
+    return out
+
+
+def _feasible(th, step, lb, ub):
+    """Per row, the largest fraction (<= 1) of `step` that keeps θ inside [lb, ub];
+    components already on a bound (frozen by the projected step) do not limit it."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        room = np.where(step < 0, (lb - th) / step, np.where(step > 0, (ub - th) / step,
+                                                             np.inf))
+    room = np.where(room > 1e-12, room, np.inf)
+    return np.minimum(1.0, room.min(axis=1))
 
 
 def _log_set(kw) -> set:
@@ -1342,15 +1445,27 @@ def _gauss_newton(prob: _Problem, theta0, lb, ub, tol: float = 1e-8, max_iter: i
         return None
     cost = float(r @ r)
     for _ in range(max_iter):
+        g, H = J.T @ r, J.T @ J
+        # projected: a component on its bound whose descent direction leaves the box is
+        # frozen, so a fit that runs to a bound converges there instead of failing
+        frozen = ((th <= lb + 1e-12) & (g > 0)) | ((th >= ub - 1e-12) & (g < 0))
+        if np.any(frozen):
+            g = np.where(frozen, 0.0, g)
+            H = np.where(frozen[:, None] | frozen[None, :], 0.0, H) + np.diag(
+                frozen.astype(float))
+        if not (np.all(np.isfinite(H)) and np.all(np.isfinite(g))):
+            return None
         try:
-            step = -np.linalg.solve(J.T @ J, J.T @ r)
+            step = -np.linalg.solve(H, g)
         except np.linalg.LinAlgError:
             return None
         if float(np.max(np.abs(step))) <= tol:  # converged (quadratically): take it as is
             return np.minimum(np.maximum(th + step, lb), ub)
         lam = 1.0
+        # along the step only as far as the box allows (clipping would turn it)
+        alpha = float(_feasible(th[None, :], step[None, :], lb, ub)[0])
         while True:
-            tn = np.minimum(np.maximum(th + lam * step, lb), ub)
+            tn = np.minimum(np.maximum(th + lam * alpha * step, lb), ub)
             try:
                 rn, Jn = prob._with_jac(tn)
                 cn = float(rn @ rn)
@@ -1542,7 +1657,13 @@ class FitResult:
     `interval_*` are ``[low, high]`` at `interval_level` of the kind `interval_method`
     (see the module docstring); `corr_E_t` the correlation of E and t in the fit; `tau` =
     t/(r E*); `a`, `b`, `se_a`, `se_b` the power law on 0 < δ ≤ `powerlaw_delta_max_m`;
-    `error` is None when the curve was fitted, else the message (and the rest is empty).
+    `error` is None when the curve was fitted, else the message of the stage that stopped
+    it (`error_stage`; the stages before it keep their results). `errors` maps every failed
+    stage to its message (a failed side stage does not set `error`). `quality` is "good",
+    "poor" (reasons in `quality_reasons`, from `residual_stats`, the adhesion, the onset
+    sensitivity and `at_bound`) or "failed"; `sneddon_interval_E_Pa` the Sneddon fit's
+    interval; `fit_bounds` the SI bounds of the main fit; `bound_message` what a fit that
+    ran to a bound suggests.
     """
 
     label: str = ""
@@ -1581,7 +1702,17 @@ class FitResult:
     onset_sensitivity: dict[str, Any] = field(default_factory=dict)
     apparent_E: dict[str, Any] = field(default_factory=dict)
     adhesion: dict[str, Any] = field(default_factory=dict)
+    sneddon_interval_E_Pa: list[float] | None = None
+    sneddon_se_E_Pa: float | None = None
+    quality: str | None = None
+    quality_reasons: list[str] = field(default_factory=list)
+    residual_stats: dict[str, Any] = field(default_factory=dict)
+    at_bound: list[str] = field(default_factory=list)
+    fit_bounds: dict[str, Any] = field(default_factory=dict)
+    bound_message: str | None = None
+    errors: dict[str, str] = field(default_factory=dict)
     error: str | None = None
+    error_stage: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return _jsonable({k: getattr(self, k) for k in self.__dataclass_fields__})
@@ -1612,6 +1743,7 @@ def fit_curve(
     retract: CurveLike | None = None,
     label: str | None = None,
     on_error: str = "raise",
+    spring_constant: float | None = None,
 ) -> FitResult:
     """Everything ``afmfit fit`` reports for one curve, as a :class:`FitResult`.
 
@@ -1624,24 +1756,263 @@ def fit_curve(
     `delta_min`: shallowest (contact points above it are left out of the model fits, not of
     the power law, whose range is its own).
     `on_error`: ``'raise'`` or ``'record'`` (return a FitResult with `error` set).
+    `spring_constant` [N/m]: the cantilever's, for the expected contact noise of the
+    quality verdict (default: a Curve's own, else unknown).
+
+    Stages (:func:`run_stage`): preprocess, onset, hertz, sneddon, model, intervals,
+    power_law, sensitivity, apparent_E, adhesion, quality; a failed one is recorded in
+    `errors`; only preprocess, onset, model (and sneddon when it is the model) stop the
+    fit (`error`, `error_stage`), the others' results kept.
     """
     try:
-        return _fit_curve(
+        res = _fit_curve(
             data, r=r, nu=nu, solve_for=solve_for, model=model, model_name=model_name,
             model_kwargs=model_kwargs, E=E, t=t, onset=onset, interval=interval, level=level,
             delta_max=delta_max, delta_min=delta_min, powerlaw_delta_max=powerlaw_delta_max,
             sensitivity_shifts=sensitivity_shifts, sensitivity_shift_m=sensitivity_shift_m,
             retract=retract, label=label,
+            spring_constant=spring_constant if spring_constant is not None else getattr(
+                data, "spring_constant", None),
         )
     except AfmfitError as exc:
         if on_error != "record":
             raise
-        return FitResult(label=label or "", solved_for=list(solve_for), error=str(exc))
+        stage = getattr(exc, "stage", "settings")
+        return FitResult(label=label or "", solved_for=list(solve_for), error=str(exc),
+                         error_stage=stage, errors={stage: str(exc)}, quality="failed",
+                         quality_reasons=[f"stopped at {stage}: {exc}"])
+    if res.error and on_error != "record":
+        raise InputError(res.error)
+    return res
+
+
+class _StageFailed(AfmfitError):
+    """A stage the asked-for answer needs has failed (its message is in `errors`)."""
+
+    def __init__(self, stage: str, message: str):
+        super().__init__(message)
+        self.stage = stage
+
+
+#: exceptions a stage turns into its `errors` entry (anything else is a bug, left to the
+#: batch's last-resort handler)
+STAGE_EXCEPTIONS = (AfmfitError, ArithmeticError, ValueError, IndexError,
+                    np.linalg.LinAlgError)
+
+
+def stage_message(exc: BaseException) -> str:
+    """One line for a failed stage: the message of an AfmfitError as it is, of anything
+    else its text (never its type name: the row is read by users, not debuggers)."""
+    msg = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+    if isinstance(exc, AfmfitError):
+        return msg or "failed"
+    if isinstance(exc, OverflowError | FloatingPointError | ZeroDivisionError):
+        return "a value ran out of the floating-point range" + (f" ({msg})" if msg else "")
+    if isinstance(exc, np.linalg.LinAlgError):
+        return "the parameters are not determined by this curve (singular system)"
+    return f"could not be computed ({msg[:200]})" if msg else "could not be computed"
+
+
+def run_stage(errors: dict[str, str], name: str, fn: Callable[[], Any],
+              required: bool = False) -> Any:
+    """``fn()`` with numpy's floating-point warnings off; on failure record
+    ``errors[name]`` and return None, or raise :class:`_StageFailed` when `required`."""
+    try:
+        with np.errstate(all="ignore"):
+            return fn()
+    except STAGE_EXCEPTIONS as exc:
+        errors[name] = stage_message(exc)
+        if required:
+            raise _StageFailed(name, errors[name]) from None
+        return None
+
+
+# --------------------------------------------------------------------------------------
+# fit quality
+# --------------------------------------------------------------------------------------
+#: below this R² the model explains too little of the force to be trusted
+QUALITY_R2_MIN = 0.95
+#: above this reduced χ² (residuals in units of the baseline noise) the misfit is well
+#: beyond the noise: in contact the noise is only (1 + S/k) ~ 1.2 x the baseline's
+QUALITY_CHI2_MAX = 4.0
+#: lag-1 autocorrelation of the contact residuals above the baseline's own by more than
+#: this: the residuals have a shape (the model misses a feature), not just noise
+QUALITY_AUTOCORR_EXCESS = 0.5
+#: a parameter whose onset-sensitivity slope (±1 unit shift) times the contact point's
+#: uncertainty exceeds this multiple of its interval half-width depends on the onset more
+#: than its interval says (the interval's linearisation does not hold)
+QUALITY_ONSET_FACTOR = 1.0
+
+
+def _lag1(x: np.ndarray) -> float:
+    """Lag-1 autocorrelation of x (NaN for fewer than 8 values or a constant x)."""
+    x = np.asarray(x, dtype=float)
+    if x.size < 8:
+        return float("nan")
+    x = x - x.mean()
+    den = float(x @ x)
+    return float(x[1:] @ x[:-1]) / den if den > 0 else float("nan")
+
+
+def _contact_residuals(data: _Data, model, params, z0, delta_max, delta_min):
+    """(residuals in contact, residuals of the non-contact part [N], the model's contact
+    stiffness dF/dδ at the contact points [N/m]) of the fit."""
+    keep = fit_window(data.z, z0, delta_max, delta_min)
+    z, f = data.z[keep], data.f[keep]
+    delta = z0 - z
+    m = delta > 0
+    pred = np.zeros(z.size)
+    if np.any(m):
+        pred[m] = np.asarray(model(delta[m], **params), dtype=float)
+    r = pred - f
+    slope = np.zeros(int(m.sum()))
+    if int(m.sum()) >= 2:
+        o = np.argsort(delta[m])
+        dd, pp = delta[m][o], pred[m][o]
+        g = np.gradient(pp, dd) if np.all(np.diff(dd) > 0) else np.zeros(dd.size)
+        slope[o] = np.where(np.isfinite(g), np.abs(g), 0.0)
+    return r[m], r[~m], slope
+
+
+def _or_empty(v):
+    return [] if v is None else v
+
+
+def residual_stats(resid_contact, resid_free, noise_N: float, n_free: int,
+                   stiffness=None, spring_constant: float | None = None) -> dict:
+    """Reduced χ² of the contact residuals against the baseline noise (`noise_N` [N]: the
+    RMS of the non-contact residuals, or the given σ when there are fewer than 10), and the
+    lag-1 autocorrelation of the residuals in contact and in the non-contact part (row key
+    ``residual_stats``). `stiffness` dF/dδ [N/m] at the contact points and
+    `spring_constant` [N/m] (None: unknown) scale the expected contact noise."""
+    # the noise: the RMS of the fitted non-contact part itself when it has enough points
+    # (the preprocessing's robust estimate reads low for correlated, filtered noise)
+    if resid_free.size >= 10:
+        noise_N = float(np.sqrt(np.mean(resid_free ** 2)))
+    dof = max(resid_contact.size - n_free, 1)
+    # in contact the deflection noise enters the tip position too: σ_i = σ (1 + S_i/k)
+    # (see fit_model's sandwich covariance), S_i = dF/dδ, when the spring constant is known
+    w = np.ones(resid_contact.size)
+    if spring_constant and spring_constant > 0 and stiffness is not None:
+        w = 1.0 + np.asarray(stiffness, dtype=float) / spring_constant
+    rw = resid_contact / w
+    chi2 = float(rw @ rw) / dof / noise_N ** 2 if noise_N > 0 else float("nan")
+    return {"chi2_reduced": chi2, "noise_N": noise_N, "lag1_contact": _lag1(resid_contact),
+            "lag1_baseline": _lag1(resid_free), "n_contact": int(resid_contact.size)}
+
+
+def fit_quality(res: FitResult) -> tuple[str, list[str]]:
+    """``("good" | "poor", reasons)`` for a fitted row (thresholds: the ``QUALITY_*``
+    constants and :data:`ADHESION_WARN_FRACTION`). Each reason is one sentence with the
+    measured value; a stage that failed is not itself a reason (it is in `errors`)."""
+    reasons: list[str] = []
+    if res.r2 is not None and math.isfinite(res.r2) and res.r2 < QUALITY_R2_MIN:
+        reasons.append(f"R² = {res.r2:.3g} < {QUALITY_R2_MIN:g}: the model does not describe "
+                       "the curve")
+    st = res.residual_stats or {}
+    chi2 = st.get("chi2_reduced")
+    if chi2 is not None and math.isfinite(chi2) and chi2 > QUALITY_CHI2_MAX:
+        reasons.append(f"reduced χ² = {chi2:.3g} against the baseline noise "
+                       f"(> {QUALITY_CHI2_MAX:g}): misfit well beyond the noise")
+    rc, rf = st.get("lag1_contact"), st.get("lag1_baseline")
+    if rc is not None and math.isfinite(rc):
+        ref = rf if rf is not None and math.isfinite(rf) else 0.0
+        if rc - max(ref, 0.0) > QUALITY_AUTOCORR_EXCESS:
+            reasons.append(f"structured residuals: lag-1 autocorrelation {rc:.2f} in contact "
+                           f"against {ref:.2f} in the baseline")
+    adh = res.adhesion or {}
+    frac = adh.get("pull_off_fraction")
+    if adh.get("warning") and frac is not None:
+        reasons.append(f"adhesion: pull-off is {100 * frac:.0f} % of the maximum force "
+                       f"(> {100 * ADHESION_WARN_FRACTION:.0f} %)")
+    os_ = res.onset_sensitivity or {}
+    par = os_.get("parameter")
+    if par and par in _SI_KEY:
+        iv = getattr(res, "interval_" + _SI_KEY[par])
+        v0 = getattr(res, _SI_KEY[par])
+        ks = np.asarray(_or_empty(os_.get("shift_m")), dtype=float)
+        vs = np.asarray([np.nan if x is None else x for x in _or_empty(os_.get("value"))],
+                        dtype=float)
+        u = os_.get("unit_shift_m") or 0.0
+        if iv and v0 and u > 0 and ks.size == vs.size and ks.size:
+            up = np.isclose(ks, u, rtol=1e-6, atol=0.0) & np.isfinite(vs)
+            dn = np.isclose(ks, -u, rtol=1e-6, atol=0.0) & np.isfinite(vs)
+            half = 0.5 * (iv[1] - iv[0])
+            if np.any(up) and np.any(dn) and half > 0:
+                slope = float((vs[up][0] - vs[dn][0]) / (2.0 * u))  # d p / d z0
+                # the onset's own uncertainty: its standard error when fitted, else the
+                # noise width (the unit shift)
+                se0 = res.se_contact_point_m if res.se_contact_point_m else u
+                move = abs(slope) * se0
+                if move > QUALITY_ONSET_FACTOR * half:
+                    reasons.append(f"onset-sensitive: moving the contact point by its "
+                                   f"uncertainty ({se0:.3g} m) changes {par} by {move:.3g}, "
+                                   f"more than its interval half-width {half:.3g}")
+    for p in res.at_bound:
+        reasons.append(f"{p} ran to its bound (see warnings)")
+    return ("poor" if reasons else "good"), reasons
+
+
+# --------------------------------------------------------------------------------------
+# messages for wrong inputs
+# --------------------------------------------------------------------------------------
+def _bound_message(d: _Data, model, fit: ModelFit, fixed: Mapping[str, Any],
+                   solve_for: Sequence[str], window: Mapping[str, Any],
+                   sneddon_E: float | None = None) -> str | None:
+    """What a fit that ran to a bound says: which parameter, which bound, and the r (or,
+    when r is solved for, the t) the data ask for, from a re-fit with that one freed."""
+    hit = [p for p in fit.at_bound if p in solve_for and not (
+        p == "t" and "E" in solve_for and _on_lower(fit, p))]
+    if not hit:
+        return None
+    p = hit[0]
+    v = fit.values[p]
+    side = "lower" if _on_lower(fit, p) else "upper"
+    given = ", ".join(f"{k} = {fixed[k]:.3g} {_UNIT[k]}" for k in ("r", "E", "t")
+                      if k in fixed and k not in solve_for)
+    msg = (f"{p} ran to its {side} bound ({v:.3g} {_UNIT[p]}): the data cannot be fitted "
+           f"with {given or 'these inputs'}")
+    free = "r" if "r" in fixed else ("t" if "t" in fixed else None)
+    if p == "t" and side == "lower" and sneddon_E:
+        msg += f" (at t = 0 the data ask for E ≈ {sneddon_E:.3g} Pa)"
+    if free is None or (free == "t" and not fixed.get("t")):
+        return msg + "; check the inputs and the units of the file"
+    start = {q: fit.values[q] for q in solve_for if q != p}
+    start[p] = fit.values[p]
+    start = {q: float(min(max(x, PHYSICAL_BOUNDS[q][0] * 10), PHYSICAL_BOUNDS[q][1] / 10))
+             for q, x in start.items()}
+    start[free] = float(fixed[free])
+    fx = {k: v for k, v in fixed.items() if k != free}
+    try:
+        with np.errstate(all="ignore"):
+            alt = fit_model(d.prepared, model, start, fx, n_grid=3, **window)
+    except STAGE_EXCEPTIONS:
+        alt = None
+    if alt is None or alt.at_bound or any(
+            not (b[0] * 1.01 < alt.values[q] < b[1] / 1.01)
+            for q, b in alt.bounds.items() if q in alt.values):
+        return msg + f"; freeing {free} does not help either: check the inputs and the units"
+    held = ", ".join(f"{k} = {fx[k]:.3g} {_UNIT[k]}" for k in ("r", "E", "t") if k in fx)
+    what = {"r": "the tip radius", "t": "the surface tension"}[free]
+    return (msg + f"; {what} may be wrong: with {held or 'the rest free'} the data ask for "
+            f"{free} ≈ {alt.values[free]:.3g} {_UNIT[free]}")
+
+
+_UNIT = {"r": "m", "E": "Pa", "t": "N/m"}
+
+
+def _on_lower(fit: ModelFit, p: str) -> bool:
+    """Whether parameter p of `fit` ended nearer its lower bound than its upper one."""
+    lo, hi = fit.bounds.get(p, (0.0, math.inf))
+    v = fit.values[p]
+    if lo <= 0 or not math.isfinite(hi):
+        return v - lo < hi - v
+    return abs(math.log(v / lo)) < abs(math.log(hi / v))
 
 
 def _fit_curve(data, *, r, nu, solve_for, model, model_name, model_kwargs, E, t, onset,
                interval, level, delta_max, delta_min, powerlaw_delta_max, sensitivity_shifts,
-               sensitivity_shift_m, retract, label) -> FitResult:
+               sensitivity_shift_m, retract, label, spring_constant=None) -> FitResult:
     solve_for = list(dict.fromkeys(solve_for))
     bad = [s for s in solve_for if s not in _SI_KEY]
     if bad or not solve_for:
@@ -1653,29 +2024,66 @@ def _fit_curve(data, *, r, nu, solve_for, model, model_name, model_kwargs, E, t,
             raise InputError("fitting or using a surface tension needs a force table (model)")
         model, model_name = sneddon_model, model_name or "sneddon"
     model_name = model_name or getattr(model, "__name__", "model")
-    d = _data(data)
+    errors: dict[str, str] = {}
+    d = run_stage(errors, "preprocess", lambda: _data(data), required=True)
     label = label or d.label
     prepared = d.prepared
     warnings: list[str] = []
+    res = FitResult(label=label, solved_for=solve_for, model=model_name, nu=nu, errors=errors)
+    try:
+        _fit_stages(res, d, data, warnings, r=r, nu=nu, solve_for=solve_for, model=model,
+                    model_name=model_name, model_kwargs=model_kwargs, E=E, t=t, onset=onset,
+                    interval=interval, level=level, delta_max=delta_max, delta_min=delta_min,
+                    powerlaw_delta_max=powerlaw_delta_max,
+                    sensitivity_shifts=sensitivity_shifts,
+                    sensitivity_shift_m=sensitivity_shift_m, retract=retract,
+                    spring_constant=spring_constant)
+    except _StageFailed as exc:
+        res.error = f"{label}: {exc.stage}: {exc}"
+        res.error_stage = exc.stage
+        res.quality, res.quality_reasons = "failed", [f"stopped at {exc.stage}: {exc}"]
+    res.warnings = warnings
+    del prepared
+    return res
 
-    if onset == "fit":
-        contact_kw: dict[str, Any] = {}
-        method = "fit"
-    elif isinstance(onset, str):
-        contact_kw = {"contact_point_m": contact_point(prepared, onset).contact_m}
-        method = onset
-    else:
-        contact_kw = {"contact_point_m": float(onset)}
-        method = "given"
 
-    # t = 0 references
+def _fit_stages(res: FitResult, d: _Data, data, warnings, *, r, nu, solve_for, model,
+                model_name, model_kwargs, E, t, onset, interval, level, delta_max, delta_min,
+                powerlaw_delta_max, sensitivity_shifts, sensitivity_shift_m, retract,
+                spring_constant=None) -> None:
+    """The stages of :func:`fit_curve`, filling `res` as they go (see run_stage)."""
+    errors = res.errors
+    prepared = d.prepared
+    sneddon_main = model is sneddon_model and solve_for == ["E"]
+
+    def onset_kw():
+        if onset == "fit":
+            return {}, "fit"
+        if isinstance(onset, str):
+            return {"contact_point_m": contact_point(prepared, onset).contact_m}, onset
+        return {"contact_point_m": float(onset)}, "given"
+
+    contact_kw, method = run_stage(errors, "onset", onset_kw, required=True)
+    res.contact_method = method
     contact_kw["delta_min"] = delta_min
-    hz = hertz_E_Pa(prepared, r, nu, delta_max=delta_max, **contact_kw)
-    depth = 0.5 * hz.delta_max_m  # where the starts below match the previous fit's force
-    sn_start = _matched_E(sneddon_model, {"r": r, "nu": nu}, hz.values["E"],
-                          hertz_model(depth, r, hz.values["E"], nu), depth, steps=1)
-    sn = sneddon_E_Pa(prepared, r, nu, delta_max=delta_max, start_contact_m=hz.contact_point_m,
-                      start_E=sn_start, **contact_kw)
+
+    # t = 0 references: Hertz (what nanite / JPK DP report), Sneddon (the t = 0 answer)
+    hz = run_stage(errors, "hertz", lambda: hertz_E_Pa(prepared, r, nu, delta_max=delta_max,
+                                                       **contact_kw))
+    sn_start, start_contact = None, None
+    if hz is not None:
+        res.hertz_E_Pa = hz.values["E"]
+        depth = 0.5 * hz.delta_max_m  # where the starts below match the previous fit's force
+        sn_start = _matched_E(sneddon_model, {"r": r, "nu": nu}, hz.values["E"],
+                              hertz_model(depth, r, hz.values["E"], nu), depth, steps=1)
+        start_contact = hz.contact_point_m
+    sn = run_stage(errors, "sneddon", lambda: sneddon_E_Pa(
+        prepared, r, nu, delta_max=delta_max, start_contact_m=start_contact, start_E=sn_start,
+        **contact_kw), required=sneddon_main)
+    if sn is not None:
+        res.sneddon_E_Pa = sn.values["E"]
+        res.sneddon_interval_E_Pa = list(sn.intervals["E"])
+        res.sneddon_se_E_Pa = sn.se["E"]
 
     # the main model
     held = {"r": r, "E": E, "t": 0.0 if t is None else t}
@@ -1685,27 +2093,28 @@ def _fit_curve(data, *, r, nu, solve_for, model, model_name, model_kwargs, E, t,
     fixed["nu"] = nu
     fixed.update(model_kwargs or {})
     start = {k: (r if k == "r" else (E if k == "E" else t)) for k in solve_for}
-    if "E" in start and start["E"] is None:
-        start["E"] = sn.values["E"]
+    ref = sn if sn is not None else hz
+    if "E" in start and start["E"] is None and ref is not None:
+        start["E"] = ref.values["E"]
         if solve_for == ["E"]:  # the E at which the model matches the Sneddon fit's force
-            f_ref = float(sneddon_model(depth, r, sn.values["E"], nu))
-            start["E"] = _matched_E(model, fixed, sn.values["E"], f_ref, depth)
-    if model is sneddon_model and solve_for == ["E"]:
-        main = sn
-    else:
-        main = fit_model(prepared, model, start, fixed, delta_max=delta_max,
-                         interval=interval, level=level,
-                         start_contact_m=sn.contact_point_m, **contact_kw)
-    if interval == "profile" and main is sn:
-        main = fit_model(prepared, model, start, fixed, delta_max=delta_max,
-                         interval=interval, level=level,
-                         start_contact_m=sn.contact_point_m, **contact_kw)
+            depth = 0.5 * ref.delta_max_m
+            f_ref = float(sneddon_model(depth, r, ref.values["E"], nu))
+            start["E"] = _matched_E(model, fixed, ref.values["E"], f_ref, depth)
+    start_contact = ref.contact_point_m if ref is not None else None
+
+    def main_fit():
+        if sneddon_main and interval != "profile":
+            return sn
+        return fit_model(prepared, model, start, fixed, delta_max=delta_max,
+                         interval=interval, level=level, start_contact_m=start_contact,
+                         **contact_kw)
+
+    main = run_stage(errors, "model", main_fit, required=True)
+    if main.interval_error:
+        errors["intervals"] = main.interval_error
     warnings += [f"{model_name} fit: {w}" for w in main.warnings]
     contact = main.contact_point_m
     vals = main.params
-
-    res = FitResult(label=label, solved_for=solve_for, model=model_name, nu=nu,
-                    contact_method=method)
     res.r_m = float(vals.get("r", r))
     res.E_Pa = vals.get("E")
     res.t_N_per_m = vals.get("t", t)
@@ -1717,20 +2126,30 @@ def _fit_curve(data, *, r, nu, solve_for, model, model_name, model_kwargs, E, t,
     res.interval_level = level
     res.corr_E_t = main.corr_of("E", "t") if {"E", "t"} <= set(solve_for) else None
     res.corr = {"names": main.names, "matrix": main.corr}
-    res.hertz_E_Pa = hz.values["E"]
-    res.sneddon_E_Pa = sn.values["E"]
     res.contact_point_m = contact
     res.se_contact_point_m = main.se.get("contact_point_m")
     res.rms_N, res.r2, res.n_points = main.rms_N, main.r2, main.n_points
+    # t on its lower end is the t = 0 answer (tested by the batch's likelihood ratio), not a
+    # failed fit; any other parameter on a bound is
+    res.at_bound = [p for p in main.at_bound if p in solve_for and not (
+        p == "t" and "E" in solve_for and _on_lower(main, "t"))]
+    res.fit_bounds = {k: list(v) for k, v in main.bounds.items()}
     if res.E_Pa and res.t_N_per_m is not None:
         from afmfit import reference
 
         res.tau = float(res.t_N_per_m / (res.r_m * reference.reduced_modulus(res.E_Pa, nu)))
     if res.corr_E_t is not None and abs(res.corr_E_t) > 0.95:
         warnings.append(f"E and t are strongly correlated (corr = {res.corr_E_t:.3f})")
+    window = {"delta_max": delta_max, "delta_min": delta_min}
+    if res.at_bound:
+        msg = run_stage(errors, "bound_check", lambda: _bound_message(
+            d, model, main, fixed, solve_for, window, res.sneddon_E_Pa))
+        if msg:
+            warnings.append(msg)
+            res.bound_message = msg
 
     # power law and eq. 3
-    try:
+    def power_law():
         pl, dmax_pl = powerlaw(prepared, contact, r=res.r_m, delta_max=powerlaw_delta_max)
         res.a, res.b, res.se_a, res.se_b = pl.a, pl.b, pl.se_a, pl.se_b
         res.powerlaw_delta_max_m = dmax_pl
@@ -1742,12 +2161,14 @@ def _fit_curve(data, *, r, nu, solve_for, model, model_name, model_kwargs, E, t,
         res.tau_eq3 = eq3.tau
         if eq3.message:
             warnings.append(eq3.message)
-    except (InputError, ValueError, np.linalg.LinAlgError) as exc:
-        warnings.append(f"power law not fitted: {exc}")
 
-    # onset sensitivity (the first solved parameter, others re-fitted)
+    run_stage(errors, "power_law", power_law)
+    if "power_law" in errors:
+        warnings.append(f"power law not fitted: {errors['power_law']}")
+
+    # onset sensitivity (the first solved parameter, others re-fitted; same bounds)
     if len(sensitivity_shifts):  # () skips it (afmfit fit --no-sensitivity)
-        try:
+        def sensitivity():
             par = solve_for[0]
             shift = sensitivity_shift_m
             if shift is None:
@@ -1756,22 +2177,35 @@ def _fit_curve(data, *, r, nu, solve_for, model, model_name, model_kwargs, E, t,
                 prepared, model, {k: main.values[k] for k in solve_for}, fixed,
                 contact_point_m=contact, parameter=par, shift_m=shift,
                 shifts=sensitivity_shifts, delta_max=delta_max, delta_min=delta_min,
-                value_at_zero=main.values[par],
+                value_at_zero=main.values[par], bounds=main.bounds,
             )
             res.onset_sensitivity = {"parameter": par, "unit_shift_m": shift,
                                      "shift_m": s, "value": v}
-        except AfmfitError as exc:
-            warnings.append(f"onset sensitivity not computed: {exc}")
 
-    try:
+        run_stage(errors, "sensitivity", sensitivity)
+        if "sensitivity" in errors:
+            warnings.append(f"onset sensitivity not computed: {errors['sensitivity']}")
+
+    def app_E():
         dep, e_app = apparent_E(prepared, contact, res.r_m, nu)
         res.apparent_E = {"depth_m": dep, "E_app_Pa": e_app}
-    except AfmfitError as exc:
-        warnings.append(f"apparent E not computed: {exc}")
 
-    ret = retract if retract is not None else _retract_of(data)
-    res.adhesion = adhesion_check(prepared, ret, contact_point_m=contact)
-    if res.adhesion["warning"]:
-        warnings.append(res.adhesion["warning"])
-    res.warnings = warnings
-    return res
+    run_stage(errors, "apparent_E", app_E)
+    if "apparent_E" in errors:
+        warnings.append(f"apparent E not computed: {errors['apparent_E']}")
+
+    def adhesion():
+        ret = retract if retract is not None else _retract_of(data)
+        res.adhesion = adhesion_check(prepared, ret, contact_point_m=contact)
+        if res.adhesion["warning"]:
+            warnings.append(res.adhesion["warning"])
+
+    run_stage(errors, "adhesion", adhesion)
+
+    def quality():
+        rc, rf, S = _contact_residuals(d, model, main.params, contact, delta_max, delta_min)
+        res.residual_stats = residual_stats(rc, rf, d.noise, len(main.names), S,
+                                            spring_constant)
+
+    run_stage(errors, "quality", quality)
+    res.quality, res.quality_reasons = fit_quality(res)

@@ -113,6 +113,60 @@ def sneddon_log_ratio(x):
     return S, Sx
 
 
+def _membrane_drum_a(d, D, iters: int = 40):
+    """Contact radius a of the unit sphere (r = 1) on a drum of rim radius D at depth d:
+    vectorised Newton on ln a, bracketed in (0, min(1, D)); every point at once, a fixed
+    handful of iterations (converged to 1e-13 relative where the asymptote is used,
+    a < D/e). Same equation as :func:`afmfit.reference.drum_contact_radius`."""
+    d = np.asarray(d, dtype=float)
+    D = np.asarray(D, dtype=float)
+    hi = np.minimum(1.0, D)
+    lo = np.zeros_like(hi)
+    # start: small-a form d ~ a^2 (ln(D/a) + 1/2), two fixed-point steps
+    a = np.minimum(np.sqrt(d), 0.5 * hi)
+    for _ in range(2):
+        lg = np.log(D / a) + 0.5
+        a = np.where(lg > 0.5, np.minimum(np.sqrt(d / np.maximum(lg, 0.5)), 0.99 * hi), a)
+    with np.errstate(all="ignore"):
+        for _ in range(iters):
+            g = ref.drum_delta(a, 1.0, D) - d
+            lo = np.where(g < 0, a, lo)
+            hi = np.where(g > 0, a, hi)
+            slope = ref._drum_ddelta_da(a, 1.0, D) * a  # d delta / d ln a
+            an = a * np.exp(np.clip(-g / slope, -1.0, 1.0))
+            bad = ~((an > lo) & (an < hi) & np.isfinite(an))
+            an = np.where(bad, 0.5 * (lo + hi), an)
+            done = np.abs(an - a) <= 1e-13 * an
+            a = an
+            if np.all(done):
+                break
+    return a
+
+
+def _membrane_log_ratio_grad(d, tau):
+    """(ln R, d ln R/d ln tau, d ln R/d ln d, relative error) of the membrane asymptote
+    (r = E* = 1), R = F_membrane/F_Sneddon: one contact-radius solve for all four, the
+    derivatives by implicit differentiation of delta(a, D) = d with D = 4 e^-gamma tau."""
+    d = np.asarray(d, dtype=float)
+    tau = np.asarray(tau, dtype=float)
+    D = ref.membrane_effective_radius(tau, 1.0)
+    a = _membrane_drum_a(d, D)
+    with np.errstate(all="ignore"):
+        F = 2.0 * np.pi * tau * a * a
+        Fs, Fsd = ref.sneddon_force_grad(d, 1.0, 1.0)
+        L = np.log(F / Fs)
+        da = ref._drum_ddelta_da(a, 1.0, D)          # d delta / d a
+        cd = a * a / D
+        sq = np.sqrt(1.0 - cd * cd)
+        dD = a * a * (1.0 + cd * cd / (sq * (1.0 + sq)))  # D d delta / d D
+        dlna_dlntau = -dD / (a * da)
+        Lt = 1.0 + 2.0 * dlna_dlntau
+        Ld = 2.0 * d / (a * da) - d * Fsd / Fs
+        lg = np.log(D / a)
+        err = np.where(lg > 1.0, 64.0 / (9.0 * np.pi) / (2.0 * tau) * a / lg, np.inf)
+    return L, Lt, Ld, err
+
+
 def default_table_path() -> Path:
     """The force table ``fit`` and ``simulate --model table`` use when none is given.
 
@@ -366,7 +420,10 @@ class ForceTable:
             # _slice_log_ratio): the cell polynomials at each point's own tau
             a, b, c = self._cell_grad(sl, np.log(t[inside]), np.log(d[inside]))
             L[inside], Lt[inside], Ld[inside] = a, b, c
-        ext = ~inside
+        high = t > self.tau[-1]
+        if np.any(high):  # the membrane asymptote: analytic derivatives, one solve
+            L[high], Lt[high], Ld[high] = self._membrane(d[high], t[high])
+        ext = ~inside & ~high
         if np.any(ext):
             # below tau_min / above tau_max: central differences of the extensions
             de, te = d[ext], t[ext]
@@ -407,15 +464,7 @@ class ForceTable:
             out[low] = np.log1p(share)
         high = t > self.tau[-1]
         if np.any(high):
-            dd, tt = d[high], t[high]
-            err = ref.membrane_halfspace_rel_error(dd, 1.0, 1.0, tt)
-            if np.any(~(err <= max(self.accuracy, 1e-3))):
-                raise OutOfRangeError(
-                    f"tau = {tt.max():.3g} is above the table's tau_max = {self.tau[-1]:.3g} "
-                    "and the membrane asymptote is not accurate enough there; the table covers "
-                    f"tau in [{self.tau[0]:.3g}, {self.tau[-1]:.3g}] ({self.path})")
-            out[high] = np.log(ref.membrane_halfspace_force(dd, 1.0, 1.0, tt)
-                               / ref.sneddon_force(dd, 1.0, 1.0))
+            out[high] = self._membrane(d[high], t[high])[0]
         below = d < self.delta[0]
         if np.any(below & inside):
             # below the shallowest depth: extend ln R linearly in ln delta (power law)
@@ -424,6 +473,17 @@ class ForceTable:
             slope = spl.ev(lt, np.full(b_in.sum(), self._ld[0]), dy=1)
             out[b_in] += slope * (np.log(np.maximum(d[b_in], 1e-300)) - self._ld[0])
         return out
+
+    def _membrane(self, dd, tt):
+        """Above tau_max: (ln R, d ln R/d ln tau, d ln R/d ln delta) of the membrane
+        asymptote, or OutOfRangeError where its error estimate exceeds the accuracy."""
+        L, Lt, Ld, err = _membrane_log_ratio_grad(dd, tt)
+        if np.any(~(err <= max(self.accuracy, 1e-3))):
+            raise OutOfRangeError(
+                f"tau = {tt.max():.3g} is above the table's tau_max = {self.tau[-1]:.3g} "
+                "and the membrane asymptote is not accurate enough there; the table covers "
+                f"tau in [{self.tau[0]:.3g}, {self.tau[-1]:.3g}] ({self.path})")
+        return L, Lt, Ld
 
     def force(self, delta, r, E, t, nu: float = 0.5, contact: str = "frictionless"):
         """Indentation force (N) at depth delta (m) for tip radius r (m), Young's modulus E

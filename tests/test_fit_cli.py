@@ -275,4 +275,6 @@ def test_an_unexpected_error_in_one_curve_is_an_error_row(tmp_path, monkeypatch)
     monkeypatch.setattr(F, "fit_curve", flaky)
     rows = batch.fit_paths([str(tmp_path)], r=50e-9, t=0.0, progress=False)
     assert [r["error"] is None for r in rows] == [True, False, True]
-    assert "unexpected error (TypeError: boom)" in rows[1]["error"]
+    # the message, never the exception's type name (issue 10)
+    assert "internal error" in rows[1]["error"] and "boom" in rows[1]["error"]
+    assert "TypeError" not in rows[1]["error"]
