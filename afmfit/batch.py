@@ -558,6 +558,15 @@ def _fit_one(curve, settings, how, row, F, prepare):
         warnings.append(f"calibration uncertainty not propagated: {errors['calibration']}")
     res.errors = errors
     res.quality, res.quality_reasons = F.fit_quality(res)
+    if (cap is not None and deepest > 2.0 * cap * res_r and res.quality == "poor"
+            and "r" not in solve):
+        # a curve much deeper than the table, badly fitted on the part kept: r is too small
+        msg = (f"the tip radius may be wrong: with r = {res_r:.3g} m the curve reaches "
+               f"δ/r = {deepest / res_r:.3g}, beyond the table's {cap:.3g}, and the part "
+               f"kept is not described (R² = {res.r2:.3g}); the data ask for r ≥ "
+               f"{deepest / cap:.3g} m to stay within the table")
+        warnings.append(msg)
+        res.bound_message = res.bound_message or msg
 
     if res.E_Pa and res.t_N_per_m is not None and res.r_m:
         res.tau = float(res.t_N_per_m / (res.r_m * reference.reduced_modulus(res.E_Pa, nu)))

@@ -868,6 +868,9 @@ def fit_model(
     for i, name in enumerate(all_names):
         lo_th, hi_th = theta[i] - q * se_th[i], theta[i] + q * se_th[i]
         se[name], intervals[name] = _to_si(prob, i, theta[i], se_th[i], lo_th, hi_th)
+        if i < len(names):  # an interval never extends beyond the parameter's bounds
+            b_lo, b_hi = _to_si(prob, i, 0.0, 0.0, lb[i], ub[i])[1]
+            intervals[name] = (max(intervals[name][0], b_lo), min(intervals[name][1], b_hi))
         methods[name] = "jacobian"
         if np.isclose(theta[i], lb[i], rtol=0, atol=1e-6 * max(1, abs(lb[i]))) or np.isclose(
             theta[i], ub[i], rtol=0, atol=1e-6 * max(1, abs(ub[i]))
@@ -1130,6 +1133,9 @@ def powerlaw(data: CurveLike, contact_point_m: float, *, r: float | None = None,
             f"{d.label}: only {int(m.sum())} points with 0 < δ ≤ {delta_max:.3g} m for the power "
             "law; need at least 3"
         )
+    if int(np.sum(m & (d.f > 0))) < 3:
+        raise InputError(f"{d.label}: fewer than 3 points with a positive force in 0 < δ ≤ "
+                         f"{delta_max:.3g} m for the power law")
     return reference.powerlaw_fit(delta[m], d.f[m]), float(np.max(delta[m]))
 
 
@@ -1816,7 +1822,8 @@ def stage_message(exc: BaseException) -> str:
 def run_stage(errors: dict[str, str], name: str, fn: Callable[[], Any],
               required: bool = False) -> Any:
     """``fn()`` with numpy's floating-point warnings off; on failure record
-    ``errors[name]`` and return None, or raise :class:`_StageFailed` when `required`."""
+    ``errors[name]`` and return None, or raise :class:`_StageFailed` when `required` (a
+    required stage lets an unexpected exception, a bug, through to the caller)."""
     try:
         with np.errstate(all="ignore"):
             return fn()
@@ -1824,6 +1831,11 @@ def run_stage(errors: dict[str, str], name: str, fn: Callable[[], Any],
         errors[name] = stage_message(exc)
         if required:
             raise _StageFailed(name, errors[name]) from None
+        return None
+    except Exception as exc:  # noqa: BLE001 - a failing side stage never costs the result
+        if required:
+            raise
+        errors[name] = stage_message(exc)
         return None
 
 

@@ -14,14 +14,18 @@ Pages, in order (:func:`page_plan`):
     version), the results table (one line per curve: deduced parameter with its interval, a,
     b, Hertz E, τ, regime, number of warnings), the curves that failed with the reason, and
     the warnings in full.
-``curve:<i>`` (one per fitted curve, at most `max_curves`; the rest are in the table only)
+``curve:<i>`` (one per curve, fitted or failed, at most `max_curves`; the rest are in the
+    table only)
     raw force vs tip position with the onset marked; force vs indentation, linear and
     log-log, with the data, the power law ``a δ^b``, Hertz (``hertz_E_Pa``) and the fitted
     (table) model; residuals of the model; onset sensitivity (seed fig. 12); apparent Hertz
     E against depth with the model's prediction of it; the adhesion check (retract where
     there is one). The curve is reloaded from its source (``load_curves`` + ``prepare``
     with the row's preprocessing settings); when the source is gone the page draws what the
-    row holds (models, onset sensitivity, apparent E) and says so.
+    row holds (models, onset sensitivity, apparent E) and says so. The row's quality
+    verdict (``quality``, ``quality_reasons``) heads the page. A curve that could not be
+    fitted gets a page too: its raw curve, the stage it stopped at (``error_stage``), why
+    (``error``), the other failed stages (``errors``) and what was found before.
 ``model``
     b against τ from the table (canonical power law on (0, r/4] at each grid τ) with the
     seed's eq. 3 and this batch's curves on it (seed fig. 11); F/F_Hertz over (τ, δ/r).
@@ -317,7 +321,9 @@ def page_plan(rows: Sequence[Mapping], max_curves: int | None = None) -> list[st
     n_sum = max(1, math.ceil(n / ROWS_PER_SUMMARY_PAGE))
     pages = [f"summary:{k}" for k in range(n_sum)]
     good = [i for i, r in enumerate(rows) if not _is_bad(r)]
-    drawn = good if max_curves is None else good[:max(0, int(max_curves))]
+    # a failed curve gets its page too (raw curve, the stage it stopped at, why); at most
+    # `max_curves` curve pages in all, in row order
+    drawn = list(range(n)) if max_curves is None else list(range(n))[:max(0, int(max_curves))]
     pages += [f"curve:{i}" for i in drawn]
     pages.append("model")
     if len(good) >= 2:
@@ -495,7 +501,6 @@ def _methods(rows) -> str:
 def _summary_pages(rows, table, table_note, max_curves) -> Iterator:
     n = len(rows)
     n_pages = max(1, math.ceil(n / ROWS_PER_SUMMARY_PAGE))
-    good = [i for i, r in enumerate(rows) if not _is_bad(r)]
     head = f"{'#':>3} {'curve':<22} {'deduced':<34} {'a':>9} {'b':>7} {'Hertz E':>11} " \
            f"{'tau':>9} {'regime':<18} {'w':>2}"
     for k in range(n_pages):
@@ -507,9 +512,9 @@ def _summary_pages(rows, table, table_note, max_curves) -> Iterator:
             for line in _settings_lines(rows, table, table_note):
                 fig.text(0.05, y, line, fontsize=7.5)
                 y -= 0.017
-            if max_curves is not None and len(good) > max_curves:
+            if max_curves is not None and n > max_curves:
                 fig.text(0.05, y, f"per-curve pages: the first {max(0, max_curves)} of "
-                         f"{len(good)} fitted curves (--max-curves); the others are "
+                         f"{n} curves (--max-curves); the others are "
                          "summarised in this table and on the batch page", fontsize=7.5,
                          color="tab:blue")
                 y -= 0.017
@@ -567,10 +572,64 @@ def _wrap(text: str, width: int) -> list[str]:
     return textwrap.wrap(str(text), width) or [""]
 
 
+def _failed_page(i: int, row: Mapping, base_dir) -> Any:
+    """The page of a curve that could not be fitted: its raw curve (when it can be read),
+    the stage it stopped at and why, the stages that failed besides and what was found."""
+    fig = _new_page(f"curve {i}: {_label(row, i)} (not fitted)")
+    gs = fig.add_gridspec(2, 1, left=0.1, right=0.96, top=0.9, bottom=0.08, hspace=0.35)
+    ax = fig.add_subplot(gs[0, 0])
+    data = _reload(row, base_dir)
+    if data.approach is not None:
+        ax.plot(data.approach.tip_position_m * 1e9, data.approach.force_N * 1e9, ".",
+                ms=1.5, color="0.3", label="approach")
+        if data.retract is not None:
+            ax.plot(data.retract.tip_position_m * 1e9, data.retract.force_N * 1e9, ".",
+                    ms=1.0, color="tab:blue", alpha=0.5, label="retract")
+        ax.set_xlabel("tip position (nm)", fontsize=7)
+        ax.set_ylabel("force (nN)", fontsize=7)
+        ax.legend(fontsize=6)
+        ax.set_title("raw curve (baseline removed)", fontsize=8)
+    else:
+        _empty(ax, data.note or "no data")
+    ax = fig.add_subplot(gs[1, 0])
+    ax.axis("off")
+    stage = row.get("error_stage") or "-"
+    lines = [(f"stopped at stage: {stage}", "tab:red")]
+    lines += [(piece, "tab:red") for piece in _wrap(f"why: {row.get('error')}", 110)]
+    for st, msg in (row.get("errors") or {}).items():
+        if st != stage:
+            lines += [(piece, "0.2") for piece in _wrap(f"also not computed: {st}: {msg}",
+                                                         110)]
+    if _fin(row.get("hertz_E_Pa")) or _fin(row.get("sneddon_E_Pa")):
+        lines.append((f"found before it stopped: Hertz E = "
+                      f"{format_value(row.get('hertz_E_Pa'), 'Pa')}   Sneddon E = "
+                      f"{format_value(row.get('sneddon_E_Pa'), 'Pa')}", "0.2"))
+    y = 1.0
+    for text, color in lines:
+        ax.text(0, y, text, fontsize=7.5, transform=ax.transAxes, va="top", color=color)
+        y -= 0.07
+    return fig
+
+
+def _quality_text(row: Mapping) -> str:
+    q = row.get("quality")
+    if not q:
+        return ""
+    reasons = row.get("quality_reasons") or []
+    return f"quality: {q}" + (" (" + "; ".join(reasons) + ")" if reasons else "")
+
+
 def _curve_page(i: int, row: Mapping, table, base_dir) -> Any:
     from afmfit import reference
 
+    if _is_bad(row):
+        return _failed_page(i, row, base_dir)
     fig = _new_page(f"curve {i}: {_label(row, i)}")
+    qt = _quality_text(row)
+    if qt:
+        for k, piece in enumerate(_wrap(qt, 140)[:2]):
+            fig.text(0.1, 0.928 - 0.011 * k, piece, fontsize=7,
+                     color="tab:red" if row.get("quality") == "poor" else "tab:green")
     gs = fig.add_gridspec(4, 2, left=0.1, right=0.96, top=0.915, bottom=0.06,
                           hspace=0.45, wspace=0.3)
     data = _reload(row, base_dir)

@@ -99,8 +99,9 @@ def _not_blank(png) -> None:
 def test_page_count_and_plan(rows, written):
     info, d = written
     n = len(pypdf.PdfReader(str(d / "out.pdf")).pages)
-    # summary + 3 fitted curves (the failed one has no page) + model + batch
-    assert info["pages"] == ["summary:0", "curve:0", "curve:1", "curve:3", "model", "batch"]
+    # summary + 3 fitted curves + the failed one's page (issue 10) + model + batch
+    assert info["pages"] == ["summary:0", "curve:0", "curve:1", "curve:2", "curve:3", "model",
+                             "batch"]
     assert n == len(info["pages"]) == len(rep.page_plan(rows))
     assert not list(d.glob(".out.pdf.*"))  # the temporary file was renamed
 
@@ -138,7 +139,10 @@ def test_curve_and_model_pages_have_their_panels(written):
     for panel in ("raw curve", "adhesion check", "force vs indentation", "log-log",
                   "residuals", "onset sensitivity", "apparent Hertz E", "table model"):
         assert panel in curve, panel
-    assert "seed eq. 3" in pages[4] and "F / F_Hertz" in pages[4]
+    assert "seed eq. 3" in pages[5] and "F / F_Hertz" in pages[5]
+    # the failed curve's page: where it stopped and why (issue 10)
+    assert "stopped at stage" in pages[3] and "need at least 5" in pages[3]
+    assert "quality: good" in curve
 
 
 def test_pages_render_to_png_not_blank(written):
@@ -166,7 +170,7 @@ def test_cli_from_json_max_curves_and_missing_source(rows, table, tmp_path, monk
     assert "4 pages" in r.output and "1 failed" in r.output
     pages = _text(out)
     assert len(pages) == 4  # summary, curve 0, model, batch
-    assert "first 1 of 3 fitted curves" in pages[0]
+    assert "first 1 of 4 curves" in pages[0]
     assert "not found" in pages[1] and "drawing what the result row holds" in pages[1]
 
 

@@ -1,0 +1,116 @@
+"""Real instrument files and the shipped samples through ``afmfit fit`` (issue 10).
+
+Every curve file in tests/data (globbed, so files added later are included) and every
+sample_curves/*.csv, with r only (``--r 10e-6`` for the vendor files, the header's r for the
+samples), r + t (t = 1 mN/m), r + E (E = 5 kPa) and the defaults: every file gives rows,
+no row carries an exception's type name, nothing reaches stderr, and the Hertz E of each
+row equals the one of the Hertz fit path run on its own (:func:`reference_hertz_E`: the
+stages around it do not change it).
+"""
+
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+from afmfit import batch
+from afmfit import fitting as F
+from afmfit.curves import load_curves, prepare
+from afmfit.curves.io import SUPPORTED_SUFFIXES
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT / "tests" / "data"
+SAMPLES = ROOT / "sample_curves"
+VENDOR = sorted(p for p in DATA.glob("*") if p.suffix.lower() in SUPPORTED_SUFFIXES)
+SAMPLE_FILES = sorted(SAMPLES.glob("*.csv"))
+
+#: an exception's type name, or a traceback, anywhere in a row's text
+TYPE_NAME = re.compile(r"\b[A-Z][A-Za-z]*(Error|Exception|Warning)\b|Traceback|Error:")
+
+#: (name, options): r only, r + t, r + E, defaults (the r option is added per file)
+CASES = [("r", {}), ("r+t", {"t": 1e-3}), ("r+E", {"E": 5e3}), ("defaults", None)]
+
+
+def _r_option(path: Path) -> float | None:
+    """--r for the vendor files (10 µm); the samples carry theirs in the header."""
+    return None if path.parent == SAMPLES else 10e-6
+
+
+def reference_hertz_E(path: Path, row: dict) -> float:
+    """Hertz E of `row`'s curve from the Hertz fit path alone: prepare, then
+    fitting.hertz_E_Pa with the row's r, nu, onset and fit window."""
+    curve = load_curves(path)[row["curve"] or 0]
+    prepared = prepare(curve, "approach")
+    kw = {"delta_max": row.get("fit_delta_max_m"), "delta_min": row.get("fit_delta_min_m")}
+    return F.hertz_E_Pa(prepared, row["r_m"], row["nu"], **kw).values["E"]
+
+
+def _check_rows(rows, path, capfd):
+    assert rows, f"{path.name}: no row"
+    out, err = capfd.readouterr()
+    assert err == "", f"{path.name}: stderr: {err[:500]}"
+    for row in rows:
+        text = json.dumps(row, ensure_ascii=False)
+        hit = TYPE_NAME.search(text)
+        assert hit is None, f"{path.name}: row carries {hit.group(0)!r}: {row.get('error')}"
+        if row.get("error"):
+            assert row.get("error_stage"), row["error"]
+        else:
+            assert row["quality"] in ("good", "poor")
+            assert isinstance(row["quality_reasons"], list)
+            assert isinstance(row["errors"], dict)
+
+
+@pytest.mark.parametrize("case,extra", CASES, ids=[c for c, _ in CASES])
+@pytest.mark.parametrize("path", VENDOR + SAMPLE_FILES, ids=lambda p: p.name)
+def test_real_file_rows(path, case, extra, capfd):
+    kw = {}
+    if extra is not None:
+        r = _r_option(path)
+        if r is not None:
+            kw["r"] = r
+        kw.update(extra)
+    rows = batch.fit_paths([str(path)], progress=False, **kw)
+    _check_rows(rows, path, capfd)
+    for row in rows:
+        if row.get("error") or row.get("hertz_E_Pa") is None or "r" in row["solved_for"]:
+            continue
+        # the stages around the Hertz fit leave it as it is
+        assert row["hertz_E_Pa"] == pytest.approx(reference_hertz_E(path, row), rel=1e-9)
+
+
+def test_the_issue_files_fit_with_r_only(capfd):
+    """The curves of issue 10 that ended as an overflow: now fitted, E given."""
+    names = ["fmt-jpk-fd_spot3-0192.jpk-force", "fmt-jpk-fd_map2x2_extracted.jpk-force-map",
+             "fmt-tab-fd_version_0.13.3.tab"]
+    for name in names:
+        rows = batch.fit_paths([str(DATA / name)], r=10e-6, progress=False)
+        _check_rows(rows, DATA / name, capfd)
+        for row in rows:
+            assert row["error"] is None and row["E_Pa"] > 0, row["error"]
+            assert row["sneddon_E_Pa"] > 0 and row["hertz_E_Pa"] > 0
+
+
+def test_t_zero_answer_has_sneddon_interval(capfd):
+    """When the data prefer no tension: E from Sneddon with its interval, t <= bound."""
+    rows = batch.fit_paths([str(DATA / "fmt-jpk-fd_spot3-0192.jpk-force")], r=10e-6,
+                           progress=False)
+    row = rows[0]
+    assert row["model"] == "sneddon (t = 0)" and row["t_N_per_m"] is None
+    assert row["E_Pa"] == row["sneddon_E_Pa"]
+    lo, hi = row["interval_E_Pa"]
+    assert lo < row["E_Pa"] < hi and row["interval_E_Pa"] == row["sneddon_interval_E_Pa"]
+    assert row["bound"]["parameter"] == "t" and row["bound"]["value"] > 0
+
+
+def test_poor_fit_is_flagged_not_solved(capfd):
+    """The .tab file with r = 10 µm and t = 30 mN/m: R² far below 0 in issue 10, reported
+    as solved; now the row is flagged poor with the measured reasons and a computed hint."""
+    rows = batch.fit_paths([str(DATA / "fmt-tab-fd_version_0.13.3.tab")], r=10e-6, t=30e-3,
+                           progress=False)
+    row = rows[0]
+    assert row["quality"] == "poor"
+    assert any(s.startswith("R²") for s in row["quality_reasons"])
+    assert "the tip radius may be wrong" in (row["bound_message"] or "")
+    assert re.search(r"r ≈ \d", row["bound_message"])
