@@ -489,8 +489,14 @@ def _fit_one(curve, settings, how, row, F, prepare):
             raise InputError("no t = 0 reference (the Sneddon fit failed)")
         e_bounds = {"E": tuple(res.fit_bounds["E"])} if "E" in (res.fit_bounds or {}) \
             else None
-        rss0 = _profile_rss(prepared, model, fixed0 if free_E else dict(fixed0, E=E),
-                            free_E, onset_held, res.contact_point_m, window, E0, e_bounds)
+        if free_E and not onset_held and res.sneddon_rms_N is not None:
+            # the t = 0 profile point (E and the contact re-fitted) is the Sneddon fit
+            # already made: the table at t = 0 is Sneddon (to 4e-10)
+            rss0 = res.sneddon_rms_N ** 2 * res.sneddon_n_points
+        else:
+            rss0 = _profile_rss(prepared, model, fixed0 if free_E else dict(fixed0, E=E),
+                                free_E, onset_held, res.contact_point_m, window, E0,
+                                e_bounds)
         rss_min = min(rss_min, rss0)
         lr = rss0 - rss_min
         row["tension_lr"] = {"delta_rss_over_s2": lr / s2, "threshold": q * q}

@@ -59,7 +59,8 @@ def _summary(row) -> list[str]:
                  f"   Sneddon E = {_fmt(row.get('sneddon_E_Pa'), 1e-3, 'kPa')}")
     a, bb = row.get("a"), row.get("b")
     if bb is not None:
-        lines.append(f"  power law F = a d^b: a = {a:.4g} (SI), b = {bb:.4f}"
+        a_txt = "-" if a is None else format(a, ".4g")
+        lines.append(f"  power law F = a d^b: a = {a_txt} (SI), b = {bb:.4f}"
                      + (f"   tau(eq. 3) = {row['tau_eq3']:.3g}"
                         if row.get("tau_eq3") is not None else ""))
     cp = row.get("contact_point_m")

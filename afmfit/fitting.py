@@ -1710,6 +1710,8 @@ class FitResult:
     adhesion: dict[str, Any] = field(default_factory=dict)
     sneddon_interval_E_Pa: list[float] | None = None
     sneddon_se_E_Pa: float | None = None
+    sneddon_rms_N: float | None = None
+    sneddon_n_points: int | None = None
     quality: str | None = None
     quality_reasons: list[str] = field(default_factory=list)
     residual_stats: dict[str, Any] = field(default_factory=dict)
@@ -2096,6 +2098,7 @@ def _fit_stages(res: FitResult, d: _Data, data, warnings, *, r, nu, solve_for, m
         res.sneddon_E_Pa = sn.values["E"]
         res.sneddon_interval_E_Pa = list(sn.intervals["E"])
         res.sneddon_se_E_Pa = sn.se["E"]
+        res.sneddon_rms_N, res.sneddon_n_points = sn.rms_N, sn.n_points
 
     # the main model
     held = {"r": r, "E": E, "t": 0.0 if t is None else t}

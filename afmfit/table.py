@@ -113,32 +113,38 @@ def sneddon_log_ratio(x):
     return S, Sx
 
 
+def _drum_delta_and_slope(a, D):
+    """(delta, d delta/d a) of the unit sphere (r = 1) on a drum of rim radius D at contact
+    radius a (:func:`afmfit.reference.drum_delta`, inlined for the Newton loop)."""
+    a2 = a * a
+    s1 = np.sqrt(1.0 - a2)
+    cd = a2 / D
+    s2 = np.sqrt(1.0 - cd * cd)
+    lg = np.log(D / a) + np.log((1.0 + s2) / (1.0 + s1))
+    return a2 / (1.0 + s1) + a2 * lg, 2.0 * a * (lg + 1.0 / s1 - 1.0 / s2)
+
+
 def _membrane_drum_a(d, D, iters: int = 40):
     """Contact radius a of the unit sphere (r = 1) on a drum of rim radius D at depth d:
-    vectorised Newton on ln a, bracketed in (0, min(1, D)); every point at once, a fixed
-    handful of iterations (converged to 1e-13 relative where the asymptote is used,
-    a < D/e). Same equation as :func:`afmfit.reference.drum_contact_radius`."""
+    Newton on ln a for every point at once, steps limited to a factor e and a kept inside
+    (0, min(1, D)); stops when the step is below 1e-13 relative (a handful of iterations
+    where the asymptote is used, a < D/e). Same equation as
+    :func:`afmfit.reference.drum_contact_radius`."""
     d = np.asarray(d, dtype=float)
     D = np.asarray(D, dtype=float)
-    hi = np.minimum(1.0, D)
-    lo = np.zeros_like(hi)
+    top = (1.0 - 1e-12) * np.minimum(1.0, D)
     # start: small-a form d ~ a^2 (ln(D/a) + 1/2), two fixed-point steps
-    a = np.minimum(np.sqrt(d), 0.5 * hi)
-    for _ in range(2):
-        lg = np.log(D / a) + 0.5
-        a = np.where(lg > 0.5, np.minimum(np.sqrt(d / np.maximum(lg, 0.5)), 0.99 * hi), a)
+    a = np.minimum(np.sqrt(d), 0.5 * top)
     with np.errstate(all="ignore"):
+        for _ in range(2):
+            lg = np.log(D / a) + 0.5
+            a = np.where(lg > 0.5, np.minimum(np.sqrt(d / np.maximum(lg, 0.5)), 0.99 * top), a)
         for _ in range(iters):
-            g = ref.drum_delta(a, 1.0, D) - d
-            lo = np.where(g < 0, a, lo)
-            hi = np.where(g > 0, a, hi)
-            slope = ref._drum_ddelta_da(a, 1.0, D) * a  # d delta / d ln a
-            an = a * np.exp(np.clip(-g / slope, -1.0, 1.0))
-            bad = ~((an > lo) & (an < hi) & np.isfinite(an))
-            an = np.where(bad, 0.5 * (lo + hi), an)
-            done = np.abs(an - a) <= 1e-13 * an
-            a = an
-            if np.all(done):
+            g, slope = _drum_delta_and_slope(a, D)
+            step = np.clip(-(g - d) / (slope * a), -1.0, 1.0)
+            step = np.where(np.isfinite(step), step, 0.0)
+            a = np.minimum(a * np.exp(step), top)
+            if float(np.max(np.abs(step))) <= 1e-13:
                 break
     return a
 

@@ -21,6 +21,11 @@ Measured (wall clock, this machine; best of `--repeat` / `--batch-repeat` runs):
    (``fitting._final_jacobian`` stubbed out, so its cost is the difference); and the
    profile-likelihood interval for comparison.
 
+4. (issue 10) r only, E and t found, all defaults (onset sensitivity on): ``afmfit fit DIR
+   --r 50e-9 --jobs N --json --quiet`` on `--n-ronly` copies of
+   sample_curves/pdms_sharp_tip.csv, and the same with ``--no-sensitivity``; the in-process
+   time per curve of :func:`afmfit.batch.fit_one` for it. ``--only-ronly`` runs only this.
+
 Targets (issue 4): one CSV curve <= 1.0 s whole process; >= 200 curves/s for the table model
 with the onset free and a Jacobian interval (--jobs 2, 2 cores). This is a shared virtual
 machine that alternates between a fast and a slow state (the same 1000-curve batch, back to
@@ -50,6 +55,9 @@ JPK = ROOT / "tests" / "data" / "fmt-jpk-fd_spot3-0192.jpk-force"
 R, E, TAU, K, NOISE, DMAX, NPTS, NU = 50e-9, 0.13e6, 0.5, 0.1, 3e-12, 0.3, 400, 0.5
 TARGET_ONE_S = 1.0
 TARGET_RATE = 200.0
+#: issue 10: r-only fits (E and t found, defaults with the onset sensitivity) of copies of
+#: sample_curves/pdms_sharp_tip.csv, --jobs 2
+TARGET_RATE_R_ONLY = 150.0
 
 
 def env1() -> dict:
@@ -121,6 +129,7 @@ def in_process(files, settings_kw, repeat) -> float:
                     invols=None, units=None, table=None, interval="jacobian", k_err=None,
                     invols_err=None, r_err=None)
     settings.update(settings_kw)
+    settings.setdefault("sensitivity", True)
     if settings.get("t") != 0:
         from afmfit.table import load_table
 
@@ -181,6 +190,9 @@ def main(argv=None) -> int:
     ap.add_argument("--batch-repeat", type=int, default=4, help="runs of each batch (best)")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "fit_speed.txt"))
     ap.add_argument("--skip-batches", action="store_true", help="only parts 1 and 3")
+    ap.add_argument("--n-ronly", type=int, default=500,
+                    help="copies of the PDMS sample for the r-only case (issue 10: 500)")
+    ap.add_argument("--only-ronly", action="store_true", help="only part 4 (r only)")
     args = ap.parse_args(argv)
     lines: list[str] = []
 
@@ -192,6 +204,9 @@ def main(argv=None) -> int:
     say(f"afmfit fit speed ({os.cpu_count()} cores, load average {load:.2f} at start, "
         "OMP_NUM_THREADS=1)")
     say()
+    if args.only_ronly:
+        r_only(args, say)
+        return _write(args, lines)
     imp, _ = wall([sys.executable, "-c", "import numpy, scipy.optimize, scipy.special"],
                   args.repeat)
     one, res = wall([AFMFIT, "fit", str(SAMPLE), "--r", "50e-9", "--t", "4.333e-3"],
@@ -255,11 +270,44 @@ def main(argv=None) -> int:
         f"{1e3 * (full - c['without Jacobian interval (stubbed)']):.1f} ms; of a profile "
         f"interval: {1e3 * (c['profile interval instead (with sensitivity)'] - full):.1f} ms "
         "more than the Jacobian one")
+    say()
+    r_only(args, say)
+    return _write(args, lines)
+
+
+def _write(args, lines) -> int:
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text("\n".join(lines) + "\n")
         print(f"(written to {args.out})")
     return 0
+
+
+def r_only(args, say) -> None:
+    """Part 4 (issue 10): r only, E and t found, on copies of the PDMS sample."""
+    with tempfile.TemporaryDirectory(prefix="afmfit_speed_r_") as tmp:
+        tmp = Path(tmp)
+        for i in range(args.n_ronly):
+            shutil.copy(SAMPLE, tmp / f"pdms_{i:04d}.csv")
+        say(f"4. r only (E and t found), defaults, {args.n_ronly} copies of "
+            f"sample_curves/pdms_sharp_tip.csv, whole process, --jobs {args.jobs} (best of "
+            f"{args.batch_repeat})")
+        base = [AFMFIT, "fit", str(tmp), "--r", "50e-9", "--jobs", str(args.jobs), "--json",
+                "--quiet"]
+        for label, extra, target in (("onset sensitivity on (default)", [],
+                                      TARGET_RATE_R_ONLY),
+                                     ("--no-sensitivity", ["--no-sensitivity"], None)):
+            ws, rs, each = walls(base + extra, args.batch_repeat)
+            n_err = rs.stdout.count('"error": "')
+            rate = args.n_ronly / ws
+            tgt = "" if target is None else (f" (target >= {target:.0f}: "
+                                             f"{'met' if rate >= target else 'MISSED'})")
+            say(f"   {label}: {ws:.2f} s = {rate:.1f} curves/s{tgt}; {n_err} errors; every "
+                f"run: {', '.join(f'{w:.2f}' for w in each)} s")
+        s1 = in_process([SAMPLE], {"r": R, "sensitivity": True}, args.repeat)
+        s0 = in_process([SAMPLE], {"r": R, "sensitivity": False}, args.repeat)
+        say(f"   in-process, one core (batch.fit_one): {1e3 * s1:.1f} ms/curve with the onset "
+            f"sensitivity, {1e3 * s0:.1f} ms/curve without")
 
 
 if __name__ == "__main__":
