@@ -46,6 +46,19 @@ Fit range (``fit_range``: ``"0:12nm"``, ``"0:0.25r"``, ``"2nm:0.25r"``)
     a fraction of r uses r, or, when r is solved for, the current estimate (iterated up to
     three times). Table models are capped at the table's deepest δ/r.
 
+Stages, errors and quality (issue 10)
+    A row is built stage by stage: load, settings, preprocess, onset, hertz, sneddon, model
+    (the asked-for fit), intervals, power_law, sensitivity, apparent_E, adhesion, quality,
+    tension (identifiability of t), calibration. A failed stage is recorded in ``errors``
+    (stage -> message) and the others keep their results; only load, settings, preprocess,
+    onset and model (sneddon when it is the model) make the row an error (``error``,
+    ``error_stage``; Hertz and Sneddon E stay when they were found). ``quality`` is "good"
+    or "poor" with ``quality_reasons`` (:func:`afmfit.fitting.fit_quality`); every fit
+    parameter stays within :data:`afmfit.fitting.PHYSICAL_BOUNDS` (``fit_bounds``), and a
+    fit that runs to a bound says which and what the data ask for (``bound_message``).
+    When t is not determined, E is the Sneddon fit's with its interval
+    (``sneddon_interval_E_Pa``) and ``bound`` holds t's upper bound.
+
 Parallel: ``jobs > 1`` fits in a process pool with one BLAS thread per process
 (:mod:`afmfit.parallel`). With many files (at least 4 per job) each worker loads and fits
 whole files, so only paths cross processes; with few files (e.g. one force map) the files are
@@ -628,9 +641,10 @@ def _load(path: str, settings: dict) -> tuple[list, dict | None]:
     except AfmfitError as exc:
         return [], _error_row(settings, path, None, str(exc), "load")
     except Exception as exc:  # noqa: BLE001 - vendor readers raise anything
+        why = str(exc)[:200] or "the reader gave no reason"
         return [], _error_row(settings, path, None,
-                              f"{path}: cannot read the file ({type(exc).__name__}: "
-                              f"{str(exc)[:200]})", "load")
+                              f"{path}: cannot read the file ({why}); check that it is a "
+                              "force-curve export", "load")
 
 
 def _work_file(args) -> list[dict]:

@@ -1856,6 +1856,9 @@ QUALITY_AUTOCORR_EXCESS = 0.5
 #: uncertainty exceeds this multiple of its interval half-width depends on the onset more
 #: than its interval says (the interval's linearisation does not hold)
 QUALITY_ONSET_FACTOR = 1.0
+#: a fitted contact point whose standard error exceeds this many noise widths (the onset
+#: sensitivity's unit shift) is not located by the curve
+QUALITY_CONTACT_SE_MAX = 100.0
 
 
 def _lag1(x: np.ndarray) -> float:
@@ -1948,7 +1951,11 @@ def fit_quality(res: FitResult) -> tuple[str, list[str]]:
         vs = np.asarray([np.nan if x is None else x for x in _or_empty(os_.get("value"))],
                         dtype=float)
         u = os_.get("unit_shift_m") or 0.0
-        if iv and v0 and u > 0 and ks.size == vs.size and ks.size:
+        at0 = vs[np.isclose(ks, 0.0, rtol=0, atol=1e-3 * u)] if u > 0 else vs[:0]
+        # the re-fits describe the reported value only when they are of its fit (not when
+        # the batch reports the t = 0 Sneddon E instead of the joint fit's)
+        same = at0.size and v0 and abs(float(at0[0]) / v0 - 1.0) < 1e-9
+        if same and iv and u > 0 and ks.size == vs.size and ks.size:
             up = np.isclose(ks, u, rtol=1e-6, atol=0.0) & np.isfinite(vs)
             dn = np.isclose(ks, -u, rtol=1e-6, atol=0.0) & np.isfinite(vs)
             half = 0.5 * (iv[1] - iv[0])
@@ -1958,7 +1965,11 @@ def fit_quality(res: FitResult) -> tuple[str, list[str]]:
                 # noise width (the unit shift)
                 se0 = res.se_contact_point_m if res.se_contact_point_m else u
                 move = abs(slope) * se0
-                if move > QUALITY_ONSET_FACTOR * half:
+                if not se0 <= QUALITY_CONTACT_SE_MAX * u:
+                    reasons.append(f"the contact point is not determined: its standard "
+                                   f"error {se0:.3g} m is more than "
+                                   f"{QUALITY_CONTACT_SE_MAX:g} noise widths ({u:.3g} m)")
+                elif move > QUALITY_ONSET_FACTOR * half:
                     reasons.append(f"onset-sensitive: moving the contact point by its "
                                    f"uncertainty ({se0:.3g} m) changes {par} by {move:.3g}, "
                                    f"more than its interval half-width {half:.3g}")

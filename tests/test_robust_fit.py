@@ -275,3 +275,33 @@ def test_interval_coverage_where_the_scene_determines_E(table, tmp_path):
         lo, hi = row["interval_E_Pa"]
         hits += lo <= truth["E"] <= hi
     assert n >= 50 and hits / n >= 0.90, (hits, n)
+
+
+def test_quality_in_summary_json_and_csv(tmp_path):
+    """The verdict is printed, and a column of the CSV and a key of the JSON rows."""
+    import csv
+
+    import click
+    from click.testing import CliRunner
+
+    from afmfit.fit_cli import fit
+
+    @click.group()
+    def cli():
+        pass
+
+    cli.add_command(fit)
+    src = Path(__file__).resolve().parents[1] / "sample_curves" / "pdms_sharp_tip.csv"
+    out = tmp_path / "rows.csv"
+    res = CliRunner().invoke(cli, ["fit", "--quiet", str(src), "--r", "50e-9", "--t",
+                                   "4.333e-3", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert "  quality: good" in res.output and "E = 131.4 kPa" in res.output
+    with open(out, newline="", encoding="utf-8") as fh:
+        row = next(csv.DictReader(fh))
+    assert row["quality"] == "good" and json.loads(row["quality_reasons"]) == []
+    assert json.loads(row["errors"]) == {}
+    res = CliRunner().invoke(cli, ["fit", "--quiet", str(src), "--r", "50e-9", "--json"])
+    row = json.loads(res.stdout)[0]
+    assert {"quality", "quality_reasons", "residual_stats", "errors", "fit_bounds",
+            "sneddon_interval_E_Pa"} <= set(row)
