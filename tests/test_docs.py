@@ -17,7 +17,8 @@ GUIDE = ROOT / "docs" / "user-guide.md"
 
 
 def _between(text: str, start: str, end: str) -> str:
-    return text[text.index(start) + len(start):text.index(end)]
+    i = text.index(start) + len(start)
+    return text[i:text.index(end, i)]
 
 
 def test_worked_example_prints_what_the_guide_shows(monkeypatch):
@@ -29,6 +30,7 @@ def test_worked_example_prints_what_the_guide_shows(monkeypatch):
     out = io.StringIO()
     with contextlib.redirect_stdout(out):
         exec(compile(code, str(GUIDE), "exec"), {})  # noqa: S102 - the guide's own example
+    assert shown.count("\n") >= 5, "the guide's example output was not found"
     assert out.getvalue() == shown
 
 

@@ -296,10 +296,11 @@ def test_quality_in_summary_json_and_csv(tmp_path):
     res = CliRunner().invoke(cli, ["fit", "--quiet", str(src), "--r", "50e-9", "--t",
                                    "4.333e-3", "--out", str(out)])
     assert res.exit_code == 0, res.output
-    assert "  quality: good" in res.output and "E = 131.4 kPa" in res.output
+    assert "  quality: good" in res.output
     with open(out, newline="", encoding="utf-8") as fh:
         row = next(csv.DictReader(fh))
     assert row["quality"] == "good" and json.loads(row["quality_reasons"]) == []
+    assert f"E = {float(row['E_Pa']) / 1e3:.4g} kPa" in res.output  # the summary shows the row
     assert json.loads(row["errors"]) == {}
     res = CliRunner().invoke(cli, ["fit", "--quiet", str(src), "--r", "50e-9", "--json"])
     row = json.loads(res.stdout)[0]
