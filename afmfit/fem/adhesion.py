@@ -1,0 +1,255 @@
+"""Adhesive (JKR-type) frictionless contact with linearised surface tension.
+
+Dimensionless as the rest of afmfit.fem: lengths in r, forces in E* r^2, tau = t/(r E*), and
+the work of adhesion as w = w_SI/(E* r). Short range: w is released per unit contact area
+(the projected disc pi a^2, which is the true area to the order of the linearised surface).
+
+Derivation
+----------
+Hold the contact radius a fixed (the surface nodes inside a are tied to the sphere: w_i =
+delta - g(rho_i), with tensile forces allowed). The problem is then linear in delta:
+
+    F = K(a) delta - b(a),     U(a, delta) = K delta^2/2 - b delta + c(a),
+
+U the stored energy (elastic + linearised tension, Clapeyron: dU/ddelta = F). On the condensed
+operator G = (I + tau C L)^-1 C (u = G f) and a set S of tied nodes: K = e' G_SS^-1 e,
+b = e' G_SS^-1 g_S, c = g_S' G_SS^-1 g_S / 2 (e = ones, g the sphere gap). For the nested sets
+S_k = {0..k-1} these are cumulative sums over one Cholesky factor of the leading block of G
+(the factor of a leading block is the leading block of the factor), so every k costs O(1).
+
+The non-adhesive solution at contact radius a, (delta_1(a), F_1(a)), is the point of the line
+F = K delta - b where U is stationary in a (the edge load vanishes): the non-adhesive F(delta)
+is the envelope of the lines, K' delta_1 = b', F_1 = K delta_1 - b, and dF_1 = K d delta_1.
+Write s = delta - delta_1(a). Then U = U_1(a) + F_1 s + K s^2/2 with dU_1/da = F_1 delta_1',
+so at fixed delta
+
+    dU/da|delta = (F_1' - K delta_1') s + K' s^2/2 = K'(a) s^2/2 = -(F - F_1)^2/2 d(1/K)/da.
+
+Pi = U - w pi a^2 - F delta is stationary in a where the energy release rate equals w:
+
+    G(a, delta) = (1/(2 pi a)) dU/da|delta = -(F - F_1)^2/(4 pi a) d(1/K)/da = w,
+
+(G >= 0: K grows with a, d(1/K)/da < 0). Hence, for both branches, with a the parameter:
+
+    delta(a) = delta_1(a) - sqrt(4 pi a w / K'(a)),   F(a) = K(a) delta(a) - b(a).
+
+w enters in closed form: the adhesive curve of any w needs only K(a) and b(a) of one tau.
+Checks: at tau = 0, K = 2a (punch), giving JKR exactly; in the membrane limit
+K = 2 pi tau/ln(D_eff/a) it gives F = 2 pi tau a (a - sqrt(2 w/tau)), the liquid-like limit.
+
+The discrete contact radius
+---------------------------
+A set of k tied nodes has no sharp radius. We define its radius a_k as that of the flat punch
+of the same stiffness at tau = 0: a_k = K_k(tau = 0)/2 (E* = 1; a half-space punch, the
+truncation at D >> a is ~ a/D). At tau = 0 this makes K(a) = 2a exact and b(a) is then within
+~1e-3 (grading 0.2) and ~5e-4 (grading 0.1) of Sneddon's continuum b(a) for a >= 10 h_min
+(measured: benchmarks/adhesion_accuracy.py). The same a_k is used at every tau: it is a
+property of the discretisation. K(a), b(a) and c(a) are interpolated between the a_k by cubic
+splines in (log a, log K), (log a, log b), (log a, log c), and K', b' are the splines'
+derivatives. Only the sets ending at an element vertex are used: those ending at a P2
+mid-side node alternate against them (b by ~3e-4, the discrete delta*_k by ~3e-3), which a
+spline through all sets would turn into a zigzag of its derivatives. `discrete_curve` instead applies the Griffith condition to the nodes themselves:
+[U_{k+1}(delta) - U_k(delta)]/(A_{k+1} - A_k) = w with A_k = pi a_k^2; U_{k+1} - U_k =
+(K_{k+1} - K_k)(delta - delta*_k)^2/2 exactly, delta*_k the event of the non-adhesive path
+where node k touches. The two agree to second order in the node spacing (tested).
+
+Validity: frictionless; linearised tension, i.e. small slopes. The JKR edge has an infinite
+slope at tau = 0 (a square-root neck); with tension the slope jump at the contact line is
+~ sqrt(2 w/t), so the linearisation needs roughly w << t (and a << r). The exact-area
+adhesive mode (nonlinear solves at fixed a) is not implemented; nor is bonded contact.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+
+from .contact import sphere_gap
+
+
+@dataclass
+class ContactSets:
+    """K, b, c of the nested node sets S_k = {0..k-1} of one tau (dimensionless).
+
+    Only the sets whose outermost node is an element vertex are kept.
+
+    a: radius of each set (punch-equivalent, see the module docstring); K, b, c: F = K delta -
+    b and U = K delta^2/2 - b delta + c with the set tied to the sphere; rho_edge: radius of
+    the outermost tied node; tau: surface stiffness t/(r E*).
+    """
+
+    a: np.ndarray
+    K: np.ndarray
+    b: np.ndarray
+    c: np.ndarray
+    rho_edge: np.ndarray
+    tau: float
+
+
+def _cumulative(G: np.ndarray, g: np.ndarray):
+    Lc = np.linalg.cholesky(G)
+    y = sla.solve_triangular(Lc, np.ones(g.size), lower=True)
+    z = sla.solve_triangular(Lc, g, lower=True)
+    return np.cumsum(y * y), np.cumsum(y * z), 0.5 * np.cumsum(z * z)
+
+
+def contact_sets(model, tau: float, a_max: float = 0.5) -> ContactSets:
+    """The nested node sets of `model` (an IndentationModel) up to rho = a_max (units of r).
+
+    Frictionless only. Costs one Cholesky factorisation of the leading block of the tension
+    compliance (and one of C at tau = 0 for the radii).
+    """
+    if model.settings.contact != "frictionless":
+        raise ValueError("the adhesive model is frictionless only (bonded contact is "
+                         "history-dependent and not implemented)")
+    if not (0.0 < a_max < 1.0):
+        raise ValueError("a_max must be in (0, 1) (units of r)")
+    rho = model.surface.rho
+    N = int(np.searchsorted(rho, a_max, side="right"))
+    g = sphere_gap(rho[:N])
+    K0, _, _ = _cumulative(model.surface.C_ww[:N, :N], g)
+    if tau == 0.0:
+        K, b, c = _cumulative(model.surface.C_ww[:N, :N], g)
+    else:
+        K, b, c = _cumulative(model._tension_compliance(tau)[:N, :N], g)
+    # sets ending at an element vertex only (even node index): a set ending at a P2 mid-side
+    # node ties half an element, and its b alternates by ~3e-4 against the vertex sets
+    v = np.arange(0, N, 2)
+    return ContactSets(a=0.5 * K0[v], K=K[v], b=b[v], c=c[v], rho_edge=rho[v].copy(),
+                       tau=float(tau))
+
+
+class AdhesiveContact:
+    """Adhesive curve functions of one mesh and one tau, parameterised by the contact radius.
+
+    Build with `AdhesiveContact.from_model(model, tau)`. All in units of r, E* r^2, and w in
+    E* r. Valid for a in [a_min, a_max] (`a_range`): below a_min the contact spans too few
+    nodes (default 10 h_min: 2 or more elements at the mesh's finest size).
+    """
+
+    def __init__(self, sets: ContactSets, a_min: float):
+        from scipy.interpolate import CubicSpline
+
+        keep = sets.a >= a_min
+        if keep.sum() < 6:
+            raise ValueError("fewer than 6 node sets between a_min and a_max: refine the mesh")
+        self.sets = sets
+        self.tau = sets.tau
+        self.a_nodes = sets.a[keep]
+        x = np.log(self.a_nodes)
+        self._lK = CubicSpline(x, np.log(sets.K[keep]))
+        self._lb = CubicSpline(x, np.log(sets.b[keep]))
+        self._lc = CubicSpline(x, np.log(sets.c[keep]))
+        self.a_range = (float(self.a_nodes[0]), float(self.a_nodes[-1]))
+
+    @classmethod
+    def from_model(cls, model, tau: float, a_max: float = 0.5, a_min: float | None = None):
+        """From an IndentationModel (frictionless; its mesh and nu) at tau = t/(r E*)."""
+        if a_min is None:
+            a_min = 10.0 * model.settings.h_min
+        return cls(contact_sets(model, tau, a_max), a_min)
+
+    def _check(self, a):
+        a = np.asarray(a, dtype=float)
+        lo, hi = self.a_range
+        if np.any((a < lo * (1 - 1e-12)) | (a > hi * (1 + 1e-12))):
+            raise ValueError(f"contact radius outside the resolved range [{lo:.3g}, {hi:.3g}] r")
+        return a
+
+    def K(self, a):
+        """Stiffness dF/ddelta of the contact held at radius a [E* r]."""
+        return np.exp(self._lK(np.log(self._check(a))))
+
+    def dK(self, a):
+        """dK/da [E*]."""
+        a = self._check(a)
+        return self.K(a) / a * self._lK(np.log(a), 1)
+
+    def b(self, a):
+        a = self._check(a)
+        return np.exp(self._lb(np.log(a)))
+
+    def db(self, a):
+        a = self._check(a)
+        return self.b(a) / a * self._lb(np.log(a), 1)
+
+    def c(self, a):
+        a = self._check(a)
+        return np.exp(self._lc(np.log(a)))
+
+    def delta1(self, a):
+        """Depth at which a is the natural (non-adhesive) contact radius: b'/K' [r]."""
+        return self.db(a) / self.dK(a)
+
+    def force1(self, a):
+        """Non-adhesive force at contact radius a: K delta_1 - b [E* r^2]."""
+        return self.K(a) * self.delta1(a) - self.b(a)
+
+    def curve(self, a, w: float):
+        """(delta, F) on the adhesive equilibrium G(a, delta) = w, both branches (a the parameter).
+
+        delta = delta_1 - sqrt(4 pi a w/K'), F = K delta - b; w = w_SI/(E* r) >= 0.
+        """
+        if not np.isfinite(w) or w < 0:
+            raise ValueError("the work of adhesion w must be finite and >= 0")
+        a = self._check(a)
+        d = self.delta1(a) - np.sqrt(4.0 * np.pi * a * w / self.dK(a))
+        return d, self.K(a) * d - self.b(a)
+
+    def force(self, a, delta):
+        """Force of the contact held at radius a and depth delta: K delta - b."""
+        return self.K(a) * np.asarray(delta, dtype=float) - self.b(a)
+
+    def energy(self, a, delta):
+        """Stored energy U(a, delta) = K delta^2/2 - b delta + c (elastic + tension) [E* r^3]."""
+        d = np.asarray(delta, dtype=float)
+        return 0.5 * self.K(a) * d * d - self.b(a) * d + self.c(a)
+
+    def release_rate(self, a, delta):
+        """Energy release rate G = (1/(2 pi a)) dU/da|delta = K' s^2/(4 pi a), s = delta - delta_1."""
+        a = self._check(a)
+        s = np.asarray(delta, dtype=float) - self.delta1(a)
+        return self.dK(a) * s * s / (4.0 * np.pi * a)
+
+    def pull_off(self, w: float, control: str = "force"):
+        """(force, depth, contact radius) at the pull-off (dimensionless).
+
+        control='force': the minimum of F(a); 'displacement': the fixed-grip instability, the
+        minimum of delta(a), and the force there. Raises ValueError when the extremum is at an
+        end of the resolved range (refine the mesh or change a_max).
+        """
+        from scipy.optimize import minimize_scalar
+
+        if control not in ("force", "displacement"):
+            raise ValueError("control must be 'force' or 'displacement'")
+        j = 1 if control == "force" else 0
+        grid = np.geomspace(*self.a_range, 400)
+        vals = self.curve(grid, w)[j]
+        i = int(np.argmin(vals))
+        if i == 0 or i == grid.size - 1:
+            raise ValueError(f"the {control}-control pull-off is outside the resolved contact "
+                             f"radii [{self.a_range[0]:.3g}, {self.a_range[1]:.3g}] r")
+        lo, hi = np.log(grid[i - 1]), np.log(grid[i + 1])
+        res = minimize_scalar(lambda x: float(self.curve(np.exp(x), w)[j]), bounds=(lo, hi),
+                              method="bounded", options={"xatol": 1e-10})
+        a = float(np.exp(res.x))
+        d, F = self.curve(a, w)
+        return float(F), float(d), a
+
+    def discrete_curve(self, w: float):
+        """Griffith condition on the node sets themselves: (a, delta, F_k, F_k+1).
+
+        Between sets k and k+1 (A_k = pi a_k^2), U_{k+1} - U_k = dK (delta - delta*)^2/2 = w dA
+        at delta = delta* - sqrt(2 w dA/dK); a is the mid radius, F_k and F_k+1 the forces of
+        the two sets there (their mean is the discrete curve's force). Within `a_range`.
+        """
+        s = self.sets
+        k = np.nonzero((s.a[:-1] >= self.a_range[0]) & (s.a[1:] <= self.a_range[1]))[0]
+        dK = s.K[k + 1] - s.K[k]
+        d_star = (s.b[k + 1] - s.b[k]) / dK
+        dA = np.pi * (s.a[k + 1] ** 2 - s.a[k] ** 2)
+        d = d_star - np.sqrt(2.0 * w * dA / dK)
+        return (0.5 * (s.a[k] + s.a[k + 1]), d, s.K[k] * d - s.b[k],
+                s.K[k + 1] * d - s.b[k + 1])
