@@ -705,16 +705,18 @@ def jkr_sphere_pull_off(r, E_star, w, control="force"):
     return float(jkr_sphere_force_from_a(a, r, E_star, w)), float(a)
 
 
-def liquid_adhesion_force_from_a(a, r, t, w):
+def liquid_adhesion_force_from_a(a, r, t, w, sphere=False):
     """Tension-dominated (liquid-like) adhesive force [N] at contact radius a [m].
 
-    ``F = 2 pi t a (a/r - sqrt(2 w/t))``, t the surface tension [N/m]: the contact-line
-    condition of a membrane (slope jump sqrt(2 w/t) at the edge), linearised slopes,
-    paraboloid, for a << t/E* (the bulk's share negligible). Pull-off
-    :func:`liquid_pull_off_force`. [Hui] (their omega -> inf limit)
+    ``F = 2 pi t a (a/r - sqrt(2 w/t))``, t the surface tension [N/m]: a membrane tied to
+    the tip inside a, whose slope drops by sqrt(2 w/t) across the contact line (Young-Dupre,
+    linearised: G = t (slope jump)^2/2 = w), for a << t/E* (the bulk's share negligible).
+    sphere=True: the exact sphere's slope a/sqrt(r^2 - a^2) in place of a/r (still linearised
+    tension). Pull-off :func:`liquid_pull_off_force`. [Hui] (their omega -> inf limit)
     """
     a = np.asarray(a, dtype=float)
-    return 2.0 * np.pi * t * a * (a / r - np.sqrt(2.0 * w / t))
+    slope = a / np.sqrt(r * r - a * a) if sphere else a / r
+    return 2.0 * np.pi * t * a * (slope - np.sqrt(2.0 * w / t))
 
 
 def liquid_pull_off_force(r, w):

@@ -39,19 +39,30 @@ K = 2 pi tau/ln(D_eff/a) it gives F = 2 pi tau a (a - sqrt(2 w/tau)), the liquid
 
 The discrete contact radius
 ---------------------------
-A set of k tied nodes has no sharp radius. We define its radius a_k as that of the flat punch
-of the same stiffness at tau = 0: a_k = K_k(tau = 0)/2 (E* = 1; a half-space punch, the
-truncation at D >> a is ~ a/D). At tau = 0 this makes K(a) = 2a exact and b(a) is then within
-~1e-3 (grading 0.2) and ~5e-4 (grading 0.1) of Sneddon's continuum b(a) for a >= 10 h_min
-(measured: benchmarks/adhesion_accuracy.py). The same a_k is used at every tau: it is a
-property of the discretisation. K(a), b(a) and c(a) are interpolated between the a_k by cubic
+A set of k tied nodes has no sharp radius: the FE field of a tied disc reaches a little
+beyond its outermost node, by a fraction of the element size, and by how much depends on the
+physics. At tau = 0 we take the radius of the flat punch of the same stiffness,
+a_k = K_k(0)/2 (E* = 1; half-space punch, truncation ~ a/D): K(a) = 2a is then exact and b(a)
+is within ~1e-3 (grading 0.2) and ~5e-4 (grading 0.1) of Sneddon's continuum b(a) for
+a >= 10 h_min, while a_k/rho_k (rho_k the outermost node) jitters between 1.010 and 1.015
+with the mesh pattern at grading 0.2. In the membrane limit the tied disc is exactly a
+membrane of radius rho_k (the P2 tension sees the node), and labelling it by the punch radius
+puts a 1-2 % error and that jitter into K' (the adhesive term). We therefore interpolate
+geometrically with the elastic share of the stiffness, theta_k = K_k(0)/K_k(tau):
+a_k = rho_k^(1 - theta_k) (K_k(0)/2)^theta_k, exact in both limits. In between this is a
+stated heuristic; its effect is measured (the Griffith check below, Hui's omega curve) and,
+as the ambiguity, falls with the element size.
+K(a), b(a) and c(a) are interpolated between the a_k by cubic
 splines in (log a, log K), (log a, log b), (log a, log c), and K', b' are the splines'
 derivatives. Only the sets ending at an element vertex are used: those ending at a P2
 mid-side node alternate against them (b by ~3e-4, the discrete delta*_k by ~3e-3), which a
-spline through all sets would turn into a zigzag of its derivatives. `discrete_curve` instead applies the Griffith condition to the nodes themselves:
-[U_{k+1}(delta) - U_k(delta)]/(A_{k+1} - A_k) = w with A_k = pi a_k^2; U_{k+1} - U_k =
-(K_{k+1} - K_k)(delta - delta*_k)^2/2 exactly, delta*_k the event of the non-adhesive path
-where node k touches. The two agree to second order in the node spacing (tested).
+spline through all sets would turn into a zigzag of its derivatives.
+
+`discrete_curve` instead applies the Griffith condition to the node sets themselves:
+[U_{k+1}(delta) - U_k(delta)]/(A_{k+1} - A_k) = w with A_k = pi a_k^2, where U_{k+1} - U_k =
+(K_{k+1} - K_k)(delta - delta*_k)^2/2 exactly (a non-negative quadratic in delta vanishing
+where node k just touches, delta*_k = (b_{k+1} - b_k)/(K_{k+1} - K_k), the event of the
+non-adhesive path). The two agree to second order in the node spacing (tested).
 
 Validity: frictionless; linearised tension, i.e. small slopes. The JKR edge has an infinite
 slope at tau = 0 (a square-root neck); with tension the slope jump at the contact line is
@@ -117,8 +128,9 @@ def contact_sets(model, tau: float, a_max: float = 0.5) -> ContactSets:
     # sets ending at an element vertex only (even node index): a set ending at a P2 mid-side
     # node ties half an element, and its b alternates by ~3e-4 against the vertex sets
     v = np.arange(0, N, 2)
-    return ContactSets(a=0.5 * K0[v], K=K[v], b=b[v], c=c[v], rho_edge=rho[v].copy(),
-                       tau=float(tau))
+    theta = K0[v] / K[v]           # elastic share of the stiffness: 1 at tau = 0, -> 0 (membrane)
+    a = rho[v] ** (1.0 - theta) * (0.5 * K0[v]) ** theta
+    return ContactSets(a=a, K=K[v], b=b[v], c=c[v], rho_edge=rho[v].copy(), tau=float(tau))
 
 
 class AdhesiveContact:
@@ -208,7 +220,10 @@ class AdhesiveContact:
         return 0.5 * self.K(a) * d * d - self.b(a) * d + self.c(a)
 
     def release_rate(self, a, delta):
-        """Energy release rate G = (1/(2 pi a)) dU/da|delta = K' s^2/(4 pi a), s = delta - delta_1."""
+        """Energy release rate G = (1/(2 pi a)) dU/da|delta = K' s^2/(4 pi a) [E* r].
+
+        s = delta - delta_1(a).
+        """
         a = self._check(a)
         s = np.asarray(delta, dtype=float) - self.delta1(a)
         return self.dK(a) * s * s / (4.0 * np.pi * a)
