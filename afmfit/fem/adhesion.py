@@ -52,9 +52,11 @@ geometrically with the elastic share of the stiffness, theta_k = K_k(0)/K_k(tau)
 a_k = rho_k^(1 - theta_k) (K_k(0)/2)^theta_k, exact in both limits. In between this is a
 stated heuristic; its effect is measured (the Griffith check below, Hui's omega curve) and,
 as the ambiguity, falls with the element size.
-K(a), b(a) and c(a) are interpolated between the a_k by cubic
-splines in (log a, log K), (log a, log b), (log a, log c), and K', b' are the splines'
-derivatives. Only the sets ending at an element vertex are used: those ending at a P2
+K(a), b(a) and c(a) are least-squares cubic splines in (log a, log K),
+(log a, log b), (log a, log c) with a knot every third set (they average the jitter of the
+set radii; an interpolating spline turned a +-0.3 % jitter into +-1 % in K' and moved the
+flat minimum of delta(a), the displacement-control pull-off, by 15 %), and K', b' are the
+splines' derivatives. Only the sets ending at an element vertex are used: those ending at a P2
 mid-side node alternate against them (b by ~3e-4, the discrete delta*_k by ~3e-3), which a
 spline through all sets would turn into a zigzag of its derivatives.
 
@@ -141,27 +143,36 @@ class AdhesiveContact:
     nodes (default 10 h_min: 2 or more elements at the mesh's finest size).
     """
 
-    def __init__(self, sets: ContactSets, a_min: float):
-        from scipy.interpolate import CubicSpline
+    def __init__(self, sets: ContactSets, a_min: float, knot_stride: int = 3):
+        from scipy.interpolate import make_lsq_spline
 
         keep = sets.a >= a_min
-        if keep.sum() < 6:
-            raise ValueError("fewer than 6 node sets between a_min and a_max: refine the mesh")
+        if keep.sum() < 4 * knot_stride:
+            raise ValueError(f"fewer than {4 * knot_stride} node sets between a_min and a_max: "
+                             "refine the mesh")
         self.sets = sets
         self.tau = sets.tau
         self.a_nodes = sets.a[keep]
         x = np.log(self.a_nodes)
-        self._lK = CubicSpline(x, np.log(sets.K[keep]))
-        self._lb = CubicSpline(x, np.log(sets.b[keep]))
-        self._lc = CubicSpline(x, np.log(sets.c[keep]))
+        # least-squares cubic splines, one interior knot per `knot_stride` sets: they average
+        # the mesh-pattern jitter of the set radii (period ~3 sets) that an interpolating
+        # spline would pass on to K' and b'; exact for K = 2a (tau = 0) in any case
+        t_in = x[knot_stride:-knot_stride:knot_stride]
+        t = np.r_[[x[0]] * 4, t_in, [x[-1]] * 4]
+
+        def fit(y):
+            return make_lsq_spline(x, np.log(y[keep]), t, k=3)
+
+        self._lK, self._lb, self._lc = fit(sets.K), fit(sets.b), fit(sets.c)
         self.a_range = (float(self.a_nodes[0]), float(self.a_nodes[-1]))
 
     @classmethod
-    def from_model(cls, model, tau: float, a_max: float = 0.5, a_min: float | None = None):
+    def from_model(cls, model, tau: float, a_max: float = 0.5, a_min: float | None = None,
+                   knot_stride: int = 3):
         """From an IndentationModel (frictionless; its mesh and nu) at tau = t/(r E*)."""
         if a_min is None:
             a_min = 10.0 * model.settings.h_min
-        return cls(contact_sets(model, tau, a_max), a_min)
+        return cls(contact_sets(model, tau, a_max), a_min, knot_stride)
 
     def _check(self, a):
         a = np.asarray(a, dtype=float)

@@ -1,0 +1,145 @@
+"""Accuracy versus wall time of the adhesive FEM contact (afmfit.fem.adhesion), per mesh level.
+
+For each of the planner's mesh levels (afmfit.scene.MESH_LEVELS; h_min = 1.5e-3 r fixed, so
+that every level resolves the same contact radii a >= 10 h_min), nu = 0.5, D = 1e4:
+- a fresh IndentationModel is built and timed (mesh, assembly, factorisation, condensation),
+  then the adhesive functions of one tau (`AdhesiveContact.from_model`, timed) and one curve
+  of 200 contact radii plus both pull-offs (timed);
+- errors at tau = 0 against the exact-sphere JKR (reference.jkr_sphere_*), w = 2e-4 E* r,
+  a/r in [a_min, 0.1]: F(a) and delta(a) (max error over max |.|), the pull-off force under
+  force and under displacement control (relative);
+- the discrete Griffith check [U_{k+1} - U_k]/(A_{k+1} - A_k)/w - 1 on the node sets, a/r <= 0.1,
+  w = 1e-3, at tau = 0 and tau = 0.5;
+- the liquid-like limit at tau = 30 (w = 2 tau 0.06^2): F(a) against
+  reference.liquid_adhesion_force_from_a(sphere=True), a/r <= 0.1, and the pull-off against
+  -pi w r, at nu = 0.5 and 0.3.
+Then, on level 2, the pull-off magnitude P/(pi w r) against Hui et al.'s omega (mu = E*/4), w
+chosen per omega so that the pull-off radius stays ~0.08 r.
+
+Run (single-threaded BLAS, as the results in benchmarks/results were taken):
+
+    OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 PYTHONPATH=. python benchmarks/adhesion_accuracy.py \
+        --levels 0 1 2 3 4 > benchmarks/results/adhesion_accuracy.txt
+
+Dimensionless: r = 1, E* = 1, tau = t/(r E*), w in E* r, forces in E* r^2. Wall times are of a
+shared 2-core machine and vary with its load.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+from scipy.optimize import brentq
+
+from afmfit import reference as ref
+from afmfit.fem.adhesion import AdhesiveContact
+from afmfit.fem.solve import IndentationModel, SolverSettings
+from afmfit.scene import MESH_LEVELS
+
+H_MIN = 1.5e-3
+W_JKR = 2e-4
+W_GRIFFITH = 1e-3
+TAU_LIQ = 30.0
+W_LIQ = 2 * TAU_LIQ * 0.06**2
+
+
+def settings(level: int, nu: float = 0.5) -> SolverSettings:
+    g_s, g_b = MESH_LEVELS[level]
+    return SolverSettings(nu=nu, grading=g_s, bulk_grading=g_b, h_min=H_MIN, D=1e4)
+
+
+def griffith(ac: AdhesiveContact, w: float, a_max: float = 0.1) -> float:
+    s = ac.sets
+    k = np.nonzero((s.a[:-1] >= ac.a_range[0]) & (s.a[1:] <= a_max))[0]
+    d, _ = ac.curve(0.5 * (s.a[k] + s.a[k + 1]), w)
+    dU = (0.5 * (s.K[k + 1] - s.K[k]) * d * d - (s.b[k + 1] - s.b[k]) * d
+          + (s.c[k + 1] - s.c[k]))
+    return float(np.abs(dU / (np.pi * (s.a[k + 1] ** 2 - s.a[k] ** 2)) / w - 1).max())
+
+
+def liquid(ac: AdhesiveContact) -> tuple[float, float]:
+    a = np.geomspace(ac.a_range[0], 0.1, 100)
+    F = ac.curve(a, W_LIQ)[1]
+    Fl = ref.liquid_adhesion_force_from_a(a, 1, TAU_LIQ, W_LIQ, sphere=True)
+    return (float(np.abs(F - Fl).max() / np.abs(Fl).max()),
+            abs(ac.pull_off(W_LIQ)[0] / ref.liquid_pull_off_force(1, W_LIQ) - 1))
+
+
+def run_level(level: int) -> dict:
+    t0 = time.perf_counter()
+    model = IndentationModel(settings(level))
+    t1 = time.perf_counter()
+    ac = AdhesiveContact.from_model(model, 0.0)
+    t2 = time.perf_counter()
+    a = np.geomspace(ac.a_range[0], 0.1, 200)
+    d, F = ac.curve(a, W_JKR)
+    po = {c: ac.pull_off(W_JKR, c) for c in ("force", "displacement")}
+    t3 = time.perf_counter()
+    Fr = ref.jkr_sphere_force_from_a(a, 1, 1, W_JKR)
+    dr = ref.jkr_sphere_delta_from_a(a, 1, 1, W_JKR)
+    out = {"level": level, "grading": MESH_LEVELS[level][0], "n_dofs": model.n_dofs,
+           "model_s": t1 - t0, "adhesive_s": t2 - t1, "curve_s": t3 - t2,
+           "err_F": float(np.abs(F - Fr).max() / np.abs(Fr).max()),
+           "err_delta": float(np.abs(d - dr).max() / np.abs(dr).max())}
+    for c in ("force", "displacement"):
+        out["err_po_" + c] = abs(po[c][0] / ref.jkr_sphere_pull_off(1, 1, W_JKR, c)[0] - 1)
+    out["griffith_t0"] = griffith(ac, W_GRIFFITH)
+    out["griffith_t05"] = griffith(AdhesiveContact.from_model(model, 0.5), W_GRIFFITH)
+    out["liq_F"], out["liq_po"] = liquid(AdhesiveContact.from_model(model, TAU_LIQ))
+    return out
+
+
+def omega_curve(level: int = 2) -> list[tuple]:
+    model = IndentationModel(settings(level))
+    rows = []
+    for om in (0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0):
+        def radius(lw, om=om):
+            w = np.exp(lw)
+            tau = om * (9 * np.pi * w / 4) ** (1 / 3) / 4 ** (2 / 3)
+            a_j, a_l = (9 * np.pi * w / 8) ** (1 / 3), np.sqrt(w / (2 * tau))
+            return (a_j**-2 + a_l**-2) ** -0.5 - 0.08
+        w = float(np.exp(brentq(radius, np.log(1e-8), np.log(1e3))))
+        tau = om * (9 * np.pi * w / 4) ** (1 / 3) / 4 ** (2 / 3)
+        ac = AdhesiveContact.from_model(model, tau)
+        F, d, a = ac.pull_off(w, "force")
+        Fd, _, ad = ac.pull_off(w, "displacement")
+        rows.append((om, tau, w, w / tau, -F / (np.pi * w), a, -Fd / (np.pi * w), ad))
+    return rows
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--levels", type=int, nargs="+", default=[0, 1, 2, 3])
+    p.add_argument("--omega-level", type=int, default=2)
+    args = p.parse_args()
+    print("# adhesive FEM contact: accuracy vs wall time (nu = 0.5, D = 1e4, h_min = 1.5e-3 r)")
+    print(f"# JKR at tau = 0, w = {W_JKR:g} E* r, a/r <= 0.1; Griffith w = {W_GRIFFITH:g}; "
+          f"liquid tau = {TAU_LIQ:g}, w = {W_LIQ:g}")
+    hdr = ("level grading  dofs  model_s adh_s curve_s  err_F    err_delta po_force  po_disp  "
+           "griff_t0 griff_t.5 liq_F    liq_po")
+    print(hdr)
+    for lv in args.levels:
+        o = run_level(lv)
+        print(f"{o['level']:5d} {o['grading']:7.2f} {o['n_dofs']:6d} {o['model_s']:7.2f} "
+              f"{o['adhesive_s']:5.2f} {o['curve_s']:7.3f}  {o['err_F']:.2e} {o['err_delta']:.2e}"
+              f"  {o['err_po_force']:.2e} {o['err_po_displacement']:.2e} {o['griffith_t0']:.2e}"
+              f" {o['griffith_t05']:.2e} {o['liq_F']:.2e} {o['liq_po']:.2e}", flush=True)
+    m3 = IndentationModel(settings(0, nu=0.3))
+    lf, lp = liquid(AdhesiveContact.from_model(m3, TAU_LIQ))
+    m3 = IndentationModel(settings(2, nu=0.3))
+    lf2, lp2 = liquid(AdhesiveContact.from_model(m3, TAU_LIQ))
+    print(f"# liquid limit at nu = 0.3: level 0 F {lf:.2e} pull-off {lp:.2e}; "
+          f"level 2 F {lf2:.2e} pull-off {lp2:.2e}")
+    print(f"\n# pull-off vs Hui et al.'s omega (level {args.omega_level}; mu = E*/4); "
+          "limits 1.5 (JKR, omega -> 0) and 1 (liquid-like, omega -> inf)")
+    print("omega     tau        w          w/t       P/(pi w r) a/r     "
+          "P_disp/(pi w r) a_disp/r")
+    for om, tau, w, wt, P, a, Pd, ad in omega_curve(args.omega_level):
+        print(f"{om:8.3g} {tau:10.3g} {w:10.3g} {wt:9.3g} {P:10.4f} {a:8.4f} {Pd:10.4f} "
+              f"{ad:8.4f}")
+
+
+if __name__ == "__main__":
+    main()
