@@ -65,6 +65,10 @@ def main():
 @click.option("--sample-radius", type=float, default=None, help="finite sample radius (m)")
 @click.option("--sample-thickness", type=float, default=None, help="finite sample thickness (m)")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object (SI units)")
+@click.option("--w", "w", type=float, default=None,
+              help="work of adhesion (J/m^2): the adhesive (JKR-type) curve, both branches, "
+                   "parameterised by the contact radius (--n points), with the pull-off "
+                   "forces; frictionless, linearised tension")
 @click.option("--raw", "raw_path", type=click.Path(dir_okay=False), default=None,
               help="also write a raw force-distance CSV (height, force, segment) of this scene")
 @click.option("--k", "k", type=float, default=0.1, show_default=True,
@@ -82,7 +86,7 @@ def main():
 @click.option("--seed", type=int, default=0, show_default=True, help="--raw: noise seed")
 @friendly_errors
 def simulate(r, E, nu, t, delta_max, delta_min, n_depths, deltas, accuracy, contact, surface,
-             model, table_path, sample_radius, sample_thickness, as_json, raw_path, k, noise,
+             model, table_path, sample_radius, sample_thickness, as_json, w, raw_path, k, noise,
              tilt, onset, approach, n_points, seed):
     """Force-depth curve F(delta) of a scene, by the cheapest model meeting the accuracy.
 
@@ -95,6 +99,11 @@ def simulate(r, E, nu, t, delta_max, delta_min, n_depths, deltas, accuracy, cont
     fr = parse_fractions(deltas, "--deltas")
     if not (delta_max > 0):
         raise InputError("--delta-max must be > 0 (a fraction of r)")
+    if w is not None:
+        _simulate_adhesive(r, E, nu, t, delta_max, n_depths, accuracy, contact, surface, model,
+                           sample_radius, sample_thickness, as_json, w, k,
+                           fr is not None or raw_path is not None or delta_min is not None)
+        return
     sim = api.simulate(r, E, nu=nu, t=t, deltas=None if fr is None else [x * r for x in fr],
                        delta_max=delta_max * r,
                        delta_min=None if delta_min is None else delta_min * r, n=n_depths,
@@ -122,6 +131,48 @@ def simulate(r, E, nu, t, delta_max, delta_min, n_depths, deltas, accuracy, cont
                             out["force_over_hertz"], strict=True):
         click.echo(f"{dr:10.4g} {dm * 1e9:12.4g} {f * 1e9:14.6g} "
                    f"{q if q is None else format(q, '10.4f')}")
+    click.echo(f"time: {sim.timings.get('total_s', float('nan')):.2f} s")
+
+
+def _simulate_adhesive(r, E, nu, t, delta_max, n, accuracy, contact, surface, model,
+                       sample_radius, sample_thickness, as_json, w, k, depth_options):
+    from .errors import InputError
+    from .scene import Scene
+    from .simulation import simulate_adhesive
+
+    if depth_options:
+        raise InputError("--w: the adhesive curve is parameterised by the contact radius; "
+                         "--deltas, --delta-min and --raw do not apply (use --delta-max, --n)")
+    if model not in ("auto", "fem"):
+        raise InputError("--w needs the FEM: use --model auto or fem")
+    if not (n >= 10):
+        raise InputError("--n must be >= 10 with --w")
+    scene = Scene(r=r, E=E, nu=nu, t=t, contact=contact, delta_max=delta_max * r,
+                  accuracy=accuracy, sample_radius=sample_radius,
+                  sample_thickness=sample_thickness, surface=surface)
+    sim = simulate_adhesive(scene, w, n=n, k=k)
+    if as_json:
+        click.echo(json.dumps(sim.to_dict(), allow_nan=False, default=_json_default))
+        return
+    out = sim.to_dict()
+    ad = out["adhesion"]
+    click.echo(f"scene: r = {r * 1e9:.4g} nm, E = {E / 1e3:.4g} kPa, nu = {nu:g}, "
+               f"t = {t:.4g} N/m, tau = {scene.tau:.4g}, w = {w:.4g} J/m^2, {contact}")
+    click.echo(f"plan: {sim.plan.model} (estimated error {sim.plan.error_estimate:.2g})")
+    for reason in sim.plan.reasons:
+        click.echo(f"  - {reason}")
+    for x in sim.warnings:
+        click.echo(f"warning: {x}")
+    click.echo(f"pull-off (force control): {out['pull_off_N'] * 1e9:.6g} nN at a = "
+               f"{ad['pull_off_contact_radius_m'] * 1e9:.4g} nm (JKR -3/2 pi w r = "
+               f"{ad['jkr_pull_off_N'] * 1e9:.6g} nN)")
+    click.echo(f"jump under displacement control: {out['pull_off_displacement_N'] * 1e9:.6g} nN"
+               f" at a = {ad['pull_off_displacement_contact_radius_m'] * 1e9:.4g} nm")
+    click.echo(f"jump-off with a cantilever of k = {k:g} N/m: {ad['jump_off_N'] * 1e9:.6g} nN")
+    click.echo(f"{'a (nm)':>10} {'delta (nm)':>12} {'F (nN)':>14} {'branch':>9}")
+    for a, dm, f, b in zip(out["contact_radius_m"], out["delta_m"], out["force_N"],
+                           out["branch"], strict=True):
+        click.echo(f"{a * 1e9:10.4g} {dm * 1e9:12.4g} {f * 1e9:14.6g} {b:>9}")
     click.echo(f"time: {sim.timings.get('total_s', float('nan')):.2f} s")
 
 

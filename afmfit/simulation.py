@@ -29,7 +29,8 @@ class Simulation:
 
     def to_dict(self) -> dict:
         r = self.scene.r
-        F_hertz = ref.hertz_force(self.delta_m, r, self.scene.E_star)
+        # adhesive curves reach delta < 0, where Hertz is undefined (no ratio)
+        F_hertz = ref.hertz_force(np.maximum(self.delta_m, 0.0), r, self.scene.E_star)
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio = np.where(F_hertz > 0, self.force_N / F_hertz, np.nan)
         return {"scene": self.scene.to_dict(), "plan": self.plan.to_dict(),
@@ -79,3 +80,94 @@ def simulate(scene: Scene, deltas_m=None, model: str = "auto", table=None) -> Si
                        "n_elements": int(m.surface.n_elements), "converged": res.converged,
                        "contact_radius_m": (res.contact_radius * scene.r).tolist()}}
     return Simulation(scene, d, F, p, warnings, timings, details)
+
+
+#: measured error of the adhesive FEM per mesh level: max over F(a) and delta(a) of the error
+#: against the exact-sphere JKR at t = 0, a/r <= 0.1 (benchmarks/adhesion_accuracy.py)
+ADHESIVE_LEVEL_ERR = (4.1e-3, 2.2e-3, 1.4e-3, 1.1e-3, 4.0e-4)
+
+
+def simulate_adhesive(scene: Scene, w: float, n: int = 200, k: float | None = None
+                      ) -> Simulation:
+    """Adhesive force curve (JKR-type, work of adhesion w in J/m^2) of a scene, both branches.
+
+    The curve is parameterised by the contact radius a (n radii, geometric, from well below
+    the displacement-control pull-off to beyond the natural radius at scene.delta_max); F(delta)
+    is multivalued. Frictionless, linearised surface tension (afmfit.fem.adhesion). `branch`
+    per point: 'stable' where d delta/da > 0 (reached under displacement control), 'unstable'
+    otherwise. k: cantilever stiffness (N/m) for the jump-off force (optional).
+    Returns a Simulation whose details carry pull_off_N (force control),
+    pull_off_displacement_N (force at the jump under displacement control), contact_radius_m
+    and branch per point, and the adhesion block.
+    """
+    from .errors import InputError
+
+    t0 = time.perf_counter()
+    if not (np.isfinite(w) and w > 0):
+        raise InputError("--w (work of adhesion, J/m^2) must be a finite number > 0")
+    if scene.contact != "frictionless":
+        raise InputError("adhesion is modelled for frictionless contact only; use "
+                         "--contact frictionless")
+    if scene.surface == "exact":
+        raise InputError("the exact-area adhesive mode is not implemented; use --surface "
+                         "linear or auto with --w")
+    if k is not None and not (np.isfinite(k) and k > 0):
+        raise InputError("--k (cantilever stiffness, N/m) must be > 0")
+    from .fem.adhesion import AdhesiveContact
+    from .fem.solve import SolverSettings, get_model
+    from .scene import MESH_LEVELS, fem_reasons, tension_share_bound
+
+    r, Es = scene.r, scene.E_star
+    wd = w / (Es * r)
+    a_disp = (np.pi * wd / 8.0) ** (1.0 / 3.0)       # JKR radii (units of r)
+    a_force = 9.0 ** (1.0 / 3.0) * a_disp
+    dmax = scene.delta_max if scene.delta_max is not None else 0.25 * r
+    a_nat = float(ref.sneddon_contact_radius(dmax, r)) / r
+    a_min = max(min(0.02, 0.5 * a_disp), 1e-4)
+    a_max = min(0.9, max(1.1 * a_nat, 2.0 * a_force))
+    d_pos = np.array([dmax])
+    settings, reasons, _ = fem_reasons(scene, d_pos, tension_share_bound(scene, d_pos))
+    level = [g for g, _ in MESH_LEVELS].index(settings["grading"])
+    level = min(level, len(ADHESIVE_LEVEL_ERR) - 1)
+    g_s, g_b = MESH_LEVELS[level]
+    settings.update(surface="linear", grading=g_s, bulk_grading=g_b, h_min=a_min / 10.0)
+    reasons = [x for x in reasons if not x.startswith(("surface area", "mesh level"))]
+    reasons.append(f"adhesion w = {w:.4g} J/m^2 (w/(E* r) = {wd:.3g}): JKR-type short range, "
+                   "frictionless, linearised tension; the curve is parameterised by the contact "
+                   f"radius a in [{a_min:.3g}, {a_max:.3g}] r (the FEM resolves a >= 10 h_min)")
+    reasons.append(f"mesh level {level}: grading {g_s:g} ({g_b:g} in the bulk), smallest "
+                   f"{a_min / 10:.2g} r; measured error vs JKR at t = 0 "
+                   f"{ADHESIVE_LEVEL_ERR[level]:.2g}")
+    warnings = []
+    if scene.t > 0 and w / scene.t > 0.1:
+        warnings.append(f"w/t = {w / scene.t:.3g}: linearised tension needs w << t (the slope "
+                        "jump at the contact line is ~sqrt(2 w/t)); the exact-area adhesive "
+                        "mode is not implemented, no accuracy is claimed")
+    model = get_model(SolverSettings(**settings))
+    try:
+        ac = AdhesiveContact.from_model(model, scene.tau, a_max=a_max, a_min=a_min)
+        a = np.geomspace(ac.a_range[0], ac.a_range[1], n)
+        d, F = ac.curve(a, wd)
+        po = ac.pull_off(wd, "force")
+        pd = ac.pull_off(wd, "displacement")
+        pk = ac.pull_off(wd, "spring", k / (Es * r)) if k is not None else None
+    except ValueError as exc:
+        raise InputError(f"adhesive curve: {exc}") from None
+    slope = np.gradient(d, a)
+    fS, lS = Es * r * r, r
+    details = {
+        "pull_off_N": po[0] * fS, "pull_off_displacement_N": pd[0] * fS,
+        "contact_radius_m": (a * lS).tolist(),
+        "branch": np.where(slope > 0, "stable", "unstable").tolist(),
+        "adhesion": {"w_J_m2": w, "pull_off_delta_m": po[1] * lS,
+                     "pull_off_contact_radius_m": po[2] * lS,
+                     "pull_off_displacement_delta_m": pd[1] * lS,
+                     "pull_off_displacement_contact_radius_m": pd[2] * lS,
+                     "jump_off_N": None if pk is None else pk[0] * fS,
+                     "jump_off_k_N_m": k,
+                     "jkr_pull_off_N": float(ref.jkr_pull_off_force(r, w)),
+                     "model": "frictionless, linearised tension (afmfit.fem.adhesion)"},
+        "fem": {"n_dofs": model.n_dofs, "n_surface_nodes": int(model.surface.n)}}
+    p = Plan("fem-adhesive", reasons, ADHESIVE_LEVEL_ERR[level], settings)
+    return Simulation(scene, d * lS, F * fS, p, warnings,
+                      {**model.timings, "total_s": time.perf_counter() - t0}, details)

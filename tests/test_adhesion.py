@@ -222,3 +222,49 @@ def test_fem_adhesion_bad_input():
     bonded = SimpleNamespace(settings=SolverSettings(contact="bonded", **LEVEL0))
     with pytest.raises(ValueError, match="frictionless only"):
         AdhesiveContact.from_model(bonded, 0.0)
+
+
+# ---------------------------------------------------------------- afmfit simulate --w
+def _cli(*args):
+    from click.testing import CliRunner
+
+    from afmfit.cli import main
+
+    return CliRunner().invoke(main, ["simulate", *args])
+
+
+def test_cli_simulate_w_json_is_jkr_at_t0():
+    """--w at t = 0: pull-offs within 1 % of the exact-sphere JKR (SI), both branches labelled,
+    the jump-off of a finite cantilever between force and displacement control."""
+    r, E, nu, w = 50e-9, 1e6, 0.5, 2e-4
+    res = _cli("--r", str(r), "--E", str(E), "--nu", str(nu), "--w", str(w), "--n", "60",
+               "--accuracy", "1e-2", "--k", "0.01", "--json")
+    assert res.exit_code == 0, res.output
+    import json
+
+    out = json.loads(res.output)
+    Es = R.reduced_modulus(E, nu)
+    assert out["plan"]["model"] == "fem-adhesive"
+    assert out["pull_off_N"] / R.jkr_sphere_pull_off(r, Es, w)[0] == pytest.approx(1, abs=1e-2)
+    assert (out["pull_off_displacement_N"] / R.jkr_sphere_pull_off(r, Es, w, "displacement")[0]
+            == pytest.approx(1, abs=1e-2))
+    assert out["pull_off_N"] < out["adhesion"]["jump_off_N"] < out["pull_off_displacement_N"]
+    a = np.array(out["contact_radius_m"])
+    assert a.size == len(out["branch"]) == len(out["force_N"]) == 60
+    assert set(out["branch"]) == {"stable", "unstable"} and np.all(np.diff(a) > 0)
+    # stable where delta grows with a; F(a) there follows JKR (sphere) within 1 % of max |F|
+    stable = np.array(out["branch"]) == "stable"
+    assert np.all(np.diff(np.array(out["delta_m"])[stable]) > 0)
+    sel = a <= 0.1 * r
+    F_ref = R.jkr_sphere_force_from_a(a[sel], r, Es, w)
+    assert np.abs(np.array(out["force_N"])[sel] - F_ref).max() <= 1e-2 * np.abs(F_ref).max()
+
+
+def test_cli_simulate_w_bad_input_one_line():
+    base = ["--r", "50e-9", "--E", "1e6", "--w"]
+    for extra in (["-1"], ["1e-3", "--contact", "bonded"], ["1e-3", "--deltas", "0.1"],
+                  ["1e-3", "--surface", "exact"]):
+        res = _cli(*base, *extra)
+        assert res.exit_code == 2, res.output
+        assert res.output.count("\n") == 1 and "error" in res.output
+        assert "Traceback" not in res.output

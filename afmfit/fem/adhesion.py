@@ -239,26 +239,39 @@ class AdhesiveContact:
         s = np.asarray(delta, dtype=float) - self.delta1(a)
         return self.dK(a) * s * s / (4.0 * np.pi * a)
 
-    def pull_off(self, w: float, control: str = "force"):
+    def pull_off(self, w: float, control: str = "force", k: float | None = None):
         """(force, depth, contact radius) at the pull-off (dimensionless).
 
         control='force': the minimum of F(a); 'displacement': the fixed-grip instability, the
-        minimum of delta(a), and the force there. Raises ValueError when the extremum is at an
-        end of the resolved range (refine the mesh or change a_max).
+        minimum of delta(a), and the force there; 'spring': a cantilever of stiffness k
+        (units E* r) driven at its base Z = delta + F/k jumps off at the minimum of Z(a),
+        where dF/da + k d delta/da = 0 (k -> inf: displacement, k -> 0: force control).
+        Raises ValueError when the extremum is at an end of the resolved range (refine the
+        mesh or change a_max).
         """
         from scipy.optimize import minimize_scalar
 
-        if control not in ("force", "displacement"):
-            raise ValueError("control must be 'force' or 'displacement'")
-        j = 1 if control == "force" else 0
+        if control not in ("force", "displacement", "spring"):
+            raise ValueError("control must be 'force', 'displacement' or 'spring'")
+        if control == "spring" and not (k is not None and np.isfinite(k) and k > 0):
+            raise ValueError("control='spring' needs a cantilever stiffness k > 0")
+
+        def objective(a):
+            d, F = self.curve(a, w)
+            if control == "force":
+                return F
+            if control == "displacement":
+                return d
+            return d + F / k
+
         grid = np.geomspace(*self.a_range, 400)
-        vals = self.curve(grid, w)[j]
+        vals = objective(grid)
         i = int(np.argmin(vals))
         if i == 0 or i == grid.size - 1:
             raise ValueError(f"the {control}-control pull-off is outside the resolved contact "
                              f"radii [{self.a_range[0]:.3g}, {self.a_range[1]:.3g}] r")
         lo, hi = np.log(grid[i - 1]), np.log(grid[i + 1])
-        res = minimize_scalar(lambda x: float(self.curve(np.exp(x), w)[j]), bounds=(lo, hi),
+        res = minimize_scalar(lambda x: float(objective(np.exp(x))), bounds=(lo, hi),
                               method="bounded", options={"xatol": 1e-10})
         a = float(np.exp(res.x))
         d, F = self.curve(a, w)
