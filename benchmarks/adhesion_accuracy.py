@@ -14,7 +14,8 @@ that every level resolves the same contact radii a >= 10 h_min), nu = 0.5, D = 1
   reference.liquid_adhesion_force_from_a(sphere=True), a/r <= 0.1, and the pull-off against
   -pi w r, at nu = 0.5 and 0.3.
 Then, on level 2, the pull-off magnitude P/(pi w r) against Hui et al.'s omega (mu = E*/4), w
-chosen per omega so that the pull-off radius stays ~0.08 r.
+chosen per omega so that the pull-off radius stays ~0.08 r, and the collapse on omega: at
+fixed omega, P/(pi w r) for pull-off radii 0.05, 0.08, 0.12 r (Hui et al.: omega alone).
 
 Run (single-threaded BLAS, as the results in benchmarks/results were taken):
 
@@ -91,17 +92,33 @@ def run_level(level: int) -> dict:
     return out
 
 
-def omega_curve(level: int = 2) -> list[tuple]:
-    model = IndentationModel(settings(level))
+def omega_case(om: float, a_target: float) -> tuple[float, float]:
+    """(w, tau) at Hui's omega (mu = E*/4) with the pull-off radius ~a_target."""
+    def radius(lw):
+        w = np.exp(lw)
+        tau = om * (9 * np.pi * w / 4) ** (1 / 3) / 4 ** (2 / 3)
+        a_j, a_l = (9 * np.pi * w / 8) ** (1 / 3), np.sqrt(w / (2 * tau))
+        return (a_j**-2 + a_l**-2) ** -0.5 - a_target
+    w = float(np.exp(brentq(radius, np.log(1e-8), np.log(1e3))))
+    return w, om * (9 * np.pi * w / 4) ** (1 / 3) / 4 ** (2 / 3)
+
+
+def omega_collapse(model) -> list[tuple]:
+    """P/(pi w r) at fixed omega for pull-off radii 0.05, 0.08, 0.12 r (Hui: omega alone)."""
+    rows = []
+    for om in (0.1, 0.3, 1.0, 3.0, 10.0):
+        P = []
+        for a_t in (0.05, 0.08, 0.12):
+            w, tau = omega_case(om, a_t)
+            P.append(-AdhesiveContact.from_model(model, tau).pull_off(w)[0] / (np.pi * w))
+        rows.append((om, *P, max(P) / min(P) - 1))
+    return rows
+
+
+def omega_curve(model) -> list[tuple]:
     rows = []
     for om in (0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0):
-        def radius(lw, om=om):
-            w = np.exp(lw)
-            tau = om * (9 * np.pi * w / 4) ** (1 / 3) / 4 ** (2 / 3)
-            a_j, a_l = (9 * np.pi * w / 8) ** (1 / 3), np.sqrt(w / (2 * tau))
-            return (a_j**-2 + a_l**-2) ** -0.5 - 0.08
-        w = float(np.exp(brentq(radius, np.log(1e-8), np.log(1e3))))
-        tau = om * (9 * np.pi * w / 4) ** (1 / 3) / 4 ** (2 / 3)
+        w, tau = omega_case(om, 0.08)
         ac = AdhesiveContact.from_model(model, tau)
         F, d, a = ac.pull_off(w, "force")
         Fd, _, ad = ac.pull_off(w, "displacement")
@@ -136,9 +153,15 @@ def main():
           "limits 1.5 (JKR, omega -> 0) and 1 (liquid-like, omega -> inf)")
     print("omega     tau        w          w/t       P/(pi w r) a/r     "
           "P_disp/(pi w r) a_disp/r")
-    for om, tau, w, wt, P, a, Pd, ad in omega_curve(args.omega_level):
+    model = IndentationModel(settings(args.omega_level))
+    for om, tau, w, wt, P, a, Pd, ad in omega_curve(model):
         print(f"{om:8.3g} {tau:10.3g} {w:10.3g} {wt:9.3g} {P:10.4f} {a:8.4f} {Pd:10.4f} "
               f"{ad:8.4f}")
+    print("\n# collapse on omega: P/(pi w r) at pull-off radii 0.05, 0.08, 0.12 r "
+          "(w over a factor ~14)")
+    print("omega    a=0.05   a=0.08   a=0.12   spread")
+    for om, p1, p2, p3, sp in omega_collapse(model):
+        print(f"{om:6.3g} {p1:8.4f} {p2:8.4f} {p3:8.4f} {sp:8.2e}")
 
 
 if __name__ == "__main__":

@@ -200,17 +200,48 @@ def test_fem_hui_omega_trend():
     per omega so that the pull-off radius stays ~0.08 r."""
     out = []
     for om in (0.01, 0.3, 3.0, 100.0):
-        def radius(lw, om=om):
-            w = np.exp(lw)
-            tau = om * (9 * np.pi * w / 4) ** (1 / 3) / 4 ** (2 / 3)
-            a_j, a_l = (9 * np.pi * w / 8) ** (1 / 3), np.sqrt(w / (2 * tau))
-            return (a_j**-2 + a_l**-2) ** -0.5 - 0.08
-        w = np.exp(brentq(radius, np.log(1e-8), np.log(1e3)))
-        tau = om * (9 * np.pi * w / 4) ** (1 / 3) / 4 ** (2 / 3)
+        w, tau = _omega_case(om, 0.08)
         assert R.hui_omega(tau, 0.25, 1.0, w) == pytest.approx(om, rel=1e-12)
         out.append(-contact(tau).pull_off(w)[0] / (np.pi * w))
     assert np.all(np.diff(out) < 0), out
     assert out[0] == pytest.approx(1.5, abs=0.03) and out[-1] == pytest.approx(1.0, abs=0.01)
+
+
+def _omega_case(om, a_target):
+    """(w, tau) at Hui's omega with the pull-off radius ~a_target (nu = 0.5, mu = E*/4)."""
+    def radius(lw):
+        w = np.exp(lw)
+        tau = om * (9 * np.pi * w / 4) ** (1 / 3) / 4 ** (2 / 3)
+        a_j, a_l = (9 * np.pi * w / 8) ** (1 / 3), np.sqrt(w / (2 * tau))
+        return (a_j**-2 + a_l**-2) ** -0.5 - a_target
+    w = np.exp(brentq(radius, np.log(1e-8), np.log(1e3)))
+    return w, om * (9 * np.pi * w / 4) ** (1 / 3) / 4 ** (2 / 3)
+
+
+def test_fem_hui_omega_collapse():
+    """(vi) Hui et al.: the pull-off depends on omega alone. At omega = 1, three (tau, w) pairs
+    whose pull-off radii are 0.05, 0.08 and 0.12 r (w over a factor 14) give P/(pi w r) within
+    2 % of each other (the collapse is exact for small slopes and a paraboloid; the sphere's
+    O((a/r)^2) ~ 1.4 % at 0.12 r and the discretisation ~0.5 % remain)."""
+    P = []
+    for a_target in (0.05, 0.08, 0.12):
+        w, tau = _omega_case(1.0, a_target)
+        P.append(-contact(tau).pull_off(w)[0] / (np.pi * w))
+    assert max(P) / min(P) - 1 <= 2e-2, P
+    assert 1.0 < min(P) and max(P) < 1.5
+
+
+def test_fem_spring_jump_off():
+    """A cantilever of stiffness k: k -> inf gives the displacement-control jump, k -> 0 the
+    force-control pull-off (1e-4), and the jump-off force falls monotonically in between."""
+    ac = contact(0.0)
+    Fd, Ff = ac.pull_off(W_JKR, "displacement")[0], ac.pull_off(W_JKR, "force")[0]
+    ks = (1e-6, 1e-2, 1e-1, 1.0, 10.0, 1e4)
+    Fk = [ac.pull_off(W_JKR, "spring", k)[0] for k in ks]
+    assert Fk[0] == pytest.approx(Ff, rel=1e-4) and Fk[-1] == pytest.approx(Fd, rel=1e-4)
+    assert np.all(np.diff(Fk) > 0), Fk
+    with pytest.raises(ValueError, match="stiffness"):
+        ac.pull_off(W_JKR, "spring")
 
 
 def test_fem_adhesion_bad_input():
