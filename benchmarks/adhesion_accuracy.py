@@ -12,7 +12,8 @@ that every level resolves the same contact radii a >= 10 h_min), nu = 0.5, D = 1
   w = 1e-3, at tau = 0 and tau = 0.5;
 - the liquid-like limit at tau = 30 (w = 2 tau 0.06^2): F(a) against
   reference.liquid_adhesion_force_from_a(sphere=True), a/r <= 0.1, and the pull-off against
-  -pi w r, at nu = 0.5 and 0.3.
+  -pi w r, at nu = 0.5 and 0.3;
+- at tau = 0.5, w = 4e-3 (no reference): the pull-offs per level (self-convergence).
 Then, on level 2, the pull-off magnitude P/(pi w r) against Hui et al.'s omega (mu = E*/4), w
 chosen per omega so that the pull-off radius stays ~0.08 r, and the collapse on omega: at
 fixed omega, P/(pi w r) for pull-off radii 0.05, 0.08, 0.12 r (Hui et al.: omega alone).
@@ -20,7 +21,7 @@ fixed omega, P/(pi w r) for pull-off radii 0.05, 0.08, 0.12 r (Hui et al.: omega
 Run (single-threaded BLAS, as the results in benchmarks/results were taken):
 
     OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 PYTHONPATH=. python benchmarks/adhesion_accuracy.py \
-        --levels 0 1 2 3 4 > benchmarks/results/adhesion_accuracy.txt
+        --levels 0 1 2 3 4 5 > benchmarks/results/adhesion_accuracy.txt
 
 Dimensionless: r = 1, E* = 1, tau = t/(r E*), w in E* r, forces in E* r^2. Wall times are of a
 shared 2-core machine and vary with its load.
@@ -44,6 +45,7 @@ W_JKR = 2e-4
 W_GRIFFITH = 1e-3
 TAU_LIQ = 30.0
 W_LIQ = 2 * TAU_LIQ * 0.06**2
+W_MID = 4e-3     # at tau = 0.5 (omega ~ 4): no reference, self-convergence over the levels
 
 
 def settings(level: int, nu: float = 0.5) -> SolverSettings:
@@ -89,6 +91,9 @@ def run_level(level: int) -> dict:
     out["griffith_t0"] = griffith(ac, W_GRIFFITH)
     out["griffith_t05"] = griffith(AdhesiveContact.from_model(model, 0.5), W_GRIFFITH)
     out["liq_F"], out["liq_po"] = liquid(AdhesiveContact.from_model(model, TAU_LIQ))
+    ac5 = AdhesiveContact.from_model(model, 0.5)
+    out["po_t05"] = -ac5.pull_off(W_MID, "force")[0] / (np.pi * W_MID)
+    out["pd_t05"] = -ac5.pull_off(W_MID, "displacement")[0] / (np.pi * W_MID)
     return out
 
 
@@ -137,12 +142,20 @@ def main():
     hdr = ("level grading  dofs  model_s adh_s curve_s  err_F    err_delta po_force  po_disp  "
            "griff_t0 griff_t.5 liq_F    liq_po")
     print(hdr)
+    rows = []
     for lv in args.levels:
         o = run_level(lv)
+        rows.append(o)
         print(f"{o['level']:5d} {o['grading']:7.2f} {o['n_dofs']:6d} {o['model_s']:7.2f} "
               f"{o['adhesive_s']:5.2f} {o['curve_s']:7.3f}  {o['err_F']:.2e} {o['err_delta']:.2e}"
               f"  {o['err_po_force']:.2e} {o['err_po_displacement']:.2e} {o['griffith_t0']:.2e}"
               f" {o['griffith_t05']:.2e} {o['liq_F']:.2e} {o['liq_po']:.2e}", flush=True)
+    print(f"\n# tau = 0.5, w = {W_MID:g} (no reference): P/(pi w r) per level, change vs level "
+          f"{rows[-1]['level']}")
+    print("level  force_ctl  change     disp_ctl   change")
+    for o in rows:
+        print(f"{o['level']:5d} {o['po_t05']:10.5f} {o['po_t05'] / rows[-1]['po_t05'] - 1:9.2e} "
+              f"{o['pd_t05']:10.5f} {o['pd_t05'] / rows[-1]['pd_t05'] - 1:9.2e}")
     m3 = IndentationModel(settings(0, nu=0.3))
     lf, lp = liquid(AdhesiveContact.from_model(m3, TAU_LIQ))
     m3 = IndentationModel(settings(2, nu=0.3))
