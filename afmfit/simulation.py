@@ -143,6 +143,14 @@ def simulate_adhesive(scene: Scene, w: float, n: int = 200, k: float | None = No
         warnings.append(f"w/t = {w / scene.t:.3g}: linearised tension needs w << t (the slope "
                         "jump at the contact line is ~sqrt(2 w/t)); the exact-area adhesive "
                         "mode is not implemented, no accuracy is claimed")
+    mu = scene.E / (2.0 * (1.0 + scene.nu))
+    omega = float(ref.hui_omega(scene.t, mu, r, w)) if scene.t > 0 else 0.0
+    if 0 < omega < 10:
+        warnings.append(f"omega = {omega:.3g} (Hui et al.): with t > 0 the force at the "
+                        "displacement-control jump (pull_off_displacement_N) sits at the flat "
+                        "minimum of delta(a) and varied by up to 9 % between mesh levels for "
+                        "omega <= 3 (benchmarks/adhesion_accuracy.py); the force-control "
+                        "pull-off and the curve itself agree to ~0.5 %")
     model = get_model(SolverSettings(**settings))
     try:
         ac = AdhesiveContact.from_model(model, scene.tau, a_max=a_max, a_min=a_min)
@@ -166,6 +174,7 @@ def simulate_adhesive(scene: Scene, w: float, n: int = 200, k: float | None = No
                      "jump_off_N": None if pk is None else pk[0] * fS,
                      "jump_off_k_N_m": k,
                      "jkr_pull_off_N": float(ref.jkr_pull_off_force(r, w)),
+                     "hui_omega": omega,
                      "model": "frictionless, linearised tension (afmfit.fem.adhesion)"},
         "fem": {"n_dofs": model.n_dofs, "n_surface_nodes": int(model.surface.n)}}
     p = Plan("fem-adhesive", reasons, ADHESIVE_LEVEL_ERR[level], settings)

@@ -14,9 +14,12 @@ that every level resolves the same contact radii a >= 10 h_min), nu = 0.5, D = 1
   reference.liquid_adhesion_force_from_a(sphere=True), a/r <= 0.1, and the pull-off against
   -pi w r, at nu = 0.5 and 0.3;
 - at tau = 0.5, w = 4e-3 (no reference): the pull-offs per level (self-convergence).
-Then, on level 2, the pull-off magnitude P/(pi w r) against Hui et al.'s omega (mu = E*/4), w
-chosen per omega so that the pull-off radius stays ~0.08 r, and the collapse on omega: at
-fixed omega, P/(pi w r) for pull-off radii 0.05, 0.08, 0.12 r (Hui et al.: omega alone).
+Then, on levels 2, 4 and 6, the pull-off magnitude P/(pi w r) against Hui et al.'s omega
+(mu = E*/4), w chosen per omega so that the pull-off radius stays ~0.08 r, with the force at
+the displacement-control jump (ill-conditioned for t > 0: it sits at the flat minimum of
+delta(a), so a 1e-5 r change of delta moves it by several %; see the level-to-level spread),
+and, on level 2, the collapse on omega: at fixed omega, P/(pi w r) for pull-off radii 0.05,
+0.08, 0.12 r (Hui et al.: omega alone).
 
 Run (single-threaded BLAS, as the results in benchmarks/results were taken):
 
@@ -120,14 +123,19 @@ def omega_collapse(model) -> list[tuple]:
     return rows
 
 
-def omega_curve(model) -> list[tuple]:
+def omega_curve(models: dict) -> list[tuple]:
+    """Per omega: tau, w, w/t, then per level P/(pi w r) (force control), a/r, and the force
+    at the displacement-control jump P_disp/(pi w r)."""
     rows = []
     for om in (0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0):
         w, tau = omega_case(om, 0.08)
-        ac = AdhesiveContact.from_model(model, tau)
-        F, d, a = ac.pull_off(w, "force")
-        Fd, _, ad = ac.pull_off(w, "displacement")
-        rows.append((om, tau, w, w / tau, -F / (np.pi * w), a, -Fd / (np.pi * w), ad))
+        vals = []
+        for model in models.values():
+            ac = AdhesiveContact.from_model(model, tau)
+            F, _, a = ac.pull_off(w, "force")
+            Fd = ac.pull_off(w, "displacement")[0]
+            vals += [-F / (np.pi * w), a, -Fd / (np.pi * w)]
+        rows.append((om, tau, w, w / tau, *vals))
     return rows
 
 
@@ -162,14 +170,19 @@ def main():
     lf2, lp2 = liquid(AdhesiveContact.from_model(m3, TAU_LIQ))
     print(f"# liquid limit at nu = 0.3: level 0 F {lf:.2e} pull-off {lp:.2e}; "
           f"level 2 F {lf2:.2e} pull-off {lp2:.2e}")
-    print(f"\n# pull-off vs Hui et al.'s omega (level {args.omega_level}; mu = E*/4); "
-          "limits 1.5 (JKR, omega -> 0) and 1 (liquid-like, omega -> inf)")
-    print("omega     tau        w          w/t       P/(pi w r) a/r     "
-          "P_disp/(pi w r) a_disp/r")
-    model = IndentationModel(settings(args.omega_level))
-    for om, tau, w, wt, P, a, Pd, ad in omega_curve(model):
-        print(f"{om:8.3g} {tau:10.3g} {w:10.3g} {wt:9.3g} {P:10.4f} {a:8.4f} {Pd:10.4f} "
-              f"{ad:8.4f}")
+    levels = sorted({args.omega_level, 4, 6})
+    models = {lv: IndentationModel(settings(lv)) for lv in levels}
+    print(f"\n# pull-off vs Hui et al.'s omega (levels {levels}; mu = E*/4); limits 1.5 (JKR, "
+          "omega -> 0) and 1 (liquid-like, omega -> inf);\n# per level: P/(pi w r), a/r, "
+          "P_disp/(pi w r)")
+    print("omega     tau        w          w/t      " + "  ".join(
+        f"P(L{lv})   a/r    Pdisp(L{lv})" for lv in levels))
+    for row in omega_curve(models):
+        om, tau, w, wt = row[:4]
+        cells = "  ".join(f"{row[4 + 3 * i]:7.4f} {row[5 + 3 * i]:6.4f} {row[6 + 3 * i]:9.4f}"
+                          for i in range(len(levels)))
+        print(f"{om:8.3g} {tau:10.3g} {w:10.3g} {wt:9.3g}  {cells}")
+    model = models[args.omega_level]
     print("\n# collapse on omega: P/(pi w r) at pull-off radii 0.05, 0.08, 0.12 r "
           "(w over a factor ~14)")
     print("omega    a=0.05   a=0.08   a=0.12   spread")

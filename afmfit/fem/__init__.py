@@ -10,5 +10,7 @@ Modules, one concept each:
 - condense: assembly, one sparse factorisation, and the surface compliance matrix;
 - surface: the surface-tension energy on the top surface (linearised and exact area);
 - contact: the unilateral sphere contact on the condensed surface problem;
+- adhesion: adhesive (JKR-type) frictionless contact with linearised tension, from the
+  nested tied-node sets (both branches, parameterised by the contact radius);
 - solve: the public entry point, `solve_indentation`.
 """
