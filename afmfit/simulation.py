@@ -145,12 +145,13 @@ def simulate_adhesive(scene: Scene, w: float, n: int = 200, k: float | None = No
                         "mode is not implemented, no accuracy is claimed")
     mu = scene.E / (2.0 * (1.0 + scene.nu))
     omega = float(ref.hui_omega(scene.t, mu, r, w)) if scene.t > 0 else 0.0
-    if 0 < omega < 10:
-        warnings.append(f"omega = {omega:.3g} (Hui et al.): with t > 0 the force at the "
-                        "displacement-control jump (pull_off_displacement_N) sits at the flat "
-                        "minimum of delta(a) and varied by up to 9 % between mesh levels for "
-                        "omega <= 3 (benchmarks/adhesion_accuracy.py); the force-control "
-                        "pull-off and the curve itself agree to ~0.5 %")
+    if 0 < omega < 1:
+        warnings.append(f"omega = {omega:.3g} (Hui et al.): the tension's edge zone t/E* is "
+                        "smaller than the contact-edge elements; the force at the "
+                        "displacement-control jump (pull_off_displacement_N) drifted by 2-4 % "
+                        "between mesh levels 2 and 6 for omega <= 0.3 and is not converged; "
+                        "the force-control pull-off by <= 0.6 % "
+                        "(benchmarks/adhesion_accuracy.py)")
     model = get_model(SolverSettings(**settings))
     try:
         ac = AdhesiveContact.from_model(model, scene.tau, a_max=a_max, a_min=a_min)

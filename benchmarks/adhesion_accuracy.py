@@ -16,8 +16,8 @@ that every level resolves the same contact radii a >= 10 h_min), nu = 0.5, D = 1
 - at tau = 0.5, w = 4e-3 (no reference): the pull-offs per level (self-convergence).
 Then, on levels 2, 4 and 6, the pull-off magnitude P/(pi w r) against Hui et al.'s omega
 (mu = E*/4), w chosen per omega so that the pull-off radius stays ~0.08 r, with the force at
-the displacement-control jump (ill-conditioned for t > 0: it sits at the flat minimum of
-delta(a), so a 1e-5 r change of delta moves it by several %; see the level-to-level spread),
+the displacement-control jump (sensitive: it sits at the flat minimum of delta(a); for small
+omega the edge zone t/E* is below the element size, see the level-to-level drift),
 and, on level 2, the collapse on omega: at fixed omega, P/(pi w r) for pull-off radii 0.05,
 0.08, 0.12 r (Hui et al.: omega alone).
 

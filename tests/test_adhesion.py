@@ -291,21 +291,23 @@ def test_cli_simulate_w_json_is_jkr_at_t0():
     assert np.abs(np.array(out["force_N"])[sel] - F_ref).max() <= 1e-2 * np.abs(F_ref).max()
 
 
-def test_cli_simulate_w_with_tension_warns_on_the_displacement_jump():
-    """t > 0, omega ~ 2.4: the force at the displacement-control jump is flagged (measured
-    level-to-level spread up to 9 %), and tension lowers the force-control pull-off below JKR
-    toward the liquid-like -pi w r."""
+def test_cli_simulate_w_with_tension():
+    """t > 0 (omega ~ 2.4): tension lowers the force-control pull-off below JKR toward the
+    liquid-like -pi w r; at omega < 1 the displacement-control jump is flagged (measured
+    level-to-level drift 2-4 % for omega <= 0.3)."""
     import json
 
-    res = _cli("--r", "50e-9", "--E", "1e6", "--t", "0.03", "--w", "1e-3", "--n", "20",
-               "--accuracy", "1e-2", "--json")
-    assert res.exit_code == 0, res.output
-    out = json.loads(res.output)
+    base = ["--r", "50e-9", "--E", "1e6", "--w", "1e-3", "--n", "20", "--accuracy", "1e-2",
+            "--json"]
+    out = json.loads(_cli(*base, "--t", "0.03").output)
     assert out["adhesion"]["hui_omega"] == pytest.approx(
         R.hui_omega(0.03, 1e6 / 3, 50e-9, 1e-3), rel=1e-12)
-    assert any("displacement-control jump" in w for w in out["warnings"])
+    assert not any("displacement-control jump" in w for w in out["warnings"])
     P = -out["pull_off_N"] / (np.pi * 1e-3 * 50e-9)
     assert 1.0 < P < 1.1
+    out = json.loads(_cli(*base, "--t", "0.003").output)
+    assert out["adhesion"]["hui_omega"] < 1
+    assert any("displacement-control jump" in w for w in out["warnings"])
 
 
 def test_cli_simulate_w_bad_input_one_line():

@@ -52,13 +52,15 @@ geometrically with the elastic share of the stiffness, theta_k = K_k(0)/K_k(tau)
 a_k = rho_k^(1 - theta_k) (K_k(0)/2)^theta_k, exact in both limits. In between this is a
 stated heuristic; its effect is measured (the Griffith check below, Hui's omega curve) and,
 as the ambiguity, falls with the element size.
-K(a), b(a) and c(a) are least-squares cubic splines in (log a, log K),
-(log a, log b), (log a, log c) with a knot every third set (they average the jitter of the
-set radii; an interpolating spline turned a +-0.3 % jitter into +-1 % in K' and moved the
-flat minimum of delta(a), the displacement-control pull-off, by 15 %), and K', b' are the
-splines' derivatives. Only the sets ending at an element vertex are used: those ending at a P2
-mid-side node alternate against them (b by ~3e-4, the discrete delta*_k by ~3e-3), which a
-spline through all sets would turn into a zigzag of its derivatives.
+
+The functions are least-squares cubic splines in x = log K of log a, log b and log c (a knot
+every third set for b and c, every 3-8 sets for a): K and b of a set are exact, so
+delta_1 = db/dK needs no radius; only the area in the adhesive term does, and smoothing a(K)
+averages the jitter of the set radii (an interpolating spline in a turned a +-0.3 % jitter
+into +-1 % in K' and moved the flat minimum of delta(a), the displacement-control jump, by
+5-15 %). Only the sets ending at an element vertex are used: those ending at a P2 mid-side
+node alternate against them (b by ~3e-4, the discrete delta*_k by ~3e-3), which a spline
+through all sets would turn into a zigzag of its derivatives.
 
 `discrete_curve` instead applies the Griffith condition to the node sets themselves:
 [U_{k+1}(delta) - U_k(delta)]/(A_{k+1} - A_k) = w with A_k = pi a_k^2, where U_{k+1} - U_k =
@@ -147,24 +149,35 @@ class AdhesiveContact:
         from scipy.interpolate import make_lsq_spline
 
         keep = sets.a >= a_min
-        if keep.sum() < 4 * knot_stride:
+        n = int(keep.sum())
+        if n < 4 * knot_stride:
             raise ValueError(f"fewer than {4 * knot_stride} node sets between a_min and a_max: "
                              "refine the mesh")
         self.sets = sets
         self.tau = sets.tau
         self.a_nodes = sets.a[keep]
-        x = np.log(self.a_nodes)
-        # least-squares cubic splines, one interior knot per `knot_stride` sets: they average
-        # the mesh-pattern jitter of the set radii (period ~3 sets) that an interpolating
-        # spline would pass on to K' and b'; exact for K = 2a (tau = 0) in any case
-        t_in = x[knot_stride:-knot_stride:knot_stride]
-        t = np.r_[[x[0]] * 4, t_in, [x[-1]] * 4]
+        # The parameter is x = log K: K and b of a set are exact, so delta_1 = db/dK and
+        # F_1 = K delta_1 - b need no radius at all; only the area A(K) = pi a(K)^2 of the
+        # adhesive term does. Least-squares cubic splines (a knot every `knot_stride` sets for
+        # b and c, every `stride_a` sets for a) average the mesh-pattern jitter of the set
+        # radii (period ~3 sets), which an interpolating spline would pass on to K' and move
+        # the flat minimum of delta(a) (the displacement-control jump); at tau = 0, a = K/2
+        # is reproduced exactly.
+        x = np.log(sets.K[keep])
+        stride_a = max(knot_stride, min(8, n // 5))
 
-        def fit(y):
+        def fit(y, stride):
+            t = np.r_[[x[0]] * 4, x[stride:-stride:stride], [x[-1]] * 4]
             return make_lsq_spline(x, np.log(y[keep]), t, k=3)
 
-        self._lK, self._lb, self._lc = fit(sets.K), fit(sets.b), fit(sets.c)
-        self.a_range = (float(self.a_nodes[0]), float(self.a_nodes[-1]))
+        self._la = fit(sets.a, stride_a)
+        self._lb, self._lc = fit(sets.b, knot_stride), fit(sets.c, knot_stride)
+        self._xg = np.linspace(x[0], x[-1], 4001)
+        self._lag = self._la(self._xg)
+        if not np.all(np.diff(self._lag) > 0):
+            raise ValueError("the contact radius is not monotone in the stiffness: refine "
+                             "the mesh")  # pragma: no cover
+        self.a_range = (float(np.exp(self._lag[0])), float(np.exp(self._lag[-1])))
 
     @classmethod
     def from_model(cls, model, tau: float, a_max: float = 0.5, a_min: float | None = None,
@@ -181,26 +194,33 @@ class AdhesiveContact:
             raise ValueError(f"contact radius outside the resolved range [{lo:.3g}, {hi:.3g}] r")
         return a
 
+    def _x(self, a):
+        """log K at contact radius a: the inverse of the monotone spline log a(log K)."""
+        la = np.log(self._check(a))
+        x = np.interp(la, self._lag, self._xg)
+        for _ in range(2):  # Newton polish of the interpolated inverse
+            x = x - (self._la(x) - la) / self._la(x, 1)
+        return x
+
     def K(self, a):
         """Stiffness dF/ddelta of the contact held at radius a [E* r]."""
-        return np.exp(self._lK(np.log(self._check(a))))
+        return np.exp(self._x(a))
 
     def dK(self, a):
         """dK/da [E*]."""
-        a = self._check(a)
-        return self.K(a) / a * self._lK(np.log(a), 1)
+        x = self._x(a)
+        return np.exp(x) / (np.asarray(a, dtype=float) * self._la(x, 1))
 
     def b(self, a):
-        a = self._check(a)
-        return np.exp(self._lb(np.log(a)))
+        return np.exp(self._lb(self._x(a)))
 
     def db(self, a):
-        a = self._check(a)
-        return self.b(a) / a * self._lb(np.log(a), 1)
+        x = self._x(a)
+        return np.exp(self._lb(x)) * self._lb(x, 1) / (np.asarray(a, dtype=float)
+                                                       * self._la(x, 1))
 
     def c(self, a):
-        a = self._check(a)
-        return np.exp(self._lc(np.log(a)))
+        return np.exp(self._lc(self._x(a)))
 
     def delta1(self, a):
         """Depth at which a is the natural (non-adhesive) contact radius: b'/K' [r]."""
