@@ -70,8 +70,13 @@ non-adhesive path). The two agree to second order in the node spacing (tested).
 
 Validity: frictionless; linearised tension, i.e. small slopes. The JKR edge has an infinite
 slope at tau = 0 (a square-root neck); with tension the slope jump at the contact line is
-~ sqrt(2 w/t), so the linearisation needs roughly w << t (and a << r). The exact-area
-adhesive mode (nonlinear solves at fixed a) is not implemented; nor is bonded contact.
+~ sqrt(2 w/t), so the linearisation needs roughly w << t (and a << r). Tension regularises the
+neck over the elastocapillary length t/E*; where the contact-edge elements (~ grading x a) are
+larger than t/E* (small Hui omega, roughly omega < 1) the mesh, not t/E*, sets that scale and
+the results drift with refinement (measured: the force at the displacement-control jump by
+2-4 % between levels 2 and 6 at omega <= 0.3, the force-control pull-off by <= 0.6 %). The
+exact-area adhesive mode (nonlinear solves at fixed a) is not implemented; nor is bonded
+contact.
 """
 
 from __future__ import annotations
