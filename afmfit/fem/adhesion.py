@@ -1,0 +1,319 @@
+"""Adhesive (JKR-type) frictionless contact with linearised surface tension.
+
+Dimensionless as the rest of afmfit.fem: lengths in r, forces in E* r^2, tau = t/(r E*), and
+the work of adhesion as w = w_SI/(E* r). Short range: w is released per unit contact area
+(the projected disc pi a^2, which is the true area to the order of the linearised surface).
+
+Derivation
+----------
+Hold the contact radius a fixed (the surface nodes inside a are tied to the sphere: w_i =
+delta - g(rho_i), with tensile forces allowed). The problem is then linear in delta:
+
+    F = K(a) delta - b(a),     U(a, delta) = K delta^2/2 - b delta + c(a),
+
+U the stored energy (elastic + linearised tension, Clapeyron: dU/ddelta = F). On the condensed
+operator G = (I + tau C L)^-1 C (u = G f) and a set S of tied nodes: K = e' G_SS^-1 e,
+b = e' G_SS^-1 g_S, c = g_S' G_SS^-1 g_S / 2 (e = ones, g the sphere gap). For the nested sets
+S_k = {0..k-1} these are cumulative sums over one Cholesky factor of the leading block of G
+(the factor of a leading block is the leading block of the factor), so every k costs O(1).
+
+The non-adhesive solution at contact radius a, (delta_1(a), F_1(a)), is the point of the line
+F = K delta - b where U is stationary in a (the edge load vanishes): the non-adhesive F(delta)
+is the envelope of the lines, K' delta_1 = b', F_1 = K delta_1 - b, and dF_1 = K d delta_1.
+Write s = delta - delta_1(a). Then U = U_1(a) + F_1 s + K s^2/2 with dU_1/da = F_1 delta_1',
+so at fixed delta
+
+    dU/da|delta = (F_1' - K delta_1') s + K' s^2/2 = K'(a) s^2/2 = -(F - F_1)^2/2 d(1/K)/da.
+
+Pi = U - w pi a^2 - F delta is stationary in a where the energy release rate equals w:
+
+    G(a, delta) = (1/(2 pi a)) dU/da|delta = -(F - F_1)^2/(4 pi a) d(1/K)/da = w,
+
+(G >= 0: K grows with a, d(1/K)/da < 0). Hence, for both branches, with a the parameter:
+
+    delta(a) = delta_1(a) - sqrt(4 pi a w / K'(a)),   F(a) = K(a) delta(a) - b(a).
+
+w enters in closed form: the adhesive curve of any w needs only K(a) and b(a) of one tau.
+Checks: at tau = 0, K = 2a (punch), giving JKR exactly; in the membrane limit
+K = 2 pi tau/ln(D_eff/a) it gives F = 2 pi tau a (a - sqrt(2 w/tau)), the liquid-like limit.
+
+The discrete contact radius
+---------------------------
+A set of k tied nodes has no sharp radius: the FE field of a tied disc reaches a little
+beyond its outermost node, by a fraction of the element size, and by how much depends on the
+physics. At tau = 0 we take the radius of the flat punch of the same stiffness,
+a_k = K_k(0)/2 (E* = 1; half-space punch, truncation ~ a/D): K(a) = 2a is then exact and b(a)
+is within ~1e-3 (grading 0.2) and ~5e-4 (grading 0.1) of Sneddon's continuum b(a) for
+a >= 10 h_min, while a_k/rho_k (rho_k the outermost node) jitters between 1.010 and 1.015
+with the mesh pattern at grading 0.2. In the membrane limit the tied disc is exactly a
+membrane of radius rho_k (the P2 tension sees the node), and labelling it by the punch radius
+puts a 1-2 % error and that jitter into K' (the adhesive term). We therefore interpolate
+geometrically with the elastic share of the stiffness, theta_k = K_k(0)/K_k(tau):
+a_k = rho_k^(1 - theta_k) (K_k(0)/2)^theta_k, exact in both limits. In between this is a
+stated heuristic; its effect is measured (the Griffith check below, Hui's omega curve) and,
+as the ambiguity, falls with the element size.
+
+The functions are least-squares cubic splines in x = log K of log a, log b and log c (a knot
+every third set for b and c, every 3-8 sets for a): K and b of a set are exact, so
+delta_1 = db/dK needs no radius; only the area in the adhesive term does, and smoothing a(K)
+averages the jitter of the set radii (an interpolating spline in a turned a +-0.3 % jitter
+into +-1 % in K' and moved the flat minimum of delta(a), the displacement-control jump, by
+5-15 %). Only the sets ending at an element vertex are used: those ending at a P2 mid-side
+node alternate against them (b by ~3e-4, the discrete delta*_k by ~3e-3), which a spline
+through all sets would turn into a zigzag of its derivatives.
+
+`discrete_curve` instead applies the Griffith condition to the node sets themselves:
+[U_{k+1}(delta) - U_k(delta)]/(A_{k+1} - A_k) = w with A_k = pi a_k^2, where U_{k+1} - U_k =
+(K_{k+1} - K_k)(delta - delta*_k)^2/2 exactly (a non-negative quadratic in delta vanishing
+where node k just touches, delta*_k = (b_{k+1} - b_k)/(K_{k+1} - K_k), the event of the
+non-adhesive path). The two agree to second order in the node spacing (tested).
+
+Validity: frictionless; linearised tension, i.e. small slopes. The JKR edge has an infinite
+slope at tau = 0 (a square-root neck); with tension the slope jump at the contact line is
+~ sqrt(2 w/t), so the linearisation needs roughly w << t (and a << r). Tension regularises the
+neck over the elastocapillary length t/E*; where the contact-edge elements (~ grading x a) are
+larger than t/E* (small Hui omega, roughly omega < 1) the mesh, not t/E*, sets that scale and
+the results drift with refinement (measured: the force at the displacement-control jump by
+2-4 % between levels 2 and 6 at omega <= 0.3, the force-control pull-off by <= 0.6 %). The
+exact-area adhesive mode (nonlinear solves at fixed a) is not implemented; nor is bonded
+contact.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+
+from .contact import sphere_gap
+
+
+@dataclass
+class ContactSets:
+    """K, b, c of the nested node sets S_k = {0..k-1} of one tau (dimensionless).
+
+    Only the sets whose outermost node is an element vertex are kept.
+
+    a: radius of each set (punch-equivalent, see the module docstring); K, b, c: F = K delta -
+    b and U = K delta^2/2 - b delta + c with the set tied to the sphere; rho_edge: radius of
+    the outermost tied node; tau: surface stiffness t/(r E*).
+    """
+
+    a: np.ndarray
+    K: np.ndarray
+    b: np.ndarray
+    c: np.ndarray
+    rho_edge: np.ndarray
+    tau: float
+
+
+def _cumulative(G: np.ndarray, g: np.ndarray):
+    Lc = np.linalg.cholesky(G)
+    y = sla.solve_triangular(Lc, np.ones(g.size), lower=True)
+    z = sla.solve_triangular(Lc, g, lower=True)
+    return np.cumsum(y * y), np.cumsum(y * z), 0.5 * np.cumsum(z * z)
+
+
+def contact_sets(model, tau: float, a_max: float = 0.5) -> ContactSets:
+    """The nested node sets of `model` (an IndentationModel) up to rho = a_max (units of r).
+
+    Frictionless only. Costs one Cholesky factorisation of the leading block of the tension
+    compliance (and one of C at tau = 0 for the radii).
+    """
+    if model.settings.contact != "frictionless":
+        raise ValueError("the adhesive model is frictionless only (bonded contact is "
+                         "history-dependent and not implemented)")
+    if not (0.0 < a_max < 1.0):
+        raise ValueError("a_max must be in (0, 1) (units of r)")
+    rho = model.surface.rho
+    N = int(np.searchsorted(rho, a_max, side="right"))
+    g = sphere_gap(rho[:N])
+    K0, _, _ = _cumulative(model.surface.C_ww[:N, :N], g)
+    if tau == 0.0:
+        K, b, c = _cumulative(model.surface.C_ww[:N, :N], g)
+    else:
+        K, b, c = _cumulative(model._tension_compliance(tau)[:N, :N], g)
+    # sets ending at an element vertex only (even node index): a set ending at a P2 mid-side
+    # node ties half an element, and its b alternates by ~3e-4 against the vertex sets
+    v = np.arange(0, N, 2)
+    theta = K0[v] / K[v]           # elastic share of the stiffness: 1 at tau = 0, -> 0 (membrane)
+    a = rho[v] ** (1.0 - theta) * (0.5 * K0[v]) ** theta
+    return ContactSets(a=a, K=K[v], b=b[v], c=c[v], rho_edge=rho[v].copy(), tau=float(tau))
+
+
+class AdhesiveContact:
+    """Adhesive curve functions of one mesh and one tau, parameterised by the contact radius.
+
+    Build with `AdhesiveContact.from_model(model, tau)`. All in units of r, E* r^2, and w in
+    E* r. Valid for a in [a_min, a_max] (`a_range`): below a_min the contact spans too few
+    nodes (default 10 h_min: 2 or more elements at the mesh's finest size).
+    """
+
+    def __init__(self, sets: ContactSets, a_min: float, knot_stride: int = 3):
+        from scipy.interpolate import make_lsq_spline
+
+        keep = sets.a >= a_min
+        n = int(keep.sum())
+        if n < 4 * knot_stride:
+            raise ValueError(f"fewer than {4 * knot_stride} node sets between a_min and a_max: "
+                             "refine the mesh")
+        self.sets = sets
+        self.tau = sets.tau
+        self.a_nodes = sets.a[keep]
+        # The parameter is x = log K: K and b of a set are exact, so delta_1 = db/dK and
+        # F_1 = K delta_1 - b need no radius at all; only the area A(K) = pi a(K)^2 of the
+        # adhesive term does. Least-squares cubic splines (a knot every `knot_stride` sets for
+        # b and c, every `stride_a` sets for a) average the mesh-pattern jitter of the set
+        # radii (period ~3 sets), which an interpolating spline would pass on to K' and move
+        # the flat minimum of delta(a) (the displacement-control jump); at tau = 0, a = K/2
+        # is reproduced exactly.
+        x = np.log(sets.K[keep])
+        stride_a = max(knot_stride, min(8, n // 5))
+
+        def fit(y, stride):
+            t = np.r_[[x[0]] * 4, x[stride:-stride:stride], [x[-1]] * 4]
+            return make_lsq_spline(x, np.log(y[keep]), t, k=3)
+
+        self._la = fit(sets.a, stride_a)
+        self._lb, self._lc = fit(sets.b, knot_stride), fit(sets.c, knot_stride)
+        self._xg = np.linspace(x[0], x[-1], 4001)
+        self._lag = self._la(self._xg)
+        if not np.all(np.diff(self._lag) > 0):
+            raise ValueError("the contact radius is not monotone in the stiffness: refine "
+                             "the mesh")  # pragma: no cover
+        self.a_range = (float(np.exp(self._lag[0])), float(np.exp(self._lag[-1])))
+
+    @classmethod
+    def from_model(cls, model, tau: float, a_max: float = 0.5, a_min: float | None = None,
+                   knot_stride: int = 3):
+        """From an IndentationModel (frictionless; its mesh and nu) at tau = t/(r E*)."""
+        if a_min is None:
+            a_min = 10.0 * model.settings.h_min
+        return cls(contact_sets(model, tau, a_max), a_min, knot_stride)
+
+    def _check(self, a):
+        a = np.asarray(a, dtype=float)
+        lo, hi = self.a_range
+        if np.any((a < lo * (1 - 1e-12)) | (a > hi * (1 + 1e-12))):
+            raise ValueError(f"contact radius outside the resolved range [{lo:.3g}, {hi:.3g}] r")
+        return a
+
+    def _x(self, a):
+        """log K at contact radius a: the inverse of the monotone spline log a(log K)."""
+        la = np.log(self._check(a))
+        x = np.interp(la, self._lag, self._xg)
+        for _ in range(2):  # Newton polish of the interpolated inverse
+            x = x - (self._la(x) - la) / self._la(x, 1)
+        return x
+
+    def K(self, a):
+        """Stiffness dF/ddelta of the contact held at radius a [E* r]."""
+        return np.exp(self._x(a))
+
+    def dK(self, a):
+        """dK/da [E*]."""
+        x = self._x(a)
+        return np.exp(x) / (np.asarray(a, dtype=float) * self._la(x, 1))
+
+    def b(self, a):
+        return np.exp(self._lb(self._x(a)))
+
+    def db(self, a):
+        x = self._x(a)
+        return np.exp(self._lb(x)) * self._lb(x, 1) / (np.asarray(a, dtype=float)
+                                                       * self._la(x, 1))
+
+    def c(self, a):
+        return np.exp(self._lc(self._x(a)))
+
+    def delta1(self, a):
+        """Depth at which a is the natural (non-adhesive) contact radius: b'/K' [r]."""
+        return self.db(a) / self.dK(a)
+
+    def force1(self, a):
+        """Non-adhesive force at contact radius a: K delta_1 - b [E* r^2]."""
+        return self.K(a) * self.delta1(a) - self.b(a)
+
+    def curve(self, a, w: float):
+        """(delta, F) on the adhesive equilibrium G(a, delta) = w, both branches (a the parameter).
+
+        delta = delta_1 - sqrt(4 pi a w/K'), F = K delta - b; w = w_SI/(E* r) >= 0.
+        """
+        if not np.isfinite(w) or w < 0:
+            raise ValueError("the work of adhesion w must be finite and >= 0")
+        a = self._check(a)
+        d = self.delta1(a) - np.sqrt(4.0 * np.pi * a * w / self.dK(a))
+        return d, self.K(a) * d - self.b(a)
+
+    def force(self, a, delta):
+        """Force of the contact held at radius a and depth delta: K delta - b."""
+        return self.K(a) * np.asarray(delta, dtype=float) - self.b(a)
+
+    def energy(self, a, delta):
+        """Stored energy U(a, delta) = K delta^2/2 - b delta + c (elastic + tension) [E* r^3]."""
+        d = np.asarray(delta, dtype=float)
+        return 0.5 * self.K(a) * d * d - self.b(a) * d + self.c(a)
+
+    def release_rate(self, a, delta):
+        """Energy release rate G = (1/(2 pi a)) dU/da|delta = K' s^2/(4 pi a) [E* r].
+
+        s = delta - delta_1(a).
+        """
+        a = self._check(a)
+        s = np.asarray(delta, dtype=float) - self.delta1(a)
+        return self.dK(a) * s * s / (4.0 * np.pi * a)
+
+    def pull_off(self, w: float, control: str = "force", k: float | None = None):
+        """(force, depth, contact radius) at the pull-off (dimensionless).
+
+        control='force': the minimum of F(a); 'displacement': the fixed-grip instability, the
+        minimum of delta(a), and the force there; 'spring': a cantilever of stiffness k
+        (units E* r) driven at its base Z = delta + F/k jumps off at the minimum of Z(a),
+        where dF/da + k d delta/da = 0 (k -> inf: displacement, k -> 0: force control).
+        Raises ValueError when the extremum is at an end of the resolved range (refine the
+        mesh or change a_max).
+        """
+        from scipy.optimize import minimize_scalar
+
+        if control not in ("force", "displacement", "spring"):
+            raise ValueError("control must be 'force', 'displacement' or 'spring'")
+        if control == "spring" and not (k is not None and np.isfinite(k) and k > 0):
+            raise ValueError("control='spring' needs a cantilever stiffness k > 0")
+
+        def objective(a):
+            d, F = self.curve(a, w)
+            if control == "force":
+                return F
+            if control == "displacement":
+                return d
+            return d + F / k
+
+        grid = np.geomspace(*self.a_range, 400)
+        vals = objective(grid)
+        i = int(np.argmin(vals))
+        if i == 0 or i == grid.size - 1:
+            raise ValueError(f"the {control}-control pull-off is outside the resolved contact "
+                             f"radii [{self.a_range[0]:.3g}, {self.a_range[1]:.3g}] r")
+        lo, hi = np.log(grid[i - 1]), np.log(grid[i + 1])
+        res = minimize_scalar(lambda x: float(objective(np.exp(x))), bounds=(lo, hi),
+                              method="bounded", options={"xatol": 1e-10})
+        a = float(np.exp(res.x))
+        d, F = self.curve(a, w)
+        return float(F), float(d), a
+
+    def discrete_curve(self, w: float):
+        """Griffith condition on the node sets themselves: (a, delta, F_k, F_k+1).
+
+        Between sets k and k+1 (A_k = pi a_k^2), U_{k+1} - U_k = dK (delta - delta*)^2/2 = w dA
+        at delta = delta* - sqrt(2 w dA/dK); a is the mid radius, F_k and F_k+1 the forces of
+        the two sets there (their mean is the discrete curve's force). Within `a_range`.
+        """
+        s = self.sets
+        k = np.nonzero((s.a[:-1] >= self.a_range[0]) & (s.a[1:] <= self.a_range[1]))[0]
+        dK = s.K[k + 1] - s.K[k]
+        d_star = (s.b[k + 1] - s.b[k]) / dK
+        dA = np.pi * (s.a[k + 1] ** 2 - s.a[k] ** 2)
+        d = d_star - np.sqrt(2.0 * w * dA / dK)
+        return (0.5 * (s.a[k] + s.a[k + 1]), d, s.K[k] * d - s.b[k],
+                s.K[k + 1] * d - s.b[k + 1])
