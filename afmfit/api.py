@@ -333,7 +333,8 @@ def simulate(r: float, E: float, *, nu: float = 0.5, t: float = 0.0, deltas=None
              delta_max: float | None = None, delta_min: float | None = None, n: int = 50,
              accuracy: float = 1e-3, contact: str = "frictionless", surface: str = "auto",
              model: str = "auto", table=None, sample_radius: float | None = None,
-             sample_thickness: float | None = None):
+             sample_thickness: float | None = None, w: float | None = None,
+             k: float | None = None):
     """Force-depth curve F(δ) of a scene by the cheapest model meeting the accuracy.
 
     Parameters
@@ -360,12 +361,19 @@ def simulate(r: float, E: float, *, nu: float = 0.5, t: float = 0.0, deltas=None
         For ``model="table"`` (default: the shipped table).
     sample_radius, sample_thickness : float, optional
         A finite sample (m); None is a half-space.
+    w : float, optional
+        Work of adhesion (J/m²): the adhesive (JKR-type) curve with the tension, both
+        branches, parameterised by the contact radius (`n` points up to `delta_max`;
+        frictionless, linearised tension; `deltas` and `delta_min` do not apply).
+    k : float, optional
+        With `w`: the cantilever spring constant (N/m) for the jump-off under its control.
 
     Returns
     -------
     afmfit.simulation.Simulation
         ``delta_m`` (m), ``force_N`` (N), ``plan`` (model and reasons), ``warnings``;
-        ``to_dict()`` is what ``afmfit simulate --json`` prints.
+        ``to_dict()`` is what ``afmfit simulate --json`` prints (with `w` also the branch,
+        the contact radius and the pull-off forces).
 
     Raises
     ------
@@ -380,6 +388,21 @@ def simulate(r: float, E: float, *, nu: float = 0.5, t: float = 0.0, deltas=None
         raise InputError("--n must be >= 1")
     if delta_max is not None and not delta_max > 0:
         raise InputError("--delta-max must be > 0")
+    if w is not None:
+        if deltas is not None or delta_min is not None:
+            raise InputError("--w: the adhesive curve is parameterised by the contact radius; "
+                             "--deltas, --delta-min and --raw do not apply (use --delta-max, "
+                             "--n)")
+        if model not in ("auto", "fem"):
+            raise InputError("--w needs the FEM: use --model auto or fem")
+        if n < 10:
+            raise InputError("--n must be >= 10 with --w")
+        from .simulation import simulate_adhesive
+
+        scene = Scene(r=r, E=E, nu=nu, t=t, contact=contact, delta_max=delta_max,
+                      accuracy=accuracy, sample_radius=sample_radius,
+                      sample_thickness=sample_thickness, surface=surface)
+        return simulate_adhesive(scene, w, n=n, k=k)
     scene = Scene(r=r, E=E, nu=nu, t=t, contact=contact, delta_max=delta_max,
                   delta_min=delta_min, accuracy=accuracy, sample_radius=sample_radius,
                   sample_thickness=sample_thickness, surface=surface)

@@ -136,21 +136,17 @@ def simulate(r, E, nu, t, delta_max, delta_min, n_depths, deltas, accuracy, cont
 
 def _simulate_adhesive(r, E, nu, t, delta_max, n, accuracy, contact, surface, model,
                        sample_radius, sample_thickness, as_json, w, k, depth_options):
+    from . import api
     from .errors import InputError
-    from .scene import Scene
-    from .simulation import simulate_adhesive
 
     if depth_options:
         raise InputError("--w: the adhesive curve is parameterised by the contact radius; "
                          "--deltas, --delta-min and --raw do not apply (use --delta-max, --n)")
-    if model not in ("auto", "fem"):
-        raise InputError("--w needs the FEM: use --model auto or fem")
-    if not (n >= 10):
-        raise InputError("--n must be >= 10 with --w")
-    scene = Scene(r=r, E=E, nu=nu, t=t, contact=contact, delta_max=delta_max * r,
-                  accuracy=accuracy, sample_radius=sample_radius,
-                  sample_thickness=sample_thickness, surface=surface)
-    sim = simulate_adhesive(scene, w, n=n, k=k)
+    sim = api.simulate(r, E, nu=nu, t=t, delta_max=delta_max * r, n=n, accuracy=accuracy,
+                       contact=contact, surface=surface, model=model,
+                       sample_radius=sample_radius, sample_thickness=sample_thickness, w=w,
+                       k=k)
+    scene = sim.scene
     if as_json:
         click.echo(json.dumps(sim.to_dict(), allow_nan=False, default=_json_default))
         return

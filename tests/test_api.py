@@ -147,3 +147,17 @@ def test_public_surface_documented():
         doc = getattr(afmfit, name).__doc__
         assert doc and "Parameters" in doc and "Returns" in doc, name
     assert set(afmfit.__all__) <= set(dir(afmfit))
+
+
+def test_adhesive_simulate_equals_cli_json():
+    args = dict(r=1e-6, E=1e4, t=2e-3, w=1e-3, n=20, delta_max=0.1e-6, k=0.1)  # CLI --k default
+    sim = afmfit.simulate(args.pop("r"), args.pop("E"), **args)
+    res = CliRunner().invoke(main, ["simulate", "--r", "1e-6", "--E", "1e4", "--t", "2e-3",
+                                    "--w", "1e-3", "--n", "20", "--delta-max", "0.1",
+                                    "--json"])
+    assert res.exit_code == 0, res.output
+    cli = json.loads(res.stdout)
+    assert cli["force_N"] == sim.to_dict()["force_N"]
+    assert cli["adhesion"] == json.loads(json.dumps(sim.to_dict()["adhesion"]))
+    with pytest.raises(afmfit.InputError, match="needs the FEM"):
+        afmfit.simulate(1e-6, 1e4, w=1e-3, model="analytic")
