@@ -27,8 +27,10 @@ INSTALL_HINT = "--dask needs dask.distributed: pip install 'afmfit[dask]'"
 #: chunks per worker: enough that the last chunks leave no worker idle for long
 CHUNKS_PER_WORKER = 4
 MAX_CHUNK_FILES = 16
-#: worker deaths a task may cause before Dask gives up on it (local clusters)
-ALLOWED_FAILURES = 1
+#: Dask settings of the clusters afmfit starts (--dask local): a task whose worker dies is run
+#: once more elsewhere, then reported (a file that kills its worker twice becomes its error
+#: row; Dask's default, 3, wastes workers)
+LOCAL_CONFIG = {"distributed.scheduler.allowed-failures": 1}
 
 
 def _import_distributed():
@@ -79,10 +81,7 @@ def dask_client(spec: str):
             from .parallel import single_blas_thread_env
 
             n = value or os.cpu_count() or 1
-            # a task whose worker dies is run once more elsewhere, then reported: a file that
-            # kills its worker twice becomes its error row (the default, 3, wastes workers)
-            with single_blas_thread_env(), dask.config.set(
-                    {"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}):
+            with single_blas_thread_env(), dask.config.set(LOCAL_CONFIG):
                 cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1,
                                                    processes=True, dashboard_address=None)
             client = distributed.Client(cluster)

@@ -26,19 +26,21 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from fit_speed import R, env1, make_sim  # noqa: E402
 
 #: run the CLI and print its own peak RSS (kB) from /proc/self/status on exit
-RUNNER = ("import atexit, sys\n"
+RUNNER = ("import atexit, resource, sys\n"
           "def hwm():\n"
           "    for line in open('/proc/self/status'):\n"
           "        if line.startswith('VmHWM'):\n"
           "            sys.stderr.write('VMHWM ' + line.split()[1] + '\\n')\n"
+          "    ru = resource.getrusage(resource.RUSAGE_SELF)\n"
+          "    sys.stderr.write(f'CPUS {ru.ru_utime + ru.ru_stime}\\n')\n"
           "atexit.register(hwm)\n"
           "from afmfit.cli import main\n"
           "sys.argv = ['afmfit'] + sys.argv[1:]\n"
           "main()\n")
 
 
-def run(args: list[str]) -> tuple[float, float]:
-    """(wall s, client peak RSS MB) of one afmfit process."""
+def run(args: list[str]) -> tuple[float, float, float]:
+    """(wall s, client peak RSS MB, client CPU s) of one afmfit process."""
     t0 = time.perf_counter()
     p = subprocess.run([sys.executable, "-c", RUNNER, *args], capture_output=True, text=True,
                        env=env1(), check=False)
@@ -47,7 +49,8 @@ def run(args: list[str]) -> tuple[float, float]:
         raise SystemExit(f"afmfit {' '.join(args[:3])} ... failed ({p.returncode}):\n"
                          f"{p.stderr[-2000:]}")
     kb = [int(line.split()[1]) for line in p.stderr.splitlines() if line.startswith("VMHWM")]
-    return wall, (kb[-1] / 1024 if kb else float("nan"))
+    cpu = [float(line.split()[1]) for line in p.stderr.splitlines() if line.startswith("CPUS")]
+    return wall, (kb[-1] / 1024 if kb else float("nan")), (cpu[-1] if cpu else float("nan"))
 
 
 def main(argv=None) -> int:
@@ -59,7 +62,7 @@ def main(argv=None) -> int:
              f"# {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {os.cpu_count()} cores, "
              f"load average {os.getloadavg()[0]:.2f} at start",
              f"{'curves':>7} {'mode':>14} {'wall (s)':>9} {'curves/s':>9} {'client MB':>10} "
-             f"{'ratio':>6}"]
+             f"{'client CPU s':>13} {'ratio':>6}"]
     print("\n".join(lines), flush=True)
     for n in (int(x) for x in a.n.split(",")):
         with tempfile.TemporaryDirectory() as tmp:
@@ -67,14 +70,15 @@ def main(argv=None) -> int:
             folder.mkdir()
             t = make_sim(folder, n)
             common = ["fit", str(folder), "--r", str(R), "--t", repr(t), "--quiet"]
-            base, base_mb = run([*common, "--jobs", "2", "--out", f"{tmp}/jobs.csv"])
-            dask, dask_mb = run([*common, "--dask", "local:2", "--out", f"{tmp}/dask.csv"])
+            base, base_mb, base_cpu = run([*common, "--jobs", "2", "--out", f"{tmp}/jobs.csv"])
+            dask, dask_mb, dask_cpu = run([*common, "--dask", "local:2", "--out",
+                                           f"{tmp}/dask.csv"])
             same = Path(f"{tmp}/jobs.csv").read_bytes() == Path(f"{tmp}/dask.csv").read_bytes()
-            for mode, wall, mb, ratio in (("--jobs 2", base, base_mb, ""),
-                                          ("--dask local:2", dask, dask_mb,
-                                           f"{dask / base:.2f}")):
+            for mode, wall, mb, cpu, ratio in (("--jobs 2", base, base_mb, base_cpu, ""),
+                                               ("--dask local:2", dask, dask_mb, dask_cpu,
+                                                f"{dask / base:.2f}")):
                 line = (f"{n:>7} {mode:>14} {wall:>9.2f} {n / wall:>9.0f} {mb:>10.0f} "
-                        f"{ratio:>6}")
+                        f"{cpu:>13.1f} {ratio:>6}")
                 print(line, flush=True)
                 lines.append(line)
             note = f"#   rows identical: {same}"
