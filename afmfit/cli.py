@@ -120,11 +120,7 @@ def simulate(r, E, nu, t, delta_max, delta_min, n_depths, deltas, accuracy, cont
     click.echo(f"scene: r = {r * 1e9:.4g} nm, E = {E / 1e3:.4g} kPa, nu = {nu:g}, "
                f"t = {t:.4g} N/m, tau = t/(r E*) = {scene.tau:.4g}, contact {contact}, "
                f"accuracy {accuracy:g}")
-    click.echo(f"plan: {sim.plan.model} (estimated error {sim.plan.error_estimate:.2g})")
-    for reason in sim.plan.reasons:
-        click.echo(f"  - {reason}")
-    for w in sim.warnings:
-        click.echo(f"warning: {w}")
+    _echo_plan(sim)
     out = sim.to_dict()
     click.echo(f"{'delta/r':>10} {'delta (nm)':>12} {'F (nN)':>14} {'F/F_Hertz':>10}")
     for dr, dm, f, q in zip(out["delta_over_r"], out["delta_m"], out["force_N"],
@@ -132,6 +128,15 @@ def simulate(r, E, nu, t, delta_max, delta_min, n_depths, deltas, accuracy, cont
         click.echo(f"{dr:10.4g} {dm * 1e9:12.4g} {f * 1e9:14.6g} "
                    f"{q if q is None else format(q, '10.4f')}")
     click.echo(f"time: {sim.timings.get('total_s', float('nan')):.2f} s")
+
+
+def _echo_plan(sim) -> None:
+    """The planner's choice, its reasons and the warnings of a simulation."""
+    click.echo(f"plan: {sim.plan.model} (estimated error {sim.plan.error_estimate:.2g})")
+    for reason in sim.plan.reasons:
+        click.echo(f"  - {reason}")
+    for w in sim.warnings:
+        click.echo(f"warning: {w}")
 
 
 def _simulate_adhesive(r, E, nu, t, delta_max, n, accuracy, contact, surface, model,
@@ -154,11 +159,7 @@ def _simulate_adhesive(r, E, nu, t, delta_max, n, accuracy, contact, surface, mo
     ad = out["adhesion"]
     click.echo(f"scene: r = {r * 1e9:.4g} nm, E = {E / 1e3:.4g} kPa, nu = {nu:g}, "
                f"t = {t:.4g} N/m, tau = {scene.tau:.4g}, w = {w:.4g} J/m^2, {contact}")
-    click.echo(f"plan: {sim.plan.model} (estimated error {sim.plan.error_estimate:.2g})")
-    for reason in sim.plan.reasons:
-        click.echo(f"  - {reason}")
-    for x in sim.warnings:
-        click.echo(f"warning: {x}")
+    _echo_plan(sim)
     click.echo(f"pull-off (force control): {out['pull_off_N'] * 1e9:.6g} nN at a = "
                f"{ad['pull_off_contact_radius_m'] * 1e9:.4g} nm (JKR -3/2 pi w r = "
                f"{ad['jkr_pull_off_N'] * 1e9:.6g} nN)")

@@ -5,8 +5,8 @@
 
 One process, wall clock, median of `--repeat` runs (the table also gives the fastest run).
 
-1. Per JPK test file (tests/data/*.jpk-*, plus afmformats' sdist test files when
-   /work/afmformats_sdist exists): milliseconds per curve for ``jpk.read_jpk(path)`` (all
+1. Per JPK test file (tests/data/*.jpk-*, afmformats 0.18.7's public JPK test files among
+   them): milliseconds per curve for ``jpk.read_jpk(path)`` (all
    curves, every column decoded) and for ``afmformats.load_data(path)`` with every column
    decoded (afmformats decodes lazily, so the columns are asked for, as afmfit does).
 2. `--copies` copies of tests/data/fmt-jpk-fd_spot3-0192.jpk-force in a temporary folder, read
@@ -38,16 +38,12 @@ from afmfit.curves import jpk  # noqa: E402
 from afmfit.curves.preprocess import check_convertible  # noqa: E402
 
 DATA = ROOT / "tests" / "data"
-SDIST = Path("/work/afmformats_sdist/afmformats-0.18.7/tests/data")
 SPOT = DATA / "fmt-jpk-fd_spot3-0192.jpk-force"
 
 
 def files() -> list[Path]:
-    out = sorted(DATA.glob("*.jpk-*"))
-    names = {p.name for p in out}
-    if SDIST.is_dir():
-        out += sorted(p for p in SDIST.glob("*.jpk-*") if p.name not in names)
-    return out
+    """Every JPK file in tests/data (afmformats 0.18.7's public test files among them)."""
+    return sorted(DATA.glob("*.jpk-*"))
 
 
 def read_fast(paths: list[Path]) -> int:

@@ -1,8 +1,7 @@
 """The fast JPK reader (afmfit.curves.jpk) reads what afmformats reads, or declines.
 
-Reference: ``afmformats.load_data`` on every JPK file in tests/data and, when present, on
-afmformats' own JPK test files from its sdist (MIT; /work/afmformats_sdist or
-$AFMFORMATS_TEST_DATA, skipped when absent, as on CI).
+Reference: ``afmformats.load_data`` on every JPK file in tests/data (afmformats 0.18.7's own
+public JPK test files among them, MIT) and on any more in $AFMFORMATS_TEST_DATA, if set.
 Arrays must be bitwise identical (the reader applies afmformats' floating-point operations in
 afmformats' order), metadata identical in value and type; files afmformats cannot read
 without options, and crafted files with anything the reader does not understand, must give
@@ -27,9 +26,8 @@ from afmfit.curves import io as curves_io
 from afmfit.curves import jpk
 
 DATA = Path(__file__).parent / "data"
-# afmformats' sdist test data, where unpacked (not on CI); AFMFORMATS_TEST_DATA overrides
-SDIST = Path(os.environ.get("AFMFORMATS_TEST_DATA",
-                            "/work/afmformats_sdist/afmformats-0.18.7/tests/data"))
+# more JPK files to check against (e.g. an unpacked afmformats sdist's tests/data), if given
+SDIST = Path(os.environ.get("AFMFORMATS_TEST_DATA", str(DATA)))
 SPOT = DATA / "fmt-jpk-fd_spot3-0192.jpk-force"
 MAP = DATA / "fmt-jpk-fd_map2x2_extracted.jpk-force-map"
 
