@@ -46,7 +46,7 @@ Fit range (``fit_range``: ``"0:12nm"``, ``"0:0.25r"``, ``"2nm:0.25r"``)
     a fraction of r uses r, or, when r is solved for, the current estimate (iterated up to
     three times). Table models are capped at the table's deepest δ/r.
 
-Stages, errors and quality (issue 10)
+Stages, errors and quality
     A row is built stage by stage: load, settings, preprocess, onset, hertz, sneddon, model
     (the asked-for fit), intervals, power_law, sensitivity, apparent_E, adhesion, quality,
     tension (identifiability of t), calibration. A failed stage is recorded in ``errors``
@@ -85,7 +85,7 @@ from .parallel import one_blas_thread, pin_blas_threads, single_blas_thread_env
 __all__ = ["STABLE_KEYS", "expand_paths", "fit_one", "fit_paths", "iter_fit_paths", "load_file",
            "parse_range"]
 
-#: keys every row has, documented in issue 4 (SI)
+#: keys every row has, first in every CSV (SI; docs/user-guide.md, "Output columns")
 STABLE_KEYS = (
     "file", "curve", "solved_for", "r_m", "E_Pa", "t_N_per_m", "interval_E_Pa",
     "interval_t_N_per_m", "interval_r_m", "corr_E_t", "bound", "hertz_E_Pa", "sneddon_E_Pa",

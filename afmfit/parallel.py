@@ -1,9 +1,9 @@
-"""Worker processes with one BLAS thread each (used by `fit --jobs` and `build-table --jobs`).
+"""One BLAS thread per process: worker processes (`--jobs`, Dask) and the in-process fit.
 
-Two workers on two cores, each with an OpenBLAS pool of two busy-waiting threads, ran the
-bonded table slices some 30x slower than one process alone (measured: ~30 s instead of ~1 s a
-slice). Setting the thread counts in the environment before the workers start fixes it for
-libraries they load; :func:`pin_blas_threads` covers the ones already loaded (forked workers).
+Several processes whose BLAS pools busy-wait on the same cores slow each other down many times
+over, and a different thread count sums in a different order (results ~1 ulp apart). Setting
+the thread counts in the environment before the workers start covers the libraries they load;
+:func:`pin_blas_threads` covers the ones already loaded (forked workers).
 """
 
 from __future__ import annotations

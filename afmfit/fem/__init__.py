@@ -12,5 +12,6 @@ Modules, one concept each:
 - contact: the unilateral sphere contact on the condensed surface problem;
 - adhesion: adhesive (JKR-type) frictionless contact with linearised tension, from the
   nested tied-node sets (both branches, parameterised by the contact radius);
-- solve: the public entry point, `solve_indentation`.
+- solve: `SolverSettings` and `IndentationModel` (mesh, condensation, sweeps in delta), the
+  public entry point (`get_model` caches one per settings).
 """
