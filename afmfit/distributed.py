@@ -83,7 +83,7 @@ def dask_client(spec: str):
             n = value or os.cpu_count() or 1
             with single_blas_thread_env(), dask.config.set(LOCAL_CONFIG):
                 cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1,
-                                                   processes=True, dashboard_address=None)
+                                                   processes=True, dashboard_address=":0")
             client = distributed.Client(cluster)
         else:
             try:

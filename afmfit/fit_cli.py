@@ -251,6 +251,8 @@ def fit(files, r, E, t, nu, contact, onset, fit_range, segment, k, invols, units
     except AfmfitError as exc:
         if spool is not None:
             spool.remove()
+        if journal is not None and journal.exists() and journal.read_bytes().count(b"\n") <= 1:
+            journal.unlink()  # a batch that fitted nothing leaves nothing to resume
         _fail(str(exc), exc.exit_code)
     except KeyboardInterrupt:
         if spool is not None:

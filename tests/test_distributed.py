@@ -116,6 +116,18 @@ def test_unreachable_paths_fail_clearly(client, tmp_path):
                                progress=False))
 
 
+def test_unreachable_files_fail_clearly_and_leave_no_journal(tmp_path, monkeypatch):
+    """Workers that cannot open the files: one line, exit 2, and no journal to 'resume'."""
+    import afmfit.distributed as D
+
+    monkeypatch.setattr(D, "_missing_paths", lambda paths, folder=False: list(paths))
+    out = tmp_path / "rows.csv"
+    res = CliRunner().invoke(main, ["fit", str(PDMS), "--out", str(out), "--dask", "local:1",
+                                    "--quiet"])
+    assert res.exit_code == 2 and "reachable from the workers" in res.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_cli_dask_option_and_missing_dask(monkeypatch, tmp_path):
     res = CliRunner().invoke(main, ["fit", str(PDMS), "--dask", "local:0"])
     assert res.exit_code == 2 and "local:N with N >= 1" in res.stderr
@@ -161,7 +173,7 @@ def test_killed_client_resumes_to_the_same_file(tmp_path):
     out = tmp_path / "cut.csv"
     journal = Path(str(out) + ".journal")
     cmd = [sys.executable, "-m", "afmfit", "fit", *args, "--out", str(out)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None:
         if journal.exists() and journal.read_bytes().count(b"\n") >= 6:
