@@ -10,10 +10,9 @@ One process, wall clock, median of `--repeat` runs (the table also gives the fas
    curves, every column decoded) and for ``afmformats.load_data(path)`` with every column
    decoded (afmformats decodes lazily, so the columns are asked for, as afmfit does).
 2. `--copies` copies of tests/data/fmt-jpk-fd_spot3-0192.jpk-force in a temporary folder, read
-   one after the other, the same two ways; then afmfit's loading step as it is today
-   (``afmfit.curves.io.load_curves``, through afmformats) against the route proposed for
-   io.py (``jpk.jpk_datasets`` + ``io._curve_from_afm`` + ``check_convertible``, what
-   ``load_curves`` would do with the change applied).
+   one after the other, the same two ways; then afmfit's loading step
+   (``afmfit.curves.io.load_curves``, which routes JPK files through the fast reader) against
+   the same with the reader declining everything (afmformats alone, the fall-back).
 """
 
 from __future__ import annotations
@@ -35,7 +34,6 @@ import afmformats  # noqa: E402
 
 from afmfit.curves import io as curves_io  # noqa: E402
 from afmfit.curves import jpk  # noqa: E402
-from afmfit.curves.preprocess import check_convertible  # noqa: E402
 
 DATA = ROOT / "tests" / "data"
 SPOT = DATA / "fmt-jpk-fd_spot3-0192.jpk-force"
@@ -66,22 +64,19 @@ def read_afmformats(paths: list[Path]) -> int:
     return n
 
 
-def load_today(paths: list[Path]) -> int:
+def load_now(paths: list[Path]) -> int:
+    """afmfit's loading step: load_curves, which routes JPK files through the fast reader."""
     return sum(len(curves_io.load_curves(p)) for p in paths)
 
 
-def load_routed(paths: list[Path]) -> int:
-    n = 0
-    for p in paths:
-        datasets = jpk.jpk_datasets(p)
-        if datasets is None:
-            raise RuntimeError(f"{p}: declined")
-        curves = [curves_io._curve_from_afm(p, i, d, {}, set(), len(datasets))
-                  for i, d in enumerate(datasets)]
-        for c in curves:
-            check_convertible(c)
-        n += len(curves)
-    return n
+def load_fallback(paths: list[Path]) -> int:
+    """load_curves with the fast reader declining everything: afmformats alone."""
+    real = jpk.jpk_datasets
+    jpk.jpk_datasets = lambda path: None
+    try:
+        return load_now(paths)
+    finally:
+        jpk.jpk_datasets = real
 
 
 def timed(fns: list, paths: list[Path], repeat: int) -> list[tuple[int, float, float]]:
@@ -151,8 +146,8 @@ def main(argv: list[str] | None = None) -> None:
         rows = [
             ("jpk.read_jpk", read_fast),
             ("afmformats.load_data + columns", read_afmformats),
-            ("afmfit load_curves today (afmformats)", load_today),
-            ("jpk_datasets + _curve_from_afm (proposed io.py route)", load_routed),
+            ("afmfit load_curves (fast reader, as routed)", load_now),
+            ("afmfit load_curves, afmformats only (the fall-back)", load_fallback),
         ]
         results = {}
         for (label, _), (n, med, fastest) in zip(
@@ -167,7 +162,7 @@ def main(argv: list[str] | None = None) -> None:
             "",
             "speed-up (medians; fastest runs in brackets): reading "
             f"{ratio(results, rows[1][0], rows[0][0])}; afmfit loading step "
-            f"{ratio(results, rows[2][0], rows[3][0])}",
+            f"{ratio(results, rows[3][0], rows[2][0])}",
         ]
     lines.append(f"load average at the end {os.getloadavg()[0]:.1f} (other processes share "
                  "this machine: the medians absorb some of their noise, not all)")
