@@ -1,0 +1,134 @@
+"""Rows before and after a refactor: fit every sample curve and tests/data file, compare.
+
+A refactor that must not change behaviour (issue 12: "the same rows on the sample curves and
+tests/data before and after, to 1e-10") is checked by writing the rows of the old code once
+and comparing the new code's rows against them::
+
+    python benchmarks/rows_unchanged.py --write benchmarks/results/rows_v0.2.0.json   # old code
+    python benchmarks/rows_unchanged.py --compare benchmarks/results/rows_v0.2.0.json # new code
+
+Four settings per file: r only (E and t deduced), r + t, r + E, and the file's own defaults
+(r from the header where there is one). Every number is compared to ``--rtol`` relative
+(default 1e-10, with 1e-300 absolute so that exact zeros stay exact); strings exactly, except
+the keys listed in ``VOLATILE`` (versions, timings). Keys added or removed are listed
+separately: a refactor that adds a field is reported, not failed, with ``--allow-new``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import warnings
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+#: keys whose values legitimately change between runs or versions
+VOLATILE = {"afmfit_version", "version", "elapsed_s", "wall_time_s"}
+SETTINGS = {
+    "r": dict(r=10e-6),
+    "r+t": dict(r=10e-6, t=0.03),
+    "r+E": dict(r=10e-6, E=100e3),
+    "defaults": dict(),
+}
+
+
+def _files() -> list[Path]:
+    sample = sorted((ROOT / "sample_curves").glob("*.csv"))
+    data = sorted(p for p in (ROOT / "tests" / "data").iterdir()
+                  if p.is_file() and not p.name.startswith(("LICENSE", "README")))
+    return sample + data
+
+
+def collect() -> dict[str, list[dict]]:
+    """All rows, keyed by ``"<file>|<setting>"`` (file relative to the repository)."""
+    import afmfit
+
+    out = {}
+    for path in _files():
+        rel = str(path.relative_to(ROOT))
+        for name, kw in SETTINGS.items():
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                try:
+                    rows = afmfit.fit(str(path), **kw).rows
+                except afmfit.AfmfitError as exc:  # settings no curve can use: a result too
+                    rows = [{"batch_error": str(exc)}]
+            for row in rows:
+                row["file"] = rel  # the absolute path differs between checkouts
+            out[f"{rel}|{name}"] = rows
+            print(f"{rel:70s} {name:9s} {len(rows)} rows", file=sys.stderr)
+    return out
+
+
+def _diff(a, b, rtol: float, where: str, diffs: list, allow_new: bool) -> None:
+    if isinstance(a, dict) and isinstance(b, dict):
+        for k in sorted(set(a) | set(b)):
+            if k in VOLATILE:
+                continue
+            if k not in a:
+                if not allow_new:
+                    diffs.append(f"{where}.{k}: new key (value {b[k]!r:.80})")
+                continue
+            if k not in b:
+                diffs.append(f"{where}.{k}: key removed (was {a[k]!r:.80})")
+                continue
+            _diff(a[k], b[k], rtol, f"{where}.{k}", diffs, allow_new)
+    elif isinstance(a, list) and isinstance(b, list):
+        if len(a) != len(b):
+            diffs.append(f"{where}: length {len(a)} -> {len(b)}")
+            return
+        for i, (x, y) in enumerate(zip(a, b)):
+            _diff(x, y, rtol, f"{where}[{i}]", diffs, allow_new)
+    elif isinstance(a, (int, float)) and isinstance(b, (int, float)) \
+            and not isinstance(a, bool) and not isinstance(b, bool):
+        if math.isnan(a) and math.isnan(b):
+            return
+        if not math.isclose(a, b, rel_tol=rtol, abs_tol=1e-300):
+            rel = abs(a - b) / max(abs(a), abs(b), 1e-300)
+            diffs.append(f"{where}: {a!r} -> {b!r} (rel {rel:.2e})")
+    elif a != b:
+        diffs.append(f"{where}: {a!r:.100} -> {b!r:.100}")
+
+
+def compare(before: dict, after: dict, rtol: float, allow_new: bool) -> list[str]:
+    """Every difference between two collections of rows, as one line each."""
+    diffs: list[str] = []
+    for key in sorted(set(before) | set(after)):
+        if key not in after:
+            diffs.append(f"{key}: missing now")
+        elif key not in before:
+            diffs.append(f"{key}: not in the snapshot")
+        else:
+            _diff(before[key], after[key], rtol, key, diffs, allow_new)
+    return diffs
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    g = ap.add_mutually_exclusive_group(required=True)
+    g.add_argument("--write", type=Path, help="write the rows of this code to this JSON file")
+    g.add_argument("--compare", type=Path, help="compare the rows of this code with this file")
+    ap.add_argument("--rtol", type=float, default=1e-10)
+    ap.add_argument("--allow-new", action="store_true", help="new keys are not differences")
+    args = ap.parse_args(argv)
+    rows = collect()
+    if args.write:
+        args.write.parent.mkdir(parents=True, exist_ok=True)
+        args.write.write_text(json.dumps(rows, indent=1, sort_keys=True, default=str))
+        print(f"wrote {sum(len(v) for v in rows.values())} rows to {args.write}")
+        return 0
+    before = json.loads(args.compare.read_text())
+    after = json.loads(json.dumps(rows, default=str))
+    diffs = compare(before, after, args.rtol, args.allow_new)
+    n = sum(len(v) for v in after.values())
+    for line in diffs[:200]:
+        print(line)
+    print(f"{n} rows, {len(diffs)} differences at rtol {args.rtol:g}"
+          + (" (first 200 shown)" if len(diffs) > 200 else ""))
+    return 1 if diffs else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
