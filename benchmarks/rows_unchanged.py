@@ -79,7 +79,7 @@ def _diff(a, b, rtol: float, where: str, diffs: list, allow_new: bool) -> None:
         if len(a) != len(b):
             diffs.append(f"{where}: length {len(a)} -> {len(b)}")
             return
-        for i, (x, y) in enumerate(zip(a, b)):
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
             _diff(x, y, rtol, f"{where}[{i}]", diffs, allow_new)
     elif isinstance(a, (int, float)) and isinstance(b, (int, float)) \
             and not isinstance(a, bool) and not isinstance(b, bool):

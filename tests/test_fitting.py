@@ -333,7 +333,7 @@ def test_gauss_newton_and_least_squares_agree(monkeypatch):
     z, f = synthetic(tab.force, seed=12, r=RADIUS, E=E_TRUE, t=T_TRUE, nu=NU,
                      contact="frictionless")
     gn = F.fit_model((z, f), tab.force, {"E": None}, fixed)
-    monkeypatch.setattr(F, "_gauss_newton", lambda *a, **k: None)
+    monkeypatch.setattr(F.core, "_gauss_newton", lambda *a, **k: None)
     ls = F.fit_model((z, f), tab.force, {"E": None}, fixed)
     assert gn.message == "Gauss-Newton converged" and gn.message != ls.message
     assert gn.values["E"] == pytest.approx(ls.values["E"], rel=1e-6)

@@ -116,8 +116,8 @@ def test_a_failing_side_stage_keeps_the_result(table, tmp_path, monkeypatch, cap
     def boom(*a, **k):
         raise RuntimeError("adhesion exploded")
 
-    monkeypatch.setattr(F, "adhesion_check", boom)
-    monkeypatch.setattr(F, "powerlaw", lambda *a, **k: (_ for _ in ()).throw(
+    monkeypatch.setattr(F.core, "adhesion_check", boom)
+    monkeypatch.setattr(F.core, "powerlaw", lambda *a, **k: (_ for _ in ()).throw(
         OverflowError("math range error")))
     row = batch.fit_paths([str(tmp_path / "c.csv")], r=R, t=0.0, progress=False)[0]
     _clean([row], capfd)
@@ -137,7 +137,7 @@ def test_a_failing_needed_stage_keeps_the_earlier_ones(table, tmp_path, monkeypa
             raise ZeroDivisionError("float division by zero")
         return real(data, model, *a, **k)
 
-    monkeypatch.setattr(F, "fit_model", failing)
+    monkeypatch.setattr(F.core, "fit_model", failing)
     row = batch.fit_paths([str(tmp_path / "c.csv")], r=R, progress=False)[0]
     _clean([row], capfd)
     assert row["error"] and row["error_stage"] == "model"
