@@ -228,7 +228,7 @@ def test_ctrl_c_on_a_dask_batch_resumes_to_the_same_file(tmp_path):
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
-    assert "--resume" in err.splitlines()[-1] and "Traceback" not in err
+    assert "--resume" in err.splitlines()[-1] and "Traceback" not in err, err
     assert not out.exists() and journal.exists()
     res = subprocess.run([*cmd, "--resume"], capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr
