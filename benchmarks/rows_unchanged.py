@@ -41,6 +41,17 @@ def _files() -> list[Path]:
     return sample + data
 
 
+def _relative(obj):
+    """`obj` with this checkout's absolute path written as ``<ROOT>`` (checkouts differ)."""
+    if isinstance(obj, str):
+        return obj.replace(str(ROOT), "<ROOT>")
+    if isinstance(obj, dict):
+        return {k: _relative(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_relative(v) for v in obj]
+    return obj
+
+
 def collect() -> dict[str, list[dict]]:
     """All rows, keyed by ``"<file>|<setting>"`` (file relative to the repository)."""
     import afmfit
@@ -56,8 +67,8 @@ def collect() -> dict[str, list[dict]]:
                 except afmfit.AfmfitError as exc:  # settings no curve can use: a result too
                     rows = [{"batch_error": str(exc)}]
             for row in rows:
-                row["file"] = rel  # the absolute path differs between checkouts
-            out[f"{rel}|{name}"] = rows
+                row["file"] = rel
+            out[f"{rel}|{name}"] = _relative(rows)
             print(f"{rel:70s} {name:9s} {len(rows)} rows", file=sys.stderr)
     return out
 
