@@ -162,7 +162,7 @@ def test_cli_from_json_max_curves_and_missing_source(rows, table, tmp_path, monk
     rows[0]["file"] = str(tmp_path / "gone.csv")  # the source has disappeared
     res_json = tmp_path / "results.json"
     res_json.write_text(json.dumps(rows))
-    monkeypatch.setattr(rep, "_table_for", lambda rows, t: (table, None))
+    monkeypatch.setattr("afmfit.reporting.writer.table_for", lambda rows, t: (table, None))
     out = tmp_path / "rep.pdf"
     r = CliRunner().invoke(report_cmd, [str(res_json), "--pdf", str(out), "--max-curves", "1",
                                         "--quiet"])

@@ -1,0 +1,245 @@
+"""What the report draws, computed: the force table, reloaded curves, model curves.
+
+No matplotlib here. :func:`curve_data` gathers everything a curve page's panels draw (the
+prepared approach/retract reloaded from the row's source, indentation, the model curves over
+the drawn depth range) into one :class:`CurveData`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from afmfit import reference
+from afmfit.errors import AfmfitError
+from afmfit.reporting.rows import contact_of, fin, first_of, num, row_curve_index, row_file
+
+
+def table_for(rows: Sequence[Mapping], table) -> tuple[Any, str | None]:
+    """(ForceTable or None, note). `table`: a ForceTable, a path, or None (the rows' table,
+    else the default)."""
+    from afmfit.table import ForceTable, load_table
+
+    if isinstance(table, ForceTable):
+        return table, None
+    cands = []
+    if table is not None:
+        cands.append(str(table))
+    for r in rows:
+        p = first_of(r, "table_path", "table")
+        if isinstance(p, str) and p and p not in cands:
+            cands.append(p)
+    cands.append(None)
+    notes = []
+    for c in cands:
+        try:
+            return load_table(c), None
+        except AfmfitError as exc:
+            notes.append(str(exc))
+    return None, notes[0] if notes else "no force table"
+
+
+@dataclass
+class Reloaded:
+    """The prepared approach/retract of a row's curve, or None with a note saying why."""
+
+    approach: Any = None
+    retract: Any = None
+    note: str | None = None
+
+
+def _source(row: Mapping, src: str, base_dir: Path | None) -> Path:
+    cands = [Path(str(v)) for v in (row.get("source_path"), row.get("file"), src) if v]
+    if base_dir is not None:
+        cands += [base_dir / c for c in cands if not c.is_absolute()]
+        cands += [base_dir / c.name for c in cands]
+    return next((c for c in cands if c.is_file()), Path(src))
+
+
+def _load_options(row: Mapping) -> dict:
+    kw = {}
+    for key, opt in (("k", "k"), ("k_N_per_m", "k"), ("spring_constant_N_per_m", "k"),
+                     ("invols", "invols"), ("invols_m_per_V", "invols"),
+                     ("sensitivity_m_per_V", "invols"), ("units", "units")):
+        v = first_of(row, key)
+        if v is None and isinstance(row.get("preprocessing"), Mapping):
+            v = row["preprocessing"].get(key)
+        if v is not None and opt not in kw:
+            kw[opt] = v
+    return kw
+
+
+def reload(row: Mapping, base_dir: Path | None) -> Reloaded:
+    """The row's curve read again from its source (``load_curves`` + ``prepare`` with the
+    row's preprocessing settings); relative paths are also looked for in `base_dir`."""
+    from afmfit.curves import load_curves, prepare
+
+    src = row_file(row)
+    if not src:
+        return Reloaded(note="the row names no source file")
+    p = _source(row, src, base_dir)
+    if not p.exists():
+        return Reloaded(note=f"source {src} not found")
+    kw = _load_options(row)
+    segment = str(first_of(row, "segment", default="approach"))
+    prep_kw = {}
+    tilt = first_of(row, "tilt", "baseline_tilt")
+    if isinstance(tilt, bool):
+        prep_kw["tilt"] = tilt
+    try:
+        curves = load_curves(p, **kw)
+        i = row_curve_index(row)
+        if not 0 <= i < len(curves):
+            return Reloaded(note=f"{src} has {len(curves)} curves; no curve {i}")
+        c = curves[i]
+        app = prepare(c, segment, **prep_kw)
+        ret = None
+        other = "retract" if segment == "approach" else None
+        if other and c.retract is not None and len(c.retract) > 0:
+            ret = prepare(c, other, **prep_kw)
+        return Reloaded(app, ret)
+    except AfmfitError as exc:
+        return Reloaded(note=f"cannot reload {src}: {exc}")
+
+
+def model_force(row: Mapping, table):
+    """(F(δ), name) of the fitted model: the table when it can evaluate the row's
+    parameters, else Sneddon when t = 0; (None, "") when there is none."""
+    r, E = num(row.get("r_m")), num(row.get("E_Pa"))
+    nu = num(row.get("nu")) if fin(row.get("nu")) else 0.5
+    t = num(row.get("t_N_per_m")) if fin(row.get("t_N_per_m")) else 0.0
+    if not (r > 0 and E > 0):
+        return None, ""
+    if table is not None:
+        def f(d):
+            return table.force(np.asarray(d, dtype=float), r, E, t, nu, contact_of(row))
+        name = "table model" if t else "table model (t=0)"
+        try:
+            f(np.array([1e-3 * r]))
+            return f, name
+        except AfmfitError:
+            pass
+    if t:
+        return None, ""
+    Es = reference.reduced_modulus(E, nu)
+    return (lambda d: reference.sneddon_force(np.asarray(d, dtype=float), r, Es)), "Sneddon"
+
+
+def safe(fn, d) -> np.ndarray:
+    """fn(d) as floats, NaN where the model cannot be evaluated."""
+    try:
+        with np.errstate(all="ignore"):
+            return np.asarray(fn(d), dtype=float)
+    except (AfmfitError, ValueError, FloatingPointError):
+        return np.full(np.shape(d), np.nan)
+
+
+def apparent_E_model(fn, depths, r, nu, n=300) -> np.ndarray:
+    """Apparent Hertz E (Pa) of the model curve itself, fitted on [0, depth] (uniform
+    samples), at each of `depths` (m)."""
+    out = []
+    for dep in np.asarray(depths, dtype=float):
+        d = np.linspace(dep / n, dep, n)
+        F = safe(fn, d)
+        g = d ** 1.5
+        c = float(np.sum(g * F) / np.sum(g * g))
+        out.append(0.75 * c * (1 - nu * nu) / math.sqrt(r))
+    return np.array(out)
+
+
+def table_b_of_tau(table, nu: float, contact: str):
+    """(tau grid, b) of the canonical power law of the table model at each grid τ."""
+    taus, bs = [], []
+    E = 1.0 - nu * nu  # so that E* = 1, r = 1: t = tau
+    for tau in table.tau:
+        try:
+            pl = reference.canonical_powerlaw(
+                lambda d, tau=tau: table.force(d, 1.0, E, float(tau), nu, contact), 1.0)
+        except (AfmfitError, ValueError, np.linalg.LinAlgError):
+            continue
+        taus.append(float(tau))
+        bs.append(pl.b)
+    return np.array(taus), np.array(bs)
+
+
+@dataclass
+class CurveData:
+    """Everything the panels of one curve page draw (SI units).
+
+    ``delta``/``force`` are the reloaded approach as indentation and force (None without
+    data); ``dm`` the depths the models are drawn over; ``models`` (label, F(dm), colour,
+    line style) of the power law, Hertz and the fitted model ``fn`` named ``model_name``.
+    """
+
+    reloaded: Reloaded
+    table: Any
+    z0: float
+    r: float
+    nu: float
+    a: float
+    b: float
+    fn: Any
+    model_name: str
+    delta: np.ndarray | None = None
+    force: np.ndarray | None = None
+    dmax: float = float("nan")
+    dm: np.ndarray = field(default_factory=lambda: np.array([]))
+    models: list = field(default_factory=list)
+
+    @property
+    def approach(self):
+        return self.reloaded.approach
+
+    @property
+    def retract(self):
+        return self.reloaded.retract
+
+    @property
+    def note(self):
+        return self.reloaded.note
+
+
+def _depth_range(row: Mapping, delta, r: float) -> float:
+    """Deepest indentation to draw the models to: the data's, else the row's, else r/4."""
+    if delta is not None and np.any(delta > 0):
+        dmax = float(np.max(delta))
+    else:
+        dep = (row.get("apparent_E") or {}).get("depth_m") or []
+        dep = [x for x in dep if fin(x)]
+        dmax = max(dep) if dep else num(row.get("powerlaw_delta_max_m"))
+    if not (dmax > 0) and r > 0:
+        dmax = 0.25 * r
+    return dmax
+
+
+def _model_curves(cd: CurveData, hz: float) -> list:
+    dm, out = cd.dm, []
+    if dm.size and math.isfinite(cd.a) and math.isfinite(cd.b):
+        out.append(("power law a·δ^b", cd.a * dm ** cd.b, "tab:green", "--"))
+    if dm.size and math.isfinite(hz) and cd.r > 0:
+        out.append(("Hertz (t=0)", reference.hertz_force(
+            dm, cd.r, reference.reduced_modulus(hz, cd.nu)), "tab:orange", ":"))
+    if dm.size and cd.fn is not None:
+        out.append((cd.model_name, safe(cd.fn, dm), "tab:red", "-"))
+    return out
+
+
+def curve_data(row: Mapping, table, base_dir: Path | None) -> CurveData:
+    """The :class:`CurveData` of a fitted row: its curve reloaded, its models evaluated."""
+    fn, model_name = model_force(row, table)
+    cd = CurveData(reload(row, base_dir), table, z0=num(row.get("contact_point_m")),
+                   r=num(row.get("r_m")),
+                   nu=num(row.get("nu")) if fin(row.get("nu")) else 0.5,
+                   a=num(row.get("a")), b=num(row.get("b")), fn=fn, model_name=model_name)
+    if cd.approach is not None and math.isfinite(cd.z0):
+        cd.delta = cd.z0 - cd.approach.tip_position_m
+        cd.force = cd.approach.force_N
+    cd.dmax = _depth_range(row, cd.delta, cd.r)
+    cd.dm = np.linspace(cd.dmax / 400, cd.dmax, 400) if cd.dmax > 0 else np.array([])
+    cd.models = _model_curves(cd, num(row.get("hertz_E_Pa")))
+    return cd

@@ -1,0 +1,281 @@
+"""The report's text: numbers with SI prefixes, the deduced parameter, regimes, page lines.
+
+Every string the pages print is made here (no matplotlib): the summary's settings block and
+table lines, the curve page's value lines, the failed curve's lines.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import textwrap
+from collections.abc import Mapping, Sequence
+
+from afmfit import __version__
+from afmfit.errors import AfmfitError
+from afmfit.reporting.rows import (
+    UNITS,
+    contact_of,
+    fin,
+    first_of,
+    is_bad,
+    label,
+    main_param,
+    num,
+)
+
+#: F/F_Sneddon departure below which a curve is called "Sneddon/Hertz ok" in the regime column
+REGIME_TOLERANCE = 0.01
+_PREFIX = [(1e9, "G"), (1e6, "M"), (1e3, "k"), (1.0, ""), (1e-3, "m"), (1e-6, "µ"),
+           (1e-9, "n"), (1e-12, "p"), (1e-15, "f")]
+#: header of the summary's results table (the widths of :func:`summary_line`)
+SUMMARY_HEAD = (f"{'#':>3} {'curve':<22} {'deduced':<34} {'a':>9} {'b':>7} {'Hertz E':>11} "
+                f"{'tau':>9} {'regime':<18} {'w':>2}")
+#: footnote of every summary page
+SUMMARY_FOOT = ("deduced: value [95 % interval, same unit]; a [N/m^b], b of F = a·δ^b on "
+                "(0, r/4]; Hertz E: paraboloid, t = 0; tau = t/(r E*); w: number of warnings")
+
+
+def scale(value: float) -> tuple[float, str]:
+    """(factor, SI prefix) to print `value` with 1 to 999 before the prefix."""
+    a = abs(value)
+    if not math.isfinite(a) or a == 0:
+        return 1.0, ""
+    for s, p in _PREFIX:
+        if a >= s * 0.9995:
+            return s, p
+    return _PREFIX[-1]
+
+
+def format_value(value, unit: str = "", digits: int = 4) -> str:
+    """A number as the report prints it, with an SI prefix when it has a unit.
+
+    Parameters
+    ----------
+    value : float or None
+        The value in SI units.
+    unit : str, optional
+        SI unit symbol (``"Pa"``, ``"N/m"``, ``"m"``); empty: no prefix.
+    digits : int, optional
+        Significant digits.
+
+    Returns
+    -------
+    str
+        e.g. ``format_value(5012.07, "Pa") == "5.012 kPa"``; ``"-"`` for None or NaN.
+    """
+    if not fin(value):
+        return "-"
+    v = float(value)
+    if not unit:
+        return f"{v:.{digits}g}"
+    s, p = scale(v)
+    return f"{v / s:.{digits}g} {p}{unit}"
+
+
+def interval_text(lo, hi, unit: str, scale_of: float) -> str:
+    """`` [lo, hi]`` in the prefix of `scale_of` (empty when a bound is missing)."""
+    if not (fin(lo) and fin(hi)):
+        return ""
+    s, p = scale(scale_of)
+    return f" [{float(lo) / s:.4g}, {float(hi) / s:.4g}]"
+
+
+def param_text(row: Mapping, name: str | None = None) -> str:
+    """The deduced parameter as the summary prints it.
+
+    Parameters
+    ----------
+    row : mapping
+        A result row.
+    name : str, optional
+        ``"E"``, ``"t"`` or ``"r"`` (default: the row's first ``solved_for``).
+
+    Returns
+    -------
+    str
+        e.g. ``"E = 5.012 kPa [4.995, 5.029]"``; ``"t < 1 mN/m (bound)"`` when the row
+        holds a bound instead of a value; ``"E = -"`` when it holds neither.
+    """
+    name = name or main_param(row)
+    key, unit = UNITS.get(name, (name, ""))
+    v = row.get(key)
+    iv = row.get(f"interval_{key}") or [None, None]
+    if not fin(v):
+        bound = row.get("bound")
+        if isinstance(bound, Mapping) and bound.get("parameter") in (name, key):
+            side = bound.get("side", "")
+            op = "<" if str(side).startswith(("u", "<", "max")) else ">"
+            return f"{name} {op} {format_value(bound.get('value'), unit)} (bound)"
+        return f"{name} = -"
+    return f"{name} = {format_value(v, unit)}{interval_text(iv[0], iv[1], unit, float(v))}"
+
+
+def regime(row: Mapping, table) -> str:
+    """Short regime text: the row's verdict (abbreviated) and, with a table, the tension's
+    share of the force at the deepest fitted depth (F/F_Sneddon − 1)."""
+    reg = row.get("regime")
+    if isinstance(reg, Mapping):
+        reg = reg.get("name")
+    short = None
+    if isinstance(reg, str) and reg:
+        low = reg.lower()
+        short = ("Hertz ok" if "within" in low else "tension" if "tension" in low
+                 else reg[:12])
+    derived = _derived_regime(row, table)
+    if short is None:
+        return derived
+    return f"{short} {derived[derived.index('('):]}" if "(" in derived else short
+
+
+def _derived_regime(row: Mapping, table) -> str:
+    tau = num(row.get("tau"))
+    if not math.isfinite(tau):
+        return "Sneddon (t=0)"
+    if tau <= 0:
+        return "t = 0"
+    r = num(row.get("r_m"))
+    dmax = num(row.get("powerlaw_delta_max_m"))
+    dr = 0.25 if not (math.isfinite(dmax) and math.isfinite(r) and r > 0) else dmax / r
+    excess = None
+    if table is not None:
+        try:
+            dr = min(max(dr, float(table.delta[0])), float(table.delta[-1]))
+            nu = num(row.get("nu")) if fin(row.get("nu")) else 0.5
+            excess = math.expm1(float(table.log_ratio(dr, tau, nu, contact_of(row))))
+        except AfmfitError:
+            excess = None
+    if excess is None:
+        return "tension" if tau > 1e-2 else "Hertz-like"
+    if abs(excess) < REGIME_TOLERANCE:
+        return f"Hertz ok ({100 * excess:+.1f}%)"
+    return f"tension ({100 * excess:+.0f}%)"
+
+
+def wrap(text: str, width: int) -> list[str]:
+    """`text` cut into lines of at most `width` characters (one empty line for no text)."""
+    return textwrap.wrap(str(text), width) or [""]
+
+
+def quality_text(row: Mapping) -> str:
+    """``quality: <verdict> (<reasons>)``, empty when the row has no verdict."""
+    q = row.get("quality")
+    if not q:
+        return ""
+    reasons = row.get("quality_reasons") or []
+    return f"quality: {q}" + (" (" + "; ".join(reasons) + ")" if reasons else "")
+
+
+def _uniq(rows: Sequence[Mapping], *keys) -> str:
+    """The distinct values of the first of `keys` over the rows, at most four, joined."""
+    vals = []
+    for r in rows:
+        if is_bad(r) and not any(k in r for k in keys):
+            continue
+        v = first_of(r, *keys)
+        if isinstance(v, list | dict):
+            v = json.dumps(v)
+        elif isinstance(v, float):
+            v = f"{v:.4g}"
+        if v is not None and v not in vals:
+            vals.append(v)
+    if not vals:
+        return "-"
+    return ", ".join(str(v) for v in vals[:4]) + (" ..." if len(vals) > 4 else "")
+
+
+def _methods(rows: Sequence[Mapping]) -> str:
+    out = []
+    for r in rows:
+        m = r.get("interval_method")
+        vals = m.values() if isinstance(m, Mapping) else ([m] if m else [])
+        out += [str(v) for v in vals if str(v) not in out]
+    return ", ".join(dict.fromkeys(out)) or "-"
+
+
+def settings_lines(rows: Sequence[Mapping], table, table_note) -> list[str]:
+    """The settings block of the first summary page: batch settings, versions, the table."""
+    good = [r for r in rows if not is_bad(r)]
+    lines = [
+        f"curves: {len(rows)} ({len(good)} fitted, {len(rows) - len(good)} failed)",
+        f"solved for: {_uniq(rows, 'solved_for')}    model: {_uniq(rows, 'model')}    "
+        f"nu: {_uniq(rows, 'nu')}    contact: {contact_of(rows[0]) if rows else '-'}",
+        f"onset: {_uniq(rows, 'onset_method', 'onset', 'contact_method')}    fit range: "
+        f"{_uniq(rows, 'fit_range', 'range')} (deepest fitted δ: "
+        f"{_uniq(rows, 'fit_delta_max_m')} m)    segment: {_uniq(rows, 'segment')}",
+        f"tip radius r: {_uniq(rows, 'r_m')} m    interval: {_uniq(rows, 'interval_level')} "
+        f"({_methods(rows)})",
+        f"afmfit version (fit): {_uniq(rows, 'afmfit_version', 'version')}    (report): "
+        f"{__version__}",
+    ]
+    hashes = _uniq(rows, "table_hash", "table_sha256", "table_content_hash")
+    if table is not None:
+        lines.append(f"table: {table.path}")
+        lines.append(f"  sha256 {table.content_hash}")
+        lines.append(f"  tau in [{table.tau[0]:.3g}, {table.tau[-1]:.3g}], delta/r in "
+                     f"[{table.delta[0]:.3g}, {table.delta[-1]:.3g}], slices "
+                     f"{', '.join(sorted(table.slices))}")
+        lines.append(f"  measured accuracy (relative error of F): {table.accuracy:.2g}")
+        if hashes != "-" and table.content_hash and table.content_hash not in hashes:
+            lines.append(f"  NOTE: the fits used table hash {hashes}, not this one")
+    else:
+        lines.append(f"table: none loaded ({table_note}); rows name "
+                     f"{_uniq(rows, 'table_path', 'table')} {hashes}")
+    return lines
+
+
+def summary_line(i: int, row: Mapping, table) -> str:
+    """Line `i` of the summary's results table (columns of :data:`SUMMARY_HEAD`)."""
+    lab = label(row, i)
+    lab = lab if len(lab) <= 22 else "..." + lab[-19:]
+    if is_bad(row):
+        return f"{i:>3} {lab:<22} FAILED: see below"
+    return (f"{i:>3} {lab:<22} {param_text(row):<34} "
+            f"{format_value(row.get('a')):>9} {format_value(row.get('b')):>7} "
+            f"{format_value(row.get('hertz_E_Pa'), 'Pa'):>11} "
+            f"{format_value(row.get('tau'), '', 3):>9} "
+            f"{regime(row, table)[:18]:<18} {len(row.get('warnings') or []):>2}")
+
+
+def headline(row: Mapping) -> str:
+    """The first line of a curve page: the deduced parameter, model, rms and R²."""
+    return (param_text(row) + f"    model: {row.get('model') or '-'}    "
+            f"rms {format_value(row.get('rms_N'), 'N', 3)}    R² "
+            f"{format_value(row.get('r2'), '', 5)}")
+
+
+def value_lines(row: Mapping, table) -> list[str]:
+    """The values block of a curve page: E, t, r, ν, τ, a, b, Hertz/Sneddon E, onset, regime."""
+    t = row.get("t_N_per_m")
+    t_iv = (interval_text(*(row.get("interval_t_N_per_m") or [None, None]), "N/m", num(t))
+            if fin(t) else "")
+    return [
+        param_text(row, "E") if "E" in (row.get("solved_for") or []) else
+        f"E = {format_value(row.get('E_Pa'), 'Pa')} (held)",
+        f"t = {format_value(t, 'N/m')}" + t_iv,
+        f"r = {format_value(row.get('r_m'), 'm')}   ν = {format_value(row.get('nu'), '', 3)}",
+        f"τ = t/(r E*) = {format_value(row.get('tau'), '', 4)}   eq. 3: "
+        f"{format_value(row.get('tau_eq3'), '', 3)}",
+        f"a = {format_value(row.get('a'))} N/m^b   b = {format_value(row.get('b'))}"
+        f" ± {format_value(row.get('se_b'), '', 2)}",
+        f"Hertz E = {format_value(row.get('hertz_E_Pa'), 'Pa')}   Sneddon E = "
+        f"{format_value(row.get('sneddon_E_Pa'), 'Pa')}",
+        f"contact point = {format_value(row.get('contact_point_m'), 'm', 6)}",
+        f"regime: {regime(row, table)}",
+    ]
+
+
+def failure_lines(row: Mapping) -> list[tuple[str, str]]:
+    """(text, colour) lines of a failed curve's page: the stage it stopped at, why, the
+    other stages that failed and what was found before it stopped."""
+    stage = row.get("error_stage") or "-"
+    lines = [(f"stopped at stage: {stage}", "tab:red")]
+    lines += [(piece, "tab:red") for piece in wrap(f"why: {row.get('error')}", 110)]
+    for st, msg in (row.get("errors") or {}).items():
+        if st != stage:
+            lines += [(piece, "0.2") for piece in wrap(f"also not computed: {st}: {msg}", 110)]
+    if fin(row.get("hertz_E_Pa")) or fin(row.get("sneddon_E_Pa")):
+        lines.append((f"found before it stopped: Hertz E = "
+                      f"{format_value(row.get('hertz_E_Pa'), 'Pa')}   Sneddon E = "
+                      f"{format_value(row.get('sneddon_E_Pa'), 'Pa')}", "0.2"))
+    return lines

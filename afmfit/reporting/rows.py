@@ -1,0 +1,230 @@
+"""Result rows for the report: reading them, the fields it looks up, and the page plan.
+
+No plotting here (and no matplotlib import): :func:`load_rows`, :func:`page_plan` and the row
+accessors are cheap to import.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+from afmfit.errors import InputError
+
+#: results-table lines per summary page
+ROWS_PER_SUMMARY_PAGE = 28
+#: parameter name -> (row key, SI unit)
+UNITS = {"E": ("E_Pa", "Pa"), "t": ("t_N_per_m", "N/m"), "r": ("r_m", "m")}
+
+
+def load_rows(path) -> list[dict]:
+    """Read result rows from a JSON file.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A JSON file holding a list of row objects, one row object, or an object with a
+        ``"rows"`` (also ``"results"``/``"curves"``) list, as ``afmfit fit --json`` writes.
+
+    Returns
+    -------
+    list of dict
+        The rows, in file order.
+
+    Raises
+    ------
+    InputError
+        The file is missing, a folder, unreadable, not JSON, empty, or not fit results
+        (no ``E_Pa``/``solved_for``/``error`` key in any row).
+    """
+    p = Path(path)
+    if not p.exists():
+        raise InputError(f"{p}: no such file")
+    if p.is_dir():
+        raise InputError(f"{p}: is a directory; give the JSON of 'afmfit fit --json'")
+    try:
+        text = p.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"{p}: cannot read it ({exc})") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{p}: not valid JSON (line {exc.lineno}: {exc.msg}); give the output "
+                         "of 'afmfit fit --json'") from None
+    if isinstance(data, Mapping):
+        for key in ("rows", "results", "curves"):
+            if isinstance(data.get(key), list):
+                data = data[key]
+                break
+        else:
+            data = [data]
+    if not isinstance(data, list) or not data:
+        raise InputError(f"{p}: holds no result rows (expected a JSON list of fit results)")
+    bad = [i for i, r in enumerate(data) if not isinstance(r, Mapping)]
+    if bad:
+        raise InputError(f"{p}: entry {bad[0]} is not a JSON object (a fit result row)")
+    rows = [dict(r) for r in data]
+    if not any(("E_Pa" in r or "error" in r or "solved_for" in r) for r in rows):
+        raise InputError(f"{p}: these are not afmfit fit results (no E_Pa/solved_for/error "
+                         "keys); give the output of 'afmfit fit --json'")
+    return rows
+
+
+def check_rows(rows) -> list[dict]:
+    """`rows` (one mapping or an iterable of them) as a new list of dicts; InputError if
+    there are none or one is not a mapping."""
+    if isinstance(rows, Mapping):
+        rows = [rows]
+    rows = list(rows)
+    if not rows:
+        raise InputError("nothing to report: no result rows")
+    for i, r in enumerate(rows):
+        if not isinstance(r, Mapping):
+            raise InputError(f"result row {i} is not a dict (got {type(r).__name__})")
+    return [dict(r) for r in rows]
+
+
+def first_of(row: Mapping, *keys, default=None):
+    """The first of `keys` the row (else its ``settings`` mapping) holds a non-None value for."""
+    for k in keys:
+        if k in row and row[k] is not None:
+            return row[k]
+    settings = row.get("settings")
+    if isinstance(settings, Mapping):
+        for k in keys:
+            if k in settings and settings[k] is not None:
+                return settings[k]
+    return default
+
+
+def row_file(row: Mapping) -> str | None:
+    """The source file of a row.
+
+    Parameters
+    ----------
+    row : mapping
+        A result row; the file is its ``source_path``, ``file``, ``source`` or ``path``.
+
+    Returns
+    -------
+    str or None
+        The path as written in the row, None when it names none.
+    """
+    v = first_of(row, "source_path", "file", "source", "path")
+    return None if v is None else str(v)
+
+
+def row_curve_index(row: Mapping) -> int:
+    """The curve index within its file.
+
+    Parameters
+    ----------
+    row : mapping
+        A result row; the index is its ``curve``, ``curve_index`` or ``index``.
+
+    Returns
+    -------
+    int
+        The index, 0 when the row has none or it is not an integer.
+    """
+    v = first_of(row, "curve", "curve_index", "index", default=0)
+    try:
+        return int(v)
+    except (TypeError, ValueError):
+        return 0
+
+
+def label(row: Mapping, i: int) -> str:
+    """The curve's name on the pages: its label, else file name and index, else ``curve i``."""
+    lab = row.get("label")
+    if lab:
+        return str(lab)
+    f = row_file(row)
+    if f:
+        c = first_of(row, "curve", "curve_index", "index")
+        return Path(f).name if c is None else f"{Path(f).name}#{row_curve_index(row)}"
+    return f"curve {i}"
+
+
+def is_bad(row: Mapping) -> bool:
+    """True for a curve that could not be fitted (the row has an ``error``)."""
+    return bool(row.get("error"))
+
+
+def num(v) -> float:
+    """`v` as a float, NaN when it is not a number."""
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        return float("nan")
+    return x
+
+
+def fin(v) -> bool:
+    """True when `v` is a finite number."""
+    return math.isfinite(num(v))
+
+
+def main_param(row: Mapping) -> str:
+    """The deduced parameter's name (first of ``solved_for``; ``"E"`` by default)."""
+    sf = row.get("solved_for") or ["E"]
+    return str(sf[0]) if sf else "E"
+
+
+def contact_of(row: Mapping) -> str:
+    """The tip-sample contact condition of the row (``frictionless`` by default)."""
+    return str(first_of(row, "contact", default="frictionless"))
+
+
+def grid_position(row: Mapping) -> tuple[float, float] | None:
+    """(x, y) of the row on a force map, None when the row carries no grid position."""
+    for keys in (("grid_x", "grid_y"), ("ix", "iy"), ("map_x", "map_y"), ("x_m", "y_m"),
+                 ("position_x_m", "position_y_m")):
+        if all(fin(first_of(row, k)) for k in keys):
+            return float(first_of(row, keys[0])), float(first_of(row, keys[1]))
+    for key in ("grid_index", "map_index", "grid", "position_m", "position"):
+        v = first_of(row, key)
+        if isinstance(v, Sequence) and not isinstance(v, str) and len(v) == 2 \
+                and all(fin(x) for x in v):
+            return float(v[0]), float(v[1])
+    return None
+
+
+def is_map(rows: Sequence[Mapping]) -> bool:
+    """True when at least two rows carry a force-map grid position."""
+    pos = [grid_position(r) for r in rows]
+    return sum(p is not None for p in pos) >= 2
+
+
+def page_plan(rows: Sequence[Mapping], max_curves: int | None = None) -> list[str]:
+    """Names of the pages of the report of `rows`, in order.
+
+    Parameters
+    ----------
+    rows : sequence of mapping
+        Result rows.
+    max_curves : int, optional
+        At most this many ``curve:<i>`` pages, in row order (None: one per row).
+
+    Returns
+    -------
+    list of str
+        ``summary:<k>`` (one per :data:`ROWS_PER_SUMMARY_PAGE` rows), ``curve:<i>`` (fitted
+        or failed), ``model``, ``batch`` (two or more fitted curves), ``map`` (two or more
+        rows with a grid position); see docs/method/report.md.
+    """
+    n = len(rows)
+    n_sum = max(1, math.ceil(n / ROWS_PER_SUMMARY_PAGE))
+    pages = [f"summary:{k}" for k in range(n_sum)]
+    good = [i for i, r in enumerate(rows) if not is_bad(r)]
+    # a failed curve gets its page too (raw curve, the stage it stopped at, why)
+    drawn = list(range(n)) if max_curves is None else list(range(n))[:max(0, int(max_curves))]
+    pages += [f"curve:{i}" for i in drawn]
+    pages.append("model")
+    if len(good) >= 2:
+        pages.append("batch")
+    if is_map(rows):
+        pages.append("map")
+    return pages
