@@ -1,13 +1,12 @@
-"""The PDF report of a batch of fits (``afmfit report``); the pages are described in
-docs/method/report.md.
+"""The PDF report of a batch of fits (``afmfit report``): result rows in, pages out.
 
-Rows in (the dicts of ``afmfit fit --json``, or :func:`load_rows` of its file); pages out:
-:func:`page_plan` names them, :func:`report_figures` draws them, :func:`write_report` writes
-the PDF. The modules: ``rows`` (reading rows, the page plan), ``formatting`` (every printed
-string), ``data`` (what is drawn, computed), and the drawing leaves ``canvas``, ``summary``,
-``curve``, ``batch_pages``, ``writer``. Only the drawing leaves import matplotlib, and this
-package reaches them on first use of :func:`report_figures` or :func:`write_report`, so
-importing it is cheap.
+The pages are described in docs/method/report.md. Rows are the dicts of
+``afmfit fit --json`` (or :func:`load_rows` of its file); :func:`page_plan` names the pages,
+:func:`report_figures` draws them, :func:`write_report` writes the PDF. The modules: ``rows``
+(reading rows, the page plan), ``formatting`` (every printed string), ``data`` (what is
+drawn, computed), and the drawing leaves ``canvas``, ``summary``, ``curve``, ``batch_pages``,
+``writer``. Only the drawing leaves import matplotlib, and this package reaches them on first
+use of :func:`report_figures` or :func:`write_report`, so importing it is cheap.
 """
 
 from __future__ import annotations
