@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import sphere_model
 
 from afmfit import reference, synthetic
 from afmfit.batch import fit_paths
@@ -68,8 +69,7 @@ ALL_CASES = {**CASES, **LIMIT_CASES}
 LAYOUTS = ("height", "indentation")
 
 
-def _force(delta):
-    return reference.sneddon_force(delta, R, E_STAR)
+_force = sphere_model("sneddon", R, E_STAR)
 
 
 def write_case(path: Path, case: str, layout: str, seed: int = 1) -> Path:

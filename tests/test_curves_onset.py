@@ -7,6 +7,7 @@ Hertz force reaches the noise band, δ_σ = (n σ / (4/3 E* sqrt r))^(2/3).
 
 import numpy as np
 import pytest
+from conftest import in_contact, sphere_model, with_noise
 
 from afmfit.curves import (
     NoContactError,
@@ -23,26 +24,21 @@ RADIUS = 5e-6  # m
 K = 0.05  # N/m
 Z_C = 1.0e-6  # contact point (tip position), m
 C_HERTZ = 4 / 3 * E_STAR * np.sqrt(RADIUS)
+HERTZ = sphere_model("hertz", RADIUS, E_STAR)
 
 
 def hertz(z):
-    delta = np.clip(Z_C - z, 0, None)
-    return C_HERTZ * delta**1.5
+    return in_contact(HERTZ, Z_C - z)
 
 
 def write_height_csv(
     path, *, n=600, sigma=0.0, seed=0, tilt=2e-5, offset=-3e-10, retract=True, negate=False, sep=","
 ):
     """A height/force table (nm, nN) of an approach from z=3 µm to z=0 (and back)."""
-    rng = np.random.default_rng(seed)
     z = np.linspace(3e-6, 0.0, n)
     f_true = hertz(z)
     height = z - f_true / K
-    f = (
-        f_true + tilt * height + offset + rng.normal(0, sigma, n)
-        if sigma
-        else (f_true + tilt * height + offset)
-    )
+    f = with_noise(f_true + tilt * height + offset, sigma, seed)
     seg = ["approach"] * n
     if retract:
         height = np.concatenate([height, height[::-1]])

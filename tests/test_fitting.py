@@ -15,6 +15,7 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import approach_curve
 
 from afmfit import fitting as F
 from afmfit import reference as R
@@ -38,12 +39,7 @@ def tip_positions():
 
 
 def synthetic(model, seed, sigma=SIGMA, **params):
-    z = tip_positions()
-    delta = np.clip(Z_C - z, 0.0, None)
-    f = np.where(delta > 0, model(np.where(delta > 0, delta, 1e-12), **params), 0.0)
-    if sigma:
-        f = f + np.random.default_rng(seed).normal(0.0, sigma, z.size)
-    return z, f
+    return approach_curve(model, tip_positions(), Z_C, sigma=sigma, seed=seed, **params)
 
 
 def within(fit, name, truth, k=4.0):

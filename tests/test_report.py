@@ -18,34 +18,21 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from conftest import write_synthetic_csv
 
-from afmfit import reference, synthetic
 from afmfit import reporting as rep
 from afmfit.curves import load_curves
 from afmfit.fitting import fit_curve
 from afmfit.report_cli import report as report_cmd
-from afmfit.table import ForceTable, TableSlice, content_hash
 
 pypdf = pytest.importorskip("pypdf")
 
 R, E_TRUE, NU = 2e-6, 5e3, 0.5
 
 
-def _toy_table() -> ForceTable:
-    tau = np.geomspace(1e-4, 10.0, 16)
-    delta = np.geomspace(1e-3, 0.5, 24)
-    T, D = np.meshgrid(tau, delta, indexing="ij")
-    lr = np.log1p(reference.tension_share_first_order(D, 1.0, T))
-    name = "nu=0.5,frictionless"
-    attrs = {"content_hash": content_hash(tau, delta, {name: lr}), "accuracy": 1e-3}
-    sl = TableSlice(nu=0.5, contact="frictionless", log_ratio=lr,
-                    attrs={"nu_independent": True})
-    return ForceTable("toy-first-order-table", tau, delta, {name: sl}, attrs)
-
-
 @pytest.fixture(scope="module")
-def table():
-    return _toy_table()
+def table(toy_table):
+    return toy_table
 
 
 @pytest.fixture(scope="module")
@@ -54,10 +41,10 @@ def rows(table, tmp_path_factory):
     d = tmp_path_factory.mktemp("curves")
     out = []
     for j, t in enumerate((2e-3, 1e-2, 0.0)):
-        df = synthetic.synth_curve(lambda x, t=t: table.force(x, R, E_TRUE, t, NU), k=0.05,
-                                   contact_m=1e-6, approach_range_m=0.8e-6,
-                                   delta_max_m=0.45e-6, n_points=300, noise_N=20e-12, seed=j)
-        path = synthetic.write_curve_csv(df, d / f"c{j}.csv", {"tip radius": R})
+        path = write_synthetic_csv(d / f"c{j}.csv", lambda x, t=t: table.force(x, R, E_TRUE, t, NU),
+                                   {"tip radius": R}, k=0.05, contact_m=1e-6,
+                                   approach_range_m=0.8e-6, delta_max_m=0.45e-6, n_points=300,
+                                   noise_N=20e-12, seed=j)
         curve = load_curves(path)[0]
         if t:
             res = fit_curve(curve, r=R, E=E_TRUE, solve_for=("t",), model=table.force,

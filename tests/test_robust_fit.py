@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import write_synthetic_csv
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -45,18 +46,17 @@ def _scene_csv(path: Path, table, *, tau=0.3, E=5e3, noise_rel=0.01, base_over_r
         df = pd.DataFrame({"height (m)": h, "force (N)": 1e-10 * rng.standard_normal(n),
                            "segment": "approach"})
         df.attrs["spring constant"] = (K, "N/m")
+        synthetic.write_curve_csv(df, path, {"tip radius": R, "poisson ratio": NU})
     else:
         cap = 0.45 * R  # the solver brackets beyond the curve's depth: a stiff extension
 
         def model(d):
             return table.force(np.minimum(d, cap), R, E, t, NU) + np.maximum(d - cap, 0.0)
 
-        df = synthetic.synth_curve(model, k=K,
-                                   contact_m=2 * R, approach_range_m=base_over_r * R,
-                                   delta_max_m=depth_over_r * R, n_points=n,
-                                   noise_N=noise_rel * fmax, tilt_N_per_m=tilt,
-                                   offset_N=offset, seed=seed, retract=False)
-    synthetic.write_curve_csv(df, path, {"tip radius": R, "poisson ratio": NU})
+        write_synthetic_csv(path, model, {"tip radius": R, "poisson ratio": NU}, k=K,
+                            contact_m=2 * R, approach_range_m=base_over_r * R,
+                            delta_max_m=depth_over_r * R, n_points=n, noise_N=noise_rel * fmax,
+                            tilt_N_per_m=tilt, offset_N=offset, seed=seed, retract=False)
     return {"E": E, "t": t, "tau": tau}
 
 

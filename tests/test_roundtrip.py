@@ -16,8 +16,9 @@ import os
 from pathlib import Path
 
 import pytest
+from conftest import write_synthetic_csv
 
-from afmfit import reference, synthetic
+from afmfit import reference
 from afmfit.batch import fit_paths
 
 TABLE = None
@@ -42,10 +43,9 @@ def _tab():
 
 def make_curve(path, seed, noise=40e-12):
     tab = _tab()
-    df = synthetic.synth_curve(lambda d: tab.force(d, R, E, T, NU), k=0.1, contact_m=3e-6,
-                               approach_range_m=1e-6, delta_max_m=R / 4, n_points=400,
-                               noise_N=noise, tilt_N_per_m=2e-4, offset_N=1e-10, seed=seed)
-    synthetic.write_curve_csv(df, path, {"tip radius": R})
+    write_synthetic_csv(path, lambda d: tab.force(d, R, E, T, NU), {"tip radius": R}, k=0.1,
+                        contact_m=3e-6, approach_range_m=1e-6, delta_max_m=R / 4, n_points=400,
+                        noise_N=noise, tilt_N_per_m=2e-4, offset_N=1e-10, seed=seed)
     return tab
 
 
@@ -88,11 +88,9 @@ def test_undetermined_tension_gives_a_bound(tmp_path):
     """tau = 1e-4 with 40 pN noise: tension is invisible -> an upper bound, no number."""
     tab = _tab()
     t_small = 1e-4 * R * float(reference.reduced_modulus(E, NU))
-    df = synthetic.synth_curve(lambda d: tab.force(d, R, E, t_small, NU), k=0.1, contact_m=3e-6,
-                               approach_range_m=1e-6, delta_max_m=R / 4, n_points=400,
-                               noise_N=40e-12, seed=5)
-    f = tmp_path / "c.csv"
-    synthetic.write_curve_csv(df, f, {"tip radius": R})
+    f = write_synthetic_csv(tmp_path / "c.csv", lambda d: tab.force(d, R, E, t_small, NU),
+                            {"tip radius": R}, k=0.1, contact_m=3e-6, approach_range_m=1e-6,
+                            delta_max_m=R / 4, n_points=400, noise_N=40e-12, seed=5)
     row = fit_paths([str(f)], r=R, E=E, table=TABLE, progress=False)[0]
     assert row["error"] is None
     assert row["t_N_per_m"] is None

@@ -12,6 +12,7 @@ import stat
 
 import numpy as np
 import pytest
+from conftest import in_contact, sphere_model
 
 from afmfit import fitting
 from afmfit import reference as R
@@ -30,16 +31,8 @@ INVOLS = 40e-9  # m/V
 GEOMETRY = dict(k=K, contact_m=CONTACT, approach_range_m=400e-9, delta_max_m=500e-9)
 
 
-def hertz(delta):
-    return R.hertz_force(delta, RADIUS, E_STAR)
-
-
-def sneddon(delta):
-    return R.sneddon_force(delta, RADIUS, E_STAR)
-
-
-def model_at(model, delta):
-    return np.where(delta > 0, model(np.maximum(delta, 0.0)), 0.0)
+hertz = sphere_model("hertz", RADIUS, E_STAR)
+sneddon = sphere_model("sneddon", RADIUS, E_STAR)
 
 
 def write_load(tmp_path, df, name="c.csv", **meta):
@@ -57,7 +50,7 @@ def test_equilibrium_solution(model, k):
     pos = s > 0
     np.testing.assert_array_equal(delta[~pos], s[~pos])
     assert np.all(force[~pos] == 0) and np.all(delta[pos] > 0)
-    np.testing.assert_array_equal(force, model_at(model, delta))
+    np.testing.assert_array_equal(force, in_contact(model, delta))
     # cantilever balance delta + F/k = s to rounding, and monotone
     np.testing.assert_allclose(delta[pos] + force[pos] / k, s[pos], rtol=4e-15, atol=0)
     assert np.all(np.diff(force[pos]) > 0)
@@ -73,7 +66,7 @@ def test_raw_curve_is_uniform_in_height_and_in_equilibrium():
     np.testing.assert_allclose(np.diff(h), np.diff(h)[0], rtol=1e-9)
     assert h[0] == pytest.approx(CONTACT + 400e-9, rel=1e-15)
     delta = CONTACT - (h + f / K)
-    np.testing.assert_allclose(f, model_at(hertz, delta), rtol=0, atol=1e-12 * f.max())
+    np.testing.assert_allclose(f, in_contact(hertz, delta), rtol=0, atol=1e-12 * f.max())
     assert delta[-1] == pytest.approx(500e-9, rel=1e-12)  # the turning point is at delta_max
     # not uniform in delta: the cantilever takes up part of the travel
     dd = np.diff(delta[delta > 0])
@@ -144,9 +137,9 @@ def test_noise_free_round_trip_through_loader(tmp_path, model, deflection):
         delta, force = indentation(prepare(curve, seg), CONTACT)
         fmax = force.max()
         assert delta.max() == pytest.approx(500e-9, rel=1e-9)
-        np.testing.assert_allclose(force, model_at(model, delta), rtol=0, atol=1e-9 * fmax)
+        np.testing.assert_allclose(force, in_contact(model, delta), rtol=0, atol=1e-9 * fmax)
         big = force > 1e-3 * fmax
-        np.testing.assert_allclose(force[big], model_at(model, delta[big]), rtol=1e-9)
+        np.testing.assert_allclose(force[big], in_contact(model, delta[big]), rtol=1e-9)
 
 
 def test_tilt_and_offset_removed_by_preprocessing(tmp_path):
@@ -160,12 +153,12 @@ def test_tilt_and_offset_removed_by_preprocessing(tmp_path):
         assert p.baseline.offset_N == pytest.approx(offset - tilt * CONTACT, rel=1e-9)
         delta, force = indentation(p, CONTACT)
         np.testing.assert_allclose(
-            force, model_at(hertz, delta), rtol=0, atol=1e-9 * force.max()
+            force, in_contact(hertz, delta), rtol=0, atol=1e-9 * force.max()
         )
     # without the tilt correction the force is off by the tilt
     p = prepare(curve, tilt=False)
     delta, force = indentation(p, CONTACT)
-    assert np.max(np.abs(force - model_at(hertz, delta))) > 0.1 * force.max()
+    assert np.max(np.abs(force - in_contact(hertz, delta))) > 0.1 * force.max()
 
 
 def test_deflection_in_volts_needs_invols_and_k(tmp_path):
@@ -181,7 +174,7 @@ def test_deflection_in_volts_needs_invols_and_k(tmp_path):
         load_curves(path)
     (c,) = load_curves(path, invols=INVOLS)
     d, f = indentation(prepare(c), CONTACT)
-    np.testing.assert_allclose(f, model_at(hertz, d), rtol=0, atol=1e-9 * f.max())
+    np.testing.assert_allclose(f, in_contact(hertz, d), rtol=0, atol=1e-9 * f.max())
     # an alias replaces the key (no duplicate line, which the loader would reject)
     path = S.write_curve_csv(df, tmp_path / "k.csv", {"k": None})
     with pytest.raises(InputError, match="spring constant"):
@@ -229,7 +222,7 @@ def test_hertz_fit_recovers_E(tmp_path):
     assert abs(E - E_TRUE) < 4 * se
     assert abs(fit.contact_point_m - CONTACT) < 4 * fit.se["contact_point_m"]
     delta, _ = indentation(p, CONTACT)
-    dFdE = model_at(hertz, delta) / E_TRUE
+    dFdE = in_contact(hertz, delta) / E_TRUE
     bound = sigma / np.sqrt(np.sum(dFdE**2))
     assert 0.9 <= se / bound < 6
     assert se / E_TRUE < 0.01  # the check is meaningful: E known to better than 1 %
