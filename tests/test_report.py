@@ -223,3 +223,29 @@ def test_cli_module_imports_no_matplotlib():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.strip()
     assert out == "False"
+
+
+def test_pages_print_the_formatted_lines(rows, table):
+    """Each page carries the lines `formatting` makes for it: the settings and one results
+    line per curve on the summary, the values (or where it stopped) on each curve's page."""
+    import matplotlib.pyplot as plt
+    from matplotlib.text import Text
+
+    from afmfit.reporting import formatting as fmt
+
+    texts = {}
+    for name, fig in rep.report_figures(rows, table=table):
+        texts[name] = [t.get_text() for t in fig.findobj(Text)]
+        plt.close(fig)
+    summary = texts["summary:0"]
+    for line in fmt.settings_lines(rows, table, None):
+        assert line in summary, line
+    for i, row in enumerate(rows):
+        assert fmt.summary_line(i, row, table) in summary
+        page = texts[f"curve:{i}"]
+        if row.get("error"):
+            lines = [text for text, _ in fmt.failure_lines(row)]
+        else:
+            lines = [fmt.headline(row), *fmt.value_lines(row, table)]
+        for line in lines:
+            assert line in page, (i, line)
