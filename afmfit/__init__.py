@@ -36,7 +36,7 @@ __all__ = [
 _LAZY = {
     "fit": "api", "iter_fit": "api", "load": "api", "report": "api", "simulate": "api",
     "build_table": "api",
-    "CurveResult": "api", "FitResults": "api", "ForceTable": "table",
+    "CurveResult": "api", "FitResults": "api", "ForceTable": "forcetable",
     "AfmfitError": "errors", "InputError": "errors", "OutOfRangeError": "errors",
     "TableError": "errors",
 }

@@ -496,7 +496,7 @@ def build_table(out, *, tau_min: float = 1e-4, tau_max: float = 1e3, n_tau: int 
 
     Returns
     -------
-    afmfit.table.ForceTable
+    afmfit.forcetable.ForceTable
         The table, loaded and validated.
 
     Raises
@@ -504,8 +504,8 @@ def build_table(out, *, tau_min: float = 1e-4, tau_max: float = 1e3, n_tau: int 
     InputError
         A bad grid or option.
     """
-    from .table import load_table
-    from .table_build import build_table as run
+    from .forcetable import load_table
+    from .forcetable.build import build_table as run
 
     path = run(out, tau_min=tau_min, tau_max=tau_max, n_tau=n_tau, delta_min=delta_min,
                delta_max=delta_max, n_delta=n_delta, nus=tuple(nus), contacts=tuple(contacts),

@@ -251,7 +251,7 @@ def _resolve(settings: dict, curve) -> dict[str, Any]:
 
 
 def _table_model(settings):
-    from .table import load_table
+    from .forcetable import load_table
 
     return load_table(settings["table"]).force
 
@@ -430,7 +430,7 @@ def _fit_one(curve, settings, how, row, F, prepare):
             retract = None
     use_table = not (t == 0 and solve == ["E"])
     if use_table:
-        from .table import load_table
+        from .forcetable import load_table
 
         tab = load_table(settings["table"])
         model, model_name = tab.force, "table"
@@ -718,7 +718,7 @@ def iter_fit_paths(
                     table=table, interval=interval, k_err=k_err, invols_err=invols_err,
                     r_err=r_err, sensitivity=bool(sensitivity))
     if t != 0 or E is not None:  # a table model may be needed: fail early and once
-        from .table import load_table
+        from .forcetable import load_table
 
         tab = load_table(table)
         tab._slices_for(0.5 if nu is None else float(nu), contact)
@@ -794,7 +794,7 @@ def _run(slots, tasks, settings, jrn, by_file, parallel, jobs, client, progress)
         bar = tqdm(total=n_bar, file=sys.stderr, unit="file" if by_file else "curve",
                    desc="afmfit fit")
     if settings.get("table") is not None:  # splines built once, before the workers fork
-        from .table import load_table
+        from .forcetable import load_table
 
         load_table(settings["table"]).force(np.array([1e-9]), 1e-6, 1e4, 0.0)
     try:

@@ -273,7 +273,7 @@ def _contact(row: Mapping) -> str:
 def _table_for(rows: Sequence[Mapping], table) -> tuple[Any, str | None]:
     """(ForceTable or None, note). `table`: a ForceTable, a path, or None (the rows' table,
     else the default)."""
-    from afmfit.table import ForceTable, load_table
+    from afmfit.forcetable import ForceTable, load_table
 
     if isinstance(table, ForceTable):
         return table, None

@@ -1,7 +1,7 @@
 """`simulate`: F(delta) for a scene, by the model the planner picks (or the one asked for).
 
 Sits above the planner (afmfit.scene), the FEM (afmfit.fem) and the force table
-(afmfit.table), so that none of them imports another upward. SI units.
+(afmfit.forcetable), so that none of them imports another upward. SI units.
 """
 
 from __future__ import annotations
@@ -43,12 +43,12 @@ class Simulation:
 def simulate(scene: Scene, deltas_m=None, model: str = "auto", table=None) -> Simulation:
     """Force at the depths deltas_m (m) for the scene; model 'auto', 'analytic', 'fem', 'table'.
 
-    table: a path or a loaded afmfit.table.ForceTable (model 'table' only).
+    table: a path or a loaded afmfit.forcetable.ForceTable (model 'table' only).
     """
     t0 = time.perf_counter()
     d = np.asarray(scene.depths() if deltas_m is None else deltas_m, dtype=float)
     if model == "table":
-        from .table import ForceTable, load_table
+        from .forcetable import ForceTable, load_table
 
         tab = table if isinstance(table, ForceTable) else load_table(table)
         F = tab.force(d, scene.r, scene.E, scene.t, scene.nu, scene.contact)

@@ -25,7 +25,7 @@ computes ``z = h + F/k`` from the corrected force, which then equals the true ti
 (``height (m)``, ``force (N)`` or ``deflection (m)`` / ``deflection (V)``, ``segment``) and
 the calibration in ``df.attrs``; :func:`write_curve_csv` writes it, with ``# key: value``
 header lines, as a file that :func:`afmfit.curves.load_curves` reads back (layouts (b) and
-(d) of :mod:`afmfit.curves.table`).
+(d) of :mod:`afmfit.curves.plaintext`).
 
 Example::
 
@@ -51,7 +51,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from afmfit.curves.table import METADATA_KEYS, normalise_name
+from afmfit.curves.plaintext import METADATA_KEYS, normalise_name
 from afmfit.errors import InputError
 
 __all__ = ["DEFLECTION_UNITS", "solve_equilibrium", "synth_curve", "write_curve_csv"]
@@ -353,7 +353,7 @@ def write_curve_csv(df: pd.DataFrame, path, metadata: Mapping[str, Any] | None =
     exact round trip; calibration keys get their SI unit: N/m, m/V, m), a string (verbatim)
     or a ``(value, unit)`` pair, e.g. ``{"true E": (5e3, "Pa")}`` -> ``# true E: 5000.0 Pa``.
     Calibration keys the loader reads: ``spring constant``, ``sensitivity``, ``tip radius``,
-    ``poisson ratio`` (see :mod:`afmfit.curves.table`); other keys end up as text in
+    ``poisson ratio`` (see :mod:`afmfit.curves.plaintext`); other keys end up as text in
     ``Curve.metadata`` under their normalised name (``true e``).
 
     Data: the DataFrame's columns (their names are the headers, e.g. ``height (m)``), comma

@@ -37,7 +37,7 @@ def main(argv=None) -> int:
     from afmfit import fitting
     from afmfit.batch import fit_paths
     from afmfit.curves import load_curves, prepare
-    from afmfit.table import load_table
+    from afmfit.forcetable import load_table
 
     lines = []
 

@@ -88,7 +88,7 @@ def walls(cmd, repeat: int) -> tuple[float, subprocess.CompletedProcess, list[fl
 def make_sim(outdir: Path, n: int) -> float:
     """Write n simulated curves; returns t [N/m]."""
     from afmfit import reference, synthetic
-    from afmfit.table import load_table
+    from afmfit.forcetable import load_table
 
     tab = load_table()
     t = TAU * R * float(reference.reduced_modulus(E, NU))
@@ -131,7 +131,7 @@ def in_process(files, settings_kw, repeat) -> float:
     settings.update(settings_kw)
     settings.setdefault("sensitivity", True)
     if settings.get("t") != 0:
-        from afmfit.table import load_table
+        from afmfit.forcetable import load_table
 
         settings["table"] = load_table().path
 
@@ -147,7 +147,7 @@ def in_process(files, settings_kw, repeat) -> float:
 def costs(repeat: int) -> dict[str, float]:
     from afmfit import fitting
     from afmfit.curves import load_curves, prepare
-    from afmfit.table import load_table
+    from afmfit.forcetable import load_table
 
     tab = load_table()
     curve = load_curves(str(SAMPLE))[0]

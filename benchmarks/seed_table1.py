@@ -31,7 +31,7 @@ import numpy as np
 
 from afmfit import reference
 from afmfit.errors import AfmfitError
-from afmfit.table import load_table
+from afmfit.forcetable import load_table
 
 ROOT = Path(__file__).resolve().parent.parent
 NU = 0.5

@@ -11,7 +11,7 @@ tau_max = 1e3, delta_min = 1e-3, accuracy 1e-3), it measures
   by their own (both measured). The time is what build_table spends per group, minus its file
   writing and its checks (one real build_table call is timed as well, see below);
 - interpolation error: at every mid-cell point (tau and delta half-way, in logs, between grid
-  points) the table's value (afmfit.table.ForceTable.log_ratio, the bicubic spline of
+  points) the table's value (afmfit.forcetable.ForceTable.log_ratio, the bicubic spline of
   ln(F/F_Sneddon) in (ln tau, ln delta/r)) against a direct solve with the same model:
   max |F_table / F_direct - 1|;
 - solver error: at the same mid-cell points the direct solve against a reference (level
@@ -45,9 +45,9 @@ import numpy as np
 
 from afmfit import reference as ref
 from afmfit.fem.solve import IndentationModel, SolverSettings
+from afmfit.forcetable import ForceTable, TableSlice, slice_name
+from afmfit.forcetable.build import build_table, group_settings
 from afmfit.scene import MESH_LEVELS
-from afmfit.table import ForceTable, TableSlice, slice_name
-from afmfit.table_build import build_table, group_settings
 
 TAU_MIN, TAU_MAX = 1e-4, 1e3
 DELTA_MIN, DELTA_MAX = 1e-3, 0.5
@@ -250,7 +250,7 @@ def main(argv=None):
             t0 = time.perf_counter()
             build_table(out, progress=False, command_line="benchmarks/table_accuracy.py")
             wall = time.perf_counter() - t0
-            from afmfit.table import load_table
+            from afmfit.forcetable import load_table
 
             tab = load_table(out)
         sl = tab.slices[NAME]

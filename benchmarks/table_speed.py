@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from afmfit.table import load_table
+from afmfit.forcetable import load_table
 
 TARGET = 1e6
 DEFAULT = Path(__file__).resolve().parent.parent / "precomputed" / "afmfit_default_table.h5"
@@ -64,7 +64,7 @@ def main(argv=None):
     elif not args.build_small and FALLBACK.exists():
         path = FALLBACK
     else:
-        from afmfit.table_build import build_table
+        from afmfit.forcetable.build import build_table
 
         tmpdir = tempfile.TemporaryDirectory()
         path = Path(tmpdir.name) / "small.h5"

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from afmfit import reference, synthetic
-from afmfit.table import load_table
+from afmfit.forcetable import load_table
 
 HERE = Path(__file__).resolve().parent
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from afmfit.curves import contact_point, load_curves, prepare
-from afmfit.curves.model import SENSITIVITY, SPRING_CONSTANT
+from afmfit.curves.curve import SENSITIVITY, SPRING_CONSTANT
 from afmfit.errors import InputError
 
 DATA = Path(__file__).parent / "data"

@@ -28,7 +28,7 @@ PDMS = SAMPLES / "pdms_sharp_tip.csv"  # r = 50 nm, E = 130 kPa, t = 4.333 mN/m 
 
 
 def _table_env():
-    from afmfit.table import default_table_path
+    from afmfit.forcetable import default_table_path
 
     if os.environ.get("AFMFIT_TABLE") and Path(os.environ["AFMFIT_TABLE"]).exists():
         return {}

@@ -295,7 +295,7 @@ def _problem(model, names, fixed, z, f, contact=None):
 
 
 def _table_or_skip():
-    from afmfit.table import default_table_path, load_table
+    from afmfit.forcetable import default_table_path, load_table
 
     if not default_table_path().exists():
         pytest.skip("no shipped table")

@@ -23,8 +23,8 @@ from afmfit import reference, synthetic
 from afmfit import reporting as rep
 from afmfit.curves import load_curves
 from afmfit.fitting import fit_curve
+from afmfit.forcetable import ForceTable, TableSlice, content_hash
 from afmfit.report_cli import report as report_cmd
-from afmfit.table import ForceTable, TableSlice, content_hash
 
 pypdf = pytest.importorskip("pypdf")
 

@@ -23,7 +23,7 @@ from hypothesis import strategies as st
 from afmfit import batch, reference, synthetic
 from afmfit import fitting as F
 from afmfit.fit_cli import _summary
-from afmfit.table import _membrane_log_ratio_grad, load_table
+from afmfit.forcetable import _membrane_log_ratio_grad, load_table
 
 R, NU, K = 1e-6, 0.5, 0.05
 TYPE_NAME = re.compile(r"\b[A-Z][A-Za-z]*(Error|Exception|Warning)\b|Traceback")

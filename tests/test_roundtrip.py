@@ -22,7 +22,7 @@ from afmfit.batch import fit_paths
 
 TABLE = None
 if not os.environ.get("AFMFIT_TABLE"):
-    from afmfit.table import default_table_path
+    from afmfit.forcetable import default_table_path
 
     if not default_table_path().exists() and Path("/tmp/tab1.h5").exists():
         TABLE = "/tmp/tab1.h5"
@@ -32,7 +32,7 @@ T = TAU * R * float(reference.reduced_modulus(E, NU))
 
 
 def _tab():
-    from afmfit.table import load_table
+    from afmfit.forcetable import load_table
 
     try:
         return load_table(TABLE)

@@ -17,7 +17,7 @@ from afmfit import fitting
 from afmfit import reference as R
 from afmfit import synthetic as S
 from afmfit.curves import indentation, load_curves, prepare
-from afmfit.curves.model import SENSITIVITY, SPRING_CONSTANT, TIP_RADIUS
+from afmfit.curves.curve import SENSITIVITY, SPRING_CONSTANT, TIP_RADIUS
 from afmfit.errors import InputError
 
 RADIUS = 2e-6  # m

@@ -14,7 +14,7 @@ file                                   read by
 ``.txt`` with ``Device: Chiaro``       afmformats (Optics11 Chiaro indenter export; its
                                        tip position is used)
 ``.tab``, ``.h5``                      afmformats' own export formats
-any other ``.csv``, ``.tsv``,          :mod:`afmfit.curves.table` (layouts, units and
+any other ``.csv``, ``.tsv``,          :mod:`afmfit.curves.plaintext` (layouts, units and
 ``.txt``, ``.dat``                     ``# key: value`` metadata documented there)
 =====================================  ===========================================
 
@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from afmfit.curves.model import (
+from afmfit.curves.curve import (
     POISSON_RATIO,
     SENSITIVITY,
     SPRING_CONSTANT,
@@ -41,8 +41,8 @@ from afmfit.curves.model import (
     Curve,
     Segment,
 )
+from afmfit.curves.plaintext import read_table
 from afmfit.curves.preprocess import check_convertible
-from afmfit.curves.table import read_table
 from afmfit.errors import InputError
 
 VENDOR_SUFFIXES = (

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from afmfit.curves.model import Curve
+from afmfit.curves.curve import Curve
 from afmfit.curves.preprocess import Prepared, as_prepared, robust_noise
 from afmfit.errors import InputError
 

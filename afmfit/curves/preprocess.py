@@ -1,4 +1,4 @@
-"""From a raw :class:`~afmfit.curves.model.Curve` to tip position and baseline-corrected force.
+"""From a raw :class:`~afmfit.curves.curve.Curve` to tip position and baseline-corrected force.
 
 Steps of :func:`prepare` (all SI):
 
@@ -32,7 +32,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from afmfit.curves.model import SENSITIVITY, SPRING_CONSTANT, Curve, Segment
+from afmfit.curves.curve import SENSITIVITY, SPRING_CONSTANT, Curve, Segment
 from afmfit.errors import InputError
 
 #: departure from the baseline, in noise σ, that marks the contact in the baseline fit

@@ -121,7 +121,7 @@ def hertz_model(delta, r, E, nu=0.5, t=0.0):
 def sneddon_model(delta, r, E, nu=0.5, t=0.0):
     """Sneddon force of a rigid sphere (exact spherical gap) [N]; t must be 0.
 
-    Evaluated as F_Hertz exp(S(δ/r)) with :func:`afmfit.table.sneddon_log_ratio` (within
+    Evaluated as F_Hertz exp(S(δ/r)) with :func:`afmfit.forcetable.sneddon_log_ratio` (within
     4e-10 of :func:`afmfit.reference.sneddon_force`, three times faster); 0 for δ <= 0.
     """
     return _sneddon_fast(delta, r, E, nu, t)[0]
@@ -129,7 +129,7 @@ def sneddon_model(delta, r, E, nu=0.5, t=0.0):
 
 def _sneddon_fast(delta, r, E, nu, t):
     from afmfit import reference
-    from afmfit.table import sneddon_log_ratio
+    from afmfit.forcetable import sneddon_log_ratio
 
     _no_tension("Sneddon", t)
     d = np.asarray(delta, dtype=float)

@@ -16,8 +16,8 @@ import pytest
 
 from afmfit import reference as ref
 from afmfit.errors import OutOfRangeError, TableError
-from afmfit.table import SCHEMA_VERSION, default_table_path, load_table
-from afmfit.table_build import build_table
+from afmfit.forcetable import SCHEMA_VERSION, default_table_path, load_table
+from afmfit.forcetable.build import build_table
 
 SHIPPED = default_table_path()
 needs_shipped = pytest.mark.skipif(not SHIPPED.exists(), reason="no shipped table")
@@ -211,7 +211,7 @@ def test_cell_polynomials_reproduce_the_spline():
 
 
 def test_sneddon_log_ratio_matches_the_exact_force():
-    from afmfit.table import sneddon_log_ratio
+    from afmfit.forcetable import sneddon_log_ratio
 
     x = np.geomspace(1e-10, 1.0, 30001)
     S, Sx = sneddon_log_ratio(x)

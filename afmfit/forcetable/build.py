@@ -19,13 +19,13 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
-from . import reference as ref
-from .atomic import atomic_path
-from .errors import InputError
-from .parallel import one_blas_thread, pin_blas_threads, single_blas_thread_env
-from .scene import Scene, plan
-from .table import SCHEMA, SCHEMA_VERSION, content_hash, slice_name
+from .. import __version__
+from .. import reference as ref
+from ..atomic import atomic_path
+from ..errors import InputError
+from ..parallel import one_blas_thread, pin_blas_threads, single_blas_thread_env
+from ..scene import Scene, plan
+from . import SCHEMA, SCHEMA_VERSION, content_hash, slice_name
 
 
 def _atomic_save_npy(path: Path, arr: np.ndarray):
@@ -45,7 +45,7 @@ def group_settings(nu: float, contact: str, tau_max: float, delta_min: float, ac
 
 
 def _model(job: dict):
-    from .fem.solve import IndentationModel, SolverSettings
+    from ..fem.solve import IndentationModel, SolverSettings
 
     return IndentationModel(SolverSettings(**job["settings"]))
 
@@ -86,7 +86,7 @@ def _run_checks(job: dict, model) -> dict:
            "checks": np.array(checks).tolist(), "sneddon_edge_error": edge_err,
            "timings": model.timings, "n_dofs": model.n_dofs}
     if job.get("nu_check") is not None:
-        from .fem.solve import IndentationModel, SolverSettings
+        from ..fem.solve import IndentationModel, SolverSettings
 
         other = IndentationModel(SolverSettings(**{**job["settings"], "nu": job["nu_check"],
                                                    "mixed": None}))
@@ -128,7 +128,7 @@ def _dask_checks(job: dict) -> dict:
 def build_table(out, *, tau_min=1e-4, tau_max=1e3, n_tau=43, delta_min=1e-3, delta_max=0.5,
                 n_delta=100, nus=(0.5,), contacts=("frictionless",), accuracy=1e-3, jobs=1,
                 resume=False, command_line="", progress=True, client=None) -> Path:
-    """Build the table into `out` (see afmfit.table for the schema); returns the path.
+    """Build the table into `out` (see afmfit.forcetable for the schema); returns the path.
 
     `client`: a ``distributed.Client``: the τ slices are computed on its workers in chunks
     (the workers write the checkpoints, so `out`'s folder must be reachable from them).
@@ -273,7 +273,7 @@ def _execute_dask(client, jobs_list, total, progress):
     from distributed import as_completed
     from tqdm import tqdm
 
-    from .distributed import check_reachable, n_workers
+    from ..distributed import check_reachable, n_workers
 
     check_reachable(client, [str(Path(jobs_list[0]["partial"]).parent)], folder=True)
     n_tau = len(jobs_list[0]["tau"])

@@ -86,7 +86,7 @@ from pathlib import Path
 import numpy as np
 
 from afmfit.curves import units as _units
-from afmfit.curves.model import (
+from afmfit.curves.curve import (
     POISSON_RATIO,
     SENSITIVITY,
     SPRING_CONSTANT,
@@ -325,7 +325,7 @@ def _layout(present: dict[str, str | None], path: Path, header_line: int) -> tup
         raise InputError(
             f"{path}, line {header_line}: no {missing} (recognised columns: {found}); "
             "use e.g. 'height (m), force (N)' or 'indentation (m), force (N)' "
-            "(layouts: see afmfit.curves.table)"
+            "(layouts: see afmfit.curves.plaintext)"
         )
     return position, load
 

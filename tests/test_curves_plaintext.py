@@ -9,8 +9,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from afmfit.curves import load_curves, prepare
-from afmfit.curves import table as table_reader
-from afmfit.curves.model import SENSITIVITY, SPRING_CONSTANT, TIP_RADIUS
+from afmfit.curves import plaintext as table_reader
+from afmfit.curves.curve import SENSITIVITY, SPRING_CONSTANT, TIP_RADIUS
 from afmfit.errors import InputError
 
 SAMPLES = Path(__file__).parent.parent / "sample_curves"

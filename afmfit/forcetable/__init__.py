@@ -32,9 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
-from . import reference as ref
-from .errors import OutOfRangeError, TableError
+from .. import __version__
+from .. import reference as ref
+from ..errors import OutOfRangeError, TableError
 
 SCHEMA = "afmfit-force-table"
 SCHEMA_VERSION = 1
@@ -85,7 +85,7 @@ def sneddon_log_ratio(x):
     """(S, dS/d ln x) with S = ln(F_Sneddon/F_Hertz) at x = delta/r > 0.
 
     Piecewise cubic Hermite in ln x from exact values and slopes on 721 uniform nodes over
-    [1e-6, 1] (max error 4e-10, tests/test_table.py); the two-term expansion
+    [1e-6, 1] (max error 4e-10, tests/test_forcetable.py); the two-term expansion
     S = -x/10 - (13/2100) x^2 below (error O(x^3)); exact :func:`afmfit.reference.sneddon_force`
     above (beyond any table). Some 5x faster than the exact inversion delta -> a.
     """
@@ -302,7 +302,7 @@ class ForceTable:
 
         Each grid cell lies inside one polynomial piece of the spline, so the bicubic Hermite
         interpolant of its corner values and derivatives (f, f_tau, f_delta, f_tau_delta, in
-        the logarithms) *is* the spline there (tests/test_table.py: to 1e-12). Evaluating it
+        the logarithms) *is* the spline there (tests/test_forcetable.py: to 1e-12). Evaluating it
         costs a few array operations per point instead of a FITPACK call.
         """
         if sl._cells is None:
