@@ -15,7 +15,7 @@ from test_curves_io import NON_FD, REAL
 from afmfit.batch import fit_paths
 from afmfit.cli import main
 from afmfit.curves import load_curves
-from afmfit.curves.io import file_modality
+from afmfit.curves.vendor import file_modality
 from afmfit.errors import InputError
 
 EXCEPTION_NAMES = ("Error", "Exception", "Traceback")

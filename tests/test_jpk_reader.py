@@ -22,8 +22,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from afmfit.curves import io as curves_io
 from afmfit.curves import jpk
+from afmfit.curves import vendor as curves_io
 
 DATA = Path(__file__).parent / "data"
 # more JPK files to check against (e.g. an unpacked afmformats sdist's tests/data), if given

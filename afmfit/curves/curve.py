@@ -28,6 +28,14 @@ SENSITIVITY = "sensitivity_m_per_V"
 TIP_RADIUS = "tip_radius_m"
 POISSON_RATIO = "poisson_ratio"
 
+#: the CLI option that overrides each calibration key, and its unit
+OVERRIDE_OPTIONS = {
+    SPRING_CONSTANT: ("--k", "N/m"),
+    SENSITIVITY: ("--invols", "m/V"),
+    TIP_RADIUS: ("--tip-radius", "m"),
+    POISSON_RATIO: ("--poisson-ratio", ""),
+}
+
 SEGMENT_NAMES = ("approach", "retract")
 
 _ARRAY_FIELDS = (

@@ -1,4 +1,4 @@
-"""Load force curves from vendor files (JPK fast reader, afmformats) and plain CSV/TSV tables.
+"""Load force curves from a file through the format registry (:mod:`afmfit.curves.formats`).
 
 =====================================  ===========================================
 file                                   read by
@@ -25,45 +25,26 @@ force is rescaled: ``F_new = F_file · (k_new / k_file) · (s_new / s_file)``.
 
 from __future__ import annotations
 
-import logging
 import math
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from afmfit.curves.curve import (
+    OVERRIDE_OPTIONS,
     POISSON_RATIO,
     SENSITIVITY,
     SPRING_CONSTANT,
     TIP_RADIUS,
     Curve,
-    Segment,
 )
-from afmfit.curves.plaintext import read_table
+from afmfit.curves.formats import SUPPORTED_SUFFIXES, LoadRequest, Recipe, recipes_for
 from afmfit.curves.preprocess import check_convertible
 from afmfit.errors import InputError
 
-VENDOR_SUFFIXES = (
-    ".jpk-force",
-    ".jpk-force-map",
-    ".jpk-qi-data",
-    ".jpk-qi-series",
-    ".ibw",
-    ".zip",
-    ".tab",
-    ".h5",
-)
-TABLE_SUFFIXES = (".csv", ".tsv", ".txt", ".dat")
-SUPPORTED_SUFFIXES = VENDOR_SUFFIXES + TABLE_SUFFIXES
+__all__ = ["SUPPORTED_SUFFIXES", "load_curves"]
 
-_OPTION = {
-    SPRING_CONSTANT: ("--k", "N/m"),
-    SENSITIVITY: ("--invols", "m/V"),
-    TIP_RADIUS: ("--tip-radius", "m"),
-    POISSON_RATIO: ("--poisson-ratio", ""),
-}
+_OPTION = OVERRIDE_OPTIONS
 
 
 def _check_override(key: str, value: Any) -> float | None:
@@ -81,34 +62,6 @@ def _check_override(key: str, value: Any) -> float | None:
         what = "a number in (-1, 0.5]" if key == POISSON_RATIO else f"a positive number in {unit}"
         raise InputError(f"{option} must be {what}, got {value!r}")
     return number
-
-
-def _read_bytes(path: Path) -> bytes:
-    try:
-        return path.read_bytes()
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read the file ({exc.strerror or exc})") from None
-
-
-def _sniff_kind(data: bytes, suffix: str) -> str:
-    """'vendor' or 'table' for the ambiguous text suffixes, from the file's first 4 kB."""
-    if suffix not in (".csv", ".txt"):
-        return "table"
-    head = data[:4096].decode("utf-8", errors="replace")
-    first = next((s for ln in head.splitlines() if (s := ln.strip())), None)
-    if first is None:
-        return "table"
-    if suffix == ".csv":
-        return "vendor" if "Force-Distance Curve" in first else "table"
-    if "Device:\tChiaro" in head:  # Optics11 Chiaro indenter export
-        return "vendor"
-    # NT-MDT Nova export: tab-separated numbers with decimal commas, no header
-    fields = first.replace(",", ".").split()
-    try:
-        [float(f) for f in fields]
-    except ValueError:
-        return "table"
-    return "vendor" if len(fields) == 3 else "table"
 
 
 def load_curves(
@@ -148,250 +101,34 @@ def load_curves(
             f"{path}: unsupported file type '{path.suffix}'; supported: "
             + ", ".join(SUPPORTED_SUFFIXES)
         )
-    data = None  # the file's bytes, read once for the suffixes that need a look inside
-    if suffix in VENDOR_SUFFIXES:
-        kind = "vendor"
-    elif suffix in (".csv", ".txt"):
-        data = _read_bytes(path)
-        kind = _sniff_kind(data, suffix)
-    else:
-        kind = "table"
-    if kind == "vendor":
-        if units:
-            raise InputError(
-                f"{path}: --units applies to plain CSV/TSV tables only; vendor files carry "
-                "their units"
-            )
-        curves = _load_vendor(path, overrides)
-    else:
-        curve = read_table(path, units=units, data=data)
-        for key, value in overrides.items():
-            curve.metadata[key] = value
-            curve.provenance[key] = f"option {_OPTION[key][0]}"
-        curves = [curve]
+    request = LoadRequest(path, units=units, overrides=overrides)
+    recipe, curves = _load_with_recipes(request, suffix)
+    if not recipe.calibrates:
+        for curve in curves:
+            for key, value in overrides.items():
+                curve.metadata[key] = value
+                curve.provenance[key] = f"option {_OPTION[key][0]}"
     if strict:
         for curve in curves:
             check_convertible(curve)
     return curves
 
 
-# ---------------------------------------------------------------- vendor files via afmformats
-
-_AFM_TO_KEY = {"spring constant": SPRING_CONSTANT, "sensitivity": SENSITIVITY}
-
-
-def suffix_is_ntmdt(path: Path) -> bool:
-    return path.suffix.lower() == ".txt"
-
-
-def _afmformats_call(path: Path, meta_override: dict | None = None):
-    import afmformats  # lazy: pulls in h5py
-
-    logger = logging.getLogger("afmformats")
-    level = logger.level
-    logger.setLevel(logging.CRITICAL + 1)  # its loader logs tracebacks; we raise one line
-    try:
-        return afmformats.load_data(path, meta_override=meta_override or {})
-    finally:
-        logger.setLevel(level)
-
-
-#: afmformats' modality -> what the message calls it (afmfit fits force-distance only)
-MODALITY_NAMES = {
-    "creep-compliance": "a creep-compliance curve (approach, constant-force pause, retract)",
-    "stress-relaxation": "a stress-relaxation curve (approach, constant-height pause, retract)",
-    "calibration": (
-        "a calibration curve (a JPK calibration save: deflection in volts, no sensitivity or "
-        "force conversion defined)"
-    ),
-}
-
-
-def _jpk_is_calibration(path: Path) -> bool:
-    """True for a JPK file whose deflection has no distance conversion (JPK calibration save).
-
-    afmformats calls such a file force-distance; the undefined sensitivity marks the curve
-    recorded to calibrate the cantilever (e.g. on glass), not a measurement of a sample.
-    """
-    try:
-        from afmformats.formats.fmt_jpk.jpk_reader import JPKReader
-
-        prop = JPKReader(path)._get_index_segment_properties(0, 0)
-    except (KeyboardInterrupt, SystemExit):
-        raise
-    except BaseException:  # noqa: BLE001 - private afmformats API: no answer, no verdict
-        return False
-    key = "channel.vDeflection.conversion-set.conversion.distance.defined"
-    return str(prop.get(key, "true")).strip().lower() == "false"
-
-
-def file_modality(path: Path) -> str | None:
-    """The acquisition modality of a vendor file, as afmformats detects it (or None).
-
-    ``"force-distance"``, ``"creep-compliance"``, ``"stress-relaxation"`` (from the recipe's
-    ``modalities`` and, for JPK, the number and pause type of the segments), or
-    ``"calibration"`` for a JPK calibration save (:func:`_jpk_is_calibration`).
-    """
-    import afmformats.formats as af_formats  # lazy: pulls in h5py
-
-    logger = logging.getLogger("afmformats")
-    level = logger.level
-    logger.setLevel(logging.CRITICAL + 1)
-    try:
-        recipe = af_formats.get_recipe(path)
-        modality = recipe.get_modality(path)
-    except (KeyboardInterrupt, SystemExit):
-        raise
-    except BaseException:  # noqa: BLE001 - the loader then reports what is wrong
-        return None
-    finally:
-        logger.setLevel(level)
-    if modality == "force-distance" and recipe.suffix.startswith(".jpk"):
-        if _jpk_is_calibration(path):
-            return "calibration"
-    return modality
-
-
-def _check_modality(path: Path, modality: str | None) -> None:
-    if modality is None or modality == "force-distance":
-        return
-    what = MODALITY_NAMES.get(modality, f"a '{modality}' curve")
+def _load_with_recipes(request: LoadRequest, suffix: str) -> tuple[Recipe, list[Curve]]:
+    """The first recipe for `suffix` that sniffs yes and does not decline, and its curves."""
+    path = request.path
+    for recipe in recipes_for(suffix):
+        if not recipe.accepts(request):
+            continue
+        if request.units and not recipe.units:
+            raise InputError(
+                f"{path}: --units applies to plain CSV/TSV tables only; vendor files carry "
+                "their units"
+            )
+        curves = recipe.load(request)
+        if curves is not None:
+            return recipe, list(curves)
     raise InputError(
-        f"{path}: the file holds {what}, not a force-distance curve; afmfit fits "
-        "force-distance curves only: give an approach/retract force-distance file"
-    )
-
-
-def _load_vendor(path: Path, overrides: dict[str, float]) -> list[Curve]:
-    from afmfit.curves.jpk import jpk_datasets  # fast JPK reader; None: afmformats reads it
-
-    fast = jpk_datasets(path)  # force-distance JPK files it fully understands, else None
-    if fast is not None:
-        n = len(fast)
-        return [_curve_from_afm(path, i, d, overrides, set(), n) for i, d in enumerate(fast)]
-    try:
-        from afmformats import errors as af_errors
-    except ImportError:
-        raise InputError(
-            f"{path}: reading '{path.suffix}' files needs the afmformats package: "
-            "pip install afmformats"
-        ) from None
-    _check_modality(path, file_modality(path))
-    passed: set[str] = set()
-    try:
-        try:
-            datasets = _afmformats_call(path)
-        except af_errors.MissingMetaDataError as exc:
-            missing = list(getattr(exc, "meta_keys", []) or [])
-            lacking = [m for m in missing if _AFM_TO_KEY.get(m) not in overrides]
-            if lacking:
-                names = " and ".join(f"the {m}" for m in lacking)
-                opts = " and ".join(
-                    " ".join(_OPTION[_AFM_TO_KEY[m]]) for m in lacking if m in _AFM_TO_KEY
-                )
-                note = ""
-                if suffix_is_ntmdt(path):
-                    note = " (NT-MDT exports deflection in nA, so --invols is in m/A here)"
-                raise InputError(
-                    f"{path}: the file does not record {names}: pass {opts or 'them'}{note}"
-                ) from None
-            mo = {m: overrides[_AFM_TO_KEY[m]] for m in missing}
-            passed = set(mo)
-            datasets = _afmformats_call(path, mo)
-    except InputError:
-        raise
-    except (KeyboardInterrupt, SystemExit):
-        raise
-    except BaseException as exc:  # afmformats errors derive from BaseException
-        msg = " ".join(str(exc).split()) or type(exc).__name__
-        raise InputError(
-            f"{path}: cannot read it as a '{path.suffix}' force curve: {msg}"
-        ) from None
-    if not datasets:
-        raise InputError(f"{path}: the file holds no force-distance curves")
-    for d in datasets:  # the datasets' own word, for recipes that detect per curve
-        _check_modality(path, d.metadata.get("imaging mode"))
-    n = len(datasets)
-    return [_curve_from_afm(path, i, d, overrides, passed, n) for i, d in enumerate(datasets)]
-
-
-def _curve_from_afm(
-    path: Path, index: int, data, overrides: dict, passed: set, n_curves: int
-) -> Curve:
-    md = dict(data.metadata)
-    columns = list(data.columns)
-    force = np.asarray(data["force"], dtype=float) if "force" in columns else None
-    if "height (measured)" in columns:
-        height = np.asarray(data["height (measured)"], dtype=float)
-    elif "height (piezo)" in columns:
-        height = np.asarray(data["height (piezo)"], dtype=float)
-    else:
-        height = None
-    tip = np.asarray(data["tip position"], dtype=float) if "tip position" in columns else None
-    time = np.asarray(data["time"], dtype=float) if "time" in columns else None
-    seg = np.asarray(data["segment"]) if "segment" in columns else None
-    if force is None or (height is None and tip is None):
-        raise InputError(
-            f"{path}, curve {index}: afmformats gives columns {columns}; need force and height"
-        )
-
-    metadata: dict[str, Any] = {
-        key: value
-        for key, value in md.items()
-        if key != "path" and isinstance(value, (str, int, float, bool))
-    }
-    metadata["curves in file"] = n_curves
-    provenance: dict[str, str] = {}
-    scale = 1.0
-    for af_key, key in _AFM_TO_KEY.items():
-        file_value = md.get(af_key)
-        if key in overrides:
-            if af_key not in passed and file_value:
-                scale *= overrides[key] / float(file_value)
-            metadata[key] = overrides[key]
-            provenance[key] = f"option {_OPTION[key][0]}"
-        elif file_value:
-            metadata[key] = float(file_value)
-            provenance[key] = "file"
-    for key in (TIP_RADIUS, POISSON_RATIO):
-        if key in overrides:
-            metadata[key] = overrides[key]
-            provenance[key] = f"option {_OPTION[key][0]}"
-    if scale != 1.0:
-        force = force * scale
-        metadata["force rescaled by"] = scale
-
-    pos = height if height is not None else tip
-    n = force.size
-    if seg is None:
-        seg = np.zeros(n, dtype=int)
-    app_idx = np.flatnonzero(seg == 0)
-    ret_idx = np.flatnonzero(seg == 1)
-    if ret_idx.size == 0 and app_idx.size > 2:
-        # one sweep in one segment (e.g. Asylum .ibw): split at the turning point
-        turn = int(app_idx[np.argmin(pos[app_idx])])
-        if 0 < turn < app_idx[-1]:
-            ret_idx = app_idx[app_idx > turn]
-            app_idx = app_idx[app_idx <= turn]
-            metadata["segmentation"] = "turning point"
-    if app_idx.size < 2:
-        raise InputError(f"{path}, curve {index}: fewer than 2 approach points")
-
-    def build(idx: np.ndarray, name: str) -> Segment:
-        return Segment(
-            name=name,
-            height_m=None if height is None else height[idx],
-            tip_position_m=None if tip is None else tip[idx],
-            force_N=force[idx],
-            time_s=None if time is None else time[idx],
-        )
-
-    return Curve(
-        source=path,
-        index=index,
-        approach=build(app_idx, "approach"),
-        retract=build(ret_idx, "retract") if ret_idx.size else None,
-        metadata=metadata,
-        provenance=provenance,
-        format=str(md.get("format", "afmformats")),
+        f"{path}: no reader recognises this '{path.suffix}' file; readers for the suffix: "
+        + ", ".join(r.name for r in recipes_for(suffix))
     )

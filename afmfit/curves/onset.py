@@ -20,7 +20,9 @@ of the point closest to it, and the baseline noise σ (N) that the ``fit`` metho
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -28,7 +30,6 @@ from afmfit.curves.curve import Curve
 from afmfit.curves.preprocess import Prepared, as_prepared, robust_noise
 from afmfit.errors import InputError
 
-METHODS = ("min-force", "baseline", "rov")
 DEFAULT_N_SIGMA = 5.0
 
 
@@ -145,15 +146,129 @@ def onset_rov(data: Curve | Prepared, *, window: int | None = None) -> Onset:
     return Onset(float(z[best]), best, sigma, "rov")
 
 
+@dataclass(frozen=True)
+class OnsetMethod:
+    """A contact-point method: its name, its estimator (None: fitted) and one line about it."""
+
+    name: str
+    estimate: Callable[..., Onset] | None
+    description: str = ""
+
+
+_METHODS: dict[str, OnsetMethod] = {}
+
+
+def register_onset(
+    name: str, estimate: Callable[..., Onset] | None, description: str = "",
+    *, replace: bool = False,
+) -> OnsetMethod:
+    """Add a contact-point method to the registry.
+
+    Parameters
+    ----------
+    name : str
+        The method's name (``--onset`` value).
+    estimate : callable or None
+        ``estimate(data: Curve | Prepared, **options) -> Onset``; None for a method resolved
+        in the fitting step (``fit``: the contact point is a fit parameter).
+    description : str
+        One line for the CLI's help.
+    replace : bool
+        Replace a method of that name instead of raising.
+
+    Returns
+    -------
+    OnsetMethod
+
+    Raises
+    ------
+    ValueError
+        An empty name, a non-callable estimator, or a name taken (without `replace`).
+    """
+    if not isinstance(name, str) or not name.strip():
+        raise ValueError("an onset method needs a non-empty name")
+    if estimate is not None and not callable(estimate):
+        raise ValueError(f"onset method {name!r}: the estimator must be callable or None")
+    if name in _METHODS and not replace:
+        raise ValueError(f"an onset method named {name!r} is already registered")
+    method = OnsetMethod(name, estimate, description)
+    _METHODS[name] = method
+    return method
+
+
+def unregister_onset(name: str) -> OnsetMethod:
+    """Remove the method called `name` and return it (KeyError if there is none)."""
+    return _METHODS.pop(name)
+
+
+def onset_methods() -> dict[str, OnsetMethod]:
+    """Every registered contact-point method by name, in registration order (a copy)."""
+    return dict(_METHODS)
+
+
+class _Names(Sequence):
+    """A live, read-only view of registered method names (all, or the estimators only)."""
+
+    def __init__(self, estimators_only: bool):
+        self._estimators_only = estimators_only
+
+    def _all(self) -> tuple[str, ...]:
+        return tuple(n for n, m in _METHODS.items()
+                     if not (self._estimators_only and m.estimate is None))
+
+    def __getitem__(self, i: Any) -> Any:
+        return self._all()[i]
+
+    def __len__(self) -> int:
+        return len(self._all())
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._all())
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._all()
+
+    def __repr__(self) -> str:
+        return repr(self._all())
+
+
+#: every ``--onset`` choice, ``fit`` first (the CLI's click Choice reads this)
+ONSET_CHOICES: Sequence[str] = _Names(estimators_only=False)
+#: the methods that estimate a contact point before the fit (all but ``fit``)
+METHODS: Sequence[str] = _Names(estimators_only=True)
+
+register_onset("fit", None, "contact point a free parameter of the fit")
+register_onset("min-force", onset_min_force, "minimum of the force before contact")
+register_onset("baseline", onset_baseline, "first lasting departure from the baseline noise")
+register_onset("rov", onset_rov, "ratio of variances (Gavara 2016)")
+
+
 def contact_point(data: Curve | Prepared, method: str = "rov", **options) -> Onset:
-    """Contact point by `method` (one of :data:`METHODS`); options go to the estimator."""
-    if method == "min-force":
-        return onset_min_force(data, **options)
-    if method == "baseline":
-        return onset_baseline(data, **options)
-    if method == "rov":
-        return onset_rov(data, **options)
-    raise InputError(
-        f"unknown contact-point method '{method}': choose one of {', '.join(METHODS)} "
-        "(or 'fit' in the fitting step)"
-    )
+    """Contact point of a prepared approach segment by a registered method.
+
+    Parameters
+    ----------
+    data : Curve or Prepared
+        The curve (prepared on the fly) or its prepared approach.
+    method : str
+        One of :data:`METHODS` (``fit`` is resolved in the fitting step).
+    **options
+        Passed to the estimator (``n_sigma`` for ``baseline``, ``window`` for ``rov``).
+
+    Returns
+    -------
+    Onset
+
+    Raises
+    ------
+    InputError
+        An unknown method or ``fit``; :class:`NoContactError` when the force never leaves
+        the baseline noise band.
+    """
+    entry = _METHODS.get(method) if isinstance(method, str) else None
+    if entry is None or entry.estimate is None:
+        raise InputError(
+            f"unknown contact-point method '{method}': choose one of {', '.join(METHODS)} "
+            "(or 'fit' in the fitting step)"
+        )
+    return entry.estimate(data, **options)

@@ -1,0 +1,300 @@
+"""Vendor-file readers as format recipes: the fast JPK reader and the afmformats fall-back.
+
+The functions here are the ``load`` and ``sniff`` of the built-in recipes registered in
+:mod:`afmfit.curves.formats`. afmformats is imported on first use (it pulls in h5py).
+Calibration given by the user (``request.overrides``) replaces the file's; a force the file
+computed with its own calibration is rescaled: ``F_new = F_file · (k_new / k_file) ·
+(s_new / s_file)``.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from afmfit.curves.curve import (
+    OVERRIDE_OPTIONS,
+    POISSON_RATIO,
+    SENSITIVITY,
+    SPRING_CONSTANT,
+    TIP_RADIUS,
+    Curve,
+    Segment,
+)
+from afmfit.errors import InputError
+
+_OPTION = OVERRIDE_OPTIONS
+
+JPK_SUFFIXES = (".jpk-force", ".jpk-force-map", ".jpk-qi-data", ".jpk-qi-series")
+AFMFORMATS_SUFFIXES = JPK_SUFFIXES + (".ibw", ".zip", ".tab", ".h5", ".csv", ".txt")
+
+
+def sniff_afmformats(request) -> bool:
+    """Whether afmformats reads the file: always, except for plain-table ``.csv``/``.txt``.
+
+    A ``.csv`` is AFM Workshop's when its first line names a ``Force-Distance Curve``; a
+    ``.txt`` is Optics11 Chiaro's (``Device: Chiaro`` in the head) or NT-MDT Nova's (a first
+    line of three numbers with decimal commas, no header).
+    """
+    suffix = request.path.suffix.lower()
+    if suffix not in (".csv", ".txt"):
+        return True
+    head = request.head()
+    first = next((s for ln in head.splitlines() if (s := ln.strip())), None)
+    if first is None:
+        return False
+    if suffix == ".csv":
+        return "Force-Distance Curve" in first
+    if "Device:\tChiaro" in head:
+        return True
+    fields = first.replace(",", ".").split()
+    try:
+        [float(f) for f in fields]
+    except ValueError:
+        return False
+    return len(fields) == 3
+
+
+def load_plaintext(request) -> list[Curve]:
+    """The plain CSV/TSV recipe's loader (:func:`afmfit.curves.plaintext.read_table`)."""
+    from afmfit.curves.plaintext import read_table
+
+    return [read_table(request.path, units=request.units, data=request.data_if_read)]
+
+
+def load_jpk_fast(request) -> list[Curve] | None:
+    """The fast JPK reader's loader: its force-distance curves, or None (afmformats reads it)."""
+    from afmfit.curves.jpk import jpk_datasets
+
+    path = request.path
+    fast = jpk_datasets(path)
+    if fast is None:
+        return None
+    n = len(fast)
+    return [_curve_from_afm(path, i, d, request.overrides, set(), n) for i, d in enumerate(fast)]
+
+
+_AFM_TO_KEY = {"spring constant": SPRING_CONSTANT, "sensitivity": SENSITIVITY}
+
+
+def suffix_is_ntmdt(path: Path) -> bool:
+    return path.suffix.lower() == ".txt"
+
+
+def _afmformats_call(path: Path, meta_override: dict | None = None):
+    import afmformats  # lazy: pulls in h5py
+
+    logger = logging.getLogger("afmformats")
+    level = logger.level
+    logger.setLevel(logging.CRITICAL + 1)  # its loader logs tracebacks; we raise one line
+    try:
+        return afmformats.load_data(path, meta_override=meta_override or {})
+    finally:
+        logger.setLevel(level)
+
+
+#: afmformats' modality -> what the message calls it (afmfit fits force-distance only)
+MODALITY_NAMES = {
+    "creep-compliance": "a creep-compliance curve (approach, constant-force pause, retract)",
+    "stress-relaxation": "a stress-relaxation curve (approach, constant-height pause, retract)",
+    "calibration": (
+        "a calibration curve (a JPK calibration save: deflection in volts, no sensitivity or "
+        "force conversion defined)"
+    ),
+}
+
+
+def _jpk_is_calibration(path: Path) -> bool:
+    """True for a JPK file whose deflection has no distance conversion (JPK calibration save).
+
+    afmformats calls such a file force-distance; the undefined sensitivity marks the curve
+    recorded to calibrate the cantilever (e.g. on glass), not a measurement of a sample.
+    """
+    try:
+        from afmformats.formats.fmt_jpk.jpk_reader import JPKReader
+
+        prop = JPKReader(path)._get_index_segment_properties(0, 0)
+    except (KeyboardInterrupt, SystemExit):
+        raise
+    except BaseException:  # noqa: BLE001 - private afmformats API: no answer, no verdict
+        return False
+    key = "channel.vDeflection.conversion-set.conversion.distance.defined"
+    return str(prop.get(key, "true")).strip().lower() == "false"
+
+
+def file_modality(path: Path) -> str | None:
+    """The acquisition modality of a vendor file, as afmformats detects it (or None).
+
+    ``"force-distance"``, ``"creep-compliance"``, ``"stress-relaxation"`` (from the recipe's
+    ``modalities`` and, for JPK, the number and pause type of the segments), or
+    ``"calibration"`` for a JPK calibration save (:func:`_jpk_is_calibration`).
+    """
+    import afmformats.formats as af_formats  # lazy: pulls in h5py
+
+    logger = logging.getLogger("afmformats")
+    level = logger.level
+    logger.setLevel(logging.CRITICAL + 1)
+    try:
+        recipe = af_formats.get_recipe(path)
+        modality = recipe.get_modality(path)
+    except (KeyboardInterrupt, SystemExit):
+        raise
+    except BaseException:  # noqa: BLE001 - the loader then reports what is wrong
+        return None
+    finally:
+        logger.setLevel(level)
+    if modality == "force-distance" and recipe.suffix.startswith(".jpk"):
+        if _jpk_is_calibration(path):
+            return "calibration"
+    return modality
+
+
+def _check_modality(path: Path, modality: str | None) -> None:
+    if modality is None or modality == "force-distance":
+        return
+    what = MODALITY_NAMES.get(modality, f"a '{modality}' curve")
+    raise InputError(
+        f"{path}: the file holds {what}, not a force-distance curve; afmfit fits "
+        "force-distance curves only: give an approach/retract force-distance file"
+    )
+
+
+def load_afmformats(request) -> list[Curve]:
+    """The afmformats recipe's loader: every force-distance curve afmformats reads.
+
+    Raises
+    ------
+    InputError
+        afmformats missing, a non-force-distance modality, calibration the file lacks and the
+        options do not give, or any afmformats error (one line).
+    """
+    path, overrides = request.path, request.overrides
+    try:
+        from afmformats import errors as af_errors
+    except ImportError:
+        raise InputError(
+            f"{path}: reading '{path.suffix}' files needs the afmformats package: "
+            "pip install afmformats"
+        ) from None
+    _check_modality(path, file_modality(path))
+    passed: set[str] = set()
+    try:
+        try:
+            datasets = _afmformats_call(path)
+        except af_errors.MissingMetaDataError as exc:
+            missing = list(getattr(exc, "meta_keys", []) or [])
+            lacking = [m for m in missing if _AFM_TO_KEY.get(m) not in overrides]
+            if lacking:
+                names = " and ".join(f"the {m}" for m in lacking)
+                opts = " and ".join(
+                    " ".join(_OPTION[_AFM_TO_KEY[m]]) for m in lacking if m in _AFM_TO_KEY
+                )
+                note = ""
+                if suffix_is_ntmdt(path):
+                    note = " (NT-MDT exports deflection in nA, so --invols is in m/A here)"
+                raise InputError(
+                    f"{path}: the file does not record {names}: pass {opts or 'them'}{note}"
+                ) from None
+            mo = {m: overrides[_AFM_TO_KEY[m]] for m in missing}
+            passed = set(mo)
+            datasets = _afmformats_call(path, mo)
+    except InputError:
+        raise
+    except (KeyboardInterrupt, SystemExit):
+        raise
+    except BaseException as exc:  # afmformats errors derive from BaseException
+        msg = " ".join(str(exc).split()) or type(exc).__name__
+        raise InputError(
+            f"{path}: cannot read it as a '{path.suffix}' force curve: {msg}"
+        ) from None
+    if not datasets:
+        raise InputError(f"{path}: the file holds no force-distance curves")
+    for d in datasets:  # the datasets' own word, for recipes that detect per curve
+        _check_modality(path, d.metadata.get("imaging mode"))
+    n = len(datasets)
+    return [_curve_from_afm(path, i, d, overrides, passed, n) for i, d in enumerate(datasets)]
+
+
+def _curve_from_afm(
+    path: Path, index: int, data, overrides: dict, passed: set, n_curves: int
+) -> Curve:
+    md = dict(data.metadata)
+    columns = list(data.columns)
+    force = np.asarray(data["force"], dtype=float) if "force" in columns else None
+    if "height (measured)" in columns:
+        height = np.asarray(data["height (measured)"], dtype=float)
+    elif "height (piezo)" in columns:
+        height = np.asarray(data["height (piezo)"], dtype=float)
+    else:
+        height = None
+    tip = np.asarray(data["tip position"], dtype=float) if "tip position" in columns else None
+    time = np.asarray(data["time"], dtype=float) if "time" in columns else None
+    seg = np.asarray(data["segment"]) if "segment" in columns else None
+    if force is None or (height is None and tip is None):
+        raise InputError(
+            f"{path}, curve {index}: afmformats gives columns {columns}; need force and height"
+        )
+
+    metadata: dict[str, Any] = {
+        key: value
+        for key, value in md.items()
+        if key != "path" and isinstance(value, (str, int, float, bool))
+    }
+    metadata["curves in file"] = n_curves
+    provenance: dict[str, str] = {}
+    scale = 1.0
+    for af_key, key in _AFM_TO_KEY.items():
+        file_value = md.get(af_key)
+        if key in overrides:
+            if af_key not in passed and file_value:
+                scale *= overrides[key] / float(file_value)
+            metadata[key] = overrides[key]
+            provenance[key] = f"option {_OPTION[key][0]}"
+        elif file_value:
+            metadata[key] = float(file_value)
+            provenance[key] = "file"
+    for key in (TIP_RADIUS, POISSON_RATIO):
+        if key in overrides:
+            metadata[key] = overrides[key]
+            provenance[key] = f"option {_OPTION[key][0]}"
+    if scale != 1.0:
+        force = force * scale
+        metadata["force rescaled by"] = scale
+
+    pos = height if height is not None else tip
+    n = force.size
+    if seg is None:
+        seg = np.zeros(n, dtype=int)
+    app_idx = np.flatnonzero(seg == 0)
+    ret_idx = np.flatnonzero(seg == 1)
+    if ret_idx.size == 0 and app_idx.size > 2:
+        # one sweep in one segment (e.g. Asylum .ibw): split at the turning point
+        turn = int(app_idx[np.argmin(pos[app_idx])])
+        if 0 < turn < app_idx[-1]:
+            ret_idx = app_idx[app_idx > turn]
+            app_idx = app_idx[app_idx <= turn]
+            metadata["segmentation"] = "turning point"
+    if app_idx.size < 2:
+        raise InputError(f"{path}, curve {index}: fewer than 2 approach points")
+
+    def build(idx: np.ndarray, name: str) -> Segment:
+        return Segment(
+            name=name,
+            height_m=None if height is None else height[idx],
+            tip_position_m=None if tip is None else tip[idx],
+            force_N=force[idx],
+            time_s=None if time is None else time[idx],
+        )
+
+    return Curve(
+        source=path,
+        index=index,
+        approach=build(app_idx, "approach"),
+        retract=build(ret_idx, "retract") if ret_idx.size else None,
+        metadata=metadata,
+        provenance=provenance,
+        format=str(md.get("format", "afmformats")),
+    )
