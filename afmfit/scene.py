@@ -27,6 +27,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from . import reference as ref
+from .tip import Sphere, Tip
 
 # Measured error models: benchmarks/planner_study.py (results in benchmarks/results/)
 #: far-wall truncation: relative force error ~ TRUNC_C0 (1 + TRUNC_CT tau) r / D (envelope of
@@ -87,13 +88,18 @@ class Scene:
                 raise InputError(msg if not ok else "r, E, nu and t must be finite numbers")
 
     @property
+    def tip(self) -> Tip:
+        """The indenter: a sphere of radius r (its length scale makes tau and depths)."""
+        return Sphere(self.r)
+
+    @property
     def E_star(self) -> float:
         return ref.reduced_modulus(self.E, self.nu)
 
     @property
     def tau(self) -> float:
         """Surface stiffness t / (r E*)."""
-        return self.t / (self.r * self.E_star)
+        return self.t / (self.tip.length_m * self.E_star)
 
     @property
     def elastocapillary_length(self) -> float:
@@ -101,7 +107,7 @@ class Scene:
         return self.t / self.E_star
 
     def depths(self, n: int = 50) -> np.ndarray:
-        dmax = self.delta_max if self.delta_max is not None else 0.25 * self.r
+        dmax = self.delta_max if self.delta_max is not None else 0.25 * self.tip.length_m
         dmin = self.delta_min if self.delta_min is not None else dmax / n
         return np.linspace(dmin, dmax, n)
 

@@ -86,8 +86,6 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
-from .contact import sphere_gap
-
 
 @dataclass
 class ContactSets:
@@ -128,7 +126,7 @@ def contact_sets(model, tau: float, a_max: float = 0.5) -> ContactSets:
         raise ValueError("a_max must be in (0, 1) (units of r)")
     rho = model.surface.rho
     N = int(np.searchsorted(rho, a_max, side="right"))
-    g = sphere_gap(rho[:N])
+    g = model.settings.tip.unit_gap(rho[:N])
     K0, _, _ = _cumulative(model.surface.C_ww[:N, :N], g)
     if tau == 0.0:
         K, b, c = _cumulative(model.surface.C_ww[:N, :N], g)

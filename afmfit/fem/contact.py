@@ -6,8 +6,7 @@ one active-set change ("event": a node touches, or its contact force falls to ze
 next, every event located exactly. No penalty parameter, no stepping error, and the bonded
 (no-slip) condition freezes a node's radial displacement at its exact value on entering.
 
-Exact surface area (`solve_exact_area`): Newton with a primal-dual active set, continuation in
-delta and a backtracking line search; see its docstring.
+Exact surface area: :mod:`afmfit.fem.exact_area`.
 
 Gap: the sphere surface is z = -delta + g(rho), g(rho) = 1 - sqrt(1 - rho^2) (units of r), the
 exact sphere, not the paraboloid; only nodes with rho < 1 can touch (for rho >= 1 the gap is
@@ -21,14 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg as sla
 
-
-def sphere_gap(rho: np.ndarray) -> np.ndarray:
-    """g(rho) = 1 - sqrt(1 - rho^2) for rho < 1, inf beyond (units of r)."""
-    rho = np.asarray(rho, dtype=float)
-    out = np.full(rho.shape, np.inf)
-    inside = rho < 1.0
-    out[inside] = rho[inside] ** 2 / (1.0 + np.sqrt(1.0 - rho[inside] ** 2))
-    return out
+from ..tip import UNIT_SPHERE, Tip
 
 
 @dataclass
@@ -95,7 +87,8 @@ class LinearPath:
 
 
 def follow_linear_path(G: np.ndarray, rho: np.ndarray, delta_max: float, bonded: bool,
-                       n_radial: int = 0, max_events: int = 100000) -> LinearPath:
+                       n_radial: int = 0, max_events: int = 100000,
+                       tip: Tip = UNIT_SPHERE) -> LinearPath:
     """Follow the exact solution of the linear contact problem from delta = 0 to delta_max.
 
     G: surface compliance including the linearised tension, u = G f. For frictionless contact
@@ -103,7 +96,7 @@ def follow_linear_path(G: np.ndarray, rho: np.ndarray, delta_max: float, bonded:
     [radial (nodes 1..n-1), normal (nodes 0..n-1)], n_radial = n - 1.
     """
     n = rho.size
-    g = sphere_gap(rho)
+    g = tip.unit_gap(rho)
     cand = np.nonzero(np.isfinite(g))[0]
     iw = n_radial + np.arange(n)              # normal unknowns
     active = np.zeros(n, dtype=bool)

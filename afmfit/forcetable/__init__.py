@@ -35,6 +35,10 @@ import numpy as np
 from .. import __version__
 from .. import reference as ref
 from ..errors import OutOfRangeError, TableError
+from ..tip import UNIT_SPHERE
+
+#: the tip shape the table is computed for, in units of r (its ``tip`` attribute)
+TIP = UNIT_SPHERE
 
 SCHEMA = "afmfit-force-table"
 SCHEMA_VERSION = 1
@@ -45,8 +49,8 @@ SECOND_ORDER_C2 = 0.3
 
 
 def _hertz_unit(x, scale):
-    """Hertz force in units where F = scale (4/3) x^1.5 (scale = E* r^2, x = delta/r)."""
-    return scale * (4.0 / 3.0) * x * np.sqrt(x)
+    """The tip's small-depth force scale C x^n (sphere: (4/3) x^1.5; scale E* r^2, x delta/r)."""
+    return TIP.unit_small_depth_force(x, scale)
 
 
 #: cubic Hermite basis: p(s) = [1, s, s^2, s^3] . HERMITE . [p0, p1, h p0', h p1'], s in [0, 1]
@@ -596,6 +600,10 @@ def load_table(path=None) -> ForceTable:
             if attrs.get("schema") != SCHEMA:
                 raise TableError(f"{p} is not an afmfit force table (no '{SCHEMA}' schema "
                                  "attribute)")
+            tip = str(attrs.get("tip", TIP.name))  # tables without the attribute: the sphere
+            if tip != TIP.name:
+                raise TableError(f"{p} is a force table for a '{tip}' tip; this afmfit reads "
+                                 f"'{TIP.name}' tables only")
             ver = int(attrs.get("schema_version", -1))
             if ver > SCHEMA_VERSION:
                 raise TableError(f"{p} has table schema {ver}, newer than this afmfit "

@@ -25,7 +25,7 @@ from ..atomic import atomic_path
 from ..errors import InputError
 from ..parallel import one_blas_thread, pin_blas_threads, single_blas_thread_env
 from ..scene import Scene, plan
-from . import SCHEMA, SCHEMA_VERSION, content_hash, slice_name
+from . import SCHEMA, SCHEMA_VERSION, TIP, content_hash, slice_name
 
 
 def _atomic_save_npy(path: Path, arr: np.ndarray):
@@ -217,8 +217,9 @@ def build_table(out, *, tau_min=1e-4, tau_max=1e3, n_tau=43, delta_min=1e-3, del
                         "build_wall_time_s": time.perf_counter() - t0,
                         "content_hash": h, "accuracy": accuracy_measured,
                         "accuracy_requested": accuracy,
-                        "model": "rigid sphere (exact spherical gap) on a linear elastic body "
+                        "model": f"{TIP.description} on a linear elastic body "
                                  "with linearised constant surface tension; ln(F/F_Sneddon)",
+                        "tip": TIP.name,
                         "tau_min": tau_min, "tau_max": tau_max, "delta_min": delta_min,
                         "delta_max": delta_max})
         f.create_dataset("tau", data=taus)
