@@ -15,12 +15,8 @@ References
     delta(a) and F(a).
 [Johnson] K.L. Johnson, Contact Mechanics (CUP 1985), sec. 3.9 and 4.2 (surface profile
     outside a Hertz contact).
-[JKR] K.L. Johnson, K. Kendall, A.D. Roberts, Proc. R. Soc. Lond. A 324 (1971) 301-313,
-    adhesive contact of elastic spheres (paraboloid).
-[Maugis] D. Maugis, Contact, Adhesion and Rupture of Elastic Solids (Springer 2000), ch. 5:
-    JKR for the exact sphere (Sneddon's profile plus the flat-punch term).
-[Hui] C.-Y. Hui, T. Liu, T. Salez, E. Raphael, A. Jagota, Proc. R. Soc. A 471 (2015)
-    20140727, arXiv:1409.7360, adhesive contact with surface tension (the group omega).
+
+Adhesive contact (JKR, the liquid-like limit): :mod:`afmfit.reference_adhesion`.
 """
 
 from __future__ import annotations
@@ -56,16 +52,6 @@ __all__ = [
     "SEED_EQ3",
     "seed_eq3_tau",
     "seed_eq3_b",
-    "jkr_force_from_a",
-    "jkr_delta_from_a",
-    "jkr_sphere_force_from_a",
-    "jkr_sphere_delta_from_a",
-    "jkr_pull_off_force",
-    "jkr_pull_off_contact_radius",
-    "jkr_sphere_pull_off",
-    "liquid_adhesion_force_from_a",
-    "liquid_pull_off_force",
-    "hui_omega",
 ]
 
 _EPS = np.finfo(float).eps
@@ -606,129 +592,3 @@ def seed_eq3_b(tau):
     tau = np.asarray(tau, dtype=float)
     with np.errstate(invalid="ignore"):
         return c["b_min"] + c["span"] / (1.0 + (tau / c["tau0"]) ** (1.0 / c["power"]))
-
-
-# --------------------------------------------------------------------------------------
-# adhesion (JKR: short-range work of adhesion w [J/m^2] on the contact area)
-# --------------------------------------------------------------------------------------
-def _punch_term(a, E_star, w):
-    """Force and depth of the adhesive flat punch at contact radius a: the JKR correction.
-
-    The contact held at radius a is a flat punch of stiffness 2 E* a; the energy release rate
-    of a force offset P is G = P^2/(8 pi E* a^3), so G = w gives ``P = sqrt(8 pi w E* a^3)``
-    and the depth offset ``P/(2 E* a) = sqrt(2 pi w a/E*)``. [JKR], [Maugis]
-    """
-    a = np.asarray(a, dtype=float)
-    return np.sqrt(8.0 * np.pi * w * E_star * a**3), np.sqrt(2.0 * np.pi * w * a / E_star)
-
-
-def jkr_force_from_a(a, r, E_star, w):
-    """JKR force [N] of a paraboloid of radius r [m] at contact radius a [m].
-
-    ``F = 4 E* a^3/(3 r) - sqrt(8 pi w E* a^3)``; E_star [Pa], w work of adhesion [J/m^2].
-    Both branches: a is the parameter (F(delta) is multivalued). w = 0 gives Hertz. [JKR]
-    """
-    a = np.asarray(a, dtype=float)
-    return 4.0 * E_star * a**3 / (3.0 * r) - _punch_term(a, E_star, w)[0]
-
-
-def jkr_delta_from_a(a, r, E_star, w):
-    """JKR indentation depth [m] of a paraboloid at contact radius a [m].
-
-    ``delta = a^2/r - sqrt(2 pi w a/E*)`` (negative: the tip is above the undeformed
-    surface). [JKR]
-    """
-    a = np.asarray(a, dtype=float)
-    return a * a / r - _punch_term(a, E_star, w)[1]
-
-
-def jkr_sphere_force_from_a(a, r, E_star, w):
-    """JKR force [N] of the exact sphere at contact radius a [m], 0 <= a < r.
-
-    ``F = E* [(a^2 + r^2)/2 ln((r+a)/(r-a)) - a r] - sqrt(8 pi w E* a^3)``: Sneddon's
-    non-adhesive sphere plus the same flat-punch term as the paraboloid (linear elasticity,
-    the punch stiffness 2 E* a does not depend on the indenter's shape). [Maugis] ch. 5
-    """
-    return sneddon_force_from_a(a, r, E_star) - _punch_term(a, E_star, w)[0]
-
-
-def jkr_sphere_delta_from_a(a, r, E_star, w):
-    """JKR depth [m] of the exact sphere: ``(a/2) ln((r+a)/(r-a)) - sqrt(2 pi w a/E*)``.
-
-    [Maugis] ch. 5
-    """
-    return sneddon_delta(a, r) - _punch_term(a, E_star, w)[1]
-
-
-def jkr_pull_off_force(r, w, control="force"):
-    """JKR pull-off force [N] of a paraboloid (negative: tensile).
-
-    control='force': the minimum of F(a), ``-(3/2) pi w r``; control='displacement': the
-    force at the fixed-grip instability d delta/da = 0, ``-(5/6) pi w r``. Independent of
-    E*. [JKR]
-    """
-    if control == "force":
-        return -1.5 * np.pi * w * r
-    if control == "displacement":
-        return -5.0 / 6.0 * np.pi * w * r
-    raise ValueError("control must be 'force' or 'displacement'")
-
-
-def jkr_pull_off_contact_radius(r, E_star, w, control="force"):
-    """Contact radius [m] at the JKR pull-off of a paraboloid.
-
-    dF/da = 0: ``a^3 = 9 pi w r^2/(8 E*)`` (force control); d delta/da = 0:
-    ``a^3 = pi w r^2/(8 E*)`` (displacement control, 9^(-1/3) times smaller). [JKR]
-    """
-    c = {"force": 9.0, "displacement": 1.0}.get(control)
-    if c is None:
-        raise ValueError("control must be 'force' or 'displacement'")
-    return np.cbrt(c * np.pi * w * r * r / (8.0 * E_star))
-
-
-def jkr_sphere_pull_off(r, E_star, w, control="force"):
-    """(pull-off force [N], contact radius [m]) of the JKR exact sphere.
-
-    The minimum of :func:`jkr_sphere_force_from_a` (force control) or of
-    :func:`jkr_sphere_delta_from_a` (displacement control, force returned at that a), found
-    by bounded minimisation in a from the paraboloid's a (tends to it as a/r -> 0). [Maugis]
-    """
-    from scipy import optimize
-
-    a0 = float(jkr_pull_off_contact_radius(r, E_star, w, control))
-    f = jkr_sphere_force_from_a if control == "force" else jkr_sphere_delta_from_a
-    hi = min(4.0 * a0, 0.999 * r)
-    res = optimize.minimize_scalar(lambda x: float(f(x * a0, r, E_star, w) / (w * r)),
-                                   bounds=(0.05, hi / a0), method="bounded",
-                                   options={"xatol": 1e-12})
-    a = res.x * a0
-    return float(jkr_sphere_force_from_a(a, r, E_star, w)), float(a)
-
-
-def liquid_adhesion_force_from_a(a, r, t, w, sphere=False):
-    """Tension-dominated (liquid-like) adhesive force [N] at contact radius a [m].
-
-    ``F = 2 pi t a (a/r - sqrt(2 w/t))``, t the surface tension [N/m]: a membrane tied to
-    the tip inside a, whose slope drops by sqrt(2 w/t) across the contact line (Young-Dupre,
-    linearised: G = t (slope jump)^2/2 = w), for a << t/E* (the bulk's share negligible).
-    sphere=True: the exact sphere's slope a/sqrt(r^2 - a^2) in place of a/r (still linearised
-    tension). Pull-off :func:`liquid_pull_off_force`. [Hui] (their omega -> inf limit)
-    """
-    a = np.asarray(a, dtype=float)
-    slope = a / np.sqrt(r * r - a * a) if sphere else a / r
-    return 2.0 * np.pi * t * a * (slope - np.sqrt(2.0 * w / t))
-
-
-def liquid_pull_off_force(r, w):
-    """Pull-off force [N] of the liquid-like limit, ``-pi w r`` (at a = r sqrt(w/(2 t))). [Hui]"""
-    return -np.pi * w * r
-
-
-def hui_omega(t, mu, r, w):
-    """Hui et al.'s elastocapillary group ``omega = t (mu r)^(-2/3) (9 pi w/4)^(-1/3)`` [-].
-
-    t surface tension [N/m], mu shear modulus [Pa] (incompressible: mu = E*/4), r [m],
-    w [J/m^2]. omega -> 0: JKR (pull-off 1.5 pi w r); omega -> inf: liquid-like
-    (pi w r). [Hui]
-    """
-    return t * (mu * r) ** (-2.0 / 3.0) * (9.0 * np.pi * w / 4.0) ** (-1.0 / 3.0)

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import reference as ref
+from . import reference_adhesion as refa
 from .scene import Plan, Scene, plan
 
 
@@ -144,7 +145,7 @@ def simulate_adhesive(scene: Scene, w: float, n: int = 200, k: float | None = No
                         "jump at the contact line is ~sqrt(2 w/t)); the exact-area adhesive "
                         "mode is not implemented, no accuracy is claimed")
     mu = scene.E / (2.0 * (1.0 + scene.nu))
-    omega = float(ref.hui_omega(scene.t, mu, r, w)) if scene.t > 0 else 0.0
+    omega = float(refa.hui_omega(scene.t, mu, r, w)) if scene.t > 0 else 0.0
     if 0 < omega < 1:
         warnings.append(f"omega = {omega:.3g} (Hui et al.): the tension's edge zone t/E* is "
                         "smaller than the contact-edge elements; the force at the "
@@ -174,7 +175,7 @@ def simulate_adhesive(scene: Scene, w: float, n: int = 200, k: float | None = No
                      "pull_off_displacement_contact_radius_m": pd[2] * lS,
                      "jump_off_N": None if pk is None else pk[0] * fS,
                      "jump_off_k_N_m": k,
-                     "jkr_pull_off_N": float(ref.jkr_pull_off_force(r, w)),
+                     "jkr_pull_off_N": float(refa.jkr_pull_off_force(r, w)),
                      "hui_omega": omega,
                      "model": "frictionless, linearised tension (afmfit.fem.adhesion)"},
         "fem": {"n_dofs": model.n_dofs, "n_surface_nodes": int(model.surface.n)}}

@@ -5,13 +5,13 @@ that every level resolves the same contact radii a >= 10 h_min), nu = 0.5, D = 1
 - a fresh IndentationModel is built and timed (mesh, assembly, factorisation, condensation),
   then the adhesive functions of one tau (`AdhesiveContact.from_model`, timed) and one curve
   of 200 contact radii plus both pull-offs (timed);
-- errors at tau = 0 against the exact-sphere JKR (reference.jkr_sphere_*), w = 2e-4 E* r,
+- errors at tau = 0 against the exact-sphere JKR (reference_adhesion.jkr_sphere_*), w = 2e-4 E* r,
   a/r in [a_min, 0.1]: F(a) and delta(a) (max error over max |.|), the pull-off force under
   force and under displacement control (relative);
 - the discrete Griffith check [U_{k+1} - U_k]/(A_{k+1} - A_k)/w - 1 on the node sets, a/r <= 0.1,
   w = 1e-3, at tau = 0 and tau = 0.5;
 - the liquid-like limit at tau = 30 (w = 2 tau 0.06^2): F(a) against
-  reference.liquid_adhesion_force_from_a(sphere=True), a/r <= 0.1, and the pull-off against
+  reference_adhesion.liquid_adhesion_force_from_a(sphere=True), a/r <= 0.1, and the pull-off against
   -pi w r, at nu = 0.5 and 0.3;
 - at tau = 0.5, w = 4e-3 (no reference): the pull-offs per level (self-convergence).
 Then, on levels 2, 4 and 6, the pull-off magnitude P/(pi w r) against Hui et al.'s omega
@@ -38,7 +38,7 @@ import time
 import numpy as np
 from scipy.optimize import brentq
 
-from afmfit import reference as ref
+from afmfit import reference_adhesion as refa
 from afmfit.fem.adhesion import AdhesiveContact
 from afmfit.fem.solve import IndentationModel, SolverSettings
 from afmfit.scene import MESH_LEVELS
@@ -68,9 +68,9 @@ def griffith(ac: AdhesiveContact, w: float, a_max: float = 0.1) -> float:
 def liquid(ac: AdhesiveContact) -> tuple[float, float]:
     a = np.geomspace(ac.a_range[0], 0.1, 100)
     F = ac.curve(a, W_LIQ)[1]
-    Fl = ref.liquid_adhesion_force_from_a(a, 1, TAU_LIQ, W_LIQ, sphere=True)
+    Fl = refa.liquid_adhesion_force_from_a(a, 1, TAU_LIQ, W_LIQ, sphere=True)
     return (float(np.abs(F - Fl).max() / np.abs(Fl).max()),
-            abs(ac.pull_off(W_LIQ)[0] / ref.liquid_pull_off_force(1, W_LIQ) - 1))
+            abs(ac.pull_off(W_LIQ)[0] / refa.liquid_pull_off_force(1, W_LIQ) - 1))
 
 
 def run_level(level: int) -> dict:
@@ -83,14 +83,14 @@ def run_level(level: int) -> dict:
     d, F = ac.curve(a, W_JKR)
     po = {c: ac.pull_off(W_JKR, c) for c in ("force", "displacement")}
     t3 = time.perf_counter()
-    Fr = ref.jkr_sphere_force_from_a(a, 1, 1, W_JKR)
-    dr = ref.jkr_sphere_delta_from_a(a, 1, 1, W_JKR)
+    Fr = refa.jkr_sphere_force_from_a(a, 1, 1, W_JKR)
+    dr = refa.jkr_sphere_delta_from_a(a, 1, 1, W_JKR)
     out = {"level": level, "grading": MESH_LEVELS[level][0], "n_dofs": model.n_dofs,
            "model_s": t1 - t0, "adhesive_s": t2 - t1, "curve_s": t3 - t2,
            "err_F": float(np.abs(F - Fr).max() / np.abs(Fr).max()),
            "err_delta": float(np.abs(d - dr).max() / np.abs(dr).max())}
     for c in ("force", "displacement"):
-        out["err_po_" + c] = abs(po[c][0] / ref.jkr_sphere_pull_off(1, 1, W_JKR, c)[0] - 1)
+        out["err_po_" + c] = abs(po[c][0] / refa.jkr_sphere_pull_off(1, 1, W_JKR, c)[0] - 1)
     out["griffith_t0"] = griffith(ac, W_GRIFFITH)
     out["griffith_t05"] = griffith(AdhesiveContact.from_model(model, 0.5), W_GRIFFITH)
     out["liq_F"], out["liq_po"] = liquid(AdhesiveContact.from_model(model, TAU_LIQ))

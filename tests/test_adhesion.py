@@ -12,6 +12,7 @@ import pytest
 from scipy.optimize import brentq
 
 from afmfit import reference as R
+from afmfit import reference_adhesion as RA
 
 R_TIP = 50e-9
 E_STAR = 2.0e6
@@ -22,13 +23,13 @@ T_SURF = 0.03
 # ---------------------------------------------------------------- references
 def test_jkr_w0_is_hertz_and_sneddon():
     a = np.linspace(0.01, 0.9, 50) * R_TIP
-    np.testing.assert_allclose(R.jkr_force_from_a(a, R_TIP, E_STAR, 0.0),
+    np.testing.assert_allclose(RA.jkr_force_from_a(a, R_TIP, E_STAR, 0.0),
                                4 * E_STAR * a**3 / (3 * R_TIP), rtol=1e-14)
-    np.testing.assert_allclose(R.jkr_delta_from_a(a, R_TIP, E_STAR, 0.0), a * a / R_TIP,
+    np.testing.assert_allclose(RA.jkr_delta_from_a(a, R_TIP, E_STAR, 0.0), a * a / R_TIP,
                                rtol=1e-14)
-    np.testing.assert_allclose(R.jkr_sphere_force_from_a(a, R_TIP, E_STAR, 0.0),
+    np.testing.assert_allclose(RA.jkr_sphere_force_from_a(a, R_TIP, E_STAR, 0.0),
                                R.sneddon_force_from_a(a, R_TIP, E_STAR), rtol=1e-14)
-    np.testing.assert_allclose(R.jkr_sphere_delta_from_a(a, R_TIP, E_STAR, 0.0),
+    np.testing.assert_allclose(RA.jkr_sphere_delta_from_a(a, R_TIP, E_STAR, 0.0),
                                R.sneddon_delta(a, R_TIP), rtol=1e-14)
 
 
@@ -39,14 +40,14 @@ def _d(f, a, h=1e-6):
 @pytest.mark.parametrize("control", ["force", "displacement"])
 def test_jkr_pull_off_is_the_extremum(control):
     """dF/da = 0 (force control) or d delta/da = 0 (displacement control) at the closed forms."""
-    a = R.jkr_pull_off_contact_radius(R_TIP, E_STAR, W_ADH, control)
-    fF = lambda x: R.jkr_force_from_a(x, R_TIP, E_STAR, W_ADH)  # noqa: E731
-    fd = lambda x: R.jkr_delta_from_a(x, R_TIP, E_STAR, W_ADH)  # noqa: E731
+    a = RA.jkr_pull_off_contact_radius(R_TIP, E_STAR, W_ADH, control)
+    fF = lambda x: RA.jkr_force_from_a(x, R_TIP, E_STAR, W_ADH)  # noqa: E731
+    fd = lambda x: RA.jkr_delta_from_a(x, R_TIP, E_STAR, W_ADH)  # noqa: E731
     if control == "force":
         assert abs(_d(fF, a)) * a <= 1e-7 * abs(fF(a))
     else:
         assert abs(_d(fd, a)) * a <= 1e-7 * abs(fd(a))
-    assert fF(a) == pytest.approx(R.jkr_pull_off_force(R_TIP, W_ADH, control), rel=1e-12)
+    assert fF(a) == pytest.approx(RA.jkr_pull_off_force(R_TIP, W_ADH, control), rel=1e-12)
     # and it is the minimum over a: a brute-force scan does not go lower
     scan = np.linspace(0.2, 5, 20001) * a
     f = fF(scan) if control == "force" else fd(scan)
@@ -58,31 +59,31 @@ def test_jkr_sphere_pull_off_tends_to_paraboloid():
     """Exact sphere -> paraboloid as a/r -> 0 (difference O((a/r)^2))."""
     for w, tol in ((1e-6, 1e-3), (1e-4, 2e-2)):
         for control in ("force", "displacement"):
-            F, a = R.jkr_sphere_pull_off(R_TIP, E_STAR, w, control)
-            Fp = R.jkr_pull_off_force(R_TIP, w, control)
+            F, a = RA.jkr_sphere_pull_off(R_TIP, E_STAR, w, control)
+            Fp = RA.jkr_pull_off_force(R_TIP, w, control)
             x = a / R_TIP
             assert abs(F / Fp - 1) <= tol and abs(F / Fp - 1) <= 2 * x * x + 1e-9
     with pytest.raises(ValueError):
-        R.jkr_pull_off_force(R_TIP, W_ADH, "speed")
+        RA.jkr_pull_off_force(R_TIP, W_ADH, "speed")
 
 
 def test_liquid_limit_pull_off():
     """Liquid-like limit: dF/da = 0 at a = r sqrt(w/(2t)) and F there = -pi w r."""
-    f = lambda x: R.liquid_adhesion_force_from_a(x, R_TIP, T_SURF, W_ADH)  # noqa: E731
+    f = lambda x: RA.liquid_adhesion_force_from_a(x, R_TIP, T_SURF, W_ADH)  # noqa: E731
     a_star = brentq(lambda x: _d(f, x), 1e-3 * R_TIP, R_TIP)
     assert a_star == pytest.approx(R_TIP * np.sqrt(W_ADH / (2 * T_SURF)), rel=1e-6)
-    assert f(a_star) == pytest.approx(R.liquid_pull_off_force(R_TIP, W_ADH), rel=1e-12)
+    assert f(a_star) == pytest.approx(RA.liquid_pull_off_force(R_TIP, W_ADH), rel=1e-12)
     # the exact sphere's slope only raises the force (a/sqrt(r^2-a^2) > a/r)
-    assert R.liquid_adhesion_force_from_a(a_star, R_TIP, T_SURF, W_ADH, sphere=True) > f(a_star)
+    assert RA.liquid_adhesion_force_from_a(a_star, R_TIP, T_SURF, W_ADH, sphere=True) > f(a_star)
 
 
 def test_hui_omega():
     """omega = t (mu r)^(-2/3) (9 pi w/4)^(-1/3), dimensionless (invariant under SI scaling)."""
-    om = R.hui_omega(T_SURF, E_STAR / 4, R_TIP, W_ADH)
+    om = RA.hui_omega(T_SURF, E_STAR / 4, R_TIP, W_ADH)
     assert om == pytest.approx(T_SURF / ((E_STAR / 4 * R_TIP) ** (2 / 3)
                                          * (9 * np.pi * W_ADH / 4) ** (1 / 3)), rel=1e-14)
     # lengths x2, moduli x3, tensions x6 (same tau and w/(E* r)): same omega
-    assert R.hui_omega(6 * T_SURF, 3 * E_STAR / 4, 2 * R_TIP, 6 * W_ADH) == pytest.approx(om)
+    assert RA.hui_omega(6 * T_SURF, 3 * E_STAR / 4, 2 * R_TIP, 6 * W_ADH) == pytest.approx(om)
 
 
 # ---------------------------------------------------------------- the FEM adhesive contact
@@ -103,12 +104,12 @@ def jkr_errors(ac, w=W_JKR):
     """Errors vs the exact-sphere JKR for a/r <= 0.1: F, delta (over max|.|), pull-offs."""
     a = np.geomspace(ac.a_range[0], 0.1, 200)
     d, F = ac.curve(a, w)
-    Fr, dr = R.jkr_sphere_force_from_a(a, 1, 1, w), R.jkr_sphere_delta_from_a(a, 1, 1, w)
+    Fr, dr = RA.jkr_sphere_force_from_a(a, 1, 1, w), RA.jkr_sphere_delta_from_a(a, 1, 1, w)
     out = {"F": np.abs(F - Fr).max() / np.abs(Fr).max(),
            "delta": np.abs(d - dr).max() / np.abs(dr).max()}
     for control in ("force", "displacement"):
         F_po, _, a_po = ac.pull_off(w, control)
-        F_ref, a_ref = R.jkr_sphere_pull_off(1, 1, w, control)
+        F_ref, a_ref = RA.jkr_sphere_pull_off(1, 1, w, control)
         out[control] = abs(F_po / F_ref - 1)
         out[control + "_a"] = abs(a_po / a_ref - 1)
     return out
@@ -125,9 +126,9 @@ def test_fem_jkr_at_t0():
     assert e2["F"] < e0["F"] and e2["delta"] < e0["delta"]
     # the paraboloid's pull-offs, to the sphere's O((a/r)^2) difference
     F_po = contact(0.0).pull_off(W_JKR, "force")[0]
-    assert F_po / R.jkr_pull_off_force(1, W_JKR) == pytest.approx(1, abs=1e-2)
+    assert F_po / RA.jkr_pull_off_force(1, W_JKR) == pytest.approx(1, abs=1e-2)
     F_pd = contact(0.0).pull_off(W_JKR, "displacement")[0]
-    assert F_pd / R.jkr_pull_off_force(1, W_JKR, "displacement") == pytest.approx(1, abs=1e-2)
+    assert F_pd / RA.jkr_pull_off_force(1, W_JKR, "displacement") == pytest.approx(1, abs=1e-2)
 
 
 def griffith_ratio(ac, w, a_max=0.1):
@@ -189,9 +190,9 @@ def test_fem_liquid_limit():
     ac = contact(tau)
     a = np.geomspace(ac.a_range[0], 0.1, 100)
     F = ac.curve(a, w)[1]
-    Fl = R.liquid_adhesion_force_from_a(a, 1, tau, w, sphere=True)
+    Fl = RA.liquid_adhesion_force_from_a(a, 1, tau, w, sphere=True)
     assert np.abs(F - Fl).max() <= 1e-2 * np.abs(Fl).max()
-    assert ac.pull_off(w)[0] / R.liquid_pull_off_force(1, w) == pytest.approx(1, abs=1e-2)
+    assert ac.pull_off(w)[0] / RA.liquid_pull_off_force(1, w) == pytest.approx(1, abs=1e-2)
 
 
 def test_fem_hui_omega_trend():
@@ -201,7 +202,7 @@ def test_fem_hui_omega_trend():
     out = []
     for om in (0.01, 0.3, 3.0, 100.0):
         w, tau = _omega_case(om, 0.08)
-        assert R.hui_omega(tau, 0.25, 1.0, w) == pytest.approx(om, rel=1e-12)
+        assert RA.hui_omega(tau, 0.25, 1.0, w) == pytest.approx(om, rel=1e-12)
         out.append(-contact(tau).pull_off(w)[0] / (np.pi * w))
     assert np.all(np.diff(out) < 0), out
     assert out[0] == pytest.approx(1.5, abs=0.03) and out[-1] == pytest.approx(1.0, abs=0.01)
@@ -276,8 +277,8 @@ def test_cli_simulate_w_json_is_jkr_at_t0():
     out = json.loads(res.output)
     Es = R.reduced_modulus(E, nu)
     assert out["plan"]["model"] == "fem-adhesive"
-    assert out["pull_off_N"] / R.jkr_sphere_pull_off(r, Es, w)[0] == pytest.approx(1, abs=1e-2)
-    assert (out["pull_off_displacement_N"] / R.jkr_sphere_pull_off(r, Es, w, "displacement")[0]
+    assert out["pull_off_N"] / RA.jkr_sphere_pull_off(r, Es, w)[0] == pytest.approx(1, abs=1e-2)
+    assert (out["pull_off_displacement_N"] / RA.jkr_sphere_pull_off(r, Es, w, "displacement")[0]
             == pytest.approx(1, abs=1e-2))
     assert out["pull_off_N"] < out["adhesion"]["jump_off_N"] < out["pull_off_displacement_N"]
     a = np.array(out["contact_radius_m"])
@@ -287,7 +288,7 @@ def test_cli_simulate_w_json_is_jkr_at_t0():
     stable = np.array(out["branch"]) == "stable"
     assert np.all(np.diff(np.array(out["delta_m"])[stable]) > 0)
     sel = a <= 0.1 * r
-    F_ref = R.jkr_sphere_force_from_a(a[sel], r, Es, w)
+    F_ref = RA.jkr_sphere_force_from_a(a[sel], r, Es, w)
     assert np.abs(np.array(out["force_N"])[sel] - F_ref).max() <= 1e-2 * np.abs(F_ref).max()
 
 
@@ -301,7 +302,7 @@ def test_cli_simulate_w_with_tension():
             "--json"]
     out = json.loads(_cli(*base, "--t", "0.03").output)
     assert out["adhesion"]["hui_omega"] == pytest.approx(
-        R.hui_omega(0.03, 1e6 / 3, 50e-9, 1e-3), rel=1e-12)
+        RA.hui_omega(0.03, 1e6 / 3, 50e-9, 1e-3), rel=1e-12)
     assert not any("displacement-control jump" in w for w in out["warnings"])
     P = -out["pull_off_N"] / (np.pi * 1e-3 * 50e-9)
     assert 1.0 < P < 1.1
