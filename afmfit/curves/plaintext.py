@@ -481,28 +481,13 @@ def _read_rows_checked(
     }
 
 
-def read_table(path: str | Path, *, units=None, data: bytes | None = None) -> Curve:
-    """Read one force curve from a plain CSV/TSV file (layouts in the module docstring).
+def _read_header(text: str, path: Path, unit_opt: dict[str, str]):
+    """'#' lines and the column header, line by line up to the header.
 
-    `data`: the file's bytes if already read. Calibration overrides are applied by
-    :func:`afmfit.curves.io.load_curves`.
+    Returns (meta, prov, columns, header_line, delim, offset of the body, position, load).
     """
-    if not isinstance(path, Path):
-        path = Path(path)
-    unit_opt = _parse_units_option(units)
-    if data is None:
-        try:
-            data = path.read_bytes()
-        except OSError as exc:
-            raise InputError(f"{path}: cannot read the file ({exc.strerror or exc})") from None
-    text = _decode(data, path)
-
-    # '#' lines and the column header, line by line up to the header
     meta: dict = {}
     prov: dict[str, str] = {}
-    columns: list | None = None
-    header_line = 0
-    delim = ","
     offset, lineno, size = 0, 0, len(text)
     while offset <= size:
         stop = text.find("\n", offset)
@@ -517,18 +502,89 @@ def read_table(path: str | Path, *, units=None, data: bytes | None = None) -> Cu
         if stripped.startswith("#"):
             _parse_metadata_line(stripped[1:], path, lineno, meta, prov)
             continue
-        header_line = lineno
         delim = _choose_delimiter(line, path, lineno)
         columns = _parse_header(line.split(delim), path, lineno, unit_opt)
         present = {c: d for c, _, d in columns if c is not None}
         position, load = _layout(present, path, lineno)
-        break
-    if columns is None:
-        raise InputError(
-            f"{path}: no column header found; the first non-'#' line must name the columns, "
-            "e.g. 'height (m), force (N)'"
-        )
+        return meta, prov, columns, lineno, delim, offset, position, load
+    raise InputError(
+        f"{path}: no column header found; the first non-'#' line must name the columns, "
+        "e.g. 'height (m), force (N)'"
+    )
 
+
+def _split_segments(arrays: dict, position: str, path: Path):
+    """(approach indices, retract indices, how) from a segment column or the turning point."""
+    pos = arrays[position]
+    n = pos.size
+    if "segment" in arrays:
+        is_ret = arrays.pop("segment")
+        app_idx = np.flatnonzero(~is_ret)
+        ret_idx = np.flatnonzero(is_ret)
+        if app_idx.size < 2:
+            raise InputError(
+                f"{path}: the segment column marks {app_idx.size} approach row(s); "
+                "at least 2 are needed"
+            )
+        return app_idx, ret_idx, "segment column"
+    turn = int(np.argmax(pos) if position == "indentation" else np.argmin(pos))
+    if turn == 0:
+        return np.arange(n)[::-1], np.arange(0), "reversed sweep"
+    app_idx = np.arange(turn + 1)
+    ret_idx = np.arange(turn + 1, n)
+    return app_idx, ret_idx, "turning point" if ret_idx.size else "single sweep"
+
+
+_SEGMENT_FIELD = {"indentation": "indentation_m", "height": "height_m",
+                  "tip position": "tip_position_m", "force": "force_N", "time": "time_s"}
+
+
+def _segment(arrays: dict, dims: dict, idx: np.ndarray, name: str) -> Segment:
+    kwargs = {}
+    for canon, arr in arrays.items():
+        part = arr[idx]
+        if canon == "deflection":
+            kwargs["deflection_V" if dims[canon] == "voltage" else "deflection_m"] = part
+        elif canon in _SEGMENT_FIELD:
+            kwargs[_SEGMENT_FIELD[canon]] = part
+    return Segment(name=name, **kwargs)
+
+
+def read_table(path: str | Path, *, units=None, data: bytes | None = None) -> Curve:
+    """Read one force curve from a plain CSV/TSV file (layouts in the module docstring).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    units : mapping or str, optional
+        Units of columns whose header names none (``--units``), e.g. ``"force=nN"``.
+    data : bytes, optional
+        The file's bytes if already read.
+
+    Returns
+    -------
+    Curve
+        With SI arrays; calibration from ``# key: value`` lines (overrides are applied by
+        :func:`afmfit.curves.io.load_curves`).
+
+    Raises
+    ------
+    InputError
+        Unreadable file, no header, unknown units, too few rows, a constant position column,
+        or a malformed row (the message names the line).
+    """
+    if not isinstance(path, Path):
+        path = Path(path)
+    unit_opt = _parse_units_option(units)
+    if data is None:
+        try:
+            data = path.read_bytes()
+        except OSError as exc:
+            raise InputError(f"{path}: cannot read the file ({exc.strerror or exc})") from None
+    text = _decode(data, path)
+    meta, prov, columns, header_line, delim, offset, position, load = _read_header(
+        text, path, unit_opt)
     body = text[offset:]
     arrays = _read_rows_fast(body, delim, columns)
     if arrays is None:
@@ -540,50 +596,9 @@ def read_table(path: str | Path, *, units=None, data: bytes | None = None) -> Cu
             f"{path}: {n} data row(s) after the header (line {header_line}); a force curve needs "
             "at least 2"
         )
-    pos = arrays[position]
-    if np.ptp(pos) == 0:
+    if np.ptp(arrays[position]) == 0:
         raise InputError(f"{path}: the {position} column is constant; not a force curve")
-
-    # segments
-    if "segment" in arrays:
-        is_ret = arrays.pop("segment")
-        app_idx = np.flatnonzero(~is_ret)
-        ret_idx = np.flatnonzero(is_ret)
-        if app_idx.size < 2:
-            raise InputError(
-                f"{path}: the segment column marks {app_idx.size} approach row(s); "
-                "at least 2 are needed"
-            )
-        how = "segment column"
-    else:
-        turn = int(np.argmax(pos) if position == "indentation" else np.argmin(pos))
-        if turn == 0:
-            app_idx = np.arange(n)[::-1]
-            ret_idx = np.arange(0)
-            how = "reversed sweep"
-        else:
-            app_idx = np.arange(turn + 1)
-            ret_idx = np.arange(turn + 1, n)
-            how = "turning point" if ret_idx.size else "single sweep"
-
-    def build(idx: np.ndarray, name: str) -> Segment:
-        kwargs = {}
-        for canon, arr in arrays.items():
-            part = arr[idx]
-            if canon == "indentation":
-                kwargs["indentation_m"] = part
-            elif canon == "height":
-                kwargs["height_m"] = part
-            elif canon == "tip position":
-                kwargs["tip_position_m"] = part
-            elif canon == "force":
-                kwargs["force_N"] = part
-            elif canon == "deflection":
-                kwargs["deflection_V" if dims[canon] == "voltage" else "deflection_m"] = part
-            elif canon == "time":
-                kwargs["time_s"] = part
-        return Segment(name=name, **kwargs)
-
+    app_idx, ret_idx, how = _split_segments(arrays, position, path)
     meta.update(
         {
             "format": "table",
@@ -596,8 +611,8 @@ def read_table(path: str | Path, *, units=None, data: bytes | None = None) -> Cu
     return Curve(
         source=path,
         index=0,
-        approach=build(app_idx, "approach"),
-        retract=build(ret_idx, "retract") if ret_idx.size else None,
+        approach=_segment(arrays, dims, app_idx, "approach"),
+        retract=_segment(arrays, dims, ret_idx, "retract") if ret_idx.size else None,
         metadata=meta,
         provenance=prov,
         format="table",

@@ -108,33 +108,10 @@ def follow_linear_path(G: np.ndarray, rho: np.ndarray, delta_max: float, bonded:
     notes = []
     while delta < delta_max and events < max_events:
         idx_a = np.nonzero(active)[0]
-        S_w = iw[idx_a]
-        if bonded:
-            st = idx_a[idx_a > 0]
-            S_r = st - 1
-            S = np.concatenate([S_w, S_r])
-        else:
-            S = S_w
-        GSS = G[np.ix_(S, S)]
-        # targets: w = delta - g on active nodes, u_r = frozen value on stuck nodes
-        e = np.zeros(S.size)
-        e[: S_w.size] = 1.0
-        c0 = np.zeros(S.size)
-        c0[: S_w.size] = -g[idx_a]
-        if bonded:
-            c0[S_w.size:] = stuck_val[st]
-        try:
-            cho = sla.cho_factor(GSS)
-            x = sla.cho_solve(cho, e)
-            y = sla.cho_solve(cho, c0)
-        except np.linalg.LinAlgError:
-            lu = sla.lu_factor(GSS)
-            x = sla.lu_solve(lu, e)
-            y = sla.lu_solve(lu, c0)
-        # f_S = delta * x + y ; u = G[:, S] f_S
-        ux = G[:, S] @ x
-        uy = G[:, S] @ y
-        fw_x, fw_y = x[: S_w.size], y[: S_w.size]
+        st = idx_a[idx_a > 0] if bonded else None
+        x, y, ux, uy = _affine_solution(G, iw[idx_a], st, -g[idx_a],
+                                        stuck_val[st] if bonded else None)
+        fw_x, fw_y = x[: idx_a.size], y[: idx_a.size]
         # events: inactive candidates touching, active nodes releasing
         ina = cand[~active[cand]]
         # gap(delta) = w + g - delta >= 0 (no penetration) = g0 - delta*gs: closes where gs > 0
@@ -181,6 +158,31 @@ def follow_linear_path(G: np.ndarray, rho: np.ndarray, delta_max: float, bonded:
                       energy_quad=a[:, 4], energy_lin=a[:, 5], energy_const=a[:, 6],
                       n_active=a[:, 7].astype(int), contact_radius=a[:, 8], events=events,
                       notes=notes)
+
+
+def _affine_solution(G, S_w, st, c_w, c_r):
+    """Contact forces f_S = delta x + y on the constrained set and u = delta ux + uy.
+
+    Targets: w = delta + c_w on the touching normal unknowns S_w, and (bonded) u_r = c_r on
+    the radial unknowns st - 1 of the stuck nodes.
+    """
+    S = S_w if st is None else np.concatenate([S_w, st - 1])
+    GSS = G[np.ix_(S, S)]
+    e = np.zeros(S.size)
+    e[: S_w.size] = 1.0
+    c0 = np.zeros(S.size)
+    c0[: S_w.size] = c_w
+    if st is not None:
+        c0[S_w.size:] = c_r
+    try:
+        cho = sla.cho_factor(GSS)
+        x = sla.cho_solve(cho, e)
+        y = sla.cho_solve(cho, c0)
+    except np.linalg.LinAlgError:
+        lu = sla.lu_factor(GSS)
+        x = sla.lu_solve(lu, e)
+        y = sla.lu_solve(lu, c0)
+    return x, y, G[:, S] @ x, G[:, S] @ y
 
 
 def tension_compliance(C: np.ndarray, L: np.ndarray, tau: float, iw: np.ndarray) -> np.ndarray:
