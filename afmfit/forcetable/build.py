@@ -128,10 +128,41 @@ def _dask_checks(job: dict) -> dict:
 def build_table(out, *, tau_min=1e-4, tau_max=1e3, n_tau=43, delta_min=1e-3, delta_max=0.5,
                 n_delta=100, nus=(0.5,), contacts=("frictionless",), accuracy=1e-3, jobs=1,
                 resume=False, command_line="", progress=True, client=None) -> Path:
-    """Build the table into `out` (see afmfit.forcetable for the schema); returns the path.
+    """Build the force table into `out` (schema: :mod:`afmfit.forcetable`, docs/table.md).
 
-    `client`: a ``distributed.Client``: the τ slices are computed on its workers in chunks
-    (the workers write the checkpoints, so `out`'s folder must be reachable from them).
+    Parameters
+    ----------
+    out : path
+        The HDF5 file to write (appears only when complete).
+    tau_min, tau_max, n_tau : float, float, int
+        Log-spaced grid of tau = t / (r E*).
+    delta_min, delta_max, n_delta : float, float, int
+        Log-spaced grid of delta / r (0 < delta_min < delta_max <= 1).
+    nus, contacts : sequences
+        Poisson's ratios and contact conditions to tabulate.
+    accuracy : float
+        Wanted relative accuracy; the planner picks the mesh and domain for it.
+    jobs : int
+        Local worker processes.
+    resume : bool
+        Continue an interrupted build from ``<out>.partial/``.
+    command_line : str
+        Recorded in the file's attributes.
+    progress : bool
+        Progress bar on stderr.
+    client : distributed.Client, optional
+        Compute the tau slices on its workers in chunks (they write the checkpoints, so
+        `out`'s folder must be reachable from them).
+
+    Returns
+    -------
+    Path
+        `out`.
+
+    Raises
+    ------
+    InputError
+        Bad grid options, or a checkpoint folder of another build (or without `resume`).
     """
     out = Path(out)
     if not (0 < tau_min < tau_max) or n_tau < 4 or n_delta < 4:
@@ -143,33 +174,12 @@ def build_table(out, *, tau_min=1e-4, tau_max=1e3, n_tau=43, delta_min=1e-3, del
     taus = np.geomspace(tau_min, tau_max, n_tau)
     deltas = np.geomspace(delta_min, delta_max, n_delta)
     nus = sorted({float(n) for n in nus})
-    groups = []
-    for contact in dict.fromkeys(contacts):
-        group_nus = [max(nus)] if contact == "frictionless" else nus
-        for nu in group_nus:
-            settings, reasons = group_settings(nu, contact, tau_max, delta_min, accuracy)
-            groups.append({"name": slice_name(nu, contact), "nu": nu, "contact": contact,
-                           "settings": settings, "reasons": reasons,
-                           "nu_independent": contact == "frictionless",
-                           "nu_check": (min(nus) if min(nus) < nu else 0.3)
-                           if contact == "frictionless" else None})
+    groups = _groups(nus, contacts, tau_max, delta_min, accuracy)
     partial = Path(str(out) + ".partial")
     manifest = {"tau": taus.tolist(), "delta": deltas.tolist(),
                 "groups": [{k: g[k] for k in ("name", "settings")} for g in groups],
                 "accuracy": accuracy, "afmfit_version": __version__}
-    mpath = partial / "manifest.json"
-    if partial.exists():
-        if not resume:
-            raise InputError(f"an interrupted build is in {partial}: rerun with --resume to "
-                             "continue it, or delete that folder to start again")
-        old = json.loads(mpath.read_text()) if mpath.exists() else None
-        if old != json.loads(json.dumps(manifest)):
-            raise InputError(f"{partial} holds a build with other settings; use the same "
-                             "options to resume, or delete that folder")
-    else:
-        partial.mkdir(parents=True)
-        with atomic_path(mpath) as tmp:
-            tmp.write_text(json.dumps(manifest))
+    _open_partial(partial, manifest, resume)
 
     t0 = time.perf_counter()
     total = len(groups) * n_tau
@@ -180,31 +190,7 @@ def build_table(out, *, tau_min=1e-4, tau_max=1e3, n_tau=43, delta_min=1e-3, del
         results = _execute_dask(client, jobs_list, total, progress)
     else:
         results = _execute(jobs_list, jobs, total, progress)
-    # assemble
-    slices, attrs_by = {}, {}
-    for g, res in zip(groups, results, strict=True):
-        part = partial / g["name"]
-        lr = np.array([np.load(part / f"tau_{i:04d}.npy") for i in range(n_tau)])
-        slices[g["name"]] = lr
-        from scipy.interpolate import RectBivariateSpline
-
-        spl = RectBivariateSpline(np.log(taus), np.log(deltas), lr, kx=3, ky=3)
-        tm, dm = np.array(res["t_mid"]), np.array(res["d_mid"])
-        interp = spl(np.log(tm), np.log(dm))
-        check_err = float(np.abs(np.expm1(interp - np.array(res["checks"]))).max())
-        attrs_by[g["name"]] = {
-            "nu": g["nu"], "contact": g["contact"], "nu_independent": g["nu_independent"],
-            "settings": json.dumps({"solver": g["settings"], "plan": g["reasons"],
-                                    "n_dofs": res["n_dofs"], "timings": res["timings"],
-                                    "nu_check": res.get("nu_check")}),
-            "check_max_error": check_err, "sneddon_edge_error": res["sneddon_edge_error"],
-            # bonded at nu < 0.5 has no exact t = 0 solution: there the edge value is the
-            # physical bonded-vs-frictionless difference, not an error
-            "edge_is_error": g["contact"] == "frictionless" or g["nu"] >= 0.5,
-            "build_s": res["build_s"]}
-    accuracy_measured = max(max(a["check_max_error"],
-                                a["sneddon_edge_error"] if a["edge_is_error"] else 0.0)
-                            for a in attrs_by.values())
+    slices, attrs_by, accuracy_measured = _assemble(groups, results, partial, taus, deltas)
     h = content_hash(taus, deltas, slices)
     import h5py
 
@@ -231,6 +217,68 @@ def build_table(out, *, tau_min=1e-4, tau_max=1e3, n_tau=43, delta_min=1e-3, del
             g.attrs.update(attrs_by[name])
     shutil.rmtree(partial, ignore_errors=True)
     return out
+
+
+def _groups(nus, contacts, tau_max, delta_min, accuracy) -> list[dict]:
+    """One mesh group per (nu, contact): frictionless serves every nu (checked at another)."""
+    groups = []
+    for contact in dict.fromkeys(contacts):
+        group_nus = [max(nus)] if contact == "frictionless" else nus
+        for nu in group_nus:
+            settings, reasons = group_settings(nu, contact, tau_max, delta_min, accuracy)
+            groups.append({"name": slice_name(nu, contact), "nu": nu, "contact": contact,
+                           "settings": settings, "reasons": reasons,
+                           "nu_independent": contact == "frictionless",
+                           "nu_check": (min(nus) if min(nus) < nu else 0.3)
+                           if contact == "frictionless" else None})
+    return groups
+
+
+def _open_partial(partial: Path, manifest: dict, resume: bool) -> None:
+    """Create the checkpoint folder, or check that the one there is this build's."""
+    mpath = partial / "manifest.json"
+    if partial.exists():
+        if not resume:
+            raise InputError(f"an interrupted build is in {partial}: rerun with --resume to "
+                             "continue it, or delete that folder to start again")
+        old = json.loads(mpath.read_text()) if mpath.exists() else None
+        if old != json.loads(json.dumps(manifest)):
+            raise InputError(f"{partial} holds a build with other settings; use the same "
+                             "options to resume, or delete that folder")
+    else:
+        partial.mkdir(parents=True)
+        with atomic_path(mpath) as tmp:
+            tmp.write_text(json.dumps(manifest))
+
+
+def _assemble(groups, results, partial: Path, taus, deltas):
+    """(slices, per-slice attributes, measured accuracy) from the checkpoints and checks."""
+    from scipy.interpolate import RectBivariateSpline
+
+    n_tau = len(taus)
+    slices, attrs_by = {}, {}
+    for g, res in zip(groups, results, strict=True):
+        part = partial / g["name"]
+        lr = np.array([np.load(part / f"tau_{i:04d}.npy") for i in range(n_tau)])
+        slices[g["name"]] = lr
+        spl = RectBivariateSpline(np.log(taus), np.log(deltas), lr, kx=3, ky=3)
+        tm, dm = np.array(res["t_mid"]), np.array(res["d_mid"])
+        interp = spl(np.log(tm), np.log(dm))
+        check_err = float(np.abs(np.expm1(interp - np.array(res["checks"]))).max())
+        attrs_by[g["name"]] = {
+            "nu": g["nu"], "contact": g["contact"], "nu_independent": g["nu_independent"],
+            "settings": json.dumps({"solver": g["settings"], "plan": g["reasons"],
+                                    "n_dofs": res["n_dofs"], "timings": res["timings"],
+                                    "nu_check": res.get("nu_check")}),
+            "check_max_error": check_err, "sneddon_edge_error": res["sneddon_edge_error"],
+            # bonded at nu < 0.5 has no exact t = 0 solution: there the edge value is the
+            # physical bonded-vs-frictionless difference, not an error
+            "edge_is_error": g["contact"] == "frictionless" or g["nu"] >= 0.5,
+            "build_s": res["build_s"]}
+    accuracy_measured = max(max(a["check_max_error"],
+                                a["sneddon_edge_error"] if a["edge_is_error"] else 0.0)
+                            for a in attrs_by.values())
+    return slices, attrs_by, accuracy_measured
 
 
 def _execute(jobs_list, jobs, total, progress):
