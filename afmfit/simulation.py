@@ -88,22 +88,9 @@ def simulate(scene: Scene, deltas_m=None, model: str = "auto", table=None) -> Si
 ADHESIVE_LEVEL_ERR = (4.1e-3, 2.2e-3, 1.4e-3, 1.1e-3, 4.0e-4)
 
 
-def simulate_adhesive(scene: Scene, w: float, n: int = 200, k: float | None = None
-                      ) -> Simulation:
-    """Adhesive force curve (JKR-type, work of adhesion w in J/m^2) of a scene, both branches.
-
-    The curve is parameterised by the contact radius a (n radii, geometric, from well below
-    the displacement-control pull-off to beyond the natural radius at scene.delta_max); F(delta)
-    is multivalued. Frictionless, linearised surface tension (afmfit.fem.adhesion). `branch`
-    per point: 'stable' where d delta/da > 0 (reached under displacement control), 'unstable'
-    otherwise. k: cantilever stiffness (N/m) for the jump-off force (optional).
-    Returns a Simulation whose details carry pull_off_N (force control),
-    pull_off_displacement_N (force at the jump under displacement control), contact_radius_m
-    and branch per point, and the adhesion block.
-    """
+def _check_adhesive_inputs(scene: Scene, w: float, k: float | None) -> None:
     from .errors import InputError
 
-    t0 = time.perf_counter()
     if not (np.isfinite(w) and w > 0):
         raise InputError("--w (work of adhesion, J/m^2) must be a finite number > 0")
     if scene.contact != "frictionless":
@@ -114,12 +101,13 @@ def simulate_adhesive(scene: Scene, w: float, n: int = 200, k: float | None = No
                          "linear or auto with --w")
     if k is not None and not (np.isfinite(k) and k > 0):
         raise InputError("--k (cantilever stiffness, N/m) must be > 0")
-    from .fem.adhesion import AdhesiveContact
-    from .fem.solve import SolverSettings, get_model
+
+
+def _adhesive_plan(scene: Scene, w: float, wd: float):
+    """(solver settings, reasons, mesh level, a_min, a_max) of the adhesive FEM (a in r)."""
     from .scene import MESH_LEVELS, fem_reasons, tension_share_bound
 
-    r, Es = scene.r, scene.E_star
-    wd = w / (Es * r)
+    r = scene.r
     a_disp = (np.pi * wd / 8.0) ** (1.0 / 3.0)       # JKR radii (units of r)
     a_force = 9.0 ** (1.0 / 3.0) * a_disp
     dmax = scene.delta_max if scene.delta_max is not None else 0.25 * r
@@ -139,13 +127,15 @@ def simulate_adhesive(scene: Scene, w: float, n: int = 200, k: float | None = No
     reasons.append(f"mesh level {level}: grading {g_s:g} ({g_b:g} in the bulk), smallest "
                    f"{a_min / 10:.2g} r; measured error vs JKR at t = 0 "
                    f"{ADHESIVE_LEVEL_ERR[level]:.2g}")
+    return settings, reasons, level, a_min, a_max
+
+
+def _adhesive_warnings(scene: Scene, w: float, omega: float) -> list[str]:
     warnings = []
     if scene.t > 0 and w / scene.t > 0.1:
         warnings.append(f"w/t = {w / scene.t:.3g}: linearised tension needs w << t (the slope "
                         "jump at the contact line is ~sqrt(2 w/t)); the exact-area adhesive "
                         "mode is not implemented, no accuracy is claimed")
-    mu = scene.E / (2.0 * (1.0 + scene.nu))
-    omega = float(refa.hui_omega(scene.t, mu, r, w)) if scene.t > 0 else 0.0
     if 0 < omega < 1:
         warnings.append(f"omega = {omega:.3g} (Hui et al.): the tension's edge zone t/E* is "
                         "smaller than the contact-edge elements; the force at the "
@@ -153,6 +143,34 @@ def simulate_adhesive(scene: Scene, w: float, n: int = 200, k: float | None = No
                         "between mesh levels 2 and 6 for omega <= 0.3 and is not converged; "
                         "the force-control pull-off by <= 0.6 % "
                         "(benchmarks/adhesion_accuracy.py)")
+    return warnings
+
+
+def simulate_adhesive(scene: Scene, w: float, n: int = 200, k: float | None = None
+                      ) -> Simulation:
+    """Adhesive force curve (JKR-type, work of adhesion w in J/m^2) of a scene, both branches.
+
+    The curve is parameterised by the contact radius a (n radii, geometric, from well below
+    the displacement-control pull-off to beyond the natural radius at scene.delta_max); F(delta)
+    is multivalued. Frictionless, linearised surface tension (afmfit.fem.adhesion). `branch`
+    per point: 'stable' where d delta/da > 0 (reached under displacement control), 'unstable'
+    otherwise. k: cantilever stiffness (N/m) for the jump-off force (optional).
+    Returns a Simulation whose details carry pull_off_N (force control),
+    pull_off_displacement_N (force at the jump under displacement control), contact_radius_m
+    and branch per point, and the adhesion block.
+    """
+    from .errors import InputError
+    from .fem.adhesion import AdhesiveContact
+    from .fem.solve import SolverSettings, get_model
+
+    t0 = time.perf_counter()
+    _check_adhesive_inputs(scene, w, k)
+    r, Es = scene.r, scene.E_star
+    wd = w / (Es * r)
+    settings, reasons, level, a_min, a_max = _adhesive_plan(scene, w, wd)
+    mu = scene.E / (2.0 * (1.0 + scene.nu))
+    omega = float(refa.hui_omega(scene.t, mu, r, w)) if scene.t > 0 else 0.0
+    warnings = _adhesive_warnings(scene, w, omega)
     model = get_model(SolverSettings(**settings))
     try:
         ac = AdhesiveContact.from_model(model, scene.tau, a_max=a_max, a_min=a_min)

@@ -181,6 +181,33 @@ def _positive(name: str, value, allow_zero: bool = False) -> float:
     return v
 
 
+def _checked(k, approach_range_m, delta_max_m, noise_N, contact_m, tilt_N_per_m, offset_N,
+             n_points, deflection, invols):
+    """synth_curve's arguments as validated floats (InputError naming the bad one)."""
+    k = _positive("k", k)
+    approach_range_m = _positive("approach_range_m", approach_range_m, allow_zero=True)
+    delta_max_m = _positive("delta_max_m", delta_max_m)
+    noise_N = _positive("noise_N", noise_N, allow_zero=True)
+    contact_m = float(contact_m)
+    tilt = float(tilt_N_per_m)
+    offset = float(offset_N)
+    if not all(math.isfinite(v) for v in (contact_m, tilt, offset)):
+        raise InputError("contact_m, tilt_N_per_m and offset_N must be finite numbers")
+    if not isinstance(n_points, numbers.Integral) or n_points < 2:
+        raise InputError(f"n_points must be an integer >= 2, got {n_points!r}")
+    if deflection not in DEFLECTION_UNITS:
+        raise InputError(
+            f"deflection must be one of {', '.join(map(repr, DEFLECTION_UNITS))}, "
+            f"got {deflection!r}"
+        )
+    if invols is not None:
+        invols = _positive("invols", invols)
+    if deflection == "V" and invols is None:
+        raise InputError("deflection='V' needs invols (the deflection sensitivity, m/V)")
+
+    return k, approach_range_m, delta_max_m, noise_N, contact_m, tilt, offset, invols
+
+
 def synth_curve(
     force_model: ForceModel,
     *,
@@ -226,27 +253,9 @@ def synth_curve(
     ``true contact point`` (m), ``true delta max`` (m), ``true noise`` (N),
     ``true tilt`` (N/m), ``true offset`` (N).
     """
-    k = _positive("k", k)
-    approach_range_m = _positive("approach_range_m", approach_range_m, allow_zero=True)
-    delta_max_m = _positive("delta_max_m", delta_max_m)
-    noise_N = _positive("noise_N", noise_N, allow_zero=True)
-    contact_m = float(contact_m)
-    tilt = float(tilt_N_per_m)
-    offset = float(offset_N)
-    if not all(math.isfinite(v) for v in (contact_m, tilt, offset)):
-        raise InputError("contact_m, tilt_N_per_m and offset_N must be finite numbers")
-    if not isinstance(n_points, numbers.Integral) or n_points < 2:
-        raise InputError(f"n_points must be an integer >= 2, got {n_points!r}")
-    if deflection not in DEFLECTION_UNITS:
-        raise InputError(
-            f"deflection must be one of {', '.join(map(repr, DEFLECTION_UNITS))}, "
-            f"got {deflection!r}"
-        )
-    if invols is not None:
-        invols = _positive("invols", invols)
-    if deflection == "V" and invols is None:
-        raise InputError("deflection='V' needs invols (the deflection sensitivity, m/V)")
-
+    k, approach_range_m, delta_max_m, noise_N, contact_m, tilt, offset, invols = _checked(
+        k, approach_range_m, delta_max_m, noise_N, contact_m, tilt_N_per_m, offset_N,
+        n_points, deflection, invols)
     f_max = float(_model_force(force_model, np.array([delta_max_m]))[0])
     h_start = contact_m + approach_range_m
     h_end = contact_m - delta_max_m - f_max / k
