@@ -1,22 +1,10 @@
 """Scenes and the planner: the cheapest model that meets the wanted accuracy, and why.
 
-A `Scene` is the physical situation (tip radius r, material E and nu, surface tension t,
-contact condition, depth range, wanted relative accuracy, optionally a finite sample). `plan`
-picks one of
-- ``sneddon``: the exact rigid sphere on an elastic half-space (t = 0), when the tension's share
-  of the force, bounded by its first-order value (6/pi) tau sqrt(r/delta) at the shallowest depth
-  (reference.tension_share_first_order), is below the accuracy;
-- ``membrane``: the membrane-dominated asymptote on a half-space (a drum of effective radius
-  4 exp(-gamma) t/E*), when its estimated error (reference.membrane_halfspace_rel_error) is below
-  the accuracy at every requested depth;
-- ``fem``: the finite-element solver with only the physics needed: mixed u-p elements only
-  near incompressibility, exact surface area only where linearising it costs more than the
-  accuracy, a domain radius D/r that puts the truncation error below the accuracy, and the
-  coarsest mesh level whose measured discretisation error meets the accuracy.
-Every choice is recorded in `Plan.reasons`. Nothing here imports scikit-fem; the FEM is reached
-through `simulate` only when the plan says so.
-
-SI units (m, Pa, N/m, N) at this level; the FEM is dimensionless (afmfit.fem).
+A :class:`Scene` is the physical situation (tip, material, surface tension, contact, depths,
+wanted accuracy, optionally a finite sample); :func:`plan` picks the exact Sneddon sphere, the
+membrane asymptote or the FEM with only the physics needed, recording every choice in
+`Plan.reasons` (the rules: docs/method/solver-and-table.md, "The planner"). Nothing here
+imports scikit-fem. SI units at this level; the FEM is dimensionless (afmfit.fem).
 """
 
 from __future__ import annotations

@@ -1,42 +1,12 @@
 """Synthetic raw AFM force-distance curves: experiment planning, sample files, round-trip tests.
 
-A raw curve is recorded at uniformly spaced cantilever *base* (piezo) heights ``h``, not at
-uniform indentation. With the conventions of :mod:`afmfit.curves.preprocess` (SI units):
-
-* ``h`` decreases toward the sample; the tip sits at ``z = h + F/k`` (k spring constant,
-  F > 0 when the sample pushes the tip up);
-* the indentation is ``δ = contact − z``, where ``contact`` is the tip position at first touch;
-* the cantilever is in equilibrium with the sample: ``F = F_model(δ)``.
-
-So at each height the force solves ``F = F_model(contact − h − F/k)``. Written in δ,
-``g(δ) = δ + F_model(δ)/k − s = 0`` with ``s = contact − h``: g is increasing for an increasing
-model, ``g(0) = −s < 0`` and ``g(s) = F_model(s)/k ≥ 0``, so ``[0, s]`` brackets the unique root.
-It is found by a vectorised bracketed secant (Illinois regula falsi with bisection steps when
-the bracket shrinks slowly) to a bracket of a few ulps; the force written is then
-``F_model(δ)`` itself, so that ``F_model(contact − (h + F/k)) = F`` holds to rounding.
-
-Then the *measured* force gets Gaussian noise and a baseline ``offset + tilt·(h − contact)``
-(an instrument artefact, e.g. optical interference: it does not move the tip). Preprocessing
-(:func:`afmfit.curves.prepare`) fits and removes that line on the pre-contact part, and
-computes ``z = h + F/k`` from the corrected force, which then equals the true tip position
-(to noise/k).
-
-:func:`synth_curve` returns a :class:`pandas.DataFrame` with the columns of a plain table
-(``height (m)``, ``force (N)`` or ``deflection (m)`` / ``deflection (V)``, ``segment``) and
-the calibration in ``df.attrs``; :func:`write_curve_csv` writes it, with ``# key: value``
-header lines, as a file that :func:`afmfit.curves.load_curves` reads back (layouts (b) and
-(d) of :mod:`afmfit.curves.plaintext`).
-
-Example::
-
-    from afmfit import reference, synthetic
-    E_star = reference.reduced_modulus(5e3, 0.5)
-    df = synthetic.synth_curve(lambda d: reference.hertz_force(d, 2e-6, E_star), k=0.05,
-                               contact_m=1e-6, approach_range_m=1e-6, delta_max_m=0.5e-6,
-                               n_points=1000, noise_N=20e-12, seed=1)
-    synthetic.write_curve_csv(df, "sample_curves/hertz.csv",
-                              {"tip radius": 2e-6, "poisson ratio": 0.5,
-                               "true E": (5e3, "Pa")})
+A raw curve is sampled at uniform cantilever base heights h (decreasing toward the sample);
+at each h the force solves the cantilever-sample equilibrium F = F_model(contact − h − F/k)
+(a bracketed secant, to a few ulps), then the measured force gets Gaussian noise and a
+baseline artefact offset + tilt·(h − contact). :func:`synth_curve` returns a DataFrame with the
+columns of a plain table and the calibration in ``df.attrs``; :func:`write_curve_csv` writes a
+file :func:`afmfit.curves.load_curves` reads back. Method and an example:
+docs/method/solver-and-table.md ("Synthetic curves"). SI units.
 """
 
 from __future__ import annotations

@@ -1,5 +1,7 @@
 """Load force curves from a file through the format registry (:mod:`afmfit.curves.formats`).
 
+What the built-in recipes read:
+
 =====================================  ===========================================
 file                                   read by
 =====================================  ===========================================

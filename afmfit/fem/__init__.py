@@ -1,4 +1,4 @@
-"""Finite-element solver for a rigid sphere indenting an elastic solid with surface tension.
+"""Finite-element solver for a rigid tip indenting an elastic solid with surface tension.
 
 Everything in this subpackage is dimensionless: lengths in units of the tip radius r, stresses in
 units of the reduced modulus E* = E/(1-nu^2), forces in units of E* r^2, surface tension as
@@ -9,7 +9,8 @@ Modules, one concept each:
 - forms: the weak forms of axisymmetric linear elasticity (displacement and mixed u-p);
 - condense: assembly, one sparse factorisation, and the surface compliance matrix;
 - surface: the surface-tension energy on the top surface (linearised and exact area);
-- contact: the unilateral sphere contact on the condensed surface problem;
+- contact: the unilateral contact on the condensed surface problem (linearised tension:
+  the exact piecewise-linear path in delta); exact_area: the exact-area Newton solver;
 - adhesion: adhesive (JKR-type) frictionless contact with linearised tension, from the
   nested tied-node sets (both branches, parameterised by the contact radius);
 - solve: `SolverSettings` and `IndentationModel` (mesh, condensation, sweeps in delta), the

@@ -1,82 +1,11 @@
 """Adhesive (JKR-type) frictionless contact with linearised surface tension.
 
 Dimensionless as the rest of afmfit.fem: lengths in r, forces in E* r^2, tau = t/(r E*), and
-the work of adhesion as w = w_SI/(E* r). Short range: w is released per unit contact area
-(the projected disc pi a^2, which is the true area to the order of the linearised surface).
-
-Derivation
-----------
-Hold the contact radius a fixed (the surface nodes inside a are tied to the sphere: w_i =
-delta - g(rho_i), with tensile forces allowed). The problem is then linear in delta:
-
-    F = K(a) delta - b(a),     U(a, delta) = K delta^2/2 - b delta + c(a),
-
-U the stored energy (elastic + linearised tension, Clapeyron: dU/ddelta = F). On the condensed
-operator G = (I + tau C L)^-1 C (u = G f) and a set S of tied nodes: K = e' G_SS^-1 e,
-b = e' G_SS^-1 g_S, c = g_S' G_SS^-1 g_S / 2 (e = ones, g the sphere gap). For the nested sets
-S_k = {0..k-1} these are cumulative sums over one Cholesky factor of the leading block of G
-(the factor of a leading block is the leading block of the factor), so every k costs O(1).
-
-The non-adhesive solution at contact radius a, (delta_1(a), F_1(a)), is the point of the line
-F = K delta - b where U is stationary in a (the edge load vanishes): the non-adhesive F(delta)
-is the envelope of the lines, K' delta_1 = b', F_1 = K delta_1 - b, and dF_1 = K d delta_1.
-Write s = delta - delta_1(a). Then U = U_1(a) + F_1 s + K s^2/2 with dU_1/da = F_1 delta_1',
-so at fixed delta
-
-    dU/da|delta = (F_1' - K delta_1') s + K' s^2/2 = K'(a) s^2/2 = -(F - F_1)^2/2 d(1/K)/da.
-
-Pi = U - w pi a^2 - F delta is stationary in a where the energy release rate equals w:
-
-    G(a, delta) = (1/(2 pi a)) dU/da|delta = -(F - F_1)^2/(4 pi a) d(1/K)/da = w,
-
-(G >= 0: K grows with a, d(1/K)/da < 0). Hence, for both branches, with a the parameter:
-
-    delta(a) = delta_1(a) - sqrt(4 pi a w / K'(a)),   F(a) = K(a) delta(a) - b(a).
-
-w enters in closed form: the adhesive curve of any w needs only K(a) and b(a) of one tau.
-Checks: at tau = 0, K = 2a (punch), giving JKR exactly; in the membrane limit
-K = 2 pi tau/ln(D_eff/a) it gives F = 2 pi tau a (a - sqrt(2 w/tau)), the liquid-like limit.
-
-The discrete contact radius
----------------------------
-A set of k tied nodes has no sharp radius: the FE field of a tied disc reaches a little
-beyond its outermost node, by a fraction of the element size, and by how much depends on the
-physics. At tau = 0 we take the radius of the flat punch of the same stiffness,
-a_k = K_k(0)/2 (E* = 1; half-space punch, truncation ~ a/D): K(a) = 2a is then exact and b(a)
-is within ~1e-3 (grading 0.2) and ~5e-4 (grading 0.1) of Sneddon's continuum b(a) for
-a >= 10 h_min, while a_k/rho_k (rho_k the outermost node) jitters between 1.010 and 1.015
-with the mesh pattern at grading 0.2. In the membrane limit the tied disc is exactly a
-membrane of radius rho_k (the P2 tension sees the node), and labelling it by the punch radius
-puts a 1-2 % error and that jitter into K' (the adhesive term). We therefore interpolate
-geometrically with the elastic share of the stiffness, theta_k = K_k(0)/K_k(tau):
-a_k = rho_k^(1 - theta_k) (K_k(0)/2)^theta_k, exact in both limits. In between this is a
-stated heuristic; its effect is measured (the Griffith check below, Hui's omega curve) and,
-as the ambiguity, falls with the element size.
-
-The functions are least-squares cubic splines in x = log K of log a, log b and log c (a knot
-every third set for b and c, every 3-8 sets for a): K and b of a set are exact, so
-delta_1 = db/dK needs no radius; only the area in the adhesive term does, and smoothing a(K)
-averages the jitter of the set radii (an interpolating spline in a turned a +-0.3 % jitter
-into +-1 % in K' and moved the flat minimum of delta(a), the displacement-control jump, by
-5-15 %). Only the sets ending at an element vertex are used: those ending at a P2 mid-side
-node alternate against them (b by ~3e-4, the discrete delta*_k by ~3e-3), which a spline
-through all sets would turn into a zigzag of its derivatives.
-
-`discrete_curve` instead applies the Griffith condition to the node sets themselves:
-[U_{k+1}(delta) - U_k(delta)]/(A_{k+1} - A_k) = w with A_k = pi a_k^2, where U_{k+1} - U_k =
-(K_{k+1} - K_k)(delta - delta*_k)^2/2 exactly (a non-negative quadratic in delta vanishing
-where node k just touches, delta*_k = (b_{k+1} - b_k)/(K_{k+1} - K_k), the event of the
-non-adhesive path). The two agree to second order in the node spacing (tested).
-
-Validity: frictionless; linearised tension, i.e. small slopes. The JKR edge has an infinite
-slope at tau = 0 (a square-root neck); with tension the slope jump at the contact line is
-~ sqrt(2 w/t), so the linearisation needs roughly w << t (and a << r). Tension regularises the
-neck over the elastocapillary length t/E*; where the contact-edge elements (~ grading x a) are
-larger than t/E* (small Hui omega, roughly omega < 1) the mesh, not t/E*, sets that scale and
-the results drift with refinement (measured: the force at the displacement-control jump by
-2-4 % between levels 2 and 6 at omega <= 0.3, the force-control pull-off by <= 0.6 %). The
-exact-area adhesive mode (nonlinear solves at fixed a) is not implemented; nor is bonded
-contact.
+the work of adhesion as w = w_SI/(E* r). Holding the contact radius a fixed makes the problem
+linear in delta, F = K(a) delta - b(a); the Griffith condition then gives both branches in
+closed form, delta(a) = delta_1(a) - sqrt(4 pi a w / K'(a)). Derivation, the discrete contact
+radius, smoothing and validity: docs/method/solver-and-table.md ("Adhesive contact").
+Frictionless, linearised tension (w << t) only.
 """
 
 from __future__ import annotations
