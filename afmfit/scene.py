@@ -128,7 +128,28 @@ def tension_share_bound(scene: Scene, deltas) -> np.ndarray:
 
 
 def plan(scene: Scene, deltas=None, model: str = "auto") -> Plan:
-    """Choose the cheapest model meeting scene.accuracy at the depths `deltas` (m)."""
+    """Choose the cheapest model meeting ``scene.accuracy`` at the depths `deltas`.
+
+    Parameters
+    ----------
+    scene : Scene
+    deltas : array_like, optional
+        Depths (m); default ``scene.depths()``.
+    model : {"auto", "analytic", "fem"}
+        ``"analytic"`` or ``"fem"`` restricts the choice.
+
+    Returns
+    -------
+    Plan
+        ``sneddon``, ``membrane`` or ``fem`` (with solver settings), its error estimate and
+        the reasons for every choice.
+
+    Raises
+    ------
+    InputError
+        An unknown model, no positive depth, or no analytic model meeting the accuracy when
+        ``"analytic"`` is asked.
+    """
     from .errors import InputError
 
     if model not in ("auto", "analytic", "fem"):

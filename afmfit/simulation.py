@@ -42,9 +42,27 @@ class Simulation:
 
 
 def simulate(scene: Scene, deltas_m=None, model: str = "auto", table=None) -> Simulation:
-    """Force at the depths deltas_m (m) for the scene; model 'auto', 'analytic', 'fem', 'table'.
+    """Force at the depths `deltas_m` for the scene, by the planner's model or the one asked.
 
-    table: a path or a loaded afmfit.forcetable.ForceTable (model 'table' only).
+    Parameters
+    ----------
+    scene : Scene
+    deltas_m : array_like, optional
+        Depths (m); default ``scene.depths()``.
+    model : {"auto", "analytic", "fem", "table"}
+    table : path or ForceTable, optional
+        The force table (model ``"table"`` only; default the shipped one).
+
+    Returns
+    -------
+    Simulation
+        Depths (m), forces (N), the plan with its reasons, warnings.
+
+    Raises
+    ------
+    InputError
+        No model meeting the accuracy for ``"analytic"``, bad depths or model name;
+        OutOfRangeError / TableError from the table.
     """
     t0 = time.perf_counter()
     d = np.asarray(scene.depths() if deltas_m is None else deltas_m, dtype=float)
@@ -155,9 +173,29 @@ def simulate_adhesive(scene: Scene, w: float, n: int = 200, k: float | None = No
     is multivalued. Frictionless, linearised surface tension (afmfit.fem.adhesion). `branch`
     per point: 'stable' where d delta/da > 0 (reached under displacement control), 'unstable'
     otherwise. k: cantilever stiffness (N/m) for the jump-off force (optional).
-    Returns a Simulation whose details carry pull_off_N (force control),
-    pull_off_displacement_N (force at the jump under displacement control), contact_radius_m
-    and branch per point, and the adhesion block.
+
+    Parameters
+    ----------
+    scene : Scene
+    w : float
+        Work of adhesion (J/m^2), > 0.
+    n : int
+        Contact radii along the curve.
+    k : float, optional
+        Cantilever stiffness (N/m) for the jump-off force.
+
+    Returns
+    -------
+    Simulation
+        Its details carry pull_off_N (force control), pull_off_displacement_N (force at the
+        jump under displacement control), contact_radius_m and branch per point, and the
+        adhesion block.
+
+    Raises
+    ------
+    InputError
+        A bad w or k, bonded contact, the exact-area mode, or an adhesive curve the mesh does
+        not resolve.
     """
     from .errors import InputError
     from .fem.adhesion import AdhesiveContact

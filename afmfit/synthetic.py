@@ -76,7 +76,23 @@ def solve_equilibrium(
     step whenever the bracket did not halve over the last two iterations (so at most 3
     iterations per halving, typically 3-10 in all; a secant point next to an end is
     pushed 2 ulps inside, as in Dekker's method); stops when the bracket is 4 ulps wide
-    (δ is its midpoint) or the residual is exactly 0. Returns ``(delta, F_model(delta))``.
+    (δ is its midpoint) or the residual is exactly 0.
+
+    Parameters
+    ----------
+    force_model : callable
+        ``F_N = force_model(delta_m)``, vectorised, continuous, increasing, >= 0.
+    k : float
+        Spring constant (N/m).
+    s : array_like
+        Push distance contact − h (m).
+    maxiter : int
+        Iteration cap of the bracketed secant.
+
+    Returns
+    -------
+    (ndarray, ndarray)
+        δ (m) and ``F_model(δ)`` (N).
     """
     s = np.asarray(s, dtype=float)
     k = float(k)
@@ -338,7 +354,27 @@ def write_curve_csv(df: pd.DataFrame, path, metadata: Mapping[str, Any] | None =
     Data: the DataFrame's columns (their names are the headers, e.g. ``height (m)``), comma
     separated, floats as ``repr`` (17 significant digits at most, exact). Written atomically:
     to a temporary file in the same folder, then ``os.replace``; the temporary file is removed
-    on failure. Returns the path.
+    on failure.
+
+    Parameters
+    ----------
+    df : DataFrame
+        A curve of :func:`synth_curve`.
+    path : path
+        The file to write.
+    metadata : mapping, optional
+        Header entries to add, replace (None drops one).
+
+    Returns
+    -------
+    Path
+        `path`.
+
+    Raises
+    ------
+    InputError
+        Column names or values the loader would reject (commas, line breaks, non-finite
+        numbers).
     """
     path = Path(path)
     merged: dict[str, Any] = {}

@@ -174,14 +174,43 @@ def register_format(recipe: Recipe, *, replace: bool = False) -> Recipe:
 
 
 def unregister_format(name: str) -> Recipe:
-    """Remove the recipe called `name` and return it (KeyError if there is none)."""
+    """Remove the recipe called `name` from the registry.
+
+    Parameters
+    ----------
+    name : str
+
+    Returns
+    -------
+    Recipe
+        The recipe removed.
+
+    Raises
+    ------
+    KeyError
+        No recipe of that name.
+    """
     recipe = get_format(name)
     _RECIPES.remove(recipe)
     return recipe
 
 
 def get_format(name: str) -> Recipe:
-    """The registered recipe called `name` (KeyError if there is none)."""
+    """The registered recipe called `name`.
+
+    Parameters
+    ----------
+    name : str
+
+    Returns
+    -------
+    Recipe
+
+    Raises
+    ------
+    KeyError
+        No recipe of that name.
+    """
     for r in _RECIPES:
         if r.name == name:
             return r
@@ -194,7 +223,17 @@ def formats() -> tuple[Recipe, ...]:
 
 
 def recipes_for(suffix: str) -> list[Recipe]:
-    """The recipes claiming `suffix` (with the dot, any case), in the order they are tried."""
+    """The recipes claiming a suffix, in the order they are tried.
+
+    Parameters
+    ----------
+    suffix : str
+        With the dot, any case (``".CSV"`` and ``".csv"`` are the same).
+
+    Returns
+    -------
+    list of Recipe
+    """
     s = suffix.lower()
     return [r for r in formats() if s in r.suffixes]
 

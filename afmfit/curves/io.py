@@ -78,11 +78,31 @@ def load_curves(
 ) -> list[Curve]:
     """All force curves in `path`, with calibration metadata in SI.
 
-    k: spring constant (N/m); invols: deflection sensitivity (m/V); tip_radius (m);
-    poisson_ratio: override the file's values. units: units of table columns whose header has
-    none, e.g. ``{"force": "nN"}`` or ``"force=nN,height=nm"`` (plain tables only).
-    strict: check now that tip position and force can be computed (else InputError naming
-    the missing quantity and the option that supplies it).
+    Parameters
+    ----------
+    path : str or Path
+        A file of a registered format (:data:`SUPPORTED_SUFFIXES`).
+    k, invols, tip_radius, poisson_ratio : float, optional
+        Spring constant (N/m), deflection sensitivity (m/V), tip radius (m) and Poisson's
+        ratio replacing the file's values (a vendor force computed with the file's k and
+        sensitivity is rescaled).
+    units : mapping or str, optional
+        Units of table columns whose header has none, e.g. ``{"force": "nN"}`` or
+        ``"force=nN,height=nm"`` (plain tables only).
+    strict : bool
+        Check now that tip position and force can be computed.
+
+    Returns
+    -------
+    list of Curve
+        One per curve in the file.
+
+    Raises
+    ------
+    InputError
+        A bad override, a missing file or directory, an unsupported suffix, a file no recipe
+        recognises or reads, or (strict) a missing quantity, named with the option that
+        supplies it.
     """
     if not isinstance(path, Path):
         path = Path(path)

@@ -487,11 +487,18 @@ class JPKDataset:
 
 
 def jpk_datasets(path: str | Path) -> list[JPKDataset] | None:
-    """Force-distance curves of a JPK file for ``afmfit.curves.io``, else None.
+    """Force-distance curves of a JPK file as afmformats-like datasets, else None.
 
-    None for any other suffix, any other modality (creep-compliance, stress-relaxation), a
-    file without curves, and anything :func:`read_jpk` declines: the caller then reads the
-    file through afmformats, which reports what is wrong or missing.
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    list of JPKDataset or None
+        None for any other suffix, any other modality (creep-compliance, stress-relaxation),
+        a file without curves, and anything :func:`read_jpk` declines: the caller then reads
+        the file through afmformats, which reports what is wrong or missing.
     """
     path = Path(path)
     if path.suffix not in JPK_SUFFIXES:

@@ -46,7 +46,17 @@ class Onset:
 
 
 def baseline_noise(data: Curve | Prepared) -> float:
-    """Baseline noise σ (N): spread of the pre-contact force about the fitted baseline."""
+    """Baseline noise σ (N): spread of the pre-contact force about the fitted baseline.
+
+    Parameters
+    ----------
+    data : Curve or Prepared
+
+    Returns
+    -------
+    float
+        σ in N (the robust point-to-point estimate when the baseline fit gives none).
+    """
     p = as_prepared(data)
     sigma = p.noise_N
     return float(sigma if sigma > 0 else robust_noise(p.force_N))
@@ -79,6 +89,24 @@ def _departure_index(force: np.ndarray, threshold: float, end: int) -> int:
 
 
 def onset_baseline(data: Curve | Prepared, *, n_sigma: float = DEFAULT_N_SIGMA) -> Onset:
+    """Contact point by the ``baseline`` method (module docstring).
+
+    Parameters
+    ----------
+    data : Curve or Prepared
+    n_sigma : float
+        Departure threshold in noise widths.
+
+    Returns
+    -------
+    Onset
+
+    Raises
+    ------
+    InputError
+        Fewer than 5 points (or a window that does not fit); :class:`NoContactError` when
+        the force never leaves the baseline noise band.
+    """
     p = as_prepared(data)
     sigma = _require_contact(p, n_sigma)
     z, f = p.tip_position_m, p.force_N
@@ -96,6 +124,22 @@ def onset_baseline(data: Curve | Prepared, *, n_sigma: float = DEFAULT_N_SIGMA) 
 
 
 def onset_min_force(data: Curve | Prepared) -> Onset:
+    """Contact point by the ``min-force`` method (module docstring).
+
+    Parameters
+    ----------
+    data : Curve or Prepared
+
+    Returns
+    -------
+    Onset
+
+    Raises
+    ------
+    InputError
+        Fewer than 5 points (or a window that does not fit); :class:`NoContactError` when
+        the force never leaves the baseline noise band.
+    """
     p = as_prepared(data)
     sigma = _require_contact(p, DEFAULT_N_SIGMA)
     z, f = p.tip_position_m, p.force_N
@@ -114,6 +158,24 @@ def onset_min_force(data: Curve | Prepared) -> Onset:
 
 
 def onset_rov(data: Curve | Prepared, *, window: int | None = None) -> Onset:
+    """Contact point by the ``rov`` method (module docstring).
+
+    Parameters
+    ----------
+    data : Curve or Prepared
+    window : int, optional
+        Points on each side (default: from the rise distance).
+
+    Returns
+    -------
+    Onset
+
+    Raises
+    ------
+    InputError
+        Fewer than 5 points (or a window that does not fit); :class:`NoContactError` when
+        the force never leaves the baseline noise band.
+    """
     p = as_prepared(data)
     sigma = _require_contact(p, DEFAULT_N_SIGMA)
     z, f = p.tip_position_m, p.force_N
@@ -197,7 +259,22 @@ def register_onset(
 
 
 def unregister_onset(name: str) -> OnsetMethod:
-    """Remove the method called `name` and return it (KeyError if there is none)."""
+    """Remove the contact-point method called `name` from the registry.
+
+    Parameters
+    ----------
+    name : str
+
+    Returns
+    -------
+    OnsetMethod
+        The method removed.
+
+    Raises
+    ------
+    KeyError
+        No method of that name.
+    """
     return _METHODS.pop(name)
 
 

@@ -190,7 +190,17 @@ def _needs_k(curve: Curve) -> bool:
 
 
 def check_convertible(curve: Curve) -> None:
-    """Raise InputError now if tip position or force cannot be computed (missing k, InvOLS)."""
+    """Check that tip position and force of `curve` can be computed.
+
+    Parameters
+    ----------
+    curve : Curve
+
+    Raises
+    ------
+    InputError
+        Naming the missing quantity (k, InvOLS) and the option or header line that gives it.
+    """
     for seg in (curve.approach, curve.retract):
         if seg is None or len(seg) == 0:
             continue
@@ -405,6 +415,25 @@ def prepare(
     force are taken as processed: their window is limited to the points with δ < 0 and only
     the significant part is subtracted (the offset when it exceeds 3 standard errors, the
     tilt when significant); ``baseline=False`` subtracts nothing (the fit still gives σ).
+
+    Parameters
+    ----------
+    curve : Curve
+    segment : {"approach", "retract"}
+    baseline : bool, optional
+        Subtract the fitted baseline (default: yes).
+    tilt : bool
+        Allow a tilted baseline (kept only when significant).
+
+    Returns
+    -------
+    Prepared
+        Tip position (m) and force (N) from far to near, baseline and noise σ (N).
+
+    Raises
+    ------
+    InputError
+        Missing calibration, a missing segment, or too few points.
     """
     seg = curve.segment(segment)
     app = curve.approach
@@ -499,8 +528,21 @@ def indentation(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Indentation ``δ = contact_point − z`` (m, > 0 in contact) and force F (N).
 
-    F is measured from the baseline, so it may be negative where the tip adheres. Points run
-    from far to near the sample; `contact_only` keeps only δ > 0.
+    F is measured from the baseline, so it may be negative where the tip adheres.
+
+    Parameters
+    ----------
+    data : Curve or Prepared
+    contact_point : float
+        Tip position at contact (m).
+    segment : {"approach", "retract"}
+    contact_only : bool
+        Keep only the points with δ > 0.
+
+    Returns
+    -------
+    (ndarray, ndarray)
+        δ (m) and F (N), from far to near the sample.
     """
     p = as_prepared(data, segment)
     delta = float(contact_point) - p.tip_position_m

@@ -188,5 +188,14 @@ def validity_warnings(deltas, contact_radius, notes) -> list:
 
 @lru_cache(maxsize=8)
 def get_model(settings: SolverSettings) -> IndentationModel:
-    """Cached IndentationModel for these settings."""
+    """The IndentationModel of these settings, built once and cached (8 most recent).
+
+    Parameters
+    ----------
+    settings : SolverSettings
+
+    Returns
+    -------
+    IndentationModel
+    """
     return IndentationModel(settings)

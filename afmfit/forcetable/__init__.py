@@ -465,7 +465,23 @@ _CACHE: dict = {}
 
 
 def load_table(path=None) -> ForceTable:
-    """Read and validate a table; one clear TableError for anything wrong (cached by path)."""
+    """Read and validate a force table (cached by path and modification time).
+
+    Parameters
+    ----------
+    path : path, optional
+        The HDF5 file; default the shipped table (:func:`default_table_path`).
+
+    Returns
+    -------
+    ForceTable
+
+    Raises
+    ------
+    TableError
+        One line for anything wrong: missing file, not a table, a newer schema, a table for
+        another tip, inconsistent arrays or a content hash that does not match.
+    """
     p = Path(path) if path is not None else default_table_path()
     key = (str(p.resolve()) if p.exists() else str(p), p.stat().st_mtime if p.exists() else 0)
     if key in _CACHE:
