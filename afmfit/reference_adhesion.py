@@ -1,4 +1,4 @@
-"""Reference solutions for adhesive spherical contact: JKR (paraboloid, exact sphere), liquid limit.
+"""Reference solutions for adhesive spherical contact: JKR and the liquid-like limit.
 
 Plain functions the adhesive FEM (:mod:`afmfit.fem.adhesion`) is tested against. SI units:
 lengths in m, forces in N, moduli in Pa, surface tension in N/m, work of adhesion w in J/m^2

@@ -1,5 +1,6 @@
-"""Fast reader for JPK force files: ``.jpk-force``, ``.jpk-force-map``, ``.jpk-qi-data``,
-``.jpk-qi-series``.
+"""Fast reader for JPK force files (single curves, force maps, QI data and series).
+
+Suffixes: ``.jpk-force``, ``.jpk-force-map``, ``.jpk-qi-data``, ``.jpk-qi-series``.
 
 A JPK file is a zip archive of Java properties headers and big-endian integer channel data.
 This module opens the archive once, parses the headers with a line-oriented properties parser
