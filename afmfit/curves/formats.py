@@ -239,7 +239,7 @@ def recipes_for(suffix: str) -> list[Recipe]:
 
 
 class _Suffixes(Sequence):
-    """A live, read-only view of the registered suffixes (built-in first, then the rest)."""
+    """A live, read-only view of the registered suffixes, in the order the recipes are tried."""
 
     def _all(self) -> tuple[str, ...]:
         seen: dict[str, None] = {}
