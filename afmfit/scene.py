@@ -1,22 +1,10 @@
 """Scenes and the planner: the cheapest model that meets the wanted accuracy, and why.
 
-A `Scene` is the physical situation (tip radius r, material E and nu, surface tension t,
-contact condition, depth range, wanted relative accuracy, optionally a finite sample). `plan`
-picks one of
-- ``sneddon``: the exact rigid sphere on an elastic half-space (t = 0), when the tension's share
-  of the force, bounded by its first-order value (6/pi) tau sqrt(r/delta) at the shallowest depth
-  (reference.tension_share_first_order), is below the accuracy;
-- ``membrane``: the membrane-dominated asymptote on a half-space (a drum of effective radius
-  4 exp(-gamma) t/E*), when its estimated error (reference.membrane_halfspace_rel_error) is below
-  the accuracy at every requested depth;
-- ``fem``: the finite-element solver with only the physics needed: mixed u-p elements only
-  near incompressibility, exact surface area only where linearising it costs more than the
-  accuracy, a domain radius D/r that puts the truncation error below the accuracy, and the
-  coarsest mesh level whose measured discretisation error meets the accuracy.
-Every choice is recorded in `Plan.reasons`. Nothing here imports scikit-fem; the FEM is reached
-through `simulate` only when the plan says so.
-
-SI units (m, Pa, N/m, N) at this level; the FEM is dimensionless (afmfit.fem).
+A :class:`Scene` is the physical situation (tip, material, surface tension, contact, depths,
+wanted accuracy, optionally a finite sample); :func:`plan` picks the exact Sneddon sphere, the
+membrane asymptote or the FEM with only the physics needed, recording every choice in
+`Plan.reasons` (the rules: docs/method/solver-and-table.md, "The planner"). Nothing here
+imports scikit-fem. SI units at this level; the FEM is dimensionless (afmfit.fem).
 """
 
 from __future__ import annotations
@@ -27,6 +15,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from . import reference as ref
+from .tip import Sphere, Tip
 
 # Measured error models: benchmarks/planner_study.py (results in benchmarks/results/)
 #: far-wall truncation: relative force error ~ TRUNC_C0 (1 + TRUNC_CT tau) r / D (envelope of
@@ -87,13 +76,18 @@ class Scene:
                 raise InputError(msg if not ok else "r, E, nu and t must be finite numbers")
 
     @property
+    def tip(self) -> Tip:
+        """The indenter: a sphere of radius r (its length scale makes tau and depths)."""
+        return Sphere(self.r)
+
+    @property
     def E_star(self) -> float:
         return ref.reduced_modulus(self.E, self.nu)
 
     @property
     def tau(self) -> float:
         """Surface stiffness t / (r E*)."""
-        return self.t / (self.r * self.E_star)
+        return self.t / (self.tip.length_m * self.E_star)
 
     @property
     def elastocapillary_length(self) -> float:
@@ -101,7 +95,7 @@ class Scene:
         return self.t / self.E_star
 
     def depths(self, n: int = 50) -> np.ndarray:
-        dmax = self.delta_max if self.delta_max is not None else 0.25 * self.r
+        dmax = self.delta_max if self.delta_max is not None else 0.25 * self.tip.length_m
         dmin = self.delta_min if self.delta_min is not None else dmax / n
         return np.linspace(dmin, dmax, n)
 
@@ -134,7 +128,28 @@ def tension_share_bound(scene: Scene, deltas) -> np.ndarray:
 
 
 def plan(scene: Scene, deltas=None, model: str = "auto") -> Plan:
-    """Choose the cheapest model meeting scene.accuracy at the depths `deltas` (m)."""
+    """Choose the cheapest model meeting ``scene.accuracy`` at the depths `deltas`.
+
+    Parameters
+    ----------
+    scene : Scene
+    deltas : array_like, optional
+        Depths (m); default ``scene.depths()``.
+    model : {"auto", "analytic", "fem"}
+        ``"analytic"`` or ``"fem"`` restricts the choice.
+
+    Returns
+    -------
+    Plan
+        ``sneddon``, ``membrane`` or ``fem`` (with solver settings), its error estimate and
+        the reasons for every choice.
+
+    Raises
+    ------
+    InputError
+        An unknown model, no positive depth, or no analytic model meeting the accuracy when
+        ``"analytic"`` is asked.
+    """
     from .errors import InputError
 
     if model not in ("auto", "analytic", "fem"):

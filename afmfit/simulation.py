@@ -1,7 +1,7 @@
 """`simulate`: F(delta) for a scene, by the model the planner picks (or the one asked for).
 
 Sits above the planner (afmfit.scene), the FEM (afmfit.fem) and the force table
-(afmfit.table), so that none of them imports another upward. SI units.
+(afmfit.forcetable), so that none of them imports another upward. SI units.
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import reference as ref
+from . import reference_adhesion as refa
 from .scene import Plan, Scene, plan
 
 
@@ -41,14 +42,32 @@ class Simulation:
 
 
 def simulate(scene: Scene, deltas_m=None, model: str = "auto", table=None) -> Simulation:
-    """Force at the depths deltas_m (m) for the scene; model 'auto', 'analytic', 'fem', 'table'.
+    """Force at the depths `deltas_m` for the scene, by the planner's model or the one asked.
 
-    table: a path or a loaded afmfit.table.ForceTable (model 'table' only).
+    Parameters
+    ----------
+    scene : Scene
+    deltas_m : array_like, optional
+        Depths (m); default ``scene.depths()``.
+    model : {"auto", "analytic", "fem", "table"}
+    table : path or ForceTable, optional
+        The force table (model ``"table"`` only; default the shipped one).
+
+    Returns
+    -------
+    Simulation
+        Depths (m), forces (N), the plan with its reasons, warnings.
+
+    Raises
+    ------
+    InputError
+        No model meeting the accuracy for ``"analytic"``, bad depths or model name;
+        OutOfRangeError / TableError from the table.
     """
     t0 = time.perf_counter()
     d = np.asarray(scene.depths() if deltas_m is None else deltas_m, dtype=float)
     if model == "table":
-        from .table import ForceTable, load_table
+        from .forcetable import ForceTable, load_table
 
         tab = table if isinstance(table, ForceTable) else load_table(table)
         F = tab.force(d, scene.r, scene.E, scene.t, scene.nu, scene.contact)
@@ -87,22 +106,9 @@ def simulate(scene: Scene, deltas_m=None, model: str = "auto", table=None) -> Si
 ADHESIVE_LEVEL_ERR = (4.1e-3, 2.2e-3, 1.4e-3, 1.1e-3, 4.0e-4)
 
 
-def simulate_adhesive(scene: Scene, w: float, n: int = 200, k: float | None = None
-                      ) -> Simulation:
-    """Adhesive force curve (JKR-type, work of adhesion w in J/m^2) of a scene, both branches.
-
-    The curve is parameterised by the contact radius a (n radii, geometric, from well below
-    the displacement-control pull-off to beyond the natural radius at scene.delta_max); F(delta)
-    is multivalued. Frictionless, linearised surface tension (afmfit.fem.adhesion). `branch`
-    per point: 'stable' where d delta/da > 0 (reached under displacement control), 'unstable'
-    otherwise. k: cantilever stiffness (N/m) for the jump-off force (optional).
-    Returns a Simulation whose details carry pull_off_N (force control),
-    pull_off_displacement_N (force at the jump under displacement control), contact_radius_m
-    and branch per point, and the adhesion block.
-    """
+def _check_adhesive_inputs(scene: Scene, w: float, k: float | None) -> None:
     from .errors import InputError
 
-    t0 = time.perf_counter()
     if not (np.isfinite(w) and w > 0):
         raise InputError("--w (work of adhesion, J/m^2) must be a finite number > 0")
     if scene.contact != "frictionless":
@@ -113,12 +119,13 @@ def simulate_adhesive(scene: Scene, w: float, n: int = 200, k: float | None = No
                          "linear or auto with --w")
     if k is not None and not (np.isfinite(k) and k > 0):
         raise InputError("--k (cantilever stiffness, N/m) must be > 0")
-    from .fem.adhesion import AdhesiveContact
-    from .fem.solve import SolverSettings, get_model
+
+
+def _adhesive_plan(scene: Scene, w: float, wd: float):
+    """(solver settings, reasons, mesh level, a_min, a_max) of the adhesive FEM (a in r)."""
     from .scene import MESH_LEVELS, fem_reasons, tension_share_bound
 
-    r, Es = scene.r, scene.E_star
-    wd = w / (Es * r)
+    r = scene.r
     a_disp = (np.pi * wd / 8.0) ** (1.0 / 3.0)       # JKR radii (units of r)
     a_force = 9.0 ** (1.0 / 3.0) * a_disp
     dmax = scene.delta_max if scene.delta_max is not None else 0.25 * r
@@ -138,13 +145,15 @@ def simulate_adhesive(scene: Scene, w: float, n: int = 200, k: float | None = No
     reasons.append(f"mesh level {level}: grading {g_s:g} ({g_b:g} in the bulk), smallest "
                    f"{a_min / 10:.2g} r; measured error vs JKR at t = 0 "
                    f"{ADHESIVE_LEVEL_ERR[level]:.2g}")
+    return settings, reasons, level, a_min, a_max
+
+
+def _adhesive_warnings(scene: Scene, w: float, omega: float) -> list[str]:
     warnings = []
     if scene.t > 0 and w / scene.t > 0.1:
         warnings.append(f"w/t = {w / scene.t:.3g}: linearised tension needs w << t (the slope "
                         "jump at the contact line is ~sqrt(2 w/t)); the exact-area adhesive "
                         "mode is not implemented, no accuracy is claimed")
-    mu = scene.E / (2.0 * (1.0 + scene.nu))
-    omega = float(ref.hui_omega(scene.t, mu, r, w)) if scene.t > 0 else 0.0
     if 0 < omega < 1:
         warnings.append(f"omega = {omega:.3g} (Hui et al.): the tension's edge zone t/E* is "
                         "smaller than the contact-edge elements; the force at the "
@@ -152,6 +161,54 @@ def simulate_adhesive(scene: Scene, w: float, n: int = 200, k: float | None = No
                         "between mesh levels 2 and 6 for omega <= 0.3 and is not converged; "
                         "the force-control pull-off by <= 0.6 % "
                         "(benchmarks/adhesion_accuracy.py)")
+    return warnings
+
+
+def simulate_adhesive(scene: Scene, w: float, n: int = 200, k: float | None = None
+                      ) -> Simulation:
+    """Adhesive force curve (JKR-type, work of adhesion w in J/m^2) of a scene, both branches.
+
+    The curve is parameterised by the contact radius a (n radii, geometric, from well below
+    the displacement-control pull-off to beyond the natural radius at scene.delta_max); F(delta)
+    is multivalued. Frictionless, linearised surface tension (afmfit.fem.adhesion). `branch`
+    per point: 'stable' where d delta/da > 0 (reached under displacement control), 'unstable'
+    otherwise. k: cantilever stiffness (N/m) for the jump-off force (optional).
+
+    Parameters
+    ----------
+    scene : Scene
+    w : float
+        Work of adhesion (J/m^2), > 0.
+    n : int
+        Contact radii along the curve.
+    k : float, optional
+        Cantilever stiffness (N/m) for the jump-off force.
+
+    Returns
+    -------
+    Simulation
+        Its details carry pull_off_N (force control), pull_off_displacement_N (force at the
+        jump under displacement control), contact_radius_m and branch per point, and the
+        adhesion block.
+
+    Raises
+    ------
+    InputError
+        A bad w or k, bonded contact, the exact-area mode, or an adhesive curve the mesh does
+        not resolve.
+    """
+    from .errors import InputError
+    from .fem.adhesion import AdhesiveContact
+    from .fem.solve import SolverSettings, get_model
+
+    t0 = time.perf_counter()
+    _check_adhesive_inputs(scene, w, k)
+    r, Es = scene.r, scene.E_star
+    wd = w / (Es * r)
+    settings, reasons, level, a_min, a_max = _adhesive_plan(scene, w, wd)
+    mu = scene.E / (2.0 * (1.0 + scene.nu))
+    omega = float(refa.hui_omega(scene.t, mu, r, w)) if scene.t > 0 else 0.0
+    warnings = _adhesive_warnings(scene, w, omega)
     model = get_model(SolverSettings(**settings))
     try:
         ac = AdhesiveContact.from_model(model, scene.tau, a_max=a_max, a_min=a_min)
@@ -174,7 +231,7 @@ def simulate_adhesive(scene: Scene, w: float, n: int = 200, k: float | None = No
                      "pull_off_displacement_contact_radius_m": pd[2] * lS,
                      "jump_off_N": None if pk is None else pk[0] * fS,
                      "jump_off_k_N_m": k,
-                     "jkr_pull_off_N": float(ref.jkr_pull_off_force(r, w)),
+                     "jkr_pull_off_N": float(refa.jkr_pull_off_force(r, w)),
                      "hui_omega": omega,
                      "model": "frictionless, linearised tension (afmfit.fem.adhesion)"},
         "fem": {"n_dofs": model.n_dofs, "n_surface_nodes": int(model.surface.n)}}

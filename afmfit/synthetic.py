@@ -1,42 +1,12 @@
 """Synthetic raw AFM force-distance curves: experiment planning, sample files, round-trip tests.
 
-A raw curve is recorded at uniformly spaced cantilever *base* (piezo) heights ``h``, not at
-uniform indentation. With the conventions of :mod:`afmfit.curves.preprocess` (SI units):
-
-* ``h`` decreases toward the sample; the tip sits at ``z = h + F/k`` (k spring constant,
-  F > 0 when the sample pushes the tip up);
-* the indentation is ``δ = contact − z``, where ``contact`` is the tip position at first touch;
-* the cantilever is in equilibrium with the sample: ``F = F_model(δ)``.
-
-So at each height the force solves ``F = F_model(contact − h − F/k)``. Written in δ,
-``g(δ) = δ + F_model(δ)/k − s = 0`` with ``s = contact − h``: g is increasing for an increasing
-model, ``g(0) = −s < 0`` and ``g(s) = F_model(s)/k ≥ 0``, so ``[0, s]`` brackets the unique root.
-It is found by a vectorised bracketed secant (Illinois regula falsi with bisection steps when
-the bracket shrinks slowly) to a bracket of a few ulps; the force written is then
-``F_model(δ)`` itself, so that ``F_model(contact − (h + F/k)) = F`` holds to rounding.
-
-Then the *measured* force gets Gaussian noise and a baseline ``offset + tilt·(h − contact)``
-(an instrument artefact, e.g. optical interference: it does not move the tip). Preprocessing
-(:func:`afmfit.curves.prepare`) fits and removes that line on the pre-contact part, and
-computes ``z = h + F/k`` from the corrected force, which then equals the true tip position
-(to noise/k).
-
-:func:`synth_curve` returns a :class:`pandas.DataFrame` with the columns of a plain table
-(``height (m)``, ``force (N)`` or ``deflection (m)`` / ``deflection (V)``, ``segment``) and
-the calibration in ``df.attrs``; :func:`write_curve_csv` writes it, with ``# key: value``
-header lines, as a file that :func:`afmfit.curves.load_curves` reads back (layouts (b) and
-(d) of :mod:`afmfit.curves.table`).
-
-Example::
-
-    from afmfit import reference, synthetic
-    E_star = reference.reduced_modulus(5e3, 0.5)
-    df = synthetic.synth_curve(lambda d: reference.hertz_force(d, 2e-6, E_star), k=0.05,
-                               contact_m=1e-6, approach_range_m=1e-6, delta_max_m=0.5e-6,
-                               n_points=1000, noise_N=20e-12, seed=1)
-    synthetic.write_curve_csv(df, "sample_curves/hertz.csv",
-                              {"tip radius": 2e-6, "poisson ratio": 0.5,
-                               "true E": (5e3, "Pa")})
+A raw curve is sampled at uniform cantilever base heights h (decreasing toward the sample);
+at each h the force solves the cantilever-sample equilibrium F = F_model(contact − h − F/k)
+(a bracketed secant, to a few ulps), then the measured force gets Gaussian noise and a
+baseline artefact offset + tilt·(h − contact). :func:`synth_curve` returns a DataFrame with the
+columns of a plain table and the calibration in ``df.attrs``; :func:`write_curve_csv` writes a
+file :func:`afmfit.curves.load_curves` reads back. Method and an example:
+docs/method/solver-and-table.md ("Synthetic curves"). SI units.
 """
 
 from __future__ import annotations
@@ -51,7 +21,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from afmfit.curves.table import METADATA_KEYS, normalise_name
+from afmfit.curves.plaintext import METADATA_KEYS, normalise_name
 from afmfit.errors import InputError
 
 __all__ = ["DEFLECTION_UNITS", "solve_equilibrium", "synth_curve", "write_curve_csv"]
@@ -106,7 +76,23 @@ def solve_equilibrium(
     step whenever the bracket did not halve over the last two iterations (so at most 3
     iterations per halving, typically 3-10 in all; a secant point next to an end is
     pushed 2 ulps inside, as in Dekker's method); stops when the bracket is 4 ulps wide
-    (δ is its midpoint) or the residual is exactly 0. Returns ``(delta, F_model(delta))``.
+    (δ is its midpoint) or the residual is exactly 0.
+
+    Parameters
+    ----------
+    force_model : callable
+        ``F_N = force_model(delta_m)``, vectorised, continuous, increasing, >= 0.
+    k : float
+        Spring constant (N/m).
+    s : array_like
+        Push distance contact − h (m).
+    maxiter : int
+        Iteration cap of the bracketed secant.
+
+    Returns
+    -------
+    (ndarray, ndarray)
+        δ (m) and ``F_model(δ)`` (N).
     """
     s = np.asarray(s, dtype=float)
     k = float(k)
@@ -181,6 +167,33 @@ def _positive(name: str, value, allow_zero: bool = False) -> float:
     return v
 
 
+def _checked(k, approach_range_m, delta_max_m, noise_N, contact_m, tilt_N_per_m, offset_N,
+             n_points, deflection, invols):
+    """synth_curve's arguments as validated floats (InputError naming the bad one)."""
+    k = _positive("k", k)
+    approach_range_m = _positive("approach_range_m", approach_range_m, allow_zero=True)
+    delta_max_m = _positive("delta_max_m", delta_max_m)
+    noise_N = _positive("noise_N", noise_N, allow_zero=True)
+    contact_m = float(contact_m)
+    tilt = float(tilt_N_per_m)
+    offset = float(offset_N)
+    if not all(math.isfinite(v) for v in (contact_m, tilt, offset)):
+        raise InputError("contact_m, tilt_N_per_m and offset_N must be finite numbers")
+    if not isinstance(n_points, numbers.Integral) or n_points < 2:
+        raise InputError(f"n_points must be an integer >= 2, got {n_points!r}")
+    if deflection not in DEFLECTION_UNITS:
+        raise InputError(
+            f"deflection must be one of {', '.join(map(repr, DEFLECTION_UNITS))}, "
+            f"got {deflection!r}"
+        )
+    if invols is not None:
+        invols = _positive("invols", invols)
+    if deflection == "V" and invols is None:
+        raise InputError("deflection='V' needs invols (the deflection sensitivity, m/V)")
+
+    return k, approach_range_m, delta_max_m, noise_N, contact_m, tilt, offset, invols
+
+
 def synth_curve(
     force_model: ForceModel,
     *,
@@ -226,27 +239,9 @@ def synth_curve(
     ``true contact point`` (m), ``true delta max`` (m), ``true noise`` (N),
     ``true tilt`` (N/m), ``true offset`` (N).
     """
-    k = _positive("k", k)
-    approach_range_m = _positive("approach_range_m", approach_range_m, allow_zero=True)
-    delta_max_m = _positive("delta_max_m", delta_max_m)
-    noise_N = _positive("noise_N", noise_N, allow_zero=True)
-    contact_m = float(contact_m)
-    tilt = float(tilt_N_per_m)
-    offset = float(offset_N)
-    if not all(math.isfinite(v) for v in (contact_m, tilt, offset)):
-        raise InputError("contact_m, tilt_N_per_m and offset_N must be finite numbers")
-    if not isinstance(n_points, numbers.Integral) or n_points < 2:
-        raise InputError(f"n_points must be an integer >= 2, got {n_points!r}")
-    if deflection not in DEFLECTION_UNITS:
-        raise InputError(
-            f"deflection must be one of {', '.join(map(repr, DEFLECTION_UNITS))}, "
-            f"got {deflection!r}"
-        )
-    if invols is not None:
-        invols = _positive("invols", invols)
-    if deflection == "V" and invols is None:
-        raise InputError("deflection='V' needs invols (the deflection sensitivity, m/V)")
-
+    k, approach_range_m, delta_max_m, noise_N, contact_m, tilt, offset, invols = _checked(
+        k, approach_range_m, delta_max_m, noise_N, contact_m, tilt_N_per_m, offset_N,
+        n_points, deflection, invols)
     f_max = float(_model_force(force_model, np.array([delta_max_m]))[0])
     h_start = contact_m + approach_range_m
     h_end = contact_m - delta_max_m - f_max / k
@@ -353,13 +348,33 @@ def write_curve_csv(df: pd.DataFrame, path, metadata: Mapping[str, Any] | None =
     exact round trip; calibration keys get their SI unit: N/m, m/V, m), a string (verbatim)
     or a ``(value, unit)`` pair, e.g. ``{"true E": (5e3, "Pa")}`` -> ``# true E: 5000.0 Pa``.
     Calibration keys the loader reads: ``spring constant``, ``sensitivity``, ``tip radius``,
-    ``poisson ratio`` (see :mod:`afmfit.curves.table`); other keys end up as text in
+    ``poisson ratio`` (see :mod:`afmfit.curves.plaintext`); other keys end up as text in
     ``Curve.metadata`` under their normalised name (``true e``).
 
     Data: the DataFrame's columns (their names are the headers, e.g. ``height (m)``), comma
     separated, floats as ``repr`` (17 significant digits at most, exact). Written atomically:
     to a temporary file in the same folder, then ``os.replace``; the temporary file is removed
-    on failure. Returns the path.
+    on failure.
+
+    Parameters
+    ----------
+    df : DataFrame
+        A curve of :func:`synth_curve`.
+    path : path
+        The file to write.
+    metadata : mapping, optional
+        Header entries to add, replace (None drops one).
+
+    Returns
+    -------
+    Path
+        `path`.
+
+    Raises
+    ------
+    InputError
+        Column names or values the loader would reject (commas, line breaks, non-finite
+        numbers).
     """
     path = Path(path)
     merged: dict[str, Any] = {}

@@ -72,7 +72,7 @@ def write_synthetic_csv(path, model: Callable, meta: Mapping | None = None,
 def make_toy_table():
     """A ForceTable on τ in [1e-4, 10], δ/r in [1e-3, 0.5] whose F/F_Sneddon is the
     first-order tension expansion (ν = 0.5, frictionless)."""
-    from afmfit.table import ForceTable, TableSlice, content_hash
+    from afmfit.forcetable import ForceTable, TableSlice, content_hash
 
     tau = np.geomspace(1e-4, 10.0, 16)
     delta = np.geomspace(1e-3, 0.5, 24)

@@ -31,10 +31,10 @@ LAYERS = {
     "afmfit.cli": 5, "afmfit.fit_cli": 5, "afmfit.report_cli": 5, "afmfit.__main__": 5,
     "afmfit.api": 4, "afmfit.batch": 4, "afmfit.fitting": 4, "afmfit.reporting": 4,
     "afmfit.distributed": 4,
-    "afmfit.table": 3, "afmfit.table_build": 3, "afmfit.forcetable": 3, "afmfit.scene": 3,
+    "afmfit.forcetable": 3, "afmfit.scene": 3,
     "afmfit.curves": 3, "afmfit.simulation": 3, "afmfit.synthetic": 3,
     "afmfit.fem": 2,
-    "afmfit.reference": 1, "afmfit.tip": 1,
+    "afmfit.reference": 1, "afmfit.reference_adhesion": 1, "afmfit.tip": 1,
     # support: importable from everywhere; the root only for __version__ (it is a lazy facade)
     "afmfit": 0, "afmfit.errors": 0, "afmfit.atomic": 0, "afmfit.parallel": 0,
     "afmfit.journal": 0,
@@ -54,25 +54,16 @@ DRAWING = ("afmfit.reporting.canvas", "afmfit.reporting.summary", "afmfit.report
 KNOWN_OFFENDERS = {
     # module length
     ("afmfit.batch", "<module>"),
-    ("afmfit.curves.jpk", "<module>"),
-    ("afmfit.curves.table", "<module>"),
+    ("afmfit.curves.plaintext", "<module>"),
     ("afmfit.fitting.core", "<module>"),
-    ("afmfit.reference", "<module>"),
-    ("afmfit.table", "<module>"),
     # function length
     ("afmfit.batch", "_fit_one"),
-    ("afmfit.curves.table", "read_table"),
-    ("afmfit.fem.contact", "follow_linear_path"),
-    ("afmfit.fem.solve", "solve_exact_area"),
     ("afmfit.fitting.core", "_fit_stages"),
     ("afmfit.fitting.core", "_held_refits_batched"),
     ("afmfit.fitting.core", "fit_model"),
-    ("afmfit.simulation", "simulate_adhesive"),
-    ("afmfit.synthetic", "synth_curve"),
-    ("afmfit.table_build", "build_table"),
     # imports against the layers
     ("afmfit.api", "import afmfit.fit_cli"),
-    ("afmfit.table_build", "import afmfit.distributed"),
+    ("afmfit.forcetable.build", "import afmfit.distributed"),
 }
 
 

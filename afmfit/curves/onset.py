@@ -20,15 +20,16 @@ of the point closest to it, and the baseline noise σ (N) that the ``fit`` metho
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from afmfit.curves.model import Curve
+from afmfit.curves.curve import Curve
 from afmfit.curves.preprocess import Prepared, as_prepared, robust_noise
 from afmfit.errors import InputError
 
-METHODS = ("min-force", "baseline", "rov")
 DEFAULT_N_SIGMA = 5.0
 
 
@@ -45,7 +46,17 @@ class Onset:
 
 
 def baseline_noise(data: Curve | Prepared) -> float:
-    """Baseline noise σ (N): spread of the pre-contact force about the fitted baseline."""
+    """Baseline noise σ (N): spread of the pre-contact force about the fitted baseline.
+
+    Parameters
+    ----------
+    data : Curve or Prepared
+
+    Returns
+    -------
+    float
+        σ in N (the robust point-to-point estimate when the baseline fit gives none).
+    """
     p = as_prepared(data)
     sigma = p.noise_N
     return float(sigma if sigma > 0 else robust_noise(p.force_N))
@@ -78,6 +89,24 @@ def _departure_index(force: np.ndarray, threshold: float, end: int) -> int:
 
 
 def onset_baseline(data: Curve | Prepared, *, n_sigma: float = DEFAULT_N_SIGMA) -> Onset:
+    """Contact point by the ``baseline`` method (module docstring).
+
+    Parameters
+    ----------
+    data : Curve or Prepared
+    n_sigma : float
+        Departure threshold in noise widths.
+
+    Returns
+    -------
+    Onset
+
+    Raises
+    ------
+    InputError
+        Fewer than 5 points (or a window that does not fit); :class:`NoContactError` when
+        the force never leaves the baseline noise band.
+    """
     p = as_prepared(data)
     sigma = _require_contact(p, n_sigma)
     z, f = p.tip_position_m, p.force_N
@@ -95,6 +124,22 @@ def onset_baseline(data: Curve | Prepared, *, n_sigma: float = DEFAULT_N_SIGMA) 
 
 
 def onset_min_force(data: Curve | Prepared) -> Onset:
+    """Contact point by the ``min-force`` method (module docstring).
+
+    Parameters
+    ----------
+    data : Curve or Prepared
+
+    Returns
+    -------
+    Onset
+
+    Raises
+    ------
+    InputError
+        Fewer than 5 points (or a window that does not fit); :class:`NoContactError` when
+        the force never leaves the baseline noise band.
+    """
     p = as_prepared(data)
     sigma = _require_contact(p, DEFAULT_N_SIGMA)
     z, f = p.tip_position_m, p.force_N
@@ -113,6 +158,24 @@ def onset_min_force(data: Curve | Prepared) -> Onset:
 
 
 def onset_rov(data: Curve | Prepared, *, window: int | None = None) -> Onset:
+    """Contact point by the ``rov`` method (module docstring).
+
+    Parameters
+    ----------
+    data : Curve or Prepared
+    window : int, optional
+        Points on each side (default: from the rise distance).
+
+    Returns
+    -------
+    Onset
+
+    Raises
+    ------
+    InputError
+        Fewer than 5 points (or a window that does not fit); :class:`NoContactError` when
+        the force never leaves the baseline noise band.
+    """
     p = as_prepared(data)
     sigma = _require_contact(p, DEFAULT_N_SIGMA)
     z, f = p.tip_position_m, p.force_N
@@ -145,15 +208,144 @@ def onset_rov(data: Curve | Prepared, *, window: int | None = None) -> Onset:
     return Onset(float(z[best]), best, sigma, "rov")
 
 
+@dataclass(frozen=True)
+class OnsetMethod:
+    """A contact-point method: its name, its estimator (None: fitted) and one line about it."""
+
+    name: str
+    estimate: Callable[..., Onset] | None
+    description: str = ""
+
+
+_METHODS: dict[str, OnsetMethod] = {}
+
+
+def register_onset(
+    name: str, estimate: Callable[..., Onset] | None, description: str = "",
+    *, replace: bool = False,
+) -> OnsetMethod:
+    """Add a contact-point method to the registry.
+
+    Parameters
+    ----------
+    name : str
+        The method's name (``--onset`` value).
+    estimate : callable or None
+        ``estimate(data: Curve | Prepared, **options) -> Onset``; None for a method resolved
+        in the fitting step (``fit``: the contact point is a fit parameter).
+    description : str
+        One line for the CLI's help.
+    replace : bool
+        Replace a method of that name instead of raising.
+
+    Returns
+    -------
+    OnsetMethod
+
+    Raises
+    ------
+    ValueError
+        An empty name, a non-callable estimator, or a name taken (without `replace`).
+    """
+    if not isinstance(name, str) or not name.strip():
+        raise ValueError("an onset method needs a non-empty name")
+    if estimate is not None and not callable(estimate):
+        raise ValueError(f"onset method {name!r}: the estimator must be callable or None")
+    if name in _METHODS and not replace:
+        raise ValueError(f"an onset method named {name!r} is already registered")
+    method = OnsetMethod(name, estimate, description)
+    _METHODS[name] = method
+    return method
+
+
+def unregister_onset(name: str) -> OnsetMethod:
+    """Remove the contact-point method called `name` from the registry.
+
+    Parameters
+    ----------
+    name : str
+
+    Returns
+    -------
+    OnsetMethod
+        The method removed.
+
+    Raises
+    ------
+    KeyError
+        No method of that name.
+    """
+    return _METHODS.pop(name)
+
+
+def onset_methods() -> dict[str, OnsetMethod]:
+    """Every registered contact-point method by name, in registration order (a copy)."""
+    return dict(_METHODS)
+
+
+class _Names(Sequence):
+    """A live, read-only view of registered method names (all, or the estimators only)."""
+
+    def __init__(self, estimators_only: bool):
+        self._estimators_only = estimators_only
+
+    def _all(self) -> tuple[str, ...]:
+        return tuple(n for n, m in _METHODS.items()
+                     if not (self._estimators_only and m.estimate is None))
+
+    def __getitem__(self, i: Any) -> Any:
+        return self._all()[i]
+
+    def __len__(self) -> int:
+        return len(self._all())
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._all())
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._all()
+
+    def __repr__(self) -> str:
+        return repr(self._all())
+
+
+#: every ``--onset`` choice, ``fit`` first (the CLI's click Choice reads this)
+ONSET_CHOICES: Sequence[str] = _Names(estimators_only=False)
+#: the methods that estimate a contact point before the fit (all but ``fit``)
+METHODS: Sequence[str] = _Names(estimators_only=True)
+
+register_onset("fit", None, "contact point a free parameter of the fit")
+register_onset("min-force", onset_min_force, "minimum of the force before contact")
+register_onset("baseline", onset_baseline, "first lasting departure from the baseline noise")
+register_onset("rov", onset_rov, "ratio of variances (Gavara 2016)")
+
+
 def contact_point(data: Curve | Prepared, method: str = "rov", **options) -> Onset:
-    """Contact point by `method` (one of :data:`METHODS`); options go to the estimator."""
-    if method == "min-force":
-        return onset_min_force(data, **options)
-    if method == "baseline":
-        return onset_baseline(data, **options)
-    if method == "rov":
-        return onset_rov(data, **options)
-    raise InputError(
-        f"unknown contact-point method '{method}': choose one of {', '.join(METHODS)} "
-        "(or 'fit' in the fitting step)"
-    )
+    """Contact point of a prepared approach segment by a registered method.
+
+    Parameters
+    ----------
+    data : Curve or Prepared
+        The curve (prepared on the fly) or its prepared approach.
+    method : str
+        One of :data:`METHODS` (``fit`` is resolved in the fitting step).
+    **options
+        Passed to the estimator (``n_sigma`` for ``baseline``, ``window`` for ``rov``).
+
+    Returns
+    -------
+    Onset
+
+    Raises
+    ------
+    InputError
+        An unknown method or ``fit``; :class:`NoContactError` when the force never leaves
+        the baseline noise band.
+    """
+    entry = _METHODS.get(method) if isinstance(method, str) else None
+    if entry is None or entry.estimate is None:
+        raise InputError(
+            f"unknown contact-point method '{method}': choose one of {', '.join(METHODS)} "
+            "(or 'fit' in the fitting step)"
+        )
+    return entry.estimate(data, **options)

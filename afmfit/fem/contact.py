@@ -6,8 +6,7 @@ one active-set change ("event": a node touches, or its contact force falls to ze
 next, every event located exactly. No penalty parameter, no stepping error, and the bonded
 (no-slip) condition freezes a node's radial displacement at its exact value on entering.
 
-Exact surface area (`solve_exact_area`): Newton with a primal-dual active set, continuation in
-delta and a backtracking line search; see its docstring.
+Exact surface area: :mod:`afmfit.fem.exact_area`.
 
 Gap: the sphere surface is z = -delta + g(rho), g(rho) = 1 - sqrt(1 - rho^2) (units of r), the
 exact sphere, not the paraboloid; only nodes with rho < 1 can touch (for rho >= 1 the gap is
@@ -21,14 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg as sla
 
-
-def sphere_gap(rho: np.ndarray) -> np.ndarray:
-    """g(rho) = 1 - sqrt(1 - rho^2) for rho < 1, inf beyond (units of r)."""
-    rho = np.asarray(rho, dtype=float)
-    out = np.full(rho.shape, np.inf)
-    inside = rho < 1.0
-    out[inside] = rho[inside] ** 2 / (1.0 + np.sqrt(1.0 - rho[inside] ** 2))
-    return out
+from ..tip import UNIT_SPHERE, Tip
 
 
 @dataclass
@@ -95,7 +87,8 @@ class LinearPath:
 
 
 def follow_linear_path(G: np.ndarray, rho: np.ndarray, delta_max: float, bonded: bool,
-                       n_radial: int = 0, max_events: int = 100000) -> LinearPath:
+                       n_radial: int = 0, max_events: int = 100000,
+                       tip: Tip = UNIT_SPHERE) -> LinearPath:
     """Follow the exact solution of the linear contact problem from delta = 0 to delta_max.
 
     G: surface compliance including the linearised tension, u = G f. For frictionless contact
@@ -103,7 +96,7 @@ def follow_linear_path(G: np.ndarray, rho: np.ndarray, delta_max: float, bonded:
     [radial (nodes 1..n-1), normal (nodes 0..n-1)], n_radial = n - 1.
     """
     n = rho.size
-    g = sphere_gap(rho)
+    g = tip.unit_gap(rho)
     cand = np.nonzero(np.isfinite(g))[0]
     iw = n_radial + np.arange(n)              # normal unknowns
     active = np.zeros(n, dtype=bool)
@@ -115,33 +108,10 @@ def follow_linear_path(G: np.ndarray, rho: np.ndarray, delta_max: float, bonded:
     notes = []
     while delta < delta_max and events < max_events:
         idx_a = np.nonzero(active)[0]
-        S_w = iw[idx_a]
-        if bonded:
-            st = idx_a[idx_a > 0]
-            S_r = st - 1
-            S = np.concatenate([S_w, S_r])
-        else:
-            S = S_w
-        GSS = G[np.ix_(S, S)]
-        # targets: w = delta - g on active nodes, u_r = frozen value on stuck nodes
-        e = np.zeros(S.size)
-        e[: S_w.size] = 1.0
-        c0 = np.zeros(S.size)
-        c0[: S_w.size] = -g[idx_a]
-        if bonded:
-            c0[S_w.size:] = stuck_val[st]
-        try:
-            cho = sla.cho_factor(GSS)
-            x = sla.cho_solve(cho, e)
-            y = sla.cho_solve(cho, c0)
-        except np.linalg.LinAlgError:
-            lu = sla.lu_factor(GSS)
-            x = sla.lu_solve(lu, e)
-            y = sla.lu_solve(lu, c0)
-        # f_S = delta * x + y ; u = G[:, S] f_S
-        ux = G[:, S] @ x
-        uy = G[:, S] @ y
-        fw_x, fw_y = x[: S_w.size], y[: S_w.size]
+        st = idx_a[idx_a > 0] if bonded else None
+        x, y, ux, uy = _affine_solution(G, iw[idx_a], st, -g[idx_a],
+                                        stuck_val[st] if bonded else None)
+        fw_x, fw_y = x[: idx_a.size], y[: idx_a.size]
         # events: inactive candidates touching, active nodes releasing
         ina = cand[~active[cand]]
         # gap(delta) = w + g - delta >= 0 (no penetration) = g0 - delta*gs: closes where gs > 0
@@ -188,6 +158,31 @@ def follow_linear_path(G: np.ndarray, rho: np.ndarray, delta_max: float, bonded:
                       energy_quad=a[:, 4], energy_lin=a[:, 5], energy_const=a[:, 6],
                       n_active=a[:, 7].astype(int), contact_radius=a[:, 8], events=events,
                       notes=notes)
+
+
+def _affine_solution(G, S_w, st, c_w, c_r):
+    """Contact forces f_S = delta x + y on the constrained set and u = delta ux + uy.
+
+    Targets: w = delta + c_w on the touching normal unknowns S_w, and (bonded) u_r = c_r on
+    the radial unknowns st - 1 of the stuck nodes.
+    """
+    S = S_w if st is None else np.concatenate([S_w, st - 1])
+    GSS = G[np.ix_(S, S)]
+    e = np.zeros(S.size)
+    e[: S_w.size] = 1.0
+    c0 = np.zeros(S.size)
+    c0[: S_w.size] = c_w
+    if st is not None:
+        c0[S_w.size:] = c_r
+    try:
+        cho = sla.cho_factor(GSS)
+        x = sla.cho_solve(cho, e)
+        y = sla.cho_solve(cho, c0)
+    except np.linalg.LinAlgError:
+        lu = sla.lu_factor(GSS)
+        x = sla.lu_solve(lu, e)
+        y = sla.lu_solve(lu, c0)
+    return x, y, G[:, S] @ x, G[:, S] @ y
 
 
 def tension_compliance(C: np.ndarray, L: np.ndarray, tau: float, iw: np.ndarray) -> np.ndarray:

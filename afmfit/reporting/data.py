@@ -23,7 +23,7 @@ from afmfit.reporting.rows import contact_of, fin, first_of, num, row_curve_inde
 def table_for(rows: Sequence[Mapping], table) -> tuple[Any, str | None]:
     """(ForceTable or None, note). `table`: a ForceTable, a path, or None (the rows' table,
     else the default)."""
-    from afmfit.table import ForceTable, load_table
+    from afmfit.forcetable import ForceTable, load_table
 
     if isinstance(table, ForceTable):
         return table, None

@@ -19,13 +19,13 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
-from . import reference as ref
-from .atomic import atomic_path
-from .errors import InputError
-from .parallel import one_blas_thread, pin_blas_threads, single_blas_thread_env
-from .scene import Scene, plan
-from .table import SCHEMA, SCHEMA_VERSION, content_hash, slice_name
+from .. import __version__
+from .. import reference as ref
+from ..atomic import atomic_path
+from ..errors import InputError
+from ..parallel import one_blas_thread, pin_blas_threads, single_blas_thread_env
+from ..scene import Scene, plan
+from . import SCHEMA, SCHEMA_VERSION, TIP, content_hash, slice_name
 
 
 def _atomic_save_npy(path: Path, arr: np.ndarray):
@@ -45,7 +45,7 @@ def group_settings(nu: float, contact: str, tau_max: float, delta_min: float, ac
 
 
 def _model(job: dict):
-    from .fem.solve import IndentationModel, SolverSettings
+    from ..fem.solve import IndentationModel, SolverSettings
 
     return IndentationModel(SolverSettings(**job["settings"]))
 
@@ -86,7 +86,7 @@ def _run_checks(job: dict, model) -> dict:
            "checks": np.array(checks).tolist(), "sneddon_edge_error": edge_err,
            "timings": model.timings, "n_dofs": model.n_dofs}
     if job.get("nu_check") is not None:
-        from .fem.solve import IndentationModel, SolverSettings
+        from ..fem.solve import IndentationModel, SolverSettings
 
         other = IndentationModel(SolverSettings(**{**job["settings"], "nu": job["nu_check"],
                                                    "mixed": None}))
@@ -128,10 +128,41 @@ def _dask_checks(job: dict) -> dict:
 def build_table(out, *, tau_min=1e-4, tau_max=1e3, n_tau=43, delta_min=1e-3, delta_max=0.5,
                 n_delta=100, nus=(0.5,), contacts=("frictionless",), accuracy=1e-3, jobs=1,
                 resume=False, command_line="", progress=True, client=None) -> Path:
-    """Build the table into `out` (see afmfit.table for the schema); returns the path.
+    """Build the force table into `out` (schema: :mod:`afmfit.forcetable`, docs/table.md).
 
-    `client`: a ``distributed.Client``: the τ slices are computed on its workers in chunks
-    (the workers write the checkpoints, so `out`'s folder must be reachable from them).
+    Parameters
+    ----------
+    out : path
+        The HDF5 file to write (appears only when complete).
+    tau_min, tau_max, n_tau : float, float, int
+        Log-spaced grid of tau = t / (r E*).
+    delta_min, delta_max, n_delta : float, float, int
+        Log-spaced grid of delta / r (0 < delta_min < delta_max <= 1).
+    nus, contacts : sequences
+        Poisson's ratios and contact conditions to tabulate.
+    accuracy : float
+        Wanted relative accuracy; the planner picks the mesh and domain for it.
+    jobs : int
+        Local worker processes.
+    resume : bool
+        Continue an interrupted build from ``<out>.partial/``.
+    command_line : str
+        Recorded in the file's attributes.
+    progress : bool
+        Progress bar on stderr.
+    client : distributed.Client, optional
+        Compute the tau slices on its workers in chunks (they write the checkpoints, so
+        `out`'s folder must be reachable from them).
+
+    Returns
+    -------
+    Path
+        `out`.
+
+    Raises
+    ------
+    InputError
+        Bad grid options, or a checkpoint folder of another build (or without `resume`).
     """
     out = Path(out)
     if not (0 < tau_min < tau_max) or n_tau < 4 or n_delta < 4:
@@ -143,6 +174,53 @@ def build_table(out, *, tau_min=1e-4, tau_max=1e3, n_tau=43, delta_min=1e-3, del
     taus = np.geomspace(tau_min, tau_max, n_tau)
     deltas = np.geomspace(delta_min, delta_max, n_delta)
     nus = sorted({float(n) for n in nus})
+    groups = _groups(nus, contacts, tau_max, delta_min, accuracy)
+    partial = Path(str(out) + ".partial")
+    manifest = {"tau": taus.tolist(), "delta": deltas.tolist(),
+                "groups": [{k: g[k] for k in ("name", "settings")} for g in groups],
+                "accuracy": accuracy, "afmfit_version": __version__}
+    _open_partial(partial, manifest, resume)
+
+    t0 = time.perf_counter()
+    total = len(groups) * n_tau
+    jobs_list = [{**g, "tau": taus.tolist(), "delta": deltas.tolist(),
+                  "partial": str(partial / g["name"]), "pin_threads": jobs > 1}
+                 for g in groups]
+    if client is not None:
+        results = _execute_dask(client, jobs_list, total, progress)
+    else:
+        results = _execute(jobs_list, jobs, total, progress)
+    slices, attrs_by, accuracy_measured = _assemble(groups, results, partial, taus, deltas)
+    h = content_hash(taus, deltas, slices)
+    import h5py
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(out) as tmp, h5py.File(tmp, "w") as f:
+        f.attrs.update({"schema": SCHEMA, "schema_version": SCHEMA_VERSION,
+                        "afmfit_version": __version__,
+                        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                        "command_line": command_line,
+                        "build_wall_time_s": time.perf_counter() - t0,
+                        "content_hash": h, "accuracy": accuracy_measured,
+                        "accuracy_requested": accuracy,
+                        "model": f"{TIP.description} on a linear elastic body "
+                                 "with linearised constant surface tension; ln(F/F_Sneddon)",
+                        "tip": TIP.name,
+                        "tau_min": tau_min, "tau_max": tau_max, "delta_min": delta_min,
+                        "delta_max": delta_max})
+        f.create_dataset("tau", data=taus)
+        f.create_dataset("delta_over_r", data=deltas)
+        grp = f.create_group("slices")
+        for name, lr in slices.items():
+            g = grp.create_group(name)
+            g.create_dataset("log_ratio", data=lr)
+            g.attrs.update(attrs_by[name])
+    shutil.rmtree(partial, ignore_errors=True)
+    return out
+
+
+def _groups(nus, contacts, tau_max, delta_min, accuracy) -> list[dict]:
+    """One mesh group per (nu, contact): frictionless serves every nu (checked at another)."""
     groups = []
     for contact in dict.fromkeys(contacts):
         group_nus = [max(nus)] if contact == "frictionless" else nus
@@ -153,10 +231,11 @@ def build_table(out, *, tau_min=1e-4, tau_max=1e3, n_tau=43, delta_min=1e-3, del
                            "nu_independent": contact == "frictionless",
                            "nu_check": (min(nus) if min(nus) < nu else 0.3)
                            if contact == "frictionless" else None})
-    partial = Path(str(out) + ".partial")
-    manifest = {"tau": taus.tolist(), "delta": deltas.tolist(),
-                "groups": [{k: g[k] for k in ("name", "settings")} for g in groups],
-                "accuracy": accuracy, "afmfit_version": __version__}
+    return groups
+
+
+def _open_partial(partial: Path, manifest: dict, resume: bool) -> None:
+    """Create the checkpoint folder, or check that the one there is this build's."""
     mpath = partial / "manifest.json"
     if partial.exists():
         if not resume:
@@ -171,23 +250,17 @@ def build_table(out, *, tau_min=1e-4, tau_max=1e3, n_tau=43, delta_min=1e-3, del
         with atomic_path(mpath) as tmp:
             tmp.write_text(json.dumps(manifest))
 
-    t0 = time.perf_counter()
-    total = len(groups) * n_tau
-    jobs_list = [{**g, "tau": taus.tolist(), "delta": deltas.tolist(),
-                  "partial": str(partial / g["name"]), "pin_threads": jobs > 1}
-                 for g in groups]
-    if client is not None:
-        results = _execute_dask(client, jobs_list, total, progress)
-    else:
-        results = _execute(jobs_list, jobs, total, progress)
-    # assemble
+
+def _assemble(groups, results, partial: Path, taus, deltas):
+    """(slices, per-slice attributes, measured accuracy) from the checkpoints and checks."""
+    from scipy.interpolate import RectBivariateSpline
+
+    n_tau = len(taus)
     slices, attrs_by = {}, {}
     for g, res in zip(groups, results, strict=True):
         part = partial / g["name"]
         lr = np.array([np.load(part / f"tau_{i:04d}.npy") for i in range(n_tau)])
         slices[g["name"]] = lr
-        from scipy.interpolate import RectBivariateSpline
-
         spl = RectBivariateSpline(np.log(taus), np.log(deltas), lr, kx=3, ky=3)
         tm, dm = np.array(res["t_mid"]), np.array(res["d_mid"])
         interp = spl(np.log(tm), np.log(dm))
@@ -205,31 +278,7 @@ def build_table(out, *, tau_min=1e-4, tau_max=1e3, n_tau=43, delta_min=1e-3, del
     accuracy_measured = max(max(a["check_max_error"],
                                 a["sneddon_edge_error"] if a["edge_is_error"] else 0.0)
                             for a in attrs_by.values())
-    h = content_hash(taus, deltas, slices)
-    import h5py
-
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(out) as tmp, h5py.File(tmp, "w") as f:
-        f.attrs.update({"schema": SCHEMA, "schema_version": SCHEMA_VERSION,
-                        "afmfit_version": __version__,
-                        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-                        "command_line": command_line,
-                        "build_wall_time_s": time.perf_counter() - t0,
-                        "content_hash": h, "accuracy": accuracy_measured,
-                        "accuracy_requested": accuracy,
-                        "model": "rigid sphere (exact spherical gap) on a linear elastic body "
-                                 "with linearised constant surface tension; ln(F/F_Sneddon)",
-                        "tau_min": tau_min, "tau_max": tau_max, "delta_min": delta_min,
-                        "delta_max": delta_max})
-        f.create_dataset("tau", data=taus)
-        f.create_dataset("delta_over_r", data=deltas)
-        grp = f.create_group("slices")
-        for name, lr in slices.items():
-            g = grp.create_group(name)
-            g.create_dataset("log_ratio", data=lr)
-            g.attrs.update(attrs_by[name])
-    shutil.rmtree(partial, ignore_errors=True)
-    return out
+    return slices, attrs_by, accuracy_measured
 
 
 def _execute(jobs_list, jobs, total, progress):
@@ -273,7 +322,7 @@ def _execute_dask(client, jobs_list, total, progress):
     from distributed import as_completed
     from tqdm import tqdm
 
-    from .distributed import check_reachable, n_workers
+    from ..distributed import check_reachable, n_workers
 
     check_reachable(client, [str(Path(jobs_list[0]["partial"]).parent)], folder=True)
     n_tau = len(jobs_list[0]["tau"])
