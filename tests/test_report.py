@@ -23,7 +23,6 @@ from conftest import write_synthetic_csv
 from afmfit import reporting as rep
 from afmfit.curves import load_curves
 from afmfit.fitting import fit_curve
-from afmfit.forcetable import ForceTable, TableSlice, content_hash
 from afmfit.report_cli import report as report_cmd
 
 pypdf = pytest.importorskip("pypdf")
