@@ -150,7 +150,7 @@ class FitResults(Sequence):
 
     def to_csv(self, path) -> None:
         """Write the rows as ``afmfit fit --out`` does (atomically, nested values as JSON)."""
-        from .fit_cli import write_csv
+        from .cli.fit import write_csv
 
         write_csv(self.rows, path)
 

@@ -11,7 +11,7 @@ from pathlib import Path
 from click.testing import CliRunner
 
 from afmfit.cli import main
-from afmfit.fit_cli import BLOCK_MAX
+from afmfit.cli.fit import BLOCK_MAX
 
 ROOT = Path(__file__).resolve().parent.parent
 SAMPLES = sorted(str(p) for p in (ROOT / "sample_curves").glob("*.csv"))

@@ -1,6 +1,6 @@
 """`afmfit fit` end to end: JSON keys, CSV output, exit codes, error rows, real files.
 
-The command is exercised through a local click group (the lead registers it in afmfit.cli).
+The command is exercised through a local click group.
 Table-model runs use the default table, or $AFMFIT_TABLE, or /tmp/tab1.h5; they are skipped
 when none exists. Real-file runs use --t 0 (Sneddon), which needs no table.
 """
@@ -18,8 +18,8 @@ import pytest
 from click.testing import CliRunner
 
 from afmfit.batch import STABLE_KEYS, parse_range
+from afmfit.cli.fit import fit
 from afmfit.errors import InputError
-from afmfit.fit_cli import fit
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "tests" / "data"
@@ -243,7 +243,7 @@ def test_many_files_parallel_by_file_keep_order_and_error_rows(tmp_path):
 
 
 def test_fit_cli_imports_light():
-    code = ("import afmfit.fit_cli, sys; bad = [m for m in ('numpy', 'scipy', 'skfem', "
+    code = ("import afmfit.cli.fit, sys; bad = [m for m in ('numpy', 'scipy', 'skfem', "
             "'matplotlib', 'h5py') if m in sys.modules]; assert not bad, bad")
     subprocess.run([sys.executable, "-c", code], check=True)
 

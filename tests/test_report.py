@@ -21,9 +21,9 @@ from click.testing import CliRunner
 
 from afmfit import reference, synthetic
 from afmfit import reporting as rep
+from afmfit.cli.report import report as report_cmd
 from afmfit.curves import load_curves
 from afmfit.fitting import fit_curve
-from afmfit.report_cli import report as report_cmd
 from afmfit.table import ForceTable, TableSlice, content_hash
 
 pypdf = pytest.importorskip("pypdf")
@@ -231,7 +231,7 @@ def test_refit_files_through_batch(rows, tmp_path):
 
 
 def test_cli_module_imports_no_matplotlib():
-    code = ("import sys, afmfit.report_cli, afmfit.reporting; "
+    code = ("import sys, afmfit.cli.report, afmfit.reporting; "
             "print('matplotlib' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.strip()

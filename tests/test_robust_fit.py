@@ -22,7 +22,7 @@ from hypothesis import strategies as st
 
 from afmfit import batch, reference, synthetic
 from afmfit import fitting as F
-from afmfit.fit_cli import _summary
+from afmfit.cli.fit import _summary
 from afmfit.table import _membrane_log_ratio_grad, load_table
 
 R, NU, K = 1e-6, 0.5, 0.05
@@ -284,7 +284,7 @@ def test_quality_in_summary_json_and_csv(tmp_path):
     import click
     from click.testing import CliRunner
 
-    from afmfit.fit_cli import fit
+    from afmfit.cli.fit import fit
 
     @click.group()
     def cli():

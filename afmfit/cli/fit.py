@@ -1,6 +1,6 @@
 """``afmfit fit``: fit AFM force curves and deduce the missing one of r, E, t.
 
-Registered by afmfit.cli with ``main.add_command(fit)``; a thin layer on :func:`afmfit.api.fit`.
+A thin layer on :func:`afmfit.api.fit`, registered in the group of :mod:`afmfit.cli`.
 Module level imports only click, json and sys; the library is imported inside the command.
 Exit codes: 0 every curve fitted, 1 some failed (their rows say why), 2 bad usage or nothing
 could be read. Errors are one line on stderr, never a traceback.
@@ -100,8 +100,8 @@ def write_csv(rows, path) -> None:
     """
     import csv
 
-    from .atomic import atomic_path
-    from .batch import STABLE_KEYS
+    from afmfit.atomic import atomic_path
+    from afmfit.batch import STABLE_KEYS
 
     again = rows if callable(rows) else (lambda: iter(rows))
     keys = list(STABLE_KEYS)
@@ -214,8 +214,8 @@ def fit(files, r, E, t, nu, contact, onset, fit_range, segment, k, invols, units
     could be read.
     """
     try:
-        from .api import iter_fit as iter_api
-        from .errors import AfmfitError
+        from afmfit.api import iter_fit as iter_api
+        from afmfit.errors import AfmfitError
     except KeyboardInterrupt:  # pragma: no cover
         sys.exit(130)
     if jobs < 1:
@@ -224,7 +224,7 @@ def fit(files, r, E, t, nu, contact, onset, fit_range, segment, k, invols, units
         _fail("--resume continues an interrupted --out batch: give the same --out FILE")
     from contextlib import nullcontext
 
-    from .journal import journal_path
+    from afmfit.journal import journal_path
 
     journal = journal_path(out) if out else None
     spool = None
@@ -235,7 +235,7 @@ def fit(files, r, E, t, nu, contact, onset, fit_range, segment, k, invols, units
             _fail(f"cannot write {out}: {exc.strerror or exc}")
     try:
         if dask:
-            from .distributed import dask_client
+            from afmfit.distributed import dask_client
 
             cluster = dask_client(dask)
         else:

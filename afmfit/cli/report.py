@@ -1,8 +1,8 @@
 """``afmfit report``: the PDF report of a fit (re-fitted from curve files, or from saved JSON).
 
-Registered by :mod:`afmfit.cli` with ``main.add_command(report)``. Only click, json, sys and
-pathlib are imported here at module level; matplotlib and the fitting code are imported
-inside the command, so ``import afmfit.cli`` stays light.
+Registered in the group of :mod:`afmfit.cli`. Only click, sys and pathlib are imported here at
+module level; matplotlib and the fitting code are imported inside the command, so
+``import afmfit.cli`` stays light.
 """
 
 from __future__ import annotations

@@ -1,24 +1,20 @@
-"""Command-line interface (thin): parses options, calls the library, prints.
+"""``afmfit simulate``: the force-depth curve of a scene, and a synthetic raw curve of it.
 
-Heavy imports (scikit-fem, matplotlib, h5py, pandas) happen inside the commands that need
-them, so `afmfit --help` stays fast. Every AfmfitError becomes one line on stderr and its exit
-code (2 for bad input), never a traceback.
+Module level imports only click and json; the library is imported inside the command.
 """
 
 from __future__ import annotations
 
 import json
-import sys
 
 import click
 
-from . import __version__
-from .errors import friendly_errors
+from afmfit.errors import friendly_errors
 
 
 def parse_fractions(text: str | None, name: str) -> list[float] | None:
     """'0.01,0.1,0.25' -> [0.01, 0.1, 0.25]; one clear error otherwise."""
-    from .errors import InputError
+    from afmfit.errors import InputError
 
     if text is None:
         return None
@@ -32,13 +28,8 @@ def parse_fractions(text: str | None, name: str) -> list[float] | None:
     return vals
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
-@click.version_option(__version__, prog_name="afmfit")
-def main():
-    """afmfit: AFM force curves of soft solids with a spherical tip, with surface tension."""
 
-
-@main.command()
+@click.command("simulate", context_settings={"help_option_names": ["-h", "--help"]})
 @click.option("--r", "r", type=float, required=True, help="tip radius (m)")
 @click.option("--E", "E", type=float, required=True, help="Young's modulus (Pa)")
 @click.option("--nu", type=float, default=0.5, show_default=True, help="Poisson's ratio")
@@ -93,8 +84,8 @@ def simulate(r, E, nu, t, delta_max, delta_min, n_depths, deltas, accuracy, cont
     With --raw, also writes a synthetic raw AFM curve of the scene (for planning experiments
     and round-trip tests): the cantilever equilibrium is solved at uniformly spaced heights.
     """
-    from . import api
-    from .errors import InputError
+    from afmfit import api
+    from afmfit.errors import InputError
 
     fr = parse_fractions(deltas, "--deltas")
     if not (delta_max > 0):
@@ -141,8 +132,8 @@ def _echo_plan(sim) -> None:
 
 def _simulate_adhesive(r, E, nu, t, delta_max, n, accuracy, contact, surface, model,
                        sample_radius, sample_thickness, as_json, w, k, depth_options):
-    from . import api
-    from .errors import InputError
+    from afmfit import api
+    from afmfit.errors import InputError
 
     if depth_options:
         raise InputError("--w: the adhesive curve is parameterised by the contact radius; "
@@ -173,62 +164,13 @@ def _simulate_adhesive(r, E, nu, t, delta_max, n, accuracy, contact, surface, mo
     click.echo(f"time: {sim.timings.get('total_s', float('nan')):.2f} s")
 
 
-@main.command("build-table")
-@click.option("--out", "out", type=click.Path(dir_okay=False), default=None,
-              help="output HDF5 file (default: afmfit_table.h5 in the current folder; use it "
-                   "with fit --table or $AFMFIT_TABLE)")
-@click.option("--tau-min", type=float, default=1e-4, show_default=True)
-@click.option("--tau-max", type=float, default=1e3, show_default=True)
-@click.option("--n-tau", type=int, default=43, show_default=True)
-@click.option("--delta-min", type=float, default=1e-3, show_default=True,
-              help="shallowest depth, fraction of r")
-@click.option("--delta-max", type=float, default=0.5, show_default=True,
-              help="deepest depth, fraction of r")
-@click.option("--n-delta", type=int, default=100, show_default=True)
-@click.option("--nu", "nus", type=float, multiple=True, help="Poisson's ratio (repeatable)")
-@click.option("--contact", "contacts", type=click.Choice(["frictionless", "bonded"]),
-              multiple=True, help="contact condition (repeatable)")
-@click.option("--accuracy", type=float, default=1e-3, show_default=True)
-@click.option("--jobs", type=int, default=1, show_default=True,
-              help="parallel processes (one per nu/contact group)")
-@click.option("--dask", "dask", default=None, metavar="ADDRESS|local[:N]",
-              help="compute the tau slices on a Dask cluster (scheduler address or local:N); "
-                   "the workers write the checkpoints beside --out, which must be reachable "
-                   "from them (pip install 'afmfit[dask]')")
-@click.option("--resume", is_flag=True, help="continue an interrupted build")
-@click.option("--quiet", is_flag=True, help="no progress bar")
-@friendly_errors
-def build_table_cmd(out, tau_min, tau_max, n_tau, delta_min, delta_max, n_delta, nus,
-                    contacts, accuracy, jobs, dask, resume, quiet):
-    """Compute the HDF5 force table F/(E* r^2)(tau, delta/r) with the FEM."""
-    import shlex
-    from contextlib import nullcontext
-
-    from . import api
-
-    if dask:
-        from .distributed import dask_client
-
-        cluster = dask_client(dask)
-    else:
-        cluster = nullcontext()
-    with cluster as client:
-        tab = api.build_table(out or "afmfit_table.h5", tau_min=tau_min, tau_max=tau_max,
-            n_tau=n_tau, delta_min=delta_min, delta_max=delta_max, n_delta=n_delta,
-            nus=nus or (0.5,), contacts=contacts or ("frictionless",), accuracy=accuracy,
-            jobs=jobs, resume=resume, progress=not quiet, client=client,
-            command_line="afmfit " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
-    click.echo(f"wrote {tab.describe()}")
-    click.echo(f"build time {tab.attrs['build_wall_time_s']:.1f} s")
-
-
 def _write_raw(scene, path, model, table_path, k, noise, tilt, onset, approach, n_points, seed):
     """Synthetic raw curve of the scene: F(delta) on a fine grid, interpolated (monotone)."""
     import numpy as np
     from scipy.interpolate import PchipInterpolator
 
-    from .simulation import simulate as run
-    from .synthetic import synth_curve, write_curve_csv
+    from afmfit.simulation import simulate as run
+    from afmfit.synthetic import synth_curve, write_curve_csv
 
     dmax = scene.delta_max
     grid = dmax * np.geomspace(1e-3, 1.0, 120)
@@ -258,15 +200,3 @@ def _json_default(o):
     raise TypeError(f"not JSON serialisable: {type(o)}")
 
 
-def _register():
-    from .fit_cli import fit
-    from .report_cli import report
-
-    main.add_command(fit)
-    main.add_command(report)
-
-
-_register()
-
-if __name__ == "__main__":  # pragma: no cover
-    main()
