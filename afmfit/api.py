@@ -7,8 +7,9 @@ exceptions (:class:`afmfit.errors.AfmfitError` and its subclasses) with the mess
 prints; a curve that cannot be fitted is not an exception but a result whose ``error`` says why,
 so one bad curve never costs the others theirs.
 
-Only the standard library is imported here at module level; numpy, scipy, h5py, pandas and
-matplotlib are imported by the functions that need them.
+The rows follow :mod:`afmfit.fitting.schema` (one :class:`CurveResult` per curve); the fit
+options are :class:`afmfit.fitting.FitSettings`. h5py, pandas and matplotlib are imported by
+the functions that need them.
 """
 
 from __future__ import annotations
@@ -16,10 +17,10 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Iterable, Iterator, Mapping, Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
 from .errors import InputError
+from .fitting.schema import CurveResult
 
 __all__ = ["CurveResult", "FitResults", "build_table", "fit", "iter_fit", "load", "report",
            "simulate"]
@@ -28,70 +29,6 @@ __all__ = ["CurveResult", "FitResults", "build_table", "fit", "iter_fit", "load"
 # --------------------------------------------------------------------------------------
 # results
 # --------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class CurveResult:
-    """One fitted curve: the row of ``afmfit fit --out`` with its main fields typed (SI).
-
-    Attributes
-    ----------
-    file : str
-        The file the curve came from (as given).
-    curve : int or None
-        Index of the curve in its file (force maps, QI series); None for a file error.
-    solved_for : list of str
-        The deduced parameters, e.g. ``["E"]`` or ``["E", "t"]``.
-    r_m, E_Pa, t_N_per_m : float or None
-        Tip radius (m), Young's modulus (Pa), surface tension (N/m): given or deduced.
-    interval_r_m, interval_E_Pa, interval_t_N_per_m : list of two floats, or None
-        95 % intervals of the deduced parameters.
-    hertz_E_Pa, sneddon_E_Pa : float or None
-        E of the plain Hertz (paraboloid) and Sneddon (sphere) fits, no tension (Pa).
-    error : str or None
-        Why the curve could not be fitted (None when it was).
-    row : dict
-        The whole row: every key of ``afmfit fit --json`` (see ``docs/user-guide.md``).
-    """
-
-    file: str
-    curve: int | None
-    solved_for: list
-    r_m: float | None
-    E_Pa: float | None
-    t_N_per_m: float | None
-    interval_r_m: list | None
-    interval_E_Pa: list | None
-    interval_t_N_per_m: list | None
-    hertz_E_Pa: float | None
-    sneddon_E_Pa: float | None
-    error: str | None
-    row: dict = field(repr=False, compare=True)
-
-    @classmethod
-    def from_row(cls, row: Mapping[str, Any]) -> CurveResult:
-        """The result of one row (a dict as ``afmfit fit --json`` prints it)."""
-        row = dict(row)
-        return cls(file=row.get("file"), curve=row.get("curve"),
-                   solved_for=list(row.get("solved_for") or []),
-                   r_m=row.get("r_m"), E_Pa=row.get("E_Pa"), t_N_per_m=row.get("t_N_per_m"),
-                   interval_r_m=row.get("interval_r_m"), interval_E_Pa=row.get("interval_E_Pa"),
-                   interval_t_N_per_m=row.get("interval_t_N_per_m"),
-                   hertz_E_Pa=row.get("hertz_E_Pa"), sneddon_E_Pa=row.get("sneddon_E_Pa"),
-                   error=row.get("error"), row=row)
-
-    @property
-    def ok(self) -> bool:
-        """True when the curve was fitted (no ``error``)."""
-        return not self.error
-
-    def __getitem__(self, key: str) -> Any:
-        """Any key of the row, e.g. ``res["tau"]``."""
-        return self.row[key]
-
-    def to_dict(self) -> dict:
-        """The row as a plain, JSON-able dict (SI units)."""
-        return dict(self.row)
-
-
 class FitResults(Sequence):
     """The results of :func:`fit`: a sequence of :class:`CurveResult`, one per curve.
 
@@ -128,14 +65,9 @@ class FitResults(Sequence):
 
     def columns(self) -> list[str]:
         """Column names of the CSV / DataFrame: the stable keys first, then the rest."""
-        from .batch import STABLE_KEYS
+        from .fitting.schema import columns
 
-        keys = list(STABLE_KEYS)
-        for row in self.rows:
-            for k in row:
-                if k not in keys:
-                    keys.append(k)
-        return keys
+        return columns(self.rows)
 
     def to_dataframe(self):
         """A pandas DataFrame, one row per curve, the columns of ``afmfit fit --out`` (SI).
@@ -150,7 +82,7 @@ class FitResults(Sequence):
 
     def to_csv(self, path) -> None:
         """Write the rows as ``afmfit fit --out`` does (atomically, nested values as JSON)."""
-        from .cli.fit import write_csv
+        from .fitting.schema import write_csv
 
         write_csv(self.rows, path)
 
@@ -202,14 +134,8 @@ def load(path, *, k: float | None = None, invols: float | None = None,
     return curves
 
 
-def fit(data, *, r: float | None = None, E: float | None = None, t: float | None = None,
-        nu: float = 0.5, contact: str = "frictionless", onset: str = "fit",
-        fit_range: str | None = None, segment: str = "approach", k: float | None = None,
-        invols: float | None = None, units: str | None = None, table=None,
-        interval: str = "jacobian", k_err: float | None = None,
-        invols_err: float | None = None, r_err: float | None = None,
-        sensitivity: bool = True, jobs: int = 1, progress: bool = False, client=None,
-        journal=None, resume: bool = False) -> FitResults:
+def fit(data, settings=None, *, jobs: int = 1, progress: bool = False, client=None,
+        journal=None, resume: bool = False, **options) -> FitResults:
     """Fit force curves and deduce the missing one of r, E, t (``afmfit fit``).
 
     Give two of r, E, t to deduce the third; r alone deduces E and t together when the data
@@ -220,34 +146,8 @@ def fit(data, *, r: float | None = None, E: float | None = None, t: float | None
     ----------
     data : path, curve, or a list of them
         Files, globs, folders, force maps (str or path-like), or curves from :func:`load`.
-    r : float, optional
-        Tip radius (m).
-    E : float, optional
-        Young's modulus (Pa; E, not E*).
-    t : float, optional
-        Surface tension of the solid (N/m).
-    nu : float
-        Poisson's ratio.
-    contact : {"frictionless", "bonded"}
-        Tip-sample contact condition.
-    onset : {"fit", "min-force", "baseline", "rov"}
-        Contact point: fitted with the model, or found first by that method.
-    fit_range : str, optional
-        Indentations fitted, ``"LOW:HIGH"`` in lengths or fractions of r (``"0:0.25r"``).
-    segment : {"approach", "retract"}
-        The segment fitted.
-    k, invols : float, optional
-        Spring constant (N/m) and deflection sensitivity (m/V), overriding the files'.
-    units : str, optional
-        Units of CSV columns without one, e.g. ``"force=nN,height=nm"``.
-    table : str, path-like or ForceTable, optional
-        Force table (default: ``$AFMFIT_TABLE`` or the shipped one).
-    interval : {"jacobian", "profile"}
-        How the 95 % intervals are computed.
-    k_err, invols_err, r_err : float, optional
-        Relative 1-sigma calibration errors (0.1 = 10 %), added to the intervals.
-    sensitivity : bool
-        Re-fit with the contact point held at 0, ±1, ±2, ±3 noise widths.
+    settings : afmfit.fitting.FitSettings, optional
+        The fit options as one object; else given as keywords (`options`).
     jobs : int
         Parallel processes.
     progress : bool
@@ -261,6 +161,12 @@ def fit(data, *, r: float | None = None, E: float | None = None, t: float | None
     resume : bool
         Read back the `journal` of an interrupted run of the same batch and fit only what is
         missing.
+    **options
+        The fit options, the fields of :class:`afmfit.fitting.FitSettings` (the options of
+        ``afmfit fit`` without the dashes, SI): `r` (m), `E` (Pa), `t` (N/m), `nu`,
+        `contact`, `onset`, `fit_range` (``"0:0.25r"``), `segment`, `k` (N/m), `invols`
+        (m/V), `units`, `table` (a path or a ForceTable), `interval`, `k_err`,
+        `invols_err`, `r_err`, `sensitivity`.
 
     Returns
     -------
@@ -275,17 +181,13 @@ def fit(data, *, r: float | None = None, E: float | None = None, t: float | None
     """
     from .batch import fit_paths
 
-    items, kw = _fit_arguments(data, r=r, E=E, t=t, nu=nu, contact=contact, onset=onset,
-                               fit_range=fit_range, segment=segment, k=k, invols=invols,
-                               units=units, table=table, interval=interval, k_err=k_err,
-                               invols_err=invols_err, r_err=r_err, sensitivity=sensitivity,
-                               jobs=jobs, progress=progress, client=client, journal=journal,
-                               resume=resume)
-    rows = fit_paths(items, **kw)
-    return FitResults(rows)
+    items, settings = _fit_arguments(data, settings, jobs, options)
+    return FitResults(fit_paths(items, settings, jobs=jobs, progress=progress, client=client,
+                                journal=journal, resume=resume))
 
 
-def iter_fit(data, **options) -> Iterator[CurveResult]:
+def iter_fit(data, settings=None, *, jobs: int = 1, progress: bool = False, client=None,
+             journal=None, resume: bool = False, **options) -> Iterator[CurveResult]:
     """The results of :func:`fit` one at a time, in order, as they are done.
 
     Takes the arguments of :func:`fit`. Each result is handed on as soon as it and all before
@@ -303,13 +205,17 @@ def iter_fit(data, **options) -> Iterator[CurveResult]:
     """
     from .batch import iter_fit_paths
 
-    items, kw = _fit_arguments(data, **options)
-    return (CurveResult.from_row(row) for row in iter_fit_paths(items, **kw))
+    items, settings = _fit_arguments(data, settings, jobs, options)
+    rows = iter_fit_paths(items, settings, jobs=jobs, progress=progress, client=client,
+                          journal=journal, resume=resume)
+    return (CurveResult.from_dict(row) for row in rows)
 
 
-def _fit_arguments(data, **kw) -> tuple[list, dict]:
-    """`data` as a list of paths (str) and curves, and the options checked; InputError."""
+def _fit_arguments(data, settings, jobs, options) -> tuple[list, Any]:
+    """`data` as a list of paths (str) and curves, and the settings built and checked;
+    InputError."""
     from .curves import Curve
+    from .fitting.settings import FitSettings
 
     items = [data] if isinstance(data, (str, os.PathLike)) or not isinstance(
         data, Iterable) else list(data)
@@ -320,13 +226,17 @@ def _fit_arguments(data, **kw) -> tuple[list, dict]:
         if not isinstance(x, (str, Curve)):
             raise InputError(f"afmfit.fit takes file paths or curves from afmfit.load; got "
                              f"{type(x).__name__} {str(x)[:40]!r}")
-    table = kw.get("table")
+    table = options.get("table")
     if table is not None and not isinstance(table, (str, os.PathLike)):
-        kw["table"] = getattr(table, "path", table)
-    jobs = kw.get("jobs", 1)
+        options["table"] = getattr(table, "path", table)
     if not isinstance(jobs, int) or jobs < 1:
         raise InputError("--jobs must be >= 1")
-    return items, kw
+    if settings is None:
+        settings = FitSettings(**options)
+    elif options:
+        raise TypeError(f"give the fit options in settings or as keywords, not both: "
+                        f"{', '.join(options)}")
+    return items, settings
 
 
 def simulate(r: float, E: float, *, nu: float = 0.5, t: float = 0.0, deltas=None,

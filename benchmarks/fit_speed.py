@@ -122,18 +122,10 @@ def in_process(files, settings_kw, repeat) -> float:
     """Seconds per curve of afmfit.batch.fit_one in this process (curves already loaded)."""
     from afmfit import batch
     from afmfit.curves import load_curves
+    from afmfit.fitting import FitSettings
 
     curves = [c for f in files for c in load_curves(str(f))]
-    settings = dict(r=None, E=None, t=None, nu=0.5, contact="frictionless", onset="fit",
-                    fit_range=None, fit_range_text=None, segment="approach", k=None,
-                    invols=None, units=None, table=None, interval="jacobian", k_err=None,
-                    invols_err=None, r_err=None)
-    settings.update(settings_kw)
-    settings.setdefault("sensitivity", True)
-    if settings.get("t") != 0:
-        from afmfit.table import load_table
-
-        settings["table"] = load_table().path
+    settings = FitSettings(**settings_kw).with_table()
 
     def run():
         for c in curves:

@@ -76,7 +76,7 @@ def test_json_has_the_stable_keys_and_recovers_E():
     lo, hi = row["interval_E_Pa"]
     assert lo < row["E_Pa"] < hi
     # settings and report material
-    for k in ("onset_method", "onset_value_m", "model", "nu", "contact", "table_path",
+    for k in ("contact_method", "contact_point_m", "model", "nu", "contact", "table_path",
               "table_hash", "afmfit_version", "source_path", "preprocessing", "rms_N", "r2",
               "warnings"):
         assert k in row
@@ -261,18 +261,18 @@ def test_no_sensitivity_skips_only_the_onset_refits():
 def test_an_unexpected_error_in_one_curve_is_an_error_row(tmp_path, monkeypatch):
     """A bug hit by one curve (here a TypeError) costs only that curve its result."""
     from afmfit import batch
-    from afmfit import fitting as F
+    from afmfit.fitting import pipeline
 
     for i in range(3):
         shutil.copy(PDMS, tmp_path / f"c{i}.csv")
-    real = F.fit_curve
+    real = pipeline.fit_curve
 
     def flaky(data, **kw):
         if kw.get("label", "").startswith("c1"):
             raise TypeError("boom")
         return real(data, **kw)
 
-    monkeypatch.setattr(F, "fit_curve", flaky)
+    monkeypatch.setattr(pipeline, "fit_curve", flaky)
     rows = batch.fit_paths([str(tmp_path)], r=50e-9, t=0.0, progress=False)
     assert [r["error"] is None for r in rows] == [True, False, True]
     # the message, never the exception's type name (issue 10)

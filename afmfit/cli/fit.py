@@ -13,7 +13,27 @@ import sys
 
 import click
 
-_SUMMARY_FIELDS = ("E_Pa", "t_N_per_m", "r_m")
+
+def _display(key: str) -> tuple[float, str]:
+    """(scale, unit) the summary shows row key `key` in (its schema unit, SI, converted)."""
+    from afmfit.fitting.schema import DISPLAY, field
+
+    return DISPLAY[field(key).unit]
+
+
+def _param(p: str) -> tuple[str, float, str]:
+    """(row key, scale, unit shown) of fit parameter `p` (E, t, r)."""
+    from afmfit.fitting.schema import PARAM_KEY
+
+    return (PARAM_KEY[p], *_display(PARAM_KEY[p]))
+
+
+def _val(row, key: str) -> str:
+    return _fmt(row.get(key), *_display(key))
+
+
+def _iv(row, key: str) -> str:
+    return _fmt_iv(row.get(key), _display(key)[0])
 
 
 def _fmt(v, scale, unit, digits=4):
@@ -31,23 +51,20 @@ def _summary(row) -> list[str]:
     if row.get("error"):
         lines = [f"{name}: ERROR {row['error']}"]
         if row.get("hertz_E_Pa") is not None or row.get("sneddon_E_Pa") is not None:
-            lines.append("  before it stopped: Hertz E = "
-                         f"{_fmt(row.get('hertz_E_Pa'), 1e-3, 'kPa')}   Sneddon E = "
-                         f"{_fmt(row.get('sneddon_E_Pa'), 1e-3, 'kPa')}"
-                         f"{_fmt_iv(row.get('sneddon_interval_E_Pa'), 1e-3)}")
+            lines.append(f"  before it stopped: Hertz E = {_val(row, 'hertz_E_Pa')}   "
+                         f"Sneddon E = {_val(row, 'sneddon_E_Pa')}"
+                         f"{_iv(row, 'sneddon_interval_E_Pa')}")
         lines += _stage_lines(row, skip=row.get("error_stage"))
         return lines
     solved = ", ".join(row.get("solved_for") or [])
-    lines = [f"{name}: solved for {solved} ({row.get('model')}, onset {row.get('onset_method')}"
-             f", nu = {row.get('nu')}, {row.get('contact')})"]
-    lines.append(f"  r = {_fmt(row.get('r_m'), 1e9, 'nm')}{_fmt_iv(row.get('interval_r_m'), 1e9)}"
-                 f"   E = {_fmt(row.get('E_Pa'), 1e-3, 'kPa')}"
-                 f"{_fmt_iv(row.get('interval_E_Pa'), 1e-3)}"
-                 f"   t = {_fmt(row.get('t_N_per_m'), 1e3, 'mN/m')}"
-                 f"{_fmt_iv(row.get('interval_t_N_per_m'), 1e3)}  (95 %)")
+    lines = [f"{name}: solved for {solved} ({row.get('model')}, onset "
+             f"{row.get('contact_method')}, nu = {row.get('nu')}, {row.get('contact')})"]
+    lines.append(f"  r = {_val(row, 'r_m')}{_iv(row, 'interval_r_m')}"
+                 f"   E = {_val(row, 'E_Pa')}{_iv(row, 'interval_E_Pa')}"
+                 f"   t = {_val(row, 't_N_per_m')}{_iv(row, 'interval_t_N_per_m')}  (95 %)")
     b = row.get("bound")
     if b:
-        scale, unit = {"t": (1e3, "mN/m"), "E": (1e-3, "kPa"), "r": (1e9, "nm")}[b["parameter"]]
+        _, scale, unit = _param(b["parameter"])
         val = "not found" if b.get("value") is None else f"{b['value'] * scale:.4g} {unit}"
         lines.append(f"  bound: {b['parameter']} {'<=' if b['side'] == 'upper' else '>='} "
                      f"{val} (95 %)")
@@ -55,18 +72,17 @@ def _summary(row) -> list[str]:
         lines.append(f"  corr(E, t) = {row['corr_E_t']:.3f}")
     tau = row.get("tau")
     lines.append(f"  tau = {'-' if tau is None else format(tau, '.3g')}"
-                 f"   Hertz E = {_fmt(row.get('hertz_E_Pa'), 1e-3, 'kPa')}"
-                 f"   Sneddon E = {_fmt(row.get('sneddon_E_Pa'), 1e-3, 'kPa')}")
+                 f"   Hertz E = {_val(row, 'hertz_E_Pa')}"
+                 f"   Sneddon E = {_val(row, 'sneddon_E_Pa')}")
     a, bb = row.get("a"), row.get("b")
     if bb is not None:
         a_txt = "-" if a is None else format(a, ".4g")
         lines.append(f"  power law F = a d^b: a = {a_txt} (SI), b = {bb:.4f}"
                      + (f"   tau(eq. 3) = {row['tau_eq3']:.3g}"
                         if row.get("tau_eq3") is not None else ""))
-    cp = row.get("contact_point_m")
-    rms, r2 = row.get("rms_N"), row.get("r2")
-    lines.append(f"  contact point = {_fmt(cp, 1e9, 'nm')}   residual RMS = "
-                 f"{_fmt(rms, 1e12, 'pN')}   R2 = {'-' if r2 is None else format(r2, '.5f')}"
+    r2 = row.get("r2")
+    lines.append(f"  contact point = {_val(row, 'contact_point_m')}   residual RMS = "
+                 f"{_val(row, 'rms_N')}   R2 = {'-' if r2 is None else format(r2, '.5f')}"
                  f"   points = {row.get('n_points')}")
     q = row.get("quality")
     if q:
@@ -82,40 +98,6 @@ def _stage_lines(row, skip=None) -> list[str]:
     """One line per failed side stage (`errors`), the stopping one left out."""
     return [f"  not computed: {stage}: {msg}" for stage, msg in (row.get("errors") or {}).items()
             if stage != skip]
-
-
-def _csv_value(v):
-    if v is None:
-        return ""
-    if isinstance(v, (dict, list)):
-        return json.dumps(v, allow_nan=False)
-    return v
-
-
-def write_csv(rows, path) -> None:
-    """All rows, one per curve; nested values as JSON; written atomically (temp + replace).
-
-    `rows`: a list of row dicts, or a callable returning a fresh iterator over them (called
-    twice: once for the columns, once for the rows, so a long batch need not be in memory).
-    """
-    import csv
-
-    from afmfit.atomic import atomic_path
-    from afmfit.batch import STABLE_KEYS
-
-    again = rows if callable(rows) else (lambda: iter(rows))
-    keys = list(STABLE_KEYS)
-    known = set(keys)
-    for row in again():
-        for k in row:
-            if k not in known:
-                keys.append(k)
-                known.add(k)
-    with atomic_path(path) as tmp, open(tmp, "w", newline="", encoding="utf-8") as fh:
-        w = csv.writer(fh)
-        w.writerow(keys)
-        for row in again():
-            w.writerow([_csv_value(row.get(k)) for k in keys])
 
 
 class _Spool:
@@ -201,9 +183,7 @@ def _fail(msg, code=2):
 @click.option("--quiet", is_flag=True,
               help="no progress bar; for a batch (more than 5 curves) only the closing "
                    "summary")
-def fit(files, r, E, t, nu, contact, onset, fit_range, segment, k, invols, units, table,
-        interval, k_err, invols_err, r_err, sensitivity, jobs, dask, resume, as_json, out,
-        quiet):
+def fit(files, jobs, dask, resume, as_json, out, quiet, **options):
     """Fit force curves in FILES (files, globs, folders, force maps) and deduce the missing
     one of r, E, t; with only r, E and t together when the data determine t.
 
@@ -216,6 +196,8 @@ def fit(files, r, E, t, nu, contact, onset, fit_range, segment, k, invols, units
     try:
         from afmfit.api import iter_fit as iter_api
         from afmfit.errors import AfmfitError
+        from afmfit.fitting.schema import write_csv
+        from afmfit.fitting.settings import FitSettings
     except KeyboardInterrupt:  # pragma: no cover
         sys.exit(130)
     if jobs < 1:
@@ -241,11 +223,8 @@ def fit(files, r, E, t, nu, contact, onset, fit_range, segment, k, invols, units
         else:
             cluster = nullcontext()
         with cluster as client:
-            results = iter_api(list(files), r=r, E=E, t=t, nu=nu, contact=contact,
-                               onset=onset, fit_range=fit_range, segment=segment, k=k,
-                               invols=invols, units=units, table=table, interval=interval,
-                               k_err=k_err, invols_err=invols_err, r_err=r_err,
-                               sensitivity=sensitivity, jobs=jobs, progress=not quiet,
+            settings = FitSettings(**options)  # the options of the fit, checked once
+            results = iter_api(list(files), settings, jobs=jobs, progress=not quiet,
                                client=client, journal=journal, resume=resume)
             counts = _print_rows(results, as_json, spool, quiet)
     except AfmfitError as exc:
@@ -282,7 +261,6 @@ def fit(files, r, E, t, nu, contact, onset, fit_range, segment, k, invols, units
 
 #: more curves than this: one line per curve instead of a block, and a closing summary
 BLOCK_MAX = 5
-_UNITS = {"E": ("E_Pa", 1e-3, "kPa"), "t": ("t_N_per_m", 1e3, "mN/m"), "r": ("r_m", 1e9, "nm")}
 
 
 def _one_line(row) -> str:
@@ -292,7 +270,7 @@ def _one_line(row) -> str:
         return f"{name}: ERROR {row['error']}"
     parts = []
     for p in row.get("solved_for") or []:
-        key, scale, unit = _UNITS[p]
+        key, scale, unit = _param(p)
         b = row.get("bound")
         if b and b.get("parameter") == p and row.get(key) is None:
             val = "-" if b.get("value") is None else f"{b['value'] * scale:.4g} {unit}"
@@ -302,8 +280,8 @@ def _one_line(row) -> str:
                          f"{_fmt_iv(row.get('interval_' + key), scale)}")
     b = row.get("bound")
     solved = row.get("solved_for") or []
-    if b and b.get("parameter") in _UNITS and b.get("parameter") not in solved:
-        _, scale, unit = _UNITS[b["parameter"]]
+    if b and b.get("parameter") in ("E", "t", "r") and b.get("parameter") not in solved:
+        _, scale, unit = _param(b["parameter"])
         val = "-" if b.get("value") is None else f"{b['value'] * scale:.4g} {unit}"
         parts.append(f"{b['parameter']} {'<=' if b.get('side') == 'upper' else '>='} {val}")
     q = row.get("quality")
@@ -325,7 +303,7 @@ class _Tally:
         if row.get("quality") == "poor":
             self.n_poor += 1
         for p in row.get("solved_for") or []:
-            v = row.get(_UNITS[p][0])
+            v = row.get(_param(p)[0])
             if isinstance(v, (int, float)):
                 self.values.setdefault(p, []).append(float(v))
 
@@ -335,7 +313,7 @@ class _Tally:
         out = [f"{self.n} curves: {self.n - self.n_err} fitted ({self.n_poor} flagged poor), "
                f"{self.n_err} failed"]
         for p, vals in self.values.items():
-            _, scale, unit = _UNITS[p]
+            _, scale, unit = _param(p)
             if len(vals) >= 4:
                 q1, med, q3 = statistics.quantiles(vals, n=4, method="inclusive")
             else:

@@ -1,0 +1,407 @@
+"""The stages of one curve's fit, in order: :func:`fit_curve`.
+
+preprocess, onset, hertz, sneddon, model, intervals, bound_check, power_law, sensitivity,
+apparent_E, adhesion, quality: each a named step building a frozen
+:class:`~afmfit.fitting.result.FitResult` by replacement. The batch's steps for one curve
+(what to solve for, the fit range, the identifiability of t, the calibration, the row) are
+:mod:`afmfit.fitting.row`; docs/method/pipeline.md describes the method. SI units.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+from afmfit.curves import contact_point
+from afmfit.errors import AfmfitError, InputError
+from afmfit.fitting import core as _core
+from afmfit.fitting.quality import _contact_residuals, fit_quality, residual_stats
+from afmfit.fitting.result import FitResult
+from afmfit.fitting.schema import PARAM_KEY
+from afmfit.fitting.stages import StageFailed, bound_message, on_lower, run_stage
+
+__all__ = ["fit_curve"]
+
+
+def fit_curve(
+    data,
+    *,
+    r: float,
+    nu: float = 0.5,
+    solve_for: Sequence[str] = ("E",),
+    model=None,
+    model_name: str | None = None,
+    model_kwargs: Mapping[str, Any] | None = None,
+    E: float | None = None,
+    t: float | None = None,
+    onset: str | float = "fit",
+    interval: str = "jacobian",
+    level: float = 0.95,
+    delta_max: float | None = None,
+    delta_min: float | None = None,
+    powerlaw_delta_max: float | None = None,
+    sensitivity_shifts: Sequence[float] = _core.DEFAULT_SHIFTS,
+    sensitivity_shift_m: float | None = None,
+    retract=None,
+    label: str | None = None,
+    on_error: str = "raise",
+    spring_constant: float | None = None,
+) -> FitResult:
+    """Everything ``afmfit fit`` reports for one curve.
+
+    Parameters
+    ----------
+    data : Prepared, Curve or (z, F) arrays
+        The curve (tip position in m, force in N).
+    r : float
+        Tip radius (m); the start value when r is solved for.
+    nu : float
+        Poisson's ratio.
+    solve_for : sequence of {"E", "t", "r"}
+        Fitted with `model`; the others are held at `r`, `E`, `t` (t default 0).
+    model : callable, optional
+        ``model(delta, r, E, t, nu, **model_kwargs)`` (e.g. a force table's ``force``);
+        None: Sneddon (t = 0).
+    model_name : str, optional
+    model_kwargs : mapping, optional
+        Extra keyword arguments of `model` (e.g. ``contact``).
+    E, t : float, optional
+        Held values (Pa, N/m).
+    onset : str or float
+        ``'fit'`` (contact point free in each fit), a method of
+        :func:`afmfit.curves.contact_point`, or a tip position (m), held.
+    interval : {"jacobian", "profile"}
+    level : float
+        Confidence level of the intervals.
+    delta_max, delta_min : float, optional
+        Deepest and shallowest indentation fitted (m); contact points above `delta_min`
+        are left out of the model fits (not of the power law, whose range is its own).
+    powerlaw_delta_max : float, optional
+        Range of the power law (m; default r/4).
+    sensitivity_shifts : sequence of float
+        Onset shifts in noise widths; () skips the onset sensitivity.
+    sensitivity_shift_m : float, optional
+        The noise width (m; default from the fit).
+    retract : curve, optional
+        The retract segment, for the adhesion check.
+    label : str, optional
+    on_error : {"raise", "record"}
+        ``'record'``: a result with `error` set instead of an exception.
+    spring_constant : float, optional
+        The cantilever's (N/m), for the expected contact noise (default: the curve's).
+
+    Returns
+    -------
+    FitResult
+        A failed side stage is in `errors`; only preprocess, onset, model (and sneddon when
+        it is the model) stop the fit (`error`, `error_stage`), the others' results kept.
+
+    Raises
+    ------
+    InputError
+        Bad arguments or, with ``on_error='raise'``, a stage the answer needs failed.
+    """
+    try:
+        res = _fit_curve(
+            data, r=r, nu=nu, solve_for=solve_for, model=model, model_name=model_name,
+            model_kwargs=model_kwargs, E=E, t=t, onset=onset, interval=interval, level=level,
+            delta_max=delta_max, delta_min=delta_min, powerlaw_delta_max=powerlaw_delta_max,
+            sensitivity_shifts=sensitivity_shifts, sensitivity_shift_m=sensitivity_shift_m,
+            retract=retract, label=label,
+            spring_constant=spring_constant if spring_constant is not None else getattr(
+                data, "spring_constant", None),
+        )
+    except AfmfitError as exc:
+        if on_error != "record":
+            raise
+        stage = getattr(exc, "stage", "settings")
+        return FitResult(label=label or "", solved_for=list(solve_for), error=str(exc),
+                         error_stage=stage, errors={stage: str(exc)}, quality="failed",
+                         quality_reasons=[f"stopped at {stage}: {exc}"])
+    if res.error and on_error != "record":
+        raise InputError(res.error)
+    return res
+
+
+@dataclass
+class _Run:
+    """One curve's stages: the inputs, the result so far (replaced, never mutated), the
+    failed stages and the warnings."""
+
+    res: FitResult
+    d: Any
+    data: Any
+    r: float
+    nu: float
+    solve_for: list
+    model: Any
+    model_name: str
+    model_kwargs: Mapping[str, Any] | None
+    E: float | None
+    t: float | None
+    onset: Any
+    interval: str
+    level: float
+    delta_max: float | None
+    delta_min: float | None
+    powerlaw_delta_max: float | None
+    sensitivity_shifts: Sequence[float]
+    sensitivity_shift_m: float | None
+    retract: Any
+    spring_constant: float | None
+    errors: dict = field(default_factory=dict)
+    warnings: list = field(default_factory=list)
+    hz: Any = None
+    sn: Any = None
+    main: Any = None
+    fixed: dict = field(default_factory=dict)
+    contact_kw: dict = field(default_factory=dict)
+
+    def update(self, **changes) -> None:
+        self.res = replace(self.res, **changes)
+
+    def stage(self, name: str, fn, required: bool = False):
+        """``fn(changes)`` as stage `name`; what it put in `changes` goes into the result
+        even when it then failed (the parts found before the failure are kept)."""
+        changes: dict[str, Any] = {}
+        try:
+            return run_stage(self.errors, name, lambda: fn(changes), required=required)
+        finally:
+            if changes:
+                self.update(**changes)
+
+
+def _fit_curve(data, *, r, nu, solve_for, model, model_name, model_kwargs, E, t, onset,
+               interval, level, delta_max, delta_min, powerlaw_delta_max, sensitivity_shifts,
+               sensitivity_shift_m, retract, label, spring_constant=None) -> FitResult:
+    solve_for = list(dict.fromkeys(solve_for))
+    bad = [s for s in solve_for if s not in PARAM_KEY]
+    if bad or not solve_for:
+        raise InputError(f"solve_for must be a non-empty subset of E, t, r; got {solve_for}")
+    if not r or r <= 0:
+        raise InputError(f"tip radius must be > 0, got {r}")
+    if model is None:
+        if "t" in solve_for or (t not in (None, 0, 0.0)):
+            raise InputError("fitting or using a surface tension needs a force table (model)")
+        model, model_name = _core.sneddon_model, model_name or "sneddon"
+    model_name = model_name or getattr(model, "__name__", "model")
+    errors: dict[str, str] = {}
+    d = run_stage(errors, "preprocess", lambda: _core._data(data), required=True)
+    label = label or d.label
+    run = _Run(FitResult(label=label, solved_for=solve_for, model=model_name, nu=nu,
+                         errors=errors), d, data, r, nu, solve_for, model, model_name,
+               model_kwargs, E, t, onset, interval, level, delta_max, delta_min,
+               powerlaw_delta_max, sensitivity_shifts, sensitivity_shift_m, retract,
+               spring_constant, errors=errors)
+    try:
+        for step in (_onset, _references, _main_fit, _power_law, _sensitivity, _apparent_E,
+                     _adhesion, _quality):
+            step(run)
+    except StageFailed as exc:
+        run.update(error=f"{label}: {exc.stage}: {exc}", error_stage=exc.stage,
+                   quality="failed", quality_reasons=[f"stopped at {exc.stage}: {exc}"])
+        return replace(run.res, warnings=run.warnings)
+    quality, reasons = fit_quality(run.res)
+    return replace(run.res, warnings=run.warnings, quality=quality, quality_reasons=reasons)
+
+
+def _onset(run: _Run) -> None:
+    """The contact point: free in every fit, or found first and held."""
+    prepared, onset = run.d.prepared, run.onset
+
+    def onset_kw():
+        if onset == "fit":
+            return {}, "fit"
+        if isinstance(onset, str):
+            return {"contact_point_m": contact_point(prepared, onset).contact_m}, onset
+        return {"contact_point_m": float(onset)}, "given"
+
+    contact_kw, method = run_stage(run.errors, "onset", onset_kw, required=True)
+    run.update(contact_method=method)
+    contact_kw["delta_min"] = run.delta_min
+    run.contact_kw = contact_kw
+
+
+def _references(run: _Run) -> None:
+    """The t = 0 references: Hertz (what nanite / JPK DP report), Sneddon (the t = 0
+    answer; required when it is the model)."""
+    prepared, r, nu, kw = run.d.prepared, run.r, run.nu, run.contact_kw
+    hz = run_stage(run.errors, "hertz", lambda: _core.hertz_E_Pa(
+        prepared, r, nu, delta_max=run.delta_max, **kw))
+    sn_start, start_contact = None, None
+    if hz is not None:
+        run.update(hertz_E_Pa=hz.values["E"])
+        depth = 0.5 * hz.delta_max_m  # where the starts below match the previous fit's force
+        sn_start = _core._matched_E(_core.sneddon_model, {"r": r, "nu": nu}, hz.values["E"],
+                                    _core.hertz_model(depth, r, hz.values["E"], nu), depth,
+                                    steps=1)
+        start_contact = hz.contact_point_m
+    sn = run_stage(run.errors, "sneddon", lambda: _core.sneddon_E_Pa(
+        prepared, r, nu, delta_max=run.delta_max, start_contact_m=start_contact,
+        start_E=sn_start, **kw), required=_sneddon_is_main(run))
+    if sn is not None:
+        run.update(sneddon_E_Pa=sn.values["E"], sneddon_interval_E_Pa=list(sn.intervals["E"]),
+                   sneddon_se_E_Pa=sn.se["E"], sneddon_rms_N=sn.rms_N,
+                   sneddon_n_points=sn.n_points)
+    run.hz, run.sn = hz, sn
+
+
+def _sneddon_is_main(run: _Run) -> bool:
+    return run.model is _core.sneddon_model and run.solve_for == ["E"]
+
+
+def _held_and_start(run: _Run) -> tuple[dict, dict, float | None]:
+    """(held parameters, start values, start contact) of the main fit."""
+    r, E, t, nu, solve_for = run.r, run.E, run.t, run.nu, run.solve_for
+    held = {"r": r, "E": E, "t": 0.0 if t is None else t}
+    fixed = {k: v for k, v in held.items() if k not in solve_for}
+    if fixed.get("E") is None and "E" not in solve_for:
+        raise InputError("E is neither solved for nor given")
+    fixed["nu"] = nu
+    fixed.update(run.model_kwargs or {})
+    start = {k: (r if k == "r" else (E if k == "E" else t)) for k in solve_for}
+    ref = run.sn if run.sn is not None else run.hz
+    if "E" in start and start["E"] is None and ref is not None:
+        start["E"] = ref.values["E"]
+        if solve_for == ["E"]:  # the E at which the model matches the Sneddon fit's force
+            depth = 0.5 * ref.delta_max_m
+            f_ref = float(_core.sneddon_model(depth, r, ref.values["E"], nu))
+            start["E"] = _core._matched_E(run.model, fixed, ref.values["E"], f_ref, depth)
+    return fixed, start, ref.contact_point_m if ref is not None else None
+
+
+def _main_fit(run: _Run) -> None:
+    """The asked-for fit, its intervals, and what a bound it ran to says."""
+    fixed, start, start_contact = _held_and_start(run)
+    solve_for = run.solve_for
+
+    def main_fit():
+        if _sneddon_is_main(run) and run.interval != "profile":
+            return run.sn
+        return _core.fit_model(run.d.prepared, run.model, start, fixed,
+                               delta_max=run.delta_max, interval=run.interval,
+                               level=run.level, start_contact_m=start_contact,
+                               **run.contact_kw)
+
+    main = run_stage(run.errors, "model", main_fit, required=True)
+    run.main, run.fixed = main, fixed
+    if main.interval_error:
+        run.errors["intervals"] = main.interval_error
+    run.warnings += [f"{run.model_name} fit: {w}" for w in main.warnings]
+    vals = main.params
+    upd: dict[str, Any] = dict(r_m=float(vals.get("r", run.r)), E_Pa=vals.get("E"),
+                               t_N_per_m=vals.get("t", run.t))
+    for k in solve_for:
+        upd["se_" + PARAM_KEY[k]] = main.se[k]
+        upd["interval_" + PARAM_KEY[k]] = list(main.intervals[k])
+    corr_E_t = main.corr_of("E", "t") if {"E", "t"} <= set(solve_for) else None
+    # t on its lower end is the t = 0 answer (tested by the batch's likelihood ratio), not a
+    # failed fit; any other parameter on a bound is
+    at_bound = [p for p in main.at_bound if p in solve_for and not (
+        p == "t" and "E" in solve_for and on_lower(main, "t"))]
+    run.update(**upd, interval_method=dict(main.interval_method), interval_level=run.level,
+               corr_E_t=corr_E_t, corr={"names": main.names, "matrix": main.corr},
+               contact_point_m=main.contact_point_m,
+               se_contact_point_m=main.se.get("contact_point_m"), rms_N=main.rms_N,
+               r2=main.r2, n_points=main.n_points, at_bound=at_bound,
+               fit_bounds={k: list(v) for k, v in main.bounds.items()})
+    res = run.res
+    if res.E_Pa and res.t_N_per_m is not None:
+        from afmfit import reference
+
+        run.update(tau=float(res.t_N_per_m / (res.r_m * reference.reduced_modulus(
+            res.E_Pa, run.nu))))
+    if corr_E_t is not None and abs(corr_E_t) > 0.95:
+        run.warnings.append(f"E and t are strongly correlated (corr = {corr_E_t:.3f})")
+    if at_bound:
+        window = {"delta_max": run.delta_max, "delta_min": run.delta_min}
+        msg = run_stage(run.errors, "bound_check", lambda: bound_message(
+            run.d, run.model, main, fixed, solve_for, window, res.sneddon_E_Pa))
+        if msg:
+            run.warnings.append(msg)
+            run.update(bound_message=msg)
+
+
+def _power_law(run: _Run) -> None:
+    """F = a δ^b on 0 < δ ≤ r/4 and the seed's eq. 3 τ from b."""
+    def power_law(upd):
+        r_m = run.res.r_m
+        pl, dmax_pl = _core.powerlaw(run.d.prepared, run.main.contact_point_m, r=r_m,
+                                     delta_max=run.powerlaw_delta_max)
+        upd.update(a=pl.a, b=pl.b, se_a=pl.se_a, se_b=pl.se_b, powerlaw_delta_max_m=dmax_pl)
+        want = run.powerlaw_delta_max or 0.25 * r_m
+        if dmax_pl < 0.95 * want:
+            run.warnings.append(f"power law: the curve reaches only δ = {dmax_pl:.3g} m < "
+                                f"{want:.3g} m; a, b are not the canonical [0, r/4] values")
+        eq3 = _core.seed_eq3_crosscheck(pl.b, pl.se_b)
+        upd["tau_eq3"] = eq3.tau
+        if eq3.message:
+            run.warnings.append(eq3.message)
+
+    run.stage("power_law", power_law)
+    if "power_law" in run.errors:
+        run.warnings.append(f"power law not fitted: {run.errors['power_law']}")
+
+
+def _sensitivity(run: _Run) -> None:
+    """The first solved parameter with the contact point held at shifted positions (the
+    others re-fitted, same bounds); ``sensitivity_shifts=()`` skips it."""
+    if not len(run.sensitivity_shifts):
+        return
+    main, solve_for = run.main, run.solve_for
+
+    def sensitivity(upd):
+        par = solve_for[0]
+        shift = run.sensitivity_shift_m
+        if shift is None:
+            shift = _core.noise_shift_m(main, run.model, run.d.noise)
+        s, v = _core.onset_sensitivity(
+            run.d.prepared, run.model, {k: main.values[k] for k in solve_for}, run.fixed,
+            contact_point_m=main.contact_point_m, parameter=par, shift_m=shift,
+            shifts=run.sensitivity_shifts, delta_max=run.delta_max, delta_min=run.delta_min,
+            value_at_zero=main.values[par], bounds=main.bounds,
+        )
+        upd["onset_sensitivity"] = {"parameter": par, "unit_shift_m": shift, "shift_m": s,
+                                    "value": v}
+
+    run.stage("sensitivity", sensitivity)
+    if "sensitivity" in run.errors:
+        run.warnings.append(f"onset sensitivity not computed: {run.errors['sensitivity']}")
+
+
+def _apparent_E(run: _Run) -> None:
+    """Hertz E of the data against depth."""
+    def app_E(upd):
+        dep, e_app = _core.apparent_E(run.d.prepared, run.main.contact_point_m, run.res.r_m,
+                                      run.nu)
+        upd["apparent_E"] = {"depth_m": dep, "E_app_Pa": e_app}
+
+    run.stage("apparent_E", app_E)
+    if "apparent_E" in run.errors:
+        run.warnings.append(f"apparent E not computed: {run.errors['apparent_E']}")
+
+
+def _adhesion(run: _Run) -> None:
+    """Snap-in and pull-off of the approach and retract."""
+    def adhesion(upd):
+        ret = run.retract if run.retract is not None else _core._retract_of(run.data)
+        upd["adhesion"] = _core.adhesion_check(run.d.prepared, ret,
+                                               contact_point_m=run.main.contact_point_m)
+        if upd["adhesion"]["warning"]:
+            run.warnings.append(upd["adhesion"]["warning"])
+
+    run.stage("adhesion", adhesion)
+
+
+def _quality(run: _Run) -> None:
+    """Residual statistics of the main fit (the verdict is made from the whole result)."""
+    main = run.main
+
+    def quality(upd):
+        rc, rf, S = _contact_residuals(run.d, run.model, main.params, main.contact_point_m,
+                                       run.delta_max, run.delta_min)
+        upd["residual_stats"] = residual_stats(rc, rf, run.d.noise, len(main.names), S,
+                                               run.spring_constant)
+
+    run.stage("quality", quality)

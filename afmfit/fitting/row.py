@@ -1,0 +1,403 @@
+"""One curve's row of ``afmfit fit``: what to solve for, the fit, t's identifiability, the row.
+
+:func:`fit_one` fits one loaded curve with a :class:`~afmfit.fitting.settings.FitSettings`
+and always returns a row (keys: :mod:`afmfit.fitting.schema`), an error row when the curve
+cannot be fitted. Steps, in order: resolve, preprocess, model, start r, fit (iterated over
+the fit range when r is solved for), table depth, tension (identifiability of t), E bound,
+calibration, quality, the row; docs/method/pipeline.md describes them. SI units.
+"""
+
+from __future__ import annotations
+
+import types
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+from afmfit import __version__
+from afmfit.errors import AfmfitError, InputError
+from afmfit.fitting import core as _core
+from afmfit.fitting import pipeline
+from afmfit.fitting.quality import fit_quality
+from afmfit.fitting.result import FitResult, _jsonable
+from afmfit.fitting.schema import PARAM_KEY, STABLE_KEYS
+from afmfit.fitting.settings import FitSettings, Resolved
+from afmfit.fitting.stages import run_stage
+
+__all__ = ["UNDETERMINED_FACTOR", "error_row", "fit_one"]
+
+#: an interval wider than this factor (high/low) means "not determined"
+UNDETERMINED_FACTOR = 10.0
+
+
+def base_row(settings: FitSettings, file: str, curve: int | None) -> dict[str, Any]:
+    """The keys every row starts with: the stable ones (None), where it comes from, the
+    settings."""
+    row = {k: None for k in STABLE_KEYS}
+    row.update(file=file, curve=curve, source_path=str(Path(file).resolve()) if file else None,
+               afmfit_version=__version__)
+    row["settings"] = settings.row_settings()
+    return row
+
+
+def error_row(settings: FitSettings, file, curve, msg: str, stage: str) -> dict[str, Any]:
+    """The row of a curve (or file: `curve` None) that could not be fitted.
+
+    Parameters
+    ----------
+    settings : FitSettings
+    file : str
+    curve : int or None
+    msg : str
+        Why (one line, shown to the user).
+    stage : str
+        Where it stopped (``load``, ``settings``, ``internal`` or a stage of the fit).
+
+    Returns
+    -------
+    dict
+        The base row with `error`, `error_stage` and no warnings.
+    """
+    row = base_row(settings, file, curve)
+    row["error"] = msg
+    row["error_stage"] = stage
+    row["warnings"] = []
+    return row
+
+
+def fit_one(curve, settings: FitSettings) -> dict[str, Any]:
+    """Fit one loaded curve with the batch settings.
+
+    Parameters
+    ----------
+    curve : afmfit.curves.Curve
+    settings : FitSettings
+        Checked, with the table resolved (:meth:`FitSettings.with_table`).
+
+    Returns
+    -------
+    dict
+        The row (JSON-plain, SI); an error row when the curve cannot be fitted, never an
+        exception, whatever went wrong.
+    """
+    file = str(curve.source)
+    row = base_row(settings, file, curve.index)
+    try:
+        how = settings.resolve(curve)
+    except AfmfitError as exc:
+        return error_row(settings, file, curve.index, str(exc), "settings")
+    try:
+        import numpy as np
+
+        with np.errstate(all="ignore"):
+            return _fit_one(curve, settings, how, row)
+    except AfmfitError as exc:
+        return error_row(settings, file, curve.index, str(exc), getattr(exc, "stage", "fit"))
+    except Exception as exc:  # noqa: BLE001 - a bug must not cost the batch its other rows
+        return error_row(settings, file, curve.index,
+                         f"{curve.label}: an internal error stopped the fit "
+                         f"({str(exc)[:200] or 'no message'}); please report it with the file",
+                         "internal")
+
+
+@dataclass
+class _Curve:
+    """One curve on its way to a row: inputs, model, the result (replaced, never mutated)."""
+
+    curve: Any
+    settings: FitSettings
+    how: Resolved
+    row: dict
+    warnings: list
+    errors: dict = field(default_factory=dict)
+    prepared: Any = None
+    retract: Any = None
+    model: Any = None
+    model_name: str = ""
+    model_kwargs: dict = field(default_factory=dict)
+    cap: float | None = None
+    res: FitResult | None = None
+    dmax: float | None = None
+    dmin: float | None = None
+    fixed: dict = field(default_factory=dict)
+    bound: dict | None = None
+    deepest: float = 0.0
+
+    @property
+    def window(self) -> dict:
+        return {"delta_max": self.dmax, "delta_min": self.dmin}
+
+
+def _fit_one(curve, settings: FitSettings, how: Resolved, row: dict) -> dict[str, Any]:
+    c = _Curve(curve, settings, how, row, list(how.notes))
+    _preprocess(c)
+    _choose_model(c)
+    _fit(c)
+    if c.res.error:  # a stage the answer needs failed: the row keeps what the others found
+        return _failed_row(c)
+    _depth_warning(c)
+    _held(c)
+    if "t" in how.solve:
+        c.bound = run_stage(c.errors, "tension", lambda: _tension(c))
+        if "tension" in c.errors:
+            c.warnings.append(f"identifiability of t not tested: {c.errors['tension']}")
+    _E_bound(c)
+    cal = run_stage(c.errors, "calibration", lambda: _calibration(c))
+    if "calibration" in c.errors:
+        c.warnings.append(f"calibration uncertainty not propagated: {c.errors['calibration']}")
+    _verdict(c)
+    return _row(c, cal)
+
+
+def _preprocess(c: _Curve) -> None:
+    """The fitted segment (required) and, when fitting the approach, the retract."""
+    from afmfit.curves import prepare
+
+    curve, segment = c.curve, c.settings.segment
+    c.prepared = run_stage(c.errors, "preprocess", lambda: prepare(curve, segment),
+                           required=True)
+    if segment == "approach" and curve.retract is not None and len(curve.retract):
+        try:
+            c.retract = prepare(curve, "retract")
+        except AfmfitError:
+            c.retract = None
+
+
+def _choose_model(c: _Curve) -> None:
+    """Sneddon when E alone is solved for at t = 0, else the force table (capped at its
+    deepest δ/r)."""
+    if not (c.how.t == 0 and c.how.solve == ["E"]):
+        from afmfit.table import load_table
+
+        tab = load_table(c.settings.table)
+        c.model, c.model_name = tab.force, "table"
+        c.model_kwargs = {"contact": c.settings.contact}
+        c.cap = float(tab.delta[-1]) * (1 - 1e-3)
+        c.row.update(table_path=tab.path, table_hash=tab.content_hash,
+                     table_accuracy=tab.accuracy)
+    else:
+        c.model, c.model_name, c.model_kwargs = _core.sneddon_model, "sneddon", {}
+        c.row.update(table_path=None, table_hash=None, table_accuracy=None)
+
+
+def _start_r(c: _Curve) -> float:
+    """r to start from: given, the file's, or (solving r without a start) from Hertz with E
+    known (E_Hertz ∝ r^-1/2)."""
+    if c.how.r is not None:
+        return c.how.r
+    E, nu = c.how.E, c.how.nu
+    hz1 = run_stage(c.errors, "start", lambda: _core.hertz_E_Pa(c.prepared, 1.0, nu),
+                    required=True)
+    r = (hz1.values["E"] / E) ** 2
+    lo_r, hi_r = _core.PHYSICAL_BOUNDS["r"]
+    if not lo_r <= r <= hi_r:
+        raise InputError(f"{c.curve.label}: with E = {E:.3g} Pa the Hertz fit asks for "
+                         f"r ≈ {r:.3g} m, outside [{lo_r:g}, {hi_r:g}] m: check E and "
+                         "the units of the file")
+    return r
+
+
+def _fit(c: _Curve) -> None:
+    """:func:`~afmfit.fitting.pipeline.fit_curve` on the fit range; when r is solved for and
+    the range depends on it, repeated (up to 3 times) with the range of the new r."""
+    s, how = c.settings, c.how
+    r_cur = _start_r(c)
+    for _ in range(3 if "r" in how.solve and (s.range or c.cap) else 1):
+        c.dmax = s.delta_max(r_cur, c.cap)
+        c.dmin = s.delta_min(r_cur)
+        if c.dmin is not None and c.dmax is not None and c.dmin >= c.dmax:
+            raise InputError(f"--range: the lower end {c.dmin:.3g} m is not below the upper "
+                             f"end {c.dmax:.3g} m (with r = {r_cur:.3g} m and the table's "
+                             "depth)")
+        res = pipeline.fit_curve(
+            c.prepared, r=r_cur, nu=how.nu, solve_for=how.solve, model=c.model,
+            model_name=c.model_name, model_kwargs=c.model_kwargs, E=how.E, t=how.t,
+            onset=s.onset, interval=s.interval, delta_max=c.dmax, delta_min=c.dmin,
+            sensitivity_shifts=_core.DEFAULT_SHIFTS if s.sensitivity else (),
+            retract=c.retract, label=c.curve.label, on_error="record",
+            spring_constant=c.curve.spring_constant)
+        if res.error or "r" not in how.solve or abs(res.r_m / r_cur - 1) < 1e-3:
+            break
+        r_cur = res.r_m
+    c.errors.update(res.errors or {})
+    c.res = replace(res, errors=c.errors)
+
+
+def _result_keys(c: _Curve) -> dict[str, Any]:
+    """The result's fields for the row (its label is the file's), warnings merged."""
+    d = {f.name: getattr(c.res, f.name) for f in fields(c.res) if f.name != "label"}
+    d["warnings"] = c.warnings + list(d.get("warnings") or [])
+    return d
+
+
+def _failed_row(c: _Curve) -> dict[str, Any]:
+    c.row.update(_result_keys(c))
+    c.row.update(model=c.res.model or c.model_name, nu=c.how.nu,
+                 contact=c.settings.contact, r_source=c.how.r_source)
+    return _jsonable(c.row)
+
+
+def _depth_warning(c: _Curve) -> None:
+    """The curve goes deeper than the table: say how much was left out."""
+    import numpy as np
+
+    res_r = c.res.r_m
+    deepest = float(np.max(c.res.contact_point_m - c.prepared.tip_position_m))
+    c.deepest = deepest
+    s = c.settings
+    if c.cap is not None and deepest > c.cap * res_r and (
+            s.range is None or s.delta_max(res_r, None) > c.cap * res_r):
+        c.warnings.append(f"the curve reaches δ/r = {deepest / res_r:.3g}; fitted only up "
+                          f"to the table's δ/r = {c.cap:.3g}")
+
+
+def _held(c: _Curve) -> None:
+    """The held parameters of the profile re-fits (the model's keywords included)."""
+    how = c.how
+    fixed = {"nu": how.nu, **c.model_kwargs}
+    for p, v in (("r", c.res.r_m), ("E", how.E), ("t", how.t)):
+        if p not in how.solve:
+            fixed[p] = v if v is not None else 0.0
+    c.fixed = fixed
+
+
+def _quantile(c: _Curve) -> float:
+    """Two-sided 95 % Student quantile at the main fit's degrees of freedom."""
+    onset_held = c.settings.onset != "fit"
+    dof = (c.res.n_points or 0) - len(c.how.solve) - (0 if onset_held else 1)
+    return _core._tq(max(dof, 1), 0.95)
+
+
+def _tension(c: _Curve) -> dict | None:
+    """Whether the data determine t (likelihood ratio against t = 0, interval width); when
+    not, t's upper bound (returned) and, with E free, E reported at t = 0 (Sneddon)."""
+    from afmfit.batch import _profile_rss, _t_upper_bound
+
+    res, how, fixed, window = c.res, c.how, c.fixed, c.window
+    solve, E = how.solve, how.E
+    onset_held = c.settings.onset != "fit"
+    q = _quantile(c)
+    s2 = res.rms_N ** 2 * res.n_points / max(res.n_points - len(solve) - 1, 1)
+    thresh = q * q * s2
+    rss_min = res.rms_N ** 2 * res.n_points
+    fixed0 = dict(fixed, t=0.0)
+    free_E = "E" in solve
+    E0 = res.sneddon_E_Pa if free_E else E
+    if E0 is None:
+        raise InputError("no t = 0 reference (the Sneddon fit failed)")
+    e_bounds = {"E": tuple(res.fit_bounds["E"])} if "E" in (res.fit_bounds or {}) else None
+    if free_E and not onset_held and res.sneddon_rms_N is not None:
+        # the t = 0 profile point (E and the contact re-fitted) is the Sneddon fit already
+        # made: the table at t = 0 is Sneddon (to 4e-10)
+        rss0 = res.sneddon_rms_N ** 2 * res.sneddon_n_points
+    else:
+        rss0 = _profile_rss(c.prepared, c.model, fixed0 if free_E else dict(fixed0, E=E),
+                            free_E, onset_held, res.contact_point_m, window, E0, e_bounds)
+    rss_min = min(rss_min, rss0)
+    lr = rss0 - rss_min
+    c.row["tension_lr"] = {"delta_rss_over_s2": lr / s2, "threshold": q * q}
+    iv = res.interval_t_N_per_m
+    wide = bool(iv and iv[0] > 0 and iv[1] / iv[0] > UNDETERMINED_FACTOR ** 2)
+    if not (lr < thresh or wide):
+        return None
+    ub = _t_upper_bound(c.prepared, c.model, {k: v for k, v in fixed.items() if k != "t"},
+                        free_E=free_E, E0=E0, r=res.r_m, nu=how.nu, onset_held=onset_held,
+                        z0=res.contact_point_m, window=window, rss_min=rss_min,
+                        thresh=thresh, e_bounds=e_bounds)
+    why = (f"t is not determined: tension changes the force by less than the noise "
+           f"(RSS(t = 0) − RSS_min = {lr / s2:.2g} s² < {q * q:.2g} s²)"
+           if lr < thresh else "t is not determined: its interval spans more than a "
+           f"factor {UNDETERMINED_FACTOR ** 2:g}")
+    c.warnings.append(why + (f"; t ≤ {ub:.3g} N/m (95 %)" if ub else
+                             "; no upper bound found within the table"))
+    c.res = _without_t(c, free_E)
+    return {"parameter": "t", "side": "upper", "value": ub, "unit": "N/m", "level": 0.95,
+            "reason": why}
+
+
+def _without_t(c: _Curve, free_E: bool) -> FitResult:
+    """The result with t not determined: no t; with E free, E at t = 0 (Sneddon)."""
+    res = replace(c.res, t_N_per_m=None, interval_t_N_per_m=None, se_t_N_per_m=None)
+    if not free_E:
+        return res
+    # the joint fit is discarded: its warnings (t on its bound, a singular Jacobian,
+    # corr(E, t) = 1) describe the t = 0 limit reported instead
+    kept = [w for w in res.warnings if not (
+        w.startswith(f"{c.model_name} fit:") or w.startswith("E and t are strongly"))]
+    c.warnings.append("E reported at t = 0 (Sneddon, with its interval; Hertz E beside it)")
+    return replace(res, solved_for=["E"], E_Pa=res.sneddon_E_Pa,
+                   interval_E_Pa=res.sneddon_interval_E_Pa, se_E_Pa=res.sneddon_se_E_Pa,
+                   interval_method={"E": "jacobian"}, corr_E_t=None, model="sneddon (t = 0)",
+                   at_bound=[p for p in res.at_bound if p != "E"], warnings=kept, tau=None)
+
+
+def _E_bound(c: _Curve) -> None:
+    """E in the membrane limit: an interval over a factor UNDETERMINED_FACTOR is a bound."""
+    res = c.res
+    if "E" in res.solved_for and c.bound is None and res.interval_E_Pa:
+        lo, hi = res.interval_E_Pa
+        if lo > 0 and hi / lo > UNDETERMINED_FACTOR:
+            why = (f"E is not determined (its 95 % interval spans a factor {hi / lo:.3g}): "
+                   "tension dominates the force")
+            c.bound = {"parameter": "E", "side": "upper", "value": hi, "unit": "Pa",
+                       "level": 0.95, "reason": why}
+            c.warnings.append(why + f"; E ≤ {hi:.3g} Pa (95 %)")
+            c.res = replace(res, E_Pa=None, interval_E_Pa=None)
+
+
+def _calibration(c: _Curve) -> dict | None:
+    """The calibration errors' effect, with the widened intervals put in the result."""
+    from afmfit.batch import _calibration as calibration
+
+    res = c.res
+    solved = [p for p in res.solved_for if getattr(res, PARAM_KEY[p]) is not None]
+    cal_fixed = dict(c.fixed, t=0.0) if res.model == "sneddon (t = 0)" else c.fixed
+    # it widens the intervals in place: give it a copy, take the intervals back
+    work = types.SimpleNamespace(**{f.name: getattr(res, f.name) for f in fields(res)})
+    out = calibration(c.prepared, c.model, work, solved, cal_fixed, c.settings.as_dict(),
+                      c.window)
+    c.res = replace(res, **{"interval_" + PARAM_KEY[p]: getattr(work, "interval_" + PARAM_KEY[p])
+                            for p in PARAM_KEY})
+    return out
+
+
+def _verdict(c: _Curve) -> None:
+    """The quality verdict, and the tip radius questioned when a much deeper curve than the
+    table is fitted badly."""
+    c.res = replace(c.res, errors=c.errors)
+    quality, reasons = fit_quality(c.res)
+    c.res = replace(c.res, quality=quality, quality_reasons=reasons)
+    res, cap, deepest = c.res, c.cap, c.deepest
+    if (cap is not None and deepest > 2.0 * cap * res.r_m and res.quality == "poor"
+            and "r" not in c.how.solve):
+        msg = (f"the tip radius may be wrong: with r = {res.r_m:.3g} m the curve reaches "
+               f"δ/r = {deepest / res.r_m:.3g}, beyond the table's {cap:.3g}, and the part "
+               f"kept is not described (R² = {res.r2:.3g}); the data ask for r ≥ "
+               f"{deepest / cap:.3g} m to stay within the table")
+        c.warnings.append(msg)
+        c.res = replace(res, bound_message=res.bound_message or msg)
+    if res.E_Pa and res.t_N_per_m is not None and res.r_m:
+        from afmfit import reference
+
+        c.res = replace(c.res, tau=float(res.t_N_per_m / (
+            res.r_m * reference.reduced_modulus(res.E_Pa, c.how.nu))))
+
+
+def _row(c: _Curve, cal) -> dict[str, Any]:
+    """The row: the base keys, the result's fields, then the batch's."""
+    row = c.row
+    row.update(_result_keys(c))
+    acc = row.get("table_accuracy") or 1e-3
+    tau = row.get("tau")
+    regime = None
+    if tau is not None:
+        # share of tension in the force at δ = r/4, first order: τ·S1 with S1 ~ 2π c0·sqrt(r/δ)
+        regime = ("Hertz/Sneddon within accuracy" if tau < acc / 10
+                  else "tension matters: Hertz would be biased")
+    row.update(
+        bound=c.bound, calibration=cal, regime=regime, fit_range=c.settings.fit_range,
+        fit_delta_max_m=c.dmax, fit_delta_min_m=c.dmin, nu=c.how.nu,
+        contact=c.settings.contact, model=c.res.model, r_source=c.how.r_source,
+        preprocessing=c.prepared.describe(c.curve), error=None, error_stage=None,
+    )
+    return _jsonable(row)

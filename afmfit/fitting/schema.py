@@ -1,0 +1,239 @@
+"""The row of one fitted curve, declared once: every field's name, unit, type and meaning.
+
+The JSON of ``afmfit fit --json``, the CSV of ``--out`` (:func:`write_csv`, its header led by
+:data:`STABLE_KEYS`), the Python API's :class:`CurveResult` / ``FitResults`` and the CLI
+summary all read :data:`FIELDS`; ``docs/user-guide.md`` ("Output columns") documents the
+same fields with the same units (tests/test_schema.py checks both). Values are SI; the key
+of a quantity with a unit ends in it (``_m``, ``_Pa``, ``_N_per_m``, ``_N``).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+__all__ = ["DISPLAY", "FIELDS", "PARAM_KEY", "STABLE_KEYS", "CurveResult", "Field", "field",
+           "write_csv"]
+
+
+class Field(NamedTuple):
+    """One key of a row.
+
+    `unit`: its SI unit ("" when dimensionless or structured); `type`: the JSON type
+    (``"number"``, ``"integer"``, ``"string"``, ``"list"``, ``"object"``, optionally
+    ``" | null"``); `stable`: in every row, first in every CSV; `summary`: how the CLI summary
+    shows it, a format of ``value`` found in its text (None: left out of the summary on
+    purpose, JSON and CSV carry it).
+    """
+
+    name: str
+    unit: str
+    type: str
+    meaning: str
+    stable: bool = False
+    summary: str | None = None
+
+
+_N, _S, _L, _O, _I = "number | null", "string | null", "list | null", "object | null", \
+    "integer | null"
+
+#: every key a row can have, in the order a fitted row has them (the CSV's column order)
+FIELDS: tuple[Field, ...] = (
+    Field("file", "", "string", "the file, as given", True, "{value}"),
+    Field("curve", "", _I, "index of the curve in its file (force maps, QI series)", True,
+          "#{value}"),
+    Field("solved_for", "", "list", "the deduced parameters, e.g. [\"E\"] or [\"E\", \"t\"]",
+          True, "solved for {value[0]}"),
+    Field("r_m", "m", _N, "tip radius, given or deduced", True, "r = "),
+    Field("E_Pa", "Pa", _N, "Young's modulus (E, not E*), given or deduced", True, "E = "),
+    Field("t_N_per_m", "N/m", _N, "surface tension of the solid, given or deduced", True,
+          "t = "),
+    Field("interval_E_Pa", "Pa", _L, "95 % interval [low, high] of E when deduced", True,
+          "(95 %)"),
+    Field("interval_t_N_per_m", "N/m", _L, "95 % interval of t when deduced", True, "(95 %)"),
+    Field("interval_r_m", "m", _L, "95 % interval of r when deduced", True, "(95 %)"),
+    Field("corr_E_t", "", _N, "correlation of E and t when both are deduced", True,
+          "corr(E, t) = "),
+    Field("bound", "", _O, "a parameter the data do not determine: parameter, side, value "
+          "(SI), level, reason", True, "bound: {value[parameter]}"),
+    Field("hertz_E_Pa", "Pa", _N, "E of the plain Hertz (paraboloid) fit, no tension", True,
+          "Hertz E = "),
+    Field("sneddon_E_Pa", "Pa", _N, "E of Sneddon's exact sphere fit, no tension", True,
+          "Sneddon E = "),
+    Field("a", "N/m^b", _N, "prefactor of the power law F = a·δ^b", True, "a = "),
+    Field("b", "", _N, "exponent of the power law", True, "b = "),
+    Field("tau", "", _N, "τ = t/(r E*)", True, "tau = "),
+    Field("contact_point_m", "m", _N, "tip position at first contact (the onset)", True,
+          "contact point = "),
+    Field("error", "", _S, "why the curve could not be fitted (None when it was)", True,
+          "ERROR {value}"),
+    Field("source_path", "", _S, "the file's absolute path"),
+    Field("afmfit_version", "", "string", "the version that wrote the row"),
+    Field("settings", "", "object", "the options the curve was fitted with (SI)"),
+    Field("table_path", "", _S, "the force table used"),
+    Field("table_hash", "", _S, "sha256 of the table's content"),
+    Field("table_accuracy", "", _N, "the table's measured relative accuracy"),
+    Field("tension_lr", "", "object", "likelihood-ratio test of t against t = 0"),
+    Field("model", "", "string", "the force model fitted", summary="({value},"),
+    Field("nu", "", _N, "Poisson's ratio used", summary="nu = {value}"),
+    Field("se_E_Pa", "Pa", _N, "standard error of E when deduced"),
+    Field("se_t_N_per_m", "N/m", _N, "standard error of t when deduced"),
+    Field("se_r_m", "m", _N, "standard error of r when deduced"),
+    Field("interval_method", "", "object", "how each interval was computed"),
+    Field("interval_level", "", _N, "the intervals' confidence level"),
+    Field("corr", "", "object", "correlation matrix of the fitted parameters"),
+    Field("se_a", "N/m^b", _N, "standard error of a"),
+    Field("se_b", "", _N, "standard error of b"),
+    Field("powerlaw_delta_max_m", "m", _N, "deepest indentation of the power-law fit"),
+    Field("tau_eq3", "", _N, "τ from the seed's eq. 3 and b", summary="tau(eq. 3) = "),
+    Field("se_contact_point_m", "m", _N, "standard error of the contact point when fitted"),
+    Field("contact_method", "", "string", "how the contact point was found (fit or the "
+          "--onset method)", summary="onset {value}"),
+    Field("rms_N", "N", _N, "residual RMS of the model fit", summary="residual RMS = "),
+    Field("r2", "", _N, "coefficient of determination of the model fit", summary="R2 = "),
+    Field("n_points", "", _I, "points in the fit", summary="points = {value}"),
+    Field("warnings", "", "list", "messages about this curve", summary="warning: {value[0]}"),
+    Field("onset_sensitivity", "", "object", "the deduced value with the contact point "
+          "shifted"),
+    Field("apparent_E", "", "object", "Hertz E of the data against depth"),
+    Field("adhesion", "", "object", "snap-in, pull-off and their ratio to the maximum force"),
+    Field("sneddon_interval_E_Pa", "Pa", _L, "95 % interval of the Sneddon E",
+          summary="Sneddon E = "),
+    Field("sneddon_se_E_Pa", "Pa", _N, "standard error of the Sneddon E"),
+    Field("sneddon_rms_N", "N", _N, "residual RMS of the Sneddon fit"),
+    Field("sneddon_n_points", "", _I, "points of the Sneddon fit"),
+    Field("quality", "", _S, "good, poor or failed", summary="quality: {value}"),
+    Field("quality_reasons", "", "list", "why a fit is poor", summary="{value[0]}"),
+    Field("residual_stats", "", "object", "reduced χ² and lag-1 autocorrelations"),
+    Field("at_bound", "", "list", "the deduced parameters that ended on a bound"),
+    Field("fit_bounds", "", "object", "the physical bounds of the main fit (SI)"),
+    Field("bound_message", "", _S, "the likely cause of a fit on a bound"),
+    Field("errors", "", "object", "side stages that failed, {stage: message}",
+          summary="not computed: "),
+    Field("error_stage", "", _S, "where the fit stopped"),
+    Field("calibration", "", _O, "the calibration errors' effect on the intervals"),
+    Field("regime", "", _S, "whether Hertz/Sneddon is within the accuracy at this τ"),
+    Field("fit_range", "", _S, "the --range text"),
+    Field("fit_delta_max_m", "m", _N, "deepest indentation fitted"),
+    Field("fit_delta_min_m", "m", _N, "shallowest indentation fitted"),
+    Field("contact", "", "string", "contact condition", summary="{value})"),
+    Field("r_source", "", "string", "where r came from (option --r, file, solved)"),
+    Field("preprocessing", "", "object", "what was done to the raw curve"),
+)
+
+_BY_NAME = {f.name: f for f in FIELDS}
+#: keys every row has, first in every CSV
+STABLE_KEYS = tuple(f.name for f in FIELDS if f.stable)
+#: the row key of each fit parameter
+PARAM_KEY = {"E": "E_Pa", "t": "t_N_per_m", "r": "r_m"}
+#: how the CLI summary shows an SI unit: (scale, unit shown)
+DISPLAY = {"m": (1e9, "nm"), "Pa": (1e-3, "kPa"), "N/m": (1e3, "mN/m"), "N": (1e12, "pN")}
+
+
+def field(name: str) -> Field:
+    """The declaration of row key `name` (KeyError if it is not one)."""
+    return _BY_NAME[name]
+
+
+@dataclass(frozen=True)
+class CurveResult:
+    """One fitted curve: a row of ``afmfit fit --out`` (SI), every field of :data:`FIELDS`
+    an attribute (None when the row lacks it), e.g. ``res.E_Pa``, ``res.interval_E_Pa``.
+
+    Attributes
+    ----------
+    row : dict
+        The whole row, in its order: every key of ``afmfit fit --json``.
+    """
+
+    row: dict
+
+    @classmethod
+    def from_dict(cls, row: Mapping[str, Any]) -> CurveResult:
+        """The result of one row (a dict as ``afmfit fit --json`` prints it)."""
+        return cls(dict(row))
+
+    from_row = from_dict
+
+    def to_dict(self) -> dict:
+        """The row as a plain, JSON-able dict (SI units)."""
+        return dict(self.row)
+
+    def replace(self, **changes) -> CurveResult:
+        """A copy with some fields changed (rows are not mutated)."""
+        return CurveResult({**self.row, **changes})
+
+    @property
+    def ok(self) -> bool:
+        """True when the curve was fitted (no ``error``)."""
+        return not self.row.get("error")
+
+    def __getitem__(self, key: str) -> Any:
+        """Any key of the row, e.g. ``res["tau"]``."""
+        return self.row[key]
+
+    def __repr__(self) -> str:
+        shown = ", ".join(f"{k}={self.row.get(k)!r}" for k in
+                          ("file", "curve", "solved_for", "r_m", "E_Pa", "t_N_per_m", "error"))
+        return f"CurveResult({shown})"
+
+
+def _attribute(f: Field) -> property:
+    return property(lambda self: self.row.get(f.name),
+                    doc=f"{f.meaning}" + (f" ({f.unit})" if f.unit else ""))
+
+
+for _f in FIELDS:
+    setattr(CurveResult, _f.name, _attribute(_f))
+
+
+def columns(rows) -> list[str]:
+    """CSV columns of `rows`: :data:`STABLE_KEYS`, then every other key in order of first
+    appearance."""
+    keys = list(STABLE_KEYS)
+    known = set(keys)
+    for row in rows:
+        for k in row:
+            if k not in known:
+                keys.append(k)
+                known.add(k)
+    return keys
+
+
+def _csv_value(v):
+    if v is None:
+        return ""
+    if isinstance(v, (dict, list)):
+        return json.dumps(v, allow_nan=False)
+    return v
+
+
+def write_csv(rows, path) -> None:
+    """Write rows as ``afmfit fit --out`` does: one per curve, the columns of :func:`columns`,
+    nested values as JSON, atomically (temp + replace).
+
+    Parameters
+    ----------
+    rows : list of dict, or a callable returning a fresh iterator over them
+        A callable is called twice (once for the columns, once for the rows), so a long
+        batch need not be in memory.
+    path : str or path-like
+
+    Raises
+    ------
+    OSError
+        The file cannot be written.
+    """
+    import csv
+
+    from afmfit.atomic import atomic_path
+
+    again = rows if callable(rows) else (lambda: iter(rows))
+    keys = columns(again())
+    with atomic_path(path) as tmp, open(tmp, "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(keys)
+        for row in again():
+            w.writerow([_csv_value(row.get(k)) for k in keys])

@@ -1,0 +1,280 @@
+"""The options of a fit (``afmfit fit``, :func:`afmfit.fit`) as one frozen, validated object.
+
+:class:`FitSettings` is built once (by the CLI from its options, by :func:`afmfit.api.fit`
+from its keywords) and passed down to the batch and to every curve. SI units: r in m, E in
+Pa, t in N/m, k in N/m, InvOLS in m/V. What is solved for and the fit range are decided here
+(:meth:`FitSettings.resolve`, :meth:`FitSettings.delta_max`); docs/method/pipeline.md
+describes both.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+from afmfit.errors import InputError
+
+__all__ = ["FitRange", "FitSettings", "Resolved", "parse_range"]
+
+_LEN_UNITS = {"m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6, "nm": 1e-9, "pm": 1e-12}
+_NUM = r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?"
+#: the settings a row records (its ``settings`` key), in this order
+ROW_SETTINGS = ("r", "E", "t", "nu", "contact", "onset", "fit_range", "segment", "k", "invols",
+                "units", "interval", "k_err", "invols_err", "r_err", "sensitivity")
+
+
+class FitRange(NamedTuple):
+    """``--range LOW:HIGH``: each end a length (kind 'm', in m) or a fraction of r ('r')."""
+
+    low: float
+    low_kind: str
+    high: float
+    high_kind: str
+
+
+def _parse_end(text: str) -> tuple[float, str]:
+    s = text.strip().replace(" ", "")
+    m = re.fullmatch(rf"({_NUM})(r|m|mm|um|µm|nm|pm)?", s)
+    if not m:
+        raise InputError(f"--range: cannot read {text!r}: give a length with a unit (12nm) or "
+                         "a fraction of r (0.25r)")
+    v, u = float(m.group(1)), m.group(2) or ""
+    if u == "r":
+        return v, "r"
+    if u == "":
+        if v == 0:
+            return 0.0, "m"
+        raise InputError(f"--range: {text!r} needs a unit: a length (nm, um, m) or r (a "
+                         "fraction of the tip radius)")
+    return v * _LEN_UNITS[u], "m"
+
+
+def parse_range(text: str | None) -> FitRange | None:
+    """The fit range of ``--range``.
+
+    Parameters
+    ----------
+    text : str or None
+        ``'0:12nm'``, ``'0:0.25r'``, ``'2nm:0.25r'``; None or blank for the whole curve.
+
+    Returns
+    -------
+    FitRange or None
+        ``'2nm:0.25r'`` -> ``FitRange(2e-9, 'm', 0.25, 'r')``; None for None.
+
+    Raises
+    ------
+    InputError
+        Not ``LOW:HIGH`` with units, or not ``0 <= LOW < HIGH``.
+    """
+    if text is None or not str(text).strip():
+        return None
+    parts = str(text).split(":")
+    if len(parts) != 2:
+        raise InputError(f"--range takes LOW:HIGH, e.g. 0:12nm or 0:0.25r; got {text!r}")
+    lo, hi = _parse_end(parts[0]), _parse_end(parts[1])
+    if not lo[0] >= 0 or not math.isfinite(lo[0]):
+        raise InputError(f"--range {text}: the lower end must be >= 0")
+    if not hi[0] > 0 or not math.isfinite(hi[0]):
+        raise InputError(f"--range {text}: the upper end must be > 0")
+    if lo[1] == hi[1] and lo[0] >= hi[0]:
+        raise InputError(f"--range {text}: the lower end must be below the upper end")
+    return FitRange(lo[0], lo[1], hi[0], hi[1])
+
+
+def check_positive(name: str, v, allow_zero: bool = False) -> float | None:
+    """`v` as a float (None stays None); InputError naming option `name` if it is not a
+    positive (with `allow_zero`: non-negative) finite number."""
+    if v is None:
+        return None
+    v = float(v)
+    if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
+        raise InputError(f"{name} must be a {'non-negative' if allow_zero else 'positive'} "
+                         f"number, got {v}")
+    return v
+
+
+class Resolved(NamedTuple):
+    """What one curve is fitted for: `solve` (subset of E, t, r), the values held or the
+    start (`r` may be None when r is solved for without a start), ν, notes for the row's
+    warnings, and where r came from (`r_source`)."""
+
+    solve: list
+    r: float | None
+    E: float | None
+    t: float | None
+    nu: float
+    notes: list
+    r_source: str
+
+
+@dataclass(frozen=True)
+class FitSettings:
+    """The options of a fit, checked once (SI units).
+
+    Parameters
+    ----------
+    r, E, t : float, optional
+        Tip radius (m), Young's modulus (Pa), surface tension (N/m); the ones left out are
+        solved for (r defaults to the file's ``# tip radius``; see :meth:`resolve`).
+    nu : float, optional
+        Poisson's ratio in (-1, 0.5]; None: the file's, else 0.5.
+    contact : {"frictionless", "bonded"}
+        Tip-sample contact condition.
+    onset : str
+        ``"fit"`` (the contact point a fit parameter) or a method of
+        :func:`afmfit.curves.contact_point` (held).
+    fit_range : str, optional
+        ``"LOW:HIGH"`` (:func:`parse_range`); parsed into :attr:`range`.
+    segment : {"approach", "retract"}
+    k, invols : float, optional
+        Spring constant (N/m) and InvOLS (m/V) overriding the files'.
+    units : str, optional
+        Units of CSV columns without one (``"force=nN,height=nm"``).
+    table : str, optional
+        Force table path (None: ``$AFMFIT_TABLE`` or the shipped one).
+    interval : {"jacobian", "profile"}
+    k_err, invols_err, r_err : float, optional
+        Relative 1-σ calibration errors.
+    sensitivity : bool
+        Whether the onset-sensitivity re-fits run.
+
+    Raises
+    ------
+    InputError
+        A bad value, with the message of the CLI option it comes from.
+    """
+
+    r: float | None = None
+    E: float | None = None
+    t: float | None = None
+    nu: float | None = 0.5
+    contact: str = "frictionless"
+    onset: str = "fit"
+    fit_range: str | None = None
+    segment: str = "approach"
+    k: float | None = None
+    invols: float | None = None
+    units: str | None = None
+    table: str | None = None
+    interval: str = "jacobian"
+    k_err: float | None = None
+    invols_err: float | None = None
+    r_err: float | None = None
+    sensitivity: bool = True
+    #: the parsed `fit_range` (set by the validation)
+    range: FitRange | None = dataclasses.field(default=None, init=False, compare=False)
+
+    def __post_init__(self):
+        from afmfit.curves import METHODS
+
+        put = object.__setattr__  # frozen: the normalised values are set once, here
+        put(self, "r", check_positive("--r", self.r))
+        put(self, "E", check_positive("--E", self.E))
+        put(self, "t", check_positive("--t", self.t, allow_zero=True))
+        for name, v in (("--k-err", self.k_err), ("--invols-err", self.invols_err),
+                        ("--r-err", self.r_err)):
+            check_positive(name, v, allow_zero=True)
+        if self.nu is not None and not (-1 < float(self.nu) <= 0.5):
+            raise InputError(f"--nu must be in (-1, 0.5], got {self.nu}")
+        if self.onset != "fit" and self.onset not in METHODS:
+            raise InputError(f"--onset must be fit or one of {', '.join(METHODS)}; got "
+                             f"{self.onset!r}")
+        if self.segment not in ("approach", "retract"):
+            raise InputError(f"--segment must be approach or retract, got {self.segment!r}")
+        if self.r is not None and self.E is not None and self.t is not None:
+            raise InputError("--r, --E and --t are all given: nothing to solve for; leave out "
+                             "the one to deduce")
+        put(self, "sensitivity", bool(self.sensitivity))
+        put(self, "range", parse_range(self.fit_range))
+
+    @property
+    def needs_table(self) -> bool:
+        """Whether a curve may need the force table (t ≠ 0 or E given)."""
+        return self.t != 0 or self.E is not None
+
+    def with_table(self) -> FitSettings:
+        """These settings with the force table loaded and checked once (its path in
+        `table`), when a curve may need it; TableError if it cannot serve ν and contact."""
+        if not self.needs_table:
+            return self
+        from afmfit.table import load_table
+
+        tab = load_table(self.table)
+        tab._slices_for(0.5 if self.nu is None else float(self.nu), self.contact)
+        return dataclasses.replace(self, table=tab.path)
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain dict of the settings (`fit_range` parsed, `fit_range_text` as given)."""
+        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.init}
+        out = {}
+        for k, v in d.items():
+            if k == "fit_range":
+                out.update(fit_range=self.range, fit_range_text=v)
+            else:
+                out[k] = v
+        return out
+
+    def row_settings(self) -> dict[str, Any]:
+        """The ``settings`` a row records (:data:`ROW_SETTINGS`)."""
+        d = self.as_dict()
+        return {k: d.get(k) for k in ROW_SETTINGS}
+
+    def resolve(self, curve) -> Resolved:
+        """What to solve for on `curve` (a :class:`afmfit.curves.Curve`), r (value or start)
+        and ν.
+
+        Raises
+        ------
+        InputError
+            r is neither given nor in the file while it is needed.
+        """
+        r, E, t = self.r, self.E, self.t
+        r_file = curve.tip_radius
+        nu = self.nu
+        if nu is None:
+            nu = float(curve.metadata.get("poisson_ratio") or 0.5)
+        notes = []
+        if r is None and E is not None and t is not None:
+            if r_file:
+                notes.append(f"solving for r: the file's tip radius {r_file:.4g} m is only "
+                             "the start")
+            return Resolved(["r"], r_file, E, t, nu, notes, "solved")
+        if r is None:
+            if not r_file:
+                how = (" or add '# tip radius: 5 um' to the file header" if curve.is_table
+                       else "")
+                raise InputError(f"{curve.label}: needs the tip radius: pass --r (m){how}")
+            r, r_source = float(r_file), "file"
+        else:
+            r_source = "option --r"
+        if E is not None and t is None:
+            solve = ["t"]
+        elif t is not None and E is None:
+            solve = ["E"]
+        elif E is None and t is None:
+            solve = ["E", "t"]
+        else:  # r from the file, E and t given
+            solve = ["r"]
+        return Resolved(solve, r, E, t, nu, notes, r_source)
+
+    def delta_max(self, r: float, cap_over_r: float | None) -> float | None:
+        """Deepest indentation fitted (m) with tip radius `r`: the range's upper end, capped
+        at `cap_over_r`·r (the table's depth); None: all."""
+        dm = None
+        if self.range is not None:
+            v, kind = self.range.high, self.range.high_kind
+            dm = v * r if kind == "r" else v
+        if cap_over_r is not None:
+            cap = cap_over_r * r
+            dm = cap if dm is None else min(dm, cap)
+        return dm
+
+    def delta_min(self, r: float) -> float | None:
+        """Shallowest indentation fitted (m) with tip radius `r`; None: from the contact."""
+        if self.range is None or not self.range.low:
+            return None
+        return self.range.low * r if self.range.low_kind == "r" else self.range.low
