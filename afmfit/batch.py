@@ -45,9 +45,19 @@ PROGRESS_MIN = 5
 # paths
 # --------------------------------------------------------------------------------------
 def expand_paths(paths: list[str]) -> list[tuple[str, str | None]]:
-    """(path, problem) pairs: globs and folders expanded (folders: supported files, sorted,
-    recursively); a pattern matching nothing gives (pattern, 'no such file ...'). Items that
-    are not strings (curves loaded by the Python API) pass through as (curve, None)."""
+    """The files to fit: globs and folders expanded (folders: supported files, sorted,
+    recursively).
+
+    Parameters
+    ----------
+    paths : list
+        Files, globs, folders (str); anything else (a loaded curve) passes through.
+
+    Returns
+    -------
+    list of (str or Curve, str or None)
+        (path, None), or (pattern, why) for a pattern, folder or file that gives nothing.
+    """
     from .curves.io import SUPPORTED_SUFFIXES
 
     out: list[tuple[str, str | None]] = []
@@ -200,7 +210,21 @@ def _work(args):
 
 
 def load_file(path: str, *, k=None, invols=None, units=None) -> tuple[list, str | None]:
-    """(curves, None) or ([], message) for one file: never raises for a bad file."""
+    """The curves of one file, never an exception for a bad file.
+
+    Parameters
+    ----------
+    path : str
+    k, invols : float, optional
+        Spring constant (N/m) and InvOLS (m/V) overriding the file's.
+    units : str, optional
+        Units of CSV columns without one.
+
+    Returns
+    -------
+    tuple of (list of Curve, str or None)
+        (curves, None), or ([], the one-line reason the file cannot be read).
+    """
     from .curves import load_curves
 
     try:

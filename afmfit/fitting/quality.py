@@ -69,11 +69,30 @@ def _or_empty(v):
 
 def residual_stats(resid_contact, resid_free, noise_N: float, n_free: int,
                    stiffness=None, spring_constant: float | None = None) -> dict:
-    """Reduced χ² of the contact residuals against the baseline noise (`noise_N` [N]: the
-    RMS of the non-contact residuals, or the given σ when there are fewer than 10), and the
-    lag-1 autocorrelation of the residuals in contact and in the non-contact part (row key
-    ``residual_stats``). `stiffness` dF/dδ [N/m] at the contact points and
-    `spring_constant` [N/m] (None: unknown) scale the expected contact noise."""
+    """Reduced χ² of the contact residuals against the baseline noise, and lag-1
+    autocorrelations (row key ``residual_stats``).
+
+    Parameters
+    ----------
+    resid_contact, resid_free : ndarray
+        Residuals (N) in contact and of the non-contact part.
+    noise_N : float
+        The baseline noise σ (N), used when the non-contact part has fewer than 10 points
+        (else its RMS is).
+    n_free : int
+        Free parameters of the fit.
+    stiffness : ndarray, optional
+        The model's dF/dδ (N/m) at the contact points.
+    spring_constant : float, optional
+        The cantilever's (N/m); with `stiffness` it scales the expected contact noise to
+        σ(1 + S/k). None: unknown.
+
+    Returns
+    -------
+    dict
+        ``chi2_reduced``, ``noise_N`` (N), ``lag1_contact``, ``lag1_baseline``,
+        ``n_contact``.
+    """
     # the noise: the RMS of the fitted non-contact part itself when it has enough points
     # (the preprocessing's robust estimate reads low for correlated, filtered noise)
     if resid_free.size >= 10:
@@ -91,9 +110,20 @@ def residual_stats(resid_contact, resid_free, noise_N: float, n_free: int,
 
 
 def fit_quality(res: FitResult) -> tuple[str, list[str]]:
-    """``("good" | "poor", reasons)`` for a fitted row (thresholds: the ``QUALITY_*``
-    constants and :data:`ADHESION_WARN_FRACTION`). Each reason is one sentence with the
-    measured value; a stage that failed is not itself a reason (it is in `errors`)."""
+    """The quality verdict of a fitted curve.
+
+    Parameters
+    ----------
+    res : FitResult
+        Its R², residual statistics, adhesion, onset sensitivity, intervals and `at_bound`
+        are read (thresholds: the ``QUALITY_*`` constants, ``ADHESION_WARN_FRACTION``).
+
+    Returns
+    -------
+    tuple of (str, list of str)
+        ``"good"`` or ``"poor"``, and the reasons, one sentence each with the measured value
+        (a failed stage is not itself a reason: it is in `errors`).
+    """
     reasons: list[str] = []
     if res.r2 is not None and math.isfinite(res.r2) and res.r2 < QUALITY_R2_MIN:
         reasons.append(f"R² = {res.r2:.3g} < {QUALITY_R2_MIN:g}: the model does not describe "

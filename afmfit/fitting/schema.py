@@ -44,7 +44,7 @@ FIELDS: tuple[Field, ...] = (
     Field("file", "", "string", "the file, as given", True, "{value}"),
     Field("curve", "", _I, "index of the curve in its file (force maps, QI series)", True,
           "#{value}"),
-    Field("solved_for", "", "list", "the deduced parameters, e.g. [\"E\"] or [\"E\", \"t\"]",
+    Field("solved_for", "", _L, "the deduced parameters, e.g. [\"E\"] or [\"E\", \"t\"]",
           True, "solved for {value[0]}"),
     Field("r_m", "m", _N, "tip radius, given or deduced", True, "r = "),
     Field("E_Pa", "Pa", _N, "Young's modulus (E, not E*), given or deduced", True, "E = "),
@@ -133,7 +133,21 @@ DISPLAY = {"m": (1e9, "nm"), "Pa": (1e-3, "kPa"), "N/m": (1e3, "mN/m"), "N": (1e
 
 
 def field(name: str) -> Field:
-    """The declaration of row key `name` (KeyError if it is not one)."""
+    """The declaration of a row key.
+
+    Parameters
+    ----------
+    name : str
+
+    Returns
+    -------
+    Field
+
+    Raises
+    ------
+    KeyError
+        `name` is not a row key.
+    """
     return _BY_NAME[name]
 
 
@@ -175,14 +189,19 @@ class CurveResult:
         return self.row[key]
 
     def __repr__(self) -> str:
-        shown = ", ".join(f"{k}={self.row.get(k)!r}" for k in
-                          ("file", "curve", "solved_for", "r_m", "E_Pa", "t_N_per_m", "error"))
+        shown = ", ".join(f"{k}={getattr(self, k)!r}" for k in _REPR)
         return f"CurveResult({shown})"
 
 
+_REPR = ("file", "curve", "solved_for", "r_m", "E_Pa", "t_N_per_m", "interval_r_m",
+         "interval_E_Pa", "interval_t_N_per_m", "hertz_E_Pa", "sneddon_E_Pa", "error")
+
+
 def _attribute(f: Field) -> property:
-    return property(lambda self: self.row.get(f.name),
-                    doc=f"{f.meaning}" + (f" ({f.unit})" if f.unit else ""))
+    doc = f.meaning + (f" ({f.unit})" if f.unit else "")
+    if f.type.startswith("list") and not f.unit:  # lists of names: empty, never None
+        return property(lambda self: list(self.row.get(f.name) or []), doc=doc)
+    return property(lambda self: self.row.get(f.name), doc=doc)
 
 
 for _f in FIELDS:
@@ -190,8 +209,17 @@ for _f in FIELDS:
 
 
 def columns(rows) -> list[str]:
-    """CSV columns of `rows`: :data:`STABLE_KEYS`, then every other key in order of first
-    appearance."""
+    """The CSV columns of some rows.
+
+    Parameters
+    ----------
+    rows : iterable of dict
+
+    Returns
+    -------
+    list of str
+        :data:`STABLE_KEYS`, then every other key in order of first appearance.
+    """
     keys = list(STABLE_KEYS)
     known = set(keys)
     for row in rows:

@@ -86,8 +86,26 @@ def parse_range(text: str | None) -> FitRange | None:
 
 
 def check_positive(name: str, v, allow_zero: bool = False) -> float | None:
-    """`v` as a float (None stays None); InputError naming option `name` if it is not a
-    positive (with `allow_zero`: non-negative) finite number."""
+    """`v` as a float, checked.
+
+    Parameters
+    ----------
+    name : str
+        The option, for the message (``"--r"``).
+    v : number or None
+        None stays None.
+    allow_zero : bool
+        Whether 0 is allowed.
+
+    Returns
+    -------
+    float or None
+
+    Raises
+    ------
+    InputError
+        Not a positive (with `allow_zero`: non-negative) finite number.
+    """
     if v is None:
         return None
     v = float(v)

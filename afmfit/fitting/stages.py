@@ -33,8 +33,17 @@ STAGE_EXCEPTIONS = (AfmfitError, ArithmeticError, ValueError, IndexError,
 
 
 def stage_message(exc: BaseException) -> str:
-    """One line for a failed stage: the message of an AfmfitError as it is, of anything
-    else its text (never its type name: the row is read by users, not debuggers)."""
+    """One line for a failed stage (never the exception's type name: users read it).
+
+    Parameters
+    ----------
+    exc : BaseException
+
+    Returns
+    -------
+    str
+        An AfmfitError's message as it is; for anything else what went wrong, in words.
+    """
     msg = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
     if isinstance(exc, AfmfitError):
         return msg or "failed"
@@ -47,9 +56,30 @@ def stage_message(exc: BaseException) -> str:
 
 def run_stage(errors: dict[str, str], name: str, fn: Callable[[], Any],
               required: bool = False) -> Any:
-    """``fn()`` with numpy's floating-point warnings off; on failure record
-    ``errors[name]`` and return None, or raise :class:`StageFailed` when `required` (a
-    required stage lets an unexpected exception, a bug, through to the caller)."""
+    """Run one stage, ``fn()``, with numpy's floating-point warnings off.
+
+    Parameters
+    ----------
+    errors : dict
+        Failed stages; on failure ``errors[name]`` gets the :func:`stage_message`.
+    name : str
+        The stage.
+    fn : callable
+        The stage's work, no arguments.
+    required : bool
+        Whether the answer needs this stage.
+
+    Returns
+    -------
+    object or None
+        ``fn()``, or None when it failed (not `required`).
+
+    Raises
+    ------
+    StageFailed
+        A `required` stage failed with one of :data:`STAGE_EXCEPTIONS`; any other exception
+        of a required stage (a bug) goes through unchanged.
+    """
     try:
         with np.errstate(all="ignore"):
             return fn()
@@ -69,8 +99,29 @@ def run_stage(errors: dict[str, str], name: str, fn: Callable[[], Any],
 def bound_message(d, model, fit, fixed: Mapping[str, Any],
                    solve_for: Sequence[str], window: Mapping[str, Any],
                    sneddon_E: float | None = None) -> str | None:
-    """What a fit that ran to a bound says: which parameter, which bound, and the r (or,
-    when r is solved for, the t) the data ask for, from a re-fit with that one freed."""
+    """What a fit that ran to a bound says about the inputs.
+
+    Parameters
+    ----------
+    d : the fitted curve (``_Data``)
+    model : callable
+    fit : ModelFit
+        The fit that ran to a bound.
+    fixed : mapping
+        Its held parameters (SI).
+    solve_for : sequence of str
+    window : mapping
+        ``delta_max``, ``delta_min`` of the fit (m).
+    sneddon_E : float, optional
+        The Sneddon E (Pa), quoted when t ran to its lower bound.
+
+    Returns
+    -------
+    str or None
+        Which parameter ran to which bound, and the r (or, when r is solved for, the t) the
+        data ask for, from a re-fit with that input freed; None when no solved parameter is
+        on a bound.
+    """
     from afmfit.fitting import core as _core  # core imports this module (stage_message)
 
     hit = [p for p in fit.at_bound if p in solve_for and not (

@@ -1,0 +1,158 @@
+"""The row schema is the one description of a row: every field it declares is in the JSON, the
+CSV, the Python API, the user guide (with the same unit) and the CLI summary (or left out of it
+on purpose), and every key a fit writes is declared with its type."""
+
+from __future__ import annotations
+
+import csv
+import json
+import re
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+import afmfit
+from afmfit.cli import main
+from afmfit.cli.fit import _summary
+from afmfit.fitting import core
+from afmfit.fitting.schema import DISPLAY, FIELDS, PARAM_KEY, STABLE_KEYS, CurveResult, field
+
+ROOT = Path(__file__).resolve().parent.parent
+PDMS = str(ROOT / "sample_curves" / "pdms_sharp_tip.csv")  # r = 50 nm, E = 130 kPa
+MAP = str(ROOT / "tests" / "data" / "fmt-jpk-fd_map2x2_extracted.jpk-force-map")
+#: the unit a key's suffix names (longest suffix first)
+SUFFIX = (("_N_per_m", "N/m"), ("_Pa", "Pa"), ("_N", "N"), ("_m", "m"))
+JSON_TYPES = {"number": (int, float), "integer": (int,), "string": (str,), "list": (list,),
+              "object": (dict,)}
+
+
+@pytest.fixture(scope="module")
+def rows():
+    """Rows covering every field: E and t deduced (t determined), r deduced, a calibration, a
+    force map (curve index > 0, t not determined: a bound), a failed side stage, an unreadable
+    file."""
+    out = []
+    out += afmfit.fit(PDMS, r=50e-9).rows
+    out += afmfit.fit(PDMS, E=130e3, t=4.333e-3).rows
+    out += afmfit.fit(PDMS, r=50e-9, t=4.333e-3, k_err=0.05, fit_range="0:0.25r").rows
+    out += afmfit.fit(MAP, r=10e-6, sensitivity=False).rows
+    with pytest.MonkeyPatch.context() as mp:  # a side stage that fails
+        mp.setattr(core, "adhesion_check", lambda *a, **k: 1 / 0)
+        out += afmfit.fit(PDMS, r=50e-9, t=0.0, sensitivity=False).rows
+    out += afmfit.fit(["no/such/file.csv"], r=1e-6).rows
+    return out
+
+
+def test_every_key_written_is_declared_and_every_field_is_written(rows):
+    written = {k for row in rows for k in row}
+    assert written - {f.name for f in FIELDS} == set(), "declare these in fitting/schema.py"
+    assert {f.name for f in FIELDS} - written == set(), "no row has these fields"
+    assert len({f.name for f in FIELDS}) == len(FIELDS)
+
+
+def test_values_have_their_declared_types(rows):
+    for row in rows:
+        for k, v in row.items():
+            kinds = field(k).type.split(" | ")
+            if v is None:
+                assert "null" in kinds, f"{k} is null in {row['file']}"
+                continue
+            ok = any(isinstance(v, JSON_TYPES[t]) and not isinstance(v, bool) or (
+                t == "object" and isinstance(v, dict)) for t in kinds if t != "null")
+            ok = ok or (isinstance(v, bool) and "boolean" in kinds)
+            assert ok, f"{k} = {v!r:.60} is not {field(k).type}"
+
+
+def test_the_unit_is_in_the_key():
+    for f in FIELDS:
+        named = next((u for s, u in SUFFIX if f.name.endswith(s)), "")
+        assert named == (f.unit if f.unit in DISPLAY else ""), f.name
+    assert {PARAM_KEY[p] for p in PARAM_KEY} <= {f.name for f in FIELDS}
+
+
+def _guide_units() -> dict[str, str]:
+    text = (ROOT / "docs" / "user-guide.md").read_text(encoding="utf-8")
+    table = text[text.index("<!-- columns: start -->"):text.index("<!-- columns: end -->")]
+    units = {}
+    for line in table.splitlines():
+        cells = line.split("|")
+        if len(cells) < 4 or not cells[1].strip().startswith("`"):
+            continue
+        keys = re.findall(r"`([A-Za-z0-9_]+)`", cells[1])
+        us = [u.strip() for u in cells[2].split(",")]
+        us = us * len(keys) if len(us) == 1 else us
+        assert len(us) == len(keys), line
+        for k, u in zip(keys, us, strict=True):
+            units[k] = "" if u in ("—", "SI") else u
+    return units
+
+
+def test_the_guide_documents_every_field_with_its_unit():
+    units = _guide_units()
+    for f in FIELDS:
+        assert f.name in units, f"docs/user-guide.md does not document {f.name}"
+        assert units[f.name] == f.unit, f"{f.name}: guide says {units[f.name]!r}, schema {f.unit!r}"
+
+
+def test_json_and_csv_carry_every_field_in_the_schema_order(rows, tmp_path):
+    runner = CliRunner()
+    res = runner.invoke(main, ["fit", PDMS, "--r", "50e-9", "--json"])
+    assert res.exit_code == 0, res.output
+    [row] = json.loads(res.output)
+    assert list(row) == [f.name for f in FIELDS]  # every field, in the schema's order
+    assert row == rows[0]
+    out = tmp_path / "rows.csv"
+    afmfit.api.FitResults(rows).to_csv(out)
+    with open(out, newline="", encoding="utf-8") as fh:
+        header = next(csv.reader(fh))
+    assert tuple(header[:len(STABLE_KEYS)]) == STABLE_KEYS
+    assert set(header) == {f.name for f in FIELDS}
+
+
+def test_the_api_has_every_field_as_an_attribute_with_its_unit(rows):
+    results = afmfit.api.FitResults(rows)
+    frame_cols = set(results.to_dataframe().columns)
+    for f in FIELDS:
+        attr = getattr(CurveResult, f.name)
+        assert isinstance(attr, property) and f.meaning in attr.__doc__
+        if f.unit:
+            assert f"({f.unit})" in attr.__doc__
+        assert f.name in frame_cols
+        for res in results:
+            v = getattr(res, f.name)
+            assert v == res.row.get(f.name) or (v == [] and res.row.get(f.name) is None)
+    assert CurveResult.from_dict(rows[0]).to_dict() == rows[0]
+
+
+def _shown(f, rows) -> list[str]:
+    """The summaries of the rows where field f has a value."""
+    out = []
+    for row in rows:
+        v = row.get(f.name)
+        if v in (None, [], {}) or (f.name == "curve" and v == 0):
+            continue
+        if f.name == "sneddon_interval_E_Pa":  # shown when a fit stopped after Sneddon's
+            row = dict(row, error="stopped", error_stage="model")
+        out.append("\n".join(_summary(row)))
+    return out
+
+
+def test_the_summary_shows_every_field_not_left_out_with_its_unit(rows):
+    for f in FIELDS:
+        if f.summary is None:  # left out of the summary on purpose
+            continue
+        texts = _shown(f, rows)
+        assert texts, f"no row has {f.name}"
+        for row, text in zip([r for r in rows if r.get(f.name) not in (None, [], {})
+                              and not (f.name == "curve" and r[f.name] == 0)], texts,
+                             strict=True):
+            v = row[f.name]
+            assert f.summary.format(value=v) in text, (f.name, text)
+            if f.unit in DISPLAY:
+                scale, unit = DISPLAY[f.unit]
+                want = (f"[{v[0] * scale:.4g}, {v[1] * scale:.4g}]" if isinstance(v, list)
+                        else f"{f.summary}{v * scale:.4g} {unit}")
+                assert want in text, (f.name, want, text)
+                if isinstance(v, list):  # the interval follows the value in its unit
+                    assert re.search(rf"\d {re.escape(unit)} \[", text), (f.name, text)
