@@ -1,6 +1,6 @@
 """`afmfit fit` end to end: JSON keys, CSV output, exit codes, error rows, real files.
 
-The command is exercised through a local click group (the lead registers it in afmfit.cli).
+The command is exercised through a local click group.
 Table-model runs use the default table, or $AFMFIT_TABLE, or /tmp/tab1.h5; they are skipped
 when none exists. Real-file runs use --t 0 (Sneddon), which needs no table.
 """
@@ -18,8 +18,8 @@ import pytest
 from click.testing import CliRunner
 
 from afmfit.batch import STABLE_KEYS, parse_range
+from afmfit.cli.fit import fit
 from afmfit.errors import InputError
-from afmfit.fit_cli import fit
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "tests" / "data"
@@ -76,7 +76,7 @@ def test_json_has_the_stable_keys_and_recovers_E():
     lo, hi = row["interval_E_Pa"]
     assert lo < row["E_Pa"] < hi
     # settings and report material
-    for k in ("onset_method", "onset_value_m", "model", "nu", "contact", "table_path",
+    for k in ("contact_method", "contact_point_m", "model", "nu", "contact", "table_path",
               "table_hash", "afmfit_version", "source_path", "preprocessing", "rms_N", "r2",
               "warnings"):
         assert k in row
@@ -243,7 +243,7 @@ def test_many_files_parallel_by_file_keep_order_and_error_rows(tmp_path):
 
 
 def test_fit_cli_imports_light():
-    code = ("import afmfit.fit_cli, sys; bad = [m for m in ('numpy', 'scipy', 'skfem', "
+    code = ("import afmfit.cli.fit, sys; bad = [m for m in ('numpy', 'scipy', 'skfem', "
             "'matplotlib', 'h5py') if m in sys.modules]; assert not bad, bad")
     subprocess.run([sys.executable, "-c", code], check=True)
 
@@ -261,18 +261,18 @@ def test_no_sensitivity_skips_only_the_onset_refits():
 def test_an_unexpected_error_in_one_curve_is_an_error_row(tmp_path, monkeypatch):
     """A bug hit by one curve (here a TypeError) costs only that curve its result."""
     from afmfit import batch
-    from afmfit import fitting as F
+    from afmfit.fitting import pipeline
 
     for i in range(3):
         shutil.copy(PDMS, tmp_path / f"c{i}.csv")
-    real = F.fit_curve
+    real = pipeline.fit_curve
 
     def flaky(data, **kw):
         if kw.get("label", "").startswith("c1"):
             raise TypeError("boom")
         return real(data, **kw)
 
-    monkeypatch.setattr(F, "fit_curve", flaky)
+    monkeypatch.setattr(pipeline, "fit_curve", flaky)
     rows = batch.fit_paths([str(tmp_path)], r=50e-9, t=0.0, progress=False)
     assert [r["error"] is None for r in rows] == [True, False, True]
     # the message, never the exception's type name (issue 10)

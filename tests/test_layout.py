@@ -28,7 +28,7 @@ MAX_FUNCTION_LINES = 80
 #: layers, top to bottom; a module imports its own layer or lower ones. Keys are dotted
 #: names matched as prefixes at a dot ("afmfit.cli" covers a cli.py and a cli/ package).
 LAYERS = {
-    "afmfit.cli": 5, "afmfit.fit_cli": 5, "afmfit.report_cli": 5, "afmfit.__main__": 5,
+    "afmfit.cli": 5, "afmfit.__main__": 5,
     "afmfit.api": 4, "afmfit.batch": 4, "afmfit.fitting": 4, "afmfit.reporting": 4,
     "afmfit.distributed": 4,
     "afmfit.forcetable": 3, "afmfit.scene": 3,
@@ -43,7 +43,7 @@ LAYERS = {
 NO_FEM = ("skfem", "afmfit.fem", "afmfit.simulation")
 #: the command line's entry and the fit command's module (those that exist): what they import
 #: at import time must not reach NO_FEM
-FIT_COMMAND = ("afmfit.cli", "afmfit.fit_cli", "afmfit.cli.fit")
+FIT_COMMAND = ("afmfit.cli", "afmfit.cli.fit")
 #: the fit engine (packages: with their modules): everything it imports, inside functions
 #: too, must not reach NO_FEM
 FIT_ENGINE = ("afmfit.fitting", "afmfit.batch")
@@ -53,16 +53,12 @@ DRAWING = ("afmfit.reporting.canvas", "afmfit.reporting.summary", "afmfit.report
 
 KNOWN_OFFENDERS = {
     # module length
-    ("afmfit.batch", "<module>"),
     ("afmfit.curves.plaintext", "<module>"),
     ("afmfit.fitting.core", "<module>"),
     # function length
-    ("afmfit.batch", "_fit_one"),
-    ("afmfit.fitting.core", "_fit_stages"),
     ("afmfit.fitting.core", "_held_refits_batched"),
     ("afmfit.fitting.core", "fit_model"),
     # imports against the layers
-    ("afmfit.api", "import afmfit.fit_cli"),
     ("afmfit.forcetable.build", "import afmfit.distributed"),
 }
 
