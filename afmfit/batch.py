@@ -68,7 +68,6 @@ bar on stderr when there are more than a few files or curves.
 
 from __future__ import annotations
 
-import dataclasses
 import glob as _glob
 import math
 import os
@@ -256,118 +255,6 @@ def _table_model(settings):
     return load_table(settings["table"]).force
 
 
-def _rss_of(fit) -> float:
-    return float(fit.rms_N) ** 2 * fit.n_points
-
-
-def _rss_held(prepared, model, params, z0, window) -> tuple[float, int]:
-    """RSS of model(params) on the curve with the contact held at z0 (no free parameter),
-    on the fit window (dict of delta_max, delta_min; see fitting.fit_model)."""
-    import numpy as np
-
-    from .fitting import fit_window
-
-    z, f = prepared.tip_position_m, prepared.force_N
-    keep = fit_window(z, z0, window.get("delta_max"), window.get("delta_min"))
-    d, f = z0 - z[keep], f[keep]
-    pred = np.zeros_like(d)
-    m = d > 0
-    if np.any(m):
-        pred[m] = model(d[m], **params)
-    return float(np.sum((pred - f) ** 2)), int(d.size)
-
-
-def _profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
-                 e_bounds=None):
-    """RSS with t fixed (in `fixed`), E re-fitted if `free_E` (within `e_bounds`, the main
-    fit's), contact free unless held."""
-    from . import fitting as F
-
-    if not free_E and onset_held:
-        return _rss_held(prepared, model, fixed, z0, window)[0]
-    kw = {"contact_point_m": z0} if onset_held else {"start_contact_m": z0}
-    fit = F.fit_model(prepared, model, {"E": E0} if free_E else {}, fixed,
-                      n_grid=3, bounds=e_bounds if free_E else None, **window, **kw)
-    return _rss_of(fit)
-
-
-def _t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held, z0,
-                   window, rss_min, thresh, e_bounds=None):
-    """Largest t with RSS_profile(t) − RSS_min ≤ thresh (log grid in τ); None if not found."""
-    import numpy as np
-
-    from . import reference
-
-    estar = float(reference.reduced_modulus(E0, nu))
-    taus = np.geomspace(1e-4, 1e3, 36)
-    prev_t, prev_g = 0.0, None
-    for tau in taus:
-        t = float(tau * r * estar)
-        fixed = dict(base_fixed, t=t)
-        if not free_E:
-            fixed["E"] = E0
-        try:
-            g = _profile_rss(prepared, model, fixed, free_E, onset_held, z0, window,
-                             E0, e_bounds) - rss_min - thresh
-        except AfmfitError:
-            return None
-        if g > 0:
-            if prev_g is None or prev_t <= 0:
-                return t
-            w = -prev_g / (g - prev_g)  # linear in log t between the two grid points
-            return float(math.exp(math.log(prev_t) + w * (math.log(t) - math.log(prev_t))))
-        prev_t, prev_g = t, g
-    return None
-
-
-def _calibration(prepared, model, res, solve, fixed, settings, window):
-    """Sensitivities of ln p to the force scale and r; widened intervals (module docstring)."""
-    from . import fitting as F
-
-    eF = math.hypot(settings.get("k_err") or 0.0, settings.get("invols_err") or 0.0)
-    er = settings.get("r_err") or 0.0
-    if eF == 0 and er == 0:
-        return None
-    h = 0.01
-    start = {p: getattr(res, _PARAM_KEY[p]) for p in solve}
-    if any(v is None for v in start.values()):
-        return None
-    # from the main fit, within its bounds
-    bnd = {p: tuple(v) for p, v in (res.fit_bounds or {}).items() if p in start}
-    base = F.fit_model(prepared, model, start, fixed, contact_point_m=res.contact_point_m,
-                       bounds=bnd or None, **window)
-    out = {"force_scale_rel_err": eF, "r_rel_err": er, "method": "refit (contact held), "
-           "1 % steps; added in quadrature in log space", "parameters": {}}
-    scaled = dataclasses.replace(prepared, force_N=prepared.force_N * (1 + h))
-    fF = F.fit_model(scaled, model, start, fixed, contact_point_m=res.contact_point_m,
-                     bounds=bnd or None, **window)
-    fr = None
-    if er and "r" in fixed:
-        fixed_r = dict(fixed, r=fixed["r"] * (1 + h))
-        fr = F.fit_model(prepared, model, start, fixed_r, contact_point_m=res.contact_point_m,
-                         bounds=bnd or None, **window)
-    q = F._tq(max(res.n_points - len(solve) - 1, 1), 0.95)
-    for p in solve:
-        v0 = base.values[p]
-        sF = math.log(fF.values[p] / v0) / math.log1p(h)
-        sr = math.log(fr.values[p] / v0) / math.log1p(h) if fr is not None else 0.0
-        cal = math.hypot(sF * eF, sr * er)
-        key = "interval_" + _PARAM_KEY[p]
-        iv = getattr(res, key)
-        v = getattr(res, _PARAM_KEY[p])
-        info = {"S_force": sF, "S_r": sr, "se_log_calibration": cal}
-        if iv and iv[0] and iv[0] > 0 and v:
-            se_stat = math.log(iv[1] / iv[0]) / (2 * q)
-            se_tot = math.hypot(se_stat, cal)
-            w = se_tot / se_stat if se_stat > 0 else 1.0
-            new = [float(v * (iv[0] / v) ** w), float(v * (iv[1] / v) ** w)]
-            info.update(se_log_statistical=se_stat, interval_statistical=list(iv),
-                        widening=w)
-            setattr(res, key, new)
-        out["parameters"][p] = info
-    return out
-
-
 def _delta_max_for(fit_range, r, cap_over_r):
     dm = None
     if fit_range is not None:
@@ -513,9 +400,9 @@ def _fit_one(curve, settings, how, row, F, prepare):
             # already made: the table at t = 0 is Sneddon (to 4e-10)
             rss0 = res.sneddon_rms_N ** 2 * res.sneddon_n_points
         else:
-            rss0 = _profile_rss(prepared, model, fixed0 if free_E else dict(fixed0, E=E),
-                                free_E, onset_held, res.contact_point_m, window, E0,
-                                e_bounds)
+            rss0 = F.intervals.profile_rss(
+                prepared, model, fixed0 if free_E else dict(fixed0, E=E), free_E,
+                onset_held, res.contact_point_m, window, E0, e_bounds)
         rss_min = min(rss_min, rss0)
         lr = rss0 - rss_min
         row["tension_lr"] = {"delta_rss_over_s2": lr / s2, "threshold": q * q}
@@ -523,10 +410,10 @@ def _fit_one(curve, settings, how, row, F, prepare):
         wide = bool(iv and iv[0] > 0 and iv[1] / iv[0] > UNDETERMINED_FACTOR ** 2)
         if not (lr < thresh or wide):
             return None
-        ub = _t_upper_bound(prepared, model, {k: v for k, v in fixed.items() if k != "t"},
-                            free_E=free_E, E0=E0, r=res_r, nu=nu, onset_held=onset_held,
-                            z0=res.contact_point_m, window=window, rss_min=rss_min,
-                            thresh=thresh, e_bounds=e_bounds)
+        ub = F.intervals.t_upper_bound(
+            prepared, model, {k: v for k, v in fixed.items() if k != "t"}, free_E=free_E,
+            E0=E0, r=res_r, nu=nu, onset_held=onset_held, z0=res.contact_point_m,
+            window=window, rss_min=rss_min, thresh=thresh, e_bounds=e_bounds)
         why = (f"t is not determined: tension changes the force by less than the noise "
                f"(RSS(t = 0) − RSS_min = {lr / s2:.2g} s² < {q * q:.2g} s²)"
                if lr < thresh else "t is not determined: its interval spans more than a "
@@ -576,7 +463,8 @@ def _fit_one(curve, settings, how, row, F, prepare):
         cal_model, cal_fixed = model, fixed
         if res.model == "sneddon (t = 0)":
             cal_fixed = dict(fixed, t=0.0)
-        return _calibration(prepared, cal_model, res, solved, cal_fixed, settings, window)
+        return F.intervals.calibration_intervals(prepared, cal_model, res, solved, cal_fixed,
+                                                 settings, window)
 
     cal = F.run_stage(errors, "calibration", calibration)
     if "calibration" in errors:

@@ -17,6 +17,9 @@ import numpy as np
 import pytest
 
 from afmfit import fitting as F
+from afmfit.fitting import diagnostics, engine
+from afmfit.fitting.data import _data
+from afmfit.fitting.problem import _Problem
 from afmfit import reference as R
 from afmfit.curves import load_curves
 from afmfit.errors import InputError
@@ -163,7 +166,7 @@ def test_onset_sensitivity_hertz():
     # the default unit shift is the depth at which the force reaches the noise σ
     unit = shifts[3]
     assert F.hertz_model(unit, RADIUS, held.values["E"], NU) == pytest.approx(
-        F._data((z, f)).noise, rel=1e-3
+        _data((z, f)).noise, rel=1e-3
     )
     # an earlier onset (positive shift) means deeper indentation for the same force: lower E
     assert np.all(np.diff(values) < 0)
@@ -289,8 +292,8 @@ def test_errors():
 
 # ---- analytic derivatives and the Gauss-Newton path --------------------------------------
 def _problem(model, names, fixed, z, f, contact=None):
-    d = F._data((z, f))
-    return F._Problem(z, f, model, names, [True] * len(names), [1.0] * len(names), fixed,
+    d = _data((z, f))
+    return _Problem(z, f, model, names, [True] * len(names), [1.0] * len(names), fixed,
                       contact, zref=Z_C, L=float(np.ptp(z)), w=d.noise)
 
 
@@ -319,7 +322,7 @@ def test_analytic_jacobian_equals_central_differences(which):
     J = prob.jac(theta)
     prob_fd = _problem(model, ["E"], fixed, z, f)
     prob_fd.grad = None
-    Jn = F._central_jacobian(prob_fd.resid, theta, np.full(2, -np.inf), np.full(2, np.inf),
+    Jn = engine.central_jacobian(prob_fd.resid, theta, np.full(2, -np.inf), np.full(2, np.inf),
                              rel=1e-7)
     for k in range(2):
         assert np.abs(J[:, k] - Jn[:, k]).max() <= 1e-5 * np.abs(Jn[:, k]).max()
@@ -333,7 +336,7 @@ def test_gauss_newton_and_least_squares_agree(monkeypatch):
     z, f = synthetic(tab.force, seed=12, r=RADIUS, E=E_TRUE, t=T_TRUE, nu=NU,
                      contact="frictionless")
     gn = F.fit_model((z, f), tab.force, {"E": None}, fixed)
-    monkeypatch.setattr(F.core, "_gauss_newton", lambda *a, **k: None)
+    monkeypatch.setattr(engine, "gauss_newton_one", lambda *a, **k: None)
     ls = F.fit_model((z, f), tab.force, {"E": None}, fixed)
     assert gn.message == "Gauss-Newton converged" and gn.message != ls.message
     assert gn.values["E"] == pytest.approx(ls.values["E"], rel=1e-6)
@@ -351,12 +354,9 @@ def test_lean_onset_sensitivity_equals_full_refits():
                      contact="frictionless")
     kw = dict(contact_point_m=Z_C, shift_m=2e-9, shifts=(-3, -2, -1, 0, 1, 2, 3))
     s1, lean = F.onset_sensitivity((z, f), tab.force, {"E": E_TRUE}, fixed, **kw)
-    held = F._held_refit
-    try:  # the table's gradient takes array parameters: all shifts in one batched solve
-        F._held_refit = None
+    with pytest.MonkeyPatch.context() as mp:  # the table's gradient takes array
+        mp.setattr(diagnostics, "_held_refit", None)  # parameters: one batched solve
         _, batched = F.onset_sensitivity((z, f), tab.force, {"E": E_TRUE}, fixed, **kw)
-    finally:
-        F._held_refit = held
     np.testing.assert_array_equal(batched, lean)
     s2, full = F.onset_sensitivity((z, f), tab.force, {"E": E_TRUE}, fixed, n_grid=9, **kw)
     assert np.array_equal(s1, s2) and np.all(np.isfinite(lean))

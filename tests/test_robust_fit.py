@@ -22,6 +22,7 @@ from hypothesis import strategies as st
 
 from afmfit import batch, reference, synthetic
 from afmfit import fitting as F
+from afmfit.fitting.problem import _Problem
 from afmfit.fit_cli import _summary
 from afmfit.table import _membrane_log_ratio_grad, load_table
 
@@ -72,7 +73,7 @@ def _clean(rows, capfd):
 def test_from_theta_cannot_overflow():
     """θ far outside the physical range (an unbounded solver step) maps to the bound."""
     z = np.linspace(1e-6, 0, 50)
-    prob = F._Problem(z, np.zeros(50), F.hertz_model, ["E"], [True], [1.0], {"r": R},
+    prob = _Problem(z, np.zeros(50), F.hertz_model, ["E"], [True], [1.0], {"r": R},
                       None, zref=0.5e-6, L=1e-6, w=1e-12)
     vals, _ = prob.from_theta(np.array([1e4, 0.0]))
     assert vals["E"] == pytest.approx(F.PHYSICAL_BOUNDS["E"][1])

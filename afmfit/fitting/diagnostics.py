@@ -1,0 +1,259 @@
+"""Diagnostics of a fit: onset sensitivity, apparent E against depth, adhesion, and the
+seed's eq. 3 cross-check of the power-law exponent."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from afmfit.curves import Prepared
+from afmfit.errors import AfmfitError, InputError
+
+from .data import CurveLike, _as_prepared, _data, _retract_of
+from .modelfit import ModelFit, fit_model
+from .models import as_force_model
+from .refits import _held_refit, _held_refits_batched, _log_set
+from .start import _noise_depth
+
+#: pull-off force, as a fraction of the maximum indentation force, above which we warn
+ADHESION_WARN_FRACTION = 0.10
+#: default multiples of the unit shift in :func:`onset_sensitivity`
+DEFAULT_SHIFTS = (-3, -2, -1, 0, 1, 2, 3)
+
+
+def noise_shift_m(fit: ModelFit, model, noise_N: float) -> float:
+    """The baseline noise width as a distance: depth at which the fitted force reaches σ."""
+    return _noise_depth(model, fit.params, noise_N, max(fit.delta_max_m, 1e-12))
+
+
+def onset_sensitivity(
+    data: CurveLike,
+    model,
+    params: Mapping[str, float | None],
+    fixed: Mapping[str, Any] | None = None,
+    *,
+    contact_point_m: float,
+    parameter: str | None = None,
+    shift_m: float | None = None,
+    shifts: Sequence[float] = DEFAULT_SHIFTS,
+    value_at_zero: float | None = None,
+    **kw,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Re-fit `parameter` with the onset held at ``contact_point_m + k·shift_m`` (seed fig. 12).
+
+    `shifts`: the multiples k. `shift_m`: the unit shift (default: the baseline noise width
+    as a distance, :func:`noise_shift_m`, from a fit at `contact_point_m`). A positive shift
+    moves the contact away from the sample (earlier onset, deeper indentation). The other
+    free parameters are re-fitted at each onset. `value_at_zero`: the value at shift 0 when
+    already known (the fit at `contact_point_m` with the onset free), used instead of a
+    re-fit. Returns (shift_m, value) arrays; NaN where a fit failed.
+    """
+    parameter = parameter or next(iter(params))
+    if parameter not in params:
+        raise InputError(f"onset sensitivity: '{parameter}' is not a free parameter")
+    start = dict(params)
+    if shift_m is None:
+        base = fit_model(data, model, params, fixed, contact_point_m=contact_point_m, **kw)
+        shift_m = noise_shift_m(base, model, _data(data).noise)
+        start = {k: base.values[k] for k in params}
+    ks = np.asarray(shifts, dtype=float)
+    out = np.full(ks.size, np.nan)
+    lean = set(kw) <= {"delta_max", "delta_min", "log_params", "bounds"} and all(
+        v is not None for v in start.values())
+    d = _data(data) if lean else None
+    todo = [i for i in range(ks.size) if not (ks[i] == 0 and value_at_zero is not None)]
+    pre_solved: dict[float, dict[str, float]] = {}
+    fm = as_force_model(model)
+    if lean and todo and fm.grad is not None and fm.array_params:
+        got = _held_refits_batched(d, fm, start, fixed or {}, contact_point_m,
+                                   ks[todo] * shift_m, **kw)
+        if got is not None:
+            out[todo] = got[:, list(start).index(parameter)]
+            if value_at_zero is not None:
+                out[ks == 0] = float(value_at_zero)
+            if np.all(np.isfinite(out)):
+                return ks * shift_m, out
+            # the ones the batch left: one at a time below, keeping the batch's others
+            for j, i in enumerate(todo):
+                if np.all(np.isfinite(got[j])) and ks[i] != 0:
+                    pre_solved[float(ks[i])] = dict(zip(start, got[j], strict=True))
+    _one_at_a_time(data, d, model, start, fixed, contact_point_m, shift_m, ks, out,
+                   parameter, value_at_zero, pre_solved, lean, kw)
+    return ks * shift_m, out
+
+
+def _one_at_a_time(data, d, model, start, fixed, z0, shift_m, ks, out, parameter,
+                   value_at_zero, pre_solved, lean, kw) -> None:
+    """The re-fits the batch did not give, from the unshifted onset outwards, each started
+    from its solved neighbours (filling `out`; NaN where a fit failed)."""
+    order = sorted(range(ks.size), key=lambda i: (abs(ks[i]), ks[i]))
+    solved: dict[float, dict[str, float]] = {0.0: dict(start), **pre_solved}
+    for i in order:
+        k = float(ks[i])
+        if k == 0 and value_at_zero is not None:
+            out[i] = float(value_at_zero)
+            continue
+        if k in pre_solved:
+            out[i] = pre_solved[k][parameter]
+            continue
+        near = min(solved, key=lambda q: (abs(q - k), -abs(q)))
+        guess = dict(solved[near])
+        back = near - math.copysign(1.0, k) if near != 0 else None
+        if back is not None and back in solved and lean:
+            # linear extrapolation from the two solved neighbours (log values in log space)
+            for n in start:
+                a, b = solved[near][n], solved[back][n]
+                guess[n] = (a * a / b if n in _log_set(kw) and a > 0 and b > 0
+                            else 2 * a - b)
+        try:
+            if lean:
+                vals = _held_refit(d, model, guess, fixed or {}, z0 + k * shift_m, **kw)
+            else:
+                vals = fit_model(data, model, start, fixed, contact_point_m=z0 + k * shift_m,
+                                 **kw).values
+        except AfmfitError:
+            continue
+        solved[k] = {n: vals[n] for n in start}
+        out[i] = vals[parameter]
+
+
+def apparent_E(
+    data: CurveLike,
+    contact_point_m: float,
+    r: float,
+    nu: float = 0.5,
+    *,
+    depths_m: Sequence[float] | None = None,
+    n: int = 20,
+    min_points: int = 5,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Apparent Hertz E against depth: E fitted on 0 < δ ≤ δ_max, contact held, for growing δ_max.
+
+    Closed-form least squares on F = c δ^1.5, E = 3 c (1−ν²) / (4 sqrt r). Default depths:
+    `n` geometrically spaced values from the depth that holds `min_points` contact points to
+    the deepest indentation. A depth-dependent E (decreasing with depth) is the signature of
+    surface tension (or of a wrong contact point). Returns (depth_m, E_app_Pa).
+    """
+    d = _data(data)
+    delta = contact_point_m - d.z
+    m = delta > 0
+    dd, ff = delta[m], d.f[m]
+    if dd.size < min_points:
+        raise InputError(f"{d.label}: {dd.size} points in contact; need {min_points}")
+    order = np.argsort(dd)
+    dd, ff = dd[order], ff[order]
+    if depths_m is None:
+        lo, hi = dd[min_points - 1], dd[-1]
+        depths = np.geomspace(lo, hi, n) if hi > lo else np.array([hi])
+    else:
+        depths = np.asarray(depths_m, dtype=float)
+    g = dd**1.5
+    cg2 = np.concatenate(([0.0], np.cumsum(g * g)))
+    cgf = np.concatenate(([0.0], np.cumsum(g * ff)))
+    k = np.searchsorted(dd, depths * (1 + 1e-12), side="right")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        c = np.where(k > 0, cgf[k] / cg2[k], np.nan)
+    E = 0.75 * c * (1.0 - nu * nu) / math.sqrt(r)
+    return depths, E
+
+
+def adhesion_check(
+    data: CurveLike,
+    retract: CurveLike | None = None,
+    *,
+    contact_point_m: float | None = None,
+    warn_fraction: float = ADHESION_WARN_FRACTION,
+) -> dict[str, Any]:
+    """Snap-in and pull-off forces; a warning when pull-off is not small against max force.
+
+    Snap-in: the most negative approach force before contact (z > contact point, or before
+    the force starts its final rise when no contact is given); pull-off: the most negative
+    force of the retract segment (a Curve's own retract when `retract` is None). Both ≤ 0
+    (0: none). The warning is set when |pull-off| > `warn_fraction` × the maximum approach
+    force: the fitted models have no tip–sample adhesion.
+    """
+    d = _data(data)
+    fmax = float(np.max(d.f))
+    if contact_point_m is not None:
+        pre = d.z > contact_point_m
+    else:
+        imax = int(np.argmax(d.f))
+        pre = np.arange(d.f.size) < imax
+    snap = float(min(0.0, np.min(d.f[pre]))) if np.any(pre) else 0.0
+    ret = retract if retract is not None else _retract_of(data)
+    pull = None
+    if ret is not None:
+        rp = _as_prepared(ret, "retract") if not isinstance(ret, Prepared) else ret
+        pull = float(min(0.0, np.min(rp.force_N)))
+    ratio = abs(pull) / fmax if (pull is not None and fmax > 0) else None
+    warning = None
+    # a pull-off within the noise (5 σ of the baseline) is noise, not adhesion
+    if ratio is not None and ratio > warn_fraction and abs(pull) > 5.0 * d.noise:
+        warning = (
+            f"adhesion: pull-off force {pull:.3g} N is {100 * ratio:.0f} % of the maximum "
+            f"indentation force {fmax:.3g} N (> {100 * warn_fraction:.0f} %); the model has no "
+            "tip-sample adhesion, so E and t are biased"
+        )
+    return {
+        "snap_in_N": snap,
+        "pull_off_N": pull,
+        "max_force_N": fmax,
+        "pull_off_fraction": ratio,
+        "noise_N": d.noise,
+        "warning": warning,
+    }
+
+
+class Eq3Check(NamedTuple):
+    """τ from [Seed] eq. 3 (NaN outside its range) and an explanation when not usable."""
+
+    tau: float
+    message: str | None
+
+
+_SNEDDON_B: list[float] = []
+
+
+def _sneddon_b() -> float:
+    """b of the canonical power-law fit of a pure Sneddon curve (≈ 1.49), cached."""
+    if not _SNEDDON_B:
+        from afmfit import reference
+
+        _SNEDDON_B.append(reference.canonical_powerlaw(
+            lambda dl: reference.sneddon_force(dl, 1.0, 1.0), 1.0).b)
+    return _SNEDDON_B[0]
+
+
+def seed_eq3_crosscheck(b: float, se_b: float | None = None) -> Eq3Check:
+    """The seed's eq. 3 estimate ``τ = 0.2 {0.41/(b − 1.09) − 1}^1.15``, guarded.
+
+    NaN with a message for b ≥ 1.5 or b ≤ 1.09 (outside the formula). Eq. 3 is a Boltzmann
+    fit of b(τ) whose τ = 0 end is the Hertz b = 1.5; a pure Sneddon curve already gives
+    b ≈ 1.49 on [0, r/4], so a b within ~2 se_b (or 0.005) of that value gets τ but with the
+    message that tension is not detectable by eq. 3.
+    """
+    from afmfit import reference
+
+    b = float(b)
+    if not np.isfinite(b):
+        return Eq3Check(float("nan"), "eq. 3: b is not finite")
+    lo = reference.SEED_EQ3["b_min"]
+    hi = lo + reference.SEED_EQ3["span"]
+    if b >= hi:
+        return Eq3Check(float("nan"), f"eq. 3 needs b < {hi:g} (got b = {b:.4f}): no tension "
+                        "detectable, use Hertz/Sneddon")
+    if b <= lo:
+        return Eq3Check(float("nan"), f"eq. 3 needs b > {lo:g} (got b = {b:.4f}): outside the "
+                        "range of the seed's fit")
+    tau = float(reference.seed_eq3_tau(b))
+    bs = _sneddon_b()
+    tol = max(2.0 * se_b, 0.005) if se_b is not None and np.isfinite(se_b) else 0.005
+    if b >= bs - tol:
+        return Eq3Check(tau, f"b = {b:.4f} is within {tol:.3g} of the pure Sneddon value "
+                        f"{bs:.4f}: tension not detectable by eq. 3 (τ = {tau:.3g} is an upper "
+                        "estimate of geometry, not tension)")
+    return Eq3Check(tau, None)
+

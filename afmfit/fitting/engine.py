@@ -1,0 +1,307 @@
+"""The bounded least-squares engine: one projected Gauss–Newton loop for a batch of problems.
+
+The same loop solves one curve's fit (K = 1) and the K onset-held re-fits of a curve at once;
+two :class:`GNPolicy` presets keep the stopping rules each had (see
+docs/method/fitting-engine.md). ``scipy.optimize.least_squares`` (Levenberg–Marquardt, then
+trust-region reflective) takes over when Gauss–Newton cannot make progress or the model has
+no analytic gradient; scipy is imported only then.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from afmfit.errors import AfmfitError
+
+#: largest Gauss-Newton step of the batched re-fits in θ (log parameters: e-folds)
+_MAX_STEP = 2.0
+#: residual returned for parameter values outside the model's range (see :func:`solve`)
+_PENALTY = 1e8
+
+
+class _NonFinite(AfmfitError):
+    """The model returned NaN/inf: outside its range or a bad parameter value."""
+
+
+class _Solved(NamedTuple):
+    """What fit_model reads of a least_squares result, for the Gauss-Newton path."""
+
+    success: bool
+    message: str
+
+
+@dataclass(frozen=True)
+class GNPolicy:
+    """Stopping rules of :func:`gauss_newton`.
+
+    `tol`: a step changing no component of θ by more than this ends a problem (taken without
+    evaluating the model again). `max_steps`: accepted steps per problem before it fails;
+    `max_passes`: trial rounds of the whole batch (None: unlimited). `max_step`: trust radius
+    in θ (None: none). `stop_on_small_move`: an accepted move of at most `tol` also ends a
+    problem. `stall_factor`: when the step halving reaches λ < 1e-3, a problem whose full step
+    is within ``stall_factor · tol`` counts as converged, else as failed.
+    """
+
+    tol: float
+    max_steps: int | None = None
+    max_passes: int | None = None
+    max_step: float | None = None
+    stop_on_small_move: bool = False
+    stall_factor: float = 0.0
+
+
+def single_policy(tol: float, max_iter: int) -> GNPolicy:
+    """One warm-started fit: at most `max_iter` accepted steps, no trust radius."""
+    return GNPolicy(tol=tol, max_steps=max_iter, stop_on_small_move=True, stall_factor=1e3)
+
+
+#: the batched onset-held re-fits: 30 trial rounds, steps of at most _MAX_STEP in θ (a
+#: re-fit running to a bound walks there in a few accepted steps instead of many halvings)
+BATCH_POLICY = GNPolicy(tol=1e-6, max_passes=30, max_step=_MAX_STEP)
+
+#: (cost, g = Jᵀr, H = JᵀJ) of the problems selected by a boolean mask, at θ[mask]
+Evaluate = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
+
+
+def _feasible(th, step, lb, ub):
+    """Per row, the largest fraction (<= 1) of `step` that keeps θ inside [lb, ub];
+    components already on a bound (frozen by the projected step) do not limit it."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        room = np.where(step < 0, (lb - th) / step, np.where(step > 0, (ub - th) / step,
+                                                             np.inf))
+    room = np.where(room > 1e-12, room, np.inf)
+    return np.minimum(1.0, room.min(axis=1))
+
+
+def _gn_step(g, H, th, lb, ub, max_step):
+    """Projected Gauss-Newton steps (K, p): a component on its bound whose descent
+    direction leaves the box is frozen, so a fit that runs to a bound converges there."""
+    frozen = ((th <= lb + 1e-12) & (g > 0)) | ((th >= ub - 1e-12) & (g < 0))
+    if np.any(frozen):
+        H = H.copy()
+        g = np.where(frozen, 0.0, g)
+        fr = frozen[:, :, None] | frozen[:, None, :]
+        H[fr] = 0.0
+        idx = np.arange(th.shape[1])
+        H[:, idx, idx] = np.where(frozen, 1.0, H[:, idx, idx])
+    st = np.linalg.solve(H, -g[..., None])[..., 0]
+    if max_step is not None:
+        big = np.abs(st).max(axis=1, keepdims=True)
+        st = st * np.minimum(1.0, max_step / np.maximum(big, 1e-300))
+    return st
+
+
+def _finite_rows(g, H) -> np.ndarray:
+    return np.isfinite(g).all(axis=1) & np.isfinite(H).all(axis=(1, 2))
+
+
+def gauss_newton(evaluate: Evaluate, theta0, lb, ub, policy: GNPolicy):
+    """Minimise K least-squares problems of p parameters each within the box [lb, ub].
+
+    Parameters
+    ----------
+    evaluate : callable
+        ``evaluate(theta, active) -> (cost, g, H)`` for the problems selected by the boolean
+        mask `active` (K,), at ``theta[active]`` (`theta` is (K, p)): cost ``rᵀr`` (inf
+        where the model cannot be evaluated), gradient ``Jᵀr`` and Gauss-Newton matrix
+        ``JᵀJ``, one row per active problem.
+    theta0 : ndarray, shape (K, p)
+        Starting points (scaled parameters).
+    lb, ub : ndarray, shape (p,)
+        Bounds of θ, shared by the K problems.
+    policy : GNPolicy
+        Stopping rules.
+
+    Returns
+    -------
+    theta : ndarray, shape (K, p)
+    converged : ndarray of bool, shape (K,)
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        If a Gauss-Newton matrix is singular (the caller falls back).
+    """
+    th = np.array(theta0, dtype=float)
+    K = th.shape[0]
+    cost, g, H = evaluate(th, np.ones(K, dtype=bool))
+    failed = ~(np.isfinite(cost) & _finite_rows(g, H))
+    done = np.zeros(K, dtype=bool)
+    steps = np.zeros(K, dtype=int)
+    step = np.zeros_like(th)
+    if np.any(~failed):
+        step[~failed] = _gn_step(g[~failed], H[~failed], th[~failed], lb, ub, policy.max_step)
+    lam = np.ones(K)
+    tol = policy.tol
+    passes = 0
+    while policy.max_passes is None or passes < policy.max_passes:
+        passes += 1
+        small = ~done & ~failed & (np.abs(step).max(axis=1) <= tol)
+        th[small] = np.clip(th[small] + step[small], lb, ub)
+        done |= small
+        if (done | failed).all():
+            break
+        act = ~done & ~failed
+        trial = th.copy()
+        # along the step only as far as the box allows (clipping would turn it)
+        trial[act] = np.clip(th[act] + (lam[act] * _feasible(th[act], step[act], lb, ub))[
+            :, None] * step[act], lb, ub)
+        ct, gt, Ht = np.full(K, np.inf), np.zeros_like(g), np.zeros_like(H)
+        ct[act], gt[act], Ht[act] = evaluate(trial, act)
+        acc = act & (ct <= cost * (1.0 + 1e-12))
+        # no better point within tol of the current one: converged (at a bound)
+        stuck = act & ~acc & (np.abs(lam[:, None] * step).max(axis=1) <= tol)
+        done |= stuck
+        if policy.stop_on_small_move:
+            done |= acc & (np.abs(trial - th).max(axis=1) <= tol)
+        th[acc], cost[acc], g[acc], H[acc] = trial[acc], ct[acc], gt[acc], Ht[acc]
+        lam[acc] = 1.0
+        steps[acc] += 1
+        if policy.max_steps is not None:
+            failed |= acc & ~done & (steps >= policy.max_steps)
+        failed |= acc & ~done & ~_finite_rows(g, H)
+        upd = acc & ~done & ~failed
+        if np.any(upd):
+            step[upd] = _gn_step(g[upd], H[upd], th[upd], lb, ub, policy.max_step)
+        lam[act & ~acc & ~stuck] *= 0.5
+        low = act & ~done & (lam < 1e-3)
+        if policy.stall_factor:
+            done |= low & (np.abs(step).max(axis=1) <= policy.stall_factor * tol)
+        failed |= low & ~done
+    return th, done
+
+
+def gauss_newton_one(prob, theta0, lb, ub, tol: float = 1e-8, max_iter: int = 25):
+    """:func:`gauss_newton` on one warm-started problem with an analytic gradient.
+
+    One model-and-gradient evaluation per iteration (``least_squares`` evaluates the model
+    and its Jacobian separately and, started this close, spends most of its time in set-up).
+    Returns θ, or None when it cannot make progress (the caller then uses :func:`solve`'s
+    ``least_squares``).
+    """
+
+    def evaluate(th, act):
+        try:
+            r, J = prob._with_jac(th[0])
+        except _NonFinite:
+            return np.array([math.inf]), np.full((1, th.shape[1]), np.nan), np.full(
+                (1, th.shape[1], th.shape[1]), np.nan)
+        return np.array([float(r @ r)]), (J.T @ r)[None], (J.T @ J)[None]
+
+    try:
+        th, ok = gauss_newton(evaluate, np.asarray(theta0, dtype=float)[None, :], lb, ub,
+                              single_policy(tol, max_iter))
+    except np.linalg.LinAlgError:
+        return None
+    return th[0] if ok[0] else None
+
+
+def central_jacobian(fun, theta, lb, ub, rel=1e-5):
+    """Central-difference Jacobian of `fun` at `theta`, the steps kept within [lb, ub]."""
+    n = theta.size
+    cols = []
+    for i in range(n):
+        h = rel * max(1.0, abs(theta[i]))
+        up = min(theta[i] + h, ub[i])
+        dn = max(theta[i] - h, lb[i])
+        tu, td = theta.copy(), theta.copy()
+        tu[i], td[i] = up, dn
+        cols.append((fun(tu) - fun(td)) / (up - dn))
+    return np.column_stack(cols)
+
+
+def _least_squares(prob, x0, free, lb, ub, max_nfev, tol):
+    """scipy's least_squares on the free components: LM first (with a gradient), else TRF."""
+    from scipy.optimize import least_squares
+
+    n_res = prob.z.size
+
+    def fun(x):
+        th = x0.copy()
+        th[free] = x
+        try:
+            return prob.resid(th)
+        except (_NonFinite, AfmfitError):
+            # outside the model's range (e.g. a table's tau or delta/r): a huge, flat
+            # residual makes the trust region reject the step instead of aborting
+            return np.full(n_res, _PENALTY)
+
+    jac: Any = "2-point"
+    if prob.grad is not None:
+        def jac(x):
+            th = x0.copy()
+            th[free] = x
+            try:
+                return prob.jac(th)[:, free]
+            except (_NonFinite, AfmfitError):
+                return np.zeros((n_res, int(free.sum())))
+
+    res = None
+    if prob.grad is not None:
+        # Levenberg-Marquardt (MINPACK) first: a third of the overhead of the trust-region
+        # reflective method; kept only if it ends inside the bounds
+        try:
+            res = least_squares(fun, x0[free], method="lm", jac=jac, x_scale=1.0,
+                                xtol=tol, ftol=tol, gtol=tol,
+                                max_nfev=None if max_nfev is None else 2 * max_nfev)
+        except ValueError:
+            res = None
+        if res is not None and not (np.all(res.x >= lb[free]) and np.all(res.x <= ub[free])
+                                    and res.cost < 0.5 * _PENALTY ** 2 * 1e-3):
+            res = None
+    if res is None:
+        res = least_squares(
+            fun, x0[free], bounds=(lb[free], ub[free]), method="trf", jac=jac,
+            x_scale=1.0, xtol=tol, ftol=tol, gtol=tol, max_nfev=max_nfev,
+        )
+    return res
+
+
+def solve(prob, theta0, lb, ub, hold=(), max_nfev=None, tol=1e-10):
+    """Minimise `prob`'s residuals over the components of θ not in `hold`, within [lb, ub].
+
+    Parameters
+    ----------
+    prob : afmfit.fitting.problem._Problem
+        Residuals and Jacobian in the scaled parameters θ.
+    theta0 : ndarray
+        Start (moved inside the bounds by 1e-9 of their span).
+    lb, ub : ndarray
+        Bounds of θ.
+    hold : sequence of int
+        Components held at their start values.
+    max_nfev : int, optional
+        Evaluation budget of ``least_squares``.
+    tol : float
+        Tolerance (``xtol = ftol = gtol``; Gauss-Newton uses max(tol, 1e-7) in θ).
+
+    Returns
+    -------
+    tuple
+        ``(theta, cost, result)``: cost ``½ rᵀr``; `result` has ``success`` and ``message``
+        (None when nothing was free).
+    """
+    theta0 = np.asarray(theta0, dtype=float)
+    free = np.array([i not in hold for i in range(theta0.size)])
+    if not np.any(free):
+        return theta0.copy(), prob.cost(theta0), None
+    span = ub - lb
+    pad = np.where(np.isfinite(span), 1e-9 * span, 1e-9)
+    x0 = np.clip(theta0, lb + pad, ub - pad)
+    if prob.grad is not None and not hold:
+        # analytic gradient: Gauss-Newton first (one model call per iteration); θ to 1e-7
+        # (E to 1e-7 relative, the contact to 1e-7 of the z range) is far below the
+        # statistical errors; the contact point makes convergence only linear
+        th = gauss_newton_one(prob, x0, lb, ub, tol=max(tol, 1e-7), max_iter=60)
+        if th is not None:
+            r = prob.resid(th)
+            return th, 0.5 * float(r @ r), _Solved(True, "Gauss-Newton converged")
+    res = _least_squares(prob, x0, free, lb, ub, max_nfev, tol)
+    th = x0.copy()
+    th[free] = res.x
+    return th, float(res.cost), res

@@ -1,0 +1,77 @@
+"""Convenience fits: the power law ``F = a δ^b`` and E from Hertz or Sneddon."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from afmfit.errors import AfmfitError, InputError
+
+from .data import CurveLike, _data
+from .modelfit import ModelFit, fit_model
+from .models import as_force_model, hertz_model, sneddon_model
+
+
+def powerlaw(data: CurveLike, contact_point_m: float, *, r: float | None = None,
+             delta_max: float | None = None):
+    """Power law ``F = a δ^b`` on 0 < δ ≤ δ_max (default r/4), unweighted on F.
+
+    Returns (:class:`afmfit.reference.PowerLawFit`, deepest δ used [m]).
+    """
+    from afmfit import reference
+
+    if delta_max is None:
+        if r is None:
+            raise InputError("power law: give delta_max or the tip radius r (δ_max = r/4)")
+        delta_max = 0.25 * float(r)
+    d = _data(data)
+    delta = contact_point_m - d.z
+    m = (delta > 0) & (delta <= delta_max)
+    if int(m.sum()) < 3:
+        raise InputError(
+            f"{d.label}: only {int(m.sum())} points with 0 < δ ≤ {delta_max:.3g} m for the power "
+            "law; need at least 3"
+        )
+    if int(np.sum(m & (d.f > 0))) < 3:
+        raise InputError(f"{d.label}: fewer than 3 points with a positive force in 0 < δ ≤ "
+                         f"{delta_max:.3g} m for the power law")
+    return reference.powerlaw_fit(delta[m], d.f[m]), float(np.max(delta[m]))
+
+
+def hertz_E_Pa(data: CurveLike, r: float, nu: float = 0.5, **kw) -> ModelFit:
+    """Hertz (paraboloid) fit of E, contact point free unless `contact_point_m` is given.
+
+    ``F = 4/3 E/(1−ν²) sqrt(r) δ^1.5`` — what nanite / JPK DP report. `kw` go to
+    :func:`fit_model`.
+    """
+    return fit_model(data, hertz_model, {"E": None}, {"r": r, "nu": nu}, **kw)
+
+
+def sneddon_E_Pa(data: CurveLike, r: float, nu: float = 0.5, start_E: float | None = None,
+                 **kw) -> ModelFit:
+    """Sneddon (exact rigid sphere) fit of E, contact point free unless given; `start_E`: a
+    first guess of E (default: from the Hertz scan)."""
+    return fit_model(data, sneddon_model, {"E": start_E}, {"r": r, "nu": nu}, **kw)
+
+
+def _matched_E(model, fixed, E0: float, f_ref: float, depth: float, steps: int = 2) -> float:
+    """E at which ``model(depth, E=E, **fixed)`` equals `f_ref` (a start value): `steps`
+    fixed-point steps E <- E f_ref/F(E), the first exact for a force proportional to E, the
+    next ones closing in when tension makes it sub-linear. E0 if that fails."""
+    E = float(E0)
+    force = as_force_model(model).force
+    if not (depth > 0 and f_ref > 0 and E > 0):
+        return E0
+    try:
+        for _ in range(steps):
+            with np.errstate(all="ignore"):
+                f = float(np.asarray(force(np.array([depth]), E=E, **fixed))[0])
+            if not (f > 0 and math.isfinite(f)):
+                return E0
+            E *= f_ref / f
+    except AfmfitError:
+        return E0
+    return E if E > 0 and math.isfinite(E) else E0
+
+

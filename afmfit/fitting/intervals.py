@@ -1,0 +1,224 @@
+"""Confidence intervals of a fit: Student-t quantile, sandwich covariance, profile likelihood,
+the t-identifiability profile of the batch and the calibration widening.
+
+Method: docs/method/fitting-engine.md ("Intervals"). scipy is imported inside the functions
+that need it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from afmfit.errors import AfmfitError
+
+from .data import fit_window
+
+#: a fitted parameter's row key (SI) in the batch's rows
+_ROW_KEY = {"E": "E_Pa", "t": "t_N_per_m", "r": "r_m"}
+
+
+def _tq(dof: int, level: float) -> float:
+    """Two-sided Student-t quantile for `level` with `dof` degrees of freedom."""
+    from scipy.special import stdtrit
+
+    return float(stdtrit(max(dof, 1), 0.5 + 0.5 * level))
+
+
+def sandwich_covariance(J: np.ndarray, rfit: np.ndarray, n: int, dof: int):
+    """HC1 ("sandwich") covariance of θ from the Jacobian `J` and residuals `rfit` at the
+    optimum: ``(JᵀJ)⁺ Jᵀ diag(r²) J (JᵀJ)⁺ · n/dof``.
+
+    Parameters
+    ----------
+    J : ndarray, shape (n, p)
+        Residual Jacobian in θ (non-finite entries are treated as 0).
+    rfit : ndarray, shape (n,)
+        Scaled residuals.
+    n, dof : int
+        Number of points and degrees of freedom.
+
+    Returns
+    -------
+    cov : ndarray, shape (p, p)
+    cond : float
+        Condition number of JᵀJ (inf when singular or not finite).
+    """
+    with np.errstate(all="ignore"):
+        JTJ = J.T @ J
+    if not np.all(np.isfinite(JTJ)):
+        # never hand NaN/inf to LAPACK (it prints to stderr): no interval from this J
+        cond, pinv = np.inf, np.full(JTJ.shape, np.nan)
+        J = np.where(np.isfinite(J), J, 0.0)
+    else:
+        try:  # one SVD for the condition number and the pseudo-inverse
+            U, sv, Vt = np.linalg.svd(JTJ)
+            cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else np.inf
+            keep = sv > 1e-15 * sv[0]
+            pinv = (Vt[keep].T / sv[keep]) @ U[:, keep].T
+        except np.linalg.LinAlgError:
+            cond, pinv = np.inf, np.full(JTJ.shape, np.nan)
+    # in contact the residual noise is (1 + S/k) x the baseline's, S = dF/dδ (the deflection
+    # noise enters the tip position z = h - d too): one s² for all points would make E's
+    # interval ~10 % too narrow
+    meat = (J * (rfit * rfit)[:, None]).T @ J
+    return pinv @ meat @ pinv * (n / dof), cond
+
+
+def _profile_interval(prob, theta, j, lb, ub, rss_min, thresh, h0, max_expand=12):
+    """Profile-likelihood limits of θ_j: where RSS_prof(θ_j) − RSS_min = thresh (scaled)."""
+    from scipy.optimize import brentq
+
+    notes: list[str] = []
+    cache = {"theta": theta.copy()}
+
+    def g(v):
+        th0 = cache["theta"].copy()
+        th0[j] = v
+        th, cost, _ = prob.solve(th0, lb, ub, hold=(j,), tol=1e-9)
+        cache["theta"] = th
+        return 2.0 * cost - rss_min - thresh
+
+    limits = []
+    for sign in (-1.0, 1.0):
+        cache["theta"] = theta.copy()
+        a, h = theta[j], h0
+        b = None
+        for _ in range(max_expand):
+            v = theta[j] + sign * h
+            if v <= lb[j] or v >= ub[j]:
+                v = lb[j] if sign < 0 else ub[j]
+                if g(v) < 0:
+                    notes.append("profile interval reaches the parameter bound")
+                    limits.append(v)
+                    b = None
+                    break
+                b = v
+                break
+            if g(v) > 0:
+                b = v
+                break
+            a = v
+            h *= 2.0
+        else:
+            notes.append("profile interval: no crossing found; open-ended")
+            limits.append(theta[j] + sign * h)
+            continue
+        if b is None:
+            continue
+        cache["theta"] = theta.copy()
+        lo_, hi_ = sorted((a, b))
+        root = brentq(g, lo_, hi_, xtol=1e-4 * h0, rtol=1e-10) if lo_ != hi_ else lo_
+        limits.append(root)
+    return min(limits), max(limits), notes
+
+
+def rss_of_fit(fit) -> float:
+    """RSS [N²] of a :class:`ModelFit` (rms² · n)."""
+    return float(fit.rms_N) ** 2 * fit.n_points
+
+
+def rss_held(prepared, model, params, z0, window) -> tuple[float, int]:
+    """RSS of model(params) on the curve with the contact held at z0 (no free parameter),
+    on the fit window (dict of delta_max, delta_min; see fitting.fit_model)."""
+    z, f = prepared.tip_position_m, prepared.force_N
+    keep = fit_window(z, z0, window.get("delta_max"), window.get("delta_min"))
+    d, f = z0 - z[keep], f[keep]
+    pred = np.zeros_like(d)
+    m = d > 0
+    if np.any(m):
+        pred[m] = model(d[m], **params)
+    return float(np.sum((pred - f) ** 2)), int(d.size)
+
+
+def profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
+                 e_bounds=None):
+    """RSS with t fixed (in `fixed`), E re-fitted if `free_E` (within `e_bounds`, the main
+    fit's), contact free unless held."""
+    from .modelfit import fit_model  # modelfit imports this module
+
+    if not free_E and onset_held:
+        return rss_held(prepared, model, fixed, z0, window)[0]
+    kw = {"contact_point_m": z0} if onset_held else {"start_contact_m": z0}
+    fit = fit_model(prepared, model, {"E": E0} if free_E else {}, fixed,
+                      n_grid=3, bounds=e_bounds if free_E else None, **window, **kw)
+    return rss_of_fit(fit)
+
+
+def t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held, z0,
+                   window, rss_min, thresh, e_bounds=None):
+    """Largest t with RSS_profile(t) − RSS_min ≤ thresh (log grid in τ); None if not found."""
+    from afmfit import reference
+
+    estar = float(reference.reduced_modulus(E0, nu))
+    taus = np.geomspace(1e-4, 1e3, 36)
+    prev_t, prev_g = 0.0, None
+    for tau in taus:
+        t = float(tau * r * estar)
+        fixed = dict(base_fixed, t=t)
+        if not free_E:
+            fixed["E"] = E0
+        try:
+            g = profile_rss(prepared, model, fixed, free_E, onset_held, z0, window,
+                             E0, e_bounds) - rss_min - thresh
+        except AfmfitError:
+            return None
+        if g > 0:
+            if prev_g is None or prev_t <= 0:
+                return t
+            w = -prev_g / (g - prev_g)  # linear in log t between the two grid points
+            return float(math.exp(math.log(prev_t) + w * (math.log(t) - math.log(prev_t))))
+        prev_t, prev_g = t, g
+    return None
+
+
+def calibration_intervals(prepared, model, res, solve, fixed, settings, window):
+    """Sensitivities of ln p to the force scale and r; widened intervals (module docstring)."""
+    from .modelfit import fit_model  # modelfit imports this module
+
+    eF = math.hypot(settings.get("k_err") or 0.0, settings.get("invols_err") or 0.0)
+    er = settings.get("r_err") or 0.0
+    if eF == 0 and er == 0:
+        return None
+    h = 0.01
+    start = {p: getattr(res, _ROW_KEY[p]) for p in solve}
+    if any(v is None for v in start.values()):
+        return None
+    # from the main fit, within its bounds
+    bnd = {p: tuple(v) for p, v in (res.fit_bounds or {}).items() if p in start}
+    base = fit_model(prepared, model, start, fixed, contact_point_m=res.contact_point_m,
+                       bounds=bnd or None, **window)
+    out = {"force_scale_rel_err": eF, "r_rel_err": er, "method": "refit (contact held), "
+           "1 % steps; added in quadrature in log space", "parameters": {}}
+    scaled = dataclasses.replace(prepared, force_N=prepared.force_N * (1 + h))
+    fF = fit_model(scaled, model, start, fixed, contact_point_m=res.contact_point_m,
+                     bounds=bnd or None, **window)
+    fr = None
+    if er and "r" in fixed:
+        fixed_r = dict(fixed, r=fixed["r"] * (1 + h))
+        fr = fit_model(prepared, model, start, fixed_r, contact_point_m=res.contact_point_m,
+                         bounds=bnd or None, **window)
+    q = _tq(max(res.n_points - len(solve) - 1, 1), 0.95)
+    for p in solve:
+        v0 = base.values[p]
+        sF = math.log(fF.values[p] / v0) / math.log1p(h)
+        sr = math.log(fr.values[p] / v0) / math.log1p(h) if fr is not None else 0.0
+        cal = math.hypot(sF * eF, sr * er)
+        key = "interval_" + _ROW_KEY[p]
+        iv = getattr(res, key)
+        v = getattr(res, _ROW_KEY[p])
+        info = {"S_force": sF, "S_r": sr, "se_log_calibration": cal}
+        if iv and iv[0] and iv[0] > 0 and v:
+            se_stat = math.log(iv[1] / iv[0]) / (2 * q)
+            se_tot = math.hypot(se_stat, cal)
+            w = se_tot / se_stat if se_stat > 0 else 1.0
+            new = [float(v * (iv[0] / v) ** w), float(v * (iv[1] / v) ** w)]
+            info.update(se_log_statistical=se_stat, interval_statistical=list(iv),
+                        widening=w)
+            setattr(res, key, new)
+        out["parameters"][p] = info
+    return out
+
+

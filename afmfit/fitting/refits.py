@@ -1,0 +1,128 @@
+"""The onset-held re-fits of a fit (the onset sensitivity): one at a time, or all shifts of
+a curve at once through the batched Gauss–Newton engine."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from afmfit.errors import AfmfitError, InputError
+
+from .data import _Data, fit_window
+from .engine import BATCH_POLICY, _NonFinite, gauss_newton, gauss_newton_one
+from .models import as_force_model
+from .problem import POSITIVE_PARAMS, _bounds, _Problem
+
+
+def _log_set(kw) -> set:
+    lp = kw.get("log_params")
+    return set(POSITIVE_PARAMS if lp is None else lp)
+
+
+class _Stacked:
+    """The K re-fits at contact points z0s, stacked point by point: one model-gradient call
+    for all of them per evaluation (parameters given per point)."""
+
+    def __init__(self, d: _Data, model, names, logs, scales, fixed, z0s, keeps):
+        self.model, self.names, self.logs, self.scales = model, names, logs, scales
+        self.fixed, self.noise = fixed, d.noise
+        self.sizes = np.array([int(k.sum()) for k in keeps])
+        self.seg = np.repeat(np.arange(z0s.size), self.sizes)
+        zc = np.concatenate([d.z[k] for k in keeps])
+        self.fc = np.concatenate([d.f[k] for k in keeps])
+        self.dl = z0s[self.seg] - zc
+
+    def __call__(self, th, act):
+        """(cost, g = Jᵀr, H = JᵀJ) of the problems in `act` (bool, K) at θ[act]."""
+        pts = act[self.seg]                                   # the points of those problems
+        p, logs, scales = len(self.names), self.logs, self.scales
+        v = np.where(logs, np.exp(th[act]), th[act] * scales)  # (K_act, p) SI values
+        va = v[np.cumsum(act)[self.seg[pts]] - 1]
+        with np.errstate(all="ignore"):
+            try:
+                pred, _, parts = self.model.grad(
+                    self.dl[pts], wrt=tuple(self.names),
+                    **{n: va[:, i] for i, n in enumerate(self.names)}, **self.fixed)
+            except AfmfitError as exc:
+                raise _NonFinite(str(exc)) from None
+        r = (pred - self.fc[pts]) / self.noise
+        J = np.zeros((int(pts.sum()), p))
+        for i, n in enumerate(self.names):
+            J[:, i] = parts[n] * (va[:, i] if logs[i] else scales[i]) / self.noise
+        if not (np.isfinite(r).all() and np.isfinite(J).all()):
+            raise _NonFinite("non-finite model values in the batched re-fits")
+        offs = np.concatenate([[0], np.cumsum(self.sizes[act])[:-1]])
+        cost = np.add.reduceat(r * r, offs)
+        g = np.add.reduceat(J * r[:, None], offs, axis=0)
+        H = np.add.reduceat(J[:, :, None] * J[:, None, :], offs, axis=0)
+        return cost, g, H
+
+
+def _held_refits_batched(d: _Data, model, start, fixed, z0, shifts_m, delta_max=None,
+                         delta_min=None, log_params=None, bounds=None) -> np.ndarray | None:
+    """The onset-held re-fits at z0 + shifts_m, all at once: SI values (K, p), or None.
+
+    :func:`engine.gauss_newton` on the stacked problems (:data:`engine.BATCH_POLICY`), the
+    model's gradient taking one parameter value per point (``array_params``); started from
+    the linear response dθ/dz0 of the fit at z0. Same windows and bounds as
+    :func:`_held_refit` (tests: equal to 1e-6). None when any problem cannot make progress:
+    the caller re-fits one at a time; NaN rows for those that did not converge.
+    """
+    model = as_force_model(model)
+    log_set = set(POSITIVE_PARAMS if log_params is None else log_params)
+    names = list(start)
+    p = len(names)
+    logs = np.array([n in log_set for n in names])
+    scales = np.array([1.0 if lg else (abs(start[n]) or 1.0) for n, lg in zip(
+        names, logs, strict=True)])
+    z0s = z0 + np.asarray(shifts_m, dtype=float)
+    keeps = [fit_window(d.z, zc, delta_max, delta_min) for zc in z0s]
+    if any(int(k.sum()) < 3 + p for k in keeps):
+        return None
+    L = max(float(np.ptp(d.z)), 1e-12)
+    keep0 = fit_window(d.z, z0, delta_max, delta_min)
+    prob0 = _Problem(d.z[keep0], d.f[keep0], model, names, list(logs), list(scales),
+                     fixed, None, zref=float(z0), L=L, w=d.noise)
+    lb, ub = _bounds(prob0, start, bounds, prob0.z)
+    lb, ub = lb[:p], ub[:p]
+    th0 = prob0.to_theta(start, float(z0))
+    try:
+        # start: the linear response of the free parameters to the contact point at z0
+        J0 = prob0.jac(th0)
+        if not np.all(np.isfinite(J0)):
+            return None
+        slope = np.linalg.lstsq(J0[:, :p], -J0[:, p], rcond=None)[0] / L
+        th = np.clip(th0[:p][None, :] + np.outer(z0s - z0, slope), lb, ub)
+        stacked = _Stacked(d, model, names, logs, scales, fixed, z0s, keeps)
+        th, done = gauss_newton(stacked, th, lb, ub, BATCH_POLICY)
+    except (_NonFinite, AfmfitError, np.linalg.LinAlgError):
+        return None
+    out = np.where(logs, np.exp(np.clip(th, -700.0, 700.0)), th * scales)
+    out[~done] = np.nan  # not converged: the caller re-fits these one at a time
+    return out
+
+
+def _held_refit(d: _Data, model, start, fixed, z0, delta_max=None, delta_min=None,
+                log_params=None, bounds=None) -> dict[str, float]:
+    """The free parameters re-fitted with the contact held at z0: what
+    ``fit_model(..., contact_point_m=z0).values`` returns, without its intervals."""
+    log_set = set(POSITIVE_PARAMS if log_params is None else log_params)
+    names = list(start)
+    keep = fit_window(d.z, z0, delta_max, delta_min)
+    z, f = d.z[keep], d.f[keep]
+    if z.size < 3 + len(names):
+        raise InputError(f"{d.label}: {z.size} points in the fit window")
+    prob = _Problem(z, f, model, names, [n in log_set for n in names],
+                    [1.0 if n in log_set else (abs(start[n]) or 1.0) for n in names],
+                    fixed, float(z0), zref=float(z0), L=max(float(np.ptp(z)), 1e-12),
+                    w=d.noise)
+    lb, ub = _bounds(prob, start, bounds, z)
+    theta0 = np.clip(prob.to_theta(start, None), lb, ub)
+    # tol 1e-6 in the log parameters: the shifted values are shown to a few digits
+    theta = gauss_newton_one(prob, theta0, lb, ub, tol=1e-6) if prob.grad is not None \
+        else None
+    if theta is None:
+        try:
+            theta, _, _ = prob.solve(theta0, lb, ub, tol=1e-8)
+        except _NonFinite as exc:
+            raise InputError(f"{d.label}: {exc}") from None
+    return prob.from_theta(theta)[0]

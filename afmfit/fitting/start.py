@@ -1,0 +1,188 @@
+"""Start values of a fit: the global Hertz scan of the contact point, initial parameters, the
+quick start and the grid of starting contact points."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from afmfit.errors import InputError
+
+from .data import _Data, _onset_guesses
+from .engine import _PENALTY, _NonFinite
+from .models import as_force_model
+from .problem import _Problem
+
+
+def _hertz_profile(z, f, z0s):
+    """For each contact point in z0s: (RSS, c) of the best ``c·max(z0−z, 0)^1.5``."""
+    g = np.maximum(z0s[:, None] - z[None, :], 0.0)
+    g *= np.sqrt(g)                                    # δ^1.5 (faster than ** 1.5)
+    gg = np.einsum("ij,ij->i", g, g)
+    gf = g @ f
+    with np.errstate(divide="ignore", invalid="ignore"):
+        c = np.where(gg > 0, gf / gg, 0.0)
+    rss = float(np.dot(f, f)) - np.where(gg > 0, c * gf, 0.0)
+    return rss, c
+
+
+#: one-entry cache of :func:`_hertz_scan` (fit_curve scans the same curve for Hertz,
+#: Sneddon and the main model): (z, f, n1, n2, result)
+_SCAN_CACHE: list = []
+
+
+def _hertz_scan(z, f, n1: int = 201, n2: int = 101) -> tuple[float, float]:
+    """Global scan of the contact point for Hertz: returns (z0, c), F ≈ c δ^1.5, c > 0."""
+    if _SCAN_CACHE:
+        cz, cf, c1, c2, out = _SCAN_CACHE[0]
+        if (c1, c2) == (n1, n2) and cz.shape == z.shape and cf.shape == f.shape and \
+                np.array_equal(cz, z) and np.array_equal(cf, f):
+            return out
+    out = _hertz_scan_uncached(z, f, n1, n2)
+    _SCAN_CACHE[:] = [(np.array(z, copy=True), np.array(f, copy=True), n1, n2, out)]
+    return out
+
+
+def _hertz_scan_uncached(z, f, n1: int, n2: int) -> tuple[float, float]:
+    lo, hi = float(np.min(z)), float(np.max(z))
+    z0s = np.linspace(lo, hi, n1)
+    rss, c = _hertz_profile(z, f, z0s)
+    rss = np.where(c > 0, rss, np.inf)
+    i = int(np.argmin(rss))
+    step = (hi - lo) / (n1 - 1)
+    z0s = np.linspace(max(lo, z0s[i] - 2 * step), min(hi, z0s[i] + 2 * step), n2)
+    rss, c = _hertz_profile(z, f, z0s)
+    rss = np.where(c > 0, rss, np.inf)
+    i = int(np.argmin(rss))
+    z0 = float(z0s[i])
+    if 0 < i < n2 - 1 and np.all(np.isfinite(rss[i - 1:i + 2])):
+        # vertex of the parabola through the grid minimum and its neighbours (the fits
+        # started from it refine the contact point; kept only if it lowers the RSS)
+        r0, r1, r2 = rss[i - 1], rss[i], rss[i + 1]
+        den = r0 - 2.0 * r1 + r2
+        if den > 0:
+            zv = z0 + 0.5 * (z0s[1] - z0s[0]) * (r0 - r2) / den
+            rv, cv = _hertz_profile(z, f, np.array([zv]))
+            if cv[0] > 0 and rv[0] <= r1:
+                return float(zv), float(cv[0])
+    return z0, float(c[i])
+
+
+def _noise_depth(model, values: Mapping[str, Any], sigma: float, dmax: float) -> float:
+    """Depth at which the model force first reaches σ (the noise width as a distance)."""
+    dmax = max(float(dmax), 1e-15)
+    d = dmax * np.logspace(-6, 0, 241)
+    with np.errstate(all="ignore"):
+        F = np.asarray(as_force_model(model).force(d, **values), dtype=float)
+    ok = np.isfinite(F)
+    above = np.flatnonzero(ok & (F >= sigma))
+    if above.size == 0:
+        return dmax
+    k = int(above[0])
+    if k == 0:
+        return float(d[0])
+    # log-log interpolation between d[k-1] and d[k]
+    f1, f2 = F[k - 1], F[k]
+    if f1 > 0 and f2 > f1:
+        w = (math.log(sigma) - math.log(f1)) / (math.log(f2) - math.log(f1))
+        return float(math.exp(math.log(d[k - 1]) + w * (math.log(d[k]) - math.log(d[k - 1]))))
+    return float(d[k])
+
+def _initial_values(params, fixed, d: _Data, z0h: float, ch: float) -> dict[str, float]:
+    """Initial values; None for E / E_star / t is replaced from the Hertz scan."""
+    r = params.get("r", fixed.get("r"))
+    nu = float(fixed.get("nu", params.get("nu", 0.5)) or 0.5)
+    out = {}
+    estar = None
+    if r is not None and r and ch > 0:
+        estar = 0.75 * ch / math.sqrt(float(r))
+    for name, v in params.items():
+        if v is not None:
+            out[name] = float(v)
+            continue
+        if estar is None:
+            raise InputError(
+                f"{d.label}: no initial value for '{name}' and no tip radius to estimate one"
+            )
+        if name == "E":
+            out[name] = estar * (1.0 - nu * nu)
+        elif name == "E_star":
+            out[name] = estar
+        elif name == "t":
+            out[name] = 0.05 * float(r) * estar
+        else:
+            raise InputError(f"{d.label}: give an initial value for parameter '{name}'")
+    return out
+
+#: a first fit whose reduced chi-square (residuals in units of the baseline noise) is below
+#: this is consistent with the noise: the grid of starting contact points is skipped
+QUICK_CHI2 = 1.5
+
+
+def _quick_start(prob: _Problem, values0, z0, lb, ub, rss_hertz):
+    """One full fit from the best single guess of the contact point: (θ, result), or None
+    unless good.
+
+    "Good": consistent with the noise (reduced chi-square <= :data:`QUICK_CHI2`), or at
+    least as good as the global Hertz optimum `rss_hertz` (scan over every contact point).
+    Otherwise the caller falls back to the grid of :func:`_start`.
+    """
+    zlo, zhi = float(np.min(prob.z)), float(np.max(prob.z))
+    if not zlo < z0 <= zhi:
+        return None
+    j = prob.size - 1
+    try:
+        th0 = np.clip(prob.to_theta(values0, z0), lb, ub)
+        if prob.grad is None:  # finite differences: a cheap sub-fit first pays off
+            th0, _, _ = prob.solve(th0, lb, ub, hold=(j,),
+                                   max_nfev=20 * max(len(prob.names), 1), tol=1e-6)
+        th, cost, res = prob.solve(th0, lb, ub)
+    except (_NonFinite, ValueError, FloatingPointError, InputError):
+        return None
+    if not np.isfinite(cost) or cost >= 0.5 * _PENALTY ** 2:
+        return None
+    dof = max(prob.z.size - prob.size, 1)
+    if 2.0 * cost / dof <= QUICK_CHI2:
+        return th, res
+    if rss_hertz is not None and 2.0 * cost * prob.w ** 2 <= rss_hertz * (1.0 + 1e-3):
+        return th, res
+    return None
+
+
+def _start(prob: _Problem, values0, z0h, lb, ub, d: _Data, n_grid: int, extra) -> np.ndarray:
+    """Robust start: grid of contact points (other parameters sub-fitted), best one."""
+    if not prob.contact_free:
+        return np.clip(prob.to_theta(values0, None), lb, ub)
+    # grid half-width: several noise depths, at least a tenth of the indentation range
+    dmax = max(z0h - float(np.min(prob.z)), 1e-12)
+    try:
+        dn = _noise_depth(prob.model, {**values0, **prob.fixed}, d.noise, dmax)
+    except Exception:  # noqa: BLE001 - a start heuristic only
+        dn = 0.05 * dmax
+    half = max(5.0 * dn, 0.1 * dmax)
+    cands = list(z0h + half * np.linspace(-1.0, 1.0, max(n_grid, 1)))
+    if n_grid <= 1:
+        cands = [z0h]
+    cands += list(extra) + _onset_guesses(d)
+    zlo, zhi = float(np.min(prob.z)), float(np.max(prob.z))
+    best = None
+    j = prob.size - 1
+    nfev = 20 * max(len(prob.names), 1)
+    for c in cands:
+        if not zlo < c <= zhi:
+            continue
+        th0 = prob.to_theta(values0, c)
+        th0 = np.clip(th0, lb, ub)
+        try:
+            th, cost, _ = prob.solve(th0, lb, ub, hold=(j,), max_nfev=nfev, tol=1e-6)
+        except (_NonFinite, ValueError, FloatingPointError, InputError):
+            continue
+        if best is None or cost < best[1]:
+            best = (th, cost)
+    if best is None:
+        raise InputError(f"{d.label}: the model could not be evaluated at any starting point")
+    return best[0]
+
