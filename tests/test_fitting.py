@@ -17,12 +17,12 @@ import numpy as np
 import pytest
 
 from afmfit import fitting as F
-from afmfit.fitting import diagnostics, engine
-from afmfit.fitting.data import _data
-from afmfit.fitting.problem import _Problem
 from afmfit import reference as R
 from afmfit.curves import load_curves
 from afmfit.errors import InputError
+from afmfit.fitting import diagnostics, engine
+from afmfit.fitting.data import _data
+from afmfit.fitting.problem import _Problem
 
 RADIUS = 2e-6  # m
 E_TRUE = 5e3  # Pa

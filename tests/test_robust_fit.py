@@ -22,8 +22,8 @@ from hypothesis import strategies as st
 
 from afmfit import batch, reference, synthetic
 from afmfit import fitting as F
-from afmfit.fitting.problem import _Problem
 from afmfit.fit_cli import _summary
+from afmfit.fitting.problem import _Problem
 from afmfit.table import _membrane_log_ratio_grad, load_table
 
 R, NU, K = 1e-6, 0.5, 0.05

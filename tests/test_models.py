@@ -1,0 +1,149 @@
+"""Force-model conformance: every registered model (and the force-table adapter) honours the
+ForceModel protocol, and a model defined outside the package fits through fit_model.
+
+Checks per model, at its declared example parameters: finite force for δ from −r/10 to r/4
+(zero out of contact for the contact laws), the analytic derivatives against central
+differences (relative step 1e-6, agreement to 1e-6 of the largest value: the truncation error
+of the difference is ~1e-12 relative, rounding ~1e-10), declared units and bounds, and a
+synthetic round trip (seeded noise of 1 % of the maximum force, 700 points): the fitted E
+(and t) within 4 standard errors of the truth.
+"""
+
+import numpy as np
+import pytest
+
+from afmfit import fitting as F
+from afmfit.errors import InputError
+from afmfit.fitting import models as M
+
+SIGMA_REL = 0.01
+N_POINTS = 700
+
+
+def _table_model_or_skip():
+    from afmfit.table import default_table_path, load_table
+
+    if not default_table_path().exists():
+        pytest.skip("no shipped table")
+    return M.as_force_model(load_table().force)
+
+
+def _model(name):
+    return _table_model_or_skip() if name == "table" else M.get_model(name)
+
+
+MODELS = M.available_models() + ["table"]
+
+
+def _depths(model):
+    r = model.example.get("r", 1e-6)
+    return np.linspace(-0.1 * r, 0.25 * r, 201)
+
+
+def test_the_builtin_models_are_registered():
+    assert {"hertz", "sneddon", "tension_first_order"} <= set(M.available_models())
+    assert M.get_model("sneddon") is F.sneddon_model
+    with pytest.raises(InputError, match="hertz"):
+        M.get_model("no-such-model")
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_declared_units_bounds_and_example(name):
+    model = _model(name)
+    assert set(model.fit_params) <= set(model.params)
+    assert set(model.units) == set(model.params)
+    for p in model.fit_params:
+        lo, hi = model.bounds[p]
+        assert 0 <= lo < hi and model.units[p] in ("m", "Pa", "N/m")
+        assert lo < model.example[p] < hi
+    assert set(model.example) <= set(model.params)
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_force_is_finite_and_zero_out_of_contact(name):
+    model = _model(name)
+    d = _depths(model)
+    f = np.asarray(model.force(d, **model.example))
+    assert f.shape == d.shape and np.all(np.isfinite(f))
+    assert np.all(f[d <= 0] == 0.0) and np.all(f[d > 0] > 0)
+    F_, Fd, parts = model.grad(d, wrt=model.fit_params, **model.example)
+    np.testing.assert_array_equal(F_, f)
+    for arr in (Fd, *parts.values()):
+        assert np.all(np.isfinite(arr)) and np.all(arr[d <= 0] == 0.0)
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_analytic_gradient_equals_central_differences(name):
+    model = _model(name)
+    ex = dict(model.example)
+    d = _depths(model)
+    d = d[d > 0.02 * d.max()]
+    F_, Fd, parts = model.grad(d, wrt=model.fit_params, **ex)
+    h = 1e-6 * d
+    num = (model.force(d + h, **ex) - model.force(d - h, **ex)) / (2 * h)
+    assert np.abs(Fd - num).max() <= 1e-6 * np.abs(num).max()
+    for p in model.fit_params:
+        hp = 1e-6 * ex[p]
+        num = (model.force(d, **{**ex, p: ex[p] + hp}) -
+               model.force(d, **{**ex, p: ex[p] - hp})) / (2 * hp)
+        assert np.abs(parts[p] - num).max() <= 1e-6 * np.abs(num).max(), p
+
+
+def _synthetic(model, params, seed):
+    r = params.get("r", 1e-6)
+    zc = 0.3 * r
+    z = np.linspace(zc + 0.1 * r, zc - 0.25 * r, N_POINTS)
+    f = np.asarray(model.force(zc - z, **params))
+    sigma = SIGMA_REL * float(f.max())
+    return z, f + np.random.default_rng(seed).normal(0.0, sigma, z.size), zc
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_synthetic_round_trip_recovers_the_parameters(name):
+    model = _model(name)
+    ex = dict(model.example)
+    free = [p for p in ("E", "t") if p in model.fit_params]
+    z, f, zc = _synthetic(model, ex, seed=21)
+    start = {p: 1.5 * ex[p] for p in free}
+    fixed = {k: v for k, v in ex.items() if k not in free}
+    fit = F.fit_model((z, f), model, start, fixed)
+    for p in free:
+        assert abs(fit.values[p] - ex[p]) < 4 * fit.se[p], (p, fit.values[p], ex[p])
+    assert abs(fit.contact_point_m - zc) < 4 * fit.se["contact_point_m"]
+
+
+class ToyCone:
+    """A force law written outside afmfit: Sneddon's cone, ``F = (2/π) E* tan(α) δ²``."""
+
+    name = "toy_cone"
+    params = ("E", "half_angle", "nu")
+    fit_params = ("E",)
+    units = {"E": "Pa", "half_angle": "rad", "nu": "1"}
+    bounds = {"E": (1e-3, 1e12)}
+    example = {"E": 2e4, "half_angle": 0.3, "nu": 0.5}
+    array_params = False
+
+    def force(self, delta, E, half_angle, nu=0.5):
+        d = np.maximum(np.asarray(delta, dtype=float), 0.0)
+        return 2.0 / np.pi * E / (1 - nu * nu) * np.tan(half_angle) * d * d
+
+    def grad(self, delta, wrt=("E",), E=None, half_angle=None, nu=0.5):
+        d = np.maximum(np.asarray(delta, dtype=float), 0.0)
+        F_ = self.force(d, E, half_angle, nu)
+        Fd = 2.0 * F_ / np.where(d > 0, d, 1.0)
+        return F_, Fd, {p: F_ / E for p in wrt}
+
+
+def test_a_model_registered_from_outside_fits_a_curve(monkeypatch):
+    monkeypatch.setattr(M, "_REGISTRY", dict(M._REGISTRY))  # leave the registry as it was
+    toy = M.register_model("toy_cone", ToyCone())
+    assert "toy_cone" in M.available_models()
+    ex = dict(toy.example)
+    zc = 1e-6
+    z = np.linspace(zc + 200e-9, zc - 500e-9, N_POINTS)
+    f0 = toy.force(zc - z, **ex)
+    f = f0 + np.random.default_rng(5).normal(0.0, SIGMA_REL * f0.max(), z.size)
+    fit = F.fit_model((z, f), "toy_cone", {"E": 3e4}, {"half_angle": 0.3, "nu": 0.5})
+    assert fit.message == "Gauss-Newton converged"  # its analytic gradient was used
+    assert abs(fit.values["E"] - ex["E"]) < 4 * fit.se["E"]
+    assert abs(fit.contact_point_m - zc) < 4 * fit.se["contact_point_m"]
