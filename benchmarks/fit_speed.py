@@ -18,7 +18,7 @@ Measured (wall clock, this machine; best of `--repeat` / `--batch-repeat` runs):
 3. loading and preparing the sample CSV, then the costs inside
    :func:`afmfit.fitting.fit_curve` (table model, onset free): full;
    without the onset sensitivity (``sensitivity_shifts=()``); without the Jacobian interval
-   (``fitting.core._final_jacobian`` stubbed out, so its cost is the difference); and the
+   (``fitting.modelfit._final_jacobian`` stubbed out, so its cost is the difference); and the
    profile-likelihood interval for comparison.
 
 4. (issue 10) r only, E and t found, all defaults (onset sensitivity on): ``afmfit fit DIR
@@ -167,15 +167,16 @@ def costs(repeat: int) -> dict[str, float]:
         lambda: fitting.fit_curve(p, **kw), repeat)
     out["without onset sensitivity"] = best_of(
         lambda: fitting.fit_curve(p, sensitivity_shifts=(), **kw), repeat)
-    real = fitting.core._final_jacobian
+    real = fitting.modelfit._final_jacobian
     try:
-        fitting.core._final_jacobian = lambda prob, theta, lb, ub: np.eye(prob.z.size, theta.size)
+        fitting.modelfit._final_jacobian = lambda prob, theta, lb, ub: np.eye(prob.z.size,
+                                                                              theta.size)
         out["without Jacobian interval (stubbed)"] = best_of(
             lambda: fitting.fit_curve(p, **kw), repeat)
         out["without both"] = best_of(
             lambda: fitting.fit_curve(p, sensitivity_shifts=(), **kw), repeat)
     finally:
-        fitting.core._final_jacobian = real
+        fitting.modelfit._final_jacobian = real
     out["profile interval instead (with sensitivity)"] = best_of(
         lambda: fitting.fit_curve(p, interval="profile", **kw), repeat)
     return out

@@ -99,8 +99,24 @@ def _onset_guesses(d: _Data) -> list[float]:
 
 
 def fit_window(z, z0, delta_max=None, delta_min=None) -> np.ndarray:
-    """The points fitted for contact point z0: δ = z0 − z ≤ `delta_max` (all if None), and
-    not 0 < δ < `delta_min` (the non-contact part always stays). Boolean mask."""
+    """The points fitted for contact point z0.
+
+    Parameters
+    ----------
+    z : array_like
+        Tip positions [m].
+    z0 : float
+        Contact point [m].
+    delta_max : float, optional
+        Keep δ = z0 − z ≤ `delta_max` [m] (all if None).
+    delta_min : float, optional
+        Leave out 0 < δ < `delta_min` [m] (the non-contact part always stays).
+
+    Returns
+    -------
+    ndarray of bool
+        Mask of the points fitted.
+    """
     dd = z0 - np.asarray(z)
     keep = np.ones(dd.size, dtype=bool) if delta_max is None else dd <= delta_max
     if delta_min:

@@ -25,7 +25,22 @@ DEFAULT_SHIFTS = (-3, -2, -1, 0, 1, 2, 3)
 
 
 def noise_shift_m(fit: ModelFit, model, noise_N: float) -> float:
-    """The baseline noise width as a distance: depth at which the fitted force reaches σ."""
+    """The baseline noise width as a distance: the depth at which the fitted force reaches σ.
+
+    Parameters
+    ----------
+    fit : ModelFit
+        The fit (its parameters and deepest indentation).
+    model : ForceModel or callable
+        Its force model.
+    noise_N : float
+        Baseline noise σ [N].
+
+    Returns
+    -------
+    float
+        Depth [m] (the deepest fitted indentation when the force never reaches σ).
+    """
     return _noise_depth(model, fit.params, noise_N, max(fit.delta_max_m, 1e-12))
 
 
@@ -44,12 +59,37 @@ def onset_sensitivity(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Re-fit `parameter` with the onset held at ``contact_point_m + k·shift_m`` (seed fig. 12).
 
-    `shifts`: the multiples k. `shift_m`: the unit shift (default: the baseline noise width
-    as a distance, :func:`noise_shift_m`, from a fit at `contact_point_m`). A positive shift
-    moves the contact away from the sample (earlier onset, deeper indentation). The other
-    free parameters are re-fitted at each onset. `value_at_zero`: the value at shift 0 when
-    already known (the fit at `contact_point_m` with the onset free), used instead of a
-    re-fit. Returns (shift_m, value) arrays; NaN where a fit failed.
+    A positive shift moves the contact away from the sample (earlier onset, deeper
+    indentation). The other free parameters are re-fitted at each onset.
+
+    Parameters
+    ----------
+    data, model, params, fixed
+        As for :func:`fit_model` (`params`: the start values).
+    contact_point_m : float
+        The unshifted onset [m].
+    parameter : str, optional
+        The parameter reported (default: the first of `params`).
+    shift_m : float, optional
+        The unit shift [m] (default: the baseline noise width as a distance,
+        :func:`noise_shift_m`, from a fit at `contact_point_m`).
+    shifts : sequence of float
+        The multiples k.
+    value_at_zero : float, optional
+        The value at shift 0 when already known (the fit with the onset free), used instead
+        of a re-fit.
+    **kw
+        Further :func:`fit_model` arguments (window, bounds, log parameters).
+
+    Returns
+    -------
+    shift_m, value : ndarray
+        Shifts [m] and the re-fitted values (SI); NaN where a fit failed.
+
+    Raises
+    ------
+    InputError
+        If `parameter` is not free.
     """
     parameter = parameter or next(iter(params))
     if parameter not in params:
@@ -132,10 +172,33 @@ def apparent_E(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Apparent Hertz E against depth: E fitted on 0 < δ ≤ δ_max, contact held, for growing δ_max.
 
-    Closed-form least squares on F = c δ^1.5, E = 3 c (1−ν²) / (4 sqrt r). Default depths:
-    `n` geometrically spaced values from the depth that holds `min_points` contact points to
-    the deepest indentation. A depth-dependent E (decreasing with depth) is the signature of
-    surface tension (or of a wrong contact point). Returns (depth_m, E_app_Pa).
+    Closed-form least squares on F = c δ^1.5, E = 3 c (1−ν²) / (4 sqrt r). A depth-dependent E
+    (decreasing with depth) is the signature of surface tension (or of a wrong contact point).
+
+    Parameters
+    ----------
+    data : Prepared, Curve or (z, F) arrays
+        The curve.
+    contact_point_m : float
+        Contact point [m] (held).
+    r : float
+        Tip radius [m].
+    nu : float
+        Poisson's ratio.
+    depths_m : sequence of float, optional
+        The δ_max values [m] (default: `n` geometrically spaced values from the depth that
+        holds `min_points` contact points to the deepest indentation).
+    n, min_points : int
+        See `depths_m`.
+
+    Returns
+    -------
+    depth_m, E_app_Pa : ndarray
+
+    Raises
+    ------
+    InputError
+        Fewer than `min_points` points in contact.
     """
     d = _data(data)
     delta = contact_point_m - d.z
@@ -171,9 +234,25 @@ def adhesion_check(
 
     Snap-in: the most negative approach force before contact (z > contact point, or before
     the force starts its final rise when no contact is given); pull-off: the most negative
-    force of the retract segment (a Curve's own retract when `retract` is None). Both ≤ 0
-    (0: none). The warning is set when |pull-off| > `warn_fraction` × the maximum approach
-    force: the fitted models have no tip–sample adhesion.
+    force of the retract segment. Both ≤ 0 (0: none).
+
+    Parameters
+    ----------
+    data : Prepared, Curve or (z, F) arrays
+        The approach segment.
+    retract : Prepared, Curve or (z, F) arrays, optional
+        The retract segment (default: a Curve's own retract).
+    contact_point_m : float, optional
+        Contact point [m].
+    warn_fraction : float
+        The warning is set when |pull-off| > `warn_fraction` × the maximum approach force
+        (and above 5 σ of the baseline): the fitted models have no tip–sample adhesion.
+
+    Returns
+    -------
+    dict
+        ``snap_in_N``, ``pull_off_N`` (None without retract), ``max_force_N``,
+        ``pull_off_fraction``, ``noise_N`` [N] and ``warning`` (str or None).
     """
     d = _data(data)
     fmax = float(np.max(d.f))
@@ -230,10 +309,22 @@ def _sneddon_b() -> float:
 def seed_eq3_crosscheck(b: float, se_b: float | None = None) -> Eq3Check:
     """The seed's eq. 3 estimate ``τ = 0.2 {0.41/(b − 1.09) − 1}^1.15``, guarded.
 
-    NaN with a message for b ≥ 1.5 or b ≤ 1.09 (outside the formula). Eq. 3 is a Boltzmann
-    fit of b(τ) whose τ = 0 end is the Hertz b = 1.5; a pure Sneddon curve already gives
-    b ≈ 1.49 on [0, r/4], so a b within ~2 se_b (or 0.005) of that value gets τ but with the
-    message that tension is not detectable by eq. 3.
+    Eq. 3 is a Boltzmann fit of b(τ) whose τ = 0 end is the Hertz b = 1.5; a pure Sneddon
+    curve already gives b ≈ 1.49 on [0, r/4], so a b within ~2 se_b (or 0.005) of that value
+    gets τ but with the message that tension is not detectable by eq. 3.
+
+    Parameters
+    ----------
+    b : float
+        Power-law exponent on [0, r/4].
+    se_b : float, optional
+        Its standard error.
+
+    Returns
+    -------
+    Eq3Check
+        τ (NaN with a message for b ≥ 1.5 or b ≤ 1.09, outside the formula) and the message
+        (None when τ is usable).
     """
     from afmfit import reference
 

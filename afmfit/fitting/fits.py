@@ -17,7 +17,27 @@ def powerlaw(data: CurveLike, contact_point_m: float, *, r: float | None = None,
              delta_max: float | None = None):
     """Power law ``F = a δ^b`` on 0 < δ ≤ δ_max (default r/4), unweighted on F.
 
-    Returns (:class:`afmfit.reference.PowerLawFit`, deepest δ used [m]).
+    Parameters
+    ----------
+    data : Prepared, Curve or (z, F) arrays
+        The curve.
+    contact_point_m : float
+        Contact point [m] (held).
+    r : float, optional
+        Tip radius [m] (for the default δ_max = r/4).
+    delta_max : float, optional
+        Deepest δ fitted [m].
+
+    Returns
+    -------
+    fit : afmfit.reference.PowerLawFit
+    delta_max_m : float
+        Deepest δ used [m].
+
+    Raises
+    ------
+    InputError
+        Neither `r` nor `delta_max`, or fewer than 3 (positive) points in the range.
     """
     from afmfit import reference
 
@@ -42,16 +62,47 @@ def powerlaw(data: CurveLike, contact_point_m: float, *, r: float | None = None,
 def hertz_E_Pa(data: CurveLike, r: float, nu: float = 0.5, **kw) -> ModelFit:
     """Hertz (paraboloid) fit of E, contact point free unless `contact_point_m` is given.
 
-    ``F = 4/3 E/(1−ν²) sqrt(r) δ^1.5`` — what nanite / JPK DP report. `kw` go to
-    :func:`fit_model`.
+    ``F = 4/3 E/(1−ν²) sqrt(r) δ^1.5`` — what nanite / JPK DP report.
+
+    Parameters
+    ----------
+    data : Prepared, Curve or (z, F) arrays
+        The curve.
+    r : float
+        Tip radius [m].
+    nu : float
+        Poisson's ratio.
+    **kw
+        Further :func:`fit_model` arguments.
+
+    Returns
+    -------
+    ModelFit
     """
     return fit_model(data, hertz_model, {"E": None}, {"r": r, "nu": nu}, **kw)
 
 
 def sneddon_E_Pa(data: CurveLike, r: float, nu: float = 0.5, start_E: float | None = None,
                  **kw) -> ModelFit:
-    """Sneddon (exact rigid sphere) fit of E, contact point free unless given; `start_E`: a
-    first guess of E (default: from the Hertz scan)."""
+    """Sneddon (exact rigid sphere) fit of E, contact point free unless given.
+
+    Parameters
+    ----------
+    data : Prepared, Curve or (z, F) arrays
+        The curve.
+    r : float
+        Tip radius [m].
+    nu : float
+        Poisson's ratio.
+    start_E : float, optional
+        A first guess of E [Pa] (default: from the Hertz scan).
+    **kw
+        Further :func:`fit_model` arguments.
+
+    Returns
+    -------
+    ModelFit
+    """
     return fit_model(data, sneddon_model, {"E": start_E}, {"r": r, "nu": nu}, **kw)
 
 

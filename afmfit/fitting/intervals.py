@@ -121,8 +121,28 @@ def rss_of_fit(fit) -> float:
 
 
 def rss_held(prepared, model, params, z0, window) -> tuple[float, int]:
-    """RSS of model(params) on the curve with the contact held at z0 (no free parameter),
-    on the fit window (dict of delta_max, delta_min; see fitting.fit_model)."""
+    """RSS of `model` on the curve with the contact held at z0 (no free parameter).
+
+    Parameters
+    ----------
+    prepared : Prepared
+        The curve.
+    model : ForceModel or callable
+        Force model.
+    params : dict
+        All its parameters (SI).
+    z0 : float
+        Contact point [m].
+    window : dict
+        ``delta_max``, ``delta_min`` [m] (see :func:`fit_window`).
+
+    Returns
+    -------
+    rss : float
+        Residual sum of squares [N²].
+    n : int
+        Points in the window.
+    """
     z, f = prepared.tip_position_m, prepared.force_N
     keep = fit_window(z, z0, window.get("delta_max"), window.get("delta_min"))
     d, f = z0 - z[keep], f[keep]
@@ -135,8 +155,33 @@ def rss_held(prepared, model, params, z0, window) -> tuple[float, int]:
 
 def profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
                  e_bounds=None):
-    """RSS with t fixed (in `fixed`), E re-fitted if `free_E` (within `e_bounds`, the main
-    fit's), contact free unless held."""
+    """RSS [N²] of the fit with t fixed, a point of the profile of t.
+
+    Parameters
+    ----------
+    prepared : Prepared
+        The curve.
+    model : ForceModel or callable
+        Force model.
+    fixed : dict
+        Its fixed parameters, t among them.
+    free_E : bool
+        Re-fit E (from `E0`, within `e_bounds`, the main fit's), else E is in `fixed`.
+    onset_held : bool
+        Hold the contact at `z0`, else fit it (started at `z0`).
+    z0 : float
+        Contact point [m].
+    window : dict
+        ``delta_max``, ``delta_min`` [m].
+    E0 : float
+        Start of E [Pa].
+    e_bounds : dict, optional
+        ``{"E": (lo, hi)}`` [Pa].
+
+    Returns
+    -------
+    float
+    """
     from .modelfit import fit_model  # modelfit imports this module
 
     if not free_E and onset_held:
@@ -149,7 +194,16 @@ def profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
 
 def t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held, z0,
                    window, rss_min, thresh, e_bounds=None):
-    """Largest t with RSS_profile(t) − RSS_min ≤ thresh (log grid in τ); None if not found."""
+    """Largest t with RSS_profile(t) − RSS_min ≤ `thresh`: the upper bound of an undetermined t.
+
+    A grid of 36 τ = t/(r E*) from 1e-4 to 1e3 (log spaced), the crossing interpolated
+    linearly in ln t. Keyword arguments as in :func:`profile_rss`; `base_fixed` without t.
+
+    Returns
+    -------
+    float or None
+        t [N/m], or None when no crossing is found or a profile fit fails.
+    """
     from afmfit import reference
 
     estar = float(reference.reduced_modulus(E0, nu))
@@ -175,7 +229,35 @@ def t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held,
 
 
 def calibration_intervals(prepared, model, res, solve, fixed, settings, window):
-    """Sensitivities of ln p to the force scale and r; widened intervals (module docstring)."""
+    """Propagate the calibration errors (force scale, tip radius) into the intervals of `res`.
+
+    Each solved parameter is re-fitted (contact held) with the force scaled by 1 % and r by
+    1 %; the sensitivities of ln p times the relative errors (``k_err`` and ``invols_err`` in
+    quadrature for the force, ``r_err``) are added in quadrature to the statistical standard
+    error in log space, and the interval of `res` is widened by that factor (in place).
+
+    Parameters
+    ----------
+    prepared : Prepared
+        The curve.
+    model : ForceModel or callable
+        The main fit's force model.
+    res : FitResult
+        The main fit's result (its values, bounds and intervals; the intervals are replaced).
+    solve : list of str
+        The parameters reported.
+    fixed : dict
+        The fixed model parameters.
+    settings : dict
+        The batch settings (``k_err``, ``invols_err``, ``r_err``: relative errors).
+    window : dict
+        ``delta_max``, ``delta_min`` [m].
+
+    Returns
+    -------
+    dict or None
+        Sensitivities, errors and widening per parameter; None without calibration errors.
+    """
     from .modelfit import fit_model  # modelfit imports this module
 
     eF = math.hypot(settings.get("k_err") or 0.0, settings.get("invols_err") or 0.0)

@@ -264,7 +264,6 @@ def fit_model(
     Parameters
     ----------
     data : Prepared, Curve or (z, F) arrays
-        The curve (SI).
     model : ForceModel, str or callable
         A force model, a registered name, a force table's ``force`` or a callable
         ``model(delta, **params)`` (then without analytic gradient).
@@ -288,10 +287,9 @@ def fit_model(
         unbounded otherwise; always within :data:`PHYSICAL_BOUNDS`; the contact point within
         the z range).
     interval : {'jacobian', 'profile'}
-        Interval method (profile for `profile_param`, default the first free parameter;
-        the others get Jacobian intervals).
+        Interval method; 'profile' for `profile_param` (default: the first free parameter),
+        the others get Jacobian intervals.
     profile_param : str, optional
-        The profiled parameter.
     level : float
         Confidence level of the intervals, in (0, 1).
     n_grid : int
@@ -306,7 +304,7 @@ def fit_model(
     Raises
     ------
     InputError
-        Bad arguments, too few points in the window, or a model that cannot be evaluated.
+        Bad arguments, too few points in the window, a model that cannot be evaluated.
     """
     fixed = dict(fixed or {})
     names = _check_args(params, fixed, contact_point_m, interval, level)

@@ -353,6 +353,15 @@ def register_model(name: str, model: ForceModel, *, replace: bool = False) -> Fo
 def get_model(name: str) -> ForceModel:
     """The registered force model `name`.
 
+    Parameters
+    ----------
+    name : str
+        Registry key.
+
+    Returns
+    -------
+    ForceModel
+
     Raises
     ------
     InputError
@@ -371,8 +380,18 @@ def available_models() -> list[str]:
 
 
 def as_force_model(model) -> ForceModel:
-    """`model` as a :class:`ForceModel`: a model itself, a registered name, a force table's
-    bound ``force`` method (:class:`TableModel`), or any other callable (no gradient).
+    """`model` as a :class:`ForceModel`.
+
+    Parameters
+    ----------
+    model : ForceModel, str or callable
+        A model itself, a registered name, a force table's bound ``force`` method (wrapped in
+        :class:`TableModel`), or any other callable ``fn(delta, **params)`` (wrapped in
+        :class:`CallableModel`, without gradient).
+
+    Returns
+    -------
+    ForceModel
 
     Raises
     ------
