@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from afmfit.curves import Curve, NoContactError, Prepared, contact_point, prepare
-from afmfit.curves.preprocess import Baseline, fit_baseline
+from afmfit.curves.preprocess import Baseline, fit_baseline, robust_noise
 from afmfit.errors import InputError
 
 CurveLike = Prepared | Curve | Sequence[np.ndarray]
@@ -74,8 +74,6 @@ def _data(data: CurveLike) -> _Data:
         z, f = z[::-1], f[::-1]
     noise = float(p.noise_N)
     if not noise > 0:
-        from afmfit.curves.preprocess import robust_noise
-
         noise = robust_noise(f)
     if not noise > 0:
         noise = 1e-6 * float(np.max(np.abs(f))) if f.size and np.any(f) else 1e-30

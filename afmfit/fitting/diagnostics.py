@@ -9,6 +9,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from afmfit import reference
 from afmfit.curves import Prepared
 from afmfit.errors import AfmfitError, InputError
 
@@ -299,8 +300,6 @@ _SNEDDON_B: list[float] = []
 def _sneddon_b() -> float:
     """b of the canonical power-law fit of a pure Sneddon curve (≈ 1.49), cached."""
     if not _SNEDDON_B:
-        from afmfit import reference
-
         _SNEDDON_B.append(reference.canonical_powerlaw(
             lambda dl: reference.sneddon_force(dl, 1.0, 1.0), 1.0).b)
     return _SNEDDON_B[0]
@@ -326,8 +325,6 @@ def seed_eq3_crosscheck(b: float, se_b: float | None = None) -> Eq3Check:
         τ (NaN with a message for b ≥ 1.5 or b ≤ 1.09, outside the formula) and the message
         (None when τ is usable).
     """
-    from afmfit import reference
-
     b = float(b)
     if not np.isfinite(b):
         return Eq3Check(float("nan"), "eq. 3: b is not finite")

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from afmfit import reference
 from afmfit.errors import AfmfitError, InputError
 
 from .data import CurveLike, _data
@@ -39,8 +40,6 @@ def powerlaw(data: CurveLike, contact_point_m: float, *, r: float | None = None,
     InputError
         Neither `r` nor `delta_max`, or fewer than 3 (positive) points in the range.
     """
-    from afmfit import reference
-
     if delta_max is None:
         if r is None:
             raise InputError("power law: give delta_max or the tip radius r (δ_max = r/4)")

@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 
+from afmfit import reference
 from afmfit.errors import AfmfitError
 
 from .data import fit_window
@@ -204,8 +205,6 @@ def t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held,
     float or None
         t [N/m], or None when no crossing is found or a profile fit fails.
     """
-    from afmfit import reference
-
     estar = float(reference.reduced_modulus(E0, nu))
     taus = np.geomspace(1e-4, 1e3, 36)
     prev_t, prev_g = 0.0, None

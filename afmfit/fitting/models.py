@@ -13,7 +13,9 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from afmfit import reference
 from afmfit.errors import InputError
+from afmfit.table import ForceTable, sneddon_log_ratio
 
 __all__ = [
     "ForceModel",
@@ -153,8 +155,6 @@ def _no_tension(name: str, t) -> None:
 
 
 def _e_star(E, nu):
-    from afmfit import reference
-
     return reference.reduced_modulus(E, nu)
 
 
@@ -177,8 +177,6 @@ class HertzModel(ContactModel):
     example = dict(_EXAMPLE)
 
     def contact_force(self, delta, r, E, nu=0.5, t=0.0):
-        from afmfit import reference
-
         _no_tension("Hertz", t)
         return reference.hertz_force(delta, r, _e_star(E, nu))
 
@@ -212,8 +210,6 @@ class SneddonModel(ContactModel):
 
     @staticmethod
     def _fast(delta, r, E, nu, t):
-        from afmfit.table import sneddon_log_ratio
-
         _no_tension("Sneddon", t)
         d = np.asarray(delta, dtype=float)
         x = np.maximum(d, 0.0) / r
@@ -256,13 +252,9 @@ class TensionFirstOrderModel(ContactModel):
     example = {"r": 2e-6, "E": 5e3, "t": 2e-3, "nu": 0.5}
 
     def contact_force(self, delta, r, E, t, nu=0.5):
-        from afmfit import reference
-
         return reference.tension_first_order_force(delta, r, _e_star(E, nu), t)
 
     def contact_grad(self, delta, wrt=("E",), r=None, E=None, t=None, nu=0.5):
-        from afmfit import reference
-
         Fh = reference.hertz_force(delta, r, _e_star(E, nu))
         k = 2.0 * np.pi * reference.tension_c0()
         parts = {}
@@ -405,8 +397,6 @@ def as_force_model(model) -> ForceModel:
         return model
     owner = getattr(model, "__self__", None)
     if owner is not None:
-        from afmfit.table import ForceTable
-
         if isinstance(owner, ForceTable) and getattr(model, "__func__", None) is \
                 ForceTable.force:
             return TableModel(owner)
