@@ -64,16 +64,16 @@ def single_policy(tol: float, max_iter: int) -> GNPolicy:
 #: re-fit running to a bound walks there in a few accepted steps instead of many halvings)
 BATCH_POLICY = GNPolicy(tol=1e-6, max_passes=30, max_step=_MAX_STEP)
 
-#: (cost, g = Jᵀr, H = JᵀJ) of the problems selected by a boolean mask, at θ[mask]
+#: (cost, g = Jᵀr, H = JᵀJ) of the problems selected by a boolean mask, at their θ rows
 Evaluate = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
 
 
 def _feasible(th, step, lb, ub):
     """Per row, the largest fraction (<= 1) of `step` that keeps θ inside [lb, ub];
     components already on a bound (frozen by the projected step) do not limit it."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        room = np.where(step < 0, (lb - th) / step, np.where(step > 0, (ub - th) / step,
-                                                             np.inf))
+    room = np.full(step.shape, np.inf)
+    np.divide(lb - th, step, out=room, where=step < 0)
+    np.divide(ub - th, step, out=room, where=step > 0)
     room = np.where(room > 1e-12, room, np.inf)
     return np.minimum(1.0, room.min(axis=1))
 
@@ -107,8 +107,8 @@ def gauss_newton(evaluate: Evaluate, theta0, lb, ub, policy: GNPolicy):
     ----------
     evaluate : callable
         ``evaluate(theta, active) -> (cost, g, H)`` for the problems selected by the boolean
-        mask `active` (K,), at ``theta[active]`` (`theta` is (K, p)): cost ``rᵀr`` (inf
-        where the model cannot be evaluated), gradient ``Jᵀr`` and Gauss-Newton matrix
+        mask `active` (K,), at `theta` (one row per active problem, in order): cost ``rᵀr``
+        (inf where the model cannot be evaluated), gradient ``Jᵀr`` and Gauss-Newton matrix
         ``JᵀJ``, one row per active problem.
     theta0 : ndarray, shape (K, p)
         Starting points (scaled parameters).
@@ -130,50 +130,57 @@ def gauss_newton(evaluate: Evaluate, theta0, lb, ub, policy: GNPolicy):
     th = np.array(theta0, dtype=float)
     K = th.shape[0]
     cost, g, H = evaluate(th, np.ones(K, dtype=bool))
-    failed = ~(np.isfinite(cost) & _finite_rows(g, H))
+    live = np.isfinite(cost) & _finite_rows(g, H)  # neither converged nor failed
     done = np.zeros(K, dtype=bool)
-    steps = np.zeros(K, dtype=int)
     step = np.zeros_like(th)
-    if np.any(~failed):
-        step[~failed] = _gn_step(g[~failed], H[~failed], th[~failed], lb, ub, policy.max_step)
-    lam = np.ones(K)
+    alpha = np.ones(K)  # fraction of the step the box allows (clipping would turn it)
+    _new_steps(np.flatnonzero(live), step, alpha, g, H, th, lb, ub, policy.max_step)
+    lam = np.ones(K)  # step fraction, halved on each rejection (powers of 2: exact)
+    n_acc = np.zeros(K, dtype=int)
     tol = policy.tol
     passes = 0
-    while policy.max_passes is None or passes < policy.max_passes:
+    while live.any() and (policy.max_passes is None or passes < policy.max_passes):
         passes += 1
-        small = ~done & ~failed & (np.abs(step).max(axis=1) <= tol)
-        th[small] = np.clip(th[small] + step[small], lb, ub)
-        done |= small
-        if (done | failed).all():
+        smax = np.abs(step).max(axis=1)
+        small = live & (smax <= tol)  # converged: the last step taken without a model call
+        if small.any():
+            th[small] = np.clip(th[small] + step[small], lb, ub)
+            done |= small
+            live &= ~small
+        a = np.flatnonzero(live)
+        if not a.size:
             break
-        act = ~done & ~failed
-        trial = th.copy()
-        # along the step only as far as the box allows (clipping would turn it)
-        trial[act] = np.clip(th[act] + (lam[act] * _feasible(th[act], step[act], lb, ub))[
-            :, None] * step[act], lb, ub)
-        ct, gt, Ht = np.full(K, np.inf), np.zeros_like(g), np.zeros_like(H)
-        ct[act], gt[act], Ht[act] = evaluate(trial, act)
-        acc = act & (ct <= cost * (1.0 + 1e-12))
-        # no better point within tol of the current one: converged (at a bound)
-        stuck = act & ~acc & (np.abs(lam[:, None] * step).max(axis=1) <= tol)
-        done |= stuck
-        if policy.stop_on_small_move:
-            done |= acc & (np.abs(trial - th).max(axis=1) <= tol)
-        th[acc], cost[acc], g[acc], H[acc] = trial[acc], ct[acc], gt[acc], Ht[acc]
-        lam[acc] = 1.0
-        steps[acc] += 1
-        if policy.max_steps is not None:
-            failed |= acc & ~done & (steps >= policy.max_steps)
-        failed |= acc & ~done & ~_finite_rows(g, H)
-        upd = acc & ~done & ~failed
-        if np.any(upd):
-            step[upd] = _gn_step(g[upd], H[upd], th[upd], lb, ub, policy.max_step)
-        lam[act & ~acc & ~stuck] *= 0.5
-        low = act & ~done & (lam < 1e-3)
-        if policy.stall_factor:
-            done |= low & (np.abs(step).max(axis=1) <= policy.stall_factor * tol)
-        failed |= low & ~done
+        tr = np.clip(th[a] + (lam[a] * alpha[a])[:, None] * step[a], lb, ub)
+        ca, ga, Ha = evaluate(tr, live)
+        upd = []
+        for j, k in enumerate(a.tolist()):
+            if ca[j] <= cost[k] * (1.0 + 1e-12):  # accepted
+                moved = float(np.abs(tr[j] - th[k]).max())
+                th[k], cost[k], g[k], H[k], lam[k] = tr[j], ca[j], ga[j], Ha[j], 1.0
+                n_acc[k] += 1
+                if policy.stop_on_small_move and moved <= tol:
+                    done[k], live[k] = True, False
+                elif not (np.isfinite(ga[j]).all() and np.isfinite(Ha[j]).all()) or (
+                        policy.max_steps is not None and n_acc[k] >= policy.max_steps):
+                    live[k] = False
+                else:
+                    upd.append(k)
+            elif lam[k] * smax[k] <= tol:  # no better point within tol: converged (at a bound)
+                done[k], live[k] = True, False
+            else:
+                lam[k] *= 0.5
+                if lam[k] < 1e-3:  # stalled
+                    done[k] = bool(policy.stall_factor and smax[k] <= policy.stall_factor * tol)
+                    live[k] = False
+        _new_steps(np.array(upd, dtype=int), step, alpha, g, H, th, lb, ub, policy.max_step)
     return th, done
+
+
+def _new_steps(idx, step, alpha, g, H, th, lb, ub, max_step) -> None:
+    """Gauss-Newton steps and their feasible fractions for the problems `idx` (in place)."""
+    if idx.size:
+        step[idx] = _gn_step(g[idx], H[idx], th[idx], lb, ub, max_step)
+        alpha[idx] = _feasible(th[idx], step[idx], lb, ub)
 
 
 def gauss_newton_one(prob, theta0, lb, ub, tol: float = 1e-8, max_iter: int = 25):

@@ -32,10 +32,10 @@ class _Stacked:
         self.dl = z0s[self.seg] - zc
 
     def __call__(self, th, act):
-        """(cost, g = Jᵀr, H = JᵀJ) of the problems in `act` (bool, K) at θ[act]."""
+        """(cost, g = Jᵀr, H = JᵀJ) of the problems in `act` (bool, K) at their θ rows."""
         pts = act[self.seg]                                   # the points of those problems
         p, logs, scales = len(self.names), self.logs, self.scales
-        v = np.where(logs, np.exp(th[act]), th[act] * scales)  # (K_act, p) SI values
+        v = np.where(logs, np.exp(th), th * scales)           # (K_act, p) SI values
         va = v[np.cumsum(act)[self.seg[pts]] - 1]
         with np.errstate(all="ignore"):
             try:
