@@ -147,3 +147,20 @@ def test_a_model_registered_from_outside_fits_a_curve(monkeypatch):
     assert fit.message == "Gauss-Newton converged"  # its analytic gradient was used
     assert abs(fit.values["E"] - ex["E"]) < 4 * fit.se["E"]
     assert abs(fit.contact_point_m - zc) < 4 * fit.se["contact_point_m"]
+
+
+def test_a_plain_callable_is_fitted_without_gradient():
+    """A function ``fn(delta, **params)`` (no ForceModel) is wrapped without an analytic
+    gradient: least_squares with central differences, the same optimum as the Hertz model's
+    analytic path (to 1e-6 of E, far below its standard error)."""
+    hertz = M.get_model("hertz")
+    ex = dict(hertz.example)
+    z, f, zc = _synthetic(hertz, ex, seed=8)
+    fixed = {"r": ex["r"], "nu": ex["nu"]}
+    plain = F.fit_model((z, f), lambda d, r, E, nu: hertz.force(d, r=r, E=E, nu=nu),
+                        {"E": 1.5 * ex["E"]}, fixed)
+    analytic = F.fit_model((z, f), hertz, {"E": 1.5 * ex["E"]}, fixed)
+    assert M.as_force_model(lambda d: d).grad is None
+    assert plain.message != "Gauss-Newton converged"
+    assert plain.values["E"] == pytest.approx(analytic.values["E"], rel=1e-6)
+    assert abs(plain.values["E"] - ex["E"]) < 4 * plain.se["E"]
