@@ -54,10 +54,7 @@ DRAWING = ("afmfit.reporting.canvas", "afmfit.reporting.summary", "afmfit.report
 KNOWN_OFFENDERS = {
     # module length
     ("afmfit.curves.plaintext", "<module>"),
-    ("afmfit.fitting.core", "<module>"),
     # function length
-    ("afmfit.fitting.core", "_held_refits_batched"),
-    ("afmfit.fitting.core", "fit_model"),
     # imports against the layers
     ("afmfit.forcetable.build", "import afmfit.distributed"),
 }

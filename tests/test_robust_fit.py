@@ -24,6 +24,7 @@ from hypothesis import strategies as st
 from afmfit import batch, reference, synthetic
 from afmfit import fitting as F
 from afmfit.cli.fit import _summary
+from afmfit.fitting.problem import _Problem
 from afmfit.forcetable import _membrane_log_ratio_grad, load_table
 
 R, NU, K = 1e-6, 0.5, 0.05
@@ -72,7 +73,7 @@ def _clean(rows, capfd):
 def test_from_theta_cannot_overflow():
     """θ far outside the physical range (an unbounded solver step) maps to the bound."""
     z = np.linspace(1e-6, 0, 50)
-    prob = F._Problem(z, np.zeros(50), F.hertz_model, ["E"], [True], [1.0], {"r": R},
+    prob = _Problem(z, np.zeros(50), F.hertz_model, ["E"], [True], [1.0], {"r": R},
                       None, zref=0.5e-6, L=1e-6, w=1e-12)
     vals, _ = prob.from_theta(np.array([1e4, 0.0]))
     assert vals["E"] == pytest.approx(F.PHYSICAL_BOUNDS["E"][1])
@@ -116,8 +117,8 @@ def test_a_failing_side_stage_keeps_the_result(table, tmp_path, monkeypatch, cap
     def boom(*a, **k):
         raise RuntimeError("adhesion exploded")
 
-    monkeypatch.setattr(F.core, "adhesion_check", boom)
-    monkeypatch.setattr(F.core, "powerlaw", lambda *a, **k: (_ for _ in ()).throw(
+    monkeypatch.setattr(F.diagnostics, "adhesion_check", boom)
+    monkeypatch.setattr(F.fits, "powerlaw", lambda *a, **k: (_ for _ in ()).throw(
         OverflowError("math range error")))
     row = batch.fit_paths([str(tmp_path / "c.csv")], r=R, t=0.0, progress=False)[0]
     _clean([row], capfd)
@@ -137,7 +138,7 @@ def test_a_failing_needed_stage_keeps_the_earlier_ones(table, tmp_path, monkeypa
             raise ZeroDivisionError("float division by zero")
         return real(data, model, *a, **k)
 
-    monkeypatch.setattr(F.core, "fit_model", failing)
+    monkeypatch.setattr(F.modelfit, "fit_model", failing)
     row = batch.fit_paths([str(tmp_path / "c.csv")], r=R, progress=False)[0]
     _clean([row], capfd)
     assert row["error"] and row["error_stage"] == "model"

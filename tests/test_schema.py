@@ -15,7 +15,7 @@ from click.testing import CliRunner
 import afmfit
 from afmfit.cli import main
 from afmfit.cli.fit import _summary
-from afmfit.fitting import core
+from afmfit.fitting import diagnostics
 from afmfit.fitting.schema import DISPLAY, FIELDS, PARAM_KEY, STABLE_KEYS, CurveResult, field
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -38,7 +38,7 @@ def rows():
     out += afmfit.fit(PDMS, r=50e-9, t=4.333e-3, k_err=0.05, fit_range="0:0.25r").rows
     out += afmfit.fit(MAP, r=10e-6, sensitivity=False).rows
     with pytest.MonkeyPatch.context() as mp:  # a side stage that fails
-        mp.setattr(core, "adhesion_check", lambda *a, **k: 1 / 0)
+        mp.setattr(diagnostics, "adhesion_check", lambda *a, **k: 1 / 0)
         out += afmfit.fit(PDMS, r=50e-9, t=0.0, sensitivity=False).rows
     out += afmfit.fit(["no/such/file.csv"], r=1e-6).rows
     return out

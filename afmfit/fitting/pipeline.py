@@ -15,7 +15,8 @@ from typing import Any
 
 from afmfit.curves import contact_point
 from afmfit.errors import AfmfitError, InputError
-from afmfit.fitting import core as _core
+from afmfit.fitting import data as curvedata
+from afmfit.fitting import diagnostics, fits, modelfit, models
 from afmfit.fitting.quality import _contact_residuals, fit_quality, residual_stats
 from afmfit.fitting.result import FitResult
 from afmfit.fitting.schema import PARAM_KEY
@@ -41,7 +42,7 @@ def fit_curve(
     delta_max: float | None = None,
     delta_min: float | None = None,
     powerlaw_delta_max: float | None = None,
-    sensitivity_shifts: Sequence[float] = _core.DEFAULT_SHIFTS,
+    sensitivity_shifts: Sequence[float] = diagnostics.DEFAULT_SHIFTS,
     sensitivity_shift_m: float | None = None,
     retract=None,
     label: str | None = None,
@@ -184,10 +185,10 @@ def _fit_curve(data, *, r, nu, solve_for, model, model_name, model_kwargs, E, t,
     if model is None:
         if "t" in solve_for or (t not in (None, 0, 0.0)):
             raise InputError("fitting or using a surface tension needs a force table (model)")
-        model, model_name = _core.sneddon_model, model_name or "sneddon"
+        model, model_name = models.sneddon_model, model_name or "sneddon"
     model_name = model_name or getattr(model, "__name__", "model")
     errors: dict[str, str] = {}
-    d = run_stage(errors, "preprocess", lambda: _core._data(data), required=True)
+    d = run_stage(errors, "preprocess", lambda: curvedata._data(data), required=True)
     label = label or d.label
     run = _Run(FitResult(label=label, solved_for=solve_for, model=model_name, nu=nu,
                          errors=errors), d, data, r, nu, solve_for, model, model_name,
@@ -227,17 +228,17 @@ def _references(run: _Run) -> None:
     """The t = 0 references: Hertz (what nanite / JPK DP report), Sneddon (the t = 0
     answer; required when it is the model)."""
     prepared, r, nu, kw = run.d.prepared, run.r, run.nu, run.contact_kw
-    hz = run_stage(run.errors, "hertz", lambda: _core.hertz_E_Pa(
+    hz = run_stage(run.errors, "hertz", lambda: fits.hertz_E_Pa(
         prepared, r, nu, delta_max=run.delta_max, **kw))
     sn_start, start_contact = None, None
     if hz is not None:
         run.update(hertz_E_Pa=hz.values["E"])
         depth = 0.5 * hz.delta_max_m  # where the starts below match the previous fit's force
-        sn_start = _core._matched_E(_core.sneddon_model, {"r": r, "nu": nu}, hz.values["E"],
-                                    _core.hertz_model(depth, r, hz.values["E"], nu), depth,
+        sn_start = fits._matched_E(models.sneddon_model, {"r": r, "nu": nu}, hz.values["E"],
+                                    models.hertz_model(depth, r, hz.values["E"], nu), depth,
                                     steps=1)
         start_contact = hz.contact_point_m
-    sn = run_stage(run.errors, "sneddon", lambda: _core.sneddon_E_Pa(
+    sn = run_stage(run.errors, "sneddon", lambda: fits.sneddon_E_Pa(
         prepared, r, nu, delta_max=run.delta_max, start_contact_m=start_contact,
         start_E=sn_start, **kw), required=_sneddon_is_main(run))
     if sn is not None:
@@ -248,7 +249,7 @@ def _references(run: _Run) -> None:
 
 
 def _sneddon_is_main(run: _Run) -> bool:
-    return run.model is _core.sneddon_model and run.solve_for == ["E"]
+    return run.model is models.sneddon_model and run.solve_for == ["E"]
 
 
 def _held_and_start(run: _Run) -> tuple[dict, dict, float | None]:
@@ -266,8 +267,8 @@ def _held_and_start(run: _Run) -> tuple[dict, dict, float | None]:
         start["E"] = ref.values["E"]
         if solve_for == ["E"]:  # the E at which the model matches the Sneddon fit's force
             depth = 0.5 * ref.delta_max_m
-            f_ref = float(_core.sneddon_model(depth, r, ref.values["E"], nu))
-            start["E"] = _core._matched_E(run.model, fixed, ref.values["E"], f_ref, depth)
+            f_ref = float(models.sneddon_model(depth, r, ref.values["E"], nu))
+            start["E"] = fits._matched_E(run.model, fixed, ref.values["E"], f_ref, depth)
     return fixed, start, ref.contact_point_m if ref is not None else None
 
 
@@ -279,7 +280,7 @@ def _main_fit(run: _Run) -> None:
     def main_fit():
         if _sneddon_is_main(run) and run.interval != "profile":
             return run.sn
-        return _core.fit_model(run.d.prepared, run.model, start, fixed,
+        return modelfit.fit_model(run.d.prepared, run.model, start, fixed,
                                delta_max=run.delta_max, interval=run.interval,
                                level=run.level, start_contact_m=start_contact,
                                **run.contact_kw)
@@ -327,14 +328,14 @@ def _power_law(run: _Run) -> None:
     """F = a δ^b on 0 < δ ≤ r/4 and the seed's eq. 3 τ from b."""
     def power_law(upd):
         r_m = run.res.r_m
-        pl, dmax_pl = _core.powerlaw(run.d.prepared, run.main.contact_point_m, r=r_m,
+        pl, dmax_pl = fits.powerlaw(run.d.prepared, run.main.contact_point_m, r=r_m,
                                      delta_max=run.powerlaw_delta_max)
         upd.update(a=pl.a, b=pl.b, se_a=pl.se_a, se_b=pl.se_b, powerlaw_delta_max_m=dmax_pl)
         want = run.powerlaw_delta_max or 0.25 * r_m
         if dmax_pl < 0.95 * want:
             run.warnings.append(f"power law: the curve reaches only δ = {dmax_pl:.3g} m < "
                                 f"{want:.3g} m; a, b are not the canonical [0, r/4] values")
-        eq3 = _core.seed_eq3_crosscheck(pl.b, pl.se_b)
+        eq3 = diagnostics.seed_eq3_crosscheck(pl.b, pl.se_b)
         upd["tau_eq3"] = eq3.tau
         if eq3.message:
             run.warnings.append(eq3.message)
@@ -355,8 +356,8 @@ def _sensitivity(run: _Run) -> None:
         par = solve_for[0]
         shift = run.sensitivity_shift_m
         if shift is None:
-            shift = _core.noise_shift_m(main, run.model, run.d.noise)
-        s, v = _core.onset_sensitivity(
+            shift = diagnostics.noise_shift_m(main, run.model, run.d.noise)
+        s, v = diagnostics.onset_sensitivity(
             run.d.prepared, run.model, {k: main.values[k] for k in solve_for}, run.fixed,
             contact_point_m=main.contact_point_m, parameter=par, shift_m=shift,
             shifts=run.sensitivity_shifts, delta_max=run.delta_max, delta_min=run.delta_min,
@@ -373,7 +374,7 @@ def _sensitivity(run: _Run) -> None:
 def _apparent_E(run: _Run) -> None:
     """Hertz E of the data against depth."""
     def app_E(upd):
-        dep, e_app = _core.apparent_E(run.d.prepared, run.main.contact_point_m, run.res.r_m,
+        dep, e_app = diagnostics.apparent_E(run.d.prepared, run.main.contact_point_m, run.res.r_m,
                                       run.nu)
         upd["apparent_E"] = {"depth_m": dep, "E_app_Pa": e_app}
 
@@ -385,8 +386,8 @@ def _apparent_E(run: _Run) -> None:
 def _adhesion(run: _Run) -> None:
     """Snap-in and pull-off of the approach and retract."""
     def adhesion(upd):
-        ret = run.retract if run.retract is not None else _core._retract_of(run.data)
-        upd["adhesion"] = _core.adhesion_check(run.d.prepared, ret,
+        ret = run.retract if run.retract is not None else curvedata._retract_of(run.data)
+        upd["adhesion"] = diagnostics.adhesion_check(run.d.prepared, ret,
                                                contact_point_m=run.main.contact_point_m)
         if upd["adhesion"]["warning"]:
             run.warnings.append(upd["adhesion"]["warning"])

@@ -10,7 +10,8 @@ import math
 
 import numpy as np
 
-from afmfit.fitting.core import ADHESION_WARN_FRACTION, fit_window
+from afmfit.fitting.data import fit_window
+from afmfit.fitting.diagnostics import ADHESION_WARN_FRACTION
 from afmfit.fitting.result import FitResult
 from afmfit.fitting.schema import PARAM_KEY
 

@@ -9,15 +9,13 @@ calibration, quality, the row; docs/method/pipeline.md describes them. SI units.
 
 from __future__ import annotations
 
-import types
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
 from afmfit import __version__
 from afmfit.errors import AfmfitError, InputError
-from afmfit.fitting import core as _core
-from afmfit.fitting import pipeline
+from afmfit.fitting import diagnostics, fits, intervals, models, pipeline, problem
 from afmfit.fitting.quality import fit_quality
 from afmfit.fitting.result import FitResult, _jsonable
 from afmfit.fitting.schema import PARAM_KEY, STABLE_KEYS
@@ -176,7 +174,7 @@ def _choose_model(c: _Curve) -> None:
         c.row.update(table_path=tab.path, table_hash=tab.content_hash,
                      table_accuracy=tab.accuracy)
     else:
-        c.model, c.model_name, c.model_kwargs = _core.sneddon_model, "sneddon", {}
+        c.model, c.model_name, c.model_kwargs = models.sneddon_model, "sneddon", {}
         c.row.update(table_path=None, table_hash=None, table_accuracy=None)
 
 
@@ -186,10 +184,10 @@ def _start_r(c: _Curve) -> float:
     if c.how.r is not None:
         return c.how.r
     E, nu = c.how.E, c.how.nu
-    hz1 = run_stage(c.errors, "start", lambda: _core.hertz_E_Pa(c.prepared, 1.0, nu),
+    hz1 = run_stage(c.errors, "start", lambda: fits.hertz_E_Pa(c.prepared, 1.0, nu),
                     required=True)
     r = (hz1.values["E"] / E) ** 2
-    lo_r, hi_r = _core.PHYSICAL_BOUNDS["r"]
+    lo_r, hi_r = problem.PHYSICAL_BOUNDS["r"]
     if not lo_r <= r <= hi_r:
         raise InputError(f"{c.curve.label}: with E = {E:.3g} Pa the Hertz fit asks for "
                          f"r ≈ {r:.3g} m, outside [{lo_r:g}, {hi_r:g}] m: check E and "
@@ -213,7 +211,7 @@ def _fit(c: _Curve) -> None:
             c.prepared, r=r_cur, nu=how.nu, solve_for=how.solve, model=c.model,
             model_name=c.model_name, model_kwargs=c.model_kwargs, E=how.E, t=how.t,
             onset=s.onset, interval=s.interval, delta_max=c.dmax, delta_min=c.dmin,
-            sensitivity_shifts=_core.DEFAULT_SHIFTS if s.sensitivity else (),
+            sensitivity_shifts=diagnostics.DEFAULT_SHIFTS if s.sensitivity else (),
             retract=c.retract, label=c.curve.label, on_error="record",
             spring_constant=c.curve.spring_constant)
         if res.error or "r" not in how.solve or abs(res.r_m / r_cur - 1) < 1e-3:
@@ -265,13 +263,12 @@ def _quantile(c: _Curve) -> float:
     """Two-sided 95 % Student quantile at the main fit's degrees of freedom."""
     onset_held = c.settings.onset != "fit"
     dof = (c.res.n_points or 0) - len(c.how.solve) - (0 if onset_held else 1)
-    return _core._tq(max(dof, 1), 0.95)
+    return intervals._tq(max(dof, 1), 0.95)
 
 
 def _tension(c: _Curve) -> dict | None:
     """Whether the data determine t (likelihood ratio against t = 0, interval width); when
     not, t's upper bound (returned) and, with E free, E reported at t = 0 (Sneddon)."""
-    from afmfit.batch import _profile_rss, _t_upper_bound
 
     res, how, fixed, window = c.res, c.how, c.fixed, c.window
     solve, E = how.solve, how.E
@@ -291,7 +288,7 @@ def _tension(c: _Curve) -> dict | None:
         # made: the table at t = 0 is Sneddon (to 4e-10)
         rss0 = res.sneddon_rms_N ** 2 * res.sneddon_n_points
     else:
-        rss0 = _profile_rss(c.prepared, c.model, fixed0 if free_E else dict(fixed0, E=E),
+        rss0 = intervals.profile_rss(c.prepared, c.model, fixed0 if free_E else dict(fixed0, E=E),
                             free_E, onset_held, res.contact_point_m, window, E0, e_bounds)
     rss_min = min(rss_min, rss0)
     lr = rss0 - rss_min
@@ -300,7 +297,7 @@ def _tension(c: _Curve) -> dict | None:
     wide = bool(iv and iv[0] > 0 and iv[1] / iv[0] > UNDETERMINED_FACTOR ** 2)
     if not (lr < thresh or wide):
         return None
-    ub = _t_upper_bound(c.prepared, c.model, {k: v for k, v in fixed.items() if k != "t"},
+    ub = intervals.t_upper_bound(c.prepared, c.model, {k: v for k, v in fixed.items() if k != "t"},
                         free_E=free_E, E0=E0, r=res.r_m, nu=how.nu, onset_held=onset_held,
                         z0=res.contact_point_m, window=window, rss_min=rss_min,
                         thresh=thresh, e_bounds=e_bounds)
@@ -347,17 +344,12 @@ def _E_bound(c: _Curve) -> None:
 
 def _calibration(c: _Curve) -> dict | None:
     """The calibration errors' effect, with the widened intervals put in the result."""
-    from afmfit.batch import _calibration as calibration
-
     res = c.res
     solved = [p for p in res.solved_for if getattr(res, PARAM_KEY[p]) is not None]
     cal_fixed = dict(c.fixed, t=0.0) if res.model == "sneddon (t = 0)" else c.fixed
-    # it widens the intervals in place: give it a copy, take the intervals back
-    work = types.SimpleNamespace(**{f.name: getattr(res, f.name) for f in fields(res)})
-    out = calibration(c.prepared, c.model, work, solved, cal_fixed, c.settings.as_dict(),
-                      c.window)
-    c.res = replace(res, **{"interval_" + PARAM_KEY[p]: getattr(work, "interval_" + PARAM_KEY[p])
-                            for p in PARAM_KEY})
+    out, widened = intervals.calibration_intervals(c.prepared, c.model, res, solved, cal_fixed,
+                                                   c.settings.as_dict(), c.window)
+    c.res = replace(res, **widened)
     return out
 
 

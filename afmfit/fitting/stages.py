@@ -122,7 +122,7 @@ def bound_message(d, model, fit, fixed: Mapping[str, Any],
         data ask for, from a re-fit with that input freed; None when no solved parameter is
         on a bound.
     """
-    from afmfit.fitting import core as _core  # core imports this module (stage_message)
+    from afmfit.fitting import modelfit, problem
 
     hit = [p for p in fit.at_bound if p in solve_for and not (
         p == "t" and "E" in solve_for and on_lower(fit, p))]
@@ -142,14 +142,14 @@ def bound_message(d, model, fit, fixed: Mapping[str, Any],
         return msg + "; check the inputs and the units of the file"
     start = {q: fit.values[q] for q in solve_for if q != p}
     start[p] = fit.values[p]
-    bounds = _core.PHYSICAL_BOUNDS
+    bounds = problem.PHYSICAL_BOUNDS
     start = {q: float(min(max(x, bounds[q][0] * 10), bounds[q][1] / 10))
              for q, x in start.items()}
     start[free] = float(fixed[free])
     fx = {k: v for k, v in fixed.items() if k != free}
     try:
         with np.errstate(all="ignore"):
-            alt = _core.fit_model(d.prepared, model, start, fx, n_grid=3, **window)
+            alt = modelfit.fit_model(d.prepared, model, start, fx, n_grid=3, **window)
     except STAGE_EXCEPTIONS:
         alt = None
     if alt is None or alt.at_bound or any(
