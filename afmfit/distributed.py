@@ -26,11 +26,23 @@ from .errors import InputError
 INSTALL_HINT = "--dask needs dask.distributed: pip install 'afmfit[dask]'"
 #: chunks per worker: enough that the last chunks leave no worker idle for long
 CHUNKS_PER_WORKER = 4
-MAX_CHUNK_FILES = 16
+#: files per chunk at most: every task costs the client ~2-3 ms of CPU (scheduler, comms), so
+#: 10^4 one-curve files in chunks of 16 (625 tasks) cost seconds; a chunk of 64 small files is
+#: ~1.5 s of fitting, short enough for the last ones to leave no worker idle for long
+MAX_CHUNK_FILES = 64
 #: Dask settings of the clusters afmfit starts (--dask local): a task whose worker dies is run
 #: once more elsewhere, then reported (a file that kills its worker twice becomes its error
-#: row; Dask's default, 3, wastes workers)
-LOCAL_CONFIG = {"distributed.scheduler.allowed-failures": 1}
+#: row; Dask's default, 3, wastes workers). The rest quiets the periodic callbacks that the
+#: scheduler and the nannies run in this process and the workers in theirs (their defaults:
+#: event-loop tick 20 ms, statistical profiler 10 ms, memory monitor 100 ms, system monitor
+#: 500 ms): on a laptop they share the cores with the fit
+LOCAL_CONFIG = {
+    "distributed.scheduler.allowed-failures": 1,
+    "distributed.admin.tick.interval": "500ms",
+    "distributed.worker.profile.enabled": False,
+    "distributed.worker.memory.monitor-interval": "500ms",
+    "distributed.admin.system-monitor.interval": "2s",
+}
 
 
 def _import_distributed():
@@ -187,27 +199,28 @@ def fit_files_on_dask(client, files: list[tuple[int, str]], settings: dict, *,
         from tqdm import tqdm
 
         bar = tqdm(total=len(files), file=sys.stderr, unit="file", desc="afmfit fit (dask)")
-    futures = {}
-    for i, chunk in enumerate(chunks):
-        fut = client.submit(WORK, [p for _, p in chunk], settings, retries=1,
-                            pure=False, key=f"afmfit-fit-{token}-{i}")
-        futures[fut] = (chunk, True)
-    pending = distributed.as_completed(list(futures))
+    # one map: one graph update for all the chunks (a submit each costs the scheduler more)
+    keys = [f"afmfit-fit-{token}-{i}" for i in range(len(chunks))]
+    futures = dict(zip(client.map(WORK, [[p for _, p in c] for c in chunks], settings=settings,
+                                  retries=1, pure=False, key=keys),
+                       ((c, True) for c in chunks), strict=True))
+    # results arrive with their futures (no round trip per chunk from this thread)
+    pending = distributed.as_completed(list(futures), with_results=True, raise_errors=False)
     try:
-        for fut in pending:
+        for fut, results in pending:
             chunk, splittable = futures.pop(fut)
             try:
-                results = fut.result()
-            except Exception as exc:  # noqa: BLE001 - KilledWorker, a crashed worker...
-                if splittable and len(chunk) > 1:
-                    for j, item in enumerate(chunk):
-                        sub = client.submit(WORK, [item[1]], settings, retries=0,
-                                            pure=False, key=f"{fut.key}-{j}")
-                        futures[sub] = ([item], False)
-                        pending.add(sub)
-                    continue
-                # one file that failed on two workers (Dask's retry, or the split's try)
-                results = [[_died_row(settings, chunk[0][1], exc)]]
+                if fut.status != "finished":  # KilledWorker, a crashed worker, cancelled...
+                    exc = results[1] if isinstance(results, tuple) else results
+                    if splittable and len(chunk) > 1:
+                        for j, item in enumerate(chunk):
+                            sub = client.submit(WORK, [item[1]], settings, retries=0,
+                                                pure=False, key=f"{fut.key}-{j}")
+                            futures[sub] = ([item], False)
+                            pending.add(sub)
+                        continue
+                    # one file that failed on two workers (Dask's retry, or the split's try)
+                    results = [[_died_row(settings, chunk[0][1], exc)]]
             finally:
                 fut.release()
             for (slot, path), rows in zip(chunk, results, strict=True):
