@@ -35,9 +35,12 @@ MAX_CHUNK_FILES = 64
 #: row; Dask's default, 3, wastes workers). The rest quiets the periodic callbacks that the
 #: scheduler and the nannies run in this process and the workers in theirs (their defaults:
 #: event-loop tick 20 ms, statistical profiler 10 ms, memory monitor 100 ms, system monitor
-#: 500 ms): on a laptop they share the cores with the fit
+#: 500 ms): on a laptop they share the cores with the fit. Dask sets MALLOC_TRIM_THRESHOLD_ in
+#: its workers (to give freed memory back to the OS); that fixes glibc's mmap threshold too, so
+#: every array over 128 kB is mapped and unmapped afresh: the fit runs ~15 % slower
 LOCAL_CONFIG = {
     "distributed.scheduler.allowed-failures": 1,
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
     "distributed.admin.tick.interval": "500ms",
     "distributed.worker.profile.enabled": False,
     "distributed.worker.memory.monitor-interval": "500ms",
