@@ -26,9 +26,9 @@ from .errors import InputError
 INSTALL_HINT = "--dask needs dask.distributed: pip install 'afmfit[dask]'"
 #: chunks per worker: enough that the last chunks leave no worker idle for long
 CHUNKS_PER_WORKER = 4
-#: files per chunk at most: every task costs the client ~2-3 ms of CPU (scheduler, comms), so
-#: 10^4 one-curve files in chunks of 16 (625 tasks) cost seconds; a chunk of 64 small files is
-#: ~1.5 s of fitting, short enough for the last ones to leave no worker idle for long
+#: files per chunk at most: every task costs this process 2-6 ms of CPU (scheduler, comms), so
+#: 10^4 one-curve files in chunks of 16 (625 tasks) cost seconds; 64 one-curve files are ~0.6 s
+#: of fitting, short enough for the last chunks to leave no worker idle for long
 MAX_CHUNK_FILES = 64
 #: Dask settings of the clusters afmfit starts (--dask local): a task whose worker dies is run
 #: once more elsewhere, then reported (a file that kills its worker twice becomes its error
