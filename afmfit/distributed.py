@@ -17,6 +17,7 @@ import math
 import os
 import sys
 import uuid
+from collections import deque
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
@@ -206,26 +207,37 @@ def fit_files_on_dask(client, files: list[tuple[int, str]], settings: dict, *,
     keys = [f"afmfit-fit-{token}-{i}" for i in range(len(chunks))]
     futures = dict(zip(client.map(WORK, [[p for _, p in c] for c in chunks], settings=settings,
                                   retries=1, pure=False, key=keys),
-                       ((c, True) for c in chunks), strict=True))
+                       ((c, None) for c in chunks), strict=True))
     # results arrive with their futures (no round trip per chunk from this thread)
     pending = distributed.as_completed(list(futures), with_results=True, raise_errors=False)
+    # the files of a chunk that killed its workers, re-run one at a time: a worker that dies
+    # costs every task queued on it a failure, so only a file run alone is blamed for its death
+    alone: dict[str, deque] = {}
+
+    def run_next_alone(name: str) -> None:
+        if alone[name]:
+            item = alone[name].popleft()
+            sub = client.submit(WORK, [item[1]], settings, retries=0, pure=False,
+                                key=f"{name}-{item[0]}")
+            futures[sub] = ([item], name)
+            pending.add(sub)
+
     try:
         for fut, results in pending:
-            chunk, splittable = futures.pop(fut)
+            chunk, split_of = futures.pop(fut)
             try:
                 if fut.status != "finished":  # KilledWorker, a crashed worker, cancelled...
                     exc = results[1] if isinstance(results, tuple) else results
-                    if splittable and len(chunk) > 1:
-                        for j, item in enumerate(chunk):
-                            sub = client.submit(WORK, [item[1]], settings, retries=0,
-                                                pure=False, key=f"{fut.key}-{j}")
-                            futures[sub] = ([item], False)
-                            pending.add(sub)
+                    if split_of is None and len(chunk) > 1:
+                        alone[fut.key] = deque(chunk)
+                        run_next_alone(fut.key)
                         continue
-                    # one file that failed on two workers (Dask's retry, or the split's try)
+                    # one file that failed on two workers (Dask's retry, or run alone)
                     results = [[_died_row(settings, chunk[0][1], exc)]]
             finally:
                 fut.release()
+            if split_of is not None:
+                run_next_alone(split_of)
             for (slot, path), rows in zip(chunk, results, strict=True):
                 yield slot, path, rows
             if bar:
