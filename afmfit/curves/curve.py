@@ -36,6 +36,16 @@ OVERRIDE_OPTIONS = {
     POISSON_RATIO: ("--poisson-ratio", ""),
 }
 
+
+
+def set_overrides(metadata: dict, provenance: dict, overrides: dict[str, float]) -> None:
+    """Write calibration values given by the user into `metadata` (SI), each with the
+    provenance ``option --k`` (the CLI option of :data:`OVERRIDE_OPTIONS`)."""
+    for key, value in overrides.items():
+        metadata[key] = value
+        provenance[key] = f"option {OVERRIDE_OPTIONS[key][0]}"
+
+
 SEGMENT_NAMES = ("approach", "retract")
 
 _ARRAY_FIELDS = (

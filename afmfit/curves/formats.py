@@ -16,11 +16,12 @@ A format from outside the package::
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
+from afmfit.curves.views import LiveNames
 from afmfit.errors import InputError
 
 if TYPE_CHECKING:
@@ -238,33 +239,15 @@ def recipes_for(suffix: str) -> list[Recipe]:
     return [r for r in formats() if s in r.suffixes]
 
 
-class _Suffixes(Sequence):
-    """A live, read-only view of the registered suffixes, in the order the recipes are tried."""
-
-    def _all(self) -> tuple[str, ...]:
-        seen: dict[str, None] = {}
-        for r in _RECIPES[::-1]:
-            seen.update(dict.fromkeys(r.suffixes))
-        return tuple(seen)
-
-    def __getitem__(self, i):
-        return self._all()[i]
-
-    def __len__(self) -> int:
-        return len(self._all())
-
-    def __iter__(self) -> Iterator[str]:
-        return iter(self._all())
-
-    def __contains__(self, s: Any) -> bool:
-        return s in self._all()
-
-    def __repr__(self) -> str:
-        return repr(self._all())
+def _suffixes() -> tuple[str, ...]:
+    seen: dict[str, None] = {}
+    for r in _RECIPES[::-1]:
+        seen.update(dict.fromkeys(r.suffixes))
+    return tuple(seen)
 
 
 #: every suffix some recipe claims (a live view: formats registered later appear in it)
-SUPPORTED_SUFFIXES: Sequence[str] = _Suffixes()
+SUPPORTED_SUFFIXES: Sequence[str] = LiveNames(_suffixes)
 
 
 def _builtin() -> None:

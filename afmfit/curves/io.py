@@ -39,6 +39,7 @@ from afmfit.curves.curve import (
     SPRING_CONSTANT,
     TIP_RADIUS,
     Curve,
+    set_overrides,
 )
 from afmfit.curves.formats import SUPPORTED_SUFFIXES, LoadRequest, Recipe, recipes_for
 from afmfit.curves.preprocess import check_convertible
@@ -57,9 +58,10 @@ def _check_override(key: str, value: Any) -> float | None:
         number = float(value)
     except (TypeError, ValueError):
         number = math.nan
-    ok = math.isfinite(number) and (number > 0 or (key == POISSON_RATIO and -1 < number <= 0.5))
     if key == POISSON_RATIO:
-        ok = ok and -1 < number <= 0.5
+        ok = math.isfinite(number) and -1 < number <= 0.5
+    else:
+        ok = math.isfinite(number) and number > 0
     if not ok:
         what = "a number in (-1, 0.5]" if key == POISSON_RATIO else f"a positive number in {unit}"
         raise InputError(f"{option} must be {what}, got {value!r}")
@@ -127,9 +129,7 @@ def load_curves(
     recipe, curves = _load_with_recipes(request, suffix)
     if not recipe.calibrates:
         for curve in curves:
-            for key, value in overrides.items():
-                curve.metadata[key] = value
-                curve.provenance[key] = f"option {_OPTION[key][0]}"
+            set_overrides(curve.metadata, curve.provenance, overrides)
     if strict:
         for curve in curves:
             check_convertible(curve)

@@ -20,14 +20,14 @@ of the point closest to it, and the baseline noise σ (N) that the ``fit`` metho
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from afmfit.curves.curve import Curve
 from afmfit.curves.preprocess import Prepared, as_prepared, robust_noise
+from afmfit.curves.views import LiveNames
 from afmfit.errors import InputError
 
 DEFAULT_N_SIGMA = 5.0
@@ -82,6 +82,15 @@ def _require_contact(p: Prepared, n_sigma: float) -> float:
     return sigma
 
 
+def _approach(data: Curve | Prepared, n_sigma: float):
+    """The prepared approach, its noise σ (N), z (m), F (N) and the index of the maximum force,
+    after checking there is a contact to find."""
+    p = as_prepared(data)
+    sigma = _require_contact(p, n_sigma)
+    f = p.force_N
+    return p, sigma, p.tip_position_m, f, int(np.argmax(f))
+
+
 def _departure_index(force: np.ndarray, threshold: float, end: int) -> int:
     """First index after which force[:end+1] stays above threshold."""
     below = np.flatnonzero(force[: end + 1] <= threshold)
@@ -104,13 +113,11 @@ def onset_baseline(data: Curve | Prepared, *, n_sigma: float = DEFAULT_N_SIGMA) 
     Raises
     ------
     InputError
-        Fewer than 5 points (or a window that does not fit); :class:`NoContactError` when
-        the force never leaves the baseline noise band.
+        Fewer than 5 points.
+    NoContactError
+        The force never leaves the baseline noise band.
     """
-    p = as_prepared(data)
-    sigma = _require_contact(p, n_sigma)
-    z, f = p.tip_position_m, p.force_N
-    imax = int(np.argmax(f))
+    _, sigma, z, f, imax = _approach(data, n_sigma)
     dep = _departure_index(f, n_sigma * sigma, imax)
     below = np.flatnonzero(f[:dep] <= sigma)
     if below.size == 0:
@@ -137,13 +144,11 @@ def onset_min_force(data: Curve | Prepared) -> Onset:
     Raises
     ------
     InputError
-        Fewer than 5 points (or a window that does not fit); :class:`NoContactError` when
-        the force never leaves the baseline noise band.
+        Fewer than 5 points.
+    NoContactError
+        The force never leaves the baseline noise band.
     """
-    p = as_prepared(data)
-    sigma = _require_contact(p, DEFAULT_N_SIGMA)
-    z, f = p.tip_position_m, p.force_N
-    imax = int(np.argmax(f))
+    _, sigma, z, f, imax = _approach(data, DEFAULT_N_SIGMA)
     below = np.flatnonzero(f[:imax] <= sigma)
     if below.size == 0:
         return Onset(float(z[0]), 0, sigma, "min-force")
@@ -173,14 +178,12 @@ def onset_rov(data: Curve | Prepared, *, window: int | None = None) -> Onset:
     Raises
     ------
     InputError
-        Fewer than 5 points (or a window that does not fit); :class:`NoContactError` when
-        the force never leaves the baseline noise band.
+        Fewer than 5 points, or a window that does not fit.
+    NoContactError
+        The force never leaves the baseline noise band.
     """
-    p = as_prepared(data)
-    sigma = _require_contact(p, DEFAULT_N_SIGMA)
-    z, f = p.tip_position_m, p.force_N
+    p, sigma, z, f, imax = _approach(data, DEFAULT_N_SIGMA)
     n = f.size
-    imax = int(np.argmax(f))
     if window is None:
         dep = _departure_index(f, DEFAULT_N_SIGMA * sigma, imax)
         window = int(np.clip((imax - dep) // 2, 3, max(3, n // 10)))
@@ -283,36 +286,14 @@ def onset_methods() -> dict[str, OnsetMethod]:
     return dict(_METHODS)
 
 
-class _Names(Sequence):
-    """A live, read-only view of registered method names (all, or the estimators only)."""
-
-    def __init__(self, estimators_only: bool):
-        self._estimators_only = estimators_only
-
-    def _all(self) -> tuple[str, ...]:
-        return tuple(n for n, m in _METHODS.items()
-                     if not (self._estimators_only and m.estimate is None))
-
-    def __getitem__(self, i: Any) -> Any:
-        return self._all()[i]
-
-    def __len__(self) -> int:
-        return len(self._all())
-
-    def __iter__(self) -> Iterator[str]:
-        return iter(self._all())
-
-    def __contains__(self, name: object) -> bool:
-        return name in self._all()
-
-    def __repr__(self) -> str:
-        return repr(self._all())
+def _names(estimators_only: bool) -> tuple[str, ...]:
+    return tuple(n for n, m in _METHODS.items() if not (estimators_only and m.estimate is None))
 
 
 #: every ``--onset`` choice, ``fit`` first (the CLI's click Choice reads this)
-ONSET_CHOICES: Sequence[str] = _Names(estimators_only=False)
+ONSET_CHOICES: Sequence[str] = LiveNames(lambda: _names(False))
 #: the methods that estimate a contact point before the fit (all but ``fit``)
-METHODS: Sequence[str] = _Names(estimators_only=True)
+METHODS: Sequence[str] = LiveNames(lambda: _names(True))
 
 register_onset("fit", None, "contact point a free parameter of the fit")
 register_onset("min-force", onset_min_force, "minimum of the force before contact")

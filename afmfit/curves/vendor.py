@@ -17,12 +17,11 @@ import numpy as np
 
 from afmfit.curves.curve import (
     OVERRIDE_OPTIONS,
-    POISSON_RATIO,
     SENSITIVITY,
     SPRING_CONSTANT,
-    TIP_RADIUS,
     Curve,
     Segment,
+    set_overrides,
 )
 from afmfit.errors import InputError
 
@@ -251,15 +250,10 @@ def _curve_from_afm(
         if key in overrides:
             if af_key not in passed and file_value:
                 scale *= overrides[key] / float(file_value)
-            metadata[key] = overrides[key]
-            provenance[key] = f"option {_OPTION[key][0]}"
         elif file_value:
             metadata[key] = float(file_value)
             provenance[key] = "file"
-    for key in (TIP_RADIUS, POISSON_RATIO):
-        if key in overrides:
-            metadata[key] = overrides[key]
-            provenance[key] = f"option {_OPTION[key][0]}"
+    set_overrides(metadata, provenance, overrides)
     if scale != 1.0:
         force = force * scale
         metadata["force rescaled by"] = scale
