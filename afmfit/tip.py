@@ -55,23 +55,90 @@ class Tip(ABC):
         """``scale · C · x^n``: the small-depth force at x = δ/L (scale = E* L² gives N)."""
         return scale * self.prefactor * np.asarray(x, dtype=float) ** self.exponent
 
-    def small_depth_force(self, delta_m, E_star: float) -> np.ndarray:
+    def small_depth_force(self, delta_m, E_star, length_m=None) -> np.ndarray:
         """The small-depth law F = C E* L^(2-n) δ^n (N) at depths `delta_m` (m), E* in Pa.
 
         Parameters
         ----------
         delta_m : array_like
             Indentation depths (m), >= 0.
-        E_star : float
+        E_star : float or ndarray
             Reduced modulus E/(1 − ν²) (Pa).
+        length_m : float or ndarray, optional
+            The length scale L (m) of this shape (default :attr:`length_m`; the fit passes
+            its r, which may be an array over curves).
 
         Returns
         -------
         ndarray
             Force (N).
         """
-        L = self.length_m
+        L = self.length_m if length_m is None else length_m
         return self.unit_small_depth_force(np.asarray(delta_m, dtype=float) / L, E_star * L * L)
+
+    def apparent_modulus(self, c, nu, length_m=None):
+        """E (Pa) of the small-depth law whose prefactor is `c`: F = c δ^n gives
+        E = c (1 − ν²) / (C L^(2-n)) (for the sphere, 3 c (1 − ν²) / (4 √r)).
+
+        Parameters
+        ----------
+        c : float or ndarray
+            Fitted prefactor (N m^-n).
+        nu : float
+            Poisson's ratio.
+        length_m : float, optional
+            The length scale L (m) (default :attr:`length_m`).
+
+        Returns
+        -------
+        float or ndarray
+            E in Pa.
+        """
+        L = self.length_m if length_m is None else length_m
+        return c * (1.0 - nu * nu) / (self.prefactor * L ** (2.0 - self.exponent))
+
+    def length_for_modulus(self, E_unit, E):
+        """The length scale L (m) at which the small-depth law with modulus `E` gives the force
+        that modulus `E_unit` gives at L = 1 m: L = (E_unit/E)^(1/(2-n)).
+
+        Parameters
+        ----------
+        E_unit, E : float
+            Moduli (Pa): fitted with L = 1 m, and the one L must reproduce.
+
+        Returns
+        -------
+        float
+            L in m.
+
+        Raises
+        ------
+        ValueError
+            For n = 2 (a cone-like law, F independent of L): no length to deduce.
+        """
+        if self.exponent == 2.0:
+            raise ValueError(f"the small-depth law of a {self.name} tip (n = 2) does not depend "
+                             "on its length scale: give the length, it cannot be deduced from E")
+        return (E_unit / E) ** (1.0 / (2.0 - self.exponent))
+
+    def tau(self, t, E_star, length_m=None):
+        """The dimensionless tension τ = t / (L E*).
+
+        Parameters
+        ----------
+        t : float
+            Surface tension (N/m).
+        E_star : float
+            Reduced modulus (Pa).
+        length_m : float, optional
+            The length scale L (m) (default :attr:`length_m`).
+
+        Returns
+        -------
+        float
+        """
+        L = self.length_m if length_m is None else length_m
+        return t / (L * E_star)
 
     @property
     def description(self) -> str:
@@ -118,6 +185,11 @@ class Sphere(Tip):
     def unit_small_depth_force(self, x, scale=1.0) -> np.ndarray:
         # x·√x rather than x**1.5: the expression the table and the fits have always used
         return scale * self.prefactor * x * np.sqrt(x)
+
+    def small_depth_force(self, delta_m, E_star, length_m=None) -> np.ndarray:
+        # Hertz's form (4/3) E* √r δ^1.5, evaluated as afmfit.reference.hertz_force does
+        L = self.length_m if length_m is None else length_m
+        return self.prefactor * E_star * np.sqrt(L) * np.asarray(delta_m, dtype=float) ** 1.5
 
     @property
     def description(self) -> str:

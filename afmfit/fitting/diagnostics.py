@@ -12,6 +12,7 @@ import numpy as np
 from afmfit import reference
 from afmfit.curves import Prepared
 from afmfit.errors import AfmfitError, InputError
+from afmfit.forcetable import TIP
 
 from .data import CurveLike, _as_prepared, _data, _retract_of
 from .modelfit import ModelFit, fit_model
@@ -173,7 +174,9 @@ def apparent_E(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Apparent Hertz E against depth: E fitted on 0 < δ ≤ δ_max, contact held, for growing δ_max.
 
-    Closed-form least squares on F = c δ^1.5, E = 3 c (1−ν²) / (4 sqrt r). A depth-dependent E
+    Closed-form least squares on the tip's small-depth law F = c δ^n, E from c
+    (:meth:`afmfit.tip.Tip.apparent_modulus`; sphere: n = 1.5, E = 3 c (1−ν²) / (4 sqrt r)),
+    r the tip's length scale. A depth-dependent E
     (decreasing with depth) is the signature of surface tension (or of a wrong contact point).
 
     Parameters
@@ -214,13 +217,13 @@ def apparent_E(
         depths = np.geomspace(lo, hi, n) if hi > lo else np.array([hi])
     else:
         depths = np.asarray(depths_m, dtype=float)
-    g = dd**1.5
+    g = dd**TIP.exponent
     cg2 = np.concatenate(([0.0], np.cumsum(g * g)))
     cgf = np.concatenate(([0.0], np.cumsum(g * ff)))
     k = np.searchsorted(dd, depths * (1 + 1e-12), side="right")
     with np.errstate(divide="ignore", invalid="ignore"):
         c = np.where(k > 0, cgf[k] / cg2[k], np.nan)
-    E = 0.75 * c * (1.0 - nu * nu) / math.sqrt(r)
+    E = TIP.apparent_modulus(c, nu, r)
     return depths, E
 
 

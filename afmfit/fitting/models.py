@@ -15,7 +15,7 @@ import numpy as np
 
 from afmfit import reference
 from afmfit.errors import InputError
-from afmfit.forcetable import ForceTable, sneddon_log_ratio
+from afmfit.forcetable import TIP, ForceTable, sneddon_log_ratio
 
 __all__ = [
     "ForceModel",
@@ -164,7 +164,8 @@ _EXAMPLE = {"r": 2e-6, "E": 5e3, "nu": 0.5}
 
 
 class HertzModel(ContactModel):
-    """Hertz force of a paraboloid of tip radius r: ``F = 4/3 E* sqrt(r) δ^1.5``, E* = E/(1−ν²).
+    """The tip's small-depth law, r its length scale (:data:`afmfit.forcetable.TIP`): for the
+    sphere the Hertz force ``F = 4/3 E* sqrt(r) δ^1.5``, E* = E/(1−ν²).
 
     [Seed] eq. 1 (H. Hertz, J. reine angew. Math. 92, 156 (1882)); t must be 0.
     """
@@ -178,7 +179,7 @@ class HertzModel(ContactModel):
 
     def contact_force(self, delta, r, E, nu=0.5, t=0.0):
         _no_tension("Hertz", t)
-        return reference.hertz_force(delta, r, _e_star(E, nu))
+        return TIP.small_depth_force(delta, _e_star(E, nu), r)
 
     def contact_grad(self, delta, wrt=("E",), r=None, E=None, nu=0.5, t=0.0):
         F = self.contact_force(delta, r, E, nu, t)
@@ -187,10 +188,10 @@ class HertzModel(ContactModel):
             if p == "E":
                 parts[p] = F / E
             elif p == "r":
-                parts[p] = 0.5 * F / r
+                parts[p] = (2.0 - TIP.exponent) * F / r  # F ∝ r^(2-n)
             else:
                 raise InputError(f"the Hertz model has no derivative with respect to '{p}'")
-        return F, 1.5 * F / delta, parts
+        return F, TIP.exponent * F / delta, parts
 
 
 class SneddonModel(ContactModel):
@@ -215,9 +216,10 @@ class SneddonModel(ContactModel):
         x = np.maximum(d, 0.0) / r
         pos = x > 0
         S, Sx = sneddon_log_ratio(np.where(pos, x, 1.0))
-        F = np.where(pos, 4.0 / 3.0 * _e_star(E, nu) * r * r * x * np.sqrt(x) * np.exp(S), 0.0)
+        # the sphere's exact solution (sneddon_log_ratio): its Hertz law C E* r² x^1.5, exp(S)
+        F = np.where(pos, TIP.prefactor * _e_star(E, nu) * r * r * x * np.sqrt(x) * np.exp(S), 0.0)
         with np.errstate(divide="ignore", invalid="ignore"):
-            Fd = np.where(pos, F * (1.5 + Sx) / np.where(pos, d, 1.0), 0.0)
+            Fd = np.where(pos, F * (TIP.exponent + Sx) / np.where(pos, d, 1.0), 0.0)
         return F, Fd
 
     def contact_force(self, delta, r, E, nu=0.5, t=0.0):

@@ -21,6 +21,7 @@ from afmfit.fitting.quality import _contact_residuals, fit_quality, residual_sta
 from afmfit.fitting.result import FitResult
 from afmfit.fitting.schema import PARAM_KEY
 from afmfit.fitting.stages import StageFailed, bound_message, on_lower, run_stage
+from afmfit.forcetable import TIP
 
 __all__ = ["fit_curve"]
 
@@ -311,8 +312,8 @@ def _main_fit(run: _Run) -> None:
     if res.E_Pa and res.t_N_per_m is not None:
         from afmfit import reference
 
-        run.update(tau=float(res.t_N_per_m / (res.r_m * reference.reduced_modulus(
-            res.E_Pa, run.nu))))
+        run.update(tau=float(TIP.tau(res.t_N_per_m, reference.reduced_modulus(
+            res.E_Pa, run.nu), res.r_m)))
     if corr_E_t is not None and abs(corr_E_t) > 0.95:
         run.warnings.append(f"E and t are strongly correlated (corr = {corr_E_t:.3f})")
     if at_bound:

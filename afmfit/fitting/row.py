@@ -21,6 +21,7 @@ from afmfit.fitting.result import FitResult, _jsonable
 from afmfit.fitting.schema import PARAM_KEY, STABLE_KEYS
 from afmfit.fitting.settings import FitSettings, Resolved
 from afmfit.fitting.stages import run_stage
+from afmfit.forcetable import TIP
 
 __all__ = ["UNDETERMINED_FACTOR", "error_row", "fit_one"]
 
@@ -180,13 +181,13 @@ def _choose_model(c: _Curve) -> None:
 
 def _start_r(c: _Curve) -> float:
     """r to start from: given, the file's, or (solving r without a start) from Hertz with E
-    known (E_Hertz ∝ r^-1/2)."""
+    known (the small-depth E ∝ r^-(2-n): :meth:`afmfit.tip.Tip.length_for_modulus`)."""
     if c.how.r is not None:
         return c.how.r
     E, nu = c.how.E, c.how.nu
     hz1 = run_stage(c.errors, "start", lambda: fits.hertz_E_Pa(c.prepared, 1.0, nu),
                     required=True)
-    r = (hz1.values["E"] / E) ** 2
+    r = TIP.length_for_modulus(hz1.values["E"], E)
     lo_r, hi_r = problem.PHYSICAL_BOUNDS["r"]
     if not lo_r <= r <= hi_r:
         raise InputError(f"{c.curve.label}: with E = {E:.3g} Pa the Hertz fit asks for "
@@ -371,8 +372,8 @@ def _verdict(c: _Curve) -> None:
     if res.E_Pa and res.t_N_per_m is not None and res.r_m:
         from afmfit import reference
 
-        c.res = replace(c.res, tau=float(res.t_N_per_m / (
-            res.r_m * reference.reduced_modulus(res.E_Pa, c.how.nu))))
+        c.res = replace(c.res, tau=float(TIP.tau(
+            res.t_N_per_m, reference.reduced_modulus(res.E_Pa, c.how.nu), res.r_m)))
 
 
 def _row(c: _Curve, cal) -> dict[str, Any]:

@@ -17,6 +17,7 @@ import numpy as np
 
 from afmfit import reference
 from afmfit.errors import AfmfitError
+from afmfit.forcetable import TIP
 from afmfit.reporting.rows import contact_of, fin, first_of, num, row_curve_index, row_file
 
 
@@ -146,9 +147,9 @@ def apparent_E_model(fn, depths, r, nu, n=300) -> np.ndarray:
     for dep in np.asarray(depths, dtype=float):
         d = np.linspace(dep / n, dep, n)
         F = safe(fn, d)
-        g = d ** 1.5
+        g = d ** TIP.exponent
         c = float(np.sum(g * F) / np.sum(g * g))
-        out.append(0.75 * c * (1 - nu * nu) / math.sqrt(r))
+        out.append(TIP.apparent_modulus(c, nu, r))
     return np.array(out)
 
 
