@@ -417,3 +417,30 @@ def test_column_reader_agrees_with_line_by_line(header, data, sep, newline):
     assert fast.keys() == slow.keys()
     for key, value in slow.items():
         assert fast[key].dtype == value.dtype and fast[key].tobytes() == value.tobytes()
+
+
+def _doc_table(start: str) -> dict[str, set[str]]:
+    """{name: aliases} of a table in docs/file-formats.md (between its start/end markers)."""
+    text = (Path(__file__).parent.parent / "docs" / "file-formats.md").read_text("utf-8")
+    body = text.split(f"<!-- {start}: start -->")[1].split(f"<!-- {start}: end -->")[0]
+    out = {}
+    for line in body.strip().splitlines()[2:]:  # after the header and the rule
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        name = cells[0].strip("`")
+        out[name] = {a.strip().strip("`").replace("_", " ")
+                     for a in cells[1].split(",") if a.strip()} | {name}
+    return out
+
+
+def test_the_documented_columns_and_keys_are_what_the_reader_accepts():
+    assert _doc_table("columns") == {c: set(a) for c, a in table_reader.COLUMN_ALIASES.items()}
+    assert _doc_table("metadata") == {
+        k: set(a) for k, (_, _, a) in table_reader.METADATA_KEYS.items()}
+
+
+def test_a_table_without_a_position_column_points_to_the_layouts(tmp_path):
+    path = write(tmp_path, "force (N),foo (m)\n0,0\n1e-10,1\n")
+    with pytest.raises(InputError, match="layouts: see docs/file-formats.md") as exc:
+        load_curves(path)
+    assert (Path(__file__).parent.parent / "docs" / "file-formats.md").is_file()
+    assert "Traceback" not in str(exc.value)

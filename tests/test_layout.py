@@ -53,7 +53,6 @@ DRAWING = ("afmfit.reporting.canvas", "afmfit.reporting.summary", "afmfit.report
 
 KNOWN_OFFENDERS = {
     # module length
-    ("afmfit.curves.plaintext", "<module>"),
     # function length
     # imports against the layers
     ("afmfit.forcetable.build", "import afmfit.distributed"),

@@ -5,7 +5,7 @@
 * :mod:`afmfit.curves.formats`: :class:`Recipe`, :func:`register_format` (file formats).
 * :mod:`afmfit.curves.vendor`: the fast JPK and afmformats recipes.
 * :mod:`afmfit.curves.jpk`, :mod:`afmfit.curves.jpk_header`: the fast JPK reader.
-* :mod:`afmfit.curves.plaintext`: plain CSV/TSV reader; its docstring documents the layouts.
+* :mod:`afmfit.curves.plaintext`: plain CSV/TSV reader (layouts: docs/file-formats.md).
 * :mod:`afmfit.curves.preprocess`: tip position, sign conventions, baseline, indentation.
 * :mod:`afmfit.curves.onset`: contact point methods and their registry (:func:`register_onset`).
 * :mod:`afmfit.curves.units`: unit parsing.

@@ -17,7 +17,7 @@ file                                   read by
                                        tip position is used)
 ``.tab``, ``.h5``                      afmformats' own export formats
 any other ``.csv``, ``.tsv``,          :mod:`afmfit.curves.plaintext` (layouts, units and
-``.txt``, ``.dat``                     ``# key: value`` metadata documented there)
+``.txt``, ``.dat``                     ``# key: value`` metadata: docs/file-formats.md)
 =====================================  ===========================================
 
 Calibration given as keyword arguments (CLI ``--k``, ``--invols``, ``--tip-radius``) overrides

@@ -1,80 +1,8 @@
 """Plain CSV/TSV force curves: accepted layouts, header units and ``# key: value`` metadata.
 
-File structure
-==============
-
-1. Optional lines starting with ``#`` before the column header. A line ``# key: value``
-   sets a metadata value (keys below); any other ``#`` line is a comment.
-2. One header line naming the columns, each as ``name (unit)`` or ``name [unit]``.
-3. Data rows, one point per row, in acquisition order. Columns are separated by commas,
-   tabs or semicolons (whichever the header line uses most). Blank lines and ``#`` lines
-   between rows are skipped. Decimal point ``.``; values must be finite numbers.
-
-Columns
-=======
-
-Names are case-insensitive, ``_`` counts as a space; columns not listed here are ignored.
-
-=================  =========================================  ==============================
-column             aliases                                    units
-=================  =========================================  ==============================
-``indentation``    ``delta``, ``indentation depth``           length
-``height``         ``z``, ``piezo height``, ``height measured``, length
-                   ``height piezo``, ``z sensor``, ``z sense``
-``tip position``   ``tip``, ``vertical tip position``         length
-``force``          ``f``                                      force
-``deflection``     ``defl``, ``vertical deflection``          length or voltage
-``segment``        (no unit) ``approach``/``retract``, also ``extend``, ``0``/``1``
-``time``           ``t``                                      time
-=================  =========================================  ==============================
-
-Length: m, mm, um (µm), nm, pm. Force: N, mN, uN (µN), nN, pN. Voltage: V, mV. Time: s, ms,
-us. A column without a unit in its header needs ``units={"force": "nN", ...}`` (CLI
-``--units force=nN,height=nm``); that option also overrides header units.
-
-Layouts
-=======
-
-(a) ``indentation, force``: an already processed curve, δ > 0 in contact, force from the
-    baseline. Nothing else is needed.
-(b) ``height, force``: the cantilever base height, which *decreases* toward the sample.
-    Tip position = height + force / k needs the spring constant.
-(c) ``tip position, force``: needs no calibration.
-(d) ``height`` or ``tip position`` with ``deflection (m)``: force = k · deflection needs the
-    spring constant; with ``deflection (V)`` also the sensitivity (InvOLS, m/V).
-
-Segments: with a ``segment`` column the rows are split by it; without one the sweep is split
-at its turning point (minimum height or tip position, maximum indentation): approach up to
-it, retract after it. A sweep that only rises (height increasing) is read as an approach
-recorded in reverse. The opposite sign conventions (force negative in contact, height
-increasing toward the sample) are detected later, by :func:`afmfit.curves.preprocess.prepare`.
-
-Metadata keys (``# key: value [unit]``)
-=======================================
-
-====================  =================================================  =====================
-key                   aliases                                            unit (default SI)
-====================  =================================================  =====================
-``spring constant``   ``k``, ``spring_constant``, ``cantilever spring    N/m (also mN/m,
-                      constant``, ``force constant``                     nN/nm, pN/nm, ...)
-``sensitivity``       ``invols``, ``deflection sensitivity``, ``inverse  m/V (also nm/V ...)
-                      optical lever sensitivity``
-``tip radius``        ``radius``, ``tip_radius``, ``probe radius``,      m (also um, nm ...)
-                      ``sphere radius``
-``poisson ratio``     ``poisson's ratio``, ``nu``                        none
-====================  =================================================  =====================
-
-A value without a unit is read in SI. Other ``key: value`` lines are kept as text in
-``Curve.metadata``. Every value is overridden by the keyword arguments of
-:func:`afmfit.curves.io.load_curves` (CLI ``--k``, ``--invols``, ``--tip-radius``).
-
-Example::
-
-    # spring constant: 0.05 N/m
-    # tip radius: 5 um
-    height (nm), force (nN), segment
-    1000.0, 0.001, approach
-    ...
+The layouts, column names and units, and metadata keys are documented for users in
+``docs/file-formats.md`` (error messages point there); :data:`COLUMN_ALIASES` and
+:data:`METADATA_KEYS` are what the reader accepts, and a test keeps the two in step.
 """
 
 from __future__ import annotations
@@ -325,7 +253,7 @@ def _layout(present: dict[str, str | None], path: Path, header_line: int) -> tup
         raise InputError(
             f"{path}, line {header_line}: no {missing} (recognised columns: {found}); "
             "use e.g. 'height (m), force (N)' or 'indentation (m), force (N)' "
-            "(layouts: see afmfit.curves.plaintext)"
+            "(layouts: see docs/file-formats.md)"
         )
     return position, load
 
@@ -551,7 +479,7 @@ def _segment(arrays: dict, dims: dict, idx: np.ndarray, name: str) -> Segment:
 
 
 def read_table(path: str | Path, *, units=None, data: bytes | None = None) -> Curve:
-    """Read one force curve from a plain CSV/TSV file (layouts in the module docstring).
+    """Read one force curve from a plain CSV/TSV file (layouts in docs/file-formats.md).
 
     Parameters
     ----------
