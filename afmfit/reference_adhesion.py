@@ -50,6 +50,22 @@ def jkr_force_from_a(a, r, E_star, w):
 
     ``F = 4 E* a^3/(3 r) - sqrt(8 pi w E* a^3)``; E_star [Pa], w work of adhesion [J/m^2].
     Both branches: a is the parameter (F(delta) is multivalued). w = 0 gives Hertz. [JKR]
+
+    Parameters
+    ----------
+    a : array_like
+        Contact radius [m].
+    r : float
+        Tip radius [m].
+    E_star : float
+        Reduced modulus [Pa].
+    w : float
+        Work of adhesion [J/m^2].
+
+    Returns
+    -------
+    ndarray
+        Force [N] (negative where adhesion pulls).
     """
     a = np.asarray(a, dtype=float)
     return 4.0 * E_star * a**3 / (3.0 * r) - _punch_term(a, E_star, w)[0]
@@ -60,6 +76,22 @@ def jkr_delta_from_a(a, r, E_star, w):
 
     ``delta = a^2/r - sqrt(2 pi w a/E*)`` (negative: the tip is above the undeformed
     surface). [JKR]
+
+    Parameters
+    ----------
+    a : array_like
+        Contact radius [m].
+    r : float
+        Tip radius [m].
+    E_star : float
+        Reduced modulus [Pa].
+    w : float
+        Work of adhesion [J/m^2].
+
+    Returns
+    -------
+    ndarray
+        Depth [m].
     """
     a = np.asarray(a, dtype=float)
     return a * a / r - _punch_term(a, E_star, w)[1]
@@ -71,6 +103,22 @@ def jkr_sphere_force_from_a(a, r, E_star, w):
     ``F = E* [(a^2 + r^2)/2 ln((r+a)/(r-a)) - a r] - sqrt(8 pi w E* a^3)``: Sneddon's
     non-adhesive sphere plus the same flat-punch term as the paraboloid (linear elasticity,
     the punch stiffness 2 E* a does not depend on the indenter's shape). [Maugis] ch. 5
+
+    Parameters
+    ----------
+    a : array_like
+        Contact radius [m], 0 <= a < r.
+    r : float
+        Tip radius [m].
+    E_star : float
+        Reduced modulus [Pa].
+    w : float
+        Work of adhesion [J/m^2].
+
+    Returns
+    -------
+    ndarray
+        Force [N].
     """
     return sneddon_force_from_a(a, r, E_star) - _punch_term(a, E_star, w)[0]
 
@@ -79,6 +127,22 @@ def jkr_sphere_delta_from_a(a, r, E_star, w):
     """JKR depth [m] of the exact sphere: ``(a/2) ln((r+a)/(r-a)) - sqrt(2 pi w a/E*)``.
 
     [Maugis] ch. 5
+
+    Parameters
+    ----------
+    a : array_like
+        Contact radius [m], 0 <= a < r.
+    r : float
+        Tip radius [m].
+    E_star : float
+        Reduced modulus [Pa].
+    w : float
+        Work of adhesion [J/m^2].
+
+    Returns
+    -------
+    ndarray
+        Depth [m].
     """
     return sneddon_delta(a, r) - _punch_term(a, E_star, w)[1]
 
@@ -89,6 +153,25 @@ def jkr_pull_off_force(r, w, control="force"):
     control='force': the minimum of F(a), ``-(3/2) pi w r``; control='displacement': the
     force at the fixed-grip instability d delta/da = 0, ``-(5/6) pi w r``. Independent of
     E*. [JKR]
+
+    Parameters
+    ----------
+    r : float
+        Tip radius [m].
+    w : float
+        Work of adhesion [J/m^2].
+    control : {"force", "displacement"}
+        What the instrument holds at pull-off.
+
+    Returns
+    -------
+    float
+        Pull-off force [N] (negative).
+
+    Raises
+    ------
+    ValueError
+        For another `control`.
     """
     if control == "force":
         return -1.5 * np.pi * w * r
@@ -102,6 +185,27 @@ def jkr_pull_off_contact_radius(r, E_star, w, control="force"):
 
     dF/da = 0: ``a^3 = 9 pi w r^2/(8 E*)`` (force control); d delta/da = 0:
     ``a^3 = pi w r^2/(8 E*)`` (displacement control, 9^(-1/3) times smaller). [JKR]
+
+    Parameters
+    ----------
+    r : float
+        Tip radius [m].
+    E_star : float
+        Reduced modulus [Pa].
+    w : float
+        Work of adhesion [J/m^2].
+    control : {"force", "displacement"}
+        What the instrument holds at pull-off.
+
+    Returns
+    -------
+    float
+        Contact radius [m].
+
+    Raises
+    ------
+    ValueError
+        For another `control`.
     """
     c = {"force": 9.0, "displacement": 1.0}.get(control)
     if c is None:
@@ -115,6 +219,29 @@ def jkr_sphere_pull_off(r, E_star, w, control="force"):
     The minimum of :func:`jkr_sphere_force_from_a` (force control) or of
     :func:`jkr_sphere_delta_from_a` (displacement control, force returned at that a), found
     by bounded minimisation in a from the paraboloid's a (tends to it as a/r -> 0). [Maugis]
+
+    Parameters
+    ----------
+    r : float
+        Tip radius [m].
+    E_star : float
+        Reduced modulus [Pa].
+    w : float
+        Work of adhesion [J/m^2].
+    control : {"force", "displacement"}
+        What the instrument holds at pull-off.
+
+    Returns
+    -------
+    force : float
+        Pull-off force [N] (negative).
+    a : float
+        Contact radius there [m].
+
+    Raises
+    ------
+    ValueError
+        For another `control`.
     """
     from scipy import optimize
 
@@ -136,6 +263,24 @@ def liquid_adhesion_force_from_a(a, r, t, w, sphere=False):
     linearised: G = t (slope jump)^2/2 = w), for a << t/E* (the bulk's share negligible).
     sphere=True: the exact sphere's slope a/sqrt(r^2 - a^2) in place of a/r (still linearised
     tension). Pull-off :func:`liquid_pull_off_force`. [Hui] (their omega -> inf limit)
+
+    Parameters
+    ----------
+    a : array_like
+        Contact radius [m], < r.
+    r : float
+        Tip radius [m].
+    t : float
+        Surface tension [N/m], > 0.
+    w : float
+        Work of adhesion [J/m^2].
+    sphere : bool
+        The exact sphere's slope instead of the paraboloid's.
+
+    Returns
+    -------
+    ndarray
+        Force [N].
     """
     a = np.asarray(a, dtype=float)
     slope = a / np.sqrt(r * r - a * a) if sphere else a / r
@@ -143,7 +288,20 @@ def liquid_adhesion_force_from_a(a, r, t, w, sphere=False):
 
 
 def liquid_pull_off_force(r, w):
-    """Pull-off force [N] of the liquid-like limit, ``-pi w r`` (at a = r sqrt(w/(2 t))). [Hui]"""
+    """Pull-off force [N] of the liquid-like limit, ``-pi w r`` (at a = r sqrt(w/(2 t))). [Hui]
+
+    Parameters
+    ----------
+    r : float
+        Tip radius [m].
+    w : float
+        Work of adhesion [J/m^2].
+
+    Returns
+    -------
+    float
+        Pull-off force [N] (negative).
+    """
     return -np.pi * w * r
 
 
@@ -153,5 +311,21 @@ def hui_omega(t, mu, r, w):
     t surface tension [N/m], mu shear modulus [Pa] (incompressible: mu = E*/4), r [m],
     w [J/m^2]. omega -> 0: JKR (pull-off 1.5 pi w r); omega -> inf: liquid-like
     (pi w r). [Hui]
+
+    Parameters
+    ----------
+    t : float
+        Surface tension [N/m].
+    mu : float
+        Shear modulus [Pa].
+    r : float
+        Tip radius [m].
+    w : float
+        Work of adhesion [J/m^2].
+
+    Returns
+    -------
+    float
+        omega (dimensionless).
     """
     return t * (mu * r) ** (-2.0 / 3.0) * (9.0 * np.pi * w / 4.0) ** (-1.0 / 3.0)

@@ -43,7 +43,18 @@ def _lookup(dimension: str, unit: str) -> float | None:
 
 
 def accepted(dimension: str) -> str:
-    """A short list of the units accepted for `dimension`, for error messages."""
+    """A short list of the units accepted for `dimension`, for error messages.
+
+    Parameters
+    ----------
+    dimension : str
+        ``length``, ``force``, ``voltage``, ``time``, ``stiffness`` or ``sensitivity``.
+
+    Returns
+    -------
+    str
+        E.g. ``"m, mm, um, nm, pm"``; ``"none"`` for an unknown dimension.
+    """
     if dimension in _BASE:
         return ", ".join(_BASE[dimension])
     if dimension in _RATIOS:
@@ -53,7 +64,18 @@ def accepted(dimension: str) -> str:
 
 
 def dimension_of(unit: str) -> str | None:
-    """The dimension ('length', 'force', 'voltage') of a simple unit, or None if unknown."""
+    """The dimension of a simple (not a ratio) unit.
+
+    Parameters
+    ----------
+    unit : str
+        A unit symbol (``u``, ``µ`` and ``μ`` all mean micro; spaces are ignored).
+
+    Returns
+    -------
+    str or None
+        ``length``, ``force``, ``voltage`` or ``time``; None for an unknown unit.
+    """
     u = _normalise(unit)
     for dim, table in _BASE.items():
         if u in table:
@@ -62,9 +84,25 @@ def dimension_of(unit: str) -> str | None:
 
 
 def factor(unit: str, dimension: str) -> float:
-    """Factor converting a value in `unit` to SI for `dimension`; ValueError if not accepted.
+    """Factor converting a value in `unit` to SI for `dimension`.
 
-    The empty unit means SI.
+    Parameters
+    ----------
+    unit : str
+        A unit symbol or a ratio ``num/den`` of two (``nN/nm``); the empty unit means SI.
+    dimension : str
+        What the value measures (a key of :data:`SI_UNIT`).
+
+    Returns
+    -------
+    float
+        Multiply a value in `unit` by this to get SI.
+
+    Raises
+    ------
+    ValueError
+        `unit` is not a unit of `dimension` (the message lists the accepted ones), or the
+        dimension is unknown.
     """
     u = _normalise(unit)
     if dimension == "dimensionless":
@@ -98,7 +136,25 @@ _NUMBER_UNIT = re.compile(
 
 
 def parse_quantity(text: str, dimension: str) -> float:
-    """Parse '0.1 N/m', '40nm/V', '5 µm', '0.1' (SI) into an SI float; ValueError if bad."""
+    """Parse ``'0.1 N/m'``, ``'40nm/V'``, ``'5 µm'`` or ``'0.1'`` (SI) into an SI float.
+
+    Parameters
+    ----------
+    text : str
+        A number with an optional unit after it.
+    dimension : str
+        What it measures (a key of :data:`SI_UNIT`).
+
+    Returns
+    -------
+    float
+        The value in SI.
+
+    Raises
+    ------
+    ValueError
+        Not a number with an optional unit, or a unit not of `dimension`.
+    """
     m = _NUMBER_UNIT.match(text)
     if not m:
         raise ValueError(f"expected a number with an optional unit, got '{text.strip()}'")

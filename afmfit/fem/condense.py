@@ -23,11 +23,28 @@ from scipy.sparse.linalg import splu
 
 @dataclass
 class SurfaceCompliance:
-    """Condensed top-surface problem of one mesh, one nu (dimensionless units, see fem/__init__)."""
+    """Condensed top-surface problem of one mesh, one nu (dimensionless units, see fem/__init__).
 
-    rho: np.ndarray            # (n,) surface node radii, sorted, P2 nodes (vertex, mid, vertex...)
-    C: np.ndarray              # (m, m) compliance, m = 2n - 1 (radial block first)
-    n_dofs: int                # unknowns of the full system
+    Attributes
+    ----------
+    rho : ndarray, shape (n,)
+        Surface node radii (units of r), sorted, P2 nodes (vertex, mid, vertex, ...).
+    C : ndarray, shape (2n - 1, 2n - 1)
+        Compliance (surface displacement per unit surface nodal force, units of 1/(E* r)),
+        radial block first; NaN in the radial rows and columns when they were not computed.
+    n_dofs : int
+        Unknowns of the full system.
+    n_elements : int
+        Triangles of the mesh.
+    mixed : bool
+        Taylor-Hood u-p formulation.
+    timings : dict
+        Seconds spent assembling, factorising and condensing.
+    """
+
+    rho: np.ndarray
+    C: np.ndarray
+    n_dofs: int
     n_elements: int
     mixed: bool
     timings: dict = field(default_factory=dict)
@@ -53,7 +70,18 @@ class SurfaceCompliance:
 
 
 def lame(nu: float) -> tuple[float, float]:
-    """(mu, lambda) for E* = 1; lambda = inf at nu = 0.5."""
+    """Lamé parameters of the material with E* = 1.
+
+    Parameters
+    ----------
+    nu : float
+        Poisson's ratio, < 0.5 or 0.5 (incompressible).
+
+    Returns
+    -------
+    mu, lam : float
+        Shear modulus and Lamé's first parameter (units of E*); lam = inf at nu = 0.5.
+    """
     E = 1.0 - nu * nu
     mu = E / (2.0 * (1.0 + nu))
     lam = np.inf if nu >= 0.5 else E * nu / ((1.0 + nu) * (1.0 - 2.0 * nu))
@@ -63,8 +91,25 @@ def lame(nu: float) -> tuple[float, float]:
 def surface_compliance(mesh, nu: float, mixed: bool, radial: bool = True) -> SurfaceCompliance:
     """Assemble, factorise once, and condense onto the top surface (z = 0).
 
-    mixed: Taylor-Hood P2/P1 u-p formulation (required near nu = 0.5); otherwise P2 displacement.
-    radial: also compute the radial rows/columns (needed for bonded contact and exact area).
+    Parameters
+    ----------
+    mesh : skfem.MeshTri
+        The half-space box (units of r): axis at rho = 0, top at z = 0.
+    nu : float
+        Poisson's ratio.
+    mixed : bool
+        Taylor-Hood P2/P1 u-p formulation (required near nu = 0.5); otherwise P2 displacement.
+    radial : bool
+        Also compute the radial rows/columns (needed for bonded contact and exact area).
+
+    Returns
+    -------
+    SurfaceCompliance
+
+    Raises
+    ------
+    ValueError
+        nu = 0.5 without the mixed formulation.
     """
     from skfem import Basis, ElementTriP1, ElementTriP2, ElementVector, asm
 

@@ -27,7 +27,20 @@ def _div(u, rho):
 
 @BilinearForm
 def deviatoric_part(u, v, w):
-    """2 mu e(u):e(v) 2 pi rho; w.mu is the shear modulus."""
+    """Shear part of the stiffness, 2 mu e(u):e(v) 2 pi rho.
+
+    Parameters
+    ----------
+    u, v : skfem DiscreteField
+        Trial and test displacements (vector, components rho and z).
+    w : skfem FormExtraParams
+        ``w.mu``: the shear modulus (units of E*); ``w.x``: the quadrature points.
+
+    Returns
+    -------
+    ndarray
+        The integrand at the quadrature points.
+    """
     rho = w.x[0]
     a = _strain(u, rho)
     b = _strain(v, rho)
@@ -37,19 +50,60 @@ def deviatoric_part(u, v, w):
 
 @BilinearForm
 def volumetric_part(u, v, w):
-    """lambda div(u) div(v) 2 pi rho (pure displacement formulation)."""
+    """Volumetric part of the stiffness, lambda div(u) div(v) 2 pi rho (pure displacement).
+
+    Parameters
+    ----------
+    u, v : skfem DiscreteField
+        Trial and test displacements.
+    w : skfem FormExtraParams
+        ``w.lam``: Lamé's first parameter (units of E*); ``w.x``: the quadrature points.
+
+    Returns
+    -------
+    ndarray
+        The integrand at the quadrature points.
+    """
     rho = w.x[0]
     return w.lam * _div(u, rho) * _div(v, rho) * 2.0 * np.pi * rho
 
 
 @BilinearForm
 def divergence_coupling(u, q, w):
-    """q div(u) 2 pi rho (mixed formulation; u vector P2, q scalar P1)."""
+    """Pressure–displacement coupling q div(u) 2 pi rho of the mixed formulation.
+
+    Parameters
+    ----------
+    u : skfem DiscreteField
+        Trial displacement (vector P2).
+    q : skfem DiscreteField
+        Test pressure (scalar P1).
+    w : skfem FormExtraParams
+        ``w.x``: the quadrature points.
+
+    Returns
+    -------
+    ndarray
+        The integrand at the quadrature points.
+    """
     rho = w.x[0]
     return q * _div(u, rho) * 2.0 * np.pi * rho
 
 
 @BilinearForm
 def pressure_mass(p, q, w):
-    """p q 2 pi rho (scaled by 1/lambda in the mixed system)."""
+    """Pressure mass p q 2 pi rho (scaled by 1/lambda in the mixed system).
+
+    Parameters
+    ----------
+    p, q : skfem DiscreteField
+        Trial and test pressures (scalar P1).
+    w : skfem FormExtraParams
+        ``w.x``: the quadrature points.
+
+    Returns
+    -------
+    ndarray
+        The integrand at the quadrature points.
+    """
     return p * q * 2.0 * np.pi * w.x[0]

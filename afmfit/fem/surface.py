@@ -28,7 +28,23 @@ _DN = np.array([4 * _XI - 3, -8 * _XI + 4, 4 * _XI - 1])
 
 
 def element_nodes(n: int) -> np.ndarray:
-    """(ne, 3) node indices of the surface P2 elements for n surface nodes (n odd)."""
+    """Node indices of the surface P2 elements.
+
+    Parameters
+    ----------
+    n : int
+        Number of surface nodes (odd).
+
+    Returns
+    -------
+    ndarray of int, shape (ne, 3)
+        Nodes (2e, 2e+1, 2e+2) of element e.
+
+    Raises
+    ------
+    ValueError
+        For an even `n`.
+    """
     if n % 2 != 1:
         raise ValueError("a P2 surface chain has an odd number of nodes")
     e = np.arange((n - 1) // 2)
@@ -36,10 +52,20 @@ def element_nodes(n: int) -> np.ndarray:
 
 
 def tension_matrix(rho: np.ndarray, rho_end: float) -> np.ndarray:
-    """L with (1/2) w^T L w = (1/2) * integral |w'|^2 2 pi rho d rho (dense, n x n).
+    """L with (1/2) w^T L w = (1/2) * integral |w'|^2 2 pi rho d rho (the linearised area).
 
-    rho: surface node radii (the fixed node at rho_end, where w = 0, is appended internally
-    so that the last element is complete).
+    Parameters
+    ----------
+    rho : ndarray, shape (n,)
+        Surface node radii (units of r), without the fixed end node.
+    rho_end : float
+        Radius of the fixed end node, where w = 0 (appended internally so that the last
+        element is complete).
+
+    Returns
+    -------
+    ndarray, shape (n, n)
+        Dense matrix L (multiply by t to get the tension stiffness).
     """
     r = np.append(rho, rho_end)
     nodes = element_nodes(r.size)
@@ -60,9 +86,25 @@ def area_energy(rho: np.ndarray, rho_end: float, u_r: np.ndarray, w: np.ndarray,
                 hessian: bool = True):
     """Exact area A of the deformed surface, its gradient and Hessian in (u_r, w).
 
-    u_r, w: radial and downward displacement at every surface node (u_r[0] = 0 on the axis).
-    Returns (A, grad (2n,), hess) with unknowns ordered [u_r (n), w (n)]; hess is a sparse CSR
-    (2n, 2n) matrix, or None when hessian=False.
+    Parameters
+    ----------
+    rho : ndarray, shape (n,)
+        Surface node radii (units of r), without the fixed end node.
+    rho_end : float
+        Radius of the fixed end node.
+    u_r, w : ndarray, shape (n,)
+        Radial and downward displacement at every surface node (u_r[0] = 0 on the axis).
+    hessian : bool
+        Also compute the Hessian.
+
+    Returns
+    -------
+    A : float
+        The area (units of r²).
+    grad : ndarray, shape (2n,)
+        dA in the unknowns ordered [u_r (n), w (n)].
+    hess : scipy.sparse.csr_matrix, shape (2n, 2n), or None
+        The Hessian, None when `hessian` is false.
     """
     R = np.append(rho + u_r, rho_end)
     Z = np.append(-w, 0.0)
@@ -110,9 +152,25 @@ def area_energy(rho: np.ndarray, rho_end: float, u_r: np.ndarray, w: np.ndarray,
 
 
 def graph_area(rho: np.ndarray, rho_end: float, w: np.ndarray):
-    """Area excess A - A0 of the surface z = -w(rho), its gradient and Hessian (sparse) in w.
+    """Area excess A - A0 of the surface z = -w(rho), its gradient and Hessian in w.
 
     A = integral of 2 pi rho sqrt(1 + w'^2) d rho over the top surface (w = 0 at rho_end).
+
+    Parameters
+    ----------
+    rho : ndarray, shape (n,)
+        Surface node radii (units of r), without the fixed end node.
+    rho_end : float
+        Radius of the fixed end node.
+    w : ndarray, shape (n,)
+        Downward displacement of the surface nodes.
+
+    Returns
+    -------
+    excess : float
+        A - A0 (units of r²), computed without cancellation.
+    grad : ndarray, shape (n,)
+    hess : scipy.sparse.csr_matrix, shape (n, n)
     """
     import scipy.sparse as sp
 
