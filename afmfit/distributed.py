@@ -1,4 +1,4 @@
-"""Dask clusters for `afmfit fit` and `afmfit build-table` (--dask ADDRESS or local[:N]).
+"""Fitting files on a Dask cluster (`afmfit fit --dask`): chunks out, rows back as they complete.
 
 Work is shipped in chunks of whole files; the workers load the files themselves, so the paths
 must be reachable from them (a shared file system; give absolute paths to a remote cluster):
@@ -6,157 +6,25 @@ the first chunk's paths are checked on a worker before anything is fitted. Resul
 as chunks complete, are journaled (:mod:`afmfit.journal`) and advance the progress bar. A
 chunk whose worker dies is run once more by Dask on another worker; a chunk that fails again is
 split into its files, each tried alone, and a file that kills its workers again becomes that
-file's error row: the batch goes on. Every worker runs one BLAS thread (:mod:`afmfit.parallel`).
-
-dask.distributed is an optional dependency (``pip install 'afmfit[dask]'``), imported here only.
+file's error row: the batch goes on. The client and its cluster: :mod:`afmfit.dask_client`.
 """
 
 from __future__ import annotations
 
 import math
-import os
 import sys
 import uuid
 from collections import deque
 from collections.abc import Iterator
-from contextlib import contextmanager
-from typing import Any
 
-from .errors import InputError
+from .dask_client import _import_distributed, check_reachable, n_workers
 
-INSTALL_HINT = "--dask needs dask.distributed: pip install 'afmfit[dask]'"
 #: chunks per worker: enough that the last chunks leave no worker idle for long
 CHUNKS_PER_WORKER = 4
 #: files per chunk at most: every task costs this process 2-6 ms of CPU (scheduler, comms), so
 #: 10^4 one-curve files in chunks of 16 (625 tasks) cost seconds; 64 one-curve files are ~0.6 s
 #: of fitting, short enough for the last chunks to leave no worker idle for long
 MAX_CHUNK_FILES = 64
-#: Dask settings of the clusters afmfit starts (--dask local): a task whose worker dies is run
-#: once more elsewhere, then reported (a file that kills its worker twice becomes its error
-#: row; Dask's default, 3, wastes workers). The rest quiets the periodic callbacks that the
-#: scheduler and the nannies run in this process and the workers in theirs (their defaults:
-#: event-loop tick 20 ms, statistical profiler 10 ms, memory monitor 100 ms, system monitor
-#: 500 ms): on a laptop they share the cores with the fit. Dask sets MALLOC_TRIM_THRESHOLD_ in
-#: its workers (to give freed memory back to the OS); that fixes glibc's mmap threshold too, so
-#: every array over 128 kB is mapped and unmapped afresh: the fit runs ~15 % slower
-LOCAL_CONFIG = {
-    "distributed.scheduler.allowed-failures": 1,
-    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
-    "distributed.admin.tick.interval": "500ms",
-    "distributed.worker.profile.enabled": False,
-    "distributed.worker.memory.monitor-interval": "500ms",
-    "distributed.admin.system-monitor.interval": "2s",
-}
-
-
-def _import_distributed():
-    try:
-        import distributed
-    except ImportError:
-        raise InputError(INSTALL_HINT) from None
-    return distributed
-
-
-def parse_dask(text: str) -> tuple[str, Any]:
-    """``"local"`` -> ("local", None), ``"local:3"`` -> ("local", 3), else ("address", text)."""
-    text = (text or "").strip()
-    if text == "local":
-        return "local", None
-    if text.startswith("local:"):
-        n = text.split(":", 1)[1]
-        if not n.isdigit() or int(n) < 1:
-            raise InputError(f"--dask {text}: give local:N with N >= 1 worker processes")
-        return "local", int(n)
-    if not text:
-        raise InputError("--dask needs a scheduler address (tcp://host:8786) or local[:N]")
-    return "address", text
-
-
-def _pin_blas(worker=None) -> None:
-    from .parallel import pin_blas_threads
-
-    pin_blas_threads()
-
-
-@contextmanager
-def dask_client(spec: str):
-    """A connected ``distributed.Client`` for ``--dask`` `spec`; a LocalCluster is closed after.
-
-    Raises
-    ------
-    InputError
-        dask is not installed, or the scheduler cannot be reached.
-    """
-    distributed = _import_distributed()
-    kind, value = parse_dask(spec)
-    cluster = None
-    try:
-        if kind == "local":
-            import dask
-
-            from .parallel import single_blas_thread_env
-
-            n = value or os.cpu_count() or 1
-            with single_blas_thread_env(), dask.config.set(LOCAL_CONFIG):
-                cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1,
-                                                   processes=True, dashboard_address=":0")
-            client = distributed.Client(cluster)
-        else:
-            try:
-                client = distributed.Client(value, timeout="10s")
-            except (OSError, TimeoutError) as exc:
-                raise InputError(f"--dask {value}: cannot reach the scheduler ({exc}); start "
-                                 "one (dask scheduler) or use --dask local") from None
-    except InputError:
-        raise
-    except Exception as exc:  # noqa: BLE001 - cluster start-up raises many kinds
-        if cluster is not None:
-            cluster.close()
-        raise InputError(f"--dask {spec}: cannot start the cluster ({exc})") from None
-    try:
-        prepare_client(client)
-        yield client
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
-
-
-def prepare_client(client) -> None:
-    """Pin one BLAS thread in `client`'s workers, also in workers that start later."""
-    from distributed.diagnostics.plugin import WorkerPlugin
-
-    class PinBlas(WorkerPlugin):
-        name = "afmfit-pin-blas"
-
-        def setup(self, worker):
-            _pin_blas(worker)
-
-    client.register_plugin(PinBlas(), name=PinBlas.name)
-
-
-def n_workers(client) -> int:
-    """The number of workers the scheduler knows (at least 1)."""
-    try:
-        return max(1, len(client.scheduler_info().get("workers", {})))
-    except Exception:  # noqa: BLE001
-        return 1
-
-
-def _missing_paths(paths: list[str], folder: bool = False) -> list[str]:
-    """On a worker: the paths it cannot open (files; folders with `folder`)."""
-    ok = os.path.isdir if folder else os.path.isfile
-    return [p for p in paths if not ok(p)]
-
-
-def check_reachable(client, paths: list[str], *, folder: bool = False) -> None:
-    """InputError unless a worker can open `paths` (files, or folders with `folder`)."""
-    missing = client.submit(_missing_paths, paths, folder, pure=False).result()
-    if missing:
-        raise InputError(f"the Dask workers cannot open {missing[0]}"
-                         + (f" (and {len(missing) - 1} more)" if len(missing) > 1 else "")
-                         + ": the paths must be reachable from the workers (a shared file "
-                           "system; give absolute paths to a remote cluster)")
 
 
 def _fit_files(paths: list[str], settings: dict) -> list[list[dict]]:
@@ -243,7 +111,11 @@ def fit_files_on_dask(client, files: list[tuple[int, str]], settings: dict, *,
             if bar:
                 bar.update(len(chunk))
     finally:
-        for fut in list(futures):
-            fut.cancel()
+        # also when the generator is closed late (Ctrl-C elsewhere), its client maybe gone
+        if futures and client.status == "running":
+            try:
+                client.cancel(list(futures))
+            except Exception:  # noqa: BLE001 - a closing client has nothing left to cancel
+                pass
         if bar:
             bar.close()

@@ -34,7 +34,7 @@ PDMS = ROOT / "sample_curves" / "pdms_sharp_tip.csv"
 
 @pytest.fixture(scope="module")
 def client():
-    from afmfit.distributed import dask_client
+    from afmfit.dask_client import dask_client
 
     with dask_client("local:2") as c:
         yield c
@@ -118,7 +118,7 @@ def test_unreachable_paths_fail_clearly(client, tmp_path):
 
 def test_unreachable_files_fail_clearly_and_leave_no_journal(tmp_path, monkeypatch):
     """Workers that cannot open the files: one line, exit 2, and no journal to 'resume'."""
-    import afmfit.distributed as D
+    import afmfit.dask_client as D
 
     monkeypatch.setattr(D, "_missing_paths", lambda paths, folder=False: list(paths))
     out = tmp_path / "rows.csv"

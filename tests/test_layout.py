@@ -37,7 +37,7 @@ LAYERS = {
     "afmfit.reference": 1, "afmfit.reference_adhesion": 1, "afmfit.tip": 1,
     # support: importable from everywhere; the root only for __version__ (it is a lazy facade)
     "afmfit": 0, "afmfit.errors": 0, "afmfit.atomic": 0, "afmfit.parallel": 0,
-    "afmfit.journal": 0,
+    "afmfit.journal": 0, "afmfit.dask_client": 0,
 }
 #: must never be imported, even transitively, by the fitting package and the fit path
 NO_FEM = ("skfem", "afmfit.fem", "afmfit.simulation")
@@ -51,12 +51,7 @@ FIT_ENGINE = ("afmfit.fitting", "afmfit.batch")
 DRAWING = ("afmfit.reporting.canvas", "afmfit.reporting.summary", "afmfit.reporting.curve",
            "afmfit.reporting.batch_pages", "afmfit.reporting.writer")
 
-KNOWN_OFFENDERS = {
-    # module length
-    # function length
-    # imports against the layers
-    ("afmfit.forcetable.build", "import afmfit.distributed"),
-}
+KNOWN_OFFENDERS: set[tuple[str, str]] = set()  # empty since issue 12: keep it so
 
 
 # ---------------------------------------------------------------------------------------

@@ -46,7 +46,7 @@ def build_table_cmd(out, tau_min, tau_max, n_tau, delta_min, delta_max, n_delta,
     from afmfit import api
 
     if dask:
-        from afmfit.distributed import dask_client
+        from afmfit.dask_client import dask_client
 
         cluster = dask_client(dask)
     else:

@@ -217,7 +217,7 @@ def fit(files, jobs, dask, resume, as_json, out, quiet, **options):
             _fail(f"cannot write {out}: {exc.strerror or exc}")
     try:
         if dask:
-            from afmfit.distributed import dask_client
+            from afmfit.dask_client import dask_client
 
             cluster = dask_client(dask)
         else:

@@ -322,7 +322,7 @@ def _execute_dask(client, jobs_list, total, progress):
     from distributed import as_completed
     from tqdm import tqdm
 
-    from ..distributed import check_reachable, n_workers
+    from ..dask_client import check_reachable, n_workers
 
     check_reachable(client, [str(Path(jobs_list[0]["partial"]).parent)], folder=True)
     n_tau = len(jobs_list[0]["tau"])

@@ -1,0 +1,149 @@
+"""Dask clients for afmfit: connect to a scheduler or start a local cluster, check the workers.
+
+`--dask ADDRESS` connects to a running scheduler, `--dask local[:N]` starts a LocalCluster of N
+worker processes with afmfit's settings (below); every worker runs one BLAS thread
+(:mod:`afmfit.parallel`). The paths a batch reads must be reachable from the workers (checked
+on the first chunk). Used by ``afmfit fit`` (:mod:`afmfit.distributed`) and ``afmfit
+build-table`` (:mod:`afmfit.forcetable.build`). dask.distributed is an optional dependency
+(``pip install 'afmfit[dask]'``), imported here only when a client is asked for.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from contextlib import contextmanager
+from typing import Any
+
+from .errors import InputError
+
+INSTALL_HINT = "--dask needs dask.distributed: pip install 'afmfit[dask]'"
+#: Dask settings of the clusters afmfit starts (--dask local): a task whose worker dies is run
+#: once more elsewhere, then reported (a file that kills its worker twice becomes its error
+#: row; Dask's default, 3, wastes workers). The rest quiets the periodic callbacks that the
+#: scheduler and the nannies run in this process and the workers in theirs (their defaults:
+#: event-loop tick 20 ms, statistical profiler 10 ms, memory monitor 100 ms, system monitor
+#: 500 ms): on a laptop they share the cores with the fit. Dask sets MALLOC_TRIM_THRESHOLD_ in
+#: its workers (to give freed memory back to the OS); that fixes glibc's mmap threshold too, so
+#: every array over 128 kB is mapped and unmapped afresh: the fit runs ~15 % slower
+LOCAL_CONFIG = {
+    "distributed.scheduler.allowed-failures": 1,
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+    "distributed.admin.tick.interval": "500ms",
+    "distributed.worker.profile.enabled": False,
+    "distributed.worker.memory.monitor-interval": "500ms",
+    "distributed.admin.system-monitor.interval": "2s",
+}
+
+
+def _import_distributed():
+    try:
+        import distributed
+    except ImportError:
+        raise InputError(INSTALL_HINT) from None
+    return distributed
+
+
+def parse_dask(text: str) -> tuple[str, Any]:
+    """``"local"`` -> ("local", None), ``"local:3"`` -> ("local", 3), else ("address", text)."""
+    text = (text or "").strip()
+    if text == "local":
+        return "local", None
+    if text.startswith("local:"):
+        n = text.split(":", 1)[1]
+        if not n.isdigit() or int(n) < 1:
+            raise InputError(f"--dask {text}: give local:N with N >= 1 worker processes")
+        return "local", int(n)
+    if not text:
+        raise InputError("--dask needs a scheduler address (tcp://host:8786) or local[:N]")
+    return "address", text
+
+
+def _pin_blas(worker=None) -> None:
+    from .parallel import pin_blas_threads
+
+    pin_blas_threads()
+
+
+@contextmanager
+def dask_client(spec: str):
+    """A connected ``distributed.Client`` for ``--dask`` `spec`; a LocalCluster is closed after.
+
+    Raises
+    ------
+    InputError
+        dask is not installed, or the scheduler cannot be reached.
+    """
+    distributed = _import_distributed()
+    kind, value = parse_dask(spec)
+    cluster = None
+    try:
+        if kind == "local":
+            import dask
+
+            from .parallel import single_blas_thread_env
+
+            n = value or os.cpu_count() or 1
+            with single_blas_thread_env(), dask.config.set(LOCAL_CONFIG):
+                # silence_logs: a worker's warnings (cancelled tasks on Ctrl-C, a restart)
+                # are not the user's concern; what matters becomes a row or one line
+                cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1,
+                                                   processes=True, dashboard_address=":0",
+                                                   silence_logs=logging.ERROR)
+            client = distributed.Client(cluster)
+        else:
+            try:
+                client = distributed.Client(value, timeout="10s")
+            except (OSError, TimeoutError) as exc:
+                raise InputError(f"--dask {value}: cannot reach the scheduler ({exc}); start "
+                                 "one (dask scheduler) or use --dask local") from None
+    except InputError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - cluster start-up raises many kinds
+        if cluster is not None:
+            cluster.close()
+        raise InputError(f"--dask {spec}: cannot start the cluster ({exc})") from None
+    try:
+        prepare_client(client)
+        yield client
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def prepare_client(client) -> None:
+    """Pin one BLAS thread in `client`'s workers, also in workers that start later."""
+    from distributed.diagnostics.plugin import WorkerPlugin
+
+    class PinBlas(WorkerPlugin):
+        name = "afmfit-pin-blas"
+
+        def setup(self, worker):
+            _pin_blas(worker)
+
+    client.register_plugin(PinBlas(), name=PinBlas.name)
+
+
+def n_workers(client) -> int:
+    """The number of workers the scheduler knows (at least 1)."""
+    try:
+        return max(1, len(client.scheduler_info().get("workers", {})))
+    except Exception:  # noqa: BLE001
+        return 1
+
+
+def _missing_paths(paths: list[str], folder: bool = False) -> list[str]:
+    """On a worker: the paths it cannot open (files; folders with `folder`)."""
+    ok = os.path.isdir if folder else os.path.isfile
+    return [p for p in paths if not ok(p)]
+
+
+def check_reachable(client, paths: list[str], *, folder: bool = False) -> None:
+    """InputError unless a worker can open `paths` (files, or folders with `folder`)."""
+    missing = client.submit(_missing_paths, paths, folder, pure=False).result()
+    if missing:
+        raise InputError(f"the Dask workers cannot open {missing[0]}"
+                         + (f" (and {len(missing) - 1} more)" if len(missing) > 1 else "")
+                         + ": the paths must be reachable from the workers (a shared file "
+                           "system; give absolute paths to a remote cluster)")
