@@ -328,8 +328,10 @@ def report(results, pdf, *, max_curves: int | None = None, png_dir=None, table=N
 
     Parameters
     ----------
-    results : FitResults, list of CurveResult or of row dicts, or a path to saved JSON
-        What to report (the JSON of ``afmfit fit --json`` or :meth:`FitResults.to_json`).
+    results : FitResults, list of CurveResult or of row dicts, or a path to saved rows
+        What to report: rows, or the JSON of ``afmfit fit --json`` /
+        :meth:`FitResults.to_json`, or the CSV of ``afmfit fit --out`` /
+        :meth:`FitResults.to_csv`.
     pdf : str or path-like
         Output PDF, written atomically.
     max_curves : int, optional

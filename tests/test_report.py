@@ -86,9 +86,9 @@ def _not_blank(png) -> None:
 def test_page_count_and_plan(rows, written):
     info, d = written
     n = len(pypdf.PdfReader(str(d / "out.pdf")).pages)
-    # summary + 3 fitted curves + the failed one's page (issue 10) + model + batch
+    # summary + 3 fitted curves + the failed one's page + model + batch + the rows' appendix
     assert info["pages"] == ["summary:0", "curve:0", "curve:1", "curve:2", "curve:3", "model",
-                             "batch"]
+                             "batch", "row:0", "row:1", "row:2", "row:3"]
     assert n == len(info["pages"]) == len(rep.page_plan(rows))
     assert not list(d.glob(".out.pdf.*"))  # the temporary file was renamed
 
@@ -154,9 +154,9 @@ def test_cli_from_json_max_curves_and_missing_source(rows, table, tmp_path, monk
     r = CliRunner().invoke(report_cmd, [str(res_json), "--pdf", str(out), "--max-curves", "1",
                                         "--quiet"])
     assert r.exit_code == 0, r.output
-    assert "4 pages" in r.output and "1 failed" in r.output
+    assert "5 pages" in r.output and "1 failed" in r.output
     pages = _text(out)
-    assert len(pages) == 4  # summary, curve 0, model, batch
+    assert len(pages) == 5  # summary, curve 0, model, batch, row 0
     assert "first 1 of 4 curves" in pages[0]
     assert "not found" in pages[1] and "drawing what the result row holds" in pages[1]
 
@@ -164,7 +164,8 @@ def test_cli_from_json_max_curves_and_missing_source(rows, table, tmp_path, monk
 @pytest.mark.parametrize("content,needle", [
     (None, "no such file"),
     ("{not json", "not valid JSON"),
-    ('{"a": 1}', "not afmfit fit results"),
+    ('[{"a": 1}]', "not afmfit fit results"),
+    ('{"rows": []}', "expected the JSON list"),
     ("[]", "no result rows"),
 ])
 def test_cli_bad_input_one_line_exit_2(tmp_path, content, needle):
@@ -178,27 +179,55 @@ def test_cli_bad_input_one_line_exit_2(tmp_path, content, needle):
     assert not (tmp_path / "o.pdf").exists()
 
 
+def test_cli_from_the_csv_of_fit_out(rows, table, tmp_path, monkeypatch):
+    from afmfit.fitting.schema import write_csv
+
+    csv_rows = tmp_path / "rows.csv"
+    write_csv(rows, csv_rows)
+    monkeypatch.setattr("afmfit.reporting.writer.table_for", lambda rows, t: (table, None))
+    out = tmp_path / "rep.pdf"
+    r = CliRunner().invoke(report_cmd, [str(csv_rows), "--pdf", str(out), "--max-curves", "0",
+                                        "--quiet"])
+    assert r.exit_code == 0, r.output
+    assert "4 curves (1 failed" in r.output
+    # the values read back from the CSV are the rows' (E = 5 kPa [..] on the summary)
+    assert rep.param_text(rows[0]) in _text(out)[0].replace("\n", " ")
+
+
 def test_cli_mixed_inputs_exit_2(tmp_path):
     r = CliRunner().invoke(report_cmd, ["a.json", "b.csv", "--pdf", str(tmp_path / "o.pdf")])
     assert r.exit_code == 2 and "not both" in r.output
 
 
-def test_force_map_page(table):
-    rows = []
-    for i in range(3):
-        for j in range(2):
-            rows.append({"label": f"map#{i * 2 + j}", "solved_for": ["E"], "E_Pa": 4e3 + 300 * i,
-                         "b": 1.45 + 0.01 * j, "r_m": R, "nu": NU, "grid_x": i, "grid_y": j,
-                         "error": None if (i, j) != (2, 1) else "no contact"})
-    plan = rep.page_plan(rows, max_curves=0)
-    assert plan == ["summary:0", "model", "batch", "map"]
+MAP = Path(__file__).resolve().parent / "data" / "fmt-jpk-fd_map2x2_extracted.jpk-force-map"
+
+
+def test_force_map_page_from_the_files_grid(table, rows):
+    """The map page places each row at its curve's grid index, read from the JPK map."""
+    from afmfit.reporting.data import map_positions
+
+    grid = [(c.metadata["grid index x"], c.metadata["grid index y"]) for c in load_curves(MAP)]
+    assert len(set(grid)) == 4
+    mrows = [{"file": str(MAP), "curve": i, "solved_for": ["E"], "E_Pa": 4e3 + 300 * i,
+              "b": 1.45 + 0.01 * i, "r_m": R, "nu": NU, "error": None if i != 3 else "no contact"}
+             for i in range(4)]
+    positions = map_positions(mrows, None)
+    assert positions == [tuple(map(float, g)) for g in grid]
+    assert rep.page_plan(mrows, max_curves=0, positions=positions) == [
+        "summary:0", "model", "batch", "map"]
+    assert map_positions(rows, None) == [None] * len(rows)  # one curve per file: no map
     import matplotlib.pyplot as plt
 
-    for name, fig in rep.report_figures(rows, table=table, max_curves=0):
+    for name, fig in rep.report_figures(mrows, table=table, max_curves=0):
         if name == "map":
-            fig.canvas.draw()
-            img = np.asarray(fig.canvas.buffer_rgba())[..., :3] / 255.0
-            assert np.mean(np.min(img, axis=-1) < 0.8) > 0.05
+            img = fig.axes[0].get_images()[0].get_array()  # E in kPa, rows y, columns x
+            xs, ys = sorted({g[0] for g in grid}), sorted({g[1] for g in grid})
+            for i, (x, y) in enumerate(grid):
+                got = img[ys.index(y), xs.index(x)]
+                if i == 3:
+                    assert np.ma.is_masked(got) or np.isnan(got)  # failed: white
+                else:
+                    assert got == pytest.approx(mrows[i]["E_Pa"] / 1e3, rel=1e-12)
         plt.close(fig)
 
 
@@ -213,7 +242,7 @@ def test_refit_files_through_batch(rows, tmp_path):
                                         "--quiet"])
     assert r.exit_code == 0, r.output
     pages = _text(out)
-    assert len(pages) == 3  # summary, the curve, model
+    assert len(pages) == 4  # summary, the curve, model, its row
     assert "E = " in pages[0] and "c2.csv" in pages[0], pages[0]
 
 
@@ -249,3 +278,29 @@ def test_pages_print_the_formatted_lines(rows, table):
             lines = [fmt.headline(row), *fmt.value_lines(row, table)]
         for line in lines:
             assert line in page, (i, line)
+
+
+def test_rows_written_by_afmfit_0_2_0_are_reported(tmp_path):
+    """Rows of the 0.2.0 batch (benchmarks/results/rows_v0.2.0.json, its `<ROOT>` the checkout)
+    of a JPK force map: the curves are reloaded from their files, the map page drawn from the
+    file's grid, the onset read from `contact_method` (0.2.0 also wrote `onset_method`)."""
+    import matplotlib.pyplot as plt
+
+    from afmfit.reporting import formatting as fmt
+
+    root = Path(__file__).resolve().parents[1]
+    saved = json.loads((root / "benchmarks" / "results" / "rows_v0.2.0.json").read_text())
+    old = json.loads(json.dumps(saved[f"tests/data/{MAP.name}|r"]).replace("<ROOT>", str(root)))
+    assert all(r["afmfit_version"] == "0.2.0" and "onset_method" in r for r in old)
+    path = tmp_path / "old.json"
+    path.write_text(json.dumps(old))
+    rows = rep.load_rows(path)
+    names, notes = [], []
+    for name, fig in rep.report_figures(rows, max_curves=1, base_dir=root):
+        names.append(name)
+        notes += [t.get_text() for t in fig.texts if "drawing what the result row" in
+                  t.get_text()]
+        plt.close(fig)
+    assert names == ["summary:0", "curve:0", "model", "batch", "map", "row:0"]
+    assert notes == []  # curve 0 reloaded from its file
+    assert any(ln.startswith("onset: fit ") for ln in fmt.settings_lines(rows, None, "x"))

@@ -156,3 +156,59 @@ def test_the_summary_shows_every_field_not_left_out_with_its_unit(rows):
                 assert want in text, (f.name, want, text)
                 if isinstance(v, list):  # the interval follows the value in its unit
                     assert re.search(rf"\d {re.escape(unit)} \[", text), (f.name, text)
+
+
+def _page_texts(fig) -> list[str]:
+    from matplotlib.text import Text
+
+    return [t.get_text() for t in fig.findobj(Text)]
+
+
+def test_the_report_lists_every_field_with_its_unit(rows):
+    """The report's appendix page of a curve lists each field of its row, the value in the
+    field's schema unit (SI prefixed) and the meaning with the unit beside it."""
+    import matplotlib.pyplot as plt
+
+    from afmfit.reporting.appendix import row_page
+    from afmfit.reporting.formatting import value_text
+
+    seen = set()
+    for i, row in enumerate(rows):
+        fig = row_page(i, row)
+        texts = _page_texts(fig)
+        plt.close(fig)
+        for f in FIELDS:
+            if f.name not in row:
+                continue
+            seen.add(f.name)
+            assert f.name in texts, (i, f.name)
+            shown = value_text(row[f.name], f.unit)
+            assert shown.split()[0] in " ".join(texts), (i, f.name, shown)
+            meaning = f.meaning + (f" ({f.unit})" if f.unit else "")
+            assert meaning.replace(" ", "") in "".join(texts).replace(" ", ""), f.name
+            v = row[f.name]
+            if f.unit and isinstance(v, (int, float)):
+                # the value in the field's unit: 5.012 kPa is E_Pa / 1e3 with a k prefix
+                num, unit = shown.split()
+                assert unit.endswith(f.unit), (f.name, shown)
+                prefix = {"": 1.0, "k": 1e3, "M": 1e6, "G": 1e9, "m": 1e-3, "µ": 1e-6,
+                          "n": 1e-9, "p": 1e-12, "f": 1e-15}[unit[:-len(f.unit)]]
+                assert float(num) * prefix == pytest.approx(v, rel=5e-4), (f.name, shown)
+            if f.unit and isinstance(v, list) and v and v[0] is not None:
+                assert shown.endswith(f.unit) or shown.endswith(f.unit + "]"), (f.name, shown)
+    assert seen == {f.name for f in FIELDS}
+
+
+def test_the_csv_reads_back_to_the_rows(rows, tmp_path):
+    """afmfit fit --out is read back (for afmfit report) with every value in its type."""
+    from afmfit.fitting.schema import read_csv, write_csv
+    from afmfit.reporting import load_rows
+
+    path = tmp_path / "rows.csv"
+    write_csv(rows, path)
+    back = load_rows(path)
+    assert len(back) == len(rows)
+    for row, got in zip(rows, back, strict=True):
+        assert {k: v for k, v in got.items() if v is not None} == \
+            {k: v for k, v in row.items() if v not in (None, "")}
+    assert read_csv(path) == back

@@ -1,4 +1,4 @@
-"""``afmfit report``: the PDF report of a fit (re-fitted from curve files, or from saved JSON).
+"""``afmfit report``: the PDF report of a fit (re-fitted from curve files, or from saved rows).
 
 Registered in the group of :mod:`afmfit.cli`. Only click, sys and pathlib are imported here at
 module level; matplotlib and the fitting code are imported inside the command, so
@@ -46,20 +46,24 @@ def report(inputs, pdf_path, max_curves, png_dir, r, E, t, nu, contact, onset, f
            segment, k, invols, table_path, jobs, quiet):
     """PDF report: summary, one page per curve, the model (b vs tau), the batch.
 
-    INPUTS are either saved results (the JSON of 'afmfit fit --json') or curve files to
-    fit now with the fit options given here.
+    INPUTS are either saved results (the JSON of 'afmfit fit --json' or the CSV of
+    'afmfit fit --out') or curve files to fit now with the fit options given here.
     """
     from afmfit.errors import InputError
 
     try:
         if max_curves is not None and max_curves < 0:
             raise InputError("--max-curves must be >= 0")
-        is_json = [str(p).lower().endswith(".json") for p in inputs]
-        if any(is_json) and not all(is_json):
-            raise InputError("give either saved results (.json) or curve files, not both")
+        from afmfit.fitting.schema import is_rows_csv
+
+        saved = [str(p).lower().endswith(".json") or (str(p).lower().endswith(".csv")
+                 and is_rows_csv(p)) for p in inputs]
+        if any(saved) and not all(saved):
+            raise InputError("give either saved results (.json, or the .csv of 'afmfit fit "
+                             "--out') or curve files, not both")
         from afmfit import api
 
-        if all(is_json):
+        if all(saved):
             given = [name for name, v in (("--r", r), ("--E", E), ("--t", t), ("--range",
                      fit_range), ("--k", k), ("--invols", invols)) if v is not None]
             if given:

@@ -1,8 +1,9 @@
 """The row of one fitted curve, declared once: every field's name, unit, type and meaning.
 
 The JSON of ``afmfit fit --json``, the CSV of ``--out`` (:func:`write_csv`, its header led by
-:data:`STABLE_KEYS`), the Python API's :class:`CurveResult` / ``FitResults`` and the CLI
-summary all read :data:`FIELDS`; ``docs/user-guide.md`` ("Output columns") documents the
+:data:`STABLE_KEYS`; :func:`read_csv` reads it back), the Python API's :class:`CurveResult` /
+``FitResults``, the CLI summary and the report (its ``row:<i>`` appendix) all read
+:data:`FIELDS`; ``docs/user-guide.md`` ("Output columns") documents the
 same fields with the same units (tests/test_schema.py checks both). Values are SI; the key
 of a quantity with a unit ends in it (``_m``, ``_Pa``, ``_N_per_m``, ``_N``).
 """
@@ -15,7 +16,7 @@ from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 __all__ = ["DISPLAY", "FIELDS", "PARAM_KEY", "STABLE_KEYS", "CurveResult", "Field", "field",
-           "write_csv"]
+           "is_rows_csv", "read_csv", "write_csv"]
 
 
 class Field(NamedTuple):
@@ -265,3 +266,75 @@ def write_csv(rows, path) -> None:
         w.writerow(keys)
         for row in again():
             w.writerow([_csv_value(row.get(k)) for k in keys])
+
+
+def _from_csv(name: str, text: str):
+    """A CSV cell back to its value, by the field's declared type (unknown keys: as text)."""
+    if text == "":
+        return None
+    f = _BY_NAME.get(name)
+    kinds = f.type.split(" | ") if f is not None else ["string"]
+    if "list" in kinds or "object" in kinds:
+        return json.loads(text)
+    if "integer" in kinds:
+        return int(text)
+    if "number" in kinds:
+        return float(text)
+    return text
+
+
+def is_rows_csv(path) -> bool:
+    """True when `path` is a CSV of :func:`write_csv` (its header starts with
+    :data:`STABLE_KEYS`), not a force-curve table."""
+    import csv
+
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            header = next(csv.reader(fh), [])
+    except (OSError, UnicodeDecodeError):
+        return False
+    return tuple(header[:len(STABLE_KEYS)]) == STABLE_KEYS
+
+
+def read_csv(path) -> list[dict]:
+    """The rows of a CSV written by :func:`write_csv` (``afmfit fit --out``).
+
+    Parameters
+    ----------
+    path : str or path-like
+
+    Returns
+    -------
+    list of dict
+        One row per line, each value back to its :data:`FIELDS` type (nested values parsed
+        from their JSON, empty cells None); a key the row did not have in the batch (an
+        empty cell of a column other rows fill) is None, as in the DataFrame.
+
+    Raises
+    ------
+    InputError
+        The file cannot be read, is not a CSV of ``afmfit fit --out``, or a cell does not
+        hold its field's type.
+    """
+    import csv
+
+    from afmfit.errors import InputError
+
+    if not is_rows_csv(path):
+        raise InputError(f"{path}: not a CSV of 'afmfit fit --out' (its header must start "
+                         f"with {','.join(STABLE_KEYS[:3])},...)")
+    rows = []
+    with open(path, newline="", encoding="utf-8") as fh:
+        reader = csv.reader(fh)
+        keys = next(reader)
+        for n, cells in enumerate(reader, start=2):
+            if len(cells) != len(keys):
+                raise InputError(f"{path}, line {n}: {len(cells)} cells for {len(keys)} "
+                                 "columns; give the CSV as 'afmfit fit --out' wrote it")
+            try:
+                rows.append({k: _from_csv(k, c) for k, c in zip(keys, cells, strict=True)})
+            except ValueError as exc:
+                raise InputError(f"{path}, line {n}: cannot read a cell ({exc})") from None
+    if not rows:
+        raise InputError(f"{path}: holds no result rows")
+    return rows

@@ -12,7 +12,7 @@ from afmfit.errors import AfmfitError
 from afmfit.reporting.canvas import empty, new_page
 from afmfit.reporting.data import table_b_of_tau
 from afmfit.reporting.formatting import format_value, scale
-from afmfit.reporting.rows import UNITS, contact_of, fin, grid_position, is_bad, main_param, num
+from afmfit.reporting.rows import UNITS, contact_of, fin, is_bad, main_param, num
 
 
 def _b_of_tau_panel(ax, good: Sequence[Mapping], table, table_note, nu, contact) -> None:
@@ -133,11 +133,11 @@ def batch_page(rows: Sequence[Mapping]):
     return fig
 
 
-def map_page(rows: Sequence[Mapping]):
-    """The force-map page: the deduced parameter and b as images over the grid."""
+def map_page(rows: Sequence[Mapping], positions: Sequence):
+    """The force-map page: the deduced parameter and b as images over the grid; `positions`
+    the rows' (x, y) grid indices (None off the map)."""
     fig = new_page("force map")
-    pos = [(grid_position(r), r) for r in rows]
-    pos = [(p, r) for p, r in pos if p is not None]
+    pos = [(p, r) for p, r in zip(positions, rows, strict=True) if p is not None]
     xs = sorted({p[0] for p, _ in pos})
     ys = sorted({p[1] for p, _ in pos})
     good = [r for _, r in pos if not is_bad(r)]

@@ -35,7 +35,7 @@ def _panel_raw(ax, data: CurveData, row: Mapping) -> None:
         ax.plot(app.tip_position_m * NM, app.force_N * NM, ".", ms=1.5, color="0.3",
                 label="approach")
         if math.isfinite(data.z0):
-            how = row.get("onset_method") or row.get("contact_method") or "fit"
+            how = row.get("contact_method") or "fit"
             ax.axvline(data.z0 * NM, color="tab:red", lw=1, label=f"onset ({how})")
         ax.legend(fontsize=6)
     else:

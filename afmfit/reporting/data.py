@@ -17,7 +17,7 @@ import numpy as np
 
 from afmfit import reference
 from afmfit.errors import AfmfitError
-from afmfit.reporting.rows import contact_of, fin, first_of, num, row_curve_index, row_file
+from afmfit.reporting.rows import contact_of, fin, num, row_curve_index, row_file, setting
 
 
 def table_for(rows: Sequence[Mapping], table) -> tuple[Any, str | None]:
@@ -31,7 +31,7 @@ def table_for(rows: Sequence[Mapping], table) -> tuple[Any, str | None]:
     if table is not None:
         cands.append(str(table))
     for r in rows:
-        p = first_of(r, "table_path", "table")
+        p = r.get("table_path")
         if isinstance(p, str) and p and p not in cands:
             cands.append(p)
     cands.append(None)
@@ -54,7 +54,9 @@ class Reloaded:
 
 
 def _source(row: Mapping, src: str, base_dir: Path | None) -> Path:
-    cands = [Path(str(v)) for v in (row.get("source_path"), row.get("file"), src) if v]
+    """The row's file: its ``source_path`` (absolute) or ``file`` (as given), also looked
+    for in `base_dir`."""
+    cands = [Path(str(v)) for v in (row.get("source_path"), src) if v]
     if base_dir is not None:
         cands += [base_dir / c for c in cands if not c.is_absolute()]
         cands += [base_dir / c.name for c in cands]
@@ -62,49 +64,74 @@ def _source(row: Mapping, src: str, base_dir: Path | None) -> Path:
 
 
 def _load_options(row: Mapping) -> dict:
-    kw = {}
-    for key, opt in (("k", "k"), ("k_N_per_m", "k"), ("spring_constant_N_per_m", "k"),
-                     ("invols", "invols"), ("invols_m_per_V", "invols"),
-                     ("sensitivity_m_per_V", "invols"), ("units", "units")):
-        v = first_of(row, key)
-        if v is None and isinstance(row.get("preprocessing"), Mapping):
-            v = row["preprocessing"].get(key)
-        if v is not None and opt not in kw:
-            kw[opt] = v
-    return kw
+    """The ``--k``, ``--invols`` and ``--units`` the row's curve was read with."""
+    return {k: setting(row, k) for k in ("k", "invols", "units") if setting(row, k) is not None}
+
+
+def _load(row: Mapping, base_dir: Path | None):
+    """(curves of the row's file, None) or (None, why not)."""
+    from afmfit.curves import load_curves
+
+    src = row_file(row)
+    if not src:
+        return None, "the row names no source file"
+    p = _source(row, src, base_dir)
+    if not p.exists():
+        return None, f"source {src} not found"
+    try:
+        return load_curves(p, **_load_options(row)), None
+    except AfmfitError as exc:
+        return None, f"cannot reload {src}: {exc}"
 
 
 def reload(row: Mapping, base_dir: Path | None) -> Reloaded:
     """The row's curve read again from its source (``load_curves`` + ``prepare`` with the
-    row's preprocessing settings); relative paths are also looked for in `base_dir`."""
-    from afmfit.curves import load_curves, prepare
+    row's settings: ``k``, ``invols``, ``units``, ``segment``); relative paths are also
+    looked for in `base_dir`."""
+    from afmfit.curves import prepare
 
+    curves, note = _load(row, base_dir)
+    if curves is None:
+        return Reloaded(note=note)
     src = row_file(row)
-    if not src:
-        return Reloaded(note="the row names no source file")
-    p = _source(row, src, base_dir)
-    if not p.exists():
-        return Reloaded(note=f"source {src} not found")
-    kw = _load_options(row)
-    segment = str(first_of(row, "segment", default="approach"))
-    prep_kw = {}
-    tilt = first_of(row, "tilt", "baseline_tilt")
-    if isinstance(tilt, bool):
-        prep_kw["tilt"] = tilt
+    segment = str(setting(row, "segment", "approach"))
     try:
-        curves = load_curves(p, **kw)
         i = row_curve_index(row)
         if not 0 <= i < len(curves):
             return Reloaded(note=f"{src} has {len(curves)} curves; no curve {i}")
         c = curves[i]
-        app = prepare(c, segment, **prep_kw)
+        app = prepare(c, segment)
         ret = None
-        other = "retract" if segment == "approach" else None
-        if other and c.retract is not None and len(c.retract) > 0:
-            ret = prepare(c, other, **prep_kw)
+        if segment == "approach" and c.retract is not None and len(c.retract) > 0:
+            ret = prepare(c, "retract")
         return Reloaded(app, ret)
     except AfmfitError as exc:
         return Reloaded(note=f"cannot reload {src}: {exc}")
+
+
+def map_positions(rows: Sequence[Mapping], base_dir: Path | None) -> list:
+    """Each row's (x, y) grid index on its force map, None off a map.
+
+    A file that two or more rows name is read once; a curve's position is its
+    ``grid index x``/``grid index y`` metadata (JPK force maps and QI data). A file that
+    cannot be read gives None (its rows' curve pages say why).
+    """
+    by_file: dict[str, list[int]] = {}
+    for i, r in enumerate(rows):
+        if row_file(r) and r.get("curve") is not None:
+            by_file.setdefault(row_file(r), []).append(i)
+    out: list = [None] * len(rows)
+    for idx in by_file.values():
+        if len(idx) < 2:
+            continue
+        curves, _ = _load(rows[idx[0]], base_dir)
+        for i in idx:
+            c = row_curve_index(rows[i])
+            md = curves[c].metadata if curves is not None and 0 <= c < len(curves) else {}
+            x, y = md.get("grid index x"), md.get("grid index y")
+            if fin(x) and fin(y):
+                out[i] = (float(x), float(y))
+    return out
 
 
 def model_force(row: Mapping, table):

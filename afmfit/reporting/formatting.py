@@ -17,11 +17,11 @@ from afmfit.reporting.rows import (
     UNITS,
     contact_of,
     fin,
-    first_of,
     is_bad,
     label,
     main_param,
     num,
+    setting,
 )
 
 #: F/F_Sneddon departure below which a curve is called "Sneddon/Hertz ok" in the regime column
@@ -166,13 +166,14 @@ def quality_text(row: Mapping) -> str:
     return f"quality: {q}" + (" (" + "; ".join(reasons) + ")" if reasons else "")
 
 
-def _uniq(rows: Sequence[Mapping], *keys) -> str:
-    """The distinct values of the first of `keys` over the rows, at most four, joined."""
+def _uniq(rows: Sequence[Mapping], key: str, of_settings: bool = False) -> str:
+    """The distinct values of row key `key` (with `of_settings`: of the fit option `key`)
+    over the rows, at most four, joined."""
     vals = []
     for r in rows:
-        if is_bad(r) and not any(k in r for k in keys):
+        if is_bad(r) and not of_settings and key not in r:
             continue
-        v = first_of(r, *keys)
+        v = setting(r, key) if of_settings else r.get(key)
         if isinstance(v, list | dict):
             v = json.dumps(v)
         elif isinstance(v, float):
@@ -200,15 +201,15 @@ def settings_lines(rows: Sequence[Mapping], table, table_note) -> list[str]:
         f"curves: {len(rows)} ({len(good)} fitted, {len(rows) - len(good)} failed)",
         f"solved for: {_uniq(rows, 'solved_for')}    model: {_uniq(rows, 'model')}    "
         f"nu: {_uniq(rows, 'nu')}    contact: {contact_of(rows[0]) if rows else '-'}",
-        f"onset: {_uniq(rows, 'onset_method', 'onset', 'contact_method')}    fit range: "
-        f"{_uniq(rows, 'fit_range', 'range')} (deepest fitted δ: "
-        f"{_uniq(rows, 'fit_delta_max_m')} m)    segment: {_uniq(rows, 'segment')}",
+        f"onset: {_uniq(rows, 'contact_method')}    fit range: "
+        f"{_uniq(rows, 'fit_range')} (deepest fitted δ: "
+        f"{_uniq(rows, 'fit_delta_max_m')} m)    segment: {_uniq(rows, 'segment', True)}",
         f"tip radius r: {_uniq(rows, 'r_m')} m    interval: {_uniq(rows, 'interval_level')} "
         f"({_methods(rows)})",
-        f"afmfit version (fit): {_uniq(rows, 'afmfit_version', 'version')}    (report): "
+        f"afmfit version (fit): {_uniq(rows, 'afmfit_version')}    (report): "
         f"{__version__}",
     ]
-    hashes = _uniq(rows, "table_hash", "table_sha256", "table_content_hash")
+    hashes = _uniq(rows, "table_hash")
     if table is not None:
         lines.append(f"table: {table.path}")
         lines.append(f"  sha256 {table.content_hash}")
@@ -220,7 +221,7 @@ def settings_lines(rows: Sequence[Mapping], table, table_note) -> list[str]:
             lines.append(f"  NOTE: the fits used table hash {hashes}, not this one")
     else:
         lines.append(f"table: none loaded ({table_note}); rows name "
-                     f"{_uniq(rows, 'table_path', 'table')} {hashes}")
+                     f"{_uniq(rows, 'table_path')} {hashes}")
     return lines
 
 
@@ -279,3 +280,104 @@ def failure_lines(row: Mapping) -> list[tuple[str, str]]:
                       f"{format_value(row.get('hertz_E_Pa'), 'Pa')}   Sneddon E = "
                       f"{format_value(row.get('sneddon_E_Pa'), 'Pa')}", "0.2"))
     return lines
+
+
+#: the SI unit of a key by its suffix (the schema's rule), longest suffix first
+_SUFFIX_UNITS = (("_N_per_m", "N/m"), ("_m_per_V", "m/V"), ("_Pa", "Pa"), ("_N", "N"),
+                 ("_m", "m"))
+#: the unit of the fit options and parameters named without a suffix (settings, bounds)
+_NAME_UNITS = {"r": "m", "E": "Pa", "t": "N/m", "k": "N/m", "invols": "m/V"}
+#: lines of the appendix a field's value may take (the JSON and CSV hold it whole)
+ROW_VALUE_LINES = 3
+ROW_VALUE_WIDTH = 78
+
+
+def _unit_of(key: str) -> str:
+    k = str(key)
+    return _NAME_UNITS.get(k) or next((u for s, u in _SUFFIX_UNITS if k.endswith(s)), "")
+
+
+def _numbers(v) -> bool:
+    return isinstance(v, list) and bool(v) and all(
+        isinstance(x, int | float) and not isinstance(x, bool) for x in v)
+
+
+def value_text(v, unit: str = "") -> str:
+    """A value of a row as the appendix prints it, in `unit` (SI) with an SI prefix.
+
+    Parameters
+    ----------
+    v : number, str, list, dict, bool or None
+    unit : str
+        The SI unit of `v` (of its elements for a list of numbers).
+
+    Returns
+    -------
+    str
+        ``"5.012 kPa"``; an interval ``"[4.995, 5.029] kPa"``; longer lists of numbers as
+        count and range; lists of text joined by ``"; "``; objects as ``key: value`` pairs
+        (each in the unit its key names); ``"-"`` for None.
+    """
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, int | float):
+        return format_value(v, unit)
+    if isinstance(v, str):
+        return v
+    if _numbers(v):
+        finite = [float(x) for x in v if fin(x)]
+        mags = [abs(x) for x in finite if x]
+        if unit and len(v) <= 3 and mags and max(mags) > 1e3 * min(mags):  # own prefixes
+            return "[" + ", ".join(format_value(x, unit) for x in v) + "]"
+        s, p = scale(max(mags, default=1.0)) if unit else (1.0, "")
+        tail = f" {p}{unit}" if unit else ""
+        if len(v) <= 3:
+            return "[" + ", ".join("-" if not fin(x) else f"{float(x) / s:.4g}" for x in v) \
+                + "]" + tail
+        if not finite:
+            return f"{len(v)} values, none finite"
+        return f"{len(v)} values, {min(finite) / s:.4g} to {max(finite) / s:.4g}{tail}"
+    if isinstance(v, list):
+        return "; ".join(value_text(x) for x in v) or "none"
+    if isinstance(v, Mapping):
+        if set(v) >= {"names", "matrix"}:  # a correlation matrix: its pairs
+            n, m = v["names"], v["matrix"]
+            return ", ".join(f"corr({n[i]}, {n[j]}) = {m[i][j]:.3f}" for i in range(len(n))
+                             for j in range(i + 1, len(n))) or "-"
+        # an onset sensitivity's values are in the unit of its parameter
+        units = {k: _unit_of(v["parameter"]) if k == "value" and "parameter" in v
+                 else _unit_of(k) for k in v}
+        return ", ".join(f"{k}: {value_text(x, units[k])}" for k, x in v.items()) or "none"
+    return str(v)
+
+
+def row_lines(row: Mapping) -> list[tuple[str, list[str], str]]:
+    """The appendix of a curve: every field of the row, in the schema's order.
+
+    Parameters
+    ----------
+    row : mapping
+        A result row.
+
+    Returns
+    -------
+    list of (str, list of str, str)
+        (key, its value as :func:`value_text` prints it in the field's schema unit, cut into
+        at most :data:`ROW_VALUE_LINES` lines, the field's meaning), for every key of
+        :data:`afmfit.fitting.schema.FIELDS` the row has; a value of a field with a unit
+        ends in it (``E_Pa  5.012 kPa``).
+    """
+    from afmfit.fitting.schema import FIELDS
+
+    out = []
+    for f in FIELDS:
+        if f.name not in row:
+            continue
+        lines = wrap(value_text(row[f.name], f.unit), ROW_VALUE_WIDTH)
+        if len(lines) > ROW_VALUE_LINES:
+            lines = lines[:ROW_VALUE_LINES]
+            lines[-1] = lines[-1][:ROW_VALUE_WIDTH - 2] + " …"
+        out.append((f.name, lines, f.meaning + (f" ({f.unit})" if f.unit else "")))
+    return out

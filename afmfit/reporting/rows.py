@@ -20,13 +20,13 @@ UNITS = {"E": ("E_Pa", "Pa"), "t": ("t_N_per_m", "N/m"), "r": ("r_m", "m")}
 
 
 def load_rows(path) -> list[dict]:
-    """Read result rows from a JSON file.
+    """Read result rows from a file of ``afmfit fit``.
 
     Parameters
     ----------
     path : str or os.PathLike
-        A JSON file holding a list of row objects, one row object, or an object with a
-        ``"rows"`` (also ``"results"``/``"curves"``) list, as ``afmfit fit --json`` writes.
+        The JSON list of ``afmfit fit --json`` (or :meth:`afmfit.FitResults.to_json`), or
+        the CSV of ``afmfit fit --out`` (read by :func:`afmfit.fitting.schema.read_csv`).
 
     Returns
     -------
@@ -36,14 +36,18 @@ def load_rows(path) -> list[dict]:
     Raises
     ------
     InputError
-        The file is missing, a folder, unreadable, not JSON, empty, or not fit results
-        (no ``E_Pa``/``solved_for``/``error`` key in any row).
+        The file is missing, a folder, unreadable, not JSON (or a rows CSV), empty, or not
+        fit results (no ``E_Pa``/``solved_for``/``error`` key in any row).
     """
     p = Path(path)
     if not p.exists():
         raise InputError(f"{p}: no such file")
     if p.is_dir():
         raise InputError(f"{p}: is a directory; give the JSON of 'afmfit fit --json'")
+    if p.suffix.lower() == ".csv":
+        from afmfit.fitting.schema import read_csv
+
+        return read_csv(p)
     try:
         text = p.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
@@ -53,15 +57,9 @@ def load_rows(path) -> list[dict]:
     except json.JSONDecodeError as exc:
         raise InputError(f"{p}: not valid JSON (line {exc.lineno}: {exc.msg}); give the output "
                          "of 'afmfit fit --json'") from None
-    if isinstance(data, Mapping):
-        for key in ("rows", "results", "curves"):
-            if isinstance(data.get(key), list):
-                data = data[key]
-                break
-        else:
-            data = [data]
     if not isinstance(data, list) or not data:
-        raise InputError(f"{p}: holds no result rows (expected a JSON list of fit results)")
+        raise InputError(f"{p}: holds no result rows (expected the JSON list of "
+                         "'afmfit fit --json')")
     bad = [i for i, r in enumerate(data) if not isinstance(r, Mapping)]
     if bad:
         raise InputError(f"{p}: entry {bad[0]} is not a JSON object (a fit result row)")
@@ -86,17 +84,12 @@ def check_rows(rows) -> list[dict]:
     return [dict(r) for r in rows]
 
 
-def first_of(row: Mapping, *keys, default=None):
-    """The first of `keys` the row (else its ``settings`` mapping) holds a non-None value for."""
-    for k in keys:
-        if k in row and row[k] is not None:
-            return row[k]
+def setting(row: Mapping, name: str, default=None):
+    """The fit option `name` the row was fitted with (its ``settings``, a key of
+    :data:`afmfit.fitting.settings.ROW_SETTINGS`), `default` when it is None or absent."""
     settings = row.get("settings")
-    if isinstance(settings, Mapping):
-        for k in keys:
-            if k in settings and settings[k] is not None:
-                return settings[k]
-    return default
+    v = settings.get(name) if isinstance(settings, Mapping) else None
+    return default if v is None else v
 
 
 def row_file(row: Mapping) -> str | None:
@@ -105,14 +98,14 @@ def row_file(row: Mapping) -> str | None:
     Parameters
     ----------
     row : mapping
-        A result row; the file is its ``source_path``, ``file``, ``source`` or ``path``.
+        A result row; the file is its ``file`` (as given to ``afmfit fit``).
 
     Returns
     -------
     str or None
         The path as written in the row, None when it names none.
     """
-    v = first_of(row, "source_path", "file", "source", "path")
+    v = row.get("file")
     return None if v is None else str(v)
 
 
@@ -122,14 +115,14 @@ def row_curve_index(row: Mapping) -> int:
     Parameters
     ----------
     row : mapping
-        A result row; the index is its ``curve``, ``curve_index`` or ``index``.
+        A result row; the index is its ``curve``.
 
     Returns
     -------
     int
-        The index, 0 when the row has none or it is not an integer.
+        The index, 0 when the row has none (a file that could not be read).
     """
-    v = first_of(row, "curve", "curve_index", "index", default=0)
+    v = row.get("curve")
     try:
         return int(v)
     except (TypeError, ValueError):
@@ -137,15 +130,12 @@ def row_curve_index(row: Mapping) -> int:
 
 
 def label(row: Mapping, i: int) -> str:
-    """The curve's name on the pages: its label, else file name and index, else ``curve i``."""
-    lab = row.get("label")
-    if lab:
-        return str(lab)
+    """The curve's name on the pages: file name and index (``c0.csv#0``), ``curve i`` when
+    the row names no file."""
     f = row_file(row)
-    if f:
-        c = first_of(row, "curve", "curve_index", "index")
-        return Path(f).name if c is None else f"{Path(f).name}#{row_curve_index(row)}"
-    return f"curve {i}"
+    if not f:
+        return f"curve {i}"
+    return Path(f).name if row.get("curve") is None else f"{Path(f).name}#{row_curve_index(row)}"
 
 
 def is_bad(row: Mapping) -> bool:
@@ -174,31 +164,19 @@ def main_param(row: Mapping) -> str:
 
 
 def contact_of(row: Mapping) -> str:
-    """The tip-sample contact condition of the row (``frictionless`` by default)."""
-    return str(first_of(row, "contact", default="frictionless"))
+    """The tip-sample contact condition of the row (its ``contact``, else its settings';
+    ``frictionless`` by default)."""
+    return str(row.get("contact") or setting(row, "contact", "frictionless"))
 
 
-def grid_position(row: Mapping) -> tuple[float, float] | None:
-    """(x, y) of the row on a force map, None when the row carries no grid position."""
-    for keys in (("grid_x", "grid_y"), ("ix", "iy"), ("map_x", "map_y"), ("x_m", "y_m"),
-                 ("position_x_m", "position_y_m")):
-        if all(fin(first_of(row, k)) for k in keys):
-            return float(first_of(row, keys[0])), float(first_of(row, keys[1]))
-    for key in ("grid_index", "map_index", "grid", "position_m", "position"):
-        v = first_of(row, key)
-        if isinstance(v, Sequence) and not isinstance(v, str) and len(v) == 2 \
-                and all(fin(x) for x in v):
-            return float(v[0]), float(v[1])
-    return None
+def is_map(positions: Sequence | None) -> bool:
+    """True when at least two rows have a force-map grid position (see
+    :func:`afmfit.reporting.data.map_positions`)."""
+    return sum(p is not None for p in positions or ()) >= 2
 
 
-def is_map(rows: Sequence[Mapping]) -> bool:
-    """True when at least two rows carry a force-map grid position."""
-    pos = [grid_position(r) for r in rows]
-    return sum(p is not None for p in pos) >= 2
-
-
-def page_plan(rows: Sequence[Mapping], max_curves: int | None = None) -> list[str]:
+def page_plan(rows: Sequence[Mapping], max_curves: int | None = None,
+              positions: Sequence | None = None) -> list[str]:
     """Names of the pages of the report of `rows`, in order.
 
     Parameters
@@ -206,14 +184,19 @@ def page_plan(rows: Sequence[Mapping], max_curves: int | None = None) -> list[st
     rows : sequence of mapping
         Result rows.
     max_curves : int, optional
-        At most this many ``curve:<i>`` pages, in row order (None: one per row).
+        At most this many ``curve:<i>`` (and ``row:<i>``) pages, in row order (None: one
+        per row).
+    positions : sequence, optional
+        The rows' (x, y) grid indices on a force map, None for a row off a map
+        (:func:`afmfit.reporting.data.map_positions`); None: no map page.
 
     Returns
     -------
     list of str
         ``summary:<k>`` (one per :data:`ROWS_PER_SUMMARY_PAGE` rows), ``curve:<i>`` (fitted
         or failed), ``model``, ``batch`` (two or more fitted curves), ``map`` (two or more
-        rows with a grid position); see docs/method/report.md.
+        rows with a grid position), then the appendix ``row:<i>`` (every field of the
+        curve's row); see docs/method/report.md.
     """
     n = len(rows)
     n_sum = max(1, math.ceil(n / ROWS_PER_SUMMARY_PAGE))
@@ -225,6 +208,7 @@ def page_plan(rows: Sequence[Mapping], max_curves: int | None = None) -> list[st
     pages.append("model")
     if len(good) >= 2:
         pages.append("batch")
-    if is_map(rows):
+    if is_map(positions):
         pages.append("map")
+    pages += [f"row:{i}" for i in drawn]
     return pages

@@ -13,9 +13,10 @@ from matplotlib.backends.backend_pdf import PdfPages
 from afmfit import __version__
 from afmfit.atomic import atomic_path
 from afmfit.errors import InputError
+from afmfit.reporting.appendix import row_page
 from afmfit.reporting.batch_pages import batch_page, map_page, model_page
 from afmfit.reporting.curve import curve_page
-from afmfit.reporting.data import table_for
+from afmfit.reporting.data import map_positions, table_for
 from afmfit.reporting.rows import check_rows, is_bad, page_plan
 from afmfit.reporting.summary import summary_pages
 
@@ -23,7 +24,7 @@ _RC = {"pdf.fonttype": 42, "font.size": 8, "axes.titlesize": 8, "text.usetex": F
 
 
 def report_figures(rows: Iterable[Mapping], *, table=None, max_curves: int | None = None,
-                   base_dir=None) -> Iterator[tuple[str, Any]]:
+                   base_dir=None, _positions=None) -> Iterator[tuple[str, Any]]:
     """Yield every page of the report of `rows` as a matplotlib figure.
 
     Parameters
@@ -56,7 +57,8 @@ def report_figures(rows: Iterable[Mapping], *, table=None, max_curves: int | Non
     rows = check_rows(rows)
     tab, note = table_for(rows, table)
     bd = Path(base_dir) if base_dir is not None else None
-    plan = page_plan(rows, max_curves)
+    positions = map_positions(rows, bd) if _positions is None else _positions
+    plan = page_plan(rows, max_curves, positions)
     with plt.rc_context(_RC):
         summaries = summary_pages(rows, tab, note, max_curves)
         for name in plan:
@@ -70,7 +72,10 @@ def report_figures(rows: Iterable[Mapping], *, table=None, max_curves: int | Non
             elif name == "batch":
                 yield name, batch_page(rows)
             elif name == "map":
-                yield name, map_page(rows)
+                yield name, map_page(rows, positions)
+            elif name.startswith("row:"):
+                i = int(name.split(":")[1])
+                yield name, row_page(i, rows[i])
 
 
 def _output(pdf_path) -> Path:
@@ -118,7 +123,9 @@ def write_report(rows: Iterable[Mapping], pdf_path, *, table=None,
     matplotlib.use("Agg", force=True)
     rows = check_rows(rows)
     out = _output(pdf_path)
-    plan = page_plan(rows, max_curves)
+    bd = Path(base_dir) if base_dir is not None else None
+    positions = map_positions(rows, bd)
+    plan = page_plan(rows, max_curves, positions)
     if progress is None:
         progress = len(plan) > 5
     names: list[str] = []
@@ -134,7 +141,7 @@ def write_report(rows: Iterable[Mapping], pdf_path, *, table=None,
         with atomic_path(out) as tmp, plt.rc_context({"pdf.fonttype": 42}), \
                 PdfPages(tmp) as pdf:
             for name, fig in report_figures(rows, table=table, max_curves=max_curves,
-                                            base_dir=base_dir):
+                                            base_dir=base_dir, _positions=positions):
                 pdf.savefig(fig)
                 if png_dir is not None:
                     png = Path(png_dir) / f"page-{len(names):02d}-{name.replace(':', '-')}.png"
