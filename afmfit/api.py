@@ -164,9 +164,13 @@ def fit(data, settings=None, *, jobs: int = 1, progress: bool = False, client=No
     **options
         The fit options, the fields of :class:`afmfit.fitting.FitSettings` (the options of
         ``afmfit fit`` without the dashes, SI): `r` (m), `E` (Pa), `t` (N/m), `nu`,
-        `contact`, `onset`, `fit_range` (``"0:0.25r"``), `segment`, `k` (N/m), `invols`
-        (m/V), `units`, `table` (a path or a ForceTable), `interval`, `k_err`,
-        `invols_err`, `r_err`, `sensitivity`.
+        `contact`, `onset` (``"fit"`` or a method of the onset registry,
+        :data:`afmfit.curves.onset.ONSET_CHOICES`, one added with ``register_onset``
+        included), `fit_range` (``"0:0.25r"``), `segment`, `k` (N/m), `invols` (m/V),
+        `units`, `table` (a path or a ForceTable), `interval`, `k_err`, `invols_err`,
+        `r_err`, `sensitivity`, `model` (``"table"`` or a name of the force-model registry,
+        :func:`afmfit.fitting.models.register_model`; None: the table, or Sneddon when
+        only E is deduced at t = 0).
 
     Returns
     -------
@@ -176,8 +180,9 @@ def fit(data, settings=None, *, jobs: int = 1, progress: bool = False, client=No
     Raises
     ------
     InputError, TableError
-        Settings that no curve can be fitted with (the CLI's exit code 2). Problems of one
-        file or curve are results with ``error`` set instead.
+        Settings that no curve can be fitted with (the CLI's exit code 2), e.g. a `model`
+        asked to deduce a parameter it does not fit. Problems of one file or curve are
+        results with ``error`` set instead.
     """
     from .batch import fit_paths
 

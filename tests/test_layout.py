@@ -49,6 +49,7 @@ FIT_COMMAND = ("afmfit.cli", "afmfit.cli.fit")
 FIT_ENGINE = ("afmfit.fitting", "afmfit.batch")
 #: the only modules that may import matplotlib; importing afmfit.reporting must not reach them
 DRAWING = ("afmfit.reporting.canvas", "afmfit.reporting.summary", "afmfit.reporting.curve",
+           "afmfit.reporting.appendix",
            "afmfit.reporting.batch_pages", "afmfit.reporting.writer")
 
 KNOWN_OFFENDERS = {

@@ -13,6 +13,8 @@ import sys
 
 import click
 
+from afmfit.cli.choices import RegistryChoice, model_choices, onset_choices
+
 
 def _display(key: str) -> tuple[float, str]:
     """(scale, unit) the summary shows row key `key` in (its schema unit, SI, converted)."""
@@ -142,9 +144,12 @@ def _fail(msg, code=2):
 @click.option("--nu", type=float, default=0.5, show_default=True, help="Poisson's ratio")
 @click.option("--contact", type=click.Choice(["frictionless", "bonded"]),
               default="frictionless", show_default=True, help="tip-sample contact condition")
-@click.option("--onset", default="fit", show_default=True,
-              type=click.Choice(["fit", "min-force", "baseline", "rov"]),
-              help="contact point: fitted with the model (fit) or found first")
+@click.option("--onset", default="fit", show_default=True, type=RegistryChoice(onset_choices),
+              help="contact point: fitted with the model (fit) or found first by a method "
+                   "of the onset registry")
+@click.option("--model", "model", default=None, type=RegistryChoice(model_choices),
+              help="force model fitted: table (the force table) or a registered force model "
+                   "(default: the table, or sneddon when only E is deduced at t = 0)")
 @click.option("--range", "fit_range", default=None,
               help="indentation range fitted, LOW:HIGH in lengths or fractions of r: 0:12nm, "
                    "0:0.25r, 2nm:0.25r (LOW > 0 leaves shallower contact points out; default: "

@@ -162,9 +162,16 @@ def _preprocess(c: _Curve) -> None:
 
 
 def _choose_model(c: _Curve) -> None:
-    """Sneddon when E alone is solved for at t = 0, else the force table (capped at its
-    deepest δ/r)."""
-    if not (c.how.t == 0 and c.how.solve == ["E"]):
+    """The ``--model``; without it Sneddon when E alone is solved for at t = 0, else the
+    force table (capped at its deepest δ/r)."""
+    name = c.settings.model
+    if name not in (None, "table"):
+        from afmfit.fitting.modelchoice import force_model
+
+        c.model, c.model_kwargs = force_model(name, c.settings.contact)
+        c.model_name = name
+        c.row.update(table_path=None, table_hash=None, table_accuracy=None)
+    elif name == "table" or (name is None and not (c.how.t == 0 and c.how.solve == ["E"])):
         from afmfit.forcetable import load_table
 
         tab = load_table(c.settings.table)

@@ -159,6 +159,10 @@ class FitSettings:
         Relative 1-σ calibration errors.
     sensitivity : bool
         Whether the onset-sensitivity re-fits run.
+    model : str, optional
+        The force model fitted: ``"table"`` (the force table) or a name of the force-model
+        registry (:func:`afmfit.fitting.modelchoice.model_choices`); None: the table, or
+        Sneddon when only E is deduced at t = 0.
 
     Raises
     ------
@@ -183,11 +187,12 @@ class FitSettings:
     invols_err: float | None = None
     r_err: float | None = None
     sensitivity: bool = True
+    model: str | None = None
     #: the parsed `fit_range` (set by the validation)
     range: FitRange | None = dataclasses.field(default=None, init=False, compare=False)
 
     def __post_init__(self):
-        from afmfit.curves import METHODS
+        from afmfit.curves import METHODS, ONSET_CHOICES
 
         put = object.__setattr__  # frozen: the normalised values are set once, here
         put(self, "r", check_positive("--r", self.r))
@@ -198,7 +203,7 @@ class FitSettings:
             check_positive(name, v, allow_zero=True)
         if self.nu is not None and not (-1 < float(self.nu) <= 0.5):
             raise InputError(f"--nu must be in (-1, 0.5], got {self.nu}")
-        if self.onset != "fit" and self.onset not in METHODS:
+        if self.onset not in ONSET_CHOICES:
             raise InputError(f"--onset must be fit or one of {', '.join(METHODS)}; got "
                              f"{self.onset!r}")
         if self.segment not in ("approach", "retract"):
@@ -208,10 +213,25 @@ class FitSettings:
                              "the one to deduce")
         put(self, "sensitivity", bool(self.sensitivity))
         put(self, "range", parse_range(self.fit_range))
+        if self.model is not None:
+            from afmfit.fitting.modelchoice import check_model
+
+            check_model(self.model, self.solve_for, self.t)
+
+    @property
+    def solve_for(self) -> list[str]:
+        """What is deduced (the same on every curve): r when E and t are given without r,
+        else the ones of E and t left out."""
+        if self.r is None and self.E is not None and self.t is not None:
+            return ["r"]
+        return [p for p, v in (("E", self.E), ("t", self.t)) if v is None]
 
     @property
     def needs_table(self) -> bool:
-        """Whether a curve may need the force table (t ≠ 0 or E given)."""
+        """Whether a curve may need the force table: ``--model table``, or no ``--model``
+        with t ≠ 0 or E given."""
+        if self.model is not None:
+            return self.model == "table"
         return self.t != 0 or self.E is not None
 
     def with_table(self) -> FitSettings:
@@ -269,15 +289,7 @@ class FitSettings:
             r, r_source = float(r_file), "file"
         else:
             r_source = "option --r"
-        if E is not None and t is None:
-            solve = ["t"]
-        elif t is not None and E is None:
-            solve = ["E"]
-        elif E is None and t is None:
-            solve = ["E", "t"]
-        else:  # r from the file, E and t given
-            solve = ["r"]
-        return Resolved(solve, r, E, t, nu, notes, r_source)
+        return Resolved(self.solve_for, r, E, t, nu, notes, r_source)
 
     def delta_max(self, r: float, cap_over_r: float | None) -> float | None:
         """Deepest indentation fitted (m) with tip radius `r`: the range's upper end, capped
