@@ -220,3 +220,36 @@ def test_a_registered_onset_method_is_used_by_contact_point():
         onset.unregister_onset("half-force")
     with pytest.raises(afmfit.InputError, match="unknown contact-point method 'half-force'"):
         onset.contact_point(curve, "half-force")
+
+
+def test_the_cli_offers_a_registered_onset_method(tmp_path):
+    """``afmfit fit --onset`` reads the onset registry when it parses: a method registered
+    here is offered, used (the row's contact_method) and gone once unregistered."""
+    import json
+
+    from click.testing import CliRunner
+
+    from afmfit.cli import main
+
+    path = synthetic.write_curve_csv(_true_curve(), tmp_path / "c.csv", {"tip radius": R})
+
+    def first_above_half(data):
+        q = prepare(data) if isinstance(data, Curve) else data
+        i = int(np.flatnonzero(q.force_N > 0.5 * q.force_N.max())[0])
+        return onset.Onset(float(q.tip_position_m[i]), i, 0.0, "half-force")
+
+    runner = CliRunner()
+    onset.register_onset("half-force", first_above_half, "test only")
+    try:
+        assert "half-force" in runner.invoke(main, ["fit", "--help"]).output
+        out = runner.invoke(main, ["fit", str(path), "--t", "0", "--onset", "half-force",
+                                   "--json"])
+        assert out.exit_code == 0, out.output
+        [row] = json.loads(out.output)
+        assert row["contact_method"] == "half-force"
+        curve = afmfit.load(path)[0]
+        assert row["contact_point_m"] == first_above_half(prepare(curve)).contact_m
+    finally:
+        onset.unregister_onset("half-force")
+    out = runner.invoke(main, ["fit", str(path), "--onset", "half-force"])
+    assert out.exit_code == 2 and "'half-force' is not one of" in out.output

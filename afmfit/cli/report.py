@@ -12,6 +12,7 @@ from pathlib import Path
 
 import click
 
+from afmfit.cli.choices import RegistryChoice, onset_choices
 from afmfit.errors import friendly_errors
 
 
@@ -29,8 +30,8 @@ from afmfit.errors import friendly_errors
 @click.option("--nu", type=float, default=0.5, show_default=True, help="Poisson's ratio")
 @click.option("--contact", type=click.Choice(["frictionless", "bonded"]),
               default="frictionless", show_default=True)
-@click.option("--onset", default="fit", show_default=True,
-              help="fit, min-force, baseline or rov")
+@click.option("--onset", default="fit", show_default=True, type=RegistryChoice(onset_choices),
+              help="contact point: fitted (fit) or a method of the onset registry")
 @click.option("--range", "fit_range", default=None,
               help="fit range, e.g. 0:12nm, 0:0.25r or 2nm:0.25r (as for 'afmfit fit')")
 @click.option("--segment", type=click.Choice(["approach", "retract"]), default="approach",
