@@ -113,3 +113,14 @@ def test_the_default_is_todays_choice(curve):
     [named] = afmfit.fit(str(curve), t=0, model="sneddon")
     assert auto.model == "sneddon" and auto.row == named.row
     assert FitSettings(t=0).needs_table is False and FitSettings(t=0, model="table").needs_table
+
+
+def test_the_report_draws_the_fitted_registered_model(punch, curve):
+    """The curve page's model curve is the row's model (not the table) at its fitted E."""
+    from afmfit.reporting.data import model_force
+
+    [res] = afmfit.fit(str(curve), t=0, model=FlatPunch.name)
+    fn, name = model_force(res.row, None)
+    d = np.linspace(1e-9, 3e-7, 7)
+    assert name == FlatPunch.name
+    np.testing.assert_array_equal(fn(d), FlatPunch().force(d, R, res.E_Pa, NU))

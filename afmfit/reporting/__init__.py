@@ -5,8 +5,9 @@ The pages are described in docs/method/report.md. Rows are the dicts of
 :func:`report_figures` draws them, :func:`write_report` writes the PDF. The modules: ``rows``
 (reading rows, the page plan), ``formatting`` (every printed string), ``data`` (what is
 drawn, computed), and the drawing leaves ``canvas``, ``summary``, ``curve``, ``batch_pages``,
-``writer``. Only the drawing leaves import matplotlib, and this package reaches them on first
-use of :func:`report_figures` or :func:`write_report`, so importing it is cheap.
+``appendix`` (every field of each row), ``writer``. Only the drawing leaves import
+matplotlib, and this package reaches them on first use of :func:`report_figures` or
+:func:`write_report`, so importing it is cheap.
 """
 
 from __future__ import annotations

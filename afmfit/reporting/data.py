@@ -134,14 +134,39 @@ def map_positions(rows: Sequence[Mapping], base_dir: Path | None) -> list:
     return out
 
 
+#: the row's ``model`` values drawn with the force table, else Sneddon (t = 0)
+_TABLE_OR_SNEDDON = ("", "table", "sneddon", "sneddon (t = 0)")
+
+
+def _registered_force(name: str, row: Mapping, r, E, t, nu):
+    """(F(δ), name) of the registered force model `name` at the row's parameters; (None,
+    "") when it is not registered here or cannot be evaluated with r, E, t, ν."""
+    from afmfit.fitting.modelchoice import force_model
+
+    try:
+        m, kw = force_model(name, contact_of(row))
+
+        def f(d):
+            return m.force(np.asarray(d, dtype=float), r=r, E=E, t=t, nu=nu, **kw)
+
+        f(np.array([1e-3 * r]))
+        return f, name
+    except (AfmfitError, TypeError, ValueError):
+        return None, ""
+
+
 def model_force(row: Mapping, table):
-    """(F(δ), name) of the fitted model: the table when it can evaluate the row's
-    parameters, else Sneddon when t = 0; (None, "") when there is none."""
+    """(F(δ), name) of the fitted model: the row's ``model`` when it is a registered force
+    model other than Sneddon, else the table when it can evaluate the row's parameters,
+    else Sneddon when t = 0; (None, "") when there is none."""
     r, E = num(row.get("r_m")), num(row.get("E_Pa"))
     nu = num(row.get("nu")) if fin(row.get("nu")) else 0.5
     t = num(row.get("t_N_per_m")) if fin(row.get("t_N_per_m")) else 0.0
     if not (r > 0 and E > 0):
         return None, ""
+    name = str(row.get("model") or "")
+    if name not in _TABLE_OR_SNEDDON:
+        return _registered_force(name, row, r, E, t, nu)
     if table is not None:
         def f(d):
             return table.force(np.asarray(d, dtype=float), r, E, t, nu, contact_of(row))
