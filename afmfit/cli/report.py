@@ -1,4 +1,4 @@
-"""``afmfit report``: the PDF report of a fit (re-fitted from curve files, or from saved JSON).
+"""``afmfit report``: the PDF report of a fit (re-fitted from curve files, or from saved rows).
 
 Registered in the group of :mod:`afmfit.cli`. Only click, sys and pathlib are imported here at
 module level; matplotlib and the fitting code are imported inside the command, so
@@ -12,6 +12,7 @@ from pathlib import Path
 
 import click
 
+from afmfit.cli.choices import RegistryChoice, onset_choices
 from afmfit.errors import friendly_errors
 
 
@@ -29,8 +30,8 @@ from afmfit.errors import friendly_errors
 @click.option("--nu", type=float, default=0.5, show_default=True, help="Poisson's ratio")
 @click.option("--contact", type=click.Choice(["frictionless", "bonded"]),
               default="frictionless", show_default=True)
-@click.option("--onset", default="fit", show_default=True,
-              help="fit, min-force, baseline or rov")
+@click.option("--onset", default="fit", show_default=True, type=RegistryChoice(onset_choices),
+              help="contact point: fitted (fit) or a method of the onset registry")
 @click.option("--range", "fit_range", default=None,
               help="fit range, e.g. 0:12nm, 0:0.25r or 2nm:0.25r (as for 'afmfit fit')")
 @click.option("--segment", type=click.Choice(["approach", "retract"]), default="approach",
@@ -46,20 +47,24 @@ def report(inputs, pdf_path, max_curves, png_dir, r, E, t, nu, contact, onset, f
            segment, k, invols, table_path, jobs, quiet):
     """PDF report: summary, one page per curve, the model (b vs tau), the batch.
 
-    INPUTS are either saved results (the JSON of 'afmfit fit --json') or curve files to
-    fit now with the fit options given here.
+    INPUTS are either saved results (the JSON of 'afmfit fit --json' or the CSV of
+    'afmfit fit --out') or curve files to fit now with the fit options given here.
     """
     from afmfit.errors import InputError
 
     try:
         if max_curves is not None and max_curves < 0:
             raise InputError("--max-curves must be >= 0")
-        is_json = [str(p).lower().endswith(".json") for p in inputs]
-        if any(is_json) and not all(is_json):
-            raise InputError("give either saved results (.json) or curve files, not both")
+        from afmfit.fitting.schema import is_rows_csv
+
+        saved = [str(p).lower().endswith(".json") or (str(p).lower().endswith(".csv")
+                 and is_rows_csv(p)) for p in inputs]
+        if any(saved) and not all(saved):
+            raise InputError("give either saved results (.json, or the .csv of 'afmfit fit "
+                             "--out') or curve files, not both")
         from afmfit import api
 
-        if all(is_json):
+        if all(saved):
             given = [name for name, v in (("--r", r), ("--E", E), ("--t", t), ("--range",
                      fit_range), ("--k", k), ("--invols", invols)) if v is not None]
             if given:
