@@ -116,6 +116,29 @@ def compare(before: dict, after: dict, rtol: float, allow_new: bool) -> list[str
     return diffs
 
 
+def summary(diffs: list[str]) -> str:
+    """Per key (list indices dropped): rows that differ, numbers that differ, the largest
+    relative change, and the row where it is."""
+    import re
+
+    per: dict[str, list] = {}
+    for line in diffs:
+        where, _, what = line.partition(": ")
+        row, _, path = where.partition("]")
+        key = re.sub(r"\[\d+\]", "[]", path.lstrip("."))
+        m = re.search(r"\(rel ([0-9.e+-]+)\)$", what)
+        rel = float(m.group(1)) if m else math.inf
+        ent = per.setdefault(key, [set(), 0, 0.0, ""])
+        ent[0].add(row)
+        ent[1] += 1
+        if rel >= ent[2]:
+            ent[2], ent[3] = rel, row + "]"
+    lines = [f"{'key':44s} {'rows':>5s} {'numbers':>8s} {'max rel':>9s}  where"]
+    for key, (rows, n, rel, where) in sorted(per.items(), key=lambda kv: -kv[1][2]):
+        lines.append(f"{key:44.44s} {len(rows):5d} {n:8d} {rel:9.2e}  {where}")
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     g = ap.add_mutually_exclusive_group(required=True)
@@ -123,8 +146,12 @@ def main(argv=None) -> int:
     g.add_argument("--compare", type=Path, help="compare the rows of this code with this file")
     ap.add_argument("--rtol", type=float, default=1e-10)
     ap.add_argument("--allow-new", action="store_true", help="new keys are not differences")
+    ap.add_argument("--summary", action="store_true",
+                    help="also print, per key, how many rows differ and the largest change")
+    ap.add_argument("--rows", type=Path, default=None,
+                    help="compare the rows written in this file instead of fitting again")
     args = ap.parse_args(argv)
-    rows = collect()
+    rows = json.loads(args.rows.read_text()) if args.rows else collect()
     if args.write:
         args.write.parent.mkdir(parents=True, exist_ok=True)
         args.write.write_text(json.dumps(rows, indent=1, sort_keys=True, default=str))
@@ -138,6 +165,8 @@ def main(argv=None) -> int:
         print(line)
     print(f"{n} rows, {len(diffs)} differences at rtol {args.rtol:g}"
           + (" (first 200 shown)" if len(diffs) > 200 else ""))
+    if args.summary:
+        print(summary(diffs))
     return 1 if diffs else 0
 
 

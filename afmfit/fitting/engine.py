@@ -194,11 +194,11 @@ def gauss_newton_one(prob, theta0, lb, ub, tol: float = 1e-8, max_iter: int = 25
 
     def evaluate(th, act):
         try:
-            r, J = prob._with_jac(th[0])
+            c, g, H = prob.normal(th[0])
         except _NonFinite:
             return np.array([math.inf]), np.full((1, th.shape[1]), np.nan), np.full(
                 (1, th.shape[1], th.shape[1]), np.nan)
-        return np.array([float(r @ r)]), (J.T @ r)[None], (J.T @ J)[None]
+        return np.array([c]), g[None], H[None]
 
     try:
         th, ok = gauss_newton(evaluate, np.asarray(theta0, dtype=float)[None, :], lb, ub,

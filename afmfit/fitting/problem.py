@@ -16,7 +16,7 @@ from afmfit.errors import AfmfitError
 
 from . import engine
 from .engine import _NonFinite, central_jacobian
-from .models import as_force_model
+from .models import ContactModel, as_force_model
 
 #: parameters fitted as logarithms unless `log_params` says otherwise
 POSITIVE_PARAMS = frozenset({"E", "E_star", "t", "r"})
@@ -47,6 +47,10 @@ class _Problem:
         self.nfev = 0
         self.grad = self.model.grad  # None: no analytic gradient (central differences)
         self._cache = None
+        # a law that acts only in contact (ContactModel's own force/grad): zero force and
+        # derivatives at δ <= 0, so the normal equations need the model only in contact
+        self.contact_only = self.grad is not None and is_contact_law(self.model)
+        self._fw2 = (np.asarray(f, dtype=float) / w) ** 2
 
     @property
     def contact_free(self) -> bool:
@@ -135,6 +139,42 @@ class _Problem:
         self._cache = (key, r, J)
         return r, J
 
+    def normal(self, theta) -> tuple[float, np.ndarray, np.ndarray]:
+        """(rᵀr, g = Jᵀr, H = JᵀJ) at θ, what a Gauss–Newton step needs.
+
+        For a contact law (:attr:`contact_only`) the model is evaluated on the points in
+        contact only: the others add their constant (F/σ)² to rᵀr and nothing to g and H
+        (the same sums, without the zero rows). Raises :class:`_NonFinite` as :meth:`resid`.
+        """
+        if not self.contact_only:
+            r, J = self._with_jac(theta)
+            return float(r @ r), J.T @ r, J.T @ J
+        vals, z0 = self.from_theta(theta)
+        m = self.z < z0  # δ = z0 − z > 0
+        dl = z0 - self.z[m]
+        p = self.size
+        if not dl.size:  # nothing in contact: a flat cost (a singular step, as before)
+            return float(np.sum(self._fw2)), np.zeros(p), np.zeros((p, p))
+        with np.errstate(all="ignore"):
+            try:
+                pred, Fd, parts = self.model.contact_grad(dl, tuple(self.names), **vals,
+                                                          **self.fixed)
+            except AfmfitError as exc:
+                raise _NonFinite(str(exc)) from None
+        J = np.empty((dl.size, p))
+        for i, (n, lg, sc) in enumerate(zip(self.names, self.log, self.scales, strict=True)):
+            J[:, i] = parts[n] * (vals[n] if lg else sc)
+        if self.contact_free:
+            J[:, -1] = Fd * self.L
+        self.nfev += 1
+        r = (pred - self.f[m]) / self.w
+        J /= self.w
+        if not (np.isfinite(r).all() and np.isfinite(J).all()):
+            bad = {k: f"{v:.4g}" for k, v in vals.items()}
+            raise _NonFinite(f"the model returned non-finite forces or derivatives at {bad}, "
+                             f"z0 = {z0:.4g} m")
+        return float(r @ r) + float(np.sum(self._fw2[~m])), J.T @ r, J.T @ J
+
     def cost(self, theta) -> float:
         r = self.resid(theta)
         return 0.5 * float(r @ r)
@@ -142,6 +182,13 @@ class _Problem:
     def solve(self, theta0, lb, ub, hold=(), max_nfev=None, tol=1e-10):
         """Minimise over the components not in `hold`: :func:`engine.solve`."""
         return engine.solve(self, theta0, lb, ub, hold=hold, max_nfev=max_nfev, tol=tol)
+
+
+def is_contact_law(model) -> bool:
+    """Whether `model` gives zero force and derivatives out of contact through
+    :class:`ContactModel`'s own ``force``/``grad`` (then only the contact part needs it)."""
+    return isinstance(model, ContactModel) and type(model).grad is ContactModel.grad and \
+        type(model).force is ContactModel.force
 
 
 def _final_jacobian(prob: _Problem, theta, lb, ub) -> np.ndarray:

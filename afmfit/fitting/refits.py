@@ -10,7 +10,7 @@ from afmfit.errors import AfmfitError, InputError
 from .data import _Data, fit_window
 from .engine import BATCH_POLICY, _NonFinite, gauss_newton, gauss_newton_one
 from .models import as_force_model
-from .problem import POSITIVE_PARAMS, _bounds, _Problem
+from .problem import POSITIVE_PARAMS, _bounds, _Problem, is_contact_law
 
 
 def _log_set(kw) -> set:
@@ -19,41 +19,69 @@ def _log_set(kw) -> set:
 
 
 class _Stacked:
-    """The K re-fits at contact points z0s, stacked point by point: one model-gradient call
-    for all of them per evaluation (parameters given per point)."""
+    """The K problems with the contact held at z0s, stacked point by point: one
+    model-gradient call for all of them per evaluation (parameters given per point).
 
-    def __init__(self, d: _Data, model, names, logs, scales, fixed, z0s, keeps):
+    `z`, `f` (m, N) and the masks `keeps` (one per problem) select each problem's points;
+    residuals are in units of `noise` (N). For a contact law only the points in contact are
+    stacked: the others add a constant (F/σ)² to each problem's cost and nothing else.
+    """
+
+    def __init__(self, z, f, noise, model, names, logs, scales, fixed, z0s, keeps):
         self.model, self.names, self.logs, self.scales = model, names, logs, scales
-        self.fixed, self.noise = fixed, d.noise
-        self.sizes = np.array([int(k.sum()) for k in keeps])
-        self.seg = np.repeat(np.arange(z0s.size), self.sizes)
-        zc = np.concatenate([d.z[k] for k in keeps])
-        self.fc = np.concatenate([d.f[k] for k in keeps])
-        self.dl = z0s[self.seg] - zc
+        self.fixed, self.noise = fixed, noise
+        self.K = z0s.size
+        contact = is_contact_law(model)
+        self.rest = np.zeros(self.K)  # cost of the points left out (out of contact)
+        sel = []
+        for k, keep in enumerate(keeps):
+            if contact:
+                inside = keep & (z < z0s[k])
+                out = keep & ~inside
+                self.rest[k] = float(np.sum((f[out] / noise) ** 2))
+                keep = inside
+            sel.append(np.flatnonzero(keep))
+        self.sizes = np.array([s.size for s in sel])
+        self.seg = np.repeat(np.arange(self.K), self.sizes)
+        idx = np.concatenate(sel)
+        self.fc = f[idx]
+        self.dl = z0s[self.seg] - z[idx]
+        self.grad = model.contact_grad if contact else model.grad
 
     def __call__(self, th, act):
         """(cost, g = Jᵀr, H = JᵀJ) of the problems in `act` (bool, K) at their θ rows."""
         pts = act[self.seg]                                   # the points of those problems
         p, logs, scales = len(self.names), self.logs, self.scales
+        n_act = int(act.sum())
         v = np.where(logs, np.exp(th), th * scales)           # (K_act, p) SI values
-        va = v[np.cumsum(act)[self.seg[pts]] - 1]
-        with np.errstate(all="ignore"):
-            try:
-                pred, _, parts = self.model.grad(
-                    self.dl[pts], wrt=tuple(self.names),
-                    **{n: va[:, i] for i, n in enumerate(self.names)}, **self.fixed)
-            except AfmfitError as exc:
-                raise _NonFinite(str(exc)) from None
+        loc = np.cumsum(act)[self.seg[pts]] - 1               # active index of each point
+        va = v[loc]
+        if va.shape[0]:
+            with np.errstate(all="ignore"):
+                try:
+                    pred, _, parts = self.grad(
+                        self.dl[pts], tuple(self.names),
+                        **{n: va[:, i] for i, n in enumerate(self.names)}, **self.fixed)
+                except AfmfitError as exc:
+                    raise _NonFinite(str(exc)) from None
+        else:
+            pred, parts = np.zeros(0), {n: np.zeros(0) for n in self.names}
         r = (pred - self.fc[pts]) / self.noise
         J = np.zeros((int(pts.sum()), p))
         for i, n in enumerate(self.names):
             J[:, i] = parts[n] * (va[:, i] if logs[i] else scales[i]) / self.noise
         if not (np.isfinite(r).all() and np.isfinite(J).all()):
             raise _NonFinite("non-finite model values in the batched re-fits")
-        offs = np.concatenate([[0], np.cumsum(self.sizes[act])[:-1]])
-        cost = np.add.reduceat(r * r, offs)
-        g = np.add.reduceat(J * r[:, None], offs, axis=0)
-        H = np.add.reduceat(J[:, :, None] * J[:, None, :], offs, axis=0)
+        # per-problem sums in point order (bincount: a problem may have no point in contact)
+        cost = np.bincount(loc, weights=r * r, minlength=n_act) + self.rest[act]
+        Jr = J * r[:, None]
+        g = np.column_stack([np.bincount(loc, weights=Jr[:, i], minlength=n_act)
+                             for i in range(p)])
+        H = np.empty((n_act, p, p))
+        for i in range(p):
+            for j in range(i, p):
+                H[:, i, j] = H[:, j, i] = np.bincount(loc, weights=J[:, i] * J[:, j],
+                                                      minlength=n_act)
         return cost, g, H
 
 
@@ -92,7 +120,7 @@ def _held_refits_batched(d: _Data, model, start, fixed, z0, shifts_m, delta_max=
             return None
         slope = np.linalg.lstsq(J0[:, :p], -J0[:, p], rcond=None)[0] / L
         th = np.clip(th0[:p][None, :] + np.outer(z0s - z0, slope), lb, ub)
-        stacked = _Stacked(d, model, names, logs, scales, fixed, z0s, keeps)
+        stacked = _Stacked(d.z, d.f, d.noise, model, names, logs, scales, fixed, z0s, keeps)
         th, done = gauss_newton(stacked, th, lb, ub, BATCH_POLICY)
     except (_NonFinite, AfmfitError, np.linalg.LinAlgError):
         return None

@@ -9,23 +9,40 @@ from typing import Any
 
 import numpy as np
 
-from afmfit.errors import InputError
+from afmfit.errors import AfmfitError, InputError
 
 from .data import _Data, _onset_guesses
-from .engine import _PENALTY, _NonFinite
+from .engine import _PENALTY, GNPolicy, _NonFinite, gauss_newton
 from .models import as_force_model
 from .problem import _Problem
 
+#: contact points per block of the scan (blocks keep its arrays in the cache)
+_SCAN_BLOCK = 32
+
 
 def _hertz_profile(z, f, z0s):
-    """For each contact point in z0s: (RSS, c) of the best ``c·max(z0−z, 0)^1.5``."""
-    g = np.maximum(z0s[:, None] - z[None, :], 0.0)
-    g *= np.sqrt(g)                                    # δ^1.5 (faster than ** 1.5)
-    gg = np.einsum("ij,ij->i", g, g)
-    gf = g @ f
-    with np.errstate(divide="ignore", invalid="ignore"):
-        c = np.where(gg > 0, gf / gg, 0.0)
-    rss = float(np.dot(f, f)) - np.where(gg > 0, c * gf, 0.0)
+    """For each contact point in z0s: (RSS, c) of the best ``c·max(z0−z, 0)^1.5``.
+
+    Evaluated in blocks of contact points, each on the points that block can reach
+    (z < its largest z0; the others are out of contact for all of them and add only f²).
+    """
+    z, f, z0s = np.asarray(z, dtype=float), np.asarray(f, dtype=float), np.asarray(z0s)
+    ff = float(np.dot(f, f))
+    rss, c = np.empty(z0s.size), np.empty(z0s.size)
+    order = np.argsort(z0s, kind="stable")
+    for lo in range(0, z0s.size, _SCAN_BLOCK):
+        idx = order[lo:lo + _SCAN_BLOCK]
+        blk = z0s[idx]
+        m = z < blk[-1]
+        zm, fm = z[m], f[m]
+        g = np.maximum(blk[:, None] - zm[None, :], 0.0)
+        g *= np.sqrt(g)                                    # δ^1.5 (faster than ** 1.5)
+        gg = np.einsum("ij,ij->i", g, g)
+        gf = g @ fm
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cb = np.where(gg > 0, gf / gg, 0.0)
+        rss[idx] = ff - np.where(gg > 0, cb * gf, 0.0)
+        c[idx] = cb
     return rss, c
 
 
@@ -168,12 +185,59 @@ def _start(prob: _Problem, values0, z0h, lb, ub, d: _Data, n_grid: int, extra) -
         cands = [z0h]
     cands += list(extra) + _onset_guesses(d)
     zlo, zhi = float(np.min(prob.z)), float(np.max(prob.z))
+    cands = [float(c) for c in cands if zlo < c <= zhi]
+    best = _grid_batched(prob, values0, cands, lb, ub) if cands else None
+    if best is None:
+        best = _grid_one_by_one(prob, values0, cands, lb, ub)
+    if best is None:
+        raise InputError(f"{d.label}: the model could not be evaluated at any starting point")
+    return best
+
+
+#: the held sub-fits of the grid, all candidates at once: steps of at most 2 in θ, at most
+#: 20 accepted steps each, θ to 1e-6 (they only rank the candidates and start the full fit)
+GRID_POLICY = GNPolicy(tol=1e-6, max_steps=20, max_passes=60, max_step=2.0,
+                       stop_on_small_move=True, stall_factor=1e3)
+
+
+def _grid_batched(prob: _Problem, values0, cands, lb, ub) -> np.ndarray | None:
+    """The grid's sub-fits (contact held at each candidate, the other parameters fitted)
+    in one batched Gauss–Newton: θ of the lowest cost, or None when the batch cannot be
+    evaluated (the caller then fits the candidates one by one)."""
+    model = prob.model
+    if prob.grad is None or not getattr(model, "array_params", False) or not prob.names:
+        return None
+    from .refits import _Stacked  # refits imports the problem module, as this one does
+
+    p = len(prob.names)
+    z0s = np.array(cands, dtype=float)
+    th0 = np.array([np.clip(prob.to_theta(values0, c), lb, ub)[:p] for c in cands])
+    span = ub[:p] - lb[:p]
+    pad = np.where(np.isfinite(span), 1e-9 * span, 1e-9)
+    th0 = np.clip(th0, lb[:p] + pad, ub[:p] - pad)
+    keeps = [np.ones(prob.z.size, dtype=bool)] * z0s.size
+    try:
+        stacked = _Stacked(prob.z, prob.f, prob.w, model, prob.names,
+                           np.array(prob.log, dtype=bool), np.array(prob.scales, dtype=float),
+                           prob.fixed, z0s, keeps)
+        th, _done = gauss_newton(stacked, th0, lb[:p], ub[:p], GRID_POLICY)
+        cost = stacked(th, np.ones(z0s.size, dtype=bool))[0]
+    except (_NonFinite, AfmfitError, np.linalg.LinAlgError, ValueError, FloatingPointError):
+        return None
+    cost = np.where(np.isfinite(cost), cost, np.inf)
+    k = int(np.argmin(cost))
+    if not np.isfinite(cost[k]):
+        return None
+    return np.append(th[k], (z0s[k] - prob.zref) / prob.L)
+
+
+def _grid_one_by_one(prob: _Problem, values0, cands, lb, ub) -> np.ndarray | None:
+    """The grid's sub-fits one candidate at a time (``least_squares`` with the contact
+    held): θ of the lowest cost, or None when none could be evaluated."""
     best = None
     j = prob.size - 1
     nfev = 20 * max(len(prob.names), 1)
     for c in cands:
-        if not zlo < c <= zhi:
-            continue
         th0 = prob.to_theta(values0, c)
         th0 = np.clip(th0, lb, ub)
         try:
@@ -182,7 +246,4 @@ def _start(prob: _Problem, values0, z0h, lb, ub, d: _Data, n_grid: int, extra) -
             continue
         if best is None or cost < best[1]:
             best = (th, cost)
-    if best is None:
-        raise InputError(f"{d.label}: the model could not be evaluated at any starting point")
-    return best[0]
-
+    return None if best is None else best[0]
