@@ -1,0 +1,167 @@
+"""The fast paths of the fit against the exhaustive ones they replace (issue 11, long curves).
+
+Three shortcuts make a long curve (mostly baseline) cost about what a short one does:
+
+- the normal equations (Gauss–Newton, the batched re-fits) of a contact law evaluate the
+  model on the points in contact only (the others add a constant to the cost);
+- the grid of starting contact points sub-fits all its candidates in one batched
+  Gauss–Newton instead of one ``least_squares`` each;
+- the Hertz scan of the contact point works in blocks, each on the points it can reach.
+
+Each is exact in exact arithmetic or stops within the same tolerance, so every row must agree
+with the exhaustive path (the shortcuts switched off here: all points, one-by-one grid, the
+dense scan) to 1e-4 relative, on real files (the spot3 JPK curve, a QI curve, a force map)
+and on long synthetic curves, for Sneddon/Hertz (t = 0), the table with t given and the
+table with E and t found.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from afmfit import batch
+from afmfit.curves import load_curves
+from afmfit.fitting import FitSettings, problem, refits, start
+
+DATA = Path(__file__).parent / "data"
+#: the issue's tolerance for these shortcuts
+RTOL = 1e-4
+NUMBERS = ("E_Pa", "t_N_per_m", "hertz_E_Pa", "sneddon_E_Pa", "se_E_Pa", "se_t_N_per_m",
+           "rms_N", "r2", "a", "b", "tau")
+INTERVALS = ("interval_E_Pa", "interval_t_N_per_m", "sneddon_interval_E_Pa")
+
+
+def _dense_hertz_profile(z, f, z0s):
+    """The scan's RSS and amplitude on every point for every z0 (the reference)."""
+    g = np.maximum(z0s[:, None] - z[None, :], 0.0) ** 1.5
+    gg = np.einsum("ij,ij->i", g, g)
+    gf = g @ f
+    with np.errstate(divide="ignore", invalid="ignore"):
+        c = np.where(gg > 0, gf / gg, 0.0)
+    return float(np.dot(f, f)) - np.where(gg > 0, c * gf, 0.0), c
+
+
+def _exhaustive(monkeypatch) -> None:
+    monkeypatch.setattr(problem, "is_contact_law", lambda model: False)
+    monkeypatch.setattr(refits, "is_contact_law", lambda model: False)
+    monkeypatch.setattr(start, "_grid_batched", lambda *a, **k: None)
+    monkeypatch.setattr(start, "_hertz_profile", _dense_hertz_profile)
+    start._SCAN_CACHE.clear()
+
+
+def _rows(curves, settings):
+    start._SCAN_CACHE.clear()
+    return [batch.fit_one(c, settings) for c in curves]
+
+
+def _close(a, b, what):
+    if a is None or b is None:
+        assert a is None and b is None, what
+        return
+    assert np.isclose(a, b, rtol=RTOL, atol=0.0), f"{what}: {a!r} vs {b!r}"
+
+
+def _agree(fast, ref, label):
+    assert not fast.get("error") and not ref.get("error"), (label, fast.get("error"))
+    for k in NUMBERS:
+        _close(fast.get(k), ref.get(k), f"{label} {k}")
+    for k in INTERVALS:
+        a, b = fast.get(k), ref.get(k)
+        assert (a is None) == (b is None), f"{label} {k}"
+        for x, y in zip(a or [], b or [], strict=True):
+            _close(x, y, f"{label} {k}")
+    # the contact point to 1e-4 relative and within 1e-3 of its standard error
+    _close(fast["contact_point_m"], ref["contact_point_m"], f"{label} contact")
+    assert abs(fast["contact_point_m"] - ref["contact_point_m"]) <= \
+        1e-3 * ref["se_contact_point_m"], label
+    assert fast["n_points"] == ref["n_points"], label
+    assert fast["solved_for"] == ref["solved_for"], label
+    assert fast["quality"] == ref["quality"], label
+    _close((fast.get("bound") or {}).get("value"), (ref.get("bound") or {}).get("value"),
+           f"{label} bound")
+    sa, sb = fast.get("onset_sensitivity"), ref.get("onset_sensitivity")
+    assert (sa is None) == (sb is None), label
+    if sa:
+        for x, y in zip(sa["value"], sb["value"], strict=True):
+            _close(x, y, f"{label} onset sensitivity")
+
+
+def _compare(monkeypatch, curves, settings, label):
+    fast = _rows(curves, settings)
+    with monkeypatch.context() as m:
+        _exhaustive(m)
+        ref = _rows(curves, settings)
+    start._SCAN_CACHE.clear()
+    for i, (a, b) in enumerate(zip(fast, ref, strict=True)):
+        _agree(a, b, f"{label}[{i}]")
+
+
+REAL = {
+    "spot3": ("fmt-jpk-fd_spot3-0192.jpk-force", None),
+    "qi": ("fmt-jpk-fd_2020.02.07-16.29.05.036.jpk-qi-data", 2),
+    "map": ("fmt-jpk-fd_map2x2_extracted.jpk-force-map", None),
+}
+SETTINGS = {
+    "sneddon": dict(r=10e-6, t=0.0),
+    "table_t_given": dict(r=10e-6, t=0.03),
+    "table_E_t": dict(r=10e-6),
+}
+
+
+@pytest.mark.parametrize("setting", sorted(SETTINGS))
+@pytest.mark.parametrize("name", sorted(REAL))
+def test_real_files_agree_with_the_exhaustive_path(monkeypatch, name, setting):
+    path, n = REAL[name]
+    curves = load_curves(str(DATA / path))[:n]
+    _compare(monkeypatch, curves, FitSettings(**SETTINGS[setting]).with_table(),
+             f"{name}/{setting}")
+
+
+@pytest.fixture(scope="module")
+def long_curves(tmp_path_factory):
+    """Two 2000-point synthetic curves, 90 % baseline: Sneddon (t = 0) and the table at
+    tau = 0.5 (the PDMS scene's tension), 0.5 % noise of the deepest force."""
+    from conftest import write_synthetic_csv
+
+    from afmfit import reference
+    from afmfit.forcetable import load_table
+
+    r, E, nu, k = 5e-6, 20e3, 0.5, 0.05
+    Es = float(reference.reduced_modulus(E, nu))
+    tab = load_table()
+    laws = {"sneddon": lambda d: reference.sneddon_force(d, r, Es),
+            "tension": lambda d: tab.force(d, r, E, 0.5 * r * Es, nu)}
+    out = {}
+    for name, law in laws.items():
+        dmax = 0.1 * r
+        f_max = float(law(np.array([dmax]))[0])
+        p = write_synthetic_csv(tmp_path_factory.mktemp(name) / f"{name}.csv", law,
+                                {"spring constant": k, "tip radius": r}, k=k,
+                                contact_m=1e-6, approach_range_m=9 * dmax, delta_max_m=dmax,
+                                n_points=2000, noise_N=5e-3 * f_max, seed=11)
+        out[name] = (load_curves(str(p)), 0.5 * r * Es)
+    return out
+
+
+@pytest.mark.parametrize("law", ["sneddon", "tension"])
+def test_long_synthetic_curves_agree_with_the_exhaustive_path(monkeypatch, long_curves, law):
+    curves, t_true = long_curves[law]
+    for setting in ({"r": 5e-6, "t": 0.0}, {"r": 5e-6, "t": t_true}, {"r": 5e-6}):
+        _compare(monkeypatch, curves, FitSettings(**setting).with_table(),
+                 f"{law}/{sorted(setting)}")
+
+
+def test_blocked_hertz_scan_equals_the_dense_one():
+    """The blocked scan is the dense formula summed over fewer zeros: equal to rounding."""
+    rng = np.random.default_rng(3)
+    z = np.linspace(2e-6, 0.0, 2000) + rng.normal(0, 1e-10, 2000)
+    f = np.where(z < 4e-7, 3.0 * np.maximum(4e-7 - z, 0) ** 1.5, 0.0) + rng.normal(0, 1e-3,
+                                                                                   2000)
+    z0s = np.linspace(z.min(), z.max(), 201)
+    rss, c = start._hertz_profile(z, f, z0s)
+    rss_d, c_d = _dense_hertz_profile(z, f, z0s)
+    assert np.allclose(c, c_d, rtol=1e-12, atol=0.0)
+    assert np.allclose(rss, rss_d, rtol=1e-12, atol=1e-12 * float(np.dot(f, f)))
