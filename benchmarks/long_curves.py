@@ -1,0 +1,146 @@
+"""Cost of one curve's fit against its length (issue 11, "a faster fit for long curves").
+
+    OMP_NUM_THREADS=1 python benchmarks/long_curves.py [--repeat 7] [--out FILE]
+
+In one process, per curve, :func:`afmfit.batch.fit_one` (the whole row: Hertz, Sneddon, the
+main fit, intervals, onset sensitivity, diagnostics) on
+
+- tests/data/fmt-jpk-fd_spot3-0192.jpk-force (2000 points, 87 in contact) and
+  sample_curves/pdms_sharp_tip.csv (400 points);
+- the same synthetic scene (Sneddon, r = 5 um, 0.5 % noise) sampled with 400 and with 2000
+  points, the longer one with a baseline ten times as long;
+
+for three settings: t = 0 (Sneddon), t given (table, E found), r only (table, E and t found).
+Each case twice in the same run: the fast paths (default) and the exhaustive ones they
+replace (every point in the normal equations, the grid's sub-fits one by one, the dense
+Hertz scan; the switches of tests/test_fast_paths.py), so their ratio is measured under the
+same machine load. Best of `--repeat` rounds of a few fits; the Hertz scan's cache is cleared
+before every fit, so each one counts as a new curve (as in a force map).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "tests"))
+
+
+def _dense_hertz_profile(z, f, z0s):
+    g = np.maximum(z0s[:, None] - z[None, :], 0.0) ** 1.5
+    gg = np.einsum("ij,ij->i", g, g)
+    gf = g @ f
+    with np.errstate(divide="ignore", invalid="ignore"):
+        c = np.where(gg > 0, gf / gg, 0.0)
+    return float(np.dot(f, f)) - np.where(gg > 0, c * gf, 0.0), c
+
+
+@contextmanager
+def exhaustive():
+    """The fast paths switched off (as in tests/test_fast_paths.py)."""
+    from afmfit.fitting import problem, refits, start
+
+    saved = (problem.is_contact_law, refits.is_contact_law, start._grid_batched,
+             start._hertz_profile)
+    problem.is_contact_law = refits.is_contact_law = lambda model: False
+    start._grid_batched = lambda *a, **k: None
+    start._hertz_profile = _dense_hertz_profile
+    try:
+        yield
+    finally:
+        (problem.is_contact_law, refits.is_contact_law, start._grid_batched,
+         start._hertz_profile) = saved
+
+
+def per_curve(curve, settings, n: int, repeat: int) -> float:
+    """Best of `repeat` rounds of `n` fits: seconds per fit."""
+    from afmfit import batch
+    from afmfit.fitting import start
+
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            start._SCAN_CACHE.clear()
+            row = batch.fit_one(curve, settings)
+            if row.get("error"):
+                raise SystemExit(f"fit failed: {row['error']}")
+        best = min(best, (time.perf_counter() - t0) / n)
+    return best
+
+
+def synthetic(tmp: Path, n_points: int, baseline_factor: float):
+    from conftest import write_synthetic_csv
+
+    from afmfit import reference
+    from afmfit.curves import load_curves
+
+    r, E, nu, k = 5e-6, 20e3, 0.5, 0.05
+    Es = float(reference.reduced_modulus(E, nu))
+    dmax = 0.1 * r
+
+    def law(d):
+        return reference.sneddon_force(d, r, Es)
+
+    f_max = float(law(np.array([dmax]))[0])
+    p = write_synthetic_csv(tmp / f"synth_{n_points}.csv", law,
+                            {"spring constant": k, "tip radius": r}, k=k, contact_m=1e-6,
+                            approach_range_m=baseline_factor * dmax, delta_max_m=dmax,
+                            n_points=n_points, noise_N=5e-3 * f_max, seed=5)
+    return load_curves(str(p))[0], r
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=7)
+    ap.add_argument("--out", default=None)
+    a = ap.parse_args(argv)
+    from afmfit.curves import load_curves
+    from afmfit.fitting import FitSettings
+
+    with tempfile.TemporaryDirectory() as tmp:
+        curves = {
+            "spot3 JPK (2000 pts)": (load_curves(str(
+                ROOT / "tests" / "data" / "fmt-jpk-fd_spot3-0192.jpk-force"))[0], 10e-6),
+            "pdms_sharp_tip.csv (400 pts)": (load_curves(str(
+                ROOT / "sample_curves" / "pdms_sharp_tip.csv"))[0], 50e-9),
+            "synthetic, 400 pts": synthetic(Path(tmp), 400, 1.0),
+            "synthetic, 2000 pts, 10x baseline": synthetic(Path(tmp), 2000, 10.0),
+        }
+        lines = [f"# long_curves.py, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
+                 f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at start",
+                 "# ms per curve, in-process batch.fit_one, best of "
+                 f"{a.repeat}; fast = this code, exhaustive = the shortcuts switched off",
+                 f"{'curve':36s} {'setting':13s} {'fast':>7s} {'exhaustive':>11s} "
+                 f"{'ratio':>6s}"]
+        print("\n".join(lines), flush=True)
+        for name, (curve, r) in curves.items():
+            t_given = 0.03 if r > 1e-6 else 4.333e-3
+            for label, kw, n in (("t = 0", dict(r=r, t=0.0), 5),
+                                 ("t given", dict(r=r, t=t_given), 3),
+                                 ("r only", dict(r=r), 2)):
+                settings = FitSettings(**kw).with_table()
+                fast = per_curve(curve, settings, n, a.repeat)
+                with exhaustive():
+                    slow = per_curve(curve, settings, n, a.repeat)
+                line = (f"{name:36s} {label:13s} {fast * 1e3:7.2f} {slow * 1e3:11.2f} "
+                        f"{slow / fast:6.2f}")
+                lines.append(line)
+                print(line, flush=True)
+    lines.append(f"# load average {os.getloadavg()[0]:.2f} at the end")
+    print(lines[-1])
+    if a.out:
+        Path(a.out).write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
