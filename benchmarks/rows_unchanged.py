@@ -12,6 +12,8 @@ Four settings per file: r only (E and t deduced), r + t, r + E, and the file's o
 (default 1e-10, with 1e-300 absolute so that exact zeros stay exact); strings exactly, except
 the keys listed in ``VOLATILE`` (versions, timings). Keys added or removed are listed
 separately: a refactor that adds a field is reported, not failed, with ``--allow-new``.
+``--summary`` adds a table per key (rows and numbers that differ, the largest relative change
+and where); ``--rows FILE`` compares rows written earlier with ``--write`` instead of fitting.
 """
 
 from __future__ import annotations
