@@ -34,14 +34,6 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))
 
 
-def _dense_hertz_profile(z, f, z0s):
-    g = np.maximum(z0s[:, None] - z[None, :], 0.0) ** 1.5
-    gg = np.einsum("ij,ij->i", g, g)
-    gf = g @ f
-    with np.errstate(divide="ignore", invalid="ignore"):
-        c = np.where(gg > 0, gf / gg, 0.0)
-    return float(np.dot(f, f)) - np.where(gg > 0, c * gf, 0.0), c
-
 
 @contextmanager
 def exhaustive():
@@ -52,7 +44,7 @@ def exhaustive():
              start._hertz_profile)
     problem.is_contact_law = refits.is_contact_law = lambda model: False
     start._grid_batched = lambda *a, **k: None
-    start._hertz_profile = _dense_hertz_profile
+    start._hertz_profile = start.hertz_profile_dense
     try:
         yield
     finally:

@@ -34,21 +34,12 @@ NUMBERS = ("E_Pa", "t_N_per_m", "hertz_E_Pa", "sneddon_E_Pa", "se_E_Pa", "se_t_N
 INTERVALS = ("interval_E_Pa", "interval_t_N_per_m", "sneddon_interval_E_Pa")
 
 
-def _dense_hertz_profile(z, f, z0s):
-    """The scan's RSS and amplitude on every point for every z0 (the reference)."""
-    g = np.maximum(z0s[:, None] - z[None, :], 0.0) ** 1.5
-    gg = np.einsum("ij,ij->i", g, g)
-    gf = g @ f
-    with np.errstate(divide="ignore", invalid="ignore"):
-        c = np.where(gg > 0, gf / gg, 0.0)
-    return float(np.dot(f, f)) - np.where(gg > 0, c * gf, 0.0), c
-
 
 def _exhaustive(monkeypatch) -> None:
     monkeypatch.setattr(problem, "is_contact_law", lambda model: False)
     monkeypatch.setattr(refits, "is_contact_law", lambda model: False)
     monkeypatch.setattr(start, "_grid_batched", lambda *a, **k: None)
-    monkeypatch.setattr(start, "_hertz_profile", _dense_hertz_profile)
+    monkeypatch.setattr(start, "_hertz_profile", start.hertz_profile_dense)
     start._SCAN_CACHE.clear()
 
 
@@ -162,6 +153,6 @@ def test_blocked_hertz_scan_equals_the_dense_one():
                                                                                    2000)
     z0s = np.linspace(z.min(), z.max(), 201)
     rss, c = start._hertz_profile(z, f, z0s)
-    rss_d, c_d = _dense_hertz_profile(z, f, z0s)
+    rss_d, c_d = start.hertz_profile_dense(z, f, z0s)
     assert np.allclose(c, c_d, rtol=1e-12, atol=0.0)
     assert np.allclose(rss, rss_d, rtol=1e-12, atol=1e-12 * float(np.dot(f, f)))

@@ -46,6 +46,17 @@ def _hertz_profile(z, f, z0s):
     return rss, c
 
 
+def hertz_profile_dense(z, f, z0s):
+    """:func:`_hertz_profile` on every point for every contact point: the reference it is
+    checked against (tests/test_fast_paths.py, benchmarks/long_curves.py)."""
+    g = np.maximum(z0s[:, None] - z[None, :], 0.0) ** 1.5
+    gg = np.einsum("ij,ij->i", g, g)
+    gf = g @ f
+    with np.errstate(divide="ignore", invalid="ignore"):
+        c = np.where(gg > 0, gf / gg, 0.0)
+    return float(np.dot(f, f)) - np.where(gg > 0, c * gf, 0.0), c
+
+
 #: one-entry cache of :func:`_hertz_scan` (fit_curve scans the same curve for Hertz,
 #: Sneddon and the main model): (z, f, n1, n2, result)
 _SCAN_CACHE: list = []
