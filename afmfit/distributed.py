@@ -4,9 +4,10 @@ Work is shipped in chunks of whole files; the workers load the files themselves,
 must be reachable from them (a shared file system; give absolute paths to a remote cluster):
 the first chunk's paths are checked on a worker before anything is fitted. Results stream back
 as chunks complete, are journaled (:mod:`afmfit.journal`) and advance the progress bar. A
-chunk whose worker dies is run once more by Dask on another worker; a chunk that fails again is
-split into its files, each tried alone, and a file that kills its workers again becomes that
-file's error row: the batch goes on. The client and its cluster: :mod:`afmfit.dask_client`.
+chunk whose worker dies is run once more by Dask on another worker; the files of a chunk that
+fails again are tried one at a time once the other chunks are done, each alone on the cluster,
+and a file that kills its worker then becomes that file's error row: the batch goes on. The
+client and its cluster: :mod:`afmfit.dask_client`.
 """
 
 from __future__ import annotations
@@ -78,34 +79,42 @@ def fit_files_on_dask(client, files: list[tuple[int, str]], settings: dict, *,
                        ((c, None) for c in chunks), strict=True))
     # results arrive with their futures (no round trip per chunk from this thread)
     pending = distributed.as_completed(list(futures), with_results=True, raise_errors=False)
-    # the files of a chunk that killed its workers, re-run one at a time: a worker that dies
-    # costs every task queued on it a failure, so only a file run alone is blamed for its death
-    alone: dict[str, deque] = {}
+    # the files of a chunk that failed (KilledWorker: its workers died) are re-run one at a
+    # time, once every chunk of the map is done: a worker that dies costs every task queued on
+    # it a failure, so a file is blamed for a death only when it ran alone on the cluster
+    alone: deque = deque()
+    in_map = len(futures)
+    lone_running = False
 
-    def run_next_alone(name: str) -> None:
-        if alone[name]:
-            item = alone[name].popleft()
+    def run_next_alone() -> None:
+        nonlocal lone_running
+        if alone and not in_map and not lone_running:
+            item = alone.popleft()
             sub = client.submit(WORK, [item[1]], settings, retries=0, pure=False,
-                                key=f"{name}-{item[0]}")
-            futures[sub] = ([item], name)
+                                key=f"afmfit-alone-{token}-{item[0]}")
+            futures[sub] = ([item], True)
             pending.add(sub)
+            lone_running = True
 
     try:
         for fut, results in pending:
-            chunk, split_of = futures.pop(fut)
+            chunk, was_alone = futures.pop(fut)
+            if was_alone:
+                lone_running = False
+            else:
+                in_map -= 1
             try:
                 if fut.status != "finished":  # KilledWorker, a crashed worker, cancelled...
                     exc = results[1] if isinstance(results, tuple) else results
-                    if split_of is None and len(chunk) > 1:
-                        alone[fut.key] = deque(chunk)
-                        run_next_alone(fut.key)
+                    if not was_alone:
+                        alone.extend(chunk)
+                        run_next_alone()
                         continue
-                    # one file that failed on two workers (Dask's retry, or run alone)
+                    # a file that failed when it ran alone, after failing in its chunk
                     results = [[_died_row(settings, chunk[0][1], exc)]]
             finally:
                 fut.release()
-            if split_of is not None:
-                run_next_alone(split_of)
+            run_next_alone()
             for (slot, path), rows in zip(chunk, results, strict=True):
                 yield slot, path, rows
             if bar:

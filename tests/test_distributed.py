@@ -84,6 +84,8 @@ def test_a_worker_lost_mid_batch_loses_no_row(client, tmp_path, monkeypatch):
 
 
 def test_a_file_that_kills_its_worker_twice_is_its_error_row(client, tmp_path, monkeypatch):
+    """Only the poisoned file is an error row, although the files queued on the workers it
+    killed failed with it (the poison waits before it kills, so that they are queued)."""
     import cloudpickle
 
     import afmfit.distributed as D
@@ -94,6 +96,7 @@ def test_a_file_that_kills_its_worker_twice_is_its_error_row(client, tmp_path, m
 
     def work(chunk, settings):
         if poison in chunk:
+            time.sleep(0.5)
             os.kill(os.getpid(), signal.SIGKILL)
         return D._fit_files(chunk, settings)
 
