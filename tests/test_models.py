@@ -29,7 +29,13 @@ def _table_model_or_skip():
 
 
 def _model(name):
-    return _table_model_or_skip() if name == "table" else M.get_model(name)
+    if name == "table":
+        return _table_model_or_skip()
+    model = M.get_model(name)
+    why = model.available() if hasattr(model, "available") else None
+    if why:  # e.g. jkr_tension without the adhesive table
+        pytest.skip(why)
+    return model
 
 
 MODELS = M.available_models() + ["table"]
@@ -54,7 +60,7 @@ def test_declared_units_bounds_and_example(name):
     assert set(model.units) == set(model.params)
     for p in model.fit_params:
         lo, hi = model.bounds[p]
-        assert 0 <= lo < hi and model.units[p] in ("m", "Pa", "N/m")
+        assert 0 <= lo < hi and model.units[p] in ("m", "Pa", "N/m", "J/m^2")
         assert lo < model.example[p] < hi
     assert set(model.example) <= set(model.params)
 
@@ -65,11 +71,18 @@ def test_force_is_finite_and_zero_out_of_contact(name):
     d = _depths(model)
     f = np.asarray(model.force(d, **model.example))
     assert f.shape == d.shape and np.all(np.isfinite(f))
-    assert np.all(f[d <= 0] == 0.0) and np.all(f[d > 0] > 0)
+    # an adhesive model pulls (F < 0) down to its jump-off depth and is free beyond it
+    off = d < model.jump_off(**model.example)[1] if getattr(model, "adhesive", False) \
+        else d <= 0
+    assert np.all(f[off] == 0.0)
+    if getattr(model, "adhesive", False):
+        assert np.any(f[~off] < 0) and f[-1] > 0
+    else:
+        assert np.all(f[d > 0] > 0)
     F_, Fd, parts = model.grad(d, wrt=model.fit_params, **model.example)
     np.testing.assert_array_equal(F_, f)
     for arr in (Fd, *parts.values()):
-        assert np.all(np.isfinite(arr)) and np.all(arr[d <= 0] == 0.0)
+        assert np.all(np.isfinite(arr)) and np.all(arr[off] == 0.0)
 
 
 @pytest.mark.parametrize("name", MODELS)

@@ -416,3 +416,9 @@ def model_gradient(model):
 hertz_model = register_model("hertz", HertzModel())
 sneddon_model = register_model("sneddon", SneddonModel())
 tension_first_order_model = register_model("tension_first_order", TensionFirstOrderModel())
+
+# the adhesive models of the retract curve (afmfit fit --adhesion): not contact laws
+from afmfit.fitting.adhesive import jkr_model, jkr_tension_model  # noqa: E402
+
+register_model("jkr", jkr_model)
+register_model("jkr_tension", jkr_tension_model)

@@ -13,6 +13,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+import numpy as np
+
 from afmfit.curves import contact_point
 from afmfit.errors import AfmfitError, InputError
 from afmfit.fitting import data as curvedata
@@ -23,7 +25,7 @@ from afmfit.fitting.schema import PARAM_KEY
 from afmfit.fitting.stages import StageFailed, bound_message, on_lower, run_stage
 from afmfit.forcetable import TIP
 
-__all__ = ["fit_curve"]
+__all__ = ["fit_adhesive", "fit_curve"]
 
 
 def fit_curve(
@@ -407,3 +409,186 @@ def _quality(run: _Run) -> None:
                                                run.spring_constant)
 
     run.stage("quality", quality)
+
+
+#: an interval of w or t wider than this factor (high/low) means "not determined" (as for t
+#: in the approach fit: :data:`afmfit.fitting.row.UNDETERMINED_FACTOR` squared)
+ADHESION_UNDETERMINED = 100.0
+#: the adhesive fit uses the provider's contact radii up to this share of its deepest δ
+ADHESION_DEPTH_SHARE = 0.95
+
+
+def fit_adhesive(retract, *, r: float, nu: float, E: float, t: float | None = None,
+                 t_free: bool = False, w: float | None = None, k: float | None = None,
+                 contact_start_m: float | None = None, delta_max: float | None = None,
+                 delta_min: float | None = None, interval: str = "jacobian",
+                 level: float = 0.95) -> dict[str, Any]:
+    """The adhesive fit of a retract segment (``afmfit fit --adhesion``): the row's fields.
+
+    The model is :data:`afmfit.fitting.adhesive.jkr_model` when t is 0 or not known, else
+    ``jkr_tension`` (t held, or fitted with `t_free`); the contact point is free, started at
+    `contact_start_m` (the approach's). w is held when given, else deduced (log space, started
+    from the measured pull-off: :func:`afmfit.fitting.adhesive.start_w`). A w or t whose
+    interval spans more than :data:`ADHESION_UNDETERMINED`, or that ran to a bound, is not
+    determined: ``adhesion_bound`` says so, and an undetermined t is dropped (re-fitted at
+    t = 0, jkr).
+
+    Parameters
+    ----------
+    retract : Prepared, Curve or (z, F) arrays
+        The retract segment (tip position m, force N).
+    r, nu : float
+        Tip radius (m, held) and Poisson's ratio.
+    E : float
+        Start value of E (Pa; the approach fit's).
+    t : float, optional
+        Surface tension (N/m): held, or the start with `t_free`; None or 0: jkr.
+    t_free : bool
+        Deduce t too (jkr_tension).
+    w : float, optional
+        Work of adhesion held (J/m²); None: deduced.
+    k : float, optional
+        Cantilever stiffness (N/m) of the jump-off; None: displacement control.
+    contact_start_m : float, optional
+        Start of the contact point (m).
+    delta_max, delta_min : float, optional
+        Fit window (m), as in :func:`afmfit.fitting.modelfit.fit_model`; δ is capped within
+        the provider's contact radii.
+    interval : {"jacobian", "profile"}
+        Profile: for w when deduced, else E.
+    level : float
+
+    Returns
+    -------
+    dict
+        The ``adhesion_*``, ``w_*``, ``corr_*_w``, ``pull_off_*`` fields of the row (SI) and
+        ``warnings`` (a list, for the row's).
+
+    Raises
+    ------
+    InputError
+        No adhesive provider for the model (e.g. no adhesive table with t ≠ 0), too few
+        points, a fit that cannot be evaluated.
+    """
+    from afmfit.fitting import adhesive
+
+    d = curvedata._data(retract)
+    warnings: list[str] = []
+    pull = float(min(0.0, np.min(d.f)))
+    with_t = bool(t_free or (t not in (None, 0, 0.0)))
+    model = adhesive.jkr_tension_model if with_t else adhesive.jkr_model
+    why = model.available()
+    if why:
+        raise InputError(why)
+    w0 = w if w is not None else adhesive.start_w(pull, r)
+    if w0 is None:
+        w0 = 1e-6 * _e_star(E, nu) * r  # no pull-off: w far below E* r
+        warnings.append("adhesive fit: the retract has no negative force (no pull-off); w "
+                        "started far below E* r")
+    fit, dmax = _adhesive_once(d, model, r, nu, E, t if with_t else 0.0, t_free, w, w0, k,
+                               contact_start_m, delta_max, delta_min, interval, level)
+    bound = None
+    if t_free:
+        why_t = _undetermined(fit, "t")
+        if why_t:  # t not separable from E and w here: the jkr answer, t bounded
+            ub = fit.intervals["t"][1]
+            bound = _adh_bound("t", ub if np.isfinite(ub) else None, "N/m", why_t + (
+                "; at small ω tension barely moves the pull-off, so one retract curve does "
+                "not separate t from E and w"))
+            warnings.append(f"adhesive fit: {bound['reason']}; t reported as 0 (jkr)")
+            model, t_free, with_t = adhesive.jkr_model, False, False
+            fit, dmax = _adhesive_once(d, model, r, nu, fit.values["E"], 0.0, False, w,
+                                       fit.params["w"], k, fit.contact_point_m, delta_max,
+                                       delta_min, interval, level)
+    if w is None:
+        why_w = _undetermined(fit, "w")
+        if why_w and bound is None:
+            ub = fit.intervals["w"][1]
+            bound = _adh_bound("w", ub if np.isfinite(ub) and "w" not in fit.at_bound
+                               else None, "J/m^2", why_w)
+            warnings.append(f"adhesive fit: {bound['reason']}")
+    warnings += [f"adhesive fit ({model.name}): {m}" for m in fit.warnings]
+    p = fit.params
+    t_fit = float(p.get("t", 0.0)) if with_t else 0.0
+    po_F, po_d = model.pull_off(r, p["E"], p["w"], t=t_fit, nu=nu, k=k)
+    jo_F, jo_d = model.jump_off(r, p["E"], p["w"], t=t_fit, nu=nu, k=k)
+    c_tw = fit.corr_of("t", "w") if (t_free and w is None) else None
+    if c_tw is not None and abs(c_tw) > 0.95:
+        from afmfit import reference_adhesion
+
+        om = float(reference_adhesion.hui_omega(t_fit, p["E"] / (2 * (1 + nu)), r, p["w"]))
+        warnings.append(f"adhesive fit: t and w strongly correlated (corr = {c_tw:.3f}; "
+                        f"ω = {om:.3g}): this retract hardly separates them")
+    names = [n for n in fit.names if n != "contact_point_m"]
+    out = {
+        "adhesion_model": model.name, "adhesion_solved_for": names,
+        "w_J_per_m2": p["w"], "interval_w_J_per_m2": _iv(fit, "w"), "se_w_J_per_m2":
+            fit.se.get("w"),
+        "adhesion_E_Pa": p["E"], "interval_adhesion_E_Pa": _iv(fit, "E"),
+        "adhesion_t_N_per_m": t_fit, "interval_adhesion_t_N_per_m": _iv(fit, "t"),
+        "corr_E_w": fit.corr_of("E", "w") if "w" in names else None,
+        "corr_t_w": c_tw, "adhesion_corr_E_t": fit.corr_of("E", "t") if t_free else None,
+        "pull_off_model_N": po_F, "pull_off_measured_N": pull,
+        "adhesion_k_N_per_m": k, "adhesion_contact_point_m": fit.contact_point_m,
+        "adhesion_rms_N": fit.rms_N, "adhesion_r2": fit.r2, "adhesion_n_points": fit.n_points,
+        "adhesion_bound": bound,
+        "adhesion_fit": {"model": model.name, "params": {"r": r, "E": p["E"], "t": t_fit,
+                                                          "w": p["w"], "nu": nu, "k": k},
+                         "contact_point_m": fit.contact_point_m, "delta_max_m": dmax,
+                         "pull_off_N": po_F, "pull_off_delta_m": po_d, "jump_off_N": jo_F,
+                         "jump_off_delta_m": jo_d, "segment": "retract"},
+        "warnings": warnings,
+    }
+    if bound is not None and bound["parameter"] == "w":
+        out.update(w_J_per_m2=None, interval_w_J_per_m2=None, se_w_J_per_m2=None)
+    return out
+
+
+def _e_star(E: float, nu: float) -> float:
+    """E* = E/(1 − ν²) [Pa]."""
+    return float(E) / (1.0 - float(nu) ** 2)
+
+
+def _adhesive_once(d, model, r, nu, E0, t, t_free, w, w0, k, contact_start_m, delta_max,
+                   delta_min, interval, level):
+    """One adhesive fit: (ModelFit, δ_max used)."""
+    fixed = {"r": r, "nu": nu, "k": k}
+    start = {"E": float(E0)}
+    if t_free:
+        start["t"] = float(t)
+    else:
+        fixed["t"] = float(t or 0.0)
+    if w is None:
+        start["w"] = float(w0)
+    else:
+        fixed["w"] = float(w)
+    cap = ADHESION_DEPTH_SHARE * model.depth_range(r, E0, w0, t=float(t or 0.0), nu=nu)
+    dmax = cap if delta_max is None else min(delta_max, cap)
+    fit = modelfit.fit_model(
+        d.prepared, model, start, fixed, delta_max=dmax, delta_min=delta_min,
+        log_params=("E", "t", "w"), interval=interval,
+        profile_param="w" if w is None else "E", level=level, n_grid=5,
+        start_contact_m=contact_start_m)
+    return fit, dmax
+
+
+def _iv(fit, name):
+    return list(fit.intervals[name]) if name in fit.intervals else None
+
+
+def _undetermined(fit, name: str) -> str | None:
+    """Why `name` is not determined by this fit (a bound, a too wide interval), else None."""
+    if name not in fit.names:
+        return None
+    if name in fit.at_bound:
+        return f"{name} ran to its bound ({fit.values[name]:.3g}): not determined by the retract"
+    lo, hi = fit.intervals[name]
+    if not (lo > 0 and np.isfinite(hi)) or hi / lo > ADHESION_UNDETERMINED:
+        return (f"{name} is not determined: its 95 % interval [{lo:.3g}, {hi:.3g}] spans more "
+                f"than a factor {ADHESION_UNDETERMINED:g}")
+    return None
+
+
+def _adh_bound(name: str, value, unit: str, reason: str) -> dict[str, Any]:
+    return {"parameter": name, "side": "upper", "value": value, "unit": unit, "level": 0.95,
+            "reason": reason}

@@ -145,7 +145,43 @@ def _fit_one(curve, settings: FitSettings, how: Resolved, row: dict) -> dict[str
     if "calibration" in c.errors:
         c.warnings.append(f"calibration uncertainty not propagated: {c.errors['calibration']}")
     _verdict(c)
-    return _row(c, cal)
+    row = _row(c, cal)
+    if settings.adhesion:
+        _adhesive(c, row)
+    return row
+
+
+def _adhesive(c: _Curve, row: dict) -> None:
+    """``--adhesion``: the retract fitted with the adhesive model, started from this fit
+    (:func:`~afmfit.fitting.pipeline.fit_adhesive`); a failure is a failed side stage."""
+    import numpy as np
+
+    res, s = c.res, c.settings
+    ret = c.prepared if s.segment == "retract" else c.retract
+    try:
+        if ret is None:
+            raise InputError(f"{c.curve.label}: no retract segment to fit with adhesion")
+        E0 = res.E_Pa or res.sneddon_E_Pa or res.hertz_E_Pa
+        if not E0:
+            raise InputError("no E from the approach fit to start from")
+        t_free = "t" in c.how.solve and res.t_N_per_m is not None
+        t = res.t_N_per_m if t_free else c.how.t
+        with np.errstate(all="ignore"):
+            out = pipeline.fit_adhesive(
+                ret, r=res.r_m, nu=c.how.nu, E=E0, t=t, t_free=t_free, w=s.w,
+                k=c.curve.spring_constant, contact_start_m=res.contact_point_m,
+                delta_max=c.dmax, delta_min=c.dmin, interval=s.interval)
+    except AfmfitError as exc:
+        row["errors"] = {**(row.get("errors") or {}), "adhesive": str(exc)}
+        row["warnings"] = list(row.get("warnings") or []) + [f"adhesive fit not made: {exc}"]
+        return
+    except Exception as exc:  # noqa: BLE001 - a bug in a side stage must not cost the row
+        msg = f"an internal error stopped the adhesive fit ({str(exc)[:200]}); please report it"
+        row["errors"] = {**(row.get("errors") or {}), "adhesive": msg}
+        row["warnings"] = list(row.get("warnings") or []) + [msg]
+        return
+    row["warnings"] = list(row.get("warnings") or []) + out.pop("warnings")
+    row.update(_jsonable(out))
 
 
 def _preprocess(c: _Curve) -> None:

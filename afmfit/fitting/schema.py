@@ -122,6 +122,44 @@ FIELDS: tuple[Field, ...] = (
     Field("contact", "", "string", "contact condition", summary="{value})"),
     Field("r_source", "", "string", "where r came from (option --r, file, solved)"),
     Field("preprocessing", "", "object", "what was done to the raw curve"),
+    # the adhesive fit of the retract (--adhesion): in the rows of such fits only
+    Field("adhesion_model", "", _S, "the adhesive model fitted to the retract (--adhesion): "
+          "jkr (t = 0) or jkr_tension", summary="adhesion ({value},"),
+    Field("adhesion_solved_for", "", _L, "what the adhesive fit deduced, e.g. [\"E\", \"w\"]"),
+    Field("w_J_per_m2", "J/m^2", _N, "work of adhesion of the retract fit, given or deduced",
+          summary="w = "),
+    Field("interval_w_J_per_m2", "J/m^2", _L, "95 % interval of w when deduced",
+          summary="(95 %)"),
+    Field("se_w_J_per_m2", "J/m^2", _N, "standard error of w when deduced"),
+    Field("adhesion_E_Pa", "Pa", _N, "E of the adhesive retract fit, given or deduced",
+          summary="adhesion E = "),
+    Field("interval_adhesion_E_Pa", "Pa", _L, "95 % interval of the adhesive fit's E",
+          summary="(95 %)"),
+    Field("adhesion_t_N_per_m", "N/m", _N, "t of the adhesive retract fit (0 for jkr)",
+          summary="adhesion t = "),
+    Field("interval_adhesion_t_N_per_m", "N/m", _L, "95 % interval of the adhesive fit's t",
+          summary="(95 %)"),
+    Field("corr_E_w", "", _N, "correlation of E and w in the adhesive fit",
+          summary="corr(E, w) = "),
+    Field("corr_t_w", "", _N, "correlation of t and w in the adhesive fit",
+          summary="corr(t, w) = "),
+    Field("adhesion_corr_E_t", "", _N, "correlation of E and t in the adhesive fit",
+          summary="corr(E, t) = "),
+    Field("pull_off_model_N", "N", _N, "the adhesive model's pull-off: its most negative "
+          "force on the branch the cantilever follows", summary="pull-off: model "),
+    Field("pull_off_measured_N", "N", _N, "the most negative force of the fitted retract",
+          summary="measured "),
+    Field("adhesion_k_N_per_m", "N/m", _N, "cantilever stiffness of the jump-off (null: "
+          "displacement control)"),
+    Field("adhesion_contact_point_m", "m", _N, "contact point of the adhesive retract fit"),
+    Field("adhesion_rms_N", "N", _N, "residual RMS of the adhesive fit"),
+    Field("adhesion_r2", "", _N, "coefficient of determination of the adhesive fit",
+          summary="adhesion R2 = "),
+    Field("adhesion_n_points", "", _I, "points in the adhesive fit"),
+    Field("adhesion_bound", "", _O, "w or t the retract does not determine: parameter, side, "
+          "value (SI), level, reason", summary="adhesion bound: {value[parameter]}"),
+    Field("adhesion_fit", "", _O, "what the report draws: the adhesive model, its parameters "
+          "(SI), the fitted window and the jump-off"),
 )
 
 _BY_NAME = {f.name: f for f in FIELDS}
@@ -130,7 +168,8 @@ STABLE_KEYS = tuple(f.name for f in FIELDS if f.stable)
 #: the row key of each fit parameter
 PARAM_KEY = {"E": "E_Pa", "t": "t_N_per_m", "r": "r_m"}
 #: how the CLI summary shows an SI unit: (scale, unit shown)
-DISPLAY = {"m": (1e9, "nm"), "Pa": (1e-3, "kPa"), "N/m": (1e3, "mN/m"), "N": (1e12, "pN")}
+DISPLAY = {"m": (1e9, "nm"), "Pa": (1e-3, "kPa"), "N/m": (1e3, "mN/m"), "N": (1e12, "pN"),
+           "J/m^2": (1e3, "mJ/m^2")}
 
 
 def field(name: str) -> Field:

@@ -163,6 +163,11 @@ class FitSettings:
         The force model fitted: ``"table"`` (the force table) or a name of the force-model
         registry (:func:`afmfit.fitting.modelchoice.model_choices`); None: the table, or
         Sneddon when only E is deduced at t = 0.
+    adhesion : bool
+        Also fit the retract curve with an adhesive model (JKR, with tension when t ≠ 0),
+        started from the approach fit (:func:`afmfit.fitting.pipeline.fit_adhesive`).
+    w : float, optional
+        Work of adhesion (J/m²) held in the adhesive fit (needs `adhesion`); None: deduced.
 
     Raises
     ------
@@ -188,6 +193,8 @@ class FitSettings:
     r_err: float | None = None
     sensitivity: bool = True
     model: str | None = None
+    adhesion: bool = False
+    w: float | None = None
     #: the parsed `fit_range` (set by the validation)
     range: FitRange | None = dataclasses.field(default=None, init=False, compare=False)
 
@@ -212,6 +219,14 @@ class FitSettings:
             raise InputError("--r, --E and --t are all given: nothing to solve for; leave out "
                              "the one to deduce")
         put(self, "sensitivity", bool(self.sensitivity))
+        put(self, "adhesion", bool(self.adhesion))
+        put(self, "w", check_positive("--w", self.w, allow_zero=True))
+        if self.w is not None and not self.adhesion:
+            raise InputError(f"--w {self.w:g} is the work of adhesion of the adhesive fit: "
+                             "add --adhesion (or leave out --w)")
+        if self.adhesion and self.r is None and self.E is not None and self.t is not None:
+            raise InputError("--adhesion with --E and --t given (solving for r) is not "
+                             "supported: leave out --E or --t")
         put(self, "range", parse_range(self.fit_range))
         if self.model is not None:
             from afmfit.fitting.modelchoice import check_model
@@ -259,7 +274,10 @@ class FitSettings:
     def row_settings(self) -> dict[str, Any]:
         """The ``settings`` a row records (:data:`ROW_SETTINGS`)."""
         d = self.as_dict()
-        return {k: d.get(k) for k in ROW_SETTINGS}
+        out = {k: d.get(k) for k in ROW_SETTINGS}
+        if self.adhesion:  # only then: the rows of other fits keep their settings
+            out.update(adhesion=True, w=self.w)
+        return out
 
     def resolve(self, curve) -> Resolved:
         """What to solve for on `curve` (a :class:`afmfit.curves.Curve`), r (value or start)
