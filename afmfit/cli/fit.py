@@ -90,9 +90,37 @@ def _summary(row) -> list[str]:
     if q:
         reasons = row.get("quality_reasons") or []
         lines.append(f"  quality: {q}" + (": " + "; ".join(reasons) if reasons else ""))
+    lines += _adhesion_lines(row)
     lines += _stage_lines(row)
     for w in row.get("warnings") or []:
         lines.append(f"  warning: {w}")
+    return lines
+
+
+def _adhesion_lines(row) -> list[str]:
+    """The adhesive retract fit (--adhesion): model, E, t, w with intervals, correlations,
+    the pull-offs, a bound."""
+    if not row.get("adhesion_model"):
+        return []
+    lines = [f"  adhesion ({row['adhesion_model']}, retract): "
+             f"adhesion E = {_val(row, 'adhesion_E_Pa')}{_iv(row, 'interval_adhesion_E_Pa')}"
+             f"   adhesion t = {_val(row, 'adhesion_t_N_per_m')}"
+             f"{_iv(row, 'interval_adhesion_t_N_per_m')}"
+             f"   w = {_val(row, 'w_J_per_m2')}{_iv(row, 'interval_w_J_per_m2')}  (95 %)"]
+    corr = [f"{lab} = {row[k]:.3f}" for lab, k in (("corr(E, w)", "corr_E_w"),
+                                                  ("corr(t, w)", "corr_t_w"),
+                                                  ("corr(E, t)", "adhesion_corr_E_t"))
+            if row.get(k) is not None]
+    r2 = row.get("adhesion_r2")
+    lines.append(f"  pull-off: model {_val(row, 'pull_off_model_N')}, measured "
+                 f"{_val(row, 'pull_off_measured_N')}   adhesion R2 = "
+                 f"{'-' if r2 is None else format(r2, '.5f')}"
+                 + ("   " + "   ".join(corr) if corr else ""))
+    b = row.get("adhesion_bound")
+    if b:
+        scale, unit = _display("w_J_per_m2" if b["parameter"] == "w" else "adhesion_t_N_per_m")
+        val = "not found" if b.get("value") is None else f"{b['value'] * scale:.4g} {unit}"
+        lines.append(f"  adhesion bound: {b['parameter']} <= {val} (95 %): {b['reason']}")
     return lines
 
 
@@ -173,6 +201,12 @@ def _fail(msg, code=2):
 @click.option("--sensitivity/--no-sensitivity", default=True, show_default=True,
               help="onset sensitivity: re-fit with the contact point held at 0, ±1, ±2, ±3 "
                    "noise widths (seed fig. 12); off saves ~20 % of a batch's time")
+@click.option("--adhesion", is_flag=True,
+              help="also fit the retract curve with adhesion (JKR on the sphere; with "
+                   "surface tension when t is not 0), started from the approach fit; reports "
+                   "w, its interval and its correlations with E and t")
+@click.option("--w", "w", type=float, default=None,
+              help="work of adhesion in J/m^2, held in the --adhesion fit (default: deduced)")
 @click.option("--jobs", type=int, default=1, show_default=True, help="parallel processes")
 @click.option("--dask", "dask", default=None, metavar="ADDRESS|local[:N]",
               help="fit on a Dask cluster: a scheduler address (tcp://host:8786) or local:N "
@@ -289,6 +323,11 @@ def _one_line(row) -> str:
         _, scale, unit = _param(b["parameter"])
         val = "-" if b.get("value") is None else f"{b['value'] * scale:.4g} {unit}"
         parts.append(f"{b['parameter']} {'<=' if b.get('side') == 'upper' else '>='} {val}")
+    if row.get("adhesion_model"):
+        if row.get("w_J_per_m2") is not None:
+            parts.append(f"w = {_val(row, 'w_J_per_m2')}{_iv(row, 'interval_w_J_per_m2')}")
+        elif row.get("adhesion_bound"):
+            parts.append(f"w: {row['adhesion_bound']['parameter']} not determined")
     q = row.get("quality")
     return f"{name}: {'   '.join(parts)}" + (f"   ({q})" if q else "")
 

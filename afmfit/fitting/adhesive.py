@@ -38,8 +38,9 @@ __all__ = ["AdhesiveCurves", "JKRSphereCurves", "AdhesiveModel", "jkr_model",
 JKR_A_RANGE = (1e-5, 0.95)
 #: points of the a grid on which δ(a) is inverted and the jump-off found
 N_GRID = 400
-#: Newton steps after the interpolation (each keeps a in its grid cell)
-N_NEWTON = 4
+#: evaluations of the Newton inversion after the interpolation (the steps keep a in its grid
+#: cell; the last evaluation's residual is taken up to first order: F + dF/dδ (δ − δ(a)))
+N_NEWTON = 3
 #: relative step in a of the central differences of δ1' and K'' when a provider lacks them
 A_STEP = 1e-5
 #: the registry names of the adhesive models
@@ -65,7 +66,8 @@ class AdhesiveCurves(Protocol):
 
     def contact(self, tau: float, a) -> dict:
         """At contact radii `a` [r]: K [E* r], dK_da [E*], b [E* r²], delta1 [r], F1 [E* r²],
-        dK_dtau, ddK_da_dtau, ddelta1_dtau, dF1_dtau; optionally d2K_da2 and ddelta1_da."""
+        dK_dtau, ddK_da_dtau, ddelta1_dtau, dF1_dtau; optionally d2K_da2, ddelta1_da and
+        dF1_da (else central differences in a)."""
 
 
 class JKRSphereCurves:
@@ -93,44 +95,47 @@ class JKRSphereCurves:
         d1 = 0.5 * a * L
         F1 = 0.5 * (a * a + 1.0) * L - a
         K = 2.0 * a
+        d1p = 0.5 * L + a / (1 - a * a)
         nan = np.full(a.shape, np.nan)
         return {"K": K, "dK_da": np.full(a.shape, 2.0), "b": K * d1 - F1, "delta1": d1,
-                "F1": F1, "d2K_da2": np.zeros(a.shape), "ddelta1_da": 0.5 * L + a / (1 - a * a),
+                "F1": F1, "d2K_da2": np.zeros(a.shape), "ddelta1_da": d1p, "dF1_da": K * d1p,
                 "dK_dtau": nan, "ddK_da_dtau": nan, "ddelta1_dtau": nan, "dF1_dtau": nan}
 
 
-def _second(provider, tau, a, c) -> tuple[np.ndarray, np.ndarray]:
-    """(δ1'(a), K''(a)): the provider's, else central differences with relative step A_STEP
-    (kept in the resolved range)."""
-    if "ddelta1_da" in c and "d2K_da2" in c:
-        return np.asarray(c["ddelta1_da"]), np.asarray(c["d2K_da2"])
+def _a_derivatives(provider, tau, a, c) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(δ1'(a), K''(a), F1'(a)): the provider's (``ddelta1_da``, ``d2K_da2``, ``dF1_da``), else
+    central differences with relative step A_STEP (kept in the resolved range), so that they
+    are the derivatives of the provider's own functions."""
+    if all(k in c for k in ("ddelta1_da", "d2K_da2", "dF1_da")):
+        return np.asarray(c["ddelta1_da"]), np.asarray(c["d2K_da2"]), np.asarray(c["dF1_da"])
     lo, hi = provider.a_range(tau)
     ap = np.minimum(a * (1 + A_STEP), hi)
     am = np.maximum(a * (1 - A_STEP), lo)
     cp, cm = provider.contact(tau, ap), provider.contact(tau, am)
     h = ap - am
-    return (cp["delta1"] - cm["delta1"]) / h, (cp["dK_da"] - cm["dK_da"]) / h
+    return ((cp["delta1"] - cm["delta1"]) / h, (cp["dK_da"] - cm["dK_da"]) / h,
+            (cp["F1"] - cm["F1"]) / h)
 
 
 def _branch(provider, tau: float, a, wt: float) -> dict[str, np.ndarray]:
-    """The adhesive curve at contact radii `a` (dimensionless): D = δ/r, F, their a-derivatives
-    and the contact functions."""
+    """The adhesive curve at contact radii `a` (dimensionless): D = δ/r = δ1 − s,
+    F = F1 − K s (s = sqrt(4π a w̃/K')), their a-derivatives and the contact functions."""
     a = np.asarray(a, dtype=float)
     c = provider.contact(tau, a)
     K, Kp, d1 = c["K"], c["dK_da"], c["delta1"]
-    d1p, Kpp = _second(provider, tau, a, c)
+    d1p, Kpp, F1p = _a_derivatives(provider, tau, a, c)
     s = np.sqrt(4.0 * np.pi * a * wt / Kp)
-    D = d1 - s
     s_a = s * (0.5 / a - 0.5 * Kpp / Kp)
-    D_a = d1p - s_a
-    return {"a": a, "D": D, "F": c["F1"] - K * s, "D_a": D_a, "F_a": K * D_a - Kp * s,
-            "s": s, "c": c}
+    return {"a": a, "D": d1 - s, "F": c["F1"] - K * s, "D_a": d1p - s_a,
+            "F_a": F1p - Kp * s - K * s_a, "s": s, "c": c}
 
 
-def _jump(provider, tau: float, wt: float, kt: float) -> tuple[float, float, float]:
-    """(a_jump, D_jump, F_jump): the minimum over a of Z = D + F/k̃ (k̃ = k/(E* r); inf:
-    displacement control), the cantilever's jump-off; the lower end of the range if Z has no
-    interior minimum there."""
+def _jump(provider, tau: float, wt: float, kt: float):
+    """The cantilever's jump-off: the minimum over a of Z = D + F/k̃ (k̃ = k/(E* r); inf:
+    displacement control), the lower end of the range if Z has no interior minimum there.
+
+    Returns (a_jump, D_jump, F_jump, grid, D_grid): the grid of the stable branch from a_jump
+    to the largest resolved radius and D on it (non-decreasing), for the inversion."""
     lo, hi = provider.a_range(tau)
     grid = np.geomspace(lo, hi, N_GRID)
     g = _branch(provider, tau, grid, wt)
@@ -147,7 +152,10 @@ def _jump(provider, tau: float, wt: float, kt: float) -> tuple[float, float, flo
     else:
         a_j = float(grid[i])
     gj = _branch(provider, tau, np.array([a_j]), wt)
-    return a_j, float(gj["D"][0]), float(gj["F"][0])
+    keep = grid > a_j
+    ag = np.r_[a_j, grid[keep]]
+    Dg = np.maximum.accumulate(np.r_[gj["D"], g["D"][keep]])
+    return a_j, float(gj["D"][0]), float(gj["F"][0]), ag, Dg
 
 
 def _polish(fn, a0: float, step: float, lo: float, hi: float) -> float:
@@ -226,7 +234,7 @@ class AdhesiveModel:
         [N/m] (None: displacement control): the minimum of Z = δ + F/k over a."""
         Es, tau, wt, kt = self._scales(r, E, t, w, nu, k)
         prov = self.provider(nu)
-        a_j, _, _ = _jump(prov, tau, wt, kt)
+        a_j = _jump(prov, tau, wt, kt)[0]
         lo, hi = prov.a_range(tau)
         step = (hi / lo) ** (1.0 / (N_GRID - 1))
 
@@ -245,7 +253,7 @@ class AdhesiveModel:
         after it (a stiff cantilever), else the force at the jump."""
         Es, tau, wt, kt = self._scales(r, E, t, w, nu, k)
         prov = self.provider(nu)
-        a_j, _, _ = _jump(prov, tau, wt, kt)
+        a_j = _jump(prov, tau, wt, kt)[0]
         hi = prov.a_range(tau)[1]
         grid = np.geomspace(a_j, hi, N_GRID)
         i = int(np.argmin(_branch(prov, tau, grid, wt)["F"]))
@@ -287,25 +295,23 @@ class AdhesiveModel:
         x = d.ravel() / r
         Es, tau, wt, kt = self._scales(r, E, t, w, nu, k)
         prov = self.provider(nu)
-        lo, hi = prov.a_range(tau)
-        a_j, D_j, _ = _jump(prov, tau, wt, kt)
+        a_j, D_j, _, grid, Dg = _jump(prov, tau, wt, kt)
         F = np.zeros(x.size)
         Fd = np.zeros(x.size)
         parts = {p: np.zeros(x.size) for p in wrt}
         on = x >= D_j
         if np.any(on):
-            grid = np.geomspace(a_j, hi, N_GRID)
-            Dg = np.maximum.accumulate(_branch(prov, tau, grid, wt)["D"])
             xo = x[on]
             j = np.clip(np.searchsorted(Dg, xo), 1, grid.size - 1)
             a_lo, a_hi = grid[j - 1], grid[j]
             span = np.maximum(Dg[j] - Dg[j - 1], 1e-300)
             a = a_lo + (a_hi - a_lo) * np.clip((xo - Dg[j - 1]) / span, 0.0, 1.0)
-            for _ in range(N_NEWTON):
+            for it in range(N_NEWTON):
                 g = _branch(prov, tau, a, wt)
+                if it == N_NEWTON - 1:
+                    break
                 step = (g["D"] - xo) / np.where(g["D_a"] > 0, g["D_a"], np.inf)
                 a = np.clip(a - step, a_lo, a_hi)
-            g = _branch(prov, tau, a, wt)
             with np.errstate(divide="ignore", invalid="ignore"):
                 Fx = np.where(g["D_a"] > 0, g["F_a"] / g["D_a"], 0.0)
             # beyond the resolved range (x > D(a_max)): continued with the last slope

@@ -504,9 +504,12 @@ def fit_adhesive(retract, *, r: float, nu: float, E: float, t: float | None = No
         why_w = _undetermined(fit, "w")
         if why_w and bound is None:
             ub = fit.intervals["w"][1]
-            bound = _adh_bound("w", ub if np.isfinite(ub) and "w" not in fit.at_bound
-                               else None, "J/m^2", why_w)
-            warnings.append(f"adhesive fit: {bound['reason']}")
+            if "w" in fit.at_bound or not np.isfinite(ub):
+                ub = _w_upper_bound(d, model, fit, w0, k, delta_max, delta_min, level)
+                why_w += _not_jkr_like(d, model, fit, pull, r, nu, k)
+            bound = _adh_bound("w", ub, "J/m^2", why_w)
+            warnings.append(f"adhesive fit: {bound['reason']}"
+                            + (f"; w <= {ub:.3g} J/m^2 (95 %)" if ub else ""))
     warnings += [f"adhesive fit ({model.name}): {m}" for m in fit.warnings]
     p = fit.params
     t_fit = float(p.get("t", 0.0)) if with_t else 0.0
@@ -570,6 +573,54 @@ def _adhesive_once(d, model, r, nu, E0, t, t_free, w, w0, k, contact_start_m, de
         profile_param="w" if w is None else "E", level=level, n_grid=5,
         start_contact_m=contact_start_m)
     return fit, dmax
+
+
+def _w_upper_bound(d, model, fit, w_ref, k, delta_max, delta_min, level) -> float | None:
+    """The 95 % upper bound of w when the fit ran to w's lower end: the w (held, E and the
+    contact re-fitted) at which the RSS exceeds its minimum by q² s² (a likelihood ratio,
+    as t's bound), on a grid of w from 1e-3 to 10 times `w_ref` (log-interpolated); None
+    when no w there crosses it."""
+    from afmfit.fitting.intervals import _tq
+
+    rss_min = fit.rms_N ** 2 * fit.n_points
+    s2 = rss_min / max(fit.dof, 1)
+    thresh = rss_min + _tq(max(fit.dof, 1), level) ** 2 * s2
+    fixed = {k_: v for k_, v in fit.params.items() if k_ not in ("E", "w")}
+    prev_w, prev_rss = None, rss_min
+    for wk in w_ref * np.logspace(-3, 1, 13):
+        try:
+            f2 = modelfit.fit_model(d.prepared, model, {"E": fit.values["E"]},
+                                    {**fixed, "w": float(wk)}, delta_max=fit.delta_max_m,
+                                    delta_min=delta_min, n_grid=1,
+                                    start_contact_m=fit.contact_point_m)
+        except AfmfitError:
+            return None
+        rss = f2.rms_N ** 2 * f2.n_points
+        if rss > thresh:
+            if prev_w is None:
+                return float(wk)
+            u = (thresh - prev_rss) / max(rss - prev_rss, 1e-300)
+            return float(np.exp(np.log(prev_w) + u * (np.log(wk) - np.log(prev_w))))
+        prev_w, prev_rss = float(wk), rss
+    return None
+
+
+def _not_jkr_like(d, model, fit, pull, r, nu, k) -> str:
+    """Why a retract with a clear pull-off still gives no w: its adhesion reaches further than
+    a JKR contact with that pull-off (a longer-ranged or tethered adhesion), said in numbers;
+    '' when the pull-off is within the noise."""
+    if not pull < -5.0 * d.noise:
+        return ""
+    i = int(np.argmin(d.f))
+    reach = fit.contact_point_m - float(d.z[i])  # δ of the measured pull-off (< 0: beyond)
+    w_po = abs(pull) / (1.5 * np.pi * r)
+    try:
+        _, d_jkr = model.pull_off(r, fit.values["E"], w_po, nu=nu, k=k)
+    except AfmfitError:
+        return ""
+    return (f"; the measured pull-off ({pull:.3g} N) is at δ = {reach:.3g} m, where a JKR "
+            f"contact with that pull-off (w = {w_po:.3g} J/m^2) has it at δ = {d_jkr:.3g} m: "
+            "this adhesion is not JKR-like (longer-ranged), no short-range w describes it")
 
 
 def _iv(fit, name):

@@ -220,7 +220,7 @@ class FitSettings:
                              "the one to deduce")
         put(self, "sensitivity", bool(self.sensitivity))
         put(self, "adhesion", bool(self.adhesion))
-        put(self, "w", check_positive("--w", self.w, allow_zero=True))
+        put(self, "w", check_positive("--w (work of adhesion, J/m^2)", self.w, allow_zero=True))
         if self.w is not None and not self.adhesion:
             raise InputError(f"--w {self.w:g} is the work of adhesion of the adhesive fit: "
                              "add --adhesion (or leave out --w)")
