@@ -21,8 +21,10 @@ from afmfit.fitting.schema import DISPLAY, FIELDS, PARAM_KEY, STABLE_KEYS, Curve
 ROOT = Path(__file__).resolve().parent.parent
 PDMS = str(ROOT / "sample_curves" / "pdms_sharp_tip.csv")  # r = 50 nm, E = 130 kPa
 MAP = str(ROOT / "tests" / "data" / "fmt-jpk-fd_map2x2_extracted.jpk-force-map")
+SIN = str(ROOT / "tests" / "data" / "fmt-igor-fd_SiN_FD_plot.ibw")  # adhesive retract
+SPOT3 = str(ROOT / "tests" / "data" / "fmt-jpk-fd_spot3-0192.jpk-force")
 #: the unit a key's suffix names (longest suffix first)
-SUFFIX = (("_N_per_m", "N/m"), ("_Pa", "Pa"), ("_N", "N"), ("_m", "m"))
+SUFFIX = (("_J_per_m2", "J/m^2"), ("_N_per_m", "N/m"), ("_Pa", "Pa"), ("_N", "N"), ("_m", "m"))
 JSON_TYPES = {"number": (int, float), "integer": (int,), "string": (str,), "list": (list,),
               "object": (dict,)}
 
@@ -30,8 +32,8 @@ JSON_TYPES = {"number": (int, float), "integer": (int,), "string": (str,), "list
 @pytest.fixture(scope="module")
 def rows():
     """Rows covering every field: E and t deduced (t determined), r deduced, a calibration, a
-    force map (curve index > 0, t not determined: a bound), a failed side stage, an unreadable
-    file."""
+    force map (curve index > 0, t not determined: a bound), a failed side stage, the adhesive
+    retract fits (w deduced, w bounded), an unreadable file."""
     out = []
     out += afmfit.fit(PDMS, r=50e-9).rows
     out += afmfit.fit(PDMS, E=130e3, t=4.333e-3).rows
@@ -40,6 +42,8 @@ def rows():
     with pytest.MonkeyPatch.context() as mp:  # a side stage that fails
         mp.setattr(diagnostics, "adhesion_check", lambda *a, **k: 1 / 0)
         out += afmfit.fit(PDMS, r=50e-9, t=0.0, sensitivity=False).rows
+    # --adhesion: w deduced (the SiN retract), and w not determined (a bound: spot3)
+    out += afmfit.fit([SIN, SPOT3], r=10e-6, t=0.0, adhesion=True, sensitivity=False).rows
     out += afmfit.fit(["no/such/file.csv"], r=1e-6).rows
     return out
 

@@ -18,7 +18,7 @@ from afmfit.errors import AfmfitError, InputError
 from afmfit.fitting import diagnostics, fits, intervals, models, pipeline, problem
 from afmfit.fitting.quality import fit_quality
 from afmfit.fitting.result import FitResult, _jsonable
-from afmfit.fitting.schema import PARAM_KEY, STABLE_KEYS
+from afmfit.fitting.schema import ADHESION_KEYS, PARAM_KEY, STABLE_KEYS
 from afmfit.fitting.settings import FitSettings, Resolved
 from afmfit.fitting.stages import run_stage
 from afmfit.forcetable import TIP
@@ -146,17 +146,20 @@ def _fit_one(curve, settings: FitSettings, how: Resolved, row: dict) -> dict[str
         c.warnings.append(f"calibration uncertainty not propagated: {c.errors['calibration']}")
     _verdict(c)
     row = _row(c, cal)
-    if settings.adhesion:
-        _adhesive(c, row)
+    _adhesive(c, row)
     return row
 
 
 def _adhesive(c: _Curve, row: dict) -> None:
-    """``--adhesion``: the retract fitted with the adhesive model, started from this fit
-    (:func:`~afmfit.fitting.pipeline.fit_adhesive`); a failure is a failed side stage."""
+    """The adhesion keys (null), and with ``--adhesion`` the retract fitted with the adhesive
+    model, started from this fit (:func:`~afmfit.fitting.pipeline.fit_adhesive`); a failure
+    is a failed side stage."""
     import numpy as np
 
+    row.update(dict.fromkeys(ADHESION_KEYS))
     res, s = c.res, c.settings
+    if not s.adhesion:
+        return
     ret = c.prepared if s.segment == "retract" else c.retract
     try:
         if ret is None:

@@ -15,8 +15,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
-__all__ = ["DISPLAY", "FIELDS", "PARAM_KEY", "STABLE_KEYS", "CurveResult", "Field", "field",
-           "is_rows_csv", "read_csv", "write_csv"]
+__all__ = ["ADHESION_KEYS", "DISPLAY", "FIELDS", "PARAM_KEY", "STABLE_KEYS", "CurveResult",
+           "Field", "field", "is_rows_csv", "read_csv", "write_csv"]
 
 
 class Field(NamedTuple):
@@ -122,7 +122,7 @@ FIELDS: tuple[Field, ...] = (
     Field("contact", "", "string", "contact condition", summary="{value})"),
     Field("r_source", "", "string", "where r came from (option --r, file, solved)"),
     Field("preprocessing", "", "object", "what was done to the raw curve"),
-    # the adhesive fit of the retract (--adhesion): in the rows of such fits only
+    # the adhesive fit of the retract (--adhesion): null in the rows of other fits
     Field("adhesion_model", "", _S, "the adhesive model fitted to the retract (--adhesion): "
           "jkr (t = 0) or jkr_tension", summary="adhesion ({value},"),
     Field("adhesion_solved_for", "", _L, "what the adhesive fit deduced, e.g. [\"E\", \"w\"]"),
@@ -137,14 +137,13 @@ FIELDS: tuple[Field, ...] = (
           summary="(95 %)"),
     Field("adhesion_t_N_per_m", "N/m", _N, "t of the adhesive retract fit (0 for jkr)",
           summary="adhesion t = "),
-    Field("interval_adhesion_t_N_per_m", "N/m", _L, "95 % interval of the adhesive fit's t",
-          summary="(95 %)"),
+    Field("interval_adhesion_t_N_per_m", "N/m", _L, "95 % interval of the adhesive fit's t "
+          "(jkr_tension)"),
     Field("corr_E_w", "", _N, "correlation of E and w in the adhesive fit",
           summary="corr(E, w) = "),
-    Field("corr_t_w", "", _N, "correlation of t and w in the adhesive fit",
-          summary="corr(t, w) = "),
-    Field("adhesion_corr_E_t", "", _N, "correlation of E and t in the adhesive fit",
-          summary="corr(E, t) = "),
+    Field("corr_t_w", "", _N, "correlation of t and w in the adhesive fit (jkr_tension)"),
+    Field("adhesion_corr_E_t", "", _N, "correlation of E and t in the adhesive fit "
+          "(jkr_tension)"),
     Field("pull_off_model_N", "N", _N, "the adhesive model's pull-off: its most negative "
           "force on the branch the cantilever follows", summary="pull-off: model "),
     Field("pull_off_measured_N", "N", _N, "the most negative force of the fitted retract",
@@ -163,6 +162,8 @@ FIELDS: tuple[Field, ...] = (
 )
 
 _BY_NAME = {f.name: f for f in FIELDS}
+#: the keys of the adhesive retract fit (``--adhesion``), the last of :data:`FIELDS`
+ADHESION_KEYS = tuple(f.name for f in FIELDS[[f.name for f in FIELDS].index("adhesion_model"):])
 #: keys every row has, first in every CSV
 STABLE_KEYS = tuple(f.name for f in FIELDS if f.stable)
 #: the row key of each fit parameter

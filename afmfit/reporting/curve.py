@@ -58,8 +58,66 @@ def _adhesion_message(adh: Mapping, has_retract: bool) -> str:
     return "\n".join(msg)
 
 
+def adhesive_curve(row: Mapping, n: int = 400):
+    """The adhesive fit of a row (``afmfit fit --adhesion``) to draw over the retract: (tip
+    position [m], force [N]) of the model from the deepest fitted δ to the jump-off, then
+    free (F = 0); (z, F) of its pull-off and of the jump-off. None without an adhesive fit,
+    or when its model cannot be evaluated here."""
+    fit = row.get("adhesion_fit") or {}
+    par = fit.get("params") or {}
+    z0, dmax = num(fit.get("contact_point_m")), num(fit.get("delta_max_m"))
+    if not (fit.get("model") and math.isfinite(z0) and fin(par.get("E"))):
+        return None
+    from afmfit.errors import AfmfitError
+    from afmfit.fitting.models import get_model
+
+    try:
+        model = get_model(fit["model"])
+        kw = {k: v for k, v in par.items() if k in model.params and v is not None}
+        d_jump = num(fit.get("jump_off_delta_m"))
+        if not math.isfinite(dmax) or not math.isfinite(d_jump):
+            return None
+        lo = d_jump - 0.5 * max(dmax - d_jump, 0.0)
+        d = np.r_[np.linspace(dmax, d_jump, n), np.nextafter(d_jump, -np.inf), lo]
+        F = np.asarray(model.force(d, **kw), dtype=float)
+    except (AfmfitError, ArithmeticError, ValueError, TypeError):
+        return None
+    pull = (z0 - num(fit.get("pull_off_delta_m")), num(fit.get("pull_off_N")))
+    jump = (z0 - d_jump, num(fit.get("jump_off_N")))
+    return z0 - d, F, pull, jump
+
+
+def _draw_adhesive(ax, row: Mapping) -> str:
+    """The adhesive fit over the retract with its pull-off and jump-off marked; its legend
+    text for the panel's message ('' when there is none)."""
+    cur = adhesive_curve(row)
+    if cur is None:
+        return ""
+    z, F, (zp, Fp), (zj, Fj) = cur
+    ax.plot(z * NM, F * NM, "-", color="tab:red", lw=1.1,
+            label=f"{row.get('adhesion_model')} fit (retract)")
+    if math.isfinite(zp) and math.isfinite(Fp):
+        ax.plot([zp * NM], [Fp * NM], "v", color="tab:red", ms=5, label="model pull-off")
+    if math.isfinite(zj) and math.isfinite(Fj):
+        ax.plot([zj * NM], [Fj * NM], "x", color="tab:red", ms=5, label="jump-off")
+    w = row.get("w_J_per_m2")
+    iv = row.get("interval_w_J_per_m2") or [None, None]
+    b = row.get("adhesion_bound") or {}
+    if fin(w):
+        txt = f"w = {format_value(w, 'J/m^2', 3)}" + (
+            f" [{format_value(iv[0], 'J/m^2', 3)}, {format_value(iv[1], 'J/m^2', 3)}]"
+            if fin(iv[0]) and fin(iv[1]) else "")
+    elif b.get("parameter") == "w":
+        txt = "w not determined" + (f" (≤ {format_value(b['value'], 'J/m^2', 3)})"
+                                    if fin(b.get("value")) else "")
+    else:
+        txt = ""
+    return txt + f"\nmodel pull-off {format_value(row.get('pull_off_model_N'), 'N', 3)}"
+
+
 def _panel_adhesion(ax, data: CurveData, row: Mapping) -> None:
-    """Approach and retract near zero force, with pull-off and snap-in marked."""
+    """Approach and retract near zero force, with pull-off and snap-in marked; with
+    ``--adhesion`` the adhesive fit over the retract and its pull-off."""
     adh = row.get("adhesion") or {}
     app = data.approach
     if app is not None:
@@ -74,14 +132,20 @@ def _panel_adhesion(ax, data: CurveData, row: Mapping) -> None:
         if fin(adh.get("snap_in_N")):
             ax.axhline(float(adh["snap_in_N"]) * NM, color="0.3", ls=":", lw=0.8,
                        label="snap-in")
+        fitted = _draw_adhesive(ax, row)
         ax.legend(fontsize=6)
         fmax = num(adh.get("max_force_N"))
+        pull = min(num(adh.get("pull_off_N")), num(row.get("pull_off_model_N")), 0.0)
         if math.isfinite(fmax) and fmax > 0:
-            ax.set_ylim(-0.3 * fmax * NM, 0.3 * fmax * NM)
+            lo = min(-0.3 * fmax, 1.3 * pull) if math.isfinite(pull) else -0.3 * fmax
+            ax.set_ylim(lo * NM, max(0.3 * fmax, -lo) * NM)
     else:
+        fitted = ""
         empty(ax, "no data")
-    ax.set_title("adhesion check", fontsize=8)
-    ax.text(0.03, 0.04, _adhesion_message(adh, data.retract is not None),
+    ax.set_title("adhesion: the retract's adhesive fit" if fitted else "adhesion check",
+                 fontsize=8)
+    ax.text(0.03, 0.04, "\n".join(x for x in (_adhesion_message(
+        adh, data.retract is not None), fitted) if x),
             transform=ax.transAxes, fontsize=6.5, va="bottom",
             color="tab:red" if adh.get("warning") else "black")
     ax.set_xlabel("tip position z (nm)", fontsize=7)

@@ -283,10 +283,10 @@ def failure_lines(row: Mapping) -> list[tuple[str, str]]:
 
 
 #: the SI unit of a key by its suffix (the schema's rule), longest suffix first
-_SUFFIX_UNITS = (("_N_per_m", "N/m"), ("_m_per_V", "m/V"), ("_Pa", "Pa"), ("_N", "N"),
-                 ("_m", "m"))
+_SUFFIX_UNITS = (("_J_per_m2", "J/m^2"), ("_N_per_m", "N/m"), ("_m_per_V", "m/V"),
+                 ("_Pa", "Pa"), ("_N", "N"), ("_m", "m"))
 #: the unit of the fit options and parameters named without a suffix (settings, bounds)
-_NAME_UNITS = {"r": "m", "E": "Pa", "t": "N/m", "k": "N/m", "invols": "m/V"}
+_NAME_UNITS = {"r": "m", "E": "Pa", "t": "N/m", "k": "N/m", "invols": "m/V", "w": "J/m^2"}
 #: lines of the appendix a field's value may take (the JSON and CSV hold it whole)
 ROW_VALUE_LINES = 3
 ROW_VALUE_WIDTH = 78
