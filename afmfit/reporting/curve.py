@@ -77,7 +77,7 @@ def adhesive_curve(row: Mapping, n: int = 400):
         d_jump = num(fit.get("jump_off_delta_m"))
         if not math.isfinite(dmax) or not math.isfinite(d_jump):
             return None
-        lo = d_jump - 0.5 * max(dmax - d_jump, 0.0)
+        lo = d_jump - 0.2 * max(dmax - d_jump, 0.0)
         d = np.r_[np.linspace(dmax, d_jump, n), np.nextafter(d_jump, -np.inf), lo]
         F = np.asarray(model.force(d, **kw), dtype=float)
     except (AfmfitError, ArithmeticError, ValueError, TypeError):
@@ -100,6 +100,8 @@ def _draw_adhesive(ax, row: Mapping) -> str:
         ax.plot([zp * NM], [Fp * NM], "v", color="tab:red", ms=5, label="model pull-off")
     if math.isfinite(zj) and math.isfinite(Fj):
         ax.plot([zj * NM], [Fj * NM], "x", color="tab:red", ms=5, label="jump-off")
+    span = float(np.ptp(z))
+    ax.set_xlim((float(np.min(z)) - 0.05 * span) * NM, (float(np.max(z)) + 0.6 * span) * NM)
     w = row.get("w_J_per_m2")
     iv = row.get("interval_w_J_per_m2") or [None, None]
     b = row.get("adhesion_bound") or {}
@@ -133,7 +135,7 @@ def _panel_adhesion(ax, data: CurveData, row: Mapping) -> None:
             ax.axhline(float(adh["snap_in_N"]) * NM, color="0.3", ls=":", lw=0.8,
                        label="snap-in")
         fitted = _draw_adhesive(ax, row)
-        ax.legend(fontsize=6)
+        ax.legend(fontsize=5 if fitted else 6, loc="upper right" if fitted else "best")
         fmax = num(adh.get("max_force_N"))
         pull = min(num(adh.get("pull_off_N")), num(row.get("pull_off_model_N")), 0.0)
         if math.isfinite(fmax) and fmax > 0:
