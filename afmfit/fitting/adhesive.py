@@ -40,7 +40,7 @@ JKR_A_RANGE = (1e-5, 0.95)
 N_GRID = 400
 #: evaluations of the Newton inversion after the interpolation (the steps keep a in its grid
 #: cell; the last evaluation's residual is taken up to first order: F + dF/dδ (δ − δ(a)))
-N_NEWTON = 3
+N_NEWTON = 4
 #: relative step in a of the central differences of δ1' and K'' when a provider lacks them
 A_STEP = 1e-5
 #: the registry names of the adhesive models

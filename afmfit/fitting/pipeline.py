@@ -503,9 +503,9 @@ def fit_adhesive(retract, *, r: float, nu: float, E: float, t: float | None = No
     if w is None:
         why_w = _undetermined(fit, "w")
         if why_w and bound is None:
-            ub = fit.intervals["w"][1]
-            if "w" in fit.at_bound or not np.isfinite(ub):
-                ub = _w_upper_bound(d, model, fit, w0, k, delta_max, delta_min, level)
+            # the likelihood-ratio bound: the Wald interval of an undetermined w is no bound
+            ub = _w_upper_bound(d, model, fit, w0, k, delta_max, delta_min, level)
+            if "w" in fit.at_bound:
                 why_w += _not_jkr_like(d, model, fit, pull, r, nu, k)
             bound = _adh_bound("w", ub, "J/m^2", why_w)
             warnings.append(f"adhesive fit: {bound['reason']}"
