@@ -21,7 +21,7 @@ from afmfit import reference_adhesion as RA
 from afmfit.cli import main
 from afmfit.errors import InputError
 from afmfit.fitting import adhesive as A
-from afmfit.fitting import pipeline
+from afmfit.fitting import adhesive_fit
 from afmfit.fitting.settings import FitSettings
 
 DATA = Path(__file__).resolve().parent / "data"
@@ -93,7 +93,7 @@ def test_jkr_round_trip_recovers_E_and_w_with_coverage():
     err = {"E": [], "w": []}
     for seed in range(8):
         z, f, _ = synthetic(m, ex, seed)
-        out = pipeline.fit_adhesive((z, f), r=R, nu=NU, E=1.3 * E, k=K_CANT,
+        out = adhesive_fit.fit_adhesive((z, f), r=R, nu=NU, E=1.3 * E, k=K_CANT,
                                     contact_start_m=ZC + 20e-9)
         assert out["adhesion_model"] == "jkr" and out["adhesion_bound"] is None
         for p, key, true in (("E", "adhesion_E_Pa", E), ("w", "w_J_per_m2", W)):
@@ -110,7 +110,7 @@ def test_jkr_round_trip_recovers_E_and_w_with_coverage():
 def test_a_held_w_is_kept_and_E_recovered():
     m = A.jkr_model
     z, f, _ = synthetic(m, dict(r=R, E=E, w=W, nu=NU), seed=3)
-    out = pipeline.fit_adhesive((z, f), r=R, nu=NU, E=1.3 * E, w=W, k=K_CANT,
+    out = adhesive_fit.fit_adhesive((z, f), r=R, nu=NU, E=1.3 * E, w=W, k=K_CANT,
                                 contact_start_m=ZC)
     assert out["adhesion_solved_for"] == ["E"] and out["w_J_per_m2"] == W
     assert out["interval_w_J_per_m2"] is None and out["corr_E_w"] is None
@@ -123,7 +123,7 @@ def test_no_adhesion_gives_a_bound_on_w_not_a_value():
     below the w whose pull-off would be 3 noise widths."""
     m = A.jkr_model
     z, f, sigma = synthetic(m, dict(r=R, E=E, w=0.0, nu=NU), seed=5)
-    out = pipeline.fit_adhesive((z, f), r=R, nu=NU, E=E, k=K_CANT, contact_start_m=ZC)
+    out = adhesive_fit.fit_adhesive((z, f), r=R, nu=NU, E=E, k=K_CANT, contact_start_m=ZC)
     b = out["adhesion_bound"]
     assert b["parameter"] == "w" and out["w_J_per_m2"] is None
     assert b["value"] is not None and b["value"] < A.start_w(-3 * sigma, R)
@@ -213,7 +213,7 @@ def test_tension_round_trip_recovers_E_t_w(tension_model, monkeypatch):
     t, w = TAU * R * E_STAR, WD * E_STAR * R
     for seed in (0, 2):
         z, f, _ = synthetic(tension_model, dict(r=R, E=E, t=t, w=w, nu=NU), seed, deep=0.2)
-        out = pipeline.fit_adhesive((z, f), r=R, nu=NU, E=1.2 * E, t=1.5 * t, t_free=True,
+        out = adhesive_fit.fit_adhesive((z, f), r=R, nu=NU, E=1.2 * E, t=1.5 * t, t_free=True,
                                     k=K_CANT, contact_start_m=ZC + 10e-9)
         assert out["adhesion_model"] == "jkr_tension" and out["adhesion_bound"] is None
         for key, true in (("adhesion_E_Pa", E), ("adhesion_t_N_per_m", t),

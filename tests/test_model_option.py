@@ -101,7 +101,7 @@ def test_a_built_in_model_without_tension_rejects_a_held_t():
     with pytest.raises(afmfit.InputError, match="--model sneddon: .*no surface tension"):
         FitSettings(E=5e3, t=1e-3, model="sneddon")
     with pytest.raises(afmfit.InputError, match="unknown force model 'nope'; choose one of "
-                       "hertz, sneddon, table, tension_first_order"):
+                       "hertz, jkr, jkr_tension, sneddon, table, tension_first_order"):
         FitSettings(t=0, model="nope")
     out = CliRunner().invoke(main, ["fit", "x.csv", "--model", "nope"])
     assert out.exit_code == 2 and "'nope' is not one of" in out.output

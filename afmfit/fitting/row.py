@@ -152,9 +152,11 @@ def _fit_one(curve, settings: FitSettings, how: Resolved, row: dict) -> dict[str
 
 def _adhesive(c: _Curve, row: dict) -> None:
     """The adhesion keys (null), and with ``--adhesion`` the retract fitted with the adhesive
-    model, started from this fit (:func:`~afmfit.fitting.pipeline.fit_adhesive`); a failure
+    model, started from this fit (:func:`~afmfit.fitting.adhesive_fit.fit_adhesive`); a failure
     is a failed side stage."""
     import numpy as np
+
+    from afmfit.fitting import adhesive_fit
 
     row.update(dict.fromkeys(ADHESION_KEYS))
     res, s = c.res, c.settings
@@ -170,7 +172,7 @@ def _adhesive(c: _Curve, row: dict) -> None:
         t_free = "t" in c.how.solve and res.t_N_per_m is not None
         t = res.t_N_per_m if t_free else c.how.t
         with np.errstate(all="ignore"):
-            out = pipeline.fit_adhesive(
+            out = adhesive_fit.fit_adhesive(
                 ret, r=res.r_m, nu=c.how.nu, E=E0, t=t, t_free=t_free, w=s.w,
                 k=c.curve.spring_constant, contact_start_m=res.contact_point_m,
                 delta_max=c.dmax, delta_min=c.dmin, interval=s.interval)

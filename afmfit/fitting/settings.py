@@ -165,7 +165,7 @@ class FitSettings:
         Sneddon when only E is deduced at t = 0.
     adhesion : bool
         Also fit the retract curve with an adhesive model (JKR, with tension when t ≠ 0),
-        started from the approach fit (:func:`afmfit.fitting.pipeline.fit_adhesive`).
+        started from the approach fit (:func:`afmfit.fitting.adhesive_fit.fit_adhesive`).
     w : float, optional
         Work of adhesion (J/m²) held in the adhesive fit (needs `adhesion`); None: deduced.
 
