@@ -227,7 +227,12 @@ class AdhesiveModel:
         Es = float(E) / (1.0 - float(nu) ** 2)
         lr = Es * float(r)
         kt = math.inf if k is None or not np.isfinite(k) else float(k) / lr
-        return Es, float(t) / lr, float(w) / lr, kt
+        tau = float(t) / lr
+        lo, hi = self.provider(nu).tau_range
+        if not lo * (1 - 1e-9) <= tau <= hi * (1 + 1e-9) + 1e-15:
+            raise InputError(f"the {self.name} model serves τ = t/(r E*) in [{lo:g}, {hi:g}]; "
+                             f"got τ = {tau:.4g} (t = {float(t):.3g} N/m)")
+        return Es, tau, float(w) / lr, kt
 
     def jump_off(self, r, E, w, t=0.0, nu=0.5, k=None) -> tuple[float, float]:
         """(force [N], indentation [m]) where the tip jumps off under cantilever control `k`

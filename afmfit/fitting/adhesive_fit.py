@@ -195,8 +195,9 @@ def _fields(job: _Job, bound, warnings: list) -> dict[str, Any]:
                          "jump_off_delta_m": jo_d, "segment": "retract"},
         "warnings": warnings,
     }
-    if bound is not None and bound["parameter"] == "w":
-        out.update(w_J_per_m2=None, interval_w_J_per_m2=None, se_w_J_per_m2=None)
+    if bound is not None and bound["parameter"] == "w":  # the fit's w is no value of w
+        out.update(w_J_per_m2=None, interval_w_J_per_m2=None, se_w_J_per_m2=None,
+                   pull_off_model_N=None)
     return out
 
 
@@ -220,11 +221,16 @@ def _adhesive_once(d, model, r, nu, E0, t, t_free, w, w0, k, contact_start_m, de
         fixed["w"] = float(w)
     cap = ADHESION_DEPTH_SHARE * model.depth_range(r, E0, w0, t=float(t or 0.0), nu=nu)
     dmax = cap if delta_max is None else min(delta_max, cap)
+    bounds = None
+    if t_free:  # within the provider's τ at the start's E* (the model checks τ at each E)
+        lr = _e_star(E0, nu) * r
+        lo, hi = model.provider(nu).tau_range
+        bounds = {"t": (max(lo * lr, 1e-9), hi * lr)}
     fit = modelfit.fit_model(
         d.prepared, model, start, fixed, delta_max=dmax, delta_min=delta_min,
         log_params=("E", "t", "w"), interval=interval,
         profile_param="w" if w is None else "E", level=level, n_grid=5,
-        start_contact_m=contact_start_m)
+        start_contact_m=contact_start_m, bounds=bounds)
     return fit, dmax
 
 
