@@ -235,8 +235,21 @@ class AdhesiveModel:
         return Es, tau, float(w) / lr, kt
 
     def jump_off(self, r, E, w, t=0.0, nu=0.5, k=None) -> tuple[float, float]:
-        """(force [N], indentation [m]) where the tip jumps off under cantilever control `k`
-        [N/m] (None: displacement control): the minimum of Z = δ + F/k over a."""
+        """Where the tip jumps off: the minimum over a of the base position Z = δ + F/k.
+
+        Parameters
+        ----------
+        r, E, w, t, nu : float
+            Tip radius [m], Young's modulus [Pa], work of adhesion [J/m²], surface tension
+            [N/m], Poisson's ratio.
+        k : float, optional
+            Cantilever stiffness [N/m]; None: displacement control.
+
+        Returns
+        -------
+        (float, float)
+            Force [N] and indentation [m] at the jump.
+        """
         Es, tau, wt, kt = self._scales(r, E, t, w, nu, k)
         prov = self.provider(nu)
         a_j = _jump(prov, tau, wt, kt)[0]
@@ -252,10 +265,23 @@ class AdhesiveModel:
         return float(g["F"][0]) * Es * r * r, float(g["D"][0]) * r
 
     def pull_off(self, r, E, w, t=0.0, nu=0.5, k=None) -> tuple[float, float]:
-        """(force [N], indentation [m]) of the pull-off the retract shows: the most negative
-        force on the stable branch, down to the jump-off under cantilever control `k` [N/m]
-        (None: displacement control). It is the force-control pull-off when the jump comes
-        after it (a stiff cantilever), else the force at the jump."""
+        """The pull-off the retract shows: the most negative force on the stable branch.
+
+        The force-control pull-off when the jump comes after it (a stiff cantilever), else
+        the force at the jump.
+
+        Parameters
+        ----------
+        r, E, w, t, nu : float
+            As in :meth:`jump_off` (SI).
+        k : float, optional
+            Cantilever stiffness [N/m]; None: displacement control.
+
+        Returns
+        -------
+        (float, float)
+            Force [N] and indentation [m] of the pull-off.
+        """
         Es, tau, wt, kt = self._scales(r, E, t, w, nu, k)
         prov = self.provider(nu)
         a_j = _jump(prov, tau, wt, kt)[0]
@@ -366,7 +392,16 @@ def _table_provider(nu: float) -> AdhesiveCurves:
 
 
 def adhesive_provider(model, nu: float = 0.5) -> AdhesiveCurves:
-    """The contact functions of adhesive model `model` (an :class:`AdhesiveModel`) at `nu`.
+    """The contact functions of adhesive model `model` at Poisson's ratio `nu`.
+
+    Parameters
+    ----------
+    model : AdhesiveModel
+    nu : float
+
+    Returns
+    -------
+    AdhesiveCurves
 
     Raises
     ------
@@ -377,10 +412,24 @@ def adhesive_provider(model, nu: float = 0.5) -> AdhesiveCurves:
 
 
 def start_w(pull_off_N: float | None, r: float, omega_large: bool = False) -> float | None:
-    """Start value of w [J/m²] from the measured pull-off force [N] and tip radius [m].
+    """Start value of w from the measured pull-off (JKR inverted).
 
     JKR: |F_pull| = 1.5 π w r at small ω (elastic), π w r at large ω (tension-dominated,
-    Hui et al. 2015); None without a pull-off.
+    Hui et al. 2015).
+
+    Parameters
+    ----------
+    pull_off_N : float or None
+        The measured pull-off force [N] (negative).
+    r : float
+        Tip radius [m].
+    omega_large : bool
+        Use the tension-dominated π w r.
+
+    Returns
+    -------
+    float or None
+        w [J/m²]; None without a pull-off (None or ≥ 0).
     """
     if pull_off_N is None or not pull_off_N < 0:
         return None
