@@ -317,3 +317,20 @@ def test_without_the_adhesive_table_tension_is_a_failed_side_stage():
     assert row["error"] is None and row["E_Pa"] > 0
     assert "adhesive force table" in row["errors"]["adhesive"]
     assert row["adhesion_model"] is None
+
+
+def test_jkr_tension_reads_the_table_it_is_given(monkeypatch):
+    """--table: jkr_tension loads its contact functions from that file (load_adhesive(path))."""
+    import sys
+    import types
+
+    seen = []
+    fake = types.ModuleType("afmfit.forcetable.adhesive")
+    fake.load_adhesive = lambda path=None, nu=0.5: seen.append((path, nu)) or \
+        A.JKRSphereCurves(nu)
+    monkeypatch.setitem(sys.modules, "afmfit.forcetable.adhesive", fake)
+    model = A.jkr_tension_model.for_table("my_table.h5")
+    assert model is A.jkr_tension_model.for_table("my_table.h5")
+    assert model.available() is None and seen == [("my_table.h5", 0.5)]
+    assert A.jkr_tension_model.for_table(None) is A.jkr_tension_model
+    assert A.jkr_model.for_table("my_table.h5") is A.jkr_model

@@ -209,6 +209,18 @@ class AdhesiveModel:
             self._cache[key] = self._provider(float(nu))
         return self._cache[key]
 
+    def for_table(self, path) -> AdhesiveModel:
+        """This model with its contact functions from the adhesive table at `path` (None:
+        the default table; a ForceTable: its file); one model per path, cached."""
+        path = getattr(path, "path", path)
+        if path is None or self._provider is not _table_provider:
+            return self
+        key = (self.name, str(path))
+        if key not in _BY_TABLE:
+            _BY_TABLE[key] = AdhesiveModel(self.name, self.params, self.fit_params,
+                                           lambda nu: _table_provider(nu, path), self.example)
+        return _BY_TABLE[key]
+
     def available(self) -> str | None:
         """None when the model can be evaluated, else why not (one line)."""
         try:
@@ -381,14 +393,18 @@ def _jkr_provider(nu: float) -> AdhesiveCurves:
     return JKRSphereCurves(nu)
 
 
-def _table_provider(nu: float) -> AdhesiveCurves:
+def _table_provider(nu: float, path=None) -> AdhesiveCurves:
     try:
         from afmfit.forcetable.adhesive import load_adhesive
     except ImportError:
         raise InputError("the jkr_tension model needs the adhesive force table "
                          "(afmfit.forcetable.adhesive), which this install lacks; give --t 0 "
                          "to fit JKR (no tension)") from None
-    return load_adhesive(None, nu=nu)
+    return load_adhesive(path, nu=nu)
+
+
+#: the adhesive models of other tables than the default (:meth:`AdhesiveModel.for_table`)
+_BY_TABLE: dict = {}
 
 
 def adhesive_provider(model, nu: float = 0.5) -> AdhesiveCurves:

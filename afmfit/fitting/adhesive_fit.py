@@ -59,7 +59,7 @@ def fit_adhesive(retract, *, r: float, nu: float, E: float, t: float | None = No
                  t_free: bool = False, w: float | None = None, k: float | None = None,
                  contact_start_m: float | None = None, delta_max: float | None = None,
                  delta_min: float | None = None, interval: str = "jacobian",
-                 level: float = 0.95) -> dict[str, Any]:
+                 level: float = 0.95, table=None) -> dict[str, Any]:
     """The adhesive fit of a retract segment (``afmfit fit --adhesion``): the row's fields.
 
     The model is :data:`afmfit.fitting.adhesive.jkr_model` when t is 0 or not known, else
@@ -94,6 +94,9 @@ def fit_adhesive(retract, *, r: float, nu: float, E: float, t: float | None = No
     interval : {"jacobian", "profile"}
         Profile: for w when deduced, else E.
     level : float
+    table : str, optional
+        The force table holding the adhesive contact functions (``--table``; None: the
+        default), for jkr_tension.
 
     Returns
     -------
@@ -112,7 +115,7 @@ def fit_adhesive(retract, *, r: float, nu: float, E: float, t: float | None = No
     pull = float(min(0.0, np.min(d.f)))
     t_free = bool(t_free)
     with_t = t_free or (t not in (None, 0, 0.0))
-    model = adhesive.jkr_tension_model if with_t else adhesive.jkr_model
+    model = adhesive.jkr_tension_model.for_table(table) if with_t else adhesive.jkr_model
     why = model.available()
     if why:
         raise InputError(why)

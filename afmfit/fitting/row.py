@@ -175,7 +175,7 @@ def _adhesive(c: _Curve, row: dict) -> None:
             out = adhesive_fit.fit_adhesive(
                 ret, r=res.r_m, nu=c.how.nu, E=E0, t=t, t_free=t_free, w=s.w,
                 k=c.curve.spring_constant, contact_start_m=res.contact_point_m,
-                delta_max=c.dmax, delta_min=c.dmin, interval=s.interval)
+                delta_max=c.dmax, delta_min=c.dmin, interval=s.interval, table=s.table)
     except AfmfitError as exc:
         row["errors"] = {**(row.get("errors") or {}), "adhesive": str(exc)}
         row["warnings"] = list(row.get("warnings") or []) + [f"adhesive fit not made: {exc}"]
