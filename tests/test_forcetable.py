@@ -45,6 +45,11 @@ def test_schema_and_attributes(tiny):
             assert s["solver"]["D"] > 1 and g.attrs["check_max_error"] >= 0
     assert set(tab.contacts()) == {"frictionless", "bonded"}
     assert np.isfinite(tab.accuracy)
+    with h5py.File(tiny) as f:      # the adhesive group: frictionless only (one, nu-free)
+        assert set(f["adhesive"]) == {"nu=0.5,frictionless"}
+        g = f["adhesive"]["nu=0.5,frictionless"]
+        assert g["K"].shape == (len(tab.tau) + 1, g["a_over_r"].size)
+        assert json.loads(g.attrs["checks"])["nu_check"]["nu"] == 0.3
 
 
 def test_frictionless_nu_independence_is_measured(tiny):
@@ -135,13 +140,13 @@ def test_shipped_table_is_smooth_and_monotone():
 def test_shipped_table_rebuilt_slice_and_off_grid_accuracy():
     """Rebuild one slice with its recorded settings: grid values match the file, and mid-cell
     (off-grid in tau and delta) interpolation is within 0.2 % of direct solves."""
-    from afmfit.fem.solve import IndentationModel, SolverSettings
+    from afmfit.fem.solve import SolverSettings, get_model
 
     tab = load_table()
     name = "nu=0.5,frictionless"
     with h5py.File(SHIPPED) as f:
         settings = json.loads(f["slices"][name].attrs["settings"])["solver"]
-    model = IndentationModel(SolverSettings(**settings))
+    model = get_model(SolverSettings(**settings))  # shared with test_adhesive_table
     i = len(tab.tau) // 2
     res = model.sweep(float(tab.tau[i]), tab.delta)
     stored = tab.slices[name].log_ratio[i]
@@ -184,6 +189,9 @@ def test_interrupted_build_resumes(tmp_path):
     fresh_cmd = [c if c != str(out) else str(fresh) for c in cmd]
     subprocess.run(fresh_cmd, check=True, capture_output=True)
     assert load_table(out).content_hash == load_table(fresh).content_hash
+    with h5py.File(out) as a, h5py.File(fresh) as b:
+        assert (a["adhesive/nu=0.5,frictionless"].attrs["content_hash"]
+                == b["adhesive/nu=0.5,frictionless"].attrs["content_hash"])
     assert not [p for p in os.listdir(tmp_path) if p.endswith(".tmp")]
 
 

@@ -6,6 +6,12 @@ once; then one exact linear-path sweep per tau ("slice"), each saved atomically 
 appears (temp file + rename) only when complete. For frictionless contact with the linearised
 tension, nu enters only through E* on a half-space: one group serves every nu, and the build
 measures that claim (a check solve at another nu) instead of assuming it.
+
+Each frictionless group also gets its adhesive group (K, K', delta_1, F_1 per tau on a grid of
+a/r, :mod:`afmfit.forcetable.adhesive_build`), computed on the same mesh after its slices and
+checkpointed the same way. `seed_partial` writes the checkpoints of an existing table's
+slices (same grid and solver settings) into the checkpoint folder, so that a resumed build
+computes only what that table lacks (``build-table --from-table``).
 """
 
 from __future__ import annotations
@@ -25,7 +31,8 @@ from ..atomic import atomic_path
 from ..errors import InputError
 from ..parallel import one_blas_thread, pin_blas_threads, single_blas_thread_env
 from ..scene import Scene, plan
-from . import SCHEMA, SCHEMA_VERSION, TIP, content_hash, slice_name
+from . import SCHEMA, SCHEMA_VERSION, TIP, adhesive_build, content_hash, slice_name
+from .adhesive import GROUP as ADHESIVE_GROUP
 
 
 def _atomic_save_npy(path: Path, arr: np.ndarray):
@@ -85,6 +92,7 @@ def _run_checks(job: dict, model) -> dict:
     out = {"name": job["name"], "t_mid": t_mid.tolist(), "d_mid": d_mid.tolist(),
            "checks": np.array(checks).tolist(), "sneddon_edge_error": edge_err,
            "timings": model.timings, "n_dofs": model.n_dofs}
+    other = None
     if job.get("nu_check") is not None:
         from ..fem.solve import IndentationModel, SolverSettings
 
@@ -96,6 +104,8 @@ def _run_checks(job: dict, model) -> dict:
             b = other.sweep(float(tau), d_mid).force
             diffs.append(float(np.abs(b / a - 1).max()))
         out["nu_check"] = {"nu": job["nu_check"], "max_rel_diff": max(diffs)}
+    if job.get("adhesive"):
+        out["adhesive_checks"] = adhesive_build.checks(job, model, other)
     return out
 
 
@@ -106,6 +116,8 @@ def _run_group(job: dict, queue=None) -> dict:
     t0 = time.perf_counter()
     model = _model(job)
     _run_slices(job, model, range(len(job["tau"])), queue)
+    if job.get("adhesive"):
+        adhesive_build.run_rows(job, model, _atomic_save_npy, queue)
     out = _run_checks(job, model)
     out["build_s"] = time.perf_counter() - t0
     return out
@@ -118,9 +130,13 @@ def _dask_slices(job: dict, indices: list[int]) -> int:
 
 
 def _dask_checks(job: dict) -> dict:
-    """On a Dask worker: one group's checks."""
+    """On a Dask worker: one group's adhesive rows (if any) and its checks."""
     t0 = time.perf_counter()
-    out = _run_checks(job, _model(job))
+    model = _model(job)
+    if job.get("adhesive"):
+        adhesive_build.run_rows(job, model, _atomic_save_npy)
+    out = _run_checks(job, model)
+    out["adhesive_rows"] = len(job["tau"]) + 1 if job.get("adhesive") else 0
     out["build_s"] = time.perf_counter() - t0
     return out
 
@@ -165,24 +181,15 @@ def build_table(out, *, tau_min=1e-4, tau_max=1e3, n_tau=43, delta_min=1e-3, del
         Bad grid options, or a checkpoint folder of another build (or without `resume`).
     """
     out = Path(out)
-    if not (0 < tau_min < tau_max) or n_tau < 4 or n_delta < 4:
-        raise InputError("need 0 < --tau-min < --tau-max, --n-tau >= 4 and --n-delta >= 4")
-    if not (0 < delta_min < delta_max <= 1.0):
-        raise InputError("need 0 < delta-min < --delta-max <= 1 (fractions of r)")
     if jobs < 1:
         raise InputError("--jobs must be >= 1")
-    taus = np.geomspace(tau_min, tau_max, n_tau)
-    deltas = np.geomspace(delta_min, delta_max, n_delta)
-    nus = sorted({float(n) for n in nus})
-    groups = _groups(nus, contacts, tau_max, delta_min, accuracy)
+    taus, deltas, groups, manifest = _plan(tau_min, tau_max, n_tau, delta_min, delta_max,
+                                           n_delta, nus, contacts, accuracy)
     partial = Path(str(out) + ".partial")
-    manifest = {"tau": taus.tolist(), "delta": deltas.tolist(),
-                "groups": [{k: g[k] for k in ("name", "settings")} for g in groups],
-                "accuracy": accuracy, "afmfit_version": __version__}
     _open_partial(partial, manifest, resume)
 
     t0 = time.perf_counter()
-    total = len(groups) * n_tau
+    total = sum(n_tau + (n_tau + 1 if g["adhesive"] else 0) for g in groups)
     jobs_list = [{**g, "tau": taus.tolist(), "delta": deltas.tolist(),
                   "partial": str(partial / g["name"]), "pin_threads": jobs > 1}
                  for g in groups]
@@ -191,6 +198,8 @@ def build_table(out, *, tau_min=1e-4, tau_max=1e3, n_tau=43, delta_min=1e-3, del
     else:
         results = _execute(jobs_list, jobs, total, progress)
     slices, attrs_by, accuracy_measured = _assemble(groups, results, partial, taus, deltas)
+    adhesive = {g["name"]: _assemble_adhesive(g, j, res)
+                for g, j, res in zip(groups, jobs_list, results, strict=True) if g["adhesive"]}
     h = content_hash(taus, deltas, slices)
     import h5py
 
@@ -215,8 +224,84 @@ def build_table(out, *, tau_min=1e-4, tau_max=1e3, n_tau=43, delta_min=1e-3, del
             g = grp.create_group(name)
             g.create_dataset("log_ratio", data=lr)
             g.attrs.update(attrs_by[name])
+        if adhesive:
+            grp = f.create_group(ADHESIVE_GROUP)
+            for name, (data, attrs) in adhesive.items():
+                g = grp.create_group(name)
+                for key, arr in data.items():
+                    g.create_dataset(key, data=arr)
+                g.attrs.update(attrs)
     shutil.rmtree(partial, ignore_errors=True)
     return out
+
+
+def _plan(tau_min, tau_max, n_tau, delta_min, delta_max, n_delta, nus, contacts, accuracy):
+    """(tau grid, delta grid, groups, manifest) of a build; InputError for bad options."""
+    if not (0 < tau_min < tau_max) or n_tau < 4 or n_delta < 4:
+        raise InputError("need 0 < --tau-min < --tau-max, --n-tau >= 4 and --n-delta >= 4")
+    if not (0 < delta_min < delta_max <= 1.0):
+        raise InputError("need 0 < delta-min < --delta-max <= 1 (fractions of r)")
+    taus = np.geomspace(tau_min, tau_max, n_tau)
+    deltas = np.geomspace(delta_min, delta_max, n_delta)
+    nus = sorted({float(n) for n in nus})
+    groups = _groups(nus, contacts, tau_max, delta_min, accuracy)
+    manifest = {"tau": taus.tolist(), "delta": deltas.tolist(),
+                "groups": [{k: g[k] for k in ("name", "settings")} for g in groups],
+                "adhesive": {"groups": [g["name"] for g in groups if g["adhesive"]],
+                             "a_max": adhesive_build.A_MAX, "n_a": adhesive_build.N_A},
+                "accuracy": accuracy, "afmfit_version": __version__}
+    return taus, deltas, groups, manifest
+
+
+def _assemble_adhesive(group: dict, job: dict, res: dict):
+    """({dataset: array}, attrs) of one adhesive group from its checkpoints and checks."""
+    taus, a, arrays = adhesive_build.load_rows(job)
+    attrs = adhesive_build.group_attrs(group, {"checks": res["adhesive_checks"],
+                                               "build_s": res["build_s"]}, taus, a, arrays)
+    return {"tau": taus, "a_over_r": a, **arrays}, attrs
+
+
+def seed_partial(source, out, *, tau_min=1e-4, tau_max=1e3, n_tau=43, delta_min=1e-3,
+                 delta_max=0.5, n_delta=100, nus=(0.5,), contacts=("frictionless",),
+                 accuracy=1e-3) -> list[str]:
+    """Checkpoints of `out`'s build (same options as :func:`build_table`) from the table
+    `source`: every slice whose grid and solver settings match is written as done, so that
+    ``build_table(out, ..., resume=True)`` computes only the rest (e.g. adhesive groups).
+
+    Returns
+    -------
+    list of str
+        The names of the groups taken from `source`.
+
+    Raises
+    ------
+    InputError
+        A checkpoint folder already exists, or `source` has another tau or delta grid.
+    """
+    from . import load_table
+
+    src = load_table(source)
+    taus, deltas, groups, manifest = _plan(tau_min, tau_max, n_tau, delta_min, delta_max,
+                                           n_delta, nus, contacts, accuracy)
+    if not (np.array_equal(src.tau, taus) and np.array_equal(src.delta, deltas)):
+        raise InputError(f"{source} has another tau or delta grid than these options: give "
+                         "build-table the options it was built with")
+    partial = Path(str(out) + ".partial")
+    if partial.exists():
+        raise InputError(f"an interrupted build is in {partial}: resume it with --resume, or "
+                         "delete that folder to seed it from another table")
+    _open_partial(partial, manifest, resume=False)
+    taken = []
+    for g in groups:
+        sl = src.slices.get(g["name"])
+        if sl is None or json.loads(sl.attrs["settings"])["solver"] != g["settings"]:
+            continue
+        part = partial / g["name"]
+        part.mkdir(parents=True, exist_ok=True)
+        for i in range(taus.size):
+            _atomic_save_npy(part / f"tau_{i:04d}.npy", np.ascontiguousarray(sl.log_ratio[i]))
+        taken.append(g["name"])
+    return taken
 
 
 def _groups(nus, contacts, tau_max, delta_min, accuracy) -> list[dict]:
@@ -229,6 +314,7 @@ def _groups(nus, contacts, tau_max, delta_min, accuracy) -> list[dict]:
             groups.append({"name": slice_name(nu, contact), "nu": nu, "contact": contact,
                            "settings": settings, "reasons": reasons,
                            "nu_independent": contact == "frictionless",
+                           "adhesive": contact == "frictionless",
                            "nu_check": (min(nus) if min(nus) < nu else 0.3)
                            if contact == "frictionless" else None})
     return groups
@@ -344,6 +430,7 @@ def _execute_dask(client, jobs_list, total, progress):
                 bar.update(value)
             else:
                 results[g] = value
+                bar.update(value["adhesive_rows"])
     finally:
         bar.close()
         for fut in futures:
