@@ -12,6 +12,8 @@ Schema (HDF5, version 1; docs/table.md has the full description):
                     attrs: nu, contact, settings (JSON: solver settings and plan per slice),
                            check_max_error (mid-cell interpolation vs direct solves),
                            sneddon_edge_error (t = 0 edge vs Sneddon), build_s
+    /adhesive/<name>/...   optional: the adhesive contact functions of each frictionless
+                           group (afmfit.forcetable.adhesive; not in content_hash, own hash)
 
 Interpolation is a bicubic spline of ln(F/F_Sneddon) against (ln tau, ln delta/r): smooth, with
 derivatives, vectorised. Below tau_min the t = 0 limit plus its first-order correction

@@ -132,13 +132,27 @@ def checks(job: dict, model, other=None) -> dict:
            "max_rel_error": worst, "pull_off_max_rel_error": po,
            "jkr_edge_error": _jkr_edge(a, arrays)}
     if other is not None:
-        diffs = []
-        for tau in t_mid[:: max(1, t_mid.size // 3)]:
-            x, y = _contact(model, float(tau)), _contact(other, float(tau))
-            diffs.append(max(float(np.abs(y.K(a_mid) / x.K(a_mid) - 1).max()),
-                             float(np.abs(y.force1(a_mid) / x.force1(a_mid) - 1).max())))
-        out["nu_check"] = {"nu": other.settings.nu, "max_rel_diff": max(diffs)}
+        out["nu_check"] = _nu_check(model, other, t_mid[:: max(1, t_mid.size // 3)], a_mid)
     return out
+
+
+def _nu_check(model, other, taus, a) -> dict:
+    """Differences between the group's mesh and `other` (another nu): the pull-off force
+    (force control; the curve's observable) and K, F_1 at fixed a, which also carry the
+    contact-radius labelling of the node sets between the elastic and the membrane limit
+    (docs/method/solver-and-table.md), element-type dependent (P2 vs Taylor-Hood)."""
+    po, fun = [], []
+    for tau in taus:
+        x, y = _contact(model, float(tau)), _contact(other, float(tau))
+        fun.append(max(float(np.abs(y.K(a) / x.K(a) - 1).max()),
+                       float(np.abs(y.force1(a) / x.force1(a) - 1).max())))
+        for w in pull_off_pairs(float(tau)):
+            try:
+                po.append(abs(y.pull_off(w)[0] / x.pull_off(w)[0] - 1))
+            except ValueError:
+                continue
+    return {"nu": other.settings.nu, "pull_off_max_rel_diff": max(po, default=float("nan")),
+            "functions_max_rel_diff": max(fun)}
 
 
 def _jkr_edge(a, arrays) -> dict:
