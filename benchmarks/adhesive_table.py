@@ -94,6 +94,41 @@ def errors(curves: AdhesiveCurves, contacts: dict, taus_off, taus_on) -> dict:
     return out
 
 
+def limits(curves: AdhesiveCurves) -> None:
+    """The table against the analytic limits (no FEM): JKR at tau = 0, liquid-like at large tau."""
+    from afmfit import reference as ref
+    from afmfit import reference_adhesion as refa
+
+    a = np.geomspace(*curves.a_range(), 301)
+    c = curves.contact(0.0, a)
+    print("# tau = 0 vs the exact sphere (w = 0 functions), all a: "
+          + ", ".join(f"{q} {np.abs(c[q] / v - 1).max():.1e}" for q, v in (
+              ("K", 2 * a), ("dK_da", 2.0), ("delta1", ref.sneddon_delta(a, 1.0)),
+              ("F1", ref.sneddon_force_from_a(a, 1.0, 1.0)))))
+    w = 2e-4
+    a = np.geomspace(curves.a[0], 0.1, 200)
+    d, F = curves.curve(0.0, a, w)
+    Fr, dr = refa.jkr_sphere_force_from_a(a, 1, 1, w), refa.jkr_sphere_delta_from_a(a, 1, 1, w)
+    po = [curves.pull_off(0.0, w, k)[0] / refa.jkr_sphere_pull_off(1, 1, w, k)[0] - 1
+          for k in ("force", "displacement")]
+    eF = np.abs(F - Fr).max() / np.abs(Fr).max()
+    ed = np.abs(d - dr).max() / np.abs(dr).max()
+    print(f"# tau = 0, w = {w:g}, a <= 0.1 vs exact-sphere JKR: F {eF:.1e}, delta {ed:.1e}, "
+          "pull-off force control "
+          f"{po[0]:+.1e}, displacement control {po[1]:+.1e}")
+    for tau in (30.0, 300.0):
+        w = 2 * tau * 0.06**2
+        a = np.geomspace(curves.a[0], 0.1, 200)
+        F = curves.curve(tau, a, w)[1]
+        Fl = refa.liquid_adhesion_force_from_a(a, 1, tau, w, sphere=True)
+        P = curves.pull_off(tau, w)[0]
+        Pl = refa.liquid_adhesion_force_from_a(np.geomspace(0.02, 0.2, 200001), 1, tau, w,
+                                               sphere=True).min()
+        print(f"# tau = {tau:g}, w = {w:.3g} vs the liquid-like limit (sphere slope), a <= 0.1: "
+              f"F {np.abs(F - Fl).max() / np.abs(Fl).max():.1e}, pull-off {P / Pl - 1:+.1e} "
+              f"(vs -pi w r {P / refa.liquid_pull_off_force(1, w) - 1:+.1e})")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--level", type=int, default=None,
@@ -155,6 +190,7 @@ def main(argv=None):
         e = errors(curves, contacts, taus_off, [float(t) for t in grid_tau])
         print(f"shipped n_a = {curves.a.size} (a/r in [{curves.a[0]:.4g}, {curves.a[-1]:.4g}]):"
               f"\n      " + " ".join(f"{e[c]:12.2e}" for c in cols))
+        limits(curves)
         print("# shipped attributes: check_max_error "
               f"{curves.attrs['check_max_error']:.2e}, jkr_edge_error "
               f"{curves.attrs['jkr_edge_error']:.2e}; checks {curves.attrs['checks']}")

@@ -66,14 +66,18 @@ def test_tau0_reproduces_jkr_on_the_exact_sphere(curves):
 def test_large_tau_is_the_liquid_like_limit(curves, tau):
     """Off-grid large tau, pull-off radius 0.06 r (w = 2 tau 0.06^2): F(a) within 2e-3 of
     max |F| of the liquid-like limit with the sphere's slope, 2 pi tau a (a/sqrt(1-a^2) -
-    sqrt(2 w/tau)), for a/r <= 0.1, and the pull-off within 3e-3 of -pi w r (the elastic
-    correction at tau = 30 is ~1/tau of the tension's share; AdhesiveContact: 1.3e-3)."""
+    sqrt(2 w/tau)), for a/r <= 0.1, and the pull-off within 1e-3 of that limit's minimum
+    (the elastic correction falls as 1/tau: measured 4.7e-4 at tau = 30, 4.8e-5 at 300) and
+    within 3e-3 of -pi w r (the linearised paraboloid's value, 1.8e-3 from the sphere's)."""
     w = 2 * tau * 0.06**2
     a = np.geomspace(curves.a_range(tau)[0], 0.1, 200)
     F = curves.curve(tau, a, w)[1]
     Fl = RA.liquid_adhesion_force_from_a(a, 1, tau, w, sphere=True)
     assert np.abs(F - Fl).max() <= 2e-3 * np.abs(Fl).max()
     F_po = curves.pull_off(tau, w, "force")[0]
+    dense = np.geomspace(0.02, 0.2, 200001)
+    F_liq = RA.liquid_adhesion_force_from_a(dense, 1, tau, w, sphere=True).min()
+    assert F_po / F_liq == pytest.approx(1, abs=1e-3)
     assert F_po / RA.liquid_pull_off_force(1, w) == pytest.approx(1, abs=3e-3)
 
 
@@ -273,3 +277,27 @@ def test_adhesive_group_added_to_an_existing_table(tiny, tmp_path, monkeypatch):
     assert _adhesive(out)[1]["content_hash"] == _adhesive(tiny)[1]["content_hash"]
     with pytest.raises(InputError, match="grid"):
         seed_partial(old, tmp_path / "other.h5", n_tau=6, n_delta=6, accuracy=3e-2)
+
+
+def test_from_table_cli(tiny, tmp_path):
+    """`build-table --from-table`: one line on what it takes, the group added, exit 0; a table
+    of another grid is refused in one line (exit 2)."""
+    import subprocess
+    import sys
+
+    old = tmp_path / "old.h5"
+    shutil.copy(tiny, old)
+    with h5py.File(old, "r+") as f:
+        del f["adhesive"]
+    out = tmp_path / "new.h5"
+    base = [sys.executable, "-m", "afmfit", "build-table", "--n-delta", "6", "--accuracy",
+            "3e-2", "--quiet", "--from-table", str(old)]
+    p = subprocess.run(base + ["--n-tau", "5", "--out", str(out)], capture_output=True,
+                       text=True)
+    assert p.returncode == 0, p.stderr
+    assert "1 group(s) done (nu=0.5,frictionless)" in p.stderr
+    assert "adhesive group" in p.stdout
+    assert _adhesive(out)[1]["content_hash"] == _adhesive(tiny)[1]["content_hash"]
+    bad = subprocess.run(base + ["--n-tau", "7", "--out", str(tmp_path / "x.h5")],
+                         capture_output=True, text=True)
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "grid" in bad.stderr
