@@ -308,14 +308,23 @@ def test_cli_bad_w_is_one_line(args):
     assert "Traceback" not in res.output
 
 
-def test_without_the_adhesive_table_tension_is_a_failed_side_stage():
-    """t ≠ 0 needs jkr_tension: without its table the row keeps the approach fit and says
-    what is missing (errors['adhesive'])."""
-    if A.jkr_tension_model.available() is None:
-        pytest.skip("the adhesive table is installed")
-    [row] = afmfit.fit(SIN, r=10e-6, t=1e-3, adhesion=True, sensitivity=False).rows
+def test_without_the_adhesive_table_tension_is_a_failed_side_stage(tmp_path):
+    """t ≠ 0 needs jkr_tension: with a table that has no adhesive group the row keeps the
+    approach fit and says what is missing (errors['adhesive'])."""
+    import shutil
+
+    import h5py
+
+    from afmfit.forcetable import default_table_path
+
+    table = tmp_path / "no_adhesive.h5"
+    shutil.copy(default_table_path(), table)
+    with h5py.File(table, "r+") as h5:
+        del h5["adhesive"]
+    [row] = afmfit.fit(SIN, r=10e-6, t=1e-3, adhesion=True, sensitivity=False,
+                       table=str(table)).rows
     assert row["error"] is None and row["E_Pa"] > 0
-    assert "adhesive force table" in row["errors"]["adhesive"]
+    assert "has no adhesive group" in row["errors"]["adhesive"]
     assert row["adhesion_model"] is None
 
 
