@@ -31,6 +31,8 @@ __all__ = [
     "liquid_adhesion_force_from_a",
     "liquid_pull_off_force",
     "hui_omega",
+    "cap_area",
+    "liquid_exact_adhesion_force_from_a",
 ]
 
 
@@ -329,3 +331,66 @@ def hui_omega(t, mu, r, w):
         omega (dimensionless).
     """
     return t * (mu * r) ** (-2.0 / 3.0) * (9.0 * np.pi * w / 4.0) ** (-1.0 / 3.0)
+
+
+def cap_area(a, r):
+    """True contact area [m^2] of a sphere of radius r [m] at contact radius a [m].
+
+    The spherical cap ``2 pi r^2 (1 - sqrt(1 - a^2/r^2))`` (written without cancellation);
+    pi a^2 (1 + a^2/(4 r^2) + ...) for a << r. The exact-area adhesive mode releases w on it.
+
+    Parameters
+    ----------
+    a : array_like
+        Contact radius [m], 0 <= a <= r.
+    r : float
+        Tip radius [m].
+
+    Returns
+    -------
+    ndarray
+        Area [m^2].
+    """
+    a = np.asarray(a, dtype=float)
+    return 2.0 * np.pi * a * a / (1.0 + np.sqrt(1.0 - (a / r) ** 2))
+
+
+def liquid_exact_adhesion_force_from_a(a, r, t, w):
+    """Tension-dominated adhesive force [N] with the exact surface area, at contact radius a.
+
+    ``F = 2 pi t a sin(arcsin(a/r) - theta)``, ``cos theta = 1 - w/t``: a membrane of tension
+    t tied to the sphere inside a leaves it at the angle theta below the sphere's tangent
+    (Young-Dupre for a membrane, t (1 - cos theta) = w, the energy release of the contact
+    line when t acts on the whole surface, contact included, and w on the cap), and the
+    vertical force is the tension's component at the contact line. Its minimum over a is
+    exactly ``-pi w r``, at ``a = r sin(theta/2) = r sqrt(w/(2 t))``, the same pull-off and
+    radius as the linearised limit :func:`liquid_adhesion_force_from_a`; F(a) differs at
+    order w/t. For a << t/E* (the bulk's share negligible) and w <= 2 t (beyond it the
+    membrane wraps the sphere).
+
+    Parameters
+    ----------
+    a : array_like
+        Contact radius [m], < r.
+    r : float
+        Tip radius [m].
+    t : float
+        Surface tension [N/m], > 0.
+    w : float
+        Work of adhesion [J/m^2], 0 <= w <= 2 t.
+
+    Returns
+    -------
+    ndarray
+        Force [N].
+
+    Raises
+    ------
+    ValueError
+        For w > 2 t.
+    """
+    if not (0.0 <= w <= 2.0 * t):
+        raise ValueError("the exact liquid-like limit needs 0 <= w <= 2 t")
+    a = np.asarray(a, dtype=float)
+    theta = np.arccos(1.0 - w / t)
+    return 2.0 * np.pi * t * a * np.sin(np.arcsin(a / r) - theta)

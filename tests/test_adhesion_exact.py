@@ -1,0 +1,167 @@
+"""Adhesion with the exact surface area (issue 14): afmfit.fem.adhesion_exact and its planner.
+
+FEM in its units (r = 1, E* = 1, w in E* r, tau = t/(r E*)); references in SI with r = E* = 1.
+Coarse meshes (the planner's levels 0 and 2); the longer studies and the measured values are in
+benchmarks/adhesion_accuracy.py (exact-area section).
+"""
+
+import numpy as np
+import pytest
+
+from afmfit import reference_adhesion as RA
+from afmfit.fem.adhesion_exact import ExactAdhesiveContact, cap_area
+from afmfit.fem.solve import SolverSettings, get_model
+
+LEVEL2 = dict(grading=0.2, bulk_grading=0.8, h_min=3e-3, D=1e4)   # as tests/test_adhesion.py
+LEVEL0 = dict(LEVEL2, grading=0.4)
+
+
+def exact(tau, w, a_max=0.5, **mesh):
+    return ExactAdhesiveContact.from_model(
+        get_model(SolverSettings(nu=0.5, **(mesh or LEVEL2))), tau, w, a_max=a_max)
+
+
+# ---------------------------------------------------------------- references
+def test_cap_area():
+    """The cap 2 pi r^2 (1 - sqrt(1 - a^2/r^2)): r = a gives the hemisphere, a << r pi a^2
+    (1 + a^2/(4 r^2)); the FEM's dimensionless cap_area is the same function at r = 1."""
+    r = 2e-6
+    assert RA.cap_area(r, r) == pytest.approx(2 * np.pi * r * r, rel=1e-14)
+    a = np.array([1e-4, 1e-3, 1e-2]) * r
+    np.testing.assert_allclose(RA.cap_area(a, r), np.pi * a * a * (1 + (a / r) ** 2 / 4),
+                               rtol=1e-6)
+    x = np.linspace(0.0, 0.99, 7)
+    np.testing.assert_allclose(cap_area(x), 2 * np.pi * (1 - np.sqrt(1 - x * x)), atol=1e-15)
+
+
+@pytest.mark.parametrize("wt", [0.05, 0.5, 1.0, 1.9])
+def test_liquid_exact_pull_off_is_minus_pi_w_r(wt):
+    """The exact-area membrane limit: the minimum of F(a) is -pi w r at a = r sqrt(w/(2t)),
+    for any w <= 2t (scan over a); F -> the linearised limit at small a and w/t."""
+    r, t = 1.0, 1.0
+    w = wt * t
+    a = np.linspace(1e-4, 0.999, 200001) * r
+    F = RA.liquid_exact_adhesion_force_from_a(a, r, t, w)
+    i = int(np.argmin(F))
+    assert F[i] == pytest.approx(-np.pi * w * r, rel=1e-8)
+    assert a[i] == pytest.approx(r * np.sqrt(w / (2 * t)), abs=2e-5)
+    small = np.array([1e-3, 3e-3])
+    lin = RA.liquid_adhesion_force_from_a(small, r, t, 1e-6)
+    ex = RA.liquid_exact_adhesion_force_from_a(small, r, t, 1e-6)
+    np.testing.assert_allclose(ex, lin, rtol=2e-3)
+    with pytest.raises(ValueError, match="2 t"):
+        RA.liquid_exact_adhesion_force_from_a(a, r, t, 2.5 * t)
+
+
+# ---------------------------------------------------------------- the exact-area FEM
+def test_exact_t0_is_jkr_with_w_on_the_cap():
+    """tau = 0: nothing is nonlinear (the remainder U_exact - U_linear of every solved state
+    is round-off), and with w released on the cap A_c the Griffith condition is JKR with
+    w dA_c/d(pi a^2) = w/sqrt(1 - a^2): F(a), delta(a) within 1 % (of max |.|) of the exact-
+    sphere JKR at that w for a/r <= 0.1 (measured 6e-4, 1e-3 on level 2: the linearised mode's
+    accuracy), and the force-control pull-off within 1 % of JKR (the cap's O(a^2/2) = 0.4 %
+    at a = 0.09 r)."""
+    w = 2e-4
+    ex = exact(0.0, w)
+    a = np.geomspace(ex.a_range[0], 0.1, 60)
+    d, F = ex.curve(a)
+    w_eff = w / np.sqrt(1 - a * a)
+    Fr = RA.jkr_sphere_force_from_a(a, 1, 1, w_eff)
+    dr = RA.jkr_sphere_delta_from_a(a, 1, 1, w_eff)
+    assert np.abs(F - Fr).max() <= 1e-2 * np.abs(Fr).max()
+    assert np.abs(d - dr).max() <= 1e-2 * np.abs(dr).max()
+    assert ex.pull_off()[0] / RA.jkr_sphere_pull_off(1, 1, w)[0] == pytest.approx(1, abs=1e-2)
+    # the remainder at tau = 0 (linear problem): exact Newton energies = the closed forms
+    for j in (0, 10, 20):
+        U, Fj = ex.solve_set(j, 0.02)
+        assert U == pytest.approx(0.5 * ex.K[j] * 4e-4 - ex.b[j] * 0.02 + ex.c[j], rel=1e-10)
+        assert Fj == pytest.approx(ex.K[j] * 0.02 - ex.b[j], rel=1e-10)
+
+
+def test_exact_small_w_over_t_is_the_linearised_mode():
+    """tau = 0.5, w/t = 0.01: the pull-offs (force and displacement control) of the exact-area
+    and linearised modes differ by less than the linearisation error, estimated as the
+    area's relative change s^2/4 at the contact edge, s^2 = a^2 + 2 w/t (the sphere's slope
+    and the slope jump; measured 2.6e-3 against the bound 8e-3), and F(a) for a/r <= 0.15
+    likewise, against the force scale F_1(a) (the non-adhesive force at that contact radius;
+    measured up to 0.77 of the bound)."""
+    tau, w = 0.5, 5e-3
+    ex = exact(tau, w)
+    for control in ("force", "displacement"):
+        F, _, a = ex.pull_off(control)
+        F_lin = ex.lin.pull_off(w, control)[0]
+        bound = (a * a + 2 * w / tau) / 4
+        assert abs(F / F_lin - 1) <= bound, (control, F / F_lin - 1, bound)
+    a = np.geomspace(ex.a_range[0], 0.15, 50)
+    F = ex.curve(a)[1]
+    F_lin = ex.lin.curve(a, w)[1]
+    assert np.all(np.abs(F - F_lin) <= (a * a + 2 * w / tau) / 4 * np.abs(ex.lin.force1(a)))
+
+
+def test_exact_liquid_limit():
+    """tau = 30 (a << t/E*), w/t = 0.2: the exact-area mode gives the exact membrane limit,
+    F(a) within 1 % of max |F| of 2 pi t a sin(arcsin a - theta), cos theta = 1 - w/t, the
+    pull-off within 1 % of -pi w r at a within 1 % of r sqrt(w/(2t)) (measured 3e-3, 2.6e-3,
+    1e-3 on level 2); the linearised mode misses that pull-off by 4 %."""
+    tau = 30.0
+    w = 0.2 * tau
+    ex = exact(tau, w, a_max=0.6)
+    a = ex.a_pairs
+    Fr = RA.liquid_exact_adhesion_force_from_a(a, 1, tau, w)
+    assert np.abs(ex.force_pairs - Fr).max() <= 1e-2 * np.abs(Fr).max()
+    F, _, a_po = ex.pull_off()
+    assert F / RA.liquid_pull_off_force(1, w) == pytest.approx(1, abs=1e-2)
+    assert a_po == pytest.approx(np.sqrt(w / (2 * tau)), rel=1e-2)
+    assert abs(ex.lin.pull_off(w)[0] / RA.liquid_pull_off_force(1, w) - 1) > 3e-2
+    assert ex.notes == [] and ex.penetration == 0.0
+
+
+def griffith_exact(ex):
+    """[U(a_k+1, delta) - U(a_k, delta)]/(A_c,k+1 - A_c,k)/w - 1 with the exact-area energies
+    of the node sets, delta the curve's depth at the pair, a/r <= 0.25 (beyond, the mesh's far
+    grading sets the spacing on every level)."""
+    out = []
+    A = cap_area(ex.a_sets)
+    for j in np.nonzero(ex.a_pairs <= 0.25)[0]:
+        d = ex.delta_pairs[j]
+        U1, U0 = ex.solve_set(j + 1, d)[0], ex.solve_set(j, d)[0]
+        out.append((U1 - U0) / (A[j + 1] - A[j]) / ex.w - 1)
+    return np.abs(out).max()
+
+
+def test_exact_discrete_energy_differences_converge():
+    """tau = 0.5, w/t = 0.1: the curve satisfies the discrete Griffith condition on the exact
+    energies of the node sets, within 1 % on level 2 and at least 2x better than on level 0
+    (measured 4.2e-3 and 1.1e-3). The residual is the linear part's: adjacent vertex sets tie
+    two nodes at once, an O(da^2) energy the smooth K'(a) s^2/2 does not carry; the nonlinear
+    remainder enters the condition as its exact difference over the pair."""
+    g2 = griffith_exact(exact(0.5, 0.05))
+    g0 = griffith_exact(exact(0.5, 0.05, **LEVEL0))
+    assert g2 <= 1e-2 and g2 <= g0 / 2, (g0, g2)
+
+
+def path_work_error(ex):
+    """max |Pi(a) - Pi(a_0) - integral of F d delta| over the path / max |Pi - Pi(a_0)|,
+    Pi = U - w A_c, the integral by the trapezoid rule over the pairs."""
+    Pi = ex.energy_pairs - ex.w * cap_area(ex.a_pairs)
+    d, F = ex.delta_pairs, ex.force_pairs
+    W = np.r_[0.0, np.cumsum(0.5 * (F[1:] + F[:-1]) * np.diff(d))]
+    return np.abs(Pi - Pi[0] - W).max() / np.abs(Pi - Pi[0]).max()
+
+
+def test_exact_force_is_dPi_ddelta_and_converges():
+    """tau = 0.5, w/t = 1 (slopes beyond the linearisation, up to ~20 at the contact edge):
+    along the equilibrium path F = dPi/ddelta, Pi = U - w A_c: the work of F matches the
+    change of Pi within 2 % on level 2 and at least 2x better than on level 0 (the trapezoid
+    rule over the pairs; measured 4.7e-2 and 1.4e-2). The force-control pull-off changes by
+    less than 2 % from level 0 to level 2 (measured 1.1 %; levels 0-3 in
+    benchmarks/adhesion_accuracy.py) while the linearised mode's is 15 % lower."""
+    tau, w = 0.5, 0.5
+    ex = exact(tau, w, a_max=0.9)
+    ex0 = exact(tau, w, a_max=0.9, **LEVEL0)
+    e2, e0 = path_work_error(ex), path_work_error(ex0)
+    assert e2 <= 2e-2 and e2 <= e0 / 2, (e0, e2)
+    P2, P0 = ex.pull_off()[0], ex0.pull_off()[0]
+    assert P2 / P0 == pytest.approx(1, abs=2e-2)
+    assert ex.lin.pull_off(w)[0] / P2 < 0.85
+    assert ex.notes == [] and ex.penetration == 0.0
