@@ -104,6 +104,15 @@ def simulate(scene: Scene, deltas_m=None, model: str = "auto", table=None) -> Si
 #: measured error of the adhesive FEM per mesh level: max over F(a) and delta(a) of the error
 #: against the exact-sphere JKR at t = 0, a/r <= 0.1 (benchmarks/adhesion_accuracy.py)
 ADHESIVE_LEVEL_ERR = (4.1e-3, 2.2e-3, 1.4e-3, 1.1e-3, 4.0e-4)
+#: linearising the tension changes the adhesive pull-off by up to LIN_ADH_C * w/t (envelope of
+#: the exact-area vs linearised pull-offs, w/t in [0.01, 1], tau in [0.5, 30]; the slope jump
+#: at the contact edge is ~sqrt(2 w/t)); benchmarks/adhesion_accuracy.py, exact-area section
+LIN_ADH_C = 0.3
+#: the exact-area adhesive mode runs on mesh levels <= EXACT_ADH_MAX_LEVEL (level 4 costs
+#: 20-110 s per curve); its pull-off's change against level 4 at tau = 0.5, w/t = 1, per
+#: level (self-convergence; the linear part's error ADHESIVE_LEVEL_ERR adds)
+EXACT_ADH_MAX_LEVEL = 3
+EXACT_ADH_LEVEL_ERR = (2.0e-2, 9e-3, 9e-3, 1e-3)
 
 
 def _check_adhesive_inputs(scene: Scene, w: float, k: float | None) -> None:
@@ -114,15 +123,37 @@ def _check_adhesive_inputs(scene: Scene, w: float, k: float | None) -> None:
     if scene.contact != "frictionless":
         raise InputError("adhesion is modelled for frictionless contact only; use "
                          "--contact frictionless")
-    if scene.surface == "exact":
-        raise InputError("the exact-area adhesive mode is not implemented; use --surface "
-                         "linear or auto with --w")
     if k is not None and not (np.isfinite(k) and k > 0):
         raise InputError("--k (cantilever stiffness, N/m) must be > 0")
 
 
+def _adhesive_surface(scene: Scene, w: float) -> tuple[str, str]:
+    """('linear' or 'exact', the reason): the adhesive mode for this scene."""
+    budget = scene.accuracy / 3.0     # as afmfit.scene.fem_reasons
+    if scene.t == 0:
+        if scene.surface == "exact":
+            return "exact", ("adhesive surface exact-area as asked: t = 0, nothing is "
+                             "nonlinear; w is released on the cap area (JKR with "
+                             "w/sqrt(1 - a^2/r^2))")
+        return "linear", "adhesive surface: t = 0, nothing to linearise (JKR)"
+    ratio = w / scene.t
+    est = LIN_ADH_C * ratio
+    why = (f"w/t = {ratio:.3g}: the slope jump at the contact edge is ~sqrt(2 w/t) = "
+           f"{np.sqrt(2 * ratio):.3g}; linearising the tension changes the pull-off by "
+           f"~{LIN_ADH_C} w/t = {est:.2g}")
+    if scene.surface == "exact":
+        return "exact", f"adhesive surface exact-area as asked ({why})"
+    if scene.surface == "linear":
+        return "linear", f"adhesive surface linearised as asked ({why})"
+    if est > budget:
+        return "exact", (f"adhesive surface exact-area (nonlinear solves at fixed contact "
+                         f"radius): {why} > {budget:.2g}")
+    return "linear", f"adhesive surface linearised: {why} <= {budget:.2g}"
+
+
 def _adhesive_plan(scene: Scene, w: float, wd: float):
-    """(solver settings, reasons, mesh level, a_min, a_max) of the adhesive FEM (a in r)."""
+    """(solver settings, reasons, mesh level, a_min, a_max, surface, error) of the adhesive
+    FEM (a in units of r)."""
     from .scene import MESH_LEVELS, fem_reasons, tension_share_bound
 
     r = scene.r
@@ -136,24 +167,44 @@ def _adhesive_plan(scene: Scene, w: float, wd: float):
     settings, reasons, _ = fem_reasons(scene, d_pos, tension_share_bound(scene, d_pos))
     level = [g for g, _ in MESH_LEVELS].index(settings["grading"])
     level = min(level, len(ADHESIVE_LEVEL_ERR) - 1)
+    surface, why = _adhesive_surface(scene, w)
+    capped = surface == "exact" and level > EXACT_ADH_MAX_LEVEL
+    if surface == "exact":
+        level = min(level, EXACT_ADH_MAX_LEVEL)
     g_s, g_b = MESH_LEVELS[level]
     settings.update(surface="linear", grading=g_s, bulk_grading=g_b, h_min=a_min / 10.0)
     reasons = [x for x in reasons if not x.startswith(("surface area", "mesh level"))]
+    tension = "linearised tension" if surface == "linear" else "exact surface area"
     reasons.append(f"adhesion w = {w:.4g} J/m^2 (w/(E* r) = {wd:.3g}): JKR-type short range, "
-                   "frictionless, linearised tension; the curve is parameterised by the contact "
+                   f"frictionless, {tension}; the curve is parameterised by the contact "
                    f"radius a in [{a_min:.3g}, {a_max:.3g}] r (the FEM resolves a >= 10 h_min)")
+    reasons.append(why)
+    err = ADHESIVE_LEVEL_ERR[level]
+    if surface == "exact":
+        err += EXACT_ADH_LEVEL_ERR[level]
+    elif scene.t > 0:
+        err += LIN_ADH_C * w / scene.t
     reasons.append(f"mesh level {level}: grading {g_s:g} ({g_b:g} in the bulk), smallest "
                    f"{a_min / 10:.2g} r; measured error vs JKR at t = 0 "
-                   f"{ADHESIVE_LEVEL_ERR[level]:.2g}")
-    return settings, reasons, level, a_min, a_max
+                   f"{ADHESIVE_LEVEL_ERR[level]:.2g}"
+                   + (f"; exact-area remainder vs level 4 {EXACT_ADH_LEVEL_ERR[level]:.2g}"
+                      if surface == "exact" else "")
+                   + (f" (exact-area mode capped at level {EXACT_ADH_MAX_LEVEL}: finer costs "
+                      "minutes per curve)" if capped else ""))
+    return settings, reasons, level, a_min, a_max, surface, err
 
 
-def _adhesive_warnings(scene: Scene, w: float, omega: float) -> list[str]:
+def _adhesive_warnings(scene: Scene, w: float, omega: float, surface: str) -> list[str]:
     warnings = []
-    if scene.t > 0 and w / scene.t > 0.1:
+    if surface == "linear" and scene.t > 0 and w / scene.t > 0.1:
         warnings.append(f"w/t = {w / scene.t:.3g}: linearised tension needs w << t (the slope "
-                        "jump at the contact line is ~sqrt(2 w/t)); the exact-area adhesive "
-                        "mode is not implemented, no accuracy is claimed")
+                        "jump at the contact line is ~sqrt(2 w/t)); the pull-off may be off by "
+                        f"~{LIN_ADH_C * w / scene.t:.2g}: use --surface exact (or auto)")
+    if surface == "exact" and scene.t > 0 and w > 2 * scene.t:
+        warnings.append(f"w/t = {w / scene.t:.3g} > 2: a membrane of tension t would wrap the "
+                        "tip (Young-Dupre has no contact angle); the graph surface of the "
+                        "model cannot fold, the elastic bulk carries the rest near the edge, "
+                        "and the edge zone is set by the mesh: no accuracy is claimed there")
     if 0 < omega < 1:
         warnings.append(f"omega = {omega:.3g} (Hui et al.): the tension's edge zone t/E* is "
                         "smaller than the contact-edge elements; the force at the "
@@ -194,8 +245,7 @@ def simulate_adhesive(scene: Scene, w: float, n: int = 200, k: float | None = No
     Raises
     ------
     InputError
-        A bad w or k, bonded contact, the exact-area mode, or an adhesive curve the mesh does
-        not resolve.
+        A bad w or k, bonded contact, or an adhesive curve the mesh does not resolve.
     """
     from .errors import InputError
     from .fem.adhesion import AdhesiveContact
@@ -205,18 +255,35 @@ def simulate_adhesive(scene: Scene, w: float, n: int = 200, k: float | None = No
     _check_adhesive_inputs(scene, w, k)
     r, Es = scene.r, scene.E_star
     wd = w / (Es * r)
-    settings, reasons, level, a_min, a_max = _adhesive_plan(scene, w, wd)
+    settings, reasons, level, a_min, a_max, surface, err = _adhesive_plan(scene, w, wd)
     mu = scene.E / (2.0 * (1.0 + scene.nu))
     omega = float(refa.hui_omega(scene.t, mu, r, w)) if scene.t > 0 else 0.0
-    warnings = _adhesive_warnings(scene, w, omega)
+    warnings = _adhesive_warnings(scene, w, omega, surface)
     model = get_model(SolverSettings(**settings))
+    extra = {}
     try:
         ac = AdhesiveContact.from_model(model, scene.tau, a_max=a_max, a_min=a_min)
-        a = np.geomspace(ac.a_range[0], ac.a_range[1], n)
-        d, F = ac.curve(a, wd)
-        po = ac.pull_off(wd, "force")
-        pd = ac.pull_off(wd, "displacement")
-        pk = ac.pull_off(wd, "spring", k / (Es * r)) if k is not None else None
+        if surface == "exact":
+            from .fem.adhesion_exact import ExactAdhesiveContact
+
+            ex = ExactAdhesiveContact(ac, model, wd)
+            a = np.geomspace(ex.a_range[0], ex.a_range[1], n)
+            d, F = ex.curve(a)
+            po, pd = ex.pull_off("force"), ex.pull_off("displacement")
+            pk = ex.pull_off("spring", k / (Es * r)) if k is not None else None
+            warnings += [f"exact-area adhesive mode: {x}" for x in ex.notes]
+            if ex.penetration > 1e-9:
+                warnings.append(f"the free surface penetrates the tip by up to "
+                                f"{ex.penetration * r:.3g} m at fixed contact radius")
+            extra = {"max_surface_slope": ex.max_slope,
+                     "newton_iterations": ex.newton_iterations,
+                     "linearised_pull_off_N": ac.pull_off(wd, "force")[0] * Es * r * r}
+        else:
+            a = np.geomspace(ac.a_range[0], ac.a_range[1], n)
+            d, F = ac.curve(a, wd)
+            po = ac.pull_off(wd, "force")
+            pd = ac.pull_off(wd, "displacement")
+            pk = ac.pull_off(wd, "spring", k / (Es * r)) if k is not None else None
     except ValueError as exc:
         raise InputError(f"adhesive curve: {exc}") from None
     slope = np.gradient(d, a)
@@ -233,8 +300,11 @@ def simulate_adhesive(scene: Scene, w: float, n: int = 200, k: float | None = No
                      "jump_off_k_N_m": k,
                      "jkr_pull_off_N": float(refa.jkr_pull_off_force(r, w)),
                      "hui_omega": omega,
-                     "model": "frictionless, linearised tension (afmfit.fem.adhesion)"},
+                     "surface": surface, **extra,
+                     "model": "frictionless, linearised tension (afmfit.fem.adhesion)"
+                     if surface == "linear" else "frictionless, exact surface area, w on the "
+                     "cap area (afmfit.fem.adhesion_exact)"},
         "fem": {"n_dofs": model.n_dofs, "n_surface_nodes": int(model.surface.n)}}
-    p = Plan("fem-adhesive", reasons, ADHESIVE_LEVEL_ERR[level], settings)
+    p = Plan("fem-adhesive", reasons, err, settings)
     return Simulation(scene, d * lS, F * fS, p, warnings,
                       {**model.timings, "total_s": time.perf_counter() - t0}, details)

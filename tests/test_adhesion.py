@@ -313,8 +313,7 @@ def test_cli_simulate_w_with_tension():
 
 def test_cli_simulate_w_bad_input_one_line():
     base = ["--r", "50e-9", "--E", "1e6", "--w"]
-    for extra in (["-1"], ["1e-3", "--contact", "bonded"], ["1e-3", "--deltas", "0.1"],
-                  ["1e-3", "--surface", "exact"]):
+    for extra in (["-1"], ["1e-3", "--contact", "bonded"], ["1e-3", "--deltas", "0.1"]):
         res = _cli(*base, *extra)
         assert res.exit_code == 2, res.output
         assert res.output.count("\n") == 1 and "error" in res.output

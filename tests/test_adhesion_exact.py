@@ -165,3 +165,37 @@ def test_exact_force_is_dPi_ddelta_and_converges():
     assert P2 / P0 == pytest.approx(1, abs=2e-2)
     assert ex.lin.pull_off(w)[0] / P2 < 0.85
     assert ex.notes == [] and ex.penetration == 0.0
+
+
+# ---------------------------------------------------------------- the planner and simulate --w
+def _simulate_json(*args):
+    import json
+
+    from click.testing import CliRunner
+
+    from afmfit.cli import main
+
+    res = CliRunner().invoke(main, ["simulate", "--r", "1e-6", "--E", "1e6", "--t", "0.02",
+                                    "--n", "20", "--accuracy", "0.1", "--json", *args])
+    assert res.exit_code == 0, res.output
+    return json.loads(res.output)
+
+
+def test_planner_picks_the_adhesive_surface_from_w_over_t():
+    """PDMS-like (E = 1 MPa, t = 20 mN/m, r = 1 um, tau = 0.015): w/t = 1 -> the exact-area
+    mode, with the slope jump sqrt(2 w/t) and the linearisation estimate 0.3 w/t in the
+    reasons; w/t = 0.05 -> the linearised mode (0.015 below the budget accuracy/3); asking
+    --surface exact gives the exact-area mode there too, whose pull-off then differs from
+    the linearised one by less than the planner's estimate."""
+    ex = _simulate_json("--w", "0.02")
+    assert ex["adhesion"]["surface"] == "exact"
+    assert any("exact-area" in x and "sqrt(2 w/t) = 1.41" in x for x in ex["plan"]["reasons"])
+    assert ex["pull_off_N"] < ex["pull_off_displacement_N"] < 0
+    lin = _simulate_json("--w", "0.001")
+    assert lin["adhesion"]["surface"] == "linear"
+    assert any("linearised: w/t = 0.05" in x for x in lin["plan"]["reasons"])
+    ex2 = _simulate_json("--w", "0.001", "--surface", "exact")
+    assert ex2["adhesion"]["surface"] == "exact"
+    assert abs(ex2["pull_off_N"] / lin["pull_off_N"] - 1) <= 0.3 * 0.05
+    assert ex2["adhesion"]["linearised_pull_off_N"] == pytest.approx(lin["pull_off_N"],
+                                                                    rel=1e-9)

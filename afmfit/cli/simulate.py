@@ -59,7 +59,8 @@ def parse_fractions(text: str | None, name: str) -> list[float] | None:
 @click.option("--w", "w", type=float, default=None,
               help="work of adhesion (J/m^2): the adhesive (JKR-type) curve, both branches, "
                    "parameterised by the contact radius (--n points), with the pull-off "
-                   "forces; frictionless, linearised tension")
+                   "forces; frictionless, linearised tension or the exact surface area as the "
+                   "planner decides from w/t (--surface linear|exact to force it)")
 @click.option("--raw", "raw_path", type=click.Path(dir_okay=False), default=None,
               help="also write a raw force-distance CSV (height, force, segment) of this scene")
 @click.option("--k", "k", type=float, default=0.1, show_default=True,
