@@ -12,6 +12,10 @@ References
     JKR for the exact sphere (Sneddon's profile plus the flat-punch term).
 [Hui] C.-Y. Hui, T. Liu, T. Salez, E. Raphael, A. Jagota, Proc. R. Soc. A 471 (2015)
     20140727, arXiv:1409.7360, adhesive contact with surface tension (the group omega).
+[MD] D. Maugis, J. Colloid Interface Sci. 150 (1992) 243-269, the Dugdale cohesive zone
+    (constant stress sigma0 over a separation h0 = w/sigma0) between the DMT and JKR limits;
+    K.L. Johnson, J.A. Greenwood, J. Colloid Interface Sci. 192 (1997) 326-333 (the map).
+[Tabor] D. Tabor, J. Colloid Interface Sci. 58 (1977) 2-13, mu = (r w^2/(E*^2 z0^3))^(1/3).
 """
 
 from __future__ import annotations
@@ -33,6 +37,10 @@ __all__ = [
     "hui_omega",
     "cap_area",
     "liquid_exact_adhesion_force_from_a",
+    "maugis_parameter",
+    "tabor_parameter",
+    "maugis_dugdale_from_a",
+    "maugis_dugdale_pull_off_force",
 ]
 
 
@@ -394,3 +402,145 @@ def liquid_exact_adhesion_force_from_a(a, r, t, w):
     a = np.asarray(a, dtype=float)
     theta = np.arccos(1.0 - w / t)
     return 2.0 * np.pi * t * a * np.sin(np.arcsin(a / r) - theta)
+
+
+def maugis_parameter(r, E_star, w, sigma0):
+    """Maugis' transition parameter ``lambda = 2 sigma0 (r/(pi w K^2))^(1/3)``, K = 4 E*/3.
+
+    sigma0 [Pa]: the Dugdale stress (constant adhesive stress up to the separation
+    h0 = w/sigma0). lambda -> 0: DMT (pull-off 2 pi w r); lambda -> inf: JKR (1.5 pi w r).
+    With sigma0 the Lennard-Jones maximum (h0 = 0.97 z0), lambda = 1.16 mu (Tabor). [MD]
+
+    Parameters
+    ----------
+    r : float
+        Tip radius [m].
+    E_star : float
+        Reduced modulus [Pa].
+    w : float
+        Work of adhesion [J/m^2].
+    sigma0 : float
+        Dugdale stress [Pa].
+
+    Returns
+    -------
+    float
+        lambda (dimensionless).
+    """
+    K = 4.0 * E_star / 3.0
+    return 2.0 * sigma0 * np.cbrt(r / (np.pi * w * K * K))
+
+
+def tabor_parameter(r, E_star, w, z0):
+    """Tabor's parameter ``mu = (r w^2/(E*^2 z0^3))^(1/3)`` [-], z0 the equilibrium spacing
+    [m]: the elastic neck height over the range of the surface forces. [Tabor]
+
+    Parameters
+    ----------
+    r : float
+        Tip radius [m].
+    E_star : float
+        Reduced modulus [Pa].
+    w : float
+        Work of adhesion [J/m^2].
+    z0 : float
+        Range of the surface forces (equilibrium spacing) [m].
+
+    Returns
+    -------
+    float
+        mu (dimensionless).
+    """
+    return np.cbrt(r * w * w / (E_star * E_star * z0**3))
+
+
+def _md_m(A, lam):
+    """m = c/a (c the outer radius of the cohesive zone) of Maugis' equation at A, lambda."""
+    from scipy.optimize import brentq
+
+    def lhs(u):   # u = sqrt(m^2 - 1)
+        at = np.arctan(u)
+        return (0.5 * lam * A * A * (u + (u * u - 1.0) * at)
+                + 4.0 * lam * lam * A / 3.0 * (u * at - np.sqrt(1.0 + u * u) + 1.0) - 1.0)
+
+    hi = 1.0
+    while lhs(hi) < 0:
+        hi *= 4.0
+    u = brentq(lhs, 0.0, hi, xtol=1e-15, rtol=1e-14)
+    return np.sqrt(1.0 + u * u), u
+
+
+def maugis_dugdale_from_a(a, r, E_star, w, sigma0):
+    """(force [N], depth [m]) of the Maugis-Dugdale sphere at contact radius a [m], t = 0.
+
+    In Maugis' units (K = 4 E*/3, A = a (K/(pi w r^2))^(1/3), P = F/(pi w r),
+    D = delta (K^2/(pi^2 w^2 r))^(1/3), m = c/a, u = sqrt(m^2 - 1)):
+    lambda A^2/2 [u + (m^2 - 2) arctan u] + 4 lambda^2 A/3 [u arctan u - m + 1] = 1,
+    P = A^3 - lambda A^2 [u + m^2 arctan u], D = A^2 - 4 lambda A u/3. Paraboloid, both
+    branches (a the parameter). [MD]
+
+    Parameters
+    ----------
+    a : array_like
+        Contact radius [m], > 0.
+    r : float
+        Tip radius [m].
+    E_star : float
+        Reduced modulus [Pa].
+    w : float
+        Work of adhesion [J/m^2].
+    sigma0 : float
+        Dugdale stress [Pa].
+
+    Returns
+    -------
+    force, delta : ndarray
+        Force [N] and depth [m].
+    """
+    lam = maugis_parameter(r, E_star, w, sigma0)
+    K = 4.0 * E_star / 3.0
+    A = np.atleast_1d(np.asarray(a, dtype=float)) * np.cbrt(K / (np.pi * w * r * r))
+    P = np.empty_like(A)
+    D = np.empty_like(A)
+    for i, x in enumerate(A):
+        m, u = _md_m(x, lam)
+        P[i] = x**3 - lam * x * x * (u + m * m * np.arctan(u))
+        D[i] = x * x - 4.0 * lam * x * u / 3.0
+    F = P * np.pi * w * r
+    delta = D / np.cbrt(K * K / (np.pi**2 * w * w * r))
+    shape = np.shape(a)
+    return F.reshape(shape), delta.reshape(shape)
+
+
+def maugis_dugdale_pull_off_force(r, E_star, w, sigma0):
+    """Force-control pull-off [N] of the Maugis-Dugdale sphere (the minimum of F(a)).
+
+    From -2 pi w r (DMT, lambda -> 0) to -1.5 pi w r (JKR, lambda -> inf). [MD]
+
+    Parameters
+    ----------
+    r : float
+        Tip radius [m].
+    E_star : float
+        Reduced modulus [Pa].
+    w : float
+        Work of adhesion [J/m^2].
+    sigma0 : float
+        Dugdale stress [Pa].
+
+    Returns
+    -------
+    float
+        Pull-off force [N] (negative).
+    """
+    from scipy.optimize import minimize_scalar
+
+    scale = np.cbrt(np.pi * w * r * r / (4.0 * E_star / 3.0))     # a per unit of A
+    A = np.geomspace(1e-3, 3.0, 300)
+    F = maugis_dugdale_from_a(A * scale, r, E_star, w, sigma0)[0]
+    i = int(np.argmin(F))
+    lo, hi = A[max(i - 1, 0)], A[min(i + 1, A.size - 1)]
+    res = minimize_scalar(lambda x: float(maugis_dugdale_from_a(x * scale, r, E_star, w,
+                                                                sigma0)[0]),
+                          bounds=(lo, hi), method="bounded", options={"xatol": 1e-10})
+    return float(min(res.fun, F[i]))

@@ -21,10 +21,23 @@ omega the edge zone t/E* is below the element size, see the level-to-level drift
 and, on level 2, the collapse on omega: at fixed omega, P/(pi w r) for pull-off radii 0.05,
 0.08, 0.12 r (Hui et al.: omega alone).
 
+With --exact, the exact-area adhesive mode (afmfit.fem.adhesion_exact) instead, per level:
+- tau = 30, w/t = 0.5 (liquid-like): the pull-off against the exact membrane limit -pi w r at
+  a = r sqrt(w/(2t)) (reference_adhesion.liquid_exact_adhesion_force_from_a), and the
+  linearised mode's pull-off (the linearisation error);
+- tau = 0.5 at w/t = 0.1 and 1 (no reference): P/(pi w r) under force and displacement
+  control per level, the change against the finest level, exact/linearised, wall time and
+  Newton iterations;
+- PDMS-like scenes (E = 1 MPa, nu = 0.5, t = 20 mN/m; r = 1 um: tau = 0.015, r = 10 um:
+  tau = 0.0015) at w/t = 0.1, 1 and 3: P/(pi w r) of the exact-area and the linearised modes,
+  Hui's omega, the pull-off radius and the largest surface slope, on two levels.
+
 Run (single-threaded BLAS, as the results in benchmarks/results were taken):
 
     OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 PYTHONPATH=. python benchmarks/adhesion_accuracy.py \
         --levels 0 1 2 3 4 5 > benchmarks/results/adhesion_accuracy.txt
+    OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 PYTHONPATH=. python benchmarks/adhesion_accuracy.py \
+        --exact --levels 0 1 2 3 > benchmarks/results/adhesion_exact_accuracy.txt
 
 Dimensionless: r = 1, E* = 1, tau = t/(r E*), w in E* r, forces in E* r^2. Wall times are of a
 shared 2-core machine and vary with its load.
@@ -139,11 +152,89 @@ def omega_curve(models: dict) -> list[tuple]:
     return rows
 
 
+EXACT_CASES = (("liquid", 30.0, 15.0, 0.75), ("w/t=0.1", 0.5, 0.05, 0.5),
+               ("w/t=1", 0.5, 0.5, 0.9))
+PDMS = dict(E=1e6, nu=0.5, t=0.02)
+
+
+def exact_level(level: int) -> dict:
+    from afmfit.fem.adhesion_exact import ExactAdhesiveContact
+
+    t0 = time.perf_counter()
+    model = IndentationModel(settings(level))
+    out = {"level": level, "n": model.surface.n, "model_s": time.perf_counter() - t0}
+    for name, tau, w, a_max in EXACT_CASES:
+        t1 = time.perf_counter()
+        ex = ExactAdhesiveContact.from_model(model, tau, w, a_max=a_max)
+        F, _, a = ex.pull_off("force")
+        Fd = ex.pull_off("displacement")[0]
+        out[name] = {"P": -F / (np.pi * w), "Pd": -Fd / (np.pi * w), "a": a,
+                     "lin": -ex.lin.pull_off(w)[0] / (np.pi * w),
+                     "s": time.perf_counter() - t1, "it": ex.newton_iterations,
+                     "slope": ex.max_slope, "notes": len(ex.notes)}
+    return out
+
+
+def pdms_rows(levels) -> list[tuple]:
+    from afmfit.fem.adhesion_exact import ExactAdhesiveContact
+    from afmfit.reference import reduced_modulus
+
+    Es = reduced_modulus(PDMS["E"], PDMS["nu"])
+    models = {lv: IndentationModel(settings(lv)) for lv in levels}
+    rows = []
+    for r in (1e-6, 1e-5):
+        tau = PDMS["t"] / (r * Es)
+        for wt in (0.1, 1.0, 3.0):
+            w = wt * tau
+            om = refa.hui_omega(tau, 0.25, 1.0, w)
+            a_j = (9 * np.pi * w / 8) ** (1 / 3)
+            for lv, model in models.items():
+                t1 = time.perf_counter()
+                ex = ExactAdhesiveContact.from_model(model, tau, w, a_max=min(0.9, 2 * a_j))
+                F, _, a = ex.pull_off("force")
+                rows.append((r, tau, wt, om, lv, -F / (np.pi * w), a,
+                             -ex.lin.pull_off(w)[0] / (np.pi * w), ex.max_slope,
+                             time.perf_counter() - t1))
+    return rows
+
+
+def main_exact(levels) -> None:
+    print("# exact-area adhesive mode: accuracy vs wall time (nu = 0.5, D = 1e4, "
+          f"h_min = {H_MIN:g} r)")
+    print("# liquid: tau = 30, w/t = 0.5, reference P/(pi w r) = 1 at a = 0.5 r; "
+          "w/t = 0.1 and 1 at tau = 0.5: no reference")
+    rows = [exact_level(lv) for lv in levels]
+    last = rows[-1]
+    print("level    n  model_s | liquid: P       err      a/r     lin      s     it | "
+          "w/t=0.1: P     dP      Pd      ex/lin  s   | w/t=1: P      dP      Pd      "
+          "ex/lin  slope  s     it")
+    for o in rows:
+        q, m, h = o["liquid"], o["w/t=0.1"], o["w/t=1"]
+        print(f"{o['level']:5d} {o['n']:4d} {o['model_s']:7.2f} | {q['P']:13.5f} "
+              f"{q['P'] - 1:8.1e} {q['a']:7.4f} {q['lin']:7.4f} {q['s']:6.2f} {q['it']:5d} | "
+              f"{m['P']:10.5f} {m['P'] / last['w/t=0.1']['P'] - 1:8.1e} {m['Pd']:7.4f} "
+              f"{m['P'] / m['lin']:7.4f} {m['s']:5.2f} | {h['P']:8.5f} "
+              f"{h['P'] / last['w/t=1']['P'] - 1:8.1e} {h['Pd']:7.4f} {h['P'] / h['lin']:7.4f} "
+              f"{h['slope']:6.1f} {h['s']:5.2f} {h['it']:5d}", flush=True)
+    print("\n# PDMS-like: E = 1 MPa, nu = 0.5, t = 20 mN/m; pull-off P/(pi w r), exact-area vs "
+          "linearised (JKR 1.5, liquid-like 1)")
+    print("r_m      tau      w/t  omega   level  P_exact  a/r     P_lin    ex/lin  "
+          "max_slope  s")
+    for r, tau, wt, om, lv, P, a, Pl, sl, sec in pdms_rows(sorted({levels[-1], 2})):
+        print(f"{r:7.0e} {tau:8.4f} {wt:4.1f} {om:7.3f} {lv:5d} {P:9.4f} {a:7.4f} {Pl:8.4f} "
+              f"{P / Pl:7.4f} {sl:9.2f} {sec:6.2f}", flush=True)
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--levels", type=int, nargs="+", default=[0, 1, 2, 3])
     p.add_argument("--omega-level", type=int, default=2)
+    p.add_argument("--exact", action="store_true",
+                   help="the exact-area adhesive mode's study instead")
     args = p.parse_args()
+    if args.exact:
+        main_exact(args.levels)
+        return
     print("# adhesive FEM contact: accuracy vs wall time (nu = 0.5, D = 1e4, h_min = 1.5e-3 r)")
     print(f"# JKR at tau = 0, w = {W_JKR:g} E* r, a/r <= 0.1; Griffith w = {W_GRIFFITH:g}; "
           f"liquid tau = {TAU_LIQ:g}, w = {W_LIQ:g}")

@@ -53,6 +53,46 @@ def test_liquid_exact_pull_off_is_minus_pi_w_r(wt):
         RA.liquid_exact_adhesion_force_from_a(a, r, t, 2.5 * t)
 
 
+def _sigma0(lam, r=1.0, E_star=1.0, w=1e-3):
+    """The Dugdale stress of Maugis' lambda (K = 4 E*/3)."""
+    return lam / (2.0 * np.cbrt(r / (np.pi * w * (4 * E_star / 3) ** 2)))
+
+
+def test_maugis_dugdale_limits():
+    """Maugis (1992): the force-control pull-off falls monotonically from DMT's 2 pi w r
+    (lambda -> 0) to JKR's 1.5 pi w r (lambda -> inf), within 1e-3 at lambda = 1e-3 and 1e3;
+    at lambda = 1e3 the curve F(a), delta(a) is JKR (paraboloid) and at lambda = 1e-6 it is
+    DMT (F = 4 E* a^3/(3r) - 2 pi w r, delta = a^2/r) within 1 % of max |.| (the depth's
+    cohesive-zone term falls as sqrt(lambda) only: 2 % of a^2/r at lambda = 1e-3)."""
+    r, Es, w = 1.0, 1.0, 1e-3
+    lams = (1e-3, 0.1, 0.5, 1.0, 2.0, 10.0, 1e3)
+    P = [-RA.maugis_dugdale_pull_off_force(r, Es, w, _sigma0(x)) / (np.pi * w * r)
+         for x in lams]
+    assert np.all(np.diff(P) < 0), P
+    assert P[0] == pytest.approx(2.0, abs=1e-3) and P[-1] == pytest.approx(1.5, abs=1e-3)
+    assert RA.maugis_parameter(r, Es, w, _sigma0(0.7)) == pytest.approx(0.7, rel=1e-12)
+    a = np.geomspace(0.02, 0.2, 15)
+    F, d = RA.maugis_dugdale_from_a(a, r, Es, w, _sigma0(1e3))
+    Fj, dj = RA.jkr_force_from_a(a, r, Es, w), RA.jkr_delta_from_a(a, r, Es, w)
+    assert np.abs(F - Fj).max() <= 1e-2 * np.abs(Fj).max()
+    assert np.abs(d - dj).max() <= 1e-2 * np.abs(dj).max()
+    F, d = RA.maugis_dugdale_from_a(a, r, Es, w, _sigma0(1e-6))
+    Fd = 4 * Es * a**3 / (3 * r) - 2 * np.pi * w * r
+    assert np.abs(F - Fd).max() <= 1e-2 * np.abs(Fd).max()
+    assert np.abs(d - a * a / r).max() <= 1e-2 * (a * a / r).max()
+
+
+def test_tabor_and_maugis_parameters():
+    """Tabor's mu and Maugis' lambda: with the Lennard-Jones stress sigma0 = w/(0.97 z0),
+    lambda = 1.16 mu (2/0.97 (3/4)^(2/3) pi^(-1/3))."""
+    r, Es, w, z0 = 20e-9, 1e9, 0.05, 0.3e-9
+    mu = RA.tabor_parameter(r, Es, w, z0)
+    assert mu == pytest.approx((r * w * w / (Es * Es * z0**3)) ** (1 / 3), rel=1e-14)
+    lam = RA.maugis_parameter(r, Es, w, w / (0.97 * z0))
+    assert lam / mu == pytest.approx(2 / 0.97 * 0.75 ** (2 / 3) / np.pi ** (1 / 3), rel=1e-12)
+    assert lam / mu == pytest.approx(1.16, abs=5e-3)
+
+
 # ---------------------------------------------------------------- the exact-area FEM
 def test_exact_t0_is_jkr_with_w_on_the_cap():
     """tau = 0: nothing is nonlinear (the remainder U_exact - U_linear of every solved state
