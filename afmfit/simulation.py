@@ -108,6 +108,11 @@ ADHESIVE_LEVEL_ERR = (4.1e-3, 2.2e-3, 1.4e-3, 1.1e-3, 4.0e-4)
 #: the exact-area vs linearised pull-offs, w/t in [0.01, 1], tau in [0.5, 30]; the slope jump
 #: at the contact edge is ~sqrt(2 w/t)); benchmarks/adhesion_accuracy.py, exact-area section
 LIN_ADH_C = 0.3
+#: range of the surface forces for the Tabor parameter (m): a typical equilibrium spacing
+TABOR_Z0 = 0.3e-9
+#: below this Tabor parameter the short-range (JKR-type) model misses the Maugis-Dugdale
+#: pull-off by more than ~1 % (at mu = 3, lambda = 1.16 mu = 3.5: 1.512 pi w r, JKR 1.5)
+TABOR_JKR_MIN = 3.0
 #: the exact-area adhesive mode runs on mesh levels <= EXACT_ADH_MAX_LEVEL (level 4 costs
 #: 20-110 s per curve); its pull-off's change against level 4 at tau = 0.5, w/t = 1, per
 #: level (self-convergence; the linear part's error ADHESIVE_LEVEL_ERR adds)
@@ -259,6 +264,19 @@ def simulate_adhesive(scene: Scene, w: float, n: int = 200, k: float | None = No
     mu = scene.E / (2.0 * (1.0 + scene.nu))
     omega = float(refa.hui_omega(scene.t, mu, r, w)) if scene.t > 0 else 0.0
     warnings = _adhesive_warnings(scene, w, omega, surface)
+    mu_tabor = float(refa.tabor_parameter(r, Es, w, TABOR_Z0))
+    lam = float(refa.maugis_parameter(r, Es, w, w / (0.97 * TABOR_Z0)))
+    P_md = refa.maugis_dugdale_pull_off_force(r, Es, w, w / (0.97 * TABOR_Z0))
+    reasons.append(f"Tabor parameter mu = {mu_tabor:.3g} (range z0 = {TABOR_Z0:.2g} m; Maugis "
+                   f"lambda = 1.16 mu = {lam:.3g}): "
+                   + ("short-range JKR-type adhesion applies" if mu_tabor >= TABOR_JKR_MIN
+                      else "the adhesion's range matters (toward DMT)"))
+    if mu_tabor < TABOR_JKR_MIN:
+        warnings.append(f"Tabor parameter mu = {mu_tabor:.3g} < {TABOR_JKR_MIN:g} (z0 = "
+                        f"{TABOR_Z0:.2g} m): the surface forces' range is not short against "
+                        "the elastic neck; at t = 0 the Maugis-Dugdale pull-off is "
+                        f"{-P_md / (np.pi * w * r):.3f} pi w r, not JKR's 1.5 "
+                        "(maugis_pull_off_N); the model here is JKR-type")
     model = get_model(SolverSettings(**settings))
     extra = {}
     try:
@@ -300,6 +318,8 @@ def simulate_adhesive(scene: Scene, w: float, n: int = 200, k: float | None = No
                      "jump_off_k_N_m": k,
                      "jkr_pull_off_N": float(refa.jkr_pull_off_force(r, w)),
                      "hui_omega": omega,
+                     "tabor_mu": mu_tabor, "tabor_z0_m": TABOR_Z0, "maugis_lambda": lam,
+                     "maugis_pull_off_N": P_md,
                      "surface": surface, **extra,
                      "model": "frictionless, linearised tension (afmfit.fem.adhesion)"
                      if surface == "linear" else "frictionless, exact surface area, w on the "

@@ -239,3 +239,36 @@ def test_planner_picks_the_adhesive_surface_from_w_over_t():
     assert abs(ex2["pull_off_N"] / lin["pull_off_N"] - 1) <= 0.3 * 0.05
     assert ex2["adhesion"]["linearised_pull_off_N"] == pytest.approx(lin["pull_off_N"],
                                                                     rel=1e-9)
+
+
+def test_simulate_reports_tabor_and_maugis():
+    """simulate --w reports Tabor's mu (z0 = 0.3 nm) and Maugis' lambda = 1.16 mu with the
+    Maugis-Dugdale pull-off at t = 0; a stiff, small contact (mu ~ 1) is flagged (its pull-off
+    between JKR's 1.5 and DMT's 2 pi w r), a soft one (PDMS, r = 1 um, w = 1 mJ/m^2: mu = 28)
+    is not."""
+    from afmfit.reference import reduced_modulus
+    from afmfit.simulation import TABOR_JKR_MIN, TABOR_Z0
+
+    soft_out = _simulate_json("--w", "0.001")
+    soft = soft_out["adhesion"]
+    assert not any("Tabor parameter" in x for x in soft_out["warnings"])
+    Es = reduced_modulus(1e6, 0.5)
+    assert soft["tabor_mu"] == pytest.approx(RA.tabor_parameter(1e-6, Es, 1e-3, TABOR_Z0))
+    assert soft["tabor_mu"] >= TABOR_JKR_MIN
+    assert soft["maugis_pull_off_N"] / RA.jkr_pull_off_force(1e-6, 1e-3) == pytest.approx(
+        1, abs=1e-3)
+    import json
+
+    from click.testing import CliRunner
+
+    from afmfit.cli import main
+
+    res = CliRunner().invoke(main, ["simulate", "--r", "20e-9", "--E", "1e9", "--w", "0.05",
+                                    "--n", "20", "--accuracy", "0.1", "--json"])
+    out = json.loads(res.output)
+    ad = out["adhesion"]
+    assert 0.5 < ad["tabor_mu"] < 2 and ad["maugis_lambda"] == pytest.approx(
+        1.16 * ad["tabor_mu"], rel=5e-3)
+    P = -ad["maugis_pull_off_N"] / (np.pi * 0.05 * 20e-9)
+    assert 1.55 < P < 2.0
+    assert any("Tabor parameter" in x for x in out["warnings"])

@@ -158,6 +158,9 @@ def _simulate_adhesive(r, E, nu, t, delta_max, n, accuracy, contact, surface, mo
     click.echo(f"jump under displacement control: {out['pull_off_displacement_N'] * 1e9:.6g} nN"
                f" at a = {ad['pull_off_displacement_contact_radius_m'] * 1e9:.4g} nm")
     click.echo(f"jump-off with a cantilever of k = {k:g} N/m: {ad['jump_off_N'] * 1e9:.6g} nN")
+    click.echo(f"Tabor parameter mu = {ad['tabor_mu']:.3g} (z0 = {ad['tabor_z0_m'] * 1e9:.2g} nm), "
+               f"Maugis lambda = {ad['maugis_lambda']:.3g}: Maugis-Dugdale pull-off at t = 0 "
+               f"{ad['maugis_pull_off_N'] * 1e9:.6g} nN")
     click.echo(f"{'a (nm)':>10} {'delta (nm)':>12} {'F (nN)':>14} {'branch':>9}")
     for a, dm, f, b in zip(out["contact_radius_m"], out["delta_m"], out["force_N"],
                            out["branch"], strict=True):
