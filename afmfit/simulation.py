@@ -105,8 +105,9 @@ def simulate(scene: Scene, deltas_m=None, model: str = "auto", table=None) -> Si
 #: against the exact-sphere JKR at t = 0, a/r <= 0.1 (benchmarks/adhesion_accuracy.py)
 ADHESIVE_LEVEL_ERR = (4.1e-3, 2.2e-3, 1.4e-3, 1.1e-3, 4.0e-4)
 #: linearising the tension changes the adhesive pull-off by up to LIN_ADH_C * w/t (envelope of
-#: the exact-area vs linearised pull-offs, w/t in [0.01, 1], tau in [0.5, 30]; the slope jump
-#: at the contact edge is ~sqrt(2 w/t)); benchmarks/adhesion_accuracy.py, exact-area section
+#: the exact-area vs linearised pull-offs, w/t in [0.01, 1], tau in [0.5, 30]; conservative at
+#: small omega; the slope jump at the contact edge is ~sqrt(2 w/t));
+#: benchmarks/adhesion_accuracy.py --exact
 LIN_ADH_C = 0.3
 #: range of the surface forces for the Tabor parameter (m): a typical equilibrium spacing
 TABOR_Z0 = 0.3e-9

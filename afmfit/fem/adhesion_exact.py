@@ -158,7 +158,7 @@ class ExactAdhesiveContact:
         self.newton = TiedSetNewton(model.surface, lin.tau, model.settings.D, model.L,
                                     bonded=False, tol=tol, max_iter=max_iter,
                                     tip=model.settings.tip)
-        self._state: dict[int, tuple] = {}
+        self._state: dict[int, list] = {}     # tied count -> last two (delta, u, lam)
         self.max_slope = 0.0
         self.penetration = 0.0
         self.notes: list[str] = []
@@ -176,11 +176,17 @@ class ExactAdhesiveContact:
         """(U, F) of vertex set j held at depth delta: energy [E* r^3] and force [E* r^2]."""
         nt = self.newton
         k = int(self.n_tied[j])
-        if k in self._state:
-            nt.u, nt.lam = (x.copy() for x in self._state[k])
-        elif self._state:   # the nearest solved set, the new nodes' forces zero
+        hist = self._state.get(k)
+        if hist is not None and len(hist) == 2 and hist[1][0] != hist[0][0]:
+            # secant predictor in delta from this set's last two states
+            (d0, u0, l0), (d1, u1, l1) = hist
+            q = (delta - d1) / (d1 - d0)
+            nt.u, nt.lam = u1 + q * (u1 - u0), l1 + q * (l1 - l0)
+        elif hist is not None:
+            nt.u, nt.lam = hist[-1][1].copy(), hist[-1][2].copy()
+        elif self._state:   # the nearest solved set at its last depth, the new nodes' forces 0
             near = min(self._state, key=lambda q: abs(q - k))
-            nt.u, nt.lam = (x.copy() for x in self._state[near])
+            nt.u, nt.lam = self._state[near][-1][1].copy(), self._state[near][-1][2].copy()
         else:
             nt.u = np.zeros(nt.m)
             nt.lam = np.zeros(nt.n)
@@ -189,7 +195,7 @@ class ExactAdhesiveContact:
             msg = f"exact-area Newton did not converge at a = {self.a_sets[j]:.3g} r"
             if msg not in self.notes:
                 self.notes.append(msg)
-        self._state[k] = (nt.u.copy(), nt.lam.copy())
+        self._state[k] = ((hist or [])[-1:] + [(delta, nt.u.copy(), nt.lam.copy())])
         F, U = nt.outputs()
         wv = nt.u[nt.iw]
         slope = np.abs(np.diff(np.append(wv, 0.0)) / np.diff(np.append(nt.rho, nt.D)))
@@ -235,7 +241,7 @@ class ExactAdhesiveContact:
                 h = (R1 - R0) / da[j] + 0.5 * dK[j] * sj * sj - w * dAc[j]
                 hp = (FR1 - FR0) / da[j] + dK[j] * sj
                 dn = d - h / hp if hp < 0 else d - s_lin[j]
-                if abs(dn - d) <= 1e-12 * max(1.0, abs(d)) or abs(h) <= 1e-12 * w * dAc[j]:
+                if abs(dn - d) <= 1e-10 * max(1.0, abs(d)) or abs(h) <= 1e-10 * w * dAc[j]:
                     ok = True
                     break
                 d = dn
