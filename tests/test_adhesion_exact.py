@@ -272,3 +272,32 @@ def test_simulate_reports_tabor_and_maugis():
     P = -ad["maugis_pull_off_N"] / (np.pi * 0.05 * 20e-9)
     assert 1.55 < P < 2.0
     assert any("Tabor parameter" in x for x in out["warnings"])
+
+
+# ---------------------------------------------------------------- Maugis-Dugdale cohesive zone
+def test_cohesive_zone_fem_is_maugis_at_t0():
+    """The cohesive-zone FEM (afmfit.fem.cohesive) at t = 0 against Maugis (1992), w = 1e-4
+    E* r (pull-off radii <= 0.07 r, where the sphere is the paraboloid to ~0.5 %): at
+    lambda = 1 the force-control pull-off within 2 % (measured 0.9 % on level 2, 2.1 % on
+    level 0) and the zone's outer radius c/a within 2 % of Maugis' m at a/r <= 0.1; at
+    lambda = 100 the zone is below the element size and the FEM falls back on JKR's edge
+    (its pull-off within 0.5 % of Maugis', which is JKR's there; measured 1e-3)."""
+    from afmfit.fem.cohesive import CohesiveContact, dugdale_stress
+
+    w = 1e-4
+    fine = get_model(SolverSettings(nu=0.5, **dict(LEVEL2, h_min=1.5e-3)))
+    s0 = dugdale_stress(1.0, w)
+    assert RA.maugis_parameter(1, 1, w, s0) == pytest.approx(1.0, rel=1e-12)
+    cc = CohesiveContact.from_model(fine, 0.0, w, s0, a_max=0.25)
+    assert cc.pull_off()[0] / RA.maugis_dugdale_pull_off_force(1, 1, w, s0) == pytest.approx(
+        1, abs=2e-2)
+    sel = cc.a_pairs <= 0.1
+    K = 4.0 / 3.0
+    A = cc.a_pairs[sel] / np.cbrt(np.pi * w / K)
+    m_ref = np.array([RA._md_m(x, 1.0)[0] for x in A])
+    np.testing.assert_allclose(cc.zone_pairs[sel] / cc.a_pairs[sel], m_ref, rtol=2e-2)
+    s0 = dugdale_stress(100.0, w)
+    cc = CohesiveContact.from_model(get_model(SolverSettings(nu=0.5, **LEVEL0)), 0.0, w, s0,
+                                    a_max=0.25)
+    assert cc.pull_off()[0] / RA.maugis_dugdale_pull_off_force(1, 1, w, s0) == pytest.approx(
+        1, abs=5e-3)

@@ -13,6 +13,8 @@ Modules, one concept each:
   the exact piecewise-linear path in delta); exact_area: the exact-area Newton solver;
 - adhesion: adhesive (JKR-type) frictionless contact with linearised tension, from the
   nested tied-node sets (both branches, parameterised by the contact radius);
+  adhesion_exact: the same with the exact surface area (w on the cap area);
+  cohesive: a Maugis-Dugdale cohesive zone (adhesion of finite range) on the same sets;
 - solve: `SolverSettings` and `IndentationModel` (mesh, condensation, sweeps in delta), the
   public entry point (`get_model` caches one per settings).
 """

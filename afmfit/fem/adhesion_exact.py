@@ -27,6 +27,10 @@ from .exact_area import ExactAreaNewton
 from .surface import _DN, _N, _WQ, element_nodes
 
 
+class NoStateError(ValueError):
+    """No state of a node set at this depth (a remainder cannot be evaluated there)."""
+
+
 def cap_area(a):
     """True contact area of the unit sphere at contact radius a: 2 pi (1 - sqrt(1 - a^2))."""
     a = np.asarray(a, dtype=float)
@@ -163,6 +167,7 @@ class ExactAdhesiveContact:
         self.penetration = 0.0
         self.notes: list[str] = []
         self._solve_pairs()
+        self.newton_iterations = self.newton.iterations
         self._interpolants()
 
     @classmethod
@@ -207,6 +212,21 @@ class ExactAdhesiveContact:
                                    float(-(wv[free] + nt.g[free] - delta).min()))
         return U, F
 
+    def area_rate(self, a):
+        """dA_c/da of the area w is released on: the cap, 2 pi a/sqrt(1 - a^2)."""
+        return 2.0 * np.pi * a / np.sqrt(1.0 - a * a)
+
+    def start_depth(self, am):
+        """Starting depths of the pair iterations at the mid-radii am, or None (the
+        linearised offset shifted as the previous pair's answer)."""
+        return None
+
+    def remainder(self, j: int, d: float) -> tuple[float, float]:
+        """(R, F^R): energy and force of set j at depth d minus their linearised values."""
+        U, F = self.solve_set(j, d)
+        return (U - (0.5 * self.K[j] * d * d - self.b[j] * d + self.c[j]),
+                F - (self.K[j] * d - self.b[j]))
+
     def _solve_pairs(self) -> None:
         """The Griffith condition between adjacent sets, with the linear part taken smooth.
 
@@ -221,26 +241,34 @@ class ExactAdhesiveContact:
         am = 0.5 * (a[:-1] + a[1:])
         da = np.diff(a)
         dK, d1 = lin.dK(am), lin.delta1(am)
-        dAc = 2.0 * np.pi * am / np.sqrt(1.0 - am * am)       # dA_c/da
+        dAc = self.area_rate(am)
         npair = am.size
         d_ex, F_ex, U_ex = (np.empty(npair) for _ in range(3))
-
-        def remainder(j, d):
-            U, F = self.solve_set(j, d)
-            return (U - (0.5 * self.K[j] * d * d - self.b[j] * d + self.c[j]),
-                    F - (self.K[j] * d - self.b[j]))
-
+        remainder = self.remainder
         s_lin = np.sqrt(2.0 * w * dAc / dK)      # the linear offset with the cap area
+        guess = self.start_depth(am)
         for j in range(npair):
-            d = d1[j] - s_lin[j] if j == 0 else d_ex[j - 1] + (
-                (d1[j] - s_lin[j]) - (d1[j - 1] - s_lin[j - 1]))
+            if guess is not None:
+                d = guess[j]
+            else:
+                d = d1[j] - s_lin[j] if j == 0 else d_ex[j - 1] + (
+                    (d1[j] - s_lin[j]) - (d1[j - 1] - s_lin[j - 1]))
             ok = False
             for _ in range(40):
-                (R0, FR0), (R1, FR1) = remainder(j, d), remainder(j + 1, d)
+                try:
+                    (R0, FR0), (R1, FR1) = remainder(j, d), remainder(j + 1, d)
+                except NoStateError:      # too deep for a state to exist: pull the tip up
+                    d -= s_lin[j]
+                    continue
                 sj = d - d1[j]
                 h = (R1 - R0) / da[j] + 0.5 * dK[j] * sj * sj - w * dAc[j]
                 hp = (FR1 - FR0) / da[j] + dK[j] * sj
-                dn = d - h / hp if hp < 0 else d - s_lin[j]
+                if hp < 0:
+                    dn = d - h / hp
+                elif guess is not None and hp > 0:   # a good start: plain Newton, damped
+                    dn = d - float(np.clip(h / hp, -s_lin[j], s_lin[j]))
+                else:
+                    dn = d - s_lin[j]
                 if abs(dn - d) <= 1e-10 * max(1.0, abs(d)) or abs(h) <= 1e-10 * w * dAc[j]:
                     ok = True
                     break
@@ -253,7 +281,6 @@ class ExactAdhesiveContact:
         self.a_pairs = am
         self.delta_pairs, self.force_pairs, self.energy_pairs = d_ex, F_ex, U_ex
         self.lin_delta_pairs, self.lin_force_pairs = lin.curve(am, w)
-        self.newton_iterations = self.newton.iterations
 
     def _interpolants(self) -> None:
         from scipy.interpolate import CubicSpline
