@@ -32,12 +32,18 @@ With --exact, the exact-area adhesive mode (afmfit.fem.adhesion_exact) instead, 
   tau = 0.0015) at w/t = 0.1, 1 and 3: P/(pi w r) of the exact-area and the linearised modes,
   Hui's omega, the pull-off radius and the largest surface slope, on two levels.
 
+With --cohesive, the Maugis-Dugdale cohesive-zone FEM (afmfit.fem.cohesive) at t = 0 against
+Maugis (1992): the force-control pull-off per lambda (w = 1e-4 E* r) on the given levels
+(h_min = 1.5e-3 r), the zone's outer radius at the pull-off, the dropped pairs and the time.
+
 Run (single-threaded BLAS, as the results in benchmarks/results were taken):
 
     OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 PYTHONPATH=. python benchmarks/adhesion_accuracy.py \
         --levels 0 1 2 3 4 5 > benchmarks/results/adhesion_accuracy.txt
     OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 PYTHONPATH=. python benchmarks/adhesion_accuracy.py \
         --exact --levels 0 1 2 3 > benchmarks/results/adhesion_exact_accuracy.txt
+    OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 PYTHONPATH=. python benchmarks/adhesion_accuracy.py \
+        --cohesive --levels 2 4 > benchmarks/results/adhesion_cohesive_accuracy.txt
 
 Dimensionless: r = 1, E* = 1, tau = t/(r E*), w in E* r, forces in E* r^2. Wall times are of a
 shared 2-core machine and vary with its load.
@@ -225,13 +231,45 @@ def main_exact(levels) -> None:
               f"{P / Pl:7.4f} {sl:9.2f} {sec:6.2f}", flush=True)
 
 
+def main_cohesive(levels) -> None:
+    from afmfit.fem.cohesive import CohesiveContact, dugdale_stress
+
+    w = 1e-4
+    print(f"# Maugis-Dugdale cohesive-zone FEM at t = 0, w = {w:g} E* r, nu = 0.5, "
+          f"h_min = {H_MIN:g} r: force-control pull-off P/(pi w r) vs Maugis (1992)")
+    print("lambda  Maugis   " + "  ".join(f"P(L{lv})    err      c/a   drop  s    "
+                                         for lv in levels))
+    models = {lv: IndentationModel(settings(lv)) for lv in levels}
+    for lam in (0.1, 0.3, 0.5, 1.0, 2.0, 3.0, 10.0, 100.0):
+        s0 = dugdale_stress(lam, w)
+        P_ref = -refa.maugis_dugdale_pull_off_force(1, 1, w, s0) / (np.pi * w)
+        cells = []
+        for model in models.values():
+            t0 = time.perf_counter()
+            try:
+                cc = CohesiveContact.from_model(model, 0.0, w, s0, a_max=0.25)
+                F, _, a = cc.pull_off()
+                P = -F / (np.pi * w)
+                c = float(np.interp(a, cc.a_pairs, cc.zone_pairs)) / a
+                cells.append(f"{P:8.4f} {P / P_ref - 1:+8.1e} {c:6.3f} {len(cc.notes):4d} "
+                             f"{time.perf_counter() - t0:5.1f}")
+            except ValueError as exc:
+                cells.append(f"failed: {str(exc)[:40]}")
+        print(f"{lam:6.3g} {P_ref:8.4f}  " + "  ".join(cells), flush=True)
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--levels", type=int, nargs="+", default=[0, 1, 2, 3])
     p.add_argument("--omega-level", type=int, default=2)
     p.add_argument("--exact", action="store_true",
                    help="the exact-area adhesive mode's study instead")
+    p.add_argument("--cohesive", action="store_true",
+                   help="the Maugis-Dugdale cohesive-zone FEM's study instead")
     args = p.parse_args()
+    if args.cohesive:
+        main_cohesive(args.levels)
+        return
     if args.exact:
         main_exact(args.levels)
         return
