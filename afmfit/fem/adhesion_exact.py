@@ -129,17 +129,32 @@ class ExactAdhesiveContact:
     """Adhesive curve of one mesh, one tau and one w with the exact surface area.
 
     Build with `ExactAdhesiveContact.from_model(model, tau, w)`. Units of r, E* r^2, w in E* r.
-    The curve is known at the mid-radii of adjacent node sets in [a_min, a_max] (`a_pairs`) and
-    interpolated between them (cubic, in log a).
+    The curve is known at the mid-radii of adjacent node sets in [a_min, a_max] (`a_pairs`);
+    `curve` adds the difference to the linearised mode, interpolated (cubic in log a), to the
+    linearised mode's smooth curve.
+
+    Parameters
+    ----------
+    lin : AdhesiveContact
+        The linearised mode of the mesh and tau (its node sets and smoothed radii are used).
+    model : IndentationModel
+        The frictionless model `lin` was built from.
+    w : float
+        Work of adhesion w_SI/(E* r), > 0.
+    tol, max_iter : float, int
+        Newton tolerance and iterations of each fixed-set solve.
 
     Attributes
     ----------
     lin : AdhesiveContact
         The linearised mode on the same mesh and tau.
-    a_pairs, delta_pairs, force_pairs : ndarray
-        The exact-area discrete curve (contact radius, depth, force) at the set pairs.
+    a_pairs, delta_pairs, force_pairs, energy_pairs : ndarray
+        The exact-area discrete curve (contact radius, depth, force, stored energy U) at the
+        set pairs.
     lin_delta_pairs, lin_force_pairs : ndarray
-        The linearised discrete curve of the same pairs.
+        The linearised mode's curve at the same radii.
+    notes : list of str
+        Fixed-set or Griffith iterations that did not converge.
     newton_iterations : int
         Newton iterations spent (all fixed-set solves).
     max_slope : float
