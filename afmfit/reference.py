@@ -16,16 +16,25 @@ References
 [Johnson] K.L. Johnson, Contact Mechanics (CUP 1985), sec. 3.9 and 4.2 (surface profile
     outside a Hertz contact).
 
-Adhesive contact (JKR, the liquid-like limit): :mod:`afmfit.reference_adhesion`.
+Adhesive contact (JKR, the liquid-like limit): :mod:`afmfit.reference_adhesion`; the seed's
+power law (eq. 2) and its b(tau) relation (eq. 3): :mod:`afmfit.reference_powerlaw`.
 """
 
 from __future__ import annotations
 
 import functools
 from collections.abc import Callable
-from typing import NamedTuple
 
 import numpy as np
+
+from .reference_powerlaw import (  # noqa: F401 - re-exported: reference.powerlaw_fit etc.
+    SEED_EQ3,
+    PowerLawFit,
+    canonical_powerlaw,
+    powerlaw_fit,
+    seed_eq3_b,
+    seed_eq3_tau,
+)
 
 __all__ = [
     "reduced_modulus",
@@ -492,103 +501,3 @@ def tension_first_order_force(delta, r, E_star, t):
     """
     delta = np.asarray(delta, dtype=float)
     return hertz_force(delta, r, E_star) + 2.0 * np.pi * tension_c0() * t * delta
-
-
-# --------------------------------------------------------------------------------------
-# canonical power-law fit, [Seed] eq. 2
-# --------------------------------------------------------------------------------------
-class PowerLawFit(NamedTuple):
-    """Result of ``F = a delta^b``: a [N m^-b], b [-] and their standard errors."""
-
-    a: float
-    b: float
-    se_a: float
-    se_b: float
-
-
-def powerlaw_fit(delta, force) -> PowerLawFit:
-    """Unweighted least-squares fit of ``F = a delta^b`` ([Seed] eq. 2) in linear space.
-
-    Fitted in scaled variables (delta/max delta, F/max|F|) from a log-log initial guess;
-    standard errors from the Jacobian with residual variance RSS/(n-2) (as curve_fit).
-    """
-    delta = np.asarray(delta, dtype=float).ravel()
-    force = np.asarray(force, dtype=float).ravel()
-    if delta.size != force.size or delta.size < 3:
-        raise ValueError("powerlaw_fit needs >= 3 (delta, force) pairs of equal length")
-    d0 = np.max(delta)
-    f0 = np.max(np.abs(force))
-    x = delta / d0
-    y = force / f0
-    pos = (x > 0) & (y > 0)
-    b_init, ln_a_init = np.polyfit(np.log(x[pos]), np.log(y[pos]), 1)
-    lx = np.log(x)
-
-    def resid(p):
-        return p[0] * x ** p[1] - y
-
-    def jac(p):
-        xb = x ** p[1]
-        return np.column_stack([xb, p[0] * xb * lx])
-
-    from scipy import optimize
-
-    sol = optimize.least_squares(
-        resid, [np.exp(ln_a_init), b_init], jac=jac, method="lm",
-        xtol=1e-15, ftol=1e-15, gtol=1e-15,
-    )
-    A, b = sol.x
-    J = jac(sol.x)
-    dof = max(delta.size - 2, 1)
-    s2 = float(np.sum(sol.fun**2)) / dof
-    cov = s2 * np.linalg.inv(J.T @ J)
-    # a = A f0 d0^-b: propagate the covariance of (A, b)
-    a = A * f0 * d0 ** (-b)
-    g = np.array([f0 * d0 ** (-b), -a * np.log(d0)])
-    var_a = float(g @ cov @ g)
-    return PowerLawFit(
-        a=float(a), b=float(b), se_a=float(np.sqrt(max(var_a, 0.0))),
-        se_b=float(np.sqrt(max(cov[1, 1], 0.0))),
-    )
-
-
-def canonical_powerlaw(force_fn: Callable[[np.ndarray], np.ndarray], r, n=100) -> PowerLawFit:
-    """The canonical fit of the seed: eq. 2 on ``delta = (r/4) k/n``, k = 1..n [Seed] sec. 3.1.
-
-    force_fn maps an array of depths [m] to forces [N].
-    """
-    delta = 0.25 * r * np.arange(1, n + 1) / n
-    return powerlaw_fit(delta, force_fn(delta))
-
-
-# --------------------------------------------------------------------------------------
-# seed eq. 3 (Boltzmann fit of b vs tau)
-# --------------------------------------------------------------------------------------
-SEED_EQ3 = {"tau0": 0.2, "span": 0.41, "b_min": 1.09, "power": 1.15}
-"""Constants of [Seed] eq. 3: tau = tau0 {span/(b - b_min) - 1}^power."""
-
-
-def seed_eq3_tau(b):
-    """Surface stiffness modulus tau = t/(r E*) from the exponent b, [Seed] eq. 3 [-].
-
-    ``tau ~ 0.2 {0.41/(b - 1.09) - 1}^1.15``. Real only for 1.09 < b <= 1.5 (b = 1.5 gives
-    tau = 0, Hertz); NaN outside that range (no solution), no exception.
-    """
-    c = SEED_EQ3
-    b = np.asarray(b, dtype=float)
-    ok = (b > c["b_min"]) & (b <= c["b_min"] + c["span"])
-    bb = np.where(ok, b, c["b_min"] + 0.5 * c["span"])
-    base = np.maximum(c["span"] / (bb - c["b_min"]) - 1.0, 0.0)
-    base = np.where(bb == c["b_min"] + c["span"], 0.0, base)  # exact Hertz end point
-    return np.where(ok, c["tau0"] * base ** c["power"], np.nan)
-
-
-def seed_eq3_b(tau):
-    """Exponent b from tau, inverse of [Seed] eq. 3: ``1.09 + 0.41/(1 + (tau/0.2)^(1/1.15))``.
-
-    Decreases from 1.5 (tau = 0) to 1.09 (tau -> inf); NaN for tau < 0.
-    """
-    c = SEED_EQ3
-    tau = np.asarray(tau, dtype=float)
-    with np.errstate(invalid="ignore"):
-        return c["b_min"] + c["span"] / (1.0 + (tau / c["tau0"]) ** (1.0 / c["power"]))

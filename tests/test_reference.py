@@ -370,6 +370,60 @@ def test_powerlaw_matches_curve_fit_with_noise():
     assert fit.se_b == pytest.approx(np.sqrt(cov[1, 1]), rel=1e-4)
 
 
+def test_powerlaw_fit_reaches_the_least_squares_optimum():
+    """The numpy Levenberg–Marquardt ends where a further Gauss–Newton step moves (a, b) by
+    < 1e-12 relative, with a cost no higher than MINPACK's (which stops on its cost tolerance,
+    up to ~1e-8 relative short in the parameters): a, b agree with least_squares to 1e-7."""
+    rng = np.random.default_rng(3)
+    for noise in (1e-3, 0.05, 0.3):
+        for n in (8, 60, 400):
+            d = np.sort(rng.uniform(0.01, 1.0, n)) * 50e-9
+            b_true = rng.uniform(1.1, 2.4)
+            F = 1e-9 * (d / 50e-9) ** b_true * (1 + noise * rng.standard_normal(n))
+            F += 0.02e-9 * rng.standard_normal(n)
+            fit = R.powerlaw_fit(d, F)
+            x, y = d / d.max(), F / np.abs(F).max()
+            A = fit.a * d.max() ** fit.b / np.abs(F).max()
+            xb = x ** fit.b
+            r = A * xb - y
+            J = np.column_stack([xb, A * xb * np.log(x)])
+            step = np.linalg.solve(J.T @ J, -J.T @ r)
+            assert np.all(np.abs(step) <= 1e-12 * np.abs([A, fit.b]))
+            sol = optimize.least_squares(lambda p, x=x, y=y: p[0] * x ** p[1] - y,
+                                         [A, fit.b * 0.9],
+                                         method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
+            assert r @ r <= np.sum(sol.fun ** 2) * (1 + 1e-14)
+            assert fit.b == pytest.approx(sol.x[1], rel=1e-7)
+            assert A == pytest.approx(sol.x[0], rel=1e-7)
+
+
+def test_levenberg_marquardt_ends_when_no_step_is_accepted_any_more():
+    """A cost that never reaches its minimum (r = e^p: every Gauss–Newton step is -1) and then
+    turns non-finite: the loop ends (once Gauss–Newton, λ = 0, took over, a rejected step
+    must raise λ again) and returns the last good parameters."""
+    from afmfit.reference_powerlaw import _levenberg_marquardt
+
+    calls = []
+
+    def resid(p):
+        calls.append(1)
+        assert len(calls) < 10_000, "the loop does not end"
+        return np.array([np.exp(p[0]) if len(calls) < 40 else np.inf])
+
+    p = _levenberg_marquardt(resid, lambda p: np.array([[np.exp(p[0])]]), [0.0])
+    assert p is not None and np.isfinite(p[0]) and p[0] < -10
+
+
+def test_powerlaw_fit_does_not_import_scipy_optimize():
+    import subprocess
+    import sys
+
+    code = ("import sys, numpy as np; from afmfit import reference as R; "
+            "d = np.linspace(1, 50, 50) * 1e-9; R.powerlaw_fit(d, 1e-3 * d ** 1.4); "
+            "sys.exit('scipy.optimize' in sys.modules)")
+    assert subprocess.run([sys.executable, "-c", code]).returncode == 0
+
+
 # ---------------------------------------------------------------- seed eq. 3
 def test_seed_eq3_round_trip():
     tau = np.logspace(-4, 3, 50)

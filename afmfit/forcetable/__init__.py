@@ -39,6 +39,7 @@ from .analytic import (
     _HERMITE,
     _horner,
     _membrane_log_ratio_grad,
+    not_a_knot_slopes,
     sneddon_log_ratio,
 )
 
@@ -115,6 +116,7 @@ class ForceTable:
         self._lt = np.log(self.tau)
         self._ld = np.log(self.delta)
         self._slices_cache: dict = {}
+        self._slopes = None     # (D_tau, D_delta) of not_a_knot_slopes, for the cells
 
     @classmethod
     def default(cls) -> ForceTable:
@@ -176,6 +178,8 @@ class ForceTable:
         return [(by_nu[lo], 1.0 - w), (by_nu[hi], w)]
 
     def _spline(self, sl: TableSlice):
+        """FITPACK's interpolating bicubic spline of a slice: the reference the cells are
+        checked against (tests, benchmarks/table_speed.py); fitting never calls it."""
         if sl._spline is None:
             from scipy.interpolate import RectBivariateSpline
 
@@ -185,18 +189,23 @@ class ForceTable:
     def _cells(self, sl: TableSlice) -> np.ndarray:
         """Bicubic coefficients of the spline on every grid cell, (n_tau-1, n_delta-1, 4, 4).
 
-        Each grid cell lies inside one polynomial piece of the spline, so the bicubic Hermite
-        interpolant of its corner values and derivatives (f, f_tau, f_delta, f_tau_delta, in
-        the logarithms) *is* the spline there (tests/test_forcetable.py: to 1e-12). Evaluating it
-        costs a few array operations per point instead of a FITPACK call.
+        Each grid cell lies inside one polynomial piece of the interpolating bicubic spline
+        (not-a-knot, as FITPACK's), so the bicubic Hermite interpolant of its corner values and
+        derivatives (f, f_tau, f_delta, f_tau_delta, in the logarithms; the derivatives from
+        :func:`not_a_knot_slopes`, numpy only) *is* the spline there (tests/test_forcetable.py:
+        to 1e-10 of ``RectBivariateSpline``). Evaluating it costs a few array operations per
+        point instead of a FITPACK call, and reading a table never imports scipy.
         """
         if sl._cells is None:
-            spl = self._spline(sl)
+            if self._slopes is None:
+                self._slopes = (not_a_knot_slopes(self._lt), not_a_knot_slopes(self._ld))
+            Dx, Dy = self._slopes
             X, Y = self._lt, self._ld
             hx = np.diff(X)[:, None]
             hy = np.diff(Y)[None, :]
-            f, fx = spl(X, Y), spl(X, Y, dx=1)
-            fy, fxy = spl(X, Y, dy=1), spl(X, Y, dx=1, dy=1)
+            f = sl.log_ratio
+            fx = Dx @ f
+            fy, fxy = f @ Dy.T, fx @ Dy.T
             F = np.empty((X.size - 1, Y.size - 1, 4, 4))
             for a, (ia, sa) in enumerate(((0, 0), (1, 0), (0, 1), (1, 1))):
                 for b, (jb, sb) in enumerate(((0, 0), (1, 0), (0, 1), (1, 1))):
@@ -355,16 +364,17 @@ class ForceTable:
         return L, Lt, Ld
 
     def _slice_log_ratio(self, sl, d, t):
-        spl = self._spline(sl)
         out = np.empty(d.shape)
         ld = np.log(np.clip(d, self.delta[0], None))
         inside = (t >= self.tau[0]) & (t <= self.tau[-1])
         if np.any(inside):
-            out[inside] = spl.ev(np.log(t[inside]), ld[inside])
+            # on the grid, and below delta_min ln R extended linearly in ln delta (power law)
+            out[inside] = self._cell_grad(sl, np.log(t[inside]),
+                                          np.log(np.maximum(d[inside], 1e-300)))[0]
         low = t < self.tau[0]
         if np.any(low):
             # first-order in tau: R = 1 + tau S1(delta), S1 from the first column
-            r0 = np.exp(spl.ev(np.full(low.sum(), self._lt[0]), ld[low]))
+            r0 = np.exp(self._cell_grad(sl, np.full(low.sum(), self._lt[0]), ld[low])[0])
             s1 = (r0 - 1.0) / self.tau[0]
             share = t[low] * s1
             bad = SECOND_ORDER_C2 * share ** 2 > self.accuracy
@@ -377,13 +387,6 @@ class ForceTable:
         high = t > self.tau[-1]
         if np.any(high):
             out[high] = self._membrane(d[high], t[high])[0]
-        below = d < self.delta[0]
-        if np.any(below & inside):
-            # below the shallowest depth: extend ln R linearly in ln delta (power law)
-            b_in = below & inside
-            lt = np.log(t[b_in])
-            slope = spl.ev(lt, np.full(b_in.sum(), self._ld[0]), dy=1)
-            out[b_in] += slope * (np.log(np.maximum(d[b_in], 1e-300)) - self._ld[0])
         return out
 
     def _membrane(self, dd, tt):

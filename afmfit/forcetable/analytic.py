@@ -1,4 +1,5 @@
-"""The force table's analytic parts: Sneddon's log ratio, the membrane edge, Hermite cubics.
+"""The force table's analytic parts: Sneddon's log ratio, the membrane edge, Hermite cubics
+and the slopes of the not-a-knot cubic interpolant.
 
 :func:`sneddon_log_ratio` is S = ln(F_Sneddon / F_Hertz) (the table stores ln(F/F_Sneddon), so
 the force is F_Hertz exp(S + table)); :func:`_membrane_log_ratio_grad` is the membrane-dominated
@@ -16,6 +17,45 @@ from .. import reference as ref
 #: cubic Hermite basis: p(s) = [1, s, s^2, s^3] . HERMITE . [p0, p1, h p0', h p1'], s in [0, 1]
 _HERMITE = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0],
                      [-3.0, 3.0, -2.0, -1.0], [2.0, -2.0, 1.0, 1.0]])
+
+
+def not_a_knot_slopes(x) -> np.ndarray:
+    """Slopes at the nodes of the not-a-knot cubic interpolant on the nodes `x`, as a matrix.
+
+    The interpolating cubic spline with interior knots ``x[2:-2]`` (FITPACK's choice for an
+    interpolating ``RectBivariateSpline``, i.e. not-a-knot ends) has slopes ``m = D @ y`` at
+    the nodes for values ``y``. On a grid the tensor-product spline's derivatives are then
+    ``D_x @ f``, ``f @ D_y.T`` and ``D_x @ f @ D_y.T`` (the table's cells, no FITPACK call).
+
+    Parameters
+    ----------
+    x : ndarray, shape (n,)
+        Increasing nodes, n >= 4.
+
+    Returns
+    -------
+    D : ndarray, shape (n, n)
+    """
+    x = np.asarray(x, dtype=float)
+    n = x.size
+    h = np.diff(x)
+    i = np.arange(1, n - 1)
+    S = np.zeros((n - 1, n))                       # divided differences s = S @ y
+    S[np.arange(n - 1), np.arange(n - 1)] = -1.0 / h
+    S[np.arange(n - 1), np.arange(1, n)] = 1.0 / h
+    A = np.zeros((n, n))
+    B = np.zeros((n, n))
+    # C2 continuity at the interior nodes
+    A[i, i - 1], A[i, i], A[i, i + 1] = h[1:], 2.0 * (h[:-1] + h[1:]), h[:-1]
+    B[i] = 3.0 * (h[1:, None] * S[:-1] + h[:-1, None] * S[1:])
+    # not-a-knot: C3 at the second and the second-to-last node
+    d = x[2] - x[0]
+    A[0, 0], A[0, 1] = h[1], d
+    B[0] = ((h[0] + 2.0 * d) * h[1] * S[0] + h[0] ** 2 * S[1]) / d
+    d = x[-1] - x[-3]
+    A[-1, -1], A[-1, -2] = h[-2], d
+    B[-1] = (h[-1] ** 2 * S[-2] + (2.0 * d + h[-1]) * h[-2] * S[-1]) / d
+    return np.linalg.solve(A, B)
 
 
 def _horner(c, u):
