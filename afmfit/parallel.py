@@ -46,12 +46,15 @@ def pin_blas_threads() -> None:
 def one_blas_thread():
     """One BLAS thread inside the block, in this process: the in-process fit then does the
     same arithmetic as the pinned workers, so rows are bitwise the same for every --jobs and
-    --dask (a two-thread BLAS sums in another order: ~1 ulp apart). Best effort."""
-    try:
-        import scipy.linalg  # noqa: F401
-        from threadpoolctl import threadpool_limits
-    except Exception:  # noqa: BLE001 - best effort
-        yield
-        return
-    with threadpool_limits(1):
-        yield
+    --dask (a two-thread BLAS sums in another order: ~1 ulp apart). The libraries loaded
+    already are pinned (threadpoolctl), and *_NUM_THREADS=1 sizes those loaded inside the
+    block (scipy's, should a fit import it), so a fit that needs only numpy never imports
+    scipy.linalg for this. Best effort."""
+    with single_blas_thread_env():
+        try:
+            from threadpoolctl import threadpool_limits
+        except Exception:  # noqa: BLE001 - best effort
+            yield
+            return
+        with threadpool_limits(1):
+            yield
