@@ -1,7 +1,9 @@
 """The journal of a batch fit: finished work written as it completes, so that nothing is lost.
 
 ``afmfit fit ... --out results.csv`` appends every finished unit of work (a file, or one curve
-of a file) to ``results.csv.journal`` as one JSON line, flushed and synced; the CSV itself
+of a file) to ``results.csv.journal`` as one JSON line, flushed at once (a killed process loses
+nothing) and synced to disk at most once per :data:`SYNC_INTERVAL_S` (an fsync costs about as
+much as fitting a small curve); the CSV itself
 appears atomically when the batch is complete, and the journal is then removed. An interrupted
 batch (Ctrl-C, a killed client, lost workers) leaves the journal; ``--resume`` reads it back and
 fits only what is missing. The journal's first line records the batch's settings and paths:
@@ -11,7 +13,9 @@ resuming with other ones is refused, since the rows would not belong together.
 from __future__ import annotations
 
 import json
+import math
 import os
+import time
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +23,9 @@ from .errors import InputError
 
 FORMAT = "afmfit-fit-journal"
 VERSION = 1
+#: least seconds between two syncs of the journal to disk (the records in between are written
+#: and flushed: only a crash of the machine itself can lose them)
+SYNC_INTERVAL_S = 1.0
 
 
 def journal_path(out) -> Path:
@@ -45,6 +52,7 @@ class Journal:
         self.path = Path(path)
         self.fingerprint = json.loads(json.dumps(fingerprint))
         self.done: dict[str, list[dict]] = {}
+        self._synced = -math.inf        # time.monotonic() of the last fsync
         if self.path.exists():
             if not resume:
                 raise InputError(f"{self.path} holds an interrupted batch: rerun with --resume "
@@ -89,14 +97,18 @@ class Journal:
         with open(self.path, "ab") as fh:
             fh.write(data)
             fh.flush()
-            os.fsync(fh.fileno())
+            now = time.monotonic()
+            if now - self._synced >= SYNC_INTERVAL_S:
+                os.fsync(fh.fileno())
+                self._synced = now
 
     def get(self, unit: str) -> list[dict] | None:
         """The rows of a finished unit, or None."""
         return self.done.get(unit)
 
     def record(self, unit: str, rows: list[dict]) -> None:
-        """Write a finished unit (durable before this returns)."""
+        """Write a finished unit: in the file before this returns (a killed process loses
+        nothing); synced to disk with it when the last sync is :data:`SYNC_INTERVAL_S` old."""
         self._append({"unit": unit, "rows": rows})  # not kept here: memory stays flat
 
     def remove(self) -> None:
