@@ -34,7 +34,8 @@ LAYERS = {
     "afmfit.forcetable": 3, "afmfit.scene": 3,
     "afmfit.curves": 3, "afmfit.simulation": 3, "afmfit.synthetic": 3,
     "afmfit.fem": 2,
-    "afmfit.reference": 1, "afmfit.reference_adhesion": 1, "afmfit.tip": 1,
+    "afmfit.reference": 1, "afmfit.reference_adhesion": 1, "afmfit.reference_powerlaw": 1,
+    "afmfit.tip": 1,
     # support: importable from everywhere; the root only for __version__ (it is a lazy facade)
     "afmfit": 0, "afmfit.errors": 0, "afmfit.atomic": 0, "afmfit.parallel": 0,
     "afmfit.journal": 0, "afmfit.dask_client": 0,
@@ -299,6 +300,55 @@ def test_fit_command_imports_no_fem():
     assert starts, f"none of {FIT_COMMAND} exists: point FIT_COMMAND at the fit command"
     bad = _inside(_closure(starts, top_level_only=True), NO_FEM)
     assert not bad, f"importing the fit command imports {bad}"
+
+
+#: what ``afmfit --help`` and ``afmfit fit`` on one CSV curve must not import at run time
+#: (the command runs in a subprocess; sys.modules read at exit): the fit needs numpy, click,
+#: h5py for the force table, threadpoolctl, and scipy.special for the Student-t quantile only
+HEAVY_AT_RUN = ("scipy.optimize", "scipy.interpolate", "scipy.linalg", "scipy.sparse",
+                "scipy.integrate", "pandas", "matplotlib", "tqdm", "afmformats", "skfem",
+                "dask", "distributed")
+ROOT = PKG.parent
+
+
+def _run_and_list_modules(*args: str) -> set[str]:
+    """The modules loaded by ``python -m afmfit ARGS``, read when the process exits."""
+    import subprocess
+    import sys
+
+    code = ("import atexit, runpy, sys\n"
+            "atexit.register(lambda: print('MODULES', ' '.join(sorted(sys.modules))))\n"
+            f"sys.argv = ['afmfit'] + {list(args)!r}\n"
+            "runpy.run_module('afmfit', run_name='__main__')\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=ROOT)
+    line = [ln for ln in out.stdout.splitlines() if ln.startswith("MODULES ")]
+    assert out.returncode == 0 and line, out.stdout[-2000:] + out.stderr[-2000:]
+    return set(line[-1].split()[1:])
+
+
+def test_help_imports_nothing_heavy():
+    """``afmfit --help`` not even numpy; ``fit --help`` lists the registries' names (onset
+    methods, force models: numpy) but nothing of scipy and no h5py."""
+    mods = _run_and_list_modules("--help")
+    bad = sorted(m for m in mods if m.split(".")[0] in ("numpy", "scipy", "h5py"))
+    assert not bad, f"afmfit --help imports {bad}"
+    mods = _run_and_list_modules("fit", "--help")
+    bad = sorted(m for m in mods if m.split(".")[0] in ("scipy", "h5py")
+                 or _inside({m}, HEAVY_AT_RUN))
+    assert not bad, f"afmfit fit --help imports {bad}"
+
+
+@pytest.mark.skipif(not (PKG / "data" / "afmfit_default_table.h5").exists(),
+                    reason="the shipped force table is missing")
+def test_fit_on_a_csv_curve_imports_only_what_it_uses(tmp_path):
+    """The default fit (table model, onset fitted, sensitivity on) of one CSV curve."""
+    out = tmp_path / "rows.csv"
+    mods = _run_and_list_modules("fit", "sample_curves/pdms_sharp_tip.csv", "--r", "50e-9",
+                                 "--t", "4.333e-3", "--out", str(out))
+    assert out.exists() and "numpy" in mods and "h5py" in mods   # it did fit, with the table
+    bad = sorted(m for m in mods if _inside({m}, HEAVY_AT_RUN))
+    assert not bad, f"afmfit fit on a CSV curve imports {bad}"
 
 
 def test_matplotlib_only_in_the_drawing_leaves():
