@@ -43,19 +43,30 @@ def not_a_knot_slopes(x) -> np.ndarray:
     S = np.zeros((n - 1, n))                       # divided differences s = S @ y
     S[np.arange(n - 1), np.arange(n - 1)] = -1.0 / h
     S[np.arange(n - 1), np.arange(1, n)] = 1.0 / h
-    A = np.zeros((n, n))
+    # the tridiagonal system A m = B y: sub-diagonal lo, diagonal di, super-diagonal up
+    lo, di, up = np.zeros(n), np.zeros(n), np.zeros(n)
     B = np.zeros((n, n))
     # C2 continuity at the interior nodes
-    A[i, i - 1], A[i, i], A[i, i + 1] = h[1:], 2.0 * (h[:-1] + h[1:]), h[:-1]
+    lo[i], di[i], up[i] = h[1:], 2.0 * (h[:-1] + h[1:]), h[:-1]
     B[i] = 3.0 * (h[1:, None] * S[:-1] + h[:-1, None] * S[1:])
     # not-a-knot: C3 at the second and the second-to-last node
     d = x[2] - x[0]
-    A[0, 0], A[0, 1] = h[1], d
+    di[0], up[0] = h[1], d
     B[0] = ((h[0] + 2.0 * d) * h[1] * S[0] + h[0] ** 2 * S[1]) / d
     d = x[-1] - x[-3]
-    A[-1, -1], A[-1, -2] = h[-2], d
+    di[-1], lo[-1] = h[-2], d
     B[-1] = (h[-1] ** 2 * S[-2] + (2.0 * d + h[-1]) * h[-2] * S[-1]) / d
-    return np.linalg.solve(A, B)
+    # Thomas' algorithm, row by row: no LAPACK call (a first multi-threaded BLAS call costs
+    # 0.1 s on a loaded machine, more than the whole fit of a curve)
+    for k in range(1, n):
+        w = lo[k] / di[k - 1]
+        di[k] -= w * up[k - 1]
+        B[k] -= w * B[k - 1]
+    B[-1] /= di[-1]
+    for k in range(n - 2, -1, -1):
+        B[k] -= up[k] * B[k + 1]
+        B[k] /= di[k]
+    return B
 
 
 def _horner(c, u):
