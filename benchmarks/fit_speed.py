@@ -64,6 +64,7 @@ def env1() -> dict:
     env = dict(os.environ)
     for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         env[v] = "1"
+    env.pop("PYTHONDONTWRITEBYTECODE", None)  # an installed package has its bytecode
     return env
 
 

@@ -15,6 +15,11 @@ one whole process (start-up included), median of `--repeat` runs, interleaved:
 Printed: wall time, curves/s, the ratio afmfit/nanite in curves/s (target >= 10), and the
 median Hertz E of each (the same paraboloid model; afmfit's preprocessing is its own, so the
 two differ by the preprocessing, which tests/test_golden_jpk.py compares with JPK's own value).
+Then the same on one copy, so that each tool's start-up (one curve's run minus a curve) and its
+throughput after start-up ((N-curve run - one-curve run) / (N - 1)) are printed and compared
+too, with the floor ``python -c "import numpy, scipy.optimize"`` for scale. Both tools run with
+bytecode written (PYTHONDONTWRITEBYTECODE unset, one warm-up run each), as installed packages
+have it.
 """
 
 from __future__ import annotations
@@ -57,7 +62,15 @@ def _env() -> dict:
     env = dict(os.environ)
     for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         env[v] = "1"
+    env.pop("PYTHONDONTWRITEBYTECODE", None)  # an installed package has its bytecode
     return env
+
+
+def run_floor() -> float:
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-c", "import numpy, scipy.optimize"], check=True,
+                   env=_env())
+    return time.perf_counter() - t0
 
 
 def run_afmfit(folder: Path, out: Path) -> tuple[float, list[float]]:
@@ -94,18 +107,27 @@ def main(argv=None) -> int:
              f"# {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {os.cpu_count()} cores, "
              f"load average {os.getloadavg()[0]:.2f} at start; nanite {nanite.__version__}",
              f"# {a.n} copies of {SPOT3.name}; median of {a.repeat} whole-process runs"]
+    runners = {"afmfit": lambda f, tmp: run_afmfit(f, Path(tmp) / "rows.csv"),
+               "nanite": lambda f, tmp: run_nanite(f)}
     with tempfile.TemporaryDirectory() as tmp:
-        folder = Path(tmp) / "curves"
+        folder, one = Path(tmp) / "curves", Path(tmp) / "one"
         folder.mkdir()
+        one.mkdir()
         for i in range(a.n):
             shutil.copy(SPOT3, folder / f"c{i:04d}.jpk-force")
+        shutil.copy(SPOT3, one / "c0000.jpk-force")
+        for k in runners:   # warm-up: bytecode written, files in the page cache
+            runners[k](one, tmp)
         times = {"afmfit": [], "nanite": []}
+        times_one = {"afmfit": [], "nanite": []}
+        floor = []
         es = {}
         for _ in range(a.repeat):
-            w, es["afmfit"] = run_afmfit(folder, Path(tmp) / "rows.csv")
-            times["afmfit"].append(w)
-            w, es["nanite"] = run_nanite(folder)
-            times["nanite"].append(w)
+            for k, run in runners.items():
+                w, es[k] = run(folder, tmp)
+                times[k].append(w)
+                times_one[k].append(run(one, tmp)[0])
+            floor.append(run_floor())
     rate = {k: a.n / statistics.median(v) for k, v in times.items()}
     lines.append(f"{'tool':>8} {'median (s)':>11} {'runs (s)':>24} {'curves/s':>9} "
                  f"{'median Hertz E (Pa)':>20}")
@@ -113,8 +135,19 @@ def main(argv=None) -> int:
         runs = ", ".join(f"{x:.2f}" for x in times[k])
         lines.append(f"{k:>8} {statistics.median(times[k]):>11.2f} {runs:>24} {rate[k]:>9.1f} "
                      f"{statistics.median(es[k]):>20.6g}")
-    lines.append(f"ratio afmfit/nanite (curves/s): {rate['afmfit'] / rate['nanite']:.2f} "
-                 "(target >= 10)")
+    lines.append(f"ratio afmfit/nanite (curves/s, whole process): "
+                 f"{rate['afmfit'] / rate['nanite']:.2f} (target >= 10)")
+    per = {k: (statistics.median(times[k]) - statistics.median(times_one[k])) / (a.n - 1)
+           for k in times}
+    lines.append(f"{'tool':>8} {'1 curve (s)':>12} {'start-up (s)':>13} {'ms/curve after':>15} "
+                 f"{'curves/s after':>15}")
+    for k in ("afmfit", "nanite"):
+        one_s = statistics.median(times_one[k])
+        lines.append(f"{k:>8} {one_s:>12.2f} {one_s - per[k]:>13.2f} {1e3 * per[k]:>15.2f} "
+                     f"{1 / per[k]:>15.1f}")
+    lines.append(f"ratio afmfit/nanite after start-up (in-process throughput): "
+                 f"{per['nanite'] / per['afmfit']:.2f}; for scale python -c 'import numpy, "
+                 f"scipy.optimize': {statistics.median(floor):.2f} s")
     print("\n".join(lines))
     if a.out:
         Path(a.out).write_text("\n".join(lines) + "\n", encoding="utf-8")
