@@ -7,6 +7,7 @@ two-parameter Levenberg–Marquardt in numpy, so fitting a curve does not import
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -25,9 +26,18 @@ class PowerLawFit(NamedTuple):
     se_b: float
 
 
+def _solve2(H, g):
+    """x with H x = g for a 2 x 2 H (Cramer's rule: no LAPACK call, whose overhead is most of
+    a small fit's cost); LinAlgError when H is singular or not finite."""
+    det = H[0, 0] * H[1, 1] - H[0, 1] * H[1, 0]
+    if not (det != 0.0 and math.isfinite(det)):
+        raise np.linalg.LinAlgError("singular 2 x 2 system")
+    return np.array([H[1, 1] * g[0] - H[0, 1] * g[1], H[0, 0] * g[1] - H[1, 0] * g[0]]) / det
+
+
 def _levenberg_marquardt(resid, jac, p0, max_iter: int = 100):
-    """Minimise ``|resid(p)|²`` by Levenberg–Marquardt (Marquardt's diagonal scaling), then
-    Gauss–Newton steps while they shrink: the optimum to rounding, for small problems (the
+    """Minimise ``|resid(p)|²`` over two parameters by Levenberg–Marquardt (Marquardt's
+    diagonal scaling), then Gauss–Newton steps while they shrink: the optimum to rounding (the
     cost is flat to rounding there, so the last steps are judged by their size, not by it).
 
     Returns the parameters, or None when it does not converge (non-finite residuals, a
@@ -41,26 +51,27 @@ def _levenberg_marquardt(resid, jac, p0, max_iter: int = 100):
         for _ in range(max_iter):
             J = jac(p)
             g, H = J.T @ r, J.T @ J
+            scale = np.diag([H[0, 0], H[1, 1]])
             while lam <= 1e16:
-                step = np.linalg.solve(H + lam * np.diag(np.diag(H)), -g)
+                step = _solve2(H + lam * scale, -g)
                 r_new = resid(p + step)
                 c_new = float(r_new @ r_new)
-                if np.isfinite(c_new) and c_new <= cost:
+                if math.isfinite(c_new) and c_new <= cost:
                     break
                 lam = max(10.0 * lam, 1e-12)
             else:               # no step lowers the cost: polish below
                 break
             p, r, cost = p + step, r_new, c_new
             lam = lam * 0.1 if lam > 1e-12 else 0.0
-            if np.all(np.abs(step) <= 1e-13 * np.abs(p)):
+            if abs(step[0]) <= 1e-13 * abs(p[0]) and abs(step[1]) <= 1e-13 * abs(p[1]):
                 break
         else:
             return None
-        last = np.inf
+        last = math.inf
         for _ in range(8):      # Gauss–Newton polish: stops when the steps stop shrinking
             J = jac(p)
-            step = np.linalg.solve(J.T @ J, -(J.T @ r))
-            size = float(np.max(np.abs(step) / np.abs(p)))
+            step = _solve2(J.T @ J, -(J.T @ r))
+            size = max(abs(step[0] / p[0]), abs(step[1] / p[1]))
             r_new = resid(p + step)
             c_new = float(r_new @ r_new)
             if not (size < last and c_new <= cost * (1.0 + 1e-12)):
@@ -68,7 +79,7 @@ def _levenberg_marquardt(resid, jac, p0, max_iter: int = 100):
             p, r, cost, last = p + step, r_new, c_new, size
             if size <= 1e-15:
                 break
-    except np.linalg.LinAlgError:
+    except (np.linalg.LinAlgError, ZeroDivisionError, FloatingPointError):
         return None
     return p if np.all(np.isfinite(p)) else None
 

@@ -408,10 +408,10 @@ def test_levenberg_marquardt_ends_when_no_step_is_accepted_any_more():
     def resid(p):
         calls.append(1)
         assert len(calls) < 10_000, "the loop does not end"
-        return np.array([np.exp(p[0]) if len(calls) < 40 else np.inf])
+        return np.exp(p) if len(calls) < 40 else np.full(2, np.inf)
 
-    p = _levenberg_marquardt(resid, lambda p: np.array([[np.exp(p[0])]]), [0.0])
-    assert p is not None and np.isfinite(p[0]) and p[0] < -10
+    p = _levenberg_marquardt(resid, lambda p: np.diag(np.exp(p)), [0.0, 1.0])
+    assert p is not None and np.all(np.isfinite(p)) and np.all(p < -10)
 
 
 def test_powerlaw_fit_does_not_import_scipy_optimize():
