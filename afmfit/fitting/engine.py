@@ -19,7 +19,7 @@ import numpy as np
 from afmfit.errors import AfmfitError
 
 #: largest Gauss-Newton step of the batched re-fits in θ (log parameters: e-folds)
-_MAX_STEP = 2.0
+_MAX_STEP = 4.0
 #: residual returned for parameter values outside the model's range (see :func:`solve`)
 _PENALTY = 1e8
 
@@ -44,7 +44,10 @@ class GNPolicy:
     `max_passes`: trial rounds of the whole batch (None: unlimited). `max_step`: trust radius
     in θ (None: none). `stop_on_small_move`: an accepted move of at most `tol` also ends a
     problem. `stall_factor`: when the step halving reaches λ < 1e-3, a problem whose full step
-    is within ``stall_factor · tol`` counts as converged, else as failed.
+    is within ``stall_factor · tol`` counts as converged, else as failed. `chi2_tol`: a full
+    (uncapped, feasible) step whose predicted decrease of the cost rᵀr is at most this also
+    ends a problem, taken without a model call (residuals in noise units: the step is then
+    within sqrt(chi2_tol) standard errors of the optimum in every parameter).
     """
 
     tol: float
@@ -53,6 +56,7 @@ class GNPolicy:
     max_step: float | None = None
     stop_on_small_move: bool = False
     stall_factor: float = 0.0
+    chi2_tol: float | None = None
 
 
 def single_policy(tol: float, max_iter: int) -> GNPolicy:
@@ -61,8 +65,11 @@ def single_policy(tol: float, max_iter: int) -> GNPolicy:
 
 
 #: the batched onset-held re-fits: 30 trial rounds, steps of at most _MAX_STEP in θ (a
-#: re-fit running to a bound walks there in a few accepted steps instead of many halvings)
-BATCH_POLICY = GNPolicy(tol=1e-6, max_passes=30, max_step=_MAX_STEP)
+#: re-fit running to a bound walks there in a few accepted steps instead of many halvings);
+#: a problem also ends when its full step would lower rᵀr (noise units) by at most 1e-6,
+#: i.e. every parameter is within 1e-3 standard errors of its optimum (the re-fits are a
+#: diagnostic, shown to a few digits)
+BATCH_POLICY = GNPolicy(tol=1e-6, max_passes=30, max_step=_MAX_STEP, chi2_tol=1e-6)
 
 #: (cost, g = Jᵀr, H = JᵀJ) of the problems selected by a boolean mask, at their θ rows
 Evaluate = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
@@ -79,8 +86,9 @@ def _feasible(th, step, lb, ub):
 
 
 def _gn_step(g, H, th, lb, ub, max_step):
-    """Projected Gauss-Newton steps (K, p): a component on its bound whose descent
-    direction leaves the box is frozen, so a fit that runs to a bound converges there."""
+    """Projected Gauss-Newton steps (K, p) and whether each is the full (uncapped) step: a
+    component on its bound whose descent direction leaves the box is frozen, so a fit that
+    runs to a bound converges there."""
     frozen = ((th <= lb + 1e-12) & (g > 0)) | ((th >= ub - 1e-12) & (g < 0))
     if np.any(frozen):
         H = H.copy()
@@ -90,10 +98,12 @@ def _gn_step(g, H, th, lb, ub, max_step):
         idx = np.arange(th.shape[1])
         H[:, idx, idx] = np.where(frozen, 1.0, H[:, idx, idx])
     st = np.linalg.solve(H, -g[..., None])[..., 0]
+    full = np.ones(st.shape[0], dtype=bool)
     if max_step is not None:
-        big = np.abs(st).max(axis=1, keepdims=True)
-        st = st * np.minimum(1.0, max_step / np.maximum(big, 1e-300))
-    return st
+        big = np.abs(st).max(axis=1)
+        full = big <= max_step
+        st = st * np.minimum(1.0, max_step / np.maximum(big, 1e-300))[:, None]
+    return st, full
 
 
 def _finite_rows(g, H) -> np.ndarray:
@@ -134,7 +144,8 @@ def gauss_newton(evaluate: Evaluate, theta0, lb, ub, policy: GNPolicy):
     done = np.zeros(K, dtype=bool)
     step = np.zeros_like(th)
     alpha = np.ones(K)  # fraction of the step the box allows (clipping would turn it)
-    _new_steps(np.flatnonzero(live), step, alpha, g, H, th, lb, ub, policy.max_step)
+    pred = np.full(K, np.inf)  # predicted decrease of the cost by a full step, else inf
+    _new_steps(np.flatnonzero(live), step, alpha, pred, g, H, th, lb, ub, policy.max_step)
     lam = np.ones(K)  # step fraction, halved on each rejection (powers of 2: exact)
     n_acc = np.zeros(K, dtype=int)
     tol = policy.tol
@@ -143,6 +154,8 @@ def gauss_newton(evaluate: Evaluate, theta0, lb, ub, policy: GNPolicy):
         passes += 1
         smax = np.abs(step).max(axis=1)
         small = live & (smax <= tol)  # converged: the last step taken without a model call
+        if policy.chi2_tol is not None:
+            small |= live & (pred <= policy.chi2_tol)
         if small.any():
             th[small] = np.clip(th[small] + step[small], lb, ub)
             done |= small
@@ -172,15 +185,22 @@ def gauss_newton(evaluate: Evaluate, theta0, lb, ub, policy: GNPolicy):
                 if lam[k] < 1e-3:  # stalled
                     done[k] = bool(policy.stall_factor and smax[k] <= policy.stall_factor * tol)
                     live[k] = False
-        _new_steps(np.array(upd, dtype=int), step, alpha, g, H, th, lb, ub, policy.max_step)
+        _new_steps(np.array(upd, dtype=int), step, alpha, pred, g, H, th, lb, ub,
+                   policy.max_step)
     return th, done
 
 
-def _new_steps(idx, step, alpha, g, H, th, lb, ub, max_step) -> None:
-    """Gauss-Newton steps and their feasible fractions for the problems `idx` (in place)."""
+def _new_steps(idx, step, alpha, pred, g, H, th, lb, ub, max_step) -> None:
+    """Gauss-Newton steps, their feasible fractions and, for full steps, the predicted
+    decrease of the cost, for the problems `idx` (in place)."""
     if idx.size:
-        step[idx] = _gn_step(g[idx], H[idx], th[idx], lb, ub, max_step)
-        alpha[idx] = _feasible(th[idx], step[idx], lb, ub)
+        st, full = _gn_step(g[idx], H[idx], th[idx], lb, ub, max_step)
+        step[idx] = st
+        alpha[idx] = a = _feasible(th[idx], st, lb, ub)
+        # rᵀr − |r + J s|² = −2 gᵀs − sᵀHs (frozen components have s = 0)
+        dec = -2.0 * np.einsum("kp,kp->k", g[idx], st) - np.einsum("kp,kpq,kq->k", st,
+                                                                    H[idx], st)
+        pred[idx] = np.where(full & (a >= 1.0), dec, np.inf)
 
 
 def gauss_newton_one(prob, theta0, lb, ub, tol: float = 1e-8, max_iter: int = 25):

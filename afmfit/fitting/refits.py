@@ -12,6 +12,9 @@ from .engine import BATCH_POLICY, _NonFinite, gauss_newton, gauss_newton_one
 from .models import as_force_model
 from .problem import POSITIVE_PARAMS, _bounds, _Problem, is_contact_law
 
+#: log parameters re-fitted on a linear scale by :func:`_held_refits_batched`
+LINEAR_REFIT = frozenset({"E", "E_star"})
+
 
 def _log_set(kw) -> set:
     lp = kw.get("log_params")
@@ -42,21 +45,31 @@ class _Stacked:
                 keep = inside
             sel.append(np.flatnonzero(keep))
         self.sizes = np.array([s.size for s in sel])
-        self.seg = np.repeat(np.arange(self.K), self.sizes)
+        self.off = np.concatenate(([0], np.cumsum(self.sizes)))  # problem k: off[k]:off[k+1]
         idx = np.concatenate(sel)
         self.fc = f[idx]
-        self.dl = z0s[self.seg] - z[idx]
+        self.dl = np.concatenate([z0s[k] - z[s] for k, s in enumerate(sel)])
         self.grad = model.contact_grad if contact else model.grad
+        p = len(names)
+        self._iu = np.triu_indices(p)  # the upper triangle of H, packed after cost and g
 
     def __call__(self, th, act):
-        """(cost, g = Jᵀr, H = JᵀJ) of the problems in `act` (bool, K) at their θ rows."""
-        pts = act[self.seg]                                   # the points of those problems
+        """(cost, g = Jᵀr, H = JᵀJ) at the θ rows `th`: one row per problem in `act` (a
+        boolean mask over the K problems, or their indices, repeats allowed: several trial
+        points of one problem in one model call)."""
+        act = np.asarray(act)
+        rows = np.flatnonzero(act) if act.dtype == bool else act.astype(int)
+        n_act = rows.size
         p, logs, scales = len(self.names), self.logs, self.scales
-        n_act = int(act.sum())
-        v = np.where(logs, np.exp(th), th * scales)           # (K_act, p) SI values
-        loc = np.cumsum(act)[self.seg[pts]] - 1               # active index of each point
+        L = self.sizes[rows]
+        n_pts = int(L.sum())
+        first = np.cumsum(L) - L                              # each row's first point
+        loc = np.repeat(np.arange(n_act), L)                  # the row of each point
+        pts = np.arange(n_pts) + np.repeat(self.off[rows] - first, L)
+        with np.errstate(over="ignore"):
+            v = np.where(logs, np.exp(th), th * scales)       # (n_act, p) SI values
         va = v[loc]
-        if va.shape[0]:
+        if n_pts:
             with np.errstate(all="ignore"):
                 try:
                     pred, _, parts = self.grad(
@@ -66,22 +79,30 @@ class _Stacked:
                     raise _NonFinite(str(exc)) from None
         else:
             pred, parts = np.zeros(0), {n: np.zeros(0) for n in self.names}
-        r = (pred - self.fc[pts]) / self.noise
-        J = np.zeros((int(pts.sum()), p))
+        iu, ju = self._iu
+        M = np.empty((n_pts, 1 + p + iu.size))
+        r = M[:, 0]
+        np.subtract(pred, self.fc[pts], out=r)
+        r /= self.noise
+        J = M[:, 1:1 + p]
         for i, n in enumerate(self.names):
             J[:, i] = parts[n] * (va[:, i] if logs[i] else scales[i]) / self.noise
-        if not (np.isfinite(r).all() and np.isfinite(J).all()):
+        if not np.isfinite(M[:, :1 + p]).all():
             raise _NonFinite("non-finite model values in the batched re-fits")
-        # per-problem sums in point order (bincount: a problem may have no point in contact)
-        cost = np.bincount(loc, weights=r * r, minlength=n_act) + self.rest[act]
-        Jr = J * r[:, None]
-        g = np.column_stack([np.bincount(loc, weights=Jr[:, i], minlength=n_act)
-                             for i in range(p)])
+        M[:, 1 + p:] = J[:, iu] * J[:, ju]
+        J *= r[:, None]
+        r *= r
+        # per-row sums of [r², Jᵀr, packed JᵀJ] in one pass (rows with no point in contact
+        # sum to zero; reduceat would return their neighbour's first point)
+        sums = np.zeros((n_act, M.shape[1]))
+        nz = L > 0
+        if n_pts:
+            sums[nz] = np.add.reduceat(M, first[nz], axis=0)
+        cost = sums[:, 0] + self.rest[rows]
+        g = sums[:, 1:1 + p]
         H = np.empty((n_act, p, p))
-        for i in range(p):
-            for j in range(i, p):
-                H[:, i, j] = H[:, j, i] = np.bincount(loc, weights=J[:, i] * J[:, j],
-                                                      minlength=n_act)
+        H[:, iu, ju] = sums[:, 1 + p:]
+        H[:, ju, iu] = sums[:, 1 + p:]
         return cost, g, H
 
 
@@ -99,7 +120,10 @@ def _held_refits_batched(d: _Data, model, start, fixed, z0, shifts_m, delta_max=
     log_set = set(POSITIVE_PARAMS if log_params is None else log_params)
     names = list(start)
     p = len(names)
-    logs = np.array([n in log_set for n in names])
+    # E on a linear scale (E / E_main): the force is linear in E at t = 0, and a re-fit that
+    # trades E for t along their valley reaches E's lower bound in one step, where in ln E it
+    # walks there e-fold by e-fold; t (and r) stay logarithmic
+    logs = np.array([n in log_set and n not in LINEAR_REFIT for n in names])
     scales = np.array([1.0 if lg else (abs(start[n]) or 1.0) for n, lg in zip(
         names, logs, strict=True)])
     z0s = z0 + np.asarray(shifts_m, dtype=float)
