@@ -91,8 +91,9 @@ def _drum_delta_and_slope(a, D):
 def _membrane_drum_a(d, D, iters: int = 40):
     """Contact radius a of the unit sphere (r = 1) on a drum of rim radius D at depth d:
     Newton on ln a for every point at once, steps limited to a factor e and a kept inside
-    (0, min(1, D)); stops when the step is below 1e-13 relative (a handful of iterations
-    where the asymptote is used, a < D/e). Same equation as
+    (0, min(1, D)); stops after a step below 1e-8 relative (Newton's error after it is of
+    order its square, at rounding; three or four iterations where the asymptote is used,
+    a < D/e). Same equation as
     :func:`afmfit.reference.drum_contact_radius`."""
     d = np.asarray(d, dtype=float)
     D = np.asarray(D, dtype=float)
@@ -108,7 +109,7 @@ def _membrane_drum_a(d, D, iters: int = 40):
             step = np.clip(-(g - d) / (slope * a), -1.0, 1.0)
             step = np.where(np.isfinite(step), step, 0.0)
             a = np.minimum(a * np.exp(step), top)
-            if float(np.max(np.abs(step))) <= 1e-13:
+            if float(np.max(np.abs(step))) <= 1e-8:
                 break
     return a
 
