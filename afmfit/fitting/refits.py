@@ -50,8 +50,8 @@ class _Stacked:
         self.fc = f[idx]
         self.dl = np.concatenate([z0s[k] - z[s] for k, s in enumerate(sel)])
         self.grad = model.contact_grad if contact else model.grad
-        p = len(names)
-        self._iu = np.triu_indices(p)  # the upper triangle of H, packed after cost and g
+        self._loc_all = np.repeat(np.arange(self.K), self.sizes)  # the problem of each point
+        self._iu = np.triu_indices(len(names))  # H's upper triangle, packed after cost and g
 
     def __call__(self, th, act):
         """(cost, g = Jᵀr, H = JᵀJ) at the θ rows `th`: one row per problem in `act` (a
@@ -59,45 +59,48 @@ class _Stacked:
         points of one problem in one model call)."""
         act = np.asarray(act)
         rows = np.flatnonzero(act) if act.dtype == bool else act.astype(int)
-        n_act = rows.size
-        p, logs, scales = len(self.names), self.logs, self.scales
-        L = self.sizes[rows]
-        n_pts = int(L.sum())
-        first = np.cumsum(L) - L                              # each row's first point
-        loc = np.repeat(np.arange(n_act), L)                  # the row of each point
-        pts = np.arange(n_pts) + np.repeat(self.off[rows] - first, L)
-        with np.errstate(over="ignore"):
-            v = np.where(logs, np.exp(th), th * scales)       # (n_act, p) SI values
-        va = v[loc]
-        if n_pts:
-            with np.errstate(all="ignore"):
+        n_act, p, names = rows.size, len(self.names), self.names
+        if act.dtype == bool and n_act == self.K:  # all problems: the stacked points as they are
+            L, first, loc, dl, fc = self.sizes, self.off[:-1], self._loc_all, self.dl, self.fc
+        else:
+            L = self.sizes[rows]
+            first = np.cumsum(L) - L                          # each row's first point
+            loc = np.repeat(np.arange(n_act), L)              # the row of each point
+            pts = np.arange(loc.size) + np.repeat(self.off[rows] - first, L)
+            dl, fc = self.dl[pts], self.fc[pts]
+        n_pts = loc.size
+        iu, ju = self._iu
+        with np.errstate(all="ignore"):
+            v = np.where(self.logs, np.exp(th), th * self.scales)  # (n_act, p) SI values
+            # ∂r/∂θ_i = ∂F/∂p_i · (p_i for a log parameter, else its scale) / σ
+            fac = np.where(self.logs, v, self.scales) / self.noise
+            M = np.empty((n_pts, 1 + p + iu.size))  # per point: r, J, packed J_i J_j
+            if n_pts:
+                va = v[loc]
                 try:
-                    pred, _, parts = self.grad(
-                        self.dl[pts], tuple(self.names),
-                        **{n: va[:, i] for i, n in enumerate(self.names)}, **self.fixed)
+                    pred, _, parts = self.grad(dl, tuple(names),
+                                               **{n: va[:, i] for i, n in enumerate(names)},
+                                               **self.fixed)
                 except AfmfitError as exc:
                     raise _NonFinite(str(exc)) from None
-        else:
-            pred, parts = np.zeros(0), {n: np.zeros(0) for n in self.names}
-        iu, ju = self._iu
-        M = np.empty((n_pts, 1 + p + iu.size))
-        r = M[:, 0]
-        np.subtract(pred, self.fc[pts], out=r)
-        r /= self.noise
-        J = M[:, 1:1 + p]
-        for i, n in enumerate(self.names):
-            J[:, i] = parts[n] * (va[:, i] if logs[i] else scales[i]) / self.noise
-        if not np.isfinite(M[:, :1 + p]).all():
+                r = M[:, 0]
+                np.subtract(pred, fc, out=r)
+                r /= self.noise
+                fl = fac[loc]
+                J = M[:, 1:1 + p]
+                for i, n in enumerate(names):
+                    np.multiply(parts[n], fl[:, i], out=J[:, i])
+                M[:, 1 + p:] = J[:, iu] * J[:, ju]
+                J *= r[:, None]
+                r *= r
+            # per-row sums of [r², Jᵀr, packed JᵀJ] in one pass (rows with no point in
+            # contact sum to zero; reduceat would return their neighbour's first point)
+            sums = np.zeros((n_act, M.shape[1]))
+            nz = L > 0
+            if n_pts:
+                sums[nz] = np.add.reduceat(M, first[nz], axis=0)
+        if not np.isfinite(sums).all():  # a non-finite r or J makes its row's sums so
             raise _NonFinite("non-finite model values in the batched re-fits")
-        M[:, 1 + p:] = J[:, iu] * J[:, ju]
-        J *= r[:, None]
-        r *= r
-        # per-row sums of [r², Jᵀr, packed JᵀJ] in one pass (rows with no point in contact
-        # sum to zero; reduceat would return their neighbour's first point)
-        sums = np.zeros((n_act, M.shape[1]))
-        nz = L > 0
-        if n_pts:
-            sums[nz] = np.add.reduceat(M, first[nz], axis=0)
         cost = sums[:, 0] + self.rest[rows]
         g = sums[:, 1:1 + p]
         H = np.empty((n_act, p, p))
