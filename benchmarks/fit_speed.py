@@ -24,7 +24,9 @@ Measured (wall clock, this machine; best of `--repeat` / `--batch-repeat` runs):
 4. (issue 10) r only, E and t found, all defaults (onset sensitivity on): ``afmfit fit DIR
    --r 50e-9 --jobs N --json --quiet`` on `--n-ronly` copies of
    sample_curves/pdms_sharp_tip.csv, and the same with ``--no-sensitivity``; the in-process
-   time per curve of :func:`afmfit.batch.fit_one` for it. ``--only-ronly`` runs only this.
+   time per curve of :func:`afmfit.batch.fit_one` for it, and the model calls and problem
+   evaluations of its batched onset re-fits (independent of the load). ``--only-ronly`` runs
+   only this.
 
 Targets (issue 4): one CSV curve <= 1.0 s whole process; >= 200 curves/s for the table model
 with the onset free and a Jacobian interval (--jobs 2, 2 cores). This is a shared virtual
@@ -301,6 +303,34 @@ def r_only(args, say) -> None:
         s0 = in_process([SAMPLE], {"r": R, "sensitivity": False}, args.repeat)
         say(f"   in-process, one core (batch.fit_one): {1e3 * s1:.1f} ms/curve with the onset "
             f"sensitivity, {1e3 * s0:.1f} ms/curve without")
+        calls, rows = refit_calls()
+        say(f"   batched onset re-fits of the sample (load-independent): {calls} model calls "
+            f"(passes), {rows} problem evaluations")
+
+
+def refit_calls() -> tuple[int, int]:
+    """(model calls, problem evaluations) of the batched onset re-fits of one r-only fit
+    of the PDMS sample: what the re-fits cost, whatever the machine's load."""
+    from afmfit import batch
+    from afmfit.curves import load_curves
+    from afmfit.fitting import FitSettings, refits
+
+    calls, rows = [0], [0]
+    real = refits.gauss_newton
+
+    def counted(evaluate, *args):
+        def ev(th, act):
+            calls[0] += 1
+            rows[0] += int(np.asarray(th).shape[0])
+            return evaluate(th, act)
+        return real(ev, *args)
+
+    refits.gauss_newton = counted
+    try:
+        batch.fit_one(load_curves(str(SAMPLE))[0], FitSettings(r=R).with_table())
+    finally:
+        refits.gauss_newton = real
+    return calls[0], rows[0]
 
 
 if __name__ == "__main__":
