@@ -95,7 +95,7 @@ def test_chi2_stop_is_within_its_stated_standard_errors():
     sigma = 0.01
 
     def evaluate(th, act):
-        rows = np.flatnonzero(act) if np.asarray(act).dtype == bool else np.asarray(act)
+        rows = np.flatnonzero(act)
         cost, g, H = [], [], []
         for th_k, k in zip(th, rows, strict=True):
             m = np.exp(th_k[0] - th_k[1] * x)

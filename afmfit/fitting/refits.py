@@ -54,13 +54,10 @@ class _Stacked:
         self._iu = np.triu_indices(len(names))  # H's upper triangle, packed after cost and g
 
     def __call__(self, th, act):
-        """(cost, g = Jᵀr, H = JᵀJ) at the θ rows `th`: one row per problem in `act` (a
-        boolean mask over the K problems, or their indices, repeats allowed: several trial
-        points of one problem in one model call)."""
-        act = np.asarray(act)
-        rows = np.flatnonzero(act) if act.dtype == bool else act.astype(int)
+        """(cost, g = Jᵀr, H = JᵀJ) of the problems in `act` (bool, K) at their θ rows."""
+        rows = np.flatnonzero(act)
         n_act, p, names = rows.size, len(self.names), self.names
-        if act.dtype == bool and n_act == self.K:  # all problems: the stacked points as they are
+        if n_act == self.K:  # all problems: the stacked points as they are
             L, first, loc, dl, fc = self.sizes, self.off[:-1], self._loc_all, self.dl, self.fc
         else:
             L = self.sizes[rows]
