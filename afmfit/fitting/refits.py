@@ -12,6 +12,9 @@ from .engine import BATCH_POLICY, _NonFinite, gauss_newton, gauss_newton_one
 from .models import as_force_model
 from .problem import POSITIVE_PARAMS, _bounds, _Problem, is_contact_law
 
+#: log parameters re-fitted on a linear scale by :func:`_held_refits_batched`
+LINEAR_REFIT = frozenset({"E", "E_star"})
+
 
 def _log_set(kw) -> set:
     lp = kw.get("log_params")
@@ -42,46 +45,64 @@ class _Stacked:
                 keep = inside
             sel.append(np.flatnonzero(keep))
         self.sizes = np.array([s.size for s in sel])
-        self.seg = np.repeat(np.arange(self.K), self.sizes)
+        self.off = np.concatenate(([0], np.cumsum(self.sizes)))  # problem k: off[k]:off[k+1]
         idx = np.concatenate(sel)
         self.fc = f[idx]
-        self.dl = z0s[self.seg] - z[idx]
+        self.dl = np.concatenate([z0s[k] - z[s] for k, s in enumerate(sel)])
         self.grad = model.contact_grad if contact else model.grad
+        self._loc_all = np.repeat(np.arange(self.K), self.sizes)  # the problem of each point
+        self._iu = np.triu_indices(len(names))  # H's upper triangle, packed after cost and g
 
     def __call__(self, th, act):
         """(cost, g = Jᵀr, H = JᵀJ) of the problems in `act` (bool, K) at their θ rows."""
-        pts = act[self.seg]                                   # the points of those problems
-        p, logs, scales = len(self.names), self.logs, self.scales
-        n_act = int(act.sum())
-        v = np.where(logs, np.exp(th), th * scales)           # (K_act, p) SI values
-        loc = np.cumsum(act)[self.seg[pts]] - 1               # active index of each point
-        va = v[loc]
-        if va.shape[0]:
-            with np.errstate(all="ignore"):
+        rows = np.flatnonzero(act)
+        n_act, p, names = rows.size, len(self.names), self.names
+        if n_act == self.K:  # all problems: the stacked points as they are
+            L, first, loc, dl, fc = self.sizes, self.off[:-1], self._loc_all, self.dl, self.fc
+        else:
+            L = self.sizes[rows]
+            first = np.cumsum(L) - L                          # each row's first point
+            loc = np.repeat(np.arange(n_act), L)              # the row of each point
+            pts = np.arange(loc.size) + np.repeat(self.off[rows] - first, L)
+            dl, fc = self.dl[pts], self.fc[pts]
+        n_pts = loc.size
+        iu, ju = self._iu
+        with np.errstate(all="ignore"):
+            v = np.where(self.logs, np.exp(th), th * self.scales)  # (n_act, p) SI values
+            # ∂r/∂θ_i = ∂F/∂p_i · (p_i for a log parameter, else its scale) / σ
+            fac = np.where(self.logs, v, self.scales) / self.noise
+            M = np.empty((n_pts, 1 + p + iu.size))  # per point: r, J, packed J_i J_j
+            if n_pts:
+                va = v[loc]
                 try:
-                    pred, _, parts = self.grad(
-                        self.dl[pts], tuple(self.names),
-                        **{n: va[:, i] for i, n in enumerate(self.names)}, **self.fixed)
+                    pred, _, parts = self.grad(dl, tuple(names),
+                                               **{n: va[:, i] for i, n in enumerate(names)},
+                                               **self.fixed)
                 except AfmfitError as exc:
                     raise _NonFinite(str(exc)) from None
-        else:
-            pred, parts = np.zeros(0), {n: np.zeros(0) for n in self.names}
-        r = (pred - self.fc[pts]) / self.noise
-        J = np.zeros((int(pts.sum()), p))
-        for i, n in enumerate(self.names):
-            J[:, i] = parts[n] * (va[:, i] if logs[i] else scales[i]) / self.noise
-        if not (np.isfinite(r).all() and np.isfinite(J).all()):
+                r = M[:, 0]
+                np.subtract(pred, fc, out=r)
+                r /= self.noise
+                fl = fac[loc]
+                J = M[:, 1:1 + p]
+                for i, n in enumerate(names):
+                    np.multiply(parts[n], fl[:, i], out=J[:, i])
+                M[:, 1 + p:] = J[:, iu] * J[:, ju]
+                J *= r[:, None]
+                r *= r
+            # per-row sums of [r², Jᵀr, packed JᵀJ] in one pass (rows with no point in
+            # contact sum to zero; reduceat would return their neighbour's first point)
+            sums = np.zeros((n_act, M.shape[1]))
+            nz = L > 0
+            if n_pts:
+                sums[nz] = np.add.reduceat(M, first[nz], axis=0)
+        if not np.isfinite(sums).all():  # a non-finite r or J makes its row's sums so
             raise _NonFinite("non-finite model values in the batched re-fits")
-        # per-problem sums in point order (bincount: a problem may have no point in contact)
-        cost = np.bincount(loc, weights=r * r, minlength=n_act) + self.rest[act]
-        Jr = J * r[:, None]
-        g = np.column_stack([np.bincount(loc, weights=Jr[:, i], minlength=n_act)
-                             for i in range(p)])
+        cost = sums[:, 0] + self.rest[rows]
+        g = sums[:, 1:1 + p]
         H = np.empty((n_act, p, p))
-        for i in range(p):
-            for j in range(i, p):
-                H[:, i, j] = H[:, j, i] = np.bincount(loc, weights=J[:, i] * J[:, j],
-                                                      minlength=n_act)
+        H[:, iu, ju] = sums[:, 1 + p:]
+        H[:, ju, iu] = sums[:, 1 + p:]
         return cost, g, H
 
 
@@ -99,7 +120,10 @@ def _held_refits_batched(d: _Data, model, start, fixed, z0, shifts_m, delta_max=
     log_set = set(POSITIVE_PARAMS if log_params is None else log_params)
     names = list(start)
     p = len(names)
-    logs = np.array([n in log_set for n in names])
+    # E on a linear scale (E / E_main): the force is linear in E at t = 0, and a re-fit that
+    # trades E for t along their valley reaches E's lower bound in one step, where in ln E it
+    # walks there e-fold by e-fold; t (and r) stay logarithmic
+    logs = np.array([n in log_set and n not in LINEAR_REFIT for n in names])
     scales = np.array([1.0 if lg else (abs(start[n]) or 1.0) for n, lg in zip(
         names, logs, strict=True)])
     z0s = z0 + np.asarray(shifts_m, dtype=float)
