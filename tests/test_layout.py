@@ -304,10 +304,9 @@ def test_fit_command_imports_no_fem():
 
 #: what ``afmfit --help`` and ``afmfit fit`` on one CSV curve must not import at run time
 #: (the command runs in a subprocess; sys.modules read at exit): the fit needs numpy, click,
-#: h5py for the force table, threadpoolctl, and scipy.special for the Student-t quantile only
-HEAVY_AT_RUN = ("scipy.optimize", "scipy.interpolate", "scipy.linalg", "scipy.sparse",
-                "scipy.integrate", "pandas", "matplotlib", "tqdm", "afmformats", "skfem",
-                "dask", "distributed")
+#: h5py for the force table and threadpoolctl, no scipy at all
+HEAVY_AT_RUN = ("scipy", "pandas", "matplotlib", "tqdm", "afmformats", "skfem", "dask",
+                "distributed", "numpy.testing", "unittest")
 ROOT = PKG.parent
 
 

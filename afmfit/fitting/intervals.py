@@ -1,8 +1,8 @@
 """Confidence intervals of a fit: Student-t quantile, sandwich covariance, profile likelihood,
 the t-identifiability profile of the batch and the calibration widening.
 
-Method: docs/method/fitting-engine.md ("Intervals"). scipy is imported inside the functions
-that need it.
+Method: docs/method/fitting-engine.md ("Intervals"). The t factor is numpy's
+(:mod:`afmfit.fitting.student_t`); scipy is imported inside the functions that need it.
 """
 
 from __future__ import annotations
@@ -17,15 +17,14 @@ from afmfit.errors import AfmfitError
 
 from .data import fit_window
 from .schema import PARAM_KEY
+from .student_t import t_quantile
 
 #: a fitted parameter's row key (SI) in the batch's rows
 
 
 def _tq(dof: int, level: float) -> float:
     """Two-sided Student-t quantile for `level` with `dof` degrees of freedom."""
-    from scipy.special import stdtrit
-
-    return float(stdtrit(max(dof, 1), 0.5 + 0.5 * level))
+    return t_quantile(max(int(dof), 1), 0.5 + 0.5 * level)
 
 
 def sandwich_covariance(J: np.ndarray, rfit: np.ndarray, n: int, dof: int):
