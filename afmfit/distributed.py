@@ -6,8 +6,10 @@ the first chunk's paths are checked on a worker before anything is fitted. Resul
 as chunks complete, are journaled (:mod:`afmfit.journal`) and advance the progress bar. A
 chunk whose worker dies is run once more by Dask on another worker; the files of a chunk that
 fails again are tried one at a time once the other chunks are done, each alone on the cluster,
-and a file that kills its worker then becomes that file's error row: the batch goes on. The
-client and its cluster: :mod:`afmfit.dask_client`.
+and a file that kills its worker then becomes that file's error row: the batch goes on. Work
+the cluster cancels (the scheduler connection lost, the scheduler restarted) stops the batch with
+one line instead: what is done stays in the journal, and ``--resume`` fits the rest. The client
+and its cluster: :mod:`afmfit.dask_client`.
 """
 
 from __future__ import annotations
@@ -17,8 +19,10 @@ import sys
 import uuid
 from collections import deque
 from collections.abc import Iterator
+from concurrent.futures import CancelledError
 
 from .dask_client import _import_distributed, check_reachable, n_workers
+from .errors import InputError
 
 #: chunks per worker: enough that the last chunks leave no worker idle for long
 CHUNKS_PER_WORKER = 4
@@ -41,12 +45,25 @@ WORK = _fit_files
 
 
 def _died_row(settings, path, exc) -> dict:
+    """The error row of a file whose task failed when it ran alone (`exc`: why)."""
+    from distributed import KilledWorker
+
     from .batch import _error_row
 
     why = " ".join(str(exc).split())[:200]
-    return _error_row(settings, path, None,
-                      f"{path}: the Dask workers died each time they fitted this file "
-                      f"({why}); it may crash the reader or exhaust a worker's memory", "fit")
+    if isinstance(exc, KilledWorker):
+        msg = (f"{path}: the Dask workers died each time they fitted this file ({why}); it may "
+               "crash the reader or exhaust a worker's memory")
+    else:  # the task raised, not the fit (that makes error rows): the worker's set-up
+        msg = (f"{path}: fitting this file raised {type(exc).__name__} on the Dask workers "
+               f"({why}); check that they run this afmfit and its dependencies")
+    return _error_row(settings, path, None, msg, "fit")
+
+
+def _cancelled(exc) -> InputError:
+    why = " ".join(str(exc).split())[:200]
+    return InputError(f"the Dask cluster cancelled the batch ({why}); with --out, what is "
+                      "done is kept: rerun the same command with --resume to fit the rest")
 
 
 def fit_files_on_dask(client, files: list[tuple[int, str]], settings: dict, *,
@@ -104,7 +121,10 @@ def fit_files_on_dask(client, files: list[tuple[int, str]], settings: dict, *,
             else:
                 in_map -= 1
             try:
-                if fut.status != "finished":  # KilledWorker, a crashed worker, cancelled...
+                if isinstance(results, CancelledError):
+                    # not the files' doing: an error row would be journaled and never redone
+                    raise _cancelled(results)
+                if fut.status != "finished":  # KilledWorker, a task that raised twice
                     exc = results[1] if isinstance(results, tuple) else results
                     if not was_alone:
                         alone.extend(chunk)

@@ -6,12 +6,14 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import shutil
 import signal
 import subprocess
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -83,32 +85,86 @@ def test_a_worker_lost_mid_batch_loses_no_row(client, tmp_path, monkeypatch):
     client.wait_for_workers(2, timeout=60)
 
 
+@contextmanager
+def _no_queuing(client):
+    """Every task sent to a worker when it is submitted (the scheduler queues none): all the
+    tasks of a worker that dies were on it, and each counts that death."""
+    def set_saturation(value, dask_scheduler=None):
+        old, dask_scheduler.WORKER_SATURATION = dask_scheduler.WORKER_SATURATION, value
+        return old
+
+    old = client.run_on_scheduler(set_saturation, math.inf)
+    try:
+        yield
+    finally:
+        client.run_on_scheduler(set_saturation, old)
+
+
 def test_a_file_that_kills_its_worker_twice_is_its_error_row(client, tmp_path, monkeypatch):
-    """Only the poisoned file is an error row, although the files queued on the workers it
-    killed failed with it (the poison waits before it kills, so that they are queued)."""
+    """Only the poisoned file is an error row, although the files queued behind it failed with
+    it: with every task on its worker from the start, the poison (the first file, run first)
+    kills worker A, A's other files move to worker B behind it and fail when it kills B too
+    (two deaths each: KilledWorker). They ran alone afterwards (checked), the poison too."""
     import cloudpickle
 
     import afmfit.distributed as D
 
-    paths = _copies(tmp_path, PDMS, 6)
-    poison = paths[2]
+    paths = _copies(tmp_path, PDMS, 8)  # 2 workers: 8 chunks of one file
+    poison = paths[0]
+    ran = tmp_path / "ran"
+    ran.mkdir()
     cloudpickle.register_pickle_by_value(sys.modules[__name__])
 
     def work(chunk, settings):
+        from distributed import get_worker
+
+        (ran / get_worker().get_current_task()).touch()
         if poison in chunk:
-            time.sleep(0.5)
             os.kill(os.getpid(), signal.SIGKILL)
         return D._fit_files(chunk, settings)
 
     monkeypatch.setattr(D, "WORK", work)
-    rows = fit_paths(paths, sensitivity=False, progress=False, client=client)
+    with _no_queuing(client):
+        rows = fit_paths(paths, sensitivity=False, progress=False, client=client)
     assert [r["file"] for r in rows] == paths
     bad = [r for r in rows if r["error"]]
     assert [r["file"] for r in bad] == [poison]
     assert "died each time" in bad[0]["error"]
     good = [r for r in rows if not r["error"]]
-    assert len({r["E_Pa"] for r in good}) == 1  # the same curve five times, the same answer
+    assert len({r["E_Pa"] for r in good}) == 1  # the same curve seven times, the same answer
+    alone = {int(k.name.rsplit("-", 1)[1]) for k in ran.iterdir() if "-alone-" in k.name}
+    assert 0 in alone and len(alone) > 1, f"no healthy file failed with the poison: {alone}"
     client.wait_for_workers(2, timeout=60)
+
+
+def test_work_the_cluster_cancels_stops_the_batch_without_error_rows(client, tmp_path,
+                                                                     monkeypatch):
+    """Cancelled chunks (what a lost scheduler connection does to every future) are not the
+    files' fault: no error row (it would be journaled and never refitted), one clear error."""
+    import cloudpickle
+
+    import afmfit.distributed as D
+    from afmfit.fitting import FitSettings
+
+    paths = _copies(tmp_path, PDMS, 8)
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+
+    def work(chunk, settings):
+        if chunk[0] != paths[0]:
+            time.sleep(2)  # still running when the test cancels them
+        return D._fit_files(chunk, settings)
+
+    monkeypatch.setattr(D, "WORK", work)
+    settings = FitSettings(sensitivity=False).with_table()
+    gen = D.fit_files_on_dask(client, list(enumerate(paths)), settings, progress=False)
+    slot, _, rows = next(gen)
+    assert slot == 0 and not rows[0]["error"]
+    keys = [k for k in list(client.futures) if str(k).startswith("afmfit-fit-")]
+    assert keys, "every chunk was done before the test could cancel one"
+    client.cancel([distributed.Future(k, client) for k in keys])
+    with pytest.raises(afmfit.InputError, match="cancelled the batch.*--resume"):
+        for _, _, rows in gen:
+            assert not any(r["error"] for r in rows)
 
 
 def test_unreachable_paths_fail_clearly(client, tmp_path):
