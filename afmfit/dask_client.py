@@ -23,9 +23,11 @@ INSTALL_HINT = "--dask needs dask.distributed: pip install 'afmfit[dask]'"
 #: row; Dask's default, 3, wastes workers). The rest quiets the periodic callbacks that the
 #: scheduler and the nannies run in this process and the workers in theirs (their defaults:
 #: event-loop tick 20 ms, statistical profiler 10 ms, memory monitor 100 ms, system monitor
-#: 500 ms): on a laptop they share the cores with the fit. Dask sets MALLOC_TRIM_THRESHOLD_ in
-#: its workers (to give freed memory back to the OS); that fixes glibc's mmap threshold too, so
-#: every array over 128 kB is mapped and unmapped afresh: the fit runs ~15 % slower
+#: 500 ms, and a GIL sampler every 1 ms where gilknocker is installed): on a laptop they share
+#: the cores with the fit. Dask sets MALLOC_TRIM_THRESHOLD_ in its workers (to give freed
+#: memory back to the OS); that fixes glibc's mmap threshold too, so every array over 128 kB
+#: is mapped and unmapped afresh: the fit runs ~15 % slower. Clusters started by the user get
+#: none of this: docs/dask.md says what to put in their Dask configuration
 LOCAL_CONFIG = {
     "distributed.scheduler.allowed-failures": 1,
     "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
@@ -33,6 +35,7 @@ LOCAL_CONFIG = {
     "distributed.worker.profile.enabled": False,
     "distributed.worker.memory.monitor-interval": "500ms",
     "distributed.admin.system-monitor.interval": "2s",
+    "distributed.admin.system-monitor.gil.enabled": False,
 }
 
 

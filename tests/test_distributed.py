@@ -187,6 +187,21 @@ def test_unreachable_files_fail_clearly_and_leave_no_journal(tmp_path, monkeypat
     assert list(tmp_path.iterdir()) == []
 
 
+def test_the_slurm_example_imports_what_afmfit_has():
+    """docs/examples/slurm_fit.py is not run in CI: at least every afmfit name it imports
+    exists (a moved function would break it silently)."""
+    import ast
+    import importlib
+
+    tree = ast.parse((ROOT / "docs" / "examples" / "slurm_fit.py").read_text(encoding="utf-8"))
+    found = [(node.module, alias.name) for node in ast.walk(tree)
+             if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("afmfit")
+             for alias in node.names]
+    assert found
+    for module, name in found:
+        assert hasattr(importlib.import_module(module), name), f"{module}.{name}"
+
+
 def test_cli_dask_option_and_missing_dask(monkeypatch, tmp_path):
     res = CliRunner().invoke(main, ["fit", str(PDMS), "--dask", "local:0"])
     assert res.exit_code == 2 and "local:N with N >= 1" in res.stderr

@@ -28,13 +28,15 @@ def main() -> None:
     from dask_jobqueue import SLURMCluster
     from distributed import Client
 
-    # one single-threaded worker process per job: afmfit's fits are serial
+    from afmfit.dask_client import prepare_client
+
+    # Dask settings: the YAML of docs/dask.md ("Settings for your own cluster") in
+    # ~/.config/dask/ of a home every node shares is read by this process (the scheduler)
+    # and by every worker. One single-threaded worker process per job: afmfit's fits are serial
     cluster = SLURMCluster(queue="normal", account="my-lab", cores=1, processes=1,
                            memory="4GB", walltime="02:00:00")
     cluster.scale(jobs=a.jobs)
     with Client(cluster) as client:
-        from afmfit.distributed import prepare_client
-
         prepare_client(client)  # one BLAS thread per worker
         res = afmfit.fit(a.paths, r=a.r, t=a.t, client=client, journal=a.out + ".journal",
                          resume=a.resume, progress=True)
