@@ -143,8 +143,14 @@ def _missing_paths(paths: list[str], folder: bool = False) -> list[str]:
 
 
 def check_reachable(client, paths: list[str], *, folder: bool = False) -> None:
-    """InputError unless a worker can open `paths` (files, or folders with `folder`)."""
-    missing = client.submit(_missing_paths, paths, folder, pure=False).result()
+    """InputError unless a worker can open `paths` (files, or folders with `folder`), or if
+    it cannot run afmfit's code at all (not installed there, a missing dependency)."""
+    try:
+        missing = client.submit(_missing_paths, paths, folder, pure=False).result()
+    except Exception as exc:  # noqa: BLE001 - whatever the worker raised, it is its set-up
+        why = " ".join(f"{type(exc).__name__}: {exc}".split())[:200]
+        raise InputError(f"the Dask workers cannot run afmfit ({why}): install the same afmfit "
+                         "and its dependencies where they run") from None
     if missing:
         raise InputError(f"the Dask workers cannot open {missing[0]}"
                          + (f" (and {len(missing) - 1} more)" if len(missing) > 1 else "")

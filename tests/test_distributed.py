@@ -175,6 +175,22 @@ def test_unreachable_paths_fail_clearly(client, tmp_path):
                                progress=False))
 
 
+def test_workers_that_cannot_run_afmfit_fail_clearly(client, monkeypatch):
+    """What a worker without afmfit (or a dependency) raises on the first task: one line."""
+    import cloudpickle
+
+    import afmfit.dask_client as D
+
+    def broken(paths, folder=False):
+        raise ModuleNotFoundError("No module named 'afmfit'")
+
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    monkeypatch.setattr(D, "_missing_paths", broken)
+    with pytest.raises(afmfit.InputError,
+                       match="cannot run afmfit \\(ModuleNotFoundError: No module named"):
+        D.check_reachable(client, [str(PDMS)])
+
+
 def test_unreachable_files_fail_clearly_and_leave_no_journal(tmp_path, monkeypatch):
     """Workers that cannot open the files: one line, exit 2, and no journal to 'resume'."""
     import afmfit.dask_client as D
