@@ -74,7 +74,8 @@ def fit_files_on_dask(client, files: list[tuple[int, str]], settings: dict, *,
     Raises
     ------
     InputError
-        The workers cannot see the first chunk's files.
+        The workers cannot see the first chunk's files or cannot run afmfit; the cluster
+        cancelled the work (the rows yielded before stay valid).
     """
     if not files:
         return
@@ -124,8 +125,8 @@ def fit_files_on_dask(client, files: list[tuple[int, str]], settings: dict, *,
                 if isinstance(results, CancelledError):
                     # not the files' doing: an error row would be journaled and never redone
                     raise _cancelled(results)
-                if fut.status != "finished":  # KilledWorker, a task that raised twice
-                    exc = results[1] if isinstance(results, tuple) else results
+                if isinstance(results, tuple):  # (type, exception, traceback): it failed
+                    exc = results[1]  # KilledWorker, or the task raised (twice in the map)
                     if not was_alone:
                         alone.extend(chunk)
                         run_next_alone()
