@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import logging
 import os
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from typing import Any
 
 from .errors import InputError
@@ -26,10 +26,15 @@ INSTALL_HINT = "--dask needs dask.distributed: pip install 'afmfit[dask]'"
 #: 500 ms, and a GIL sampler every 1 ms where gilknocker is installed): on a laptop they share
 #: the cores with the fit. Dask sets MALLOC_TRIM_THRESHOLD_ in its workers (to give freed
 #: memory back to the OS); that fixes glibc's mmap threshold too, so every array over 128 kB
-#: is mapped and unmapped afresh: the fit runs ~15 % slower. Clusters started by the user get
-#: none of this: docs/dask.md says what to put in their Dask configuration
+#: is mapped and unmapped afresh: the fit runs ~15 % slower. The cluster closes a nanny whose
+#: worker has been gone for lost-worker-timeout (15 s) after any of its deaths, even while the
+#: nanny restarts it: a file that kills workers in quick succession, on a loaded machine, left
+#: the cluster with fewer workers, or none, and the batch waiting for ever; the nannies restart
+#: their workers themselves. Clusters started by the user get none of this: docs/dask.md says
+#: what to put in their Dask configuration
 LOCAL_CONFIG = {
     "distributed.scheduler.allowed-failures": 1,
+    "distributed.deploy.lost-worker-timeout": "1 day",
     "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
     "distributed.admin.tick.interval": "500ms",
     "distributed.worker.profile.enabled": False,
@@ -79,6 +84,13 @@ def dask_client(spec: str):
     """
     distributed = _import_distributed()
     kind, value = parse_dask(spec)
+    with ExitStack() as settings:
+        yield from _client(distributed, spec, kind, value, settings)
+
+
+def _client(distributed, spec, kind, value, settings: ExitStack):
+    """The body of :func:`dask_client`; LOCAL_CONFIG stays set in `settings` (closed after
+    the cluster)."""
     cluster = None
     try:
         if kind == "local":
@@ -87,7 +99,10 @@ def dask_client(spec: str):
             from .parallel import single_blas_thread_env
 
             n = value or os.cpu_count() or 1
-            with single_blas_thread_env(), dask.config.set(LOCAL_CONFIG):
+            # for the cluster's whole life: it reads some settings when things happen (a
+            # worker lost), not only when it starts
+            settings.enter_context(dask.config.set(LOCAL_CONFIG))
+            with single_blas_thread_env():
                 # silence_logs: a worker's warnings (cancelled tasks on Ctrl-C, a restart)
                 # are not the user's concern; what matters becomes a row or one line
                 cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1,

@@ -32,6 +32,9 @@ DATA = sorted(str(p) for p in (ROOT / "tests" / "data").iterdir()
               if not p.name.startswith("LICENSE"))
 SPOT3 = ROOT / "tests" / "data" / "fmt-jpk-fd_spot3-0192.jpk-force"
 PDMS = ROOT / "sample_curves" / "pdms_sharp_tip.csv"
+#: seconds to wait for the nannies to restart killed workers (a fresh process importing Dask:
+#: a few seconds idle, over a minute on a 2-core machine running several test suites)
+WORKERS_BACK_S = 240
 
 
 @pytest.fixture(scope="module")
@@ -40,6 +43,18 @@ def client():
 
     with dask_client("local:2") as c:
         yield c
+
+
+def test_local_cluster_settings_hold_while_it_runs(client):
+    """The LocalCluster reads some settings when things happen, long after it started: a lost
+    worker's nanny is closed after lost-worker-timeout (Dask's 15 s would close a nanny that
+    is still restarting its worker on a loaded machine, and the batch could be left with no
+    worker at all)."""
+    import dask
+
+    from afmfit.dask_client import LOCAL_CONFIG
+
+    assert {k: dask.config.get(k) for k in LOCAL_CONFIG} == LOCAL_CONFIG
 
 
 def test_dask_rows_equal_local_rows(client):
@@ -82,7 +97,7 @@ def test_a_worker_lost_mid_batch_loses_no_row(client, tmp_path, monkeypatch):
     assert marker.exists(), "the worker was not killed: the test did not test anything"
     local = fit_paths(paths, sensitivity=False, progress=False)
     assert json.dumps(rows) == json.dumps(local)
-    client.wait_for_workers(2, timeout=60)
+    client.wait_for_workers(2, timeout=WORKERS_BACK_S)
 
 
 @contextmanager
@@ -134,7 +149,7 @@ def test_a_file_that_kills_its_worker_twice_is_its_error_row(client, tmp_path, m
     assert len({r["E_Pa"] for r in good}) == 1  # the same curve seven times, the same answer
     alone = {int(k.name.rsplit("-", 1)[1]) for k in ran.iterdir() if "-alone-" in k.name}
     assert 0 in alone and len(alone) > 1, f"no healthy file failed with the poison: {alone}"
-    client.wait_for_workers(2, timeout=60)
+    client.wait_for_workers(2, timeout=WORKERS_BACK_S)
 
 
 def test_work_the_cluster_cancels_stops_the_batch_without_error_rows(client, tmp_path,
