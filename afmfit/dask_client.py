@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import logging
 import os
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from typing import Any
 
 from .errors import InputError
@@ -23,16 +23,24 @@ INSTALL_HINT = "--dask needs dask.distributed: pip install 'afmfit[dask]'"
 #: row; Dask's default, 3, wastes workers). The rest quiets the periodic callbacks that the
 #: scheduler and the nannies run in this process and the workers in theirs (their defaults:
 #: event-loop tick 20 ms, statistical profiler 10 ms, memory monitor 100 ms, system monitor
-#: 500 ms): on a laptop they share the cores with the fit. Dask sets MALLOC_TRIM_THRESHOLD_ in
-#: its workers (to give freed memory back to the OS); that fixes glibc's mmap threshold too, so
-#: every array over 128 kB is mapped and unmapped afresh: the fit runs ~15 % slower
+#: 500 ms, and a GIL sampler every 1 ms where gilknocker is installed): on a laptop they share
+#: the cores with the fit. Dask sets MALLOC_TRIM_THRESHOLD_ in its workers (to give freed
+#: memory back to the OS); that fixes glibc's mmap threshold too, so every array over 128 kB
+#: is mapped and unmapped afresh: the fit runs ~15 % slower. The cluster closes a nanny whose
+#: worker has been gone for lost-worker-timeout (15 s) after any of its deaths, even while the
+#: nanny restarts it: a file that kills workers in quick succession, on a loaded machine, left
+#: the cluster with fewer workers, or none, and the batch waiting for ever; the nannies restart
+#: their workers themselves. Clusters started by the user get none of this: docs/dask.md says
+#: what to put in their Dask configuration
 LOCAL_CONFIG = {
     "distributed.scheduler.allowed-failures": 1,
+    "distributed.deploy.lost-worker-timeout": "1 day",
     "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
     "distributed.admin.tick.interval": "500ms",
     "distributed.worker.profile.enabled": False,
     "distributed.worker.memory.monitor-interval": "500ms",
     "distributed.admin.system-monitor.interval": "2s",
+    "distributed.admin.system-monitor.gil.enabled": False,
 }
 
 
@@ -76,6 +84,13 @@ def dask_client(spec: str):
     """
     distributed = _import_distributed()
     kind, value = parse_dask(spec)
+    with ExitStack() as settings:
+        yield from _client(distributed, spec, kind, value, settings)
+
+
+def _client(distributed, spec, kind, value, settings: ExitStack):
+    """The body of :func:`dask_client`; LOCAL_CONFIG stays set in `settings` (closed after
+    the cluster)."""
     cluster = None
     try:
         if kind == "local":
@@ -84,7 +99,10 @@ def dask_client(spec: str):
             from .parallel import single_blas_thread_env
 
             n = value or os.cpu_count() or 1
-            with single_blas_thread_env(), dask.config.set(LOCAL_CONFIG):
+            # for the cluster's whole life: it reads some settings when things happen (a
+            # worker lost), not only when it starts
+            settings.enter_context(dask.config.set(LOCAL_CONFIG))
+            with single_blas_thread_env():
                 # silence_logs: a worker's warnings (cancelled tasks on Ctrl-C, a restart)
                 # are not the user's concern; what matters becomes a row or one line
                 cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1,
@@ -140,8 +158,14 @@ def _missing_paths(paths: list[str], folder: bool = False) -> list[str]:
 
 
 def check_reachable(client, paths: list[str], *, folder: bool = False) -> None:
-    """InputError unless a worker can open `paths` (files, or folders with `folder`)."""
-    missing = client.submit(_missing_paths, paths, folder, pure=False).result()
+    """InputError unless a worker can open `paths` (files, or folders with `folder`), or if
+    it cannot run afmfit's code at all (not installed there, a missing dependency)."""
+    try:
+        missing = client.submit(_missing_paths, paths, folder, pure=False).result()
+    except Exception as exc:  # noqa: BLE001 - whatever the worker raised, it is its set-up
+        why = " ".join(f"{type(exc).__name__}: {exc}".split())[:200]
+        raise InputError(f"the Dask workers cannot run afmfit ({why}): install the same afmfit "
+                         "and its dependencies where they run") from None
     if missing:
         raise InputError(f"the Dask workers cannot open {missing[0]}"
                          + (f" (and {len(missing) - 1} more)" if len(missing) > 1 else "")

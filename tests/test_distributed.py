@@ -6,12 +6,14 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import shutil
 import signal
 import subprocess
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -30,6 +32,9 @@ DATA = sorted(str(p) for p in (ROOT / "tests" / "data").iterdir()
               if not p.name.startswith("LICENSE"))
 SPOT3 = ROOT / "tests" / "data" / "fmt-jpk-fd_spot3-0192.jpk-force"
 PDMS = ROOT / "sample_curves" / "pdms_sharp_tip.csv"
+#: seconds to wait for the nannies to restart killed workers (a fresh process importing Dask:
+#: a few seconds idle, over a minute on a 2-core machine running several test suites)
+WORKERS_BACK_S = 240
 
 
 @pytest.fixture(scope="module")
@@ -38,6 +43,18 @@ def client():
 
     with dask_client("local:2") as c:
         yield c
+
+
+def test_local_cluster_settings_hold_while_it_runs(client):
+    """The LocalCluster reads some settings when things happen, long after it started: a lost
+    worker's nanny is closed after lost-worker-timeout (Dask's 15 s would close a nanny that
+    is still restarting its worker on a loaded machine, and the batch could be left with no
+    worker at all)."""
+    import dask
+
+    from afmfit.dask_client import LOCAL_CONFIG
+
+    assert {k: dask.config.get(k) for k in LOCAL_CONFIG} == LOCAL_CONFIG
 
 
 def test_dask_rows_equal_local_rows(client):
@@ -80,35 +97,89 @@ def test_a_worker_lost_mid_batch_loses_no_row(client, tmp_path, monkeypatch):
     assert marker.exists(), "the worker was not killed: the test did not test anything"
     local = fit_paths(paths, sensitivity=False, progress=False)
     assert json.dumps(rows) == json.dumps(local)
-    client.wait_for_workers(2, timeout=60)
+    client.wait_for_workers(2, timeout=WORKERS_BACK_S)
+
+
+@contextmanager
+def _no_queuing(client):
+    """Every task sent to a worker when it is submitted (the scheduler queues none): all the
+    tasks of a worker that dies were on it, and each counts that death."""
+    def set_saturation(value, dask_scheduler=None):
+        old, dask_scheduler.WORKER_SATURATION = dask_scheduler.WORKER_SATURATION, value
+        return old
+
+    old = client.run_on_scheduler(set_saturation, math.inf)
+    try:
+        yield
+    finally:
+        client.run_on_scheduler(set_saturation, old)
 
 
 def test_a_file_that_kills_its_worker_twice_is_its_error_row(client, tmp_path, monkeypatch):
-    """Only the poisoned file is an error row, although the files queued on the workers it
-    killed failed with it (the poison waits before it kills, so that they are queued)."""
+    """Only the poisoned file is an error row, although the files queued behind it failed with
+    it: with every task on its worker from the start, the poison (the first file, run first)
+    kills worker A, A's other files move to worker B behind it and fail when it kills B too
+    (two deaths each: KilledWorker). They ran alone afterwards (checked), the poison too."""
     import cloudpickle
 
     import afmfit.distributed as D
 
-    paths = _copies(tmp_path, PDMS, 6)
-    poison = paths[2]
+    paths = _copies(tmp_path, PDMS, 8)  # 2 workers: 8 chunks of one file
+    poison = paths[0]
+    ran = tmp_path / "ran"
+    ran.mkdir()
     cloudpickle.register_pickle_by_value(sys.modules[__name__])
 
     def work(chunk, settings):
+        from distributed import get_worker
+
+        (ran / get_worker().get_current_task()).touch()
         if poison in chunk:
-            time.sleep(0.5)
             os.kill(os.getpid(), signal.SIGKILL)
         return D._fit_files(chunk, settings)
 
     monkeypatch.setattr(D, "WORK", work)
-    rows = fit_paths(paths, sensitivity=False, progress=False, client=client)
+    with _no_queuing(client):
+        rows = fit_paths(paths, sensitivity=False, progress=False, client=client)
     assert [r["file"] for r in rows] == paths
     bad = [r for r in rows if r["error"]]
     assert [r["file"] for r in bad] == [poison]
     assert "died each time" in bad[0]["error"]
     good = [r for r in rows if not r["error"]]
-    assert len({r["E_Pa"] for r in good}) == 1  # the same curve five times, the same answer
-    client.wait_for_workers(2, timeout=60)
+    assert len({r["E_Pa"] for r in good}) == 1  # the same curve seven times, the same answer
+    alone = {int(k.name.rsplit("-", 1)[1]) for k in ran.iterdir() if "-alone-" in k.name}
+    assert 0 in alone and len(alone) > 1, f"no healthy file failed with the poison: {alone}"
+    client.wait_for_workers(2, timeout=WORKERS_BACK_S)
+
+
+def test_work_the_cluster_cancels_stops_the_batch_without_error_rows(client, tmp_path,
+                                                                     monkeypatch):
+    """Cancelled chunks (what a lost scheduler connection does to every future) are not the
+    files' fault: no error row (it would be journaled and never refitted), one clear error."""
+    import cloudpickle
+
+    import afmfit.distributed as D
+    from afmfit.fitting import FitSettings
+
+    paths = _copies(tmp_path, PDMS, 8)
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+
+    def work(chunk, settings):
+        if chunk[0] != paths[0]:
+            time.sleep(2)  # still running when the test cancels them
+        return D._fit_files(chunk, settings)
+
+    monkeypatch.setattr(D, "WORK", work)
+    settings = FitSettings(sensitivity=False).with_table()
+    gen = D.fit_files_on_dask(client, list(enumerate(paths)), settings, progress=False)
+    slot, _, rows = next(gen)
+    assert slot == 0 and not rows[0]["error"]
+    keys = [k for k in list(client.futures) if str(k).startswith("afmfit-fit-")]
+    assert keys, "every chunk was done before the test could cancel one"
+    client.cancel([distributed.Future(k, client) for k in keys])
+    with pytest.raises(afmfit.InputError, match="cancelled the batch.*--resume"):
+        for _, _, rows in gen:
+            assert not any(r["error"] for r in rows)
 
 
 def test_unreachable_paths_fail_clearly(client, tmp_path):
@@ -117,6 +188,22 @@ def test_unreachable_paths_fail_clearly(client, tmp_path):
     with pytest.raises(afmfit.InputError, match="reachable from the workers"):
         next(fit_files_on_dask(client, [(0, str(tmp_path / "gone.csv"))], {},
                                progress=False))
+
+
+def test_workers_that_cannot_run_afmfit_fail_clearly(client, monkeypatch):
+    """What a worker without afmfit (or a dependency) raises on the first task: one line."""
+    import cloudpickle
+
+    import afmfit.dask_client as D
+
+    def broken(paths, folder=False):
+        raise ModuleNotFoundError("No module named 'afmfit'")
+
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    monkeypatch.setattr(D, "_missing_paths", broken)
+    with pytest.raises(afmfit.InputError,
+                       match="cannot run afmfit \\(ModuleNotFoundError: No module named"):
+        D.check_reachable(client, [str(PDMS)])
 
 
 def test_unreachable_files_fail_clearly_and_leave_no_journal(tmp_path, monkeypatch):
@@ -129,6 +216,21 @@ def test_unreachable_files_fail_clearly_and_leave_no_journal(tmp_path, monkeypat
                                     "--quiet"])
     assert res.exit_code == 2 and "reachable from the workers" in res.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+def test_the_slurm_example_imports_what_afmfit_has():
+    """docs/examples/slurm_fit.py is not run in CI: at least every afmfit name it imports
+    exists (a moved function would break it silently)."""
+    import ast
+    import importlib
+
+    tree = ast.parse((ROOT / "docs" / "examples" / "slurm_fit.py").read_text(encoding="utf-8"))
+    found = [(node.module, alias.name) for node in ast.walk(tree)
+             if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("afmfit")
+             for alias in node.names]
+    assert found
+    for module, name in found:
+        assert hasattr(importlib.import_module(module), name), f"{module}.{name}"
 
 
 def test_cli_dask_option_and_missing_dask(monkeypatch, tmp_path):
