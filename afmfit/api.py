@@ -170,7 +170,9 @@ def fit(data, settings=None, *, jobs: int = 1, progress: bool = False, client=No
         `units`, `table` (a path or a ForceTable), `interval`, `k_err`, `invols_err`,
         `r_err`, `sensitivity`, `model` (``"table"`` or a name of the force-model registry,
         :func:`afmfit.fitting.models.register_model`; None: the table, or Sneddon when
-        only E is deduced at t = 0).
+        only E is deduced at t = 0), `adhesion` (also fit the retract with adhesion: the
+        row's ``w_J_per_m2`` and ``adhesion_*`` fields) and `w` (J/m², the work of adhesion
+        held known; None: fitted).
 
     Returns
     -------
