@@ -201,33 +201,7 @@ class AdhesiveContact:
         Raises ValueError when the extremum is at an end of the resolved range (refine the
         mesh or change a_max).
         """
-        from scipy.optimize import minimize_scalar
-
-        if control not in ("force", "displacement", "spring"):
-            raise ValueError("control must be 'force', 'displacement' or 'spring'")
-        if control == "spring" and not (k is not None and np.isfinite(k) and k > 0):
-            raise ValueError("control='spring' needs a cantilever stiffness k > 0")
-
-        def objective(a):
-            d, F = self.curve(a, w)
-            if control == "force":
-                return F
-            if control == "displacement":
-                return d
-            return d + F / k
-
-        grid = np.geomspace(*self.a_range, 400)
-        vals = objective(grid)
-        i = int(np.argmin(vals))
-        if i == 0 or i == grid.size - 1:
-            raise ValueError(f"the {control}-control pull-off is outside the resolved contact "
-                             f"radii [{self.a_range[0]:.3g}, {self.a_range[1]:.3g}] r")
-        lo, hi = np.log(grid[i - 1]), np.log(grid[i + 1])
-        res = minimize_scalar(lambda x: float(objective(np.exp(x))), bounds=(lo, hi),
-                              method="bounded", options={"xatol": 1e-10})
-        a = float(np.exp(res.x))
-        d, F = self.curve(a, w)
-        return float(F), float(d), a
+        return branch_pull_off(lambda a: self.curve(a, w), self.a_range, control, k)
 
     def discrete_curve(self, w: float):
         """Griffith condition on the node sets themselves: (a, delta, F_k, F_k+1).
@@ -244,3 +218,47 @@ class AdhesiveContact:
         d = d_star - np.sqrt(2.0 * w * dA / dK)
         return (0.5 * (s.a[k] + s.a[k + 1]), d, s.K[k] * d - s.b[k],
                 s.K[k + 1] * d - s.b[k + 1])
+
+
+def branch_pull_off(curve, a_range, control: str = "force", k: float | None = None):
+    """(force, depth, contact radius) at the pull-off of an adhesive `curve` (dimensionless).
+
+    Parameters
+    ----------
+    curve : callable
+        a -> (delta, F) at contact radii a [r], both branches.
+    a_range : (float, float)
+        The resolved contact radii [r].
+    control : {"force", "displacement", "spring"}
+        The minimum of F(a), of delta(a), or of the cantilever base Z = delta + F/k.
+    k : float, optional
+        Cantilever stiffness [E* r], for ``control="spring"``.
+
+    Raises
+    ------
+    ValueError
+        A bad `control` or `k`, or the extremum at an end of `a_range` (refine the mesh or
+        change a_max).
+    """
+    from scipy.optimize import minimize_scalar
+
+    if control not in ("force", "displacement", "spring"):
+        raise ValueError("control must be 'force', 'displacement' or 'spring'")
+    if control == "spring" and not (k is not None and np.isfinite(k) and k > 0):
+        raise ValueError("control='spring' needs a cantilever stiffness k > 0")
+
+    def objective(a):
+        d, F = curve(a)
+        return F if control == "force" else d if control == "displacement" else d + F / k
+
+    grid = np.geomspace(*a_range, 400)
+    i = int(np.argmin(objective(grid)))
+    if i == 0 or i == grid.size - 1:
+        raise ValueError(f"the {control}-control pull-off is outside the resolved contact "
+                         f"radii [{a_range[0]:.3g}, {a_range[1]:.3g}] r")
+    lo, hi = np.log(grid[i - 1]), np.log(grid[i + 1])
+    res = minimize_scalar(lambda x: float(objective(np.exp(x))), bounds=(lo, hi),
+                          method="bounded", options={"xatol": 1e-10})
+    a = float(np.exp(res.x))
+    d, F = curve(a)
+    return float(F), float(d), a

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .adhesion import AdhesiveContact
+from .adhesion import AdhesiveContact, branch_pull_off
 from .exact_area import ExactAreaNewton
 from .surface import _DN, _N, _WQ, element_nodes
 
@@ -321,26 +321,4 @@ class ExactAdhesiveContact:
 
     def pull_off(self, control: str = "force", k: float | None = None):
         """(force, depth, contact radius) at the pull-off; as AdhesiveContact.pull_off."""
-        from scipy.optimize import minimize_scalar
-
-        if control not in ("force", "displacement", "spring"):
-            raise ValueError("control must be 'force', 'displacement' or 'spring'")
-        if control == "spring" and not (k is not None and np.isfinite(k) and k > 0):
-            raise ValueError("control='spring' needs a cantilever stiffness k > 0")
-
-        def objective(a):
-            d, F = self.curve(a)
-            return F if control == "force" else d if control == "displacement" else d + F / k
-
-        grid = np.geomspace(*self.a_range, 400)
-        vals = objective(grid)
-        i = int(np.argmin(vals))
-        if i == 0 or i == grid.size - 1:
-            raise ValueError(f"the {control}-control pull-off is outside the resolved contact "
-                             f"radii [{self.a_range[0]:.3g}, {self.a_range[1]:.3g}] r")
-        lo, hi = np.log(grid[i - 1]), np.log(grid[i + 1])
-        res = minimize_scalar(lambda x: float(objective(np.exp(x))), bounds=(lo, hi),
-                              method="bounded", options={"xatol": 1e-10})
-        a = float(np.exp(res.x))
-        d, F = self.curve(a)
-        return float(F), float(d), a
+        return branch_pull_off(self.curve, self.a_range, control, k)
