@@ -12,7 +12,9 @@
    a Sneddon fit of the same curve (the baseline, same run).
 2. With tension (``--tension-n`` > 0; needs scikit-fem): the same at τ = 0.05, w/(E* r) =
    0.003 with E, t, w free, the contact functions from the adhesive FEM at six τ joined by a
-   cubic spline in τ (tests/test_fit_adhesion.py's stand-in for the adhesive table).
+   cubic spline in τ (tests/test_fit_adhesion.py's stand-in for the adhesive table), fitted
+   back by the shipped table's jkr_tension (when the table has its adhesive group) and by the
+   stand-in itself.
 3. The real curves of ../shared/data/real-afm/ (those that carry their calibration) fitted
    with and without adhesion, side by side: r = 10 µm (the files do not record it; as
    tests/test_real_files.py), t = 0 (jkr), and t deduced when the adhesive table is
@@ -114,24 +116,28 @@ def tension_trip(say, n: int) -> None:
     prov = FEMCurves([AdhesiveContact.from_model(fem, t) for t in (0.0, 0.03, 0.06, 0.1, 0.15,
                                                                     0.2)])
     table_model = A.jkr_tension_model
-    A.jkr_tension_model = A.AdhesiveModel("jkr_tension", table_model.params,
-                                          table_model.fit_params, lambda nu: prov,
-                                          table_model.example)
+    stand_in = A.AdhesiveModel("jkr_tension", table_model.params, table_model.fit_params,
+                               lambda nu: prov, table_model.example)
+    if table_model.available() is None:
+        # the shipped table fits curves drawn from the direct FEM (another mesh): the round
+        # trip of what users run, the table's interpolation and mesh included
+        _tension_seeds(say, A, adhesive_fit, n, stand_in, "the shipped table's jkr_tension")
+    A.jkr_tension_model = stand_in
     try:
-        _tension_seeds(say, A, adhesive_fit, n)
+        _tension_seeds(say, A, adhesive_fit, n, stand_in, "the FEM stand-in itself")
     finally:
         A.jkr_tension_model = table_model
 
 
-def _tension_seeds(say, A, adhesive_fit, n: int) -> None:
+def _tension_seeds(say, A, adhesive_fit, n: int, synth_model, fitted_by: str) -> None:
     t, w = 0.05 * R * E_STAR, 0.003 * E_STAR * R
     ex = dict(r=R, E=E, t=t, w=w, nu=NU)
-    say(f"2. round trip with tension (jkr_tension on FEM curves): τ = 0.05, w/(E* r) = 0.003, "
-        f"{n} seeds, E, t, w free")
+    say(f"2. round trip with tension: curves from the adhesive FEM (6 τ, coarse mesh), fitted "
+        f"by {fitted_by}: τ = 0.05, w/(E* r) = 0.003, {n} seeds, E, t, w free")
     got = {k: ([], [], [], []) for k in ("E", "t", "w")}
     corr, elapsed, bounds = [], 0.0, 0
     for seed in range(n):
-        z, f = synthetic(A.jkr_tension_model, ex, seed, deep=0.2)
+        z, f = synthetic(synth_model, ex, seed, deep=0.2)
         t0 = time.perf_counter()
         out = adhesive_fit.fit_adhesive((z, f), r=R, nu=NU, E=1.2 * E, t=1.5 * t, t_free=True,
                                         k=K, contact_start_m=ZC + 10e-9)
