@@ -7,6 +7,10 @@ and comparing the new code's rows against them::
     python benchmarks/rows_unchanged.py --write benchmarks/results/rows_v0.2.0.json   # old code
     python benchmarks/rows_unchanged.py --compare benchmarks/results/rows_v0.2.0.json # new code
 
+``benchmarks/results/rows_2026-12-20.json`` holds the rows of main after the adhesion, start-up
+and re-fit changes (v0.2.0's file differs from them by the deliberate changes the CHANGELOG
+lists): compare a refactor against the newest snapshot.
+
 Four settings per file: r only (E and t deduced), r + t, r + E, and the file's own defaults
 (r from the header where there is one). Every number is compared to ``--rtol`` relative
 (default 1e-10, with 1e-300 absolute so that exact zeros stay exact); strings exactly, except
