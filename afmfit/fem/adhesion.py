@@ -120,11 +120,7 @@ class AdhesiveContact:
         return cls(contact_sets(model, tau, a_max), a_min, knot_stride)
 
     def _check(self, a):
-        a = np.asarray(a, dtype=float)
-        lo, hi = self.a_range
-        if np.any((a < lo * (1 - 1e-12)) | (a > hi * (1 + 1e-12))):
-            raise ValueError(f"contact radius outside the resolved range [{lo:.3g}, {hi:.3g}] r")
-        return a
+        return check_radius(a, self.a_range)
 
     def _x(self, a):
         """log K at contact radius a: the inverse of the monotone spline log a(log K)."""
@@ -218,6 +214,15 @@ class AdhesiveContact:
         d = d_star - np.sqrt(2.0 * w * dA / dK)
         return (0.5 * (s.a[k] + s.a[k + 1]), d, s.K[k] * d - s.b[k],
                 s.K[k + 1] * d - s.b[k + 1])
+
+
+def check_radius(a, a_range) -> np.ndarray:
+    """Contact radii `a` [r] as an array; ValueError outside the resolved `a_range`."""
+    a = np.asarray(a, dtype=float)
+    lo, hi = a_range
+    if np.any((a < lo * (1 - 1e-12)) | (a > hi * (1 + 1e-12))):
+        raise ValueError(f"contact radius outside the resolved range [{lo:.3g}, {hi:.3g}] r")
+    return a
 
 
 def branch_pull_off(curve, a_range, control: str = "force", k: float | None = None):

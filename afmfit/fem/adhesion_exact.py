@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .adhesion import AdhesiveContact, branch_pull_off
+from .adhesion import AdhesiveContact, branch_pull_off, check_radius
 from .exact_area import ExactAreaNewton
 from .surface import _DN, _N, _WQ, element_nodes
 
@@ -306,11 +306,7 @@ class ExactAdhesiveContact:
         self.a_range = (float(self.a_pairs[0]), float(self.a_pairs[-1]))
 
     def _check(self, a):
-        a = np.asarray(a, dtype=float)
-        lo, hi = self.a_range
-        if np.any((a < lo * (1 - 1e-12)) | (a > hi * (1 + 1e-12))):
-            raise ValueError(f"contact radius outside the resolved range [{lo:.3g}, {hi:.3g}] r")
-        return a
+        return check_radius(a, self.a_range)
 
     def curve(self, a):
         """(delta, F) on the exact-area adhesive equilibrium at contact radii a (both branches)."""

@@ -277,8 +277,9 @@ def adhesion_check(
     if ratio is not None and ratio > warn_fraction and abs(pull) > 5.0 * d.noise:
         warning = (
             f"adhesion: pull-off force {pull:.3g} N is {100 * ratio:.0f} % of the maximum "
-            f"indentation force {fmax:.3g} N (> {100 * warn_fraction:.0f} %); the model has no "
-            "tip-sample adhesion, so E and t are biased"
+            f"indentation force {fmax:.3g} N (> {100 * warn_fraction:.0f} %); the approach fit "
+            "has no tip-sample adhesion, so its E and t are biased (fit --adhesion fits the "
+            "retract with it)"
         )
     return {
         "snap_in_N": snap,
