@@ -154,5 +154,11 @@ def test_blocked_hertz_scan_equals_the_dense_one():
     z0s = np.linspace(z.min(), z.max(), 201)
     rss, c = start._hertz_profile(z, f, z0s)
     rss_d, c_d = start.hertz_profile_dense(z, f, z0s)
-    assert np.allclose(c, c_d, rtol=1e-12, atol=0.0)
+    # c = Σ g·f / Σ g² sums terms of both signs (baseline noise): rounding is relative to
+    # Σ g·|f| / Σ g², not to c, which passes through zero between contact points
+    g = np.maximum(z0s[:, None] - z[None, :], 0.0) ** 1.5
+    gg = np.einsum("ij,ij->i", g, g)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        c_scale = np.where(gg > 0, (g @ np.abs(f)) / gg, 0.0)
+    assert np.all(np.abs(c - c_d) <= 1e-12 * c_scale)
     assert np.allclose(rss, rss_d, rtol=1e-12, atol=1e-12 * float(np.dot(f, f)))
