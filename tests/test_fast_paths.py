@@ -6,7 +6,9 @@ Three shortcuts make a long curve (mostly baseline) cost about what a short one 
   model on the points in contact only (the others add a constant to the cost);
 - the grid of starting contact points sub-fits all its candidates in one batched
   Gauss–Newton instead of one ``least_squares`` each;
-- the Hertz scan of the contact point works in blocks, each on the points it can reach.
+- the Hertz scan of the contact point works in blocks, each on the points it can reach;
+- a quick fit of a model proportional to one amplitude (Hertz, Sneddon) that no grid
+  candidate beats (each candidate's amplitude sub-fit solved exactly) skips the grid.
 
 Each is exact in exact arithmetic or stops within the same tolerance, so every row must agree
 with the exhaustive path (the shortcuts switched off here: all points, one-by-one grid, the
@@ -24,7 +26,7 @@ import pytest
 
 from afmfit import batch
 from afmfit.curves import load_curves
-from afmfit.fitting import FitSettings, problem, refits, start
+from afmfit.fitting import FitSettings, modelfit, problem, refits, start
 
 DATA = Path(__file__).parent / "data"
 #: the issue's tolerance for these shortcuts
@@ -40,6 +42,7 @@ def _exhaustive(monkeypatch) -> None:
     monkeypatch.setattr(refits, "is_contact_law", lambda model: False)
     monkeypatch.setattr(start, "_grid_batched", lambda *a, **k: None)
     monkeypatch.setattr(start, "_hertz_profile", start.hertz_profile_dense)
+    monkeypatch.setattr(modelfit, "grid_cannot_improve", lambda *a, **k: False)
     start._SCAN_CACHE.clear()
 
 
@@ -162,3 +165,39 @@ def test_blocked_hertz_scan_equals_the_dense_one():
         c_scale = np.where(gg > 0, (g @ np.abs(f)) / gg, 0.0)
     assert np.all(np.abs(c - c_d) <= 1e-12 * c_scale)
     assert np.allclose(rss, rss_d, rtol=1e-12, atol=1e-12 * float(np.dot(f, f)))
+
+
+def test_the_exact_grid_check_of_an_amplitude_model(monkeypatch):
+    """Sneddon on the spot3 curve (its quick fit is 0.1 % above the Hertz optimum, so not
+    "good"): no candidate's exact E sub-fit is below it, so the grid is skipped; a quick fit
+    just above the best candidate's sub-fit would fail the check. The best candidate's exact
+    sub-fit is the grid's own batched one to 1e-9."""
+    from afmfit.curves import prepare
+    from afmfit.fitting import fits
+    from afmfit.fitting.models import sneddon_model
+
+    d = prepare(load_curves(str(DATA / "fmt-jpk-fd_spot3-0192.jpk-force"))[0], "approach")
+    seen = {}
+    real = modelfit.grid_cannot_improve
+
+    def spy(prob, values0, cands, rss_quick):
+        out = real(prob, values0, cands, rss_quick)
+        seen.update(prob=prob, values0=values0, cands=cands, rss=rss_quick, out=out)
+        return out
+
+    monkeypatch.setattr(modelfit, "grid_cannot_improve", spy)
+    monkeypatch.setattr(modelfit, "_start", lambda *a, **k: pytest.fail("grid was run"))
+    fits.sneddon_E_Pa(d, 10e-6, 0.5)
+    assert seen["out"] is True
+    prob, values0, cands = seen["prob"], seen["values0"], seen["cands"]
+    # the best candidate's exact profile, against the grid's batched E sub-fits
+    g = sneddon_model.force(np.array(cands)[:, None] - prob.z[None, :], r=10e-6,
+                            E=values0["E"], nu=0.5)
+    gain = (g @ prob.f) ** 2 / np.einsum("ij,ij->i", g, g)
+    rss_best = float(prob.f @ prob.f - gain.max())
+    assert seen["rss"] <= rss_best
+    assert not real(prob, values0, cands, rss_best * (1 + 1e-6))
+    th = start._grid_batched(prob, values0, cands, *problem._bounds(prob, values0, None,
+                                                                      prob.z))
+    rss_grid = 2.0 * prob.cost(th) * prob.w ** 2
+    assert rss_grid == pytest.approx(rss_best, rel=1e-9)

@@ -102,6 +102,34 @@ def test_analytic_gradient_equals_central_differences(name):
         assert np.abs(parts[p] - num).max() <= 1e-6 * np.abs(num).max(), p
 
 
+@pytest.mark.parametrize("name", MODELS)
+def test_a_declared_amplitude_scales_the_force(name):
+    """A model that declares ``amplitude`` (the start's exact grid check relies on it) has a
+    force proportional to it at every depth: F(2 p) = 2 F(p) to rounding."""
+    model = _model(name)
+    amp = getattr(model, "amplitude", None)
+    if amp is None:
+        return
+    assert amp in model.fit_params
+    ex = dict(model.example)
+    d = _depths(model)
+    f1 = np.asarray(model.force(d, **ex))
+    f2 = np.asarray(model.force(d, **{**ex, amp: 2.0 * ex[amp]}))
+    np.testing.assert_allclose(f2, 2.0 * f1, rtol=1e-14, atol=0.0)
+
+
+def test_the_table_declares_no_amplitude():
+    """At fixed t, τ = t/(r E*) changes with E: the table force is not proportional to E."""
+    model = _table_model_or_skip()
+    assert getattr(model, "amplitude", None) is None
+    ex = dict(model.example)
+    d = _depths(model)
+    d = d[d > 0]
+    ratio = np.asarray(model.force(d, **{**ex, "E": 2 * ex["E"]})) / np.asarray(
+        model.force(d, **ex))
+    assert np.all(ratio < 1.99)
+
+
 def _synthetic(model, params, seed):
     r = params.get("r", 1e-6)
     zc = 0.3 * r

@@ -16,7 +16,15 @@ from .data import CurveLike, _data, fit_window
 from .engine import _NonFinite
 from .intervals import _profile_interval, _tq, sandwich_covariance
 from .problem import POSITIVE_PARAMS, _bounds, _final_jacobian, _Problem, _si_bounds, _to_si
-from .start import _hertz_profile, _hertz_scan, _initial_values, _quick_start, _start
+from .start import (
+    _hertz_profile,
+    _hertz_scan,
+    _initial_values,
+    _quick_start,
+    _start,
+    grid_candidates,
+    grid_cannot_improve,
+)
 
 INTERVAL_METHODS = ("jacobian", "profile")
 
@@ -161,13 +169,19 @@ class _Setup:
 def _first_solve(st: _Setup, prob: _Problem, lb, ub, z0_start):
     """The fit on the first window: quick start, else the grid of contact points."""
     extra = [st.start_contact_m] if st.start_contact_m is not None else []
+    cands = None
     if prob.contact_free and st.n_grid > 1:
         # Hertz at the scan's contact point, on this window: the bar for "good"
         rss_h = float(_hertz_profile(prob.z, prob.f, np.array([st.z0h]))[0][0])
         quick = _quick_start(prob, st.values0, extra[0] if extra else z0_start, lb, ub, rss_h)
         if quick is not None:  # the quick start is already the full fit on this window
-            return quick
-    theta = _start(prob, st.values0, z0_start, lb, ub, st.d, st.n_grid, extra)
+            theta, res, good, rss = quick
+            if good:
+                return theta, res
+            cands = grid_candidates(prob, st.values0, z0_start, st.d, st.n_grid, extra)
+            if grid_cannot_improve(prob, st.values0, cands, rss):
+                return theta, res
+    theta = _start(prob, st.values0, z0_start, lb, ub, st.d, st.n_grid, extra, cands)
     return _solve(st, prob, theta, lb, ub)
 
 

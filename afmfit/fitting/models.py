@@ -59,6 +59,10 @@ class ForceModel(Protocol):
         A typical parameter set (SI), used by the conformance test.
     array_params : bool
         Whether :meth:`grad` accepts one parameter value per depth (the batched re-fits).
+    amplitude : str or None, optional
+        The parameter the force is proportional to at every depth, the others held (E of
+        Hertz and Sneddon); absent or None otherwise (the table: τ depends on E). Lets the
+        start check a quick fit against the grid of contact points exactly.
     """
 
     name: str
@@ -96,6 +100,7 @@ class ContactModel:
     bounds: Mapping[str, tuple[float, float]] = {}
     example: Mapping[str, Any] = {}
     array_params = True
+    amplitude: str | None = None
 
     def contact_force(self, delta, **params) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -171,6 +176,7 @@ class HertzModel(ContactModel):
     """
 
     name = "hertz"
+    amplitude = "E"
     params = ("r", "E", "nu", "t")
     fit_params = ("E", "r")
     units = {k: _UNITS[k] for k in params}
@@ -203,6 +209,7 @@ class SneddonModel(ContactModel):
     """
 
     name = "sneddon"
+    amplitude = "E"
     params = ("r", "E", "nu", "t")
     fit_params = ("E", "r")
     units = {k: _UNITS[k] for k in params}

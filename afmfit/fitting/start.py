@@ -151,12 +151,13 @@ QUICK_CHI2 = 1.5
 
 
 def _quick_start(prob: _Problem, values0, z0, lb, ub, rss_hertz):
-    """One full fit from the best single guess of the contact point: (θ, result), or None
-    unless good.
+    """One full fit from the best single guess of the contact point: (θ, result, good,
+    residual sum of squares [N²]), or None when it cannot be evaluated.
 
     "Good": consistent with the noise (reduced chi-square <= :data:`QUICK_CHI2`), or at
     least as good as the global Hertz optimum `rss_hertz` (scan over every contact point).
-    Otherwise the caller falls back to the grid of :func:`_start`.
+    Otherwise the caller checks it against the grid of :func:`_start`
+    (:func:`grid_cannot_improve`) or falls back to that grid.
     """
     zlo, zhi = float(np.min(prob.z)), float(np.max(prob.z))
     if not zlo < z0 <= zhi:
@@ -173,18 +174,48 @@ def _quick_start(prob: _Problem, values0, z0, lb, ub, rss_hertz):
     if not np.isfinite(cost) or cost >= 0.5 * _PENALTY ** 2:
         return None
     dof = max(prob.z.size - prob.size, 1)
-    if 2.0 * cost / dof <= QUICK_CHI2:
-        return th, res
-    if rss_hertz is not None and 2.0 * cost * prob.w ** 2 <= rss_hertz * (1.0 + 1e-3):
-        return th, res
-    return None
+    rss = 2.0 * cost * prob.w ** 2
+    good = 2.0 * cost / dof <= QUICK_CHI2 or (
+        rss_hertz is not None and rss <= rss_hertz * (1.0 + 1e-3))
+    return th, res, bool(good), rss
 
 
-def _start(prob: _Problem, values0, z0h, lb, ub, d: _Data, n_grid: int, extra) -> np.ndarray:
-    """Robust start: grid of contact points (other parameters sub-fitted), best one."""
-    if not prob.contact_free:
-        return np.clip(prob.to_theta(values0, None), lb, ub)
-    # grid half-width: several noise depths, at least a tenth of the indentation range
+def grid_cannot_improve(prob: _Problem, values0, cands, rss_quick: float) -> bool:
+    """Whether no grid candidate starts below a fit of residual sum of squares `rss_quick`
+    [N²], for a model proportional to one free amplitude (``model.amplitude``, e.g. E of
+    Hertz and Sneddon) with the contact point free: at each candidate contact point the
+    amplitude's sub-fit of the grid is linear least squares, solved here exactly. The grid
+    ranks its candidates by that sub-fit and starts the full fit from the best one; when
+    none is below `rss_quick` the quick fit stands. False for any other model.
+    """
+    amp = getattr(prob.model, "amplitude", None)
+    if amp is None or list(prob.names) != [amp] or not prob.contact_free or not cands:
+        return False
+    unit = float(values0.get(amp) or 0.0)
+    if not (unit > 0 and math.isfinite(unit) and math.isfinite(rss_quick)):
+        return False
+    z0s = np.asarray(cands, dtype=float)
+    try:
+        with np.errstate(all="ignore"):
+            g = np.asarray(prob.model.force(z0s[:, None] - prob.z[None, :],
+                                            **{amp: unit}, **prob.fixed), dtype=float)
+    except (AfmfitError, ValueError, FloatingPointError):
+        return False
+    if g.shape != (z0s.size, prob.z.size) or not np.all(np.isfinite(g)):
+        return False
+    f = prob.f
+    gg = np.einsum("ij,ij->i", g, g)
+    gf = g @ f
+    # the best amplitude is gf/gg when positive, else 0 (a positive parameter)
+    gain = np.where((gg > 0) & (gf > 0), gf * gf / np.where(gg > 0, gg, 1.0), 0.0)
+    rss_best = float(np.dot(f, f) - gain.max())
+    return rss_quick <= rss_best * (1.0 + 1e-9)
+
+
+def grid_candidates(prob: _Problem, values0, z0h, d: _Data, n_grid: int, extra) -> list:
+    """The starting contact points [m] of the grid: `n_grid` around `z0h` (several noise
+    depths, at least a tenth of the indentation range either side), `extra` and the onset
+    guesses, those inside the data."""
     dmax = max(z0h - float(np.min(prob.z)), 1e-12)
     try:
         dn = _noise_depth(prob.model, {**values0, **prob.fixed}, d.noise, dmax)
@@ -196,7 +227,17 @@ def _start(prob: _Problem, values0, z0h, lb, ub, d: _Data, n_grid: int, extra) -
         cands = [z0h]
     cands += list(extra) + _onset_guesses(d)
     zlo, zhi = float(np.min(prob.z)), float(np.max(prob.z))
-    cands = [float(c) for c in cands if zlo < c <= zhi]
+    return [float(c) for c in cands if zlo < c <= zhi]
+
+
+def _start(prob: _Problem, values0, z0h, lb, ub, d: _Data, n_grid: int, extra,
+           cands=None) -> np.ndarray:
+    """Robust start: grid of contact points (other parameters sub-fitted), best one.
+    `cands`: the grid's contact points when the caller has them (:func:`grid_candidates`)."""
+    if not prob.contact_free:
+        return np.clip(prob.to_theta(values0, None), lb, ub)
+    if cands is None:
+        cands = grid_candidates(prob, values0, z0h, d, n_grid, extra)
     best = _grid_batched(prob, values0, cands, lb, ub) if cands else None
     if best is None:
         best = _grid_one_by_one(prob, values0, cands, lb, ub)
