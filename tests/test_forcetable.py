@@ -231,11 +231,11 @@ def test_sneddon_log_ratio_matches_the_exact_force():
 
 @needs_shipped
 @pytest.mark.parametrize("contact,nu", [("frictionless", 0.5), ("bonded", 0.47)])
-@pytest.mark.parametrize("tau", [5e-5, 3e-3, 0.5, 40.0])
+@pytest.mark.parametrize("tau", [5e-5, 3e-3, 0.5, 40.0, 3e3])
 def test_force_grad_matches_central_differences(contact, nu, tau):
     """force_grad's dF/d(delta, E, t, r) against central differences of force (step 1e-6
     relative; tolerance 1e-6 of the largest value), on and off the grid (tau = 5e-5 is the
-    first-order extension below tau_min)."""
+    first-order extension below tau_min, 3e3 the membrane asymptote above tau_max)."""
     tab = load_table()
     r, E = 1e-6, 1e4
     t = tau * r * E / (1 - nu * nu)

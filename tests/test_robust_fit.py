@@ -188,7 +188,9 @@ def test_wrong_E_gives_a_computed_hint(table, tmp_path, capfd):
 
 def test_membrane_asymptote_vectorised_matches_reference():
     """One vectorised solve for ln R and its derivatives equals the reference's
-    membrane force (to 1e-12) and central differences of it (to 1e-7)."""
+    membrane force over the exact Sneddon force (to 5e-10: ln F_Sneddon is the spline of
+    :func:`afmfit.forcetable.sneddon_log_ratio`, within 4e-10 of exact) and central
+    differences of it (to 1e-7)."""
     d = np.geomspace(1e-3, 0.3, 40)
     for tau in (2e3, 1e5):
         tt = np.full(d.size, tau)
@@ -201,7 +203,7 @@ def test_membrane_asymptote_vectorised_matches_reference():
                           / reference.sneddon_force(dd, 1.0, 1.0))
 
         h = 1e-5
-        assert np.allclose(L[ok], lnR(d, tt)[ok], rtol=0, atol=1e-12)
+        assert np.allclose(L[ok], lnR(d, tt)[ok], rtol=0, atol=5e-10)
         lt = (lnR(d, tt * math.exp(h)) - lnR(d, tt * math.exp(-h))) / (2 * h)
         ld = (lnR(d * math.exp(h), tt) - lnR(d * math.exp(-h), tt)) / (2 * h)
         assert np.allclose(Lt[ok], lt[ok], rtol=0, atol=1e-7)

@@ -175,15 +175,17 @@ def _membrane_log_ratio_grad(d, tau):
     a = _membrane_drum_a(d, D)
     with np.errstate(all="ignore"):
         F = 2.0 * np.pi * tau * a * a
-        Fs, Fsd = ref.sneddon_force_grad(d, 1.0, 1.0)
-        L = np.log(F / Fs)
+        # ln F_Sneddon = ln F_Hertz + S(d), d ln F_Sneddon/d ln d = 3/2 + dS/d ln d: the
+        # spline of S (4e-10) instead of the exact inversion, a third of this function's time
+        S, Sx = sneddon_log_ratio(d)
+        L = np.log(F / ref.hertz_force(d, 1.0, 1.0)) - S
         da = ref._drum_ddelta_da(a, 1.0, D)          # d delta / d a
         cd = a * a / D
         sq = np.sqrt(1.0 - cd * cd)
         dD = a * a * (1.0 + cd * cd / (sq * (1.0 + sq)))  # D d delta / d D
         dlna_dlntau = -dD / (a * da)
         Lt = 1.0 + 2.0 * dlna_dlntau
-        Ld = 2.0 * d / (a * da) - d * Fsd / Fs
+        Ld = 2.0 * d / (a * da) - (1.5 + Sx)
         lg = np.log(D / a)
         err = np.where(lg > 1.0, 64.0 / (9.0 * np.pi) / (2.0 * tau) * a / lg, np.inf)
     return L, Lt, Ld, err
