@@ -59,9 +59,18 @@ class GNPolicy:
     chi2_tol: float | None = None
 
 
+#: trust radius of one fit's Gauss-Newton steps in θ (log parameters: e-folds; the contact
+#: point: the z range). The E–t–contact valley of a tension fit sends the first full steps
+#: several e-folds past the optimum, each costing halvings; capped, the fits of the sample
+#: curves and tests/data take a quarter fewer model calls (benchmarks/fit_speed.py)
+SINGLE_MAX_STEP = 1.0
+
+
 def single_policy(tol: float, max_iter: int) -> GNPolicy:
-    """One warm-started fit: at most `max_iter` accepted steps, no trust radius."""
-    return GNPolicy(tol=tol, max_steps=max_iter, stop_on_small_move=True, stall_factor=1e3)
+    """One warm-started fit: at most `max_iter` accepted steps of at most
+    :data:`SINGLE_MAX_STEP`."""
+    return GNPolicy(tol=tol, max_steps=max_iter, max_step=SINGLE_MAX_STEP,
+                    stop_on_small_move=True, stall_factor=1e3)
 
 
 #: the batched onset-held re-fits: 30 trial rounds, steps of at most _MAX_STEP in θ (a
