@@ -26,7 +26,12 @@ Measured (wall clock, this machine; best of `--repeat` / `--batch-repeat` runs):
    sample_curves/pdms_sharp_tip.csv, and the same with ``--no-sensitivity``; the in-process
    time per curve of :func:`afmfit.batch.fit_one` for it, and the model calls and problem
    evaluations of its batched onset re-fits (independent of the load). ``--only-ronly`` runs
-   only this.
+   only this and part 5.
+5. the engine changes of 2026-12-22 (one fit's Gauss-Newton steps capped at 1 in θ, the exact
+   grid check of Hertz/Sneddon quick fits) against the engine before them in the same run
+   (:func:`engine_before`): model calls over every curve of sample_curves/ and tests/data
+   (load-independent), and the in-process time per curve of the PDMS r-only fit and of the
+   spot3 JPK curve at t = 0.
 
 Targets (issue 4): one CSV curve <= 1.0 s whole process; >= 200 curves/s for the table model
 with the onset free and a Jacobian interval (--jobs 2, 2 cores). This is a shared virtual
@@ -45,6 +50,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -307,6 +313,103 @@ def r_only(args, say) -> None:
         calls, rows = refit_calls()
         say(f"   batched onset re-fits of the sample (load-independent): {calls} model calls "
             f"(passes), {rows} problem evaluations")
+    say()
+    steps = (("engine before 2026-12-22 (no step cap, grid whenever the quick fit is not "
+              "'good')", dict()),
+             ("+ the exact grid check of Hertz/Sneddon quick fits",
+              dict(amplitude_check=True)),
+             ("+ one fit's steps capped at 1 in theta (today's defaults)",
+              dict(step_cap=True, amplitude_check=True)))
+    say("5. the engine changes of 2026-12-22 against the engine before them, same run "
+        "(engine_before)")
+    say("   model calls of whole fits (load-independent): every curve of sample_curves/ and "
+        "tests/data, r = 10 um, E and t found, defaults")
+    base = None
+    for label, kw in steps:
+        with engine_before(**kw):
+            n_curves, got = model_calls()
+        base = base or got
+        say(f"   {label}:")
+        say(f"      single-fit calls {got['single']:5d} ({got['single'] / base['single']:.2f}x)"
+            f", batched {got['batched']:4d}, grids run {got['grids']:3d}, over {n_curves} "
+            "curves")
+    say(f"   in-process ms/curve (batch.fit_one, best of {args.repeat}), before -> today:")
+    for label, files, kw in (("PDMS sample, r only (E and t found)", [SAMPLE], {"r": R}),
+                             ("JPK spot3, r = 10 um, t = 0 (Sneddon)", [JPK],
+                              {"r": 10e-6, "t": 0.0})):
+        with engine_before():
+            old = in_process(files, kw, args.repeat)
+        new = in_process(files, kw, args.repeat)
+        say(f"      {label}: {1e3 * old:.1f} -> {1e3 * new:.1f} ms ({old / new:.2f}x faster)")
+
+
+@contextmanager
+def engine_before(step_cap: bool = False, amplitude_check: bool = False):
+    """The fit engine as it was before 2026-12-22, the baseline of parts 4 and 5: one fit's
+    Gauss-Newton steps uncapped (``engine.SINGLE_MAX_STEP = None``) unless `step_cap`, and
+    no exact grid check of amplitude models (the grid runs whenever the quick fit is not
+    "good") unless `amplitude_check`."""
+    from afmfit.fitting import engine, modelfit, start
+
+    saved = engine.SINGLE_MAX_STEP, modelfit.grid_cannot_improve
+    if not step_cap:
+        engine.SINGLE_MAX_STEP = None
+    if not amplitude_check:
+        modelfit.grid_cannot_improve = lambda *a, **k: False
+    try:
+        yield
+    finally:
+        engine.SINGLE_MAX_STEP, modelfit.grid_cannot_improve = saved
+        start._SCAN_CACHE.clear()
+
+
+def model_calls() -> tuple[int, dict]:
+    """(curves, {single, batched, grids}): model calls of one-problem Gauss-Newton fits and of
+    batched ones (grids, onset re-fits), and grids of starting contact points run, fitting
+    every curve of sample_curves/ and tests/data with r = 10 um (E and t found)."""
+    import warnings
+
+    from afmfit import batch
+    from afmfit.fitting import FitSettings, engine, modelfit, refits, start
+
+    count = {"single": 0, "batched": 0, "grids": 0}
+    real_gn, real_start = engine.gauss_newton, modelfit._start
+
+    def counted(evaluate, theta0, *args):
+        key = "single" if np.shape(theta0)[0] == 1 else "batched"
+
+        def ev(th, act):
+            count[key] += 1
+            return evaluate(th, act)
+        return real_gn(ev, theta0, *args)
+
+    def grid(*args, **kw):
+        count["grids"] += 1
+        return real_start(*args, **kw)
+
+    patched = [(engine, "gauss_newton", counted), (start, "gauss_newton", counted),
+               (refits, "gauss_newton", counted), (modelfit, "_start", grid)]
+    originals = [(m, n, getattr(m, n)) for m, n, _ in patched]
+    for m, n, f in patched:
+        setattr(m, n, f)
+    settings = FitSettings(r=10e-6).with_table()
+    n = 0
+    try:
+        files = sorted((ROOT / "sample_curves").glob("*.csv")) + sorted(
+            p for p in (ROOT / "tests" / "data").iterdir()
+            if not p.name.startswith(("LICENSE", "README")))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            for path in files:
+                curves, _err = batch.load_file(str(path))
+                for c in curves:
+                    batch.fit_one(c, settings)
+                    n += 1
+    finally:
+        for m, name, f in originals:
+            setattr(m, name, f)
+        start._SCAN_CACHE.clear()
+    return n, count
 
 
 def refit_calls() -> tuple[int, int]:
