@@ -130,8 +130,31 @@ def main(argv=None):
     rates = [r[1] for r in rows if np.isfinite(r[1])]
     print(f"\nslowest {min(rates):.3g} points/s, fastest {max(rates):.3g} points/s: "
           f"{'PASS' if min(rates) >= TARGET else 'FAIL'} (target >= {TARGET:.0e} points/s)")
+    fit_sized(tab, repeat)
     if tmpdir is not None:
         tmpdir.cleanup()
+
+
+def fit_sized(tab, repeat: int, n_curve: int = 170, stack: int = 10) -> None:
+    """force_grad at the size one fit evaluates (the contact part of the PDMS sample: 170
+    points, one τ) against `stack` such curves in one call (τ per point, as the batched
+    re-fits stack their problems): what one model call costs per curve, alone or stacked."""
+    r, E, t = 50e-9, 1.3e5, 4e-3
+    d = np.linspace(1e-3 * r, 0.3 * r, n_curve)
+    rng = np.random.default_rng(1)
+    scale = np.repeat(np.exp(rng.uniform(-0.5, 0.5, stack)), n_curve)  # E and t per curve
+    ds = np.tile(d, stack)
+    print(f"\nforce_grad (F, dF/ddelta, dF/dE, dF/dt) at fit sizes, best of {repeat} x 200 "
+          "calls:")
+    alone = best_time(lambda: [tab.force_grad(d, r, E, t, wrt=("E", "t")) for _ in range(200)],
+                      repeat) / 200
+    stacked = best_time(lambda: [tab.force_grad(ds, r, E * scale, t * scale ** 0.5,
+                                                wrt=("E", "t")) for _ in range(200)],
+                        repeat) / 200
+    print(f"  one curve, {n_curve} points, one tau: {1e6 * alone:8.1f} us per call")
+    print(f"  {stack} curves stacked, {stack * n_curve} points, tau per point: "
+          f"{1e6 * stacked:8.1f} us per call = {1e6 * stacked / stack:.1f} us per curve "
+          f"({alone * stack / stacked:.1f}x less per curve)")
 
 
 if __name__ == "__main__":
