@@ -101,10 +101,23 @@ def test_a_built_in_model_without_tension_rejects_a_held_t():
     with pytest.raises(afmfit.InputError, match="--model sneddon: .*no surface tension"):
         FitSettings(E=5e3, t=1e-3, model="sneddon")
     with pytest.raises(afmfit.InputError, match="unknown force model 'nope'; choose one of "
-                       "hertz, jkr, jkr_tension, sneddon, table, tension_first_order"):
+                       "hertz, sneddon, table, tension_first_order"):
         FitSettings(t=0, model="nope")
     out = CliRunner().invoke(main, ["fit", "x.csv", "--model", "nope"])
     assert out.exit_code == 2 and "'nope' is not one of" in out.output
+
+
+def test_an_adhesive_model_is_not_an_approach_model(curve):
+    """jkr and jkr_tension pull out of contact: --model refuses them (one line, exit 2) and
+    says that --adhesion fits them to the retract curve."""
+    for name in ("jkr", "jkr_tension"):
+        with pytest.raises(afmfit.InputError, match=f"--model {name} is an adhesive model: "
+                           "it is fitted to the retract curve by --adhesion"):
+            FitSettings(t=0, model=name)
+        out = CliRunner().invoke(main, ["fit", str(curve), "--t", "0", "--model", name])
+        lines = [ln for ln in out.output.splitlines() if ln.strip()]
+        assert out.exit_code == 2 and len(lines) == 1, out.output
+        assert lines[0].startswith(f"afmfit: error: --model {name} is an adhesive model")
 
 
 def test_the_default_is_todays_choice(curve):

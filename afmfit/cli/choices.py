@@ -34,8 +34,10 @@ def onset_choices() -> list[str]:
 
 
 def model_choices() -> list[str]:
-    """``--model``: ``table`` and the force-model registry's names
-    (:func:`afmfit.fitting.modelchoice.model_choices`)."""
+    """``--model``: ``table`` and the force-model registry's contact models
+    (:func:`afmfit.fitting.modelchoice.model_choices`), plus its adhesive ones, accepted here
+    so that :func:`~afmfit.fitting.modelchoice.check_model` can say to use ``--adhesion``."""
     from afmfit.fitting.modelchoice import model_choices as names
+    from afmfit.fitting.models import available_models
 
-    return names()
+    return names() + sorted(set(available_models()) - set(names()))

@@ -176,8 +176,9 @@ def _fail(msg, code=2):
               help="contact point: fitted with the model (fit) or found first by a method "
                    "of the onset registry")
 @click.option("--model", "model", default=None, type=RegistryChoice(model_choices),
-              help="force model fitted: table (the force table) or a registered force model "
-                   "(default: the table, or sneddon when only E is deduced at t = 0)")
+              help="force model fitted: table (the force table) or a registered contact "
+                   "model (default: the table, or sneddon when only E is deduced at t = 0); "
+                   "the adhesive ones are fitted to the retract by --adhesion")
 @click.option("--range", "fit_range", default=None,
               help="indentation range fitted, LOW:HIGH in lengths or fractions of r: 0:12nm, "
                    "0:0.25r, 2nm:0.25r (LOW > 0 leaves shallower contact points out; default: "

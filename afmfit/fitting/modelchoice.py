@@ -26,8 +26,14 @@ _OPTION = {"r": "--r", "E": "--E", "t": "--t"}
 
 
 def model_choices() -> list[str]:
-    """The names ``--model`` takes: ``table`` and every registered force model, sorted."""
-    return sorted({TABLE, *models.available_models()})
+    """The names ``--model`` takes: ``table`` and every registered contact model, sorted (the
+    adhesive models, whose force is not zero out of contact, are fitted to the retract curve
+    by ``--adhesion``)."""
+    return sorted({TABLE, *(n for n in models.available_models() if not _adhesive(n))})
+
+
+def _adhesive(name: str) -> bool:
+    return bool(getattr(models.get_model(name), "adhesive", False))
 
 
 class OnlyItsParameters:
@@ -93,6 +99,10 @@ def check_model(name: str, solve: Sequence[str], t: float | None) -> None:
     if name not in models.available_models():
         raise InputError(f"--model: unknown force model {name!r}; choose one of "
                          f"{', '.join(model_choices())}")
+    if _adhesive(name):
+        raise InputError(f"--model {name} is an adhesive model: it is fitted to the retract "
+                         "curve by --adhesion (jkr, or jkr_tension when t is not 0); --model "
+                         f"chooses the approach fit's contact model ({', '.join(model_choices())})")
     m = models.get_model(name)
     cannot = [p for p in solve if p not in m.fit_params]
     if cannot:
