@@ -201,3 +201,28 @@ def test_the_exact_grid_check_of_an_amplitude_model(monkeypatch):
                                                                       prob.z))
     rss_grid = 2.0 * prob.cost(th) * prob.w ** 2
     assert rss_grid == pytest.approx(rss_best, rel=1e-9)
+
+
+SAMPLES = sorted((Path(__file__).parent.parent / "sample_curves").glob("*.csv"))
+
+
+@pytest.mark.parametrize("setting", [{"r": 10e-6}, {"r": 10e-6, "E": 100e3}],
+                         ids=["r", "r+E"])
+def test_the_step_cap_never_makes_a_fit_worse(monkeypatch, setting):
+    """One fit's Gauss-Newton steps capped at engine.SINGLE_MAX_STEP against uncapped steps,
+    on the sample curves with r = 10 um (wrong for most: fits that run to a bound, where a
+    capped step along a flat direction once ended a fit early at 100x the residual): the
+    residual RMS never higher (1e-6), and E and t within 1e-4 where the fit is interior."""
+    from afmfit.fitting import engine
+
+    settings = FitSettings(**setting).with_table()
+    curves = [load_curves(str(p))[0] for p in SAMPLES]
+    capped = _rows(curves, settings)
+    monkeypatch.setattr(engine, "SINGLE_MAX_STEP", None)
+    free = _rows(curves, settings)
+    for c, a, b in zip(curves, capped, free, strict=True):
+        assert a["rms_N"] <= b["rms_N"] * (1 + 1e-6), (c.label, a["rms_N"], b["rms_N"])
+        if not a["at_bound"] and not b["at_bound"]:
+            for k in ("E_Pa", "t_N_per_m"):
+                if b.get(k):
+                    assert a[k] == pytest.approx(b[k], rel=1e-4), (c.label, k)

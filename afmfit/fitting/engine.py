@@ -154,7 +154,11 @@ def gauss_newton(evaluate: Evaluate, theta0, lb, ub, policy: GNPolicy):
     step = np.zeros_like(th)
     alpha = np.ones(K)  # fraction of the step the box allows (clipping would turn it)
     pred = np.full(K, np.inf)  # predicted decrease of the cost by a full step, else inf
-    _new_steps(np.flatnonzero(live), step, alpha, pred, g, H, th, lb, ub, policy.max_step)
+    # the step was capped by the trust radius or shortened by the box: a small move along it
+    # is not convergence (a flat, ill-determined component capped the others to nothing)
+    limited = np.zeros(K, dtype=bool)
+    _new_steps(np.flatnonzero(live), step, alpha, pred, g, H, th, lb, ub, policy.max_step,
+               limited)
     lam = np.ones(K)  # step fraction, halved on each rejection (powers of 2: exact)
     n_acc = np.zeros(K, dtype=int)
     tol = policy.tol
@@ -180,7 +184,7 @@ def gauss_newton(evaluate: Evaluate, theta0, lb, ub, policy: GNPolicy):
                 moved = float(np.abs(tr[j] - th[k]).max())
                 th[k], cost[k], g[k], H[k], lam[k] = tr[j], ca[j], ga[j], Ha[j], 1.0
                 n_acc[k] += 1
-                if policy.stop_on_small_move and moved <= tol:
+                if policy.stop_on_small_move and moved <= tol and not limited[k]:
                     done[k], live[k] = True, False
                 elif not (np.isfinite(ga[j]).all() and np.isfinite(Ha[j]).all()) or (
                         policy.max_steps is not None and n_acc[k] >= policy.max_steps):
@@ -195,13 +199,14 @@ def gauss_newton(evaluate: Evaluate, theta0, lb, ub, policy: GNPolicy):
                     done[k] = bool(policy.stall_factor and smax[k] <= policy.stall_factor * tol)
                     live[k] = False
         _new_steps(np.array(upd, dtype=int), step, alpha, pred, g, H, th, lb, ub,
-                   policy.max_step)
+                   policy.max_step, limited)
     return th, done
 
 
-def _new_steps(idx, step, alpha, pred, g, H, th, lb, ub, max_step) -> None:
-    """Gauss-Newton steps, their feasible fractions and, for full steps, the predicted
-    decrease of the cost, for the problems `idx` (in place)."""
+def _new_steps(idx, step, alpha, pred, g, H, th, lb, ub, max_step, limited) -> None:
+    """Gauss-Newton steps, their feasible fractions, for full steps the predicted decrease
+    of the cost, and whether each step is limited (capped or shortened by the box), for the
+    problems `idx` (in place)."""
     if idx.size:
         st, full = _gn_step(g[idx], H[idx], th[idx], lb, ub, max_step)
         step[idx] = st
@@ -210,6 +215,7 @@ def _new_steps(idx, step, alpha, pred, g, H, th, lb, ub, max_step) -> None:
         dec = -2.0 * np.einsum("kp,kp->k", g[idx], st) - np.einsum("kp,kpq,kq->k", st,
                                                                     H[idx], st)
         pred[idx] = np.where(full & (a >= 1.0), dec, np.inf)
+        limited[idx] = ~full | (a < 1.0)
 
 
 def gauss_newton_one(prob, theta0, lb, ub, tol: float = 1e-8, max_iter: int = 25):
