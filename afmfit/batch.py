@@ -21,7 +21,7 @@ import os
 import sys
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from . import __version__
 from .errors import AfmfitError
@@ -86,9 +86,71 @@ def expand_paths(paths: list[str]) -> list[tuple[str, str | None]]:
 # --------------------------------------------------------------------------------------
 # the batch
 # --------------------------------------------------------------------------------------
+class _Range(NamedTuple):
+    """Curves start..stop-1 of the file `path`, read and fitted where the task runs."""
+
+    path: str
+    start: int
+    stop: int
+
+
+#: a file that streams (a force map through the fast JPK reader) with more curves than this
+#: is shared out as ranges of curves read where they are fitted: neither the client nor a
+#: worker holds more than one curve's arrays (a 12030-point map curve is ~0.8 MB)
+STREAM_MIN_CURVES = 32
+#: the most curves of one range task
+RANGE_CURVES = 64
+
+
 def _work(args):
-    curve, settings = args
-    return fit_one(curve, settings)
+    """One task of the curve-spreading path: a loaded curve (its row) or a range (its rows)."""
+    item, settings = args
+    if isinstance(item, _Range):
+        return _work_range(item, settings)
+    return fit_one(item, settings)
+
+
+def _open_file(path: str, settings: FitSettings, start: int = 0, stop: int | None = None):
+    """(curves in the file, an iterator of the curves start..stop-1, streamed) of `path`,
+    or its error row: never an exception for a bad file (as :func:`load_file`)."""
+    from .curves import iter_curves
+
+    try:
+        return iter_curves(path, k=settings.k, invols=settings.invols, units=settings.units,
+                           start=start, stop=stop)
+    except AfmfitError as exc:
+        return _error_row(settings, path, None, str(exc), "load")
+    except Exception as exc:  # noqa: BLE001 - vendor readers raise anything
+        return _error_row(settings, path, None, _unreadable(path, exc), "load")
+
+
+def _unreadable(path, exc) -> str:
+    why = str(exc)[:200] or "the reader gave no reason"
+    return f"{path}: cannot read the file ({why}); check that it is a force-curve export"
+
+
+def _fit_stream(path: str, curves, settings: FitSettings, first: int, last: int) -> list:
+    """The rows of curves first..last-1 of `path` as `curves` yields them; from a curve the
+    reader cannot give on, error rows (one per curve, the reader's reason)."""
+    rows: list[dict] = []
+    try:
+        for c in curves:
+            rows.append(fit_one(c, settings))
+        return rows
+    except AfmfitError as exc:
+        msg = str(exc)
+    except Exception as exc:  # noqa: BLE001 - vendor readers raise anything
+        msg = _unreadable(path, exc)
+    return rows + [_error_row(settings, path, i, msg, "load")
+                   for i in range(first + len(rows), last)]
+
+
+def _work_range(job: _Range, settings: FitSettings) -> list[dict]:
+    """Read and fit the curves of one range (in a worker: only the path crosses over)."""
+    got = _open_file(job.path, settings, job.start, job.stop)
+    if isinstance(got, dict):
+        return [{**got, "curve": i} for i in range(job.start, job.stop)]
+    return _fit_stream(job.path, got[1], settings, job.start, job.stop)
 
 
 def load_file(path: str, *, k=None, invols=None, units=None) -> tuple[list, str | None]:
@@ -130,12 +192,15 @@ def _load(path, settings: FitSettings) -> tuple[list, dict | None]:
 
 
 def _work_file(args) -> list[dict]:
-    """Load one file and fit all its curves (in a worker: only the path crosses over)."""
+    """Load one file and fit all its curves (in a worker: only the path crosses over); a
+    file that streams is read one curve at a time."""
     path, settings = args
-    curves, err = _load(path, settings)
-    if err is not None:
-        return [err]
-    return [fit_one(c, settings) for c in curves]
+    if not isinstance(path, str):
+        return [fit_one(path, settings)]
+    got = _open_file(path, settings)
+    if isinstance(got, dict):
+        return [got]
+    return _fit_stream(path, got[1], settings, 0, got[0])
 
 
 def _fingerprint(settings: FitSettings, entries) -> dict:
@@ -238,6 +303,8 @@ def iter_fit_paths(paths: list, settings: FitSettings | None = None, *, jobs: in
             slots.append(jrn.get(path) if jrn else None)
             if slots[-1] is None:
                 tasks.append((len(slots) - 1, path, path))
+        elif isinstance(path, str) and _add_ranges(path, settings, jobs, jrn, slots, tasks):
+            continue  # a large map: ranges of curves, read where they are fitted
         else:
             curves, err = _load(path, settings)
             if err is not None:
@@ -250,6 +317,31 @@ def iter_fit_paths(paths: list, settings: FitSettings | None = None, *, jobs: in
                 if rows is None:
                     tasks.append((len(slots) - 1, c, unit))
     return _run(slots, tasks, settings, jrn, by_file, parallel, jobs, client, progress)
+
+
+def _add_ranges(path: str, settings: FitSettings, jobs, jrn, slots, tasks) -> bool:
+    """The slots and range tasks of a file that streams more than STREAM_MIN_CURVES curves
+    (curves the journal has are its rows); False for any other file (loaded whole)."""
+    got = _open_file(path, settings, 0, 0)  # the count only: no curve is read
+    if isinstance(got, dict) or not got[2] or got[0] <= STREAM_MIN_CURVES:
+        return False
+    n = got[0]
+    size = max(1, min(RANGE_CURVES, -(-n // (8 * max(int(jobs or 1), 1)))))
+    units = [f"{Path(path)}#{i}" for i in range(n)]
+    known = [jrn.get(u) if jrn else None for u in units]
+    i = 0
+    while i < n:
+        if known[i] is not None:
+            slots.append(known[i])
+            i += 1
+            continue
+        j = i
+        while j < n and j - i < size and known[j] is None:
+            j += 1
+        slots.append(None)
+        tasks.append((len(slots) - 1, _Range(path, i, j), units[i:j]))
+        i = j
+    return True
 
 
 def _run(slots, tasks, settings, jrn, by_file, parallel, jobs, client, progress):
@@ -268,7 +360,14 @@ def _run(slots, tasks, settings, jrn, by_file, parallel, jobs, client, progress)
     def done(slot, unit, rows):
         slots[slot] = rows
         if jrn is not None:
-            jrn.record(unit, rows)
+            if isinstance(unit, list):  # a range: each curve its journal unit
+                for u, row in zip(unit, rows, strict=True):
+                    jrn.record(u, [row])
+            else:
+                jrn.record(unit, rows)
+
+    def rows_of(item, res):
+        return res if by_file or isinstance(item, _Range) else [res]
 
     yield from ready()  # the rows known already: unreadable paths, a resumed journal
     if client is not None:
@@ -280,7 +379,7 @@ def _run(slots, tasks, settings, jrn, by_file, parallel, jobs, client, progress)
             done(slot, path, rows)
             yield from ready()
         return
-    n_bar = len(tasks)
+    n_bar = sum(len(u) if isinstance(u, list) else 1 for _, _, u in tasks)
     bar = None
     if progress and n_bar > PROGRESS_MIN:
         from tqdm import tqdm
@@ -299,20 +398,22 @@ def _run(slots, tasks, settings, jrn, by_file, parallel, jobs, client, progress)
             with single_blas_thread_env(), ProcessPoolExecutor(
                     max_workers=int(jobs), initializer=pin_blas_threads) as ex:
                 # small chunks: the last ones do not leave a worker idle for long
-                chunk = max(1, min(16, len(tasks) // (8 * int(jobs))))
+                ranged = any(isinstance(x, _Range) for _, x, _ in tasks)
+                chunk = 1 if ranged else max(1, min(16, len(tasks) // (8 * int(jobs))))
                 results = ex.map(fn, [(x, settings) for _, x, _ in tasks], chunksize=chunk)
-                for (i, _, unit), res in zip(tasks, results, strict=True):
-                    done(i, unit, res if by_file else [res])
+                for (i, x, unit), res in zip(tasks, results, strict=True):
+                    rows = rows_of(x, res)
+                    done(i, unit, rows)
                     if bar:
-                        bar.update(1)
+                        bar.update(len(rows) if isinstance(x, _Range) else 1)
                     yield from ready()
         else:
             with one_blas_thread():
-                for i, c, unit in tasks:
-                    done(i, unit,
-                         _work_file((c, settings)) if by_file else [fit_one(c, settings)])
+                for i, x, unit in tasks:
+                    rows = rows_of(x, (_work_file if by_file else _work)((x, settings)))
+                    done(i, unit, rows)
                     if bar:
-                        bar.update(1)
+                        bar.update(len(rows) if isinstance(x, _Range) else 1)
                     yield from ready()
     finally:
         if bar:

@@ -13,7 +13,7 @@
 
 from afmfit.curves.curve import Curve, Segment
 from afmfit.curves.formats import Recipe, register_format
-from afmfit.curves.io import load_curves
+from afmfit.curves.io import iter_curves, load_curves
 from afmfit.curves.onset import (
     METHODS,
     ONSET_CHOICES,
@@ -37,6 +37,7 @@ __all__ = [
     "baseline_noise",
     "contact_point",
     "indentation",
+    "iter_curves",
     "load_curves",
     "prepare",
     "register_format",

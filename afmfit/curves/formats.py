@@ -16,7 +16,7 @@ A format from outside the package::
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -106,6 +106,11 @@ class Recipe:
         after loading.
     description : str
         One line for listings.
+    stream : callable, optional
+        ``stream(request, start, stop) -> (n_curves, iterator of Curve) | None``: the curves
+        start..stop-1 (stop None: to the end) read one at a time, for files too large to hold
+        (a force map); None declines and ``load`` reads the file. Like a ``calibrates``
+        loader, it applies ``request.overrides`` itself.
 
     Raises
     ------
@@ -120,6 +125,7 @@ class Recipe:
     units: bool = False
     calibrates: bool = False
     description: str = ""
+    stream: Callable[..., tuple[int, Iterator[Curve]] | None] | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name.strip():
@@ -130,8 +136,9 @@ class Recipe:
             raise ValueError(f"recipe {self.name!r}: suffixes must be like '.csv', got "
                              f"{self.suffixes!r}")
         object.__setattr__(self, "suffixes", tuple(s.lower() for s in suffixes))
-        if not callable(self.load) or (self.sniff is not None and not callable(self.sniff)):
-            raise ValueError(f"recipe {self.name!r}: load and sniff must be callables")
+        if not callable(self.load) or any(f is not None and not callable(f)
+                                          for f in (self.sniff, self.stream)):
+            raise ValueError(f"recipe {self.name!r}: load, sniff and stream must be callables")
 
     def accepts(self, request: LoadRequest) -> bool:
         """Whether this recipe claims the file: its suffix, then its sniff."""
@@ -263,6 +270,7 @@ def _builtin() -> None:
         description="vendor files through afmformats"))
     register_format(Recipe(
         "jpk", vendor.JPK_SUFFIXES, vendor.load_jpk_fast, calibrates=True,
+        stream=vendor.stream_jpk_fast,
         description="JPK force-distance files (afmfit.curves.jpk; afmformats for the rest)"))
 
 

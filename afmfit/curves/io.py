@@ -28,7 +28,7 @@ force is rescaled: ``F_new = F_file · (k_new / k_file) · (s_new / s_file)``.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -106,6 +106,78 @@ def load_curves(
         recognises or reads, or (strict) a missing quantity, named with the option that
         supplies it.
     """
+    request = _request(path, k, invols, units, tip_radius, poisson_ratio)
+    recipe, curves = _load_with_recipes(request, request.path.suffix.lower())
+    if not recipe.calibrates:
+        for curve in curves:
+            set_overrides(curve.metadata, curve.provenance, request.overrides)
+    if strict:
+        for curve in curves:
+            check_convertible(curve)
+    return curves
+
+
+def iter_curves(
+    path: str | Path,
+    *,
+    k: float | None = None,
+    invols: float | None = None,
+    units: Mapping[str, str] | str | None = None,
+    tip_radius: float | None = None,
+    poisson_ratio: float | None = None,
+    strict: bool = True,
+    start: int = 0,
+    stop: int | None = None,
+) -> tuple[int, Iterator[Curve], bool]:
+    """The curves start..stop-1 of `path` one at a time: what :func:`load_curves` returns,
+    without holding the file's curves at once where its format streams (the fast JPK
+    reader: a force map of any size costs one curve's memory).
+
+    Parameters
+    ----------
+    path, k, invols, units, tip_radius, poisson_ratio, strict
+        As for :func:`load_curves`.
+    start, stop : int
+        The range of curve numbers (stop None: to the end).
+
+    Returns
+    -------
+    n_curves : int
+        Curves in the file.
+    curves : iterator of Curve
+        The curves of the range; a curve that cannot be used raises InputError when reached.
+    streamed : bool
+        Whether they are read one at a time (else the file was loaded whole).
+
+    Raises
+    ------
+    InputError
+        As :func:`load_curves`, for what is found before the first curve.
+    """
+    request = _request(path, k, invols, units, tip_radius, poisson_ratio)
+    suffix = request.path.suffix.lower()
+    recipe = next((r for r in recipes_for(suffix) if r.accepts(request)), None)
+    got = None
+    if recipe is not None and recipe.stream is not None and not (
+            request.units and not recipe.units):  # (load_curves says why --units is wrong)
+        got = recipe.stream(request, start, stop)
+    if got is not None:  # else declined: load_curves tries the recipes in their order
+        n, it = got
+
+        def checked(it=it) -> Iterator[Curve]:
+            for curve in it:
+                if strict:
+                    check_convertible(curve)
+                yield curve
+
+        return n, checked(), True
+    curves = load_curves(path, k=k, invols=invols, units=units, tip_radius=tip_radius,
+                         poisson_ratio=poisson_ratio, strict=strict)
+    return len(curves), iter(curves[start:stop]), False
+
+
+def _request(path, k, invols, units, tip_radius, poisson_ratio) -> LoadRequest:
+    """The checked load request of `path` (overrides in SI)."""
     if not isinstance(path, Path):
         path = Path(path)
     overrides = {
@@ -125,15 +197,7 @@ def load_curves(
             f"{path}: unsupported file type '{path.suffix}'; supported: "
             + ", ".join(SUPPORTED_SUFFIXES)
         )
-    request = LoadRequest(path, units=units, overrides=overrides)
-    recipe, curves = _load_with_recipes(request, suffix)
-    if not recipe.calibrates:
-        for curve in curves:
-            set_overrides(curve.metadata, curve.provenance, overrides)
-    if strict:
-        for curve in curves:
-            check_convertible(curve)
-    return curves
+    return LoadRequest(path, units=units, overrides=overrides)
 
 
 def _load_with_recipes(request: LoadRequest, suffix: str) -> tuple[Recipe, list[Curve]]:

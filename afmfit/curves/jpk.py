@@ -24,6 +24,7 @@ computed "z range", which afmformats' loader does not evaluate either.
 from __future__ import annotations
 
 import logging
+import os
 import re
 import zipfile
 from collections.abc import Iterator
@@ -415,28 +416,98 @@ def iter_jpk(path: str | Path) -> Iterator[dict[str, Any]]:
     JPKNotUnderstood
         when the file or a curve is beyond this reader (possibly after earlier curves).
     """
-    path = Path(path)
+    archive = _open(Path(path))
+    try:
+        yield from _read_curves(archive, range(len(archive.enums)))
+    finally:
+        archive.close()
+
+
+def _open(path: Path) -> _JPKArchive:
     if path.suffix not in JPK_SUFFIXES:
         raise JPKNotUnderstood(f"suffix {path.suffix!r}")
     try:
-        archive = _JPKArchive(path)
+        return _JPKArchive(path)
     except JPKNotUnderstood:
         raise
     except (OSError, zipfile.BadZipFile, EOFError, ValueError, TypeError, KeyError,
             OverflowError, ZeroDivisionError) as exc:
         raise JPKNotUnderstood(f"cannot read the archive ({exc})") from None
+
+
+def _read_curves(archive: _JPKArchive, indexes) -> Iterator[dict[str, Any]]:
+    for i in indexes:
+        try:
+            yield archive.curve(i)
+        except JPKNotUnderstood:
+            raise
+        except (ValueError, TypeError, KeyError, OverflowError, ZeroDivisionError,
+                zipfile.BadZipFile, OSError, EOFError) as exc:
+            # afmformats fails (or differs) on such a header too; let it say why
+            raise JPKNotUnderstood(f"curve {archive.enums[i]}: {exc}") from None
+
+
+def jpk_stream(path: str | Path, start: int = 0,
+               stop: int | None = None) -> tuple[int, Iterator[dict[str, Any]]] | None:
+    """(number of curves in the file, the force-distance curves start..stop-1 one at a time)
+    of a JPK file, or None when the archive or the first curve asked for is beyond this
+    reader or not force-distance (afmformats then reads the file).
+
+    The archive is kept open for the next range (one per process); only one curve's arrays
+    are held at a time, whatever the size of the map. A later curve this reader does not
+    understand, or of another modality, raises :class:`JPKNotUnderstood` from the iterator.
+    """
     try:
-        for i in range(len(archive.enums)):
-            try:
-                yield archive.curve(i)
-            except JPKNotUnderstood:
-                raise
-            except (ValueError, TypeError, KeyError, OverflowError, ZeroDivisionError,
-                    zipfile.BadZipFile, OSError, EOFError) as exc:
-                # afmformats fails (or differs) on such a header too; let it say why
-                raise JPKNotUnderstood(f"curve {archive.enums[i]}: {exc}") from None
-    finally:
-        archive.close()
+        archive = _kept_open(Path(path))
+    except JPKNotUnderstood as exc:
+        logger.debug("%s: fast JPK reader declines: %s", path, exc)
+        return None
+    n = len(archive.enums)
+    stop = n if stop is None else min(int(stop), n)
+    indexes = range(max(int(start), 0), stop)
+    try:
+        first = next(_read_curves(archive, indexes[:1]), None)
+    except JPKNotUnderstood as exc:
+        logger.debug("%s: fast JPK reader declines: %s", path, exc)
+        first = None
+    if first is None and len(indexes) or (
+            first is not None and first["metadata"]["imaging mode"] != "force-distance"):
+        return None
+
+    def curves() -> Iterator[dict[str, Any]]:
+        if first is not None:
+            yield first
+        for c in _read_curves(archive, indexes[1:]):
+            if c["metadata"]["imaging mode"] != "force-distance":
+                raise JPKNotUnderstood(f"a curve of modality {c['metadata']['imaging mode']}")
+            yield c
+
+    return n, curves()
+
+
+#: the archive :func:`jpk_stream` read last, kept open: the curve ranges of one map are read
+#: one after another in a process, and opening lists the whole zip (~0.17 ms a curve)
+_KEPT: list = []
+
+
+def _kept_open(path: Path) -> _JPKArchive:
+    """The open archive of `path` (reused while the file's size and mtime are the same)."""
+    try:
+        st = path.stat()
+    except OSError as exc:
+        raise JPKNotUnderstood(f"cannot read the archive ({exc})") from None
+    # the process id too: a worker forked while its parent held the archive must not read
+    # through the parent's file offset (zlib then fails on the interleaved reads)
+    key = (os.getpid(), str(path.resolve()), st.st_size, st.st_mtime_ns)
+    if _KEPT and _KEPT[0][0] == key:
+        return _KEPT[0][1]
+    archive = _open(path)
+    if _KEPT:
+        old_key, old = _KEPT.pop()
+        if old_key[0] == key[0]:
+            old.close()
+    _KEPT.append((key, archive))
+    return archive
 
 
 def read_jpk_strict(path: str | Path) -> list[dict[str, Any]]:

@@ -76,6 +76,33 @@ def load_jpk_fast(request) -> list[Curve] | None:
     return [_curve_from_afm(path, i, d, request.overrides, set(), n) for i, d in enumerate(fast)]
 
 
+def stream_jpk_fast(request, start: int = 0, stop: int | None = None):
+    """The fast JPK reader's stream: (curves in the file, an iterator of the Curves
+    start..stop-1, read one at a time), or None (the file goes to :func:`load_jpk_fast`'s
+    path). Where the fast reader stops understanding the file part-way, the rest of the
+    range is what afmformats reads (:func:`load_afmformats`, its errors included)."""
+    from afmfit.curves.jpk import JPKDataset, JPKNotUnderstood, jpk_stream
+
+    path = request.path
+    got = jpk_stream(path, start, stop)
+    if got is None:
+        return None
+    n, it = got
+    first = max(int(start), 0)
+    last = n if stop is None else min(int(stop), n)
+
+    def curves():
+        i = first
+        try:
+            for c in it:
+                yield _curve_from_afm(path, i, JPKDataset(c), request.overrides, set(), n)
+                i += 1
+        except JPKNotUnderstood:
+            yield from load_afmformats(request)[i:last]
+
+    return n, curves()
+
+
 _AFM_TO_KEY = {"spring constant": SPRING_CONSTANT, "sensitivity": SENSITIVITY}
 
 

@@ -1,0 +1,109 @@
+"""Force maps: curves/s and peak memory of ``afmfit fit MAP --jobs 2`` as the map grows.
+
+    python benchmarks/force_map.py [--sizes 64,256,1024] [--jobs 2] [--out FILE]
+
+The largest public JPK maps at hand have 4 curves (tests/data/fmt-jpk-fd_map2x2_extracted,
+12 030 points a segment), so maps of N curves are built by repeating its curves (N/4 copies of
+each, ~0.25 MB a curve on disk). Each map is fitted in a fresh process, ``--r 10e-6 --t 0
+--quiet --out``, twice: streamed (today: ranges of curves read by the workers, one curve at a
+time) and, as the baseline in the same run, the whole-file path (the map loaded whole and its
+curves sent to the workers: ``batch.STREAM_MIN_CURVES`` set beyond N). Peak memory is the
+largest resident set of the process and its workers (``RUSAGE_CHILDREN`` of a wrapper
+process). The rows of both paths are compared (identical CSV files).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+import zipfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+MAP = ROOT / "tests" / "data" / "fmt-jpk-fd_map2x2_extracted.jpk-force-map"
+#: run afmfit's CLI in a child and print that child tree's peak RSS (KiB) last
+WRAPPER = ("import resource, subprocess, sys; "
+           "subprocess.run(sys.argv[1:], check=True, stdout=subprocess.DEVNULL); "
+           "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)")
+#: the CLI with the whole-file path (the map loaded whole, curves sent to the workers)
+WHOLE = ("import sys; import afmfit.batch as b; b.STREAM_MIN_CURVES = 10 ** 9; "
+         "from afmfit.cli import main; sys.argv[0] = 'afmfit'; main()")
+STREAMED = "import sys; from afmfit.cli import main; sys.argv[0] = 'afmfit'; main()"
+
+
+def build_map(dst: Path, n: int) -> Path:
+    """A map of `n` curves: curve k is curve k mod 4 of MAP."""
+    with zipfile.ZipFile(MAP) as z:
+        names = z.namelist()
+        enums = sorted({int(x.split("/")[1]) for x in names
+                        if x.startswith("index/") and x.split("/")[1].isdigit()})
+        with zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as out:
+            for x in names:
+                if not x.startswith("index/"):
+                    out.writestr(x, z.read(x))
+            out.writestr("index/", b"")
+            for k in range(n):
+                pre = f"index/{enums[k % len(enums)]}/"
+                for x in names:
+                    if x.startswith(pre):
+                        out.writestr(f"index/{k}/" + x[len(pre):], z.read(x))
+    return dst
+
+
+def run(code: str, path: Path, out: Path, jobs: int) -> tuple[float, float]:
+    """(wall s, peak RSS MB) of one fit of `path` in a fresh process."""
+    cmd = [sys.executable, "-c", WRAPPER, sys.executable, "-c", code, "fit", str(path),
+           "--r", "10e-6", "--t", "0", "--jobs", str(jobs), "--quiet", "--out", str(out)]
+    env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+    t0 = time.perf_counter()
+    res = subprocess.run(cmd, capture_output=True, text=True, env=env, check=True)
+    wall = time.perf_counter() - t0
+    return wall, int(res.stdout.strip().splitlines()[-1]) / 1024
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", default="64,256,1024", help="curves per map")
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "force_map.txt"))
+    args = ap.parse_args(argv)
+    lines: list[str] = []
+
+    def say(s=""):
+        print(s, flush=True)
+        lines.append(s)
+
+    load = os.getloadavg()[0]
+    say(f"# force_map.py --sizes {args.sizes} --jobs {args.jobs}")
+    say(f"# {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {os.cpu_count()} cores, "
+        f"load average {load:.2f} at start; maps built from {MAP.name}")
+    say(f"{'curves':>7} {'MB file':>8} {'path':>9} {'wall s':>7} {'curves/s':>9} "
+        f"{'peak MB':>8}  rows")
+    with tempfile.TemporaryDirectory(prefix="afmfit_map_") as tmp:
+        tmp = Path(tmp)
+        for n in (int(s) for s in args.sizes.split(",")):
+            path = build_map(tmp / f"map{n}.jpk-force-map", n)
+            mb = path.stat().st_size / 1e6
+            outs = {}
+            for label, code in (("streamed", STREAMED), ("whole", WHOLE)):
+                outs[label] = tmp / f"{label}{n}.csv"
+                wall, peak = run(code, path, outs[label], args.jobs)
+                same = "" if label == "streamed" else (
+                    "identical" if outs["whole"].read_bytes() == outs["streamed"].read_bytes()
+                    else "DIFFER")
+                say(f"{n:>7} {mb:>8.1f} {label:>9} {wall:>7.2f} {n / wall:>9.1f} "
+                    f"{peak:>8.0f}  {same}")
+            path.unlink()
+    say(f"# load average {os.getloadavg()[0]:.2f} at the end")
+    if args.out:
+        Path(args.out).write_text("\n".join(lines) + "\n")
+        print(f"(written to {args.out})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
