@@ -20,7 +20,6 @@ import subprocess
 import sys
 import tempfile
 import time
-import zipfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -37,21 +36,9 @@ STREAMED = "import sys; from afmfit.cli import main; sys.argv[0] = 'afmfit'; mai
 
 def build_map(dst: Path, n: int) -> Path:
     """A map of `n` curves: curve k is curve k mod 4 of MAP."""
-    with zipfile.ZipFile(MAP) as z:
-        names = z.namelist()
-        enums = sorted({int(x.split("/")[1]) for x in names
-                        if x.startswith("index/") and x.split("/")[1].isdigit()})
-        with zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as out:
-            for x in names:
-                if not x.startswith("index/"):
-                    out.writestr(x, z.read(x))
-            out.writestr("index/", b"")
-            for k in range(n):
-                pre = f"index/{enums[k % len(enums)]}/"
-                for x in names:
-                    if x.startswith(pre):
-                        out.writestr(f"index/{k}/" + x[len(pre):], z.read(x))
-    return dst
+    from afmfit.curves.jpk_maps import repeat_map
+
+    return repeat_map(MAP, dst, n)
 
 
 def run(code: str, path: Path, out: Path, jobs: int) -> tuple[float, float]:

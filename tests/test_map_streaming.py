@@ -13,13 +13,13 @@ workers read themselves, so memory does not grow with the number of curves in th
 from __future__ import annotations
 
 import json
-import zipfile
 from pathlib import Path
 
 import pytest
 
 from afmfit import batch
 from afmfit.curves import iter_curves, jpk, load_curves
+from afmfit.curves.jpk_maps import repeat_map
 from afmfit.errors import AfmfitError
 
 DATA = Path(__file__).parent / "data"
@@ -30,25 +30,7 @@ FIELDS = ("height_m", "tip_position_m", "force_N", "time_s")
 
 
 def _repeat_map(dst: Path, n: int, edit=None) -> Path:
-    """A map of `n` curves, curve k a copy of curve k mod 4 of MAP; `edit(k, name, data)`
-    may change a member's bytes."""
-    with zipfile.ZipFile(MAP) as z:
-        names = z.namelist()
-        enums = sorted({int(x.split("/")[1]) for x in names
-                        if x.startswith("index/") and x.split("/")[1].isdigit()})
-        with zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as out:
-            for x in names:
-                if not x.startswith("index/"):
-                    out.writestr(x, z.read(x))
-            out.writestr("index/", b"")
-            for k in range(n):
-                pre = f"index/{enums[k % len(enums)]}/"
-                for x in names:
-                    if x.startswith(pre):
-                        name = f"index/{k}/" + x[len(pre):]
-                        data = z.read(x)
-                        out.writestr(name, edit(k, name, data) if edit else data)
-    return dst
+    return repeat_map(MAP, dst, n, edit)
 
 
 @pytest.fixture(scope="module")
