@@ -579,4 +579,3 @@ def jpk_datasets(path: str | Path) -> list[JPKDataset] | None:
     if not curves or any(c["metadata"]["imaging mode"] != "force-distance" for c in curves):
         return None
     return [JPKDataset(c) for c in curves]
-
