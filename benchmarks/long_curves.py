@@ -38,18 +38,20 @@ sys.path.insert(0, str(ROOT / "tests"))
 @contextmanager
 def exhaustive():
     """The fast paths switched off (as in tests/test_fast_paths.py)."""
-    from afmfit.fitting import problem, refits, start
+    from afmfit.fitting import modelfit, problem, refits, start
 
     saved = (problem.is_contact_law, refits.is_contact_law, start._grid_batched,
-             start._hertz_profile)
+             start._hertz_profile, start.SCAN_POINTS, modelfit.grid_cannot_improve)
     problem.is_contact_law = refits.is_contact_law = lambda model: False
     start._grid_batched = lambda *a, **k: None
     start._hertz_profile = start.hertz_profile_dense
+    start.SCAN_POINTS = 10 ** 9
+    modelfit.grid_cannot_improve = lambda *a, **k: False
     try:
         yield
     finally:
         (problem.is_contact_law, refits.is_contact_law, start._grid_batched,
-         start._hertz_profile) = saved
+         start._hertz_profile, start.SCAN_POINTS, modelfit.grid_cannot_improve) = saved
 
 
 def per_curve(curve, settings, n: int, repeat: int) -> float:

@@ -8,7 +8,9 @@ Three shortcuts make a long curve (mostly baseline) cost about what a short one 
   Gauss–Newton instead of one ``least_squares`` each;
 - the Hertz scan of the contact point works in blocks, each on the points it can reach;
 - a quick fit of a model proportional to one amplitude (Hertz, Sneddon) that no grid
-  candidate beats (each candidate's amplitude sub-fit solved exactly) skips the grid.
+  candidate beats (each candidate's amplitude sub-fit solved exactly) skips the grid;
+- the coarse pass of the Hertz scan runs on every k-th point of a curve longer than
+  ``start.SCAN_POINTS`` (the fine pass on every point).
 
 Each is exact in exact arithmetic or stops within the same tolerance, so every row must agree
 with the exhaustive path (the shortcuts switched off here: all points, one-by-one grid, the
@@ -43,6 +45,7 @@ def _exhaustive(monkeypatch) -> None:
     monkeypatch.setattr(start, "_grid_batched", lambda *a, **k: None)
     monkeypatch.setattr(start, "_hertz_profile", start.hertz_profile_dense)
     monkeypatch.setattr(modelfit, "grid_cannot_improve", lambda *a, **k: False)
+    monkeypatch.setattr(start, "SCAN_POINTS", 10 ** 9)
     start._SCAN_CACHE.clear()
 
 

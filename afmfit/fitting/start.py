@@ -74,10 +74,17 @@ def _hertz_scan(z, f, n1: int = 201, n2: int = 101) -> tuple[float, float]:
     return out
 
 
+#: the coarse pass of the scan runs on every k-th point of a longer curve, k = ⌈n /
+#: SCAN_POINTS⌉ (its candidates high in the baseline reach every point: the cost was n × n1/2);
+#: the fine pass, around the coarse best, on every point
+SCAN_POINTS = 2000
+
+
 def _hertz_scan_uncached(z, f, n1: int, n2: int) -> tuple[float, float]:
     lo, hi = float(np.min(z)), float(np.max(z))
     z0s = np.linspace(lo, hi, n1)
-    rss, c = _hertz_profile(z, f, z0s)
+    k = -(-z.size // SCAN_POINTS)
+    rss, c = _hertz_profile(z[::k], f[::k], z0s) if k > 1 else _hertz_profile(z, f, z0s)
     rss = np.where(c > 0, rss, np.inf)
     i = int(np.argmin(rss))
     step = (hi - lo) / (n1 - 1)
