@@ -303,13 +303,8 @@ def iter_fit_paths(paths: list, settings: FitSettings | None = None, *, jobs: in
             slots.append(jrn.get(path) if jrn else None)
             if slots[-1] is None:
                 tasks.append((len(slots) - 1, path, path))
-        elif isinstance(path, str) and _add_ranges(path, settings, jobs, jrn, slots, tasks):
-            continue  # a large map: ranges of curves, read where they are fitted
         else:
-            curves, err = _load(path, settings)
-            if err is not None:
-                slots.append([err])
-                continue
+            curves = _curves_or_ranges(path, settings, jobs, jrn, slots, tasks)
             for c in curves:
                 unit = f"{c.source}#{c.index}"
                 rows = jrn.get(unit) if jrn else None
@@ -319,13 +314,32 @@ def iter_fit_paths(paths: list, settings: FitSettings | None = None, *, jobs: in
     return _run(slots, tasks, settings, jrn, by_file, parallel, jobs, client, progress)
 
 
-def _add_ranges(path: str, settings: FitSettings, jobs, jrn, slots, tasks) -> bool:
-    """The slots and range tasks of a file that streams more than STREAM_MIN_CURVES curves
-    (curves the journal has are its rows); False for any other file (loaded whole)."""
-    got = _open_file(path, settings, 0, 0)  # the count only: no curve is read
-    if isinstance(got, dict) or not got[2] or got[0] <= STREAM_MIN_CURVES:
-        return False
-    n = got[0]
+def _curves_or_ranges(path, settings: FitSettings, jobs, jrn, slots, tasks) -> list:
+    """The curves of `path` to share out one by one; or, for a file that streams more than
+    STREAM_MIN_CURVES curves (a map), none: its range tasks are added instead. A file that
+    cannot be read gets its error row."""
+    if not isinstance(path, str):
+        return [path]  # a loaded curve
+    got = _open_file(path, settings)
+    if isinstance(got, dict):
+        slots.append([got])
+        return []
+    n, curves, streamed = got
+    if streamed and n > STREAM_MIN_CURVES:
+        _add_ranges(path, n, jobs, jrn, slots, tasks)
+        return []
+    try:
+        return list(curves)
+    except Exception:  # noqa: BLE001 - a curve the stream could not give: the file's own
+        out, err = _load(path, settings)  # loading path says why, as before streaming
+        if err is not None:
+            slots.append([err])
+        return out
+
+
+def _add_ranges(path: str, n: int, jobs, jrn, slots, tasks) -> None:
+    """The slots and range tasks of the `n` curves of `path` (ranges of at most RANGE_CURVES,
+    about eight per worker; the curves the journal has are its rows)."""
     size = max(1, min(RANGE_CURVES, -(-n // (8 * max(int(jobs or 1), 1)))))
     units = [f"{Path(path)}#{i}" for i in range(n)]
     known = [jrn.get(u) if jrn else None for u in units]
@@ -341,7 +355,6 @@ def _add_ranges(path: str, settings: FitSettings, jobs, jrn, slots, tasks) -> bo
         slots.append(None)
         tasks.append((len(slots) - 1, _Range(path, i, j), units[i:j]))
         i = j
-    return True
 
 
 def _run(slots, tasks, settings, jrn, by_file, parallel, jobs, client, progress):

@@ -333,6 +333,8 @@ def r_only(args, say) -> None:
         say(f"      single-fit calls {got['single']:5d} ({got['single'] / base['single']:.2f}x)"
             f", batched {got['batched']:4d}, grids run {got['grids']:3d}, over {n_curves} "
             "curves")
+    by = sorted(got["by stage"].items(), key=lambda kv: -kv[1])
+    say("      by stage (today): " + ", ".join(f"{k.strip('_')} {v}" for k, v in by))
     say(f"   in-process ms/curve (batch.fit_one, best of {args.repeat}), before -> today:")
     for label, files, kw in (("PDMS sample, r only (E and t found)", [SAMPLE], {"r": R}),
                              ("JPK spot3, r = 10 um, t = 0 (Sneddon)", [JPK],
@@ -367,19 +369,24 @@ def model_calls() -> tuple[int, dict]:
     """(curves, {single, batched, grids}): model calls of one-problem Gauss-Newton fits and of
     batched ones (grids, onset re-fits), and grids of starting contact points run, fitting
     every curve of sample_curves/ and tests/data with r = 10 um (E and t found)."""
+    import traceback
     import warnings
 
     from afmfit import batch
-    from afmfit.fitting import FitSettings, engine, modelfit, refits, start
+    from afmfit.fitting import FitSettings, engine, modelfit, pipeline, refits, row, start
 
-    count = {"single": 0, "batched": 0, "grids": 0}
+    count = {"single": 0, "batched": 0, "grids": 0, "by stage": {}}
     real_gn, real_start = engine.gauss_newton, modelfit._start
+    stages = {n for mod in (pipeline, row) for n in dir(mod) if n.startswith("_")}
 
     def counted(evaluate, theta0, *args):
         key = "single" if np.shape(theta0)[0] == 1 else "batched"
+        where = next((f.name for f in reversed(traceback.extract_stack())
+                      if f.name in stages), "other")
 
         def ev(th, act):
             count[key] += 1
+            count["by stage"][where] = count["by stage"].get(where, 0) + 1
             return evaluate(th, act)
         return real_gn(ev, theta0, *args)
 

@@ -105,8 +105,7 @@ def test_map_rows_through_ranges_equal_the_whole_file_path(big_map, monkeypatch,
     ranged = _rows([big_map], jobs=jobs)
     assert len(ranged) == N_MAP and json.dumps(ranged) == json.dumps(whole)
     tasks: list = []
-    assert batch._add_ranges(str(big_map), batch.FitSettings(r=10e-6, t=0.0), jobs, None,
-                             [], tasks)
+    batch._add_ranges(str(big_map), N_MAP, jobs, None, [], tasks)
     assert all(isinstance(x, batch._Range) for _, x, _ in tasks)
     assert sum(x.stop - x.start for _, x, _ in tasks) == N_MAP
 
@@ -123,7 +122,7 @@ def test_a_map_broken_at_one_curve_keeps_the_rows_before_it(big_map, tmp_path):
     intact = _rows([big_map])
     assert [r["curve"] for r in rows] == list(range(N_MAP))
     tasks: list = []
-    batch._add_ranges(str(broken), batch.FitSettings(r=10e-6, t=0.0), 1, None, [], tasks)
+    batch._add_ranges(str(broken), N_MAP, 1, None, [], tasks)
     start = next(x.start for _, x, _ in tasks if x.start <= 35 < x.stop)
     keys = ("E_Pa", "hertz_E_Pa", "contact_point_m", "rms_N", "quality")
     assert [[r[k] for k in keys] for r in rows[:start]] == \
