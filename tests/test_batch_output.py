@@ -55,3 +55,39 @@ def test_few_curves_get_blocks():
     assert res.exit_code == 0
     assert "solved for" in res.stdout.splitlines()[0]
     assert "curves:" not in res.stdout
+
+
+def _reader_leaves_after_one_line(cmd) -> tuple[int, str]:
+    """Run `cmd`, read one line of its stdout and close the pipe (as ``| head -1`` does)."""
+    import subprocess
+
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc.stdout.readline()
+    proc.stdout.close()
+    err = proc.stderr.read()
+    proc.wait(timeout=300)
+    return proc.returncode, err
+
+
+def test_a_reader_that_leaves_costs_no_out_file(tmp_path):
+    """``afmfit fit FILES --out x.csv | head -1``: the rows printed are a view of the file;
+    when the reader goes, the batch goes on and writes the whole file (no spool, no journal
+    left). Without --out there is nobody to fit for: it stops, exit 1. Never a traceback."""
+    import csv
+    import shutil
+    import sys
+
+    for i in range(BLOCK_MAX + 10):
+        shutil.copy(SAMPLES[2], tmp_path / f"c{i:03d}.csv")
+    files = sorted(str(p) for p in tmp_path.glob("c*.csv"))
+    out = tmp_path / "x.csv"
+    cmd = [sys.executable, "-m", "afmfit", "fit", *files, "--r", "50e-9", "--t", "4.333e-3",
+           "--no-sensitivity"]
+    code, err = _reader_leaves_after_one_line([*cmd, "--out", str(out)])
+    assert code == 0 and "Traceback" not in err and "Error" not in err, err
+    with open(out, newline="", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [r["file"] for r in rows] == files and not any(r["error"] for r in rows)
+    assert sorted(p.name for p in tmp_path.iterdir() if not p.name.startswith("c")) == ["x.csv"]
+    code, err = _reader_leaves_after_one_line(cmd)
+    assert code == 1 and "Traceback" not in err and "Error" not in err, err

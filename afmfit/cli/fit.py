@@ -9,6 +9,7 @@ could be read. Errors are one line on stderr, never a traceback.
 from __future__ import annotations
 
 import json
+import os
 import sys
 
 import click
@@ -273,6 +274,8 @@ def fit(files, jobs, dask, resume, as_json, out, quiet, **options):
         if journal is not None and journal.exists() and journal.read_bytes().count(b"\n") <= 1:
             journal.unlink()  # a batch that fitted nothing leaves nothing to resume
         _fail(str(exc), exc.exit_code)
+    except _StdoutClosed:
+        sys.exit(1)  # the reader of the rows went away (| head): nothing to say it to
     except KeyboardInterrupt:
         if spool is not None:
             spool.remove()  # the journal holds what was done
@@ -369,6 +372,32 @@ class _Tally:
         return out
 
 
+class _StdoutClosed(Exception):
+    """The reader of stdout went away (``| head``) and no --out file needs the batch."""
+
+
+class _Stdout:
+    """click.echo to stdout until its reader closes the pipe; then silence. With --out the
+    batch goes on and writes the file (stdout was a view of it), else it stops."""
+
+    def __init__(self, keep_going: bool):
+        self.keep_going, self.closed = keep_going, False
+
+    def echo(self, text: str, nl: bool = True) -> None:
+        if self.closed:
+            return
+        try:
+            click.echo(text, nl=nl)
+            sys.stdout.flush()
+        except BrokenPipeError:
+            self.closed = True
+            # Python's recipe: stdout to /dev/null, so that the flush at exit cannot raise
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+            if not self.keep_going:
+                raise _StdoutClosed from None
+
+
 def _print_rows(results, as_json: bool, spool, quiet: bool = False
                 ) -> tuple[int, int, bool, str | None]:
     """Print each row as it comes (JSON list, a block per curve, or for more than BLOCK_MAX
@@ -378,18 +407,19 @@ def _print_rows(results, as_json: bool, spool, quiet: bool = False
     only_input_errors, first_error = True, None
     tally = _Tally()
     held: list[dict] = []  # the first rows, until we know whether this is a batch
+    out = _Stdout(keep_going=spool is not None)
     batch = False
 
     def show(row):
         if as_json:
-            click.echo(("[" if tally.n == 1 else ", ") + json.dumps(row, allow_nan=False),
-                       nl=False)
+            out.echo(("[" if tally.n == 1 else ", ") + json.dumps(row, allow_nan=False),
+                     nl=False)
         elif batch:
             if not quiet:
-                click.echo(_one_line(row))
+                out.echo(_one_line(row))
         else:
             for line in _summary(row):
-                click.echo(line)
+                out.echo(line)
 
     for res in results:
         row = res.row
@@ -412,8 +442,8 @@ def _print_rows(results, as_json: bool, spool, quiet: bool = False
     for r in held:
         show(r)
     if as_json:
-        click.echo("[]" if tally.n == 0 else "]")
+        out.echo("[]" if tally.n == 0 else "]")
     elif batch:
         for line in tally.lines():
-            click.echo(line)
+            out.echo(line)
     return tally.n, tally.n_err, only_input_errors, first_error
