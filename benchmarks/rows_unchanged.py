@@ -9,7 +9,9 @@ and comparing the new code's rows against them::
 
 ``benchmarks/results/rows_2026-12-20.json`` holds the rows of main after the adhesion, start-up
 and re-fit changes (v0.2.0's file differs from them by the deliberate changes the CHANGELOG
-lists): compare a refactor against the newest snapshot.
+lists); ``rows_2026-12-22.json`` after the engine changes of that day (interior E and t within
+1.3e-8 of 2026-12-20's, 8 bound-running r+t rows at a lower residual, none higher): compare a
+refactor against the newest snapshot.
 
 Four settings per file: r only (E and t deduced), r + t, r + E, and the file's own defaults
 (r from the header where there is one). Every number is compared to ``--rtol`` relative
