@@ -229,3 +229,75 @@ def test_the_step_cap_never_makes_a_fit_worse(monkeypatch, setting):
             for k in ("E_Pa", "t_N_per_m"):
                 if b.get(k):
                     assert a[k] == pytest.approx(b[k], rel=1e-4), (c.label, k)
+
+
+def _t_bound_walk(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held, z0, window,
+                  rss_min, thresh, e_bounds=None):
+    """The upper bound of t by walking the whole τ grid (the reference of the coarse-to-fine
+    search): the first grid point above the threshold, interpolated in ln t."""
+    import math
+
+    from afmfit import reference
+    from afmfit.errors import AfmfitError
+    from afmfit.fitting import intervals
+
+    estar = float(reference.reduced_modulus(E0, nu))
+    prev_t, prev_g = 0.0, None
+    for tau in np.geomspace(1e-4, 1e3, 36):
+        t = float(tau * r * estar)
+        fixed = dict(base_fixed, t=t)
+        if not free_E:
+            fixed["E"] = E0
+        try:
+            g = intervals.profile_rss(prepared, model, fixed, free_E, onset_held, z0, window,
+                                      E0, e_bounds) - rss_min - thresh
+        except AfmfitError:
+            return None
+        if g > 0:
+            if prev_g is None:
+                return t
+            w = -prev_g / (g - prev_g)
+            return float(math.exp(math.log(prev_t) + w * (math.log(t) - math.log(prev_t))))
+        prev_t, prev_g = t, g
+    return None
+
+
+def test_the_coarse_to_fine_bound_of_t_equals_the_walk(monkeypatch):
+    """Every upper bound of an undetermined t on the sample curves and tests/data (r only and
+    r + E, r = 10 um) equals the whole-grid walk's, bitwise, with fewer profile fits (203
+    against 340 when written; at most two thirds asserted)."""
+    from afmfit.fitting import intervals
+
+    real = intervals.t_upper_bound
+    fits = {"coarse": 0, "walk": 0}
+    which = ["walk"]
+    real_rss = intervals.profile_rss
+
+    def counted_rss(*a, **k):
+        fits[which[0]] += 1
+        return real_rss(*a, **k)
+
+    compared = []
+
+    def both(*a, **k):
+        which[0] = "walk"
+        ref = _t_bound_walk(*a, **k)
+        which[0] = "coarse"
+        got = real(*a, **k)
+        compared.append((got, ref))
+        return got
+
+    monkeypatch.setattr(intervals, "profile_rss", counted_rss)
+    monkeypatch.setattr(intervals, "t_upper_bound", both)
+    paths = SAMPLES + sorted(p for p in DATA.iterdir()
+                             if not p.name.startswith(("LICENSE", "README")))
+    for setting in ({"r": 10e-6}, {"r": 10e-6, "E": 100e3}):
+        settings = FitSettings(**setting).with_table()
+        for p in paths:
+            curves, _ = batch.load_file(str(p))
+            for c in curves:
+                batch.fit_one(c, settings)
+    assert len(compared) >= 10 and any(g is not None for g, _ in compared)
+    for got, ref in compared:
+        assert got == ref
+    assert 3 * fits["coarse"] <= 2 * fits["walk"], fits

@@ -192,38 +192,64 @@ def profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
     return rss_of_fit(fit)
 
 
+#: every how many grid points the coarse pass of :func:`t_upper_bound` looks
+BOUND_COARSE = 4
+
+
 def t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held, z0,
                    window, rss_min, thresh, e_bounds=None):
     """Largest t with RSS_profile(t) − RSS_min ≤ `thresh`: the upper bound of an undetermined t.
 
-    A grid of 36 τ = t/(r E*) from 1e-4 to 1e3 (log spaced), the crossing interpolated
-    linearly in ln t. Keyword arguments as in :func:`profile_rss`; `base_fixed` without t.
+    On a grid of 36 τ = t/(r E*) from 1e-4 to 1e3 (log spaced), the first point above the
+    threshold, the crossing interpolated linearly in ln t from the point before. Found coarse
+    to fine: every :data:`BOUND_COARSE`-th point up to the first one above, then the points
+    between it and the last one below (the same first crossing as walking the whole grid
+    wherever the profile does not cross and cross back between two coarse points; over the
+    sample curves and tests/data 203 profile fits instead of 340, tests/test_fast_paths.py).
+    Keyword arguments as in :func:`profile_rss`; `base_fixed` without t.
 
     Returns
     -------
     float or None
-        t [N/m], or None when no crossing is found or a profile fit fails.
+        t [N/m], or None when no crossing is found or a profile fit on the way fails.
     """
     estar = float(reference.reduced_modulus(E0, nu))
-    taus = np.geomspace(1e-4, 1e3, 36)
-    prev_t, prev_g = 0.0, None
-    for tau in taus:
-        t = float(tau * r * estar)
-        fixed = dict(base_fixed, t=t)
-        if not free_E:
-            fixed["E"] = E0
+    ts = [float(tau * r * estar) for tau in np.geomspace(1e-4, 1e3, 36)]
+    gs: dict[int, float] = {}
+
+    def g(i: int) -> float:  # AfmfitError where the profile fit fails
+        if i not in gs:
+            fixed = dict(base_fixed, t=ts[i])
+            if not free_E:
+                fixed["E"] = E0
+            gs[i] = profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
+                                e_bounds) - rss_min - thresh
+        return gs[i]
+
+    def crossing(i: int) -> float:
+        if i == 0:
+            return ts[0]
+        w = -gs[i - 1] / (gs[i] - gs[i - 1])  # linear in log t between the two grid points
+        return float(math.exp(math.log(ts[i - 1]) + w * (math.log(ts[i]) - math.log(ts[i - 1]))))
+
+    below, stop, above = -1, len(ts), False
+    for c in sorted(set(range(0, len(ts), BOUND_COARSE)) | {len(ts) - 1}):
         try:
-            g = profile_rss(prepared, model, fixed, free_E, onset_held, z0, window,
-                             E0, e_bounds) - rss_min - thresh
+            above = g(c) > 0
+        except AfmfitError:
+            stop = c  # the walk would fail here, unless it crosses before
+            break
+        if above:
+            stop = c
+            break
+        below = c
+    for i in range(below + 1, stop):
+        try:
+            if g(i) > 0:
+                return crossing(i)
         except AfmfitError:
             return None
-        if g > 0:
-            if prev_g is None or prev_t <= 0:
-                return t
-            w = -prev_g / (g - prev_g)  # linear in log t between the two grid points
-            return float(math.exp(math.log(prev_t) + w * (math.log(t) - math.log(prev_t))))
-        prev_t, prev_g = t, g
-    return None
+    return crossing(stop) if above else None
 
 
 def calibration_intervals(prepared, model, res, solve, fixed, settings, window):
