@@ -148,3 +148,36 @@ def test_real_files_give_finite_sensitivities(name, r):
         assert v.size == len(diagnostics.DEFAULT_SHIFTS) and np.all(np.isfinite(v)), v
         assert v[list(diagnostics.DEFAULT_SHIFTS).index(0)] == row["E_Pa"] or \
             row.get("model") == "sneddon (t = 0)"
+
+
+def test_the_sensitivity_is_of_the_fit_the_row_reports():
+    """E and t deduced: the onset sensitivity waits for the test of t. Where t is determined
+    (the PDMS sample) it is the joint fit's, as fit_curve makes it; where it is not (the spot3
+    JPK curve with r = 10 um, E reported at t = 0) it is the Sneddon fit's, centred on its
+    contact point, its value at shift 0 the reported E."""
+    from afmfit import batch
+    from afmfit.fitting import FitSettings, models, pipeline
+
+    settings = FitSettings(r=R).with_table()
+    row = batch.fit_one(load_curves(str(SAMPLE))[0], settings)
+    assert row["model"] == "table" and row["t_N_per_m"] > 0
+    p = prepare(load_curves(str(SAMPLE))[0], "approach")
+    direct = pipeline.fit_curve(p, r=R, nu=NU, solve_for=["E", "t"], model=load_table().force,
+                                model_name="table", model_kwargs={"contact": "frictionless"},
+                                delta_max=0.5 * R * (1 - 1e-3))
+    got, ref = row["onset_sensitivity"], direct.onset_sensitivity
+    assert got["unit_shift_m"] == ref["unit_shift_m"]
+    np.testing.assert_array_equal(got["value"], ref["value"])
+
+    spot = load_curves(str(DATA / "fmt-jpk-fd_spot3-0192.jpk-force"))[0]
+    row = batch.fit_one(spot, FitSettings(r=10e-6).with_table())
+    assert row["model"] == "sneddon (t = 0)"
+    os_ = row["onset_sensitivity"]
+    assert os_["parameter"] == "E"
+    assert os_["value"][list(os_["shift_m"]).index(0.0)] == row["E_Pa"] == row["sneddon_E_Pa"]
+    _, values = diagnostics.onset_sensitivity(
+        prepare(spot, "approach"), models.sneddon_model, {"E": row["E_Pa"]},
+        {"r": 10e-6, "nu": NU, "t": 0.0}, contact_point_m=row["sneddon_contact_point_m"],
+        shift_m=os_["unit_shift_m"], value_at_zero=row["E_Pa"],
+        delta_max=0.5 * 10e-6 * (1 - 1e-3))  # the table's depth, the window of the row
+    np.testing.assert_allclose(os_["value"], values, rtol=1e-12)

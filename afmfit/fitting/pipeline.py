@@ -245,7 +245,7 @@ def _references(run: _Run) -> None:
     if sn is not None:
         run.update(sneddon_E_Pa=sn.values["E"], sneddon_interval_E_Pa=list(sn.intervals["E"]),
                    sneddon_se_E_Pa=sn.se["E"], sneddon_rms_N=sn.rms_N,
-                   sneddon_n_points=sn.n_points)
+                   sneddon_n_points=sn.n_points, sneddon_contact_point_m=sn.contact_point_m)
     run.hz, run.sn = hz, sn
 
 

@@ -97,6 +97,7 @@ class FitResult:
     sneddon_se_E_Pa: float | None = None
     sneddon_rms_N: float | None = None
     sneddon_n_points: int | None = None
+    sneddon_contact_point_m: float | None = None
     quality: str | None = None
     quality_reasons: list[str] = field(default_factory=list)
     residual_stats: dict[str, Any] = field(default_factory=dict)

@@ -140,6 +140,8 @@ def _fit_one(curve, settings: FitSettings, how: Resolved, row: dict) -> dict[str
         c.bound = run_stage(c.errors, "tension", lambda: _tension(c))
         if "tension" in c.errors:
             c.warnings.append(f"identifiability of t not tested: {c.errors['tension']}")
+    if _sensitivity_after_tension(c):
+        _sensitivity(c)
     _E_bound(c)
     cal = run_stage(c.errors, "calibration", lambda: _calibration(c))
     if "calibration" in c.errors:
@@ -260,7 +262,8 @@ def _fit(c: _Curve) -> None:
             c.prepared, r=r_cur, nu=how.nu, solve_for=how.solve, model=c.model,
             model_name=c.model_name, model_kwargs=c.model_kwargs, E=how.E, t=how.t,
             onset=s.onset, interval=s.interval, delta_max=c.dmax, delta_min=c.dmin,
-            sensitivity_shifts=diagnostics.DEFAULT_SHIFTS if s.sensitivity else (),
+            sensitivity_shifts=(diagnostics.DEFAULT_SHIFTS if s.sensitivity
+                                and not _sensitivity_after_tension(c) else ()),
             retract=c.retract, label=c.curve.label, on_error="record",
             spring_constant=c.curve.spring_constant)
         if res.error or "r" not in how.solve or abs(res.r_m / r_cur - 1) < 1e-3:
@@ -268,6 +271,55 @@ def _fit(c: _Curve) -> None:
         r_cur = res.r_m
     c.errors.update(res.errors or {})
     c.res = replace(res, errors=c.errors)
+
+
+def _sensitivity_after_tension(c: _Curve) -> bool:
+    """E and t both deduced: the onset sensitivity waits for the test of t, so that it is of
+    the fit the row reports (the joint one, or Sneddon's when t is not determined)."""
+    return bool(c.settings.sensitivity and {"E", "t"} <= set(c.how.solve))
+
+
+def _sensitivity(c: _Curve) -> None:
+    """The onset sensitivity of the reported E: of the joint E, t fit (as the pipeline makes
+    it), or of the Sneddon fit when E is reported at t = 0 (the joint re-fits would describe
+    a fit the row no longer reports, and wander along the E–t valley)."""
+    import numpy as np
+
+    from afmfit.fitting.data import _data, fit_window
+    from afmfit.fitting.start import _noise_depth
+
+    res, nu = c.res, c.how.nu
+    d = c.prepared
+    dd = _data(d)
+
+    def sensitivity():
+        if res.model == "sneddon (t = 0)":
+            if res.sneddon_contact_point_m is None:
+                raise InputError("no Sneddon fit to re-fit")
+            model = models.sneddon_model
+            params = {"E": res.sneddon_E_Pa}
+            fixed = {"r": res.r_m, "nu": nu, "t": 0.0}
+            z0, bounds = res.sneddon_contact_point_m, None
+        else:
+            model = c.model
+            params = {p: getattr(res, PARAM_KEY[p]) for p in res.solved_for}
+            fixed, z0 = c.fixed, res.contact_point_m
+            bounds = {k: tuple(v) for k, v in (res.fit_bounds or {}).items()}
+        # the noise width as a distance, on the fitted range (as noise_shift_m of the fit)
+        keep = fit_window(dd.z, z0, c.dmax, c.dmin)
+        deepest = float(np.max(z0 - dd.z[keep])) if keep.any() else 0.0
+        shift = _noise_depth(model, {**fixed, **params}, dd.noise, max(deepest, 1e-12))
+        par = next(iter(params))
+        s, v = diagnostics.onset_sensitivity(
+            d, model, params, fixed, contact_point_m=z0, parameter=par, shift_m=shift,
+            shifts=diagnostics.DEFAULT_SHIFTS, delta_max=c.dmax, delta_min=c.dmin,
+            value_at_zero=params[par], bounds=bounds)
+        return {"parameter": par, "unit_shift_m": shift, "shift_m": s, "value": v}
+
+    got = run_stage(c.errors, "sensitivity", sensitivity)
+    c.res = replace(res, onset_sensitivity=got or {})
+    if "sensitivity" in c.errors:
+        c.warnings.append(f"onset sensitivity not computed: {c.errors['sensitivity']}")
 
 
 def _result_keys(c: _Curve) -> dict[str, Any]:

@@ -105,6 +105,7 @@ FIELDS: tuple[Field, ...] = (
     Field("sneddon_se_E_Pa", "Pa", _N, "standard error of the Sneddon E"),
     Field("sneddon_rms_N", "N", _N, "residual RMS of the Sneddon fit"),
     Field("sneddon_n_points", "", _I, "points of the Sneddon fit"),
+    Field("sneddon_contact_point_m", "m", _N, "contact point of the Sneddon fit"),
     Field("quality", "", _S, "good, poor or failed", summary="quality: {value}"),
     Field("quality_reasons", "", "list", "why a fit is poor", summary="{value[0]}"),
     Field("residual_stats", "", "object", "reduced χ² and lag-1 autocorrelations"),
