@@ -10,8 +10,9 @@ and comparing the new code's rows against them::
 ``benchmarks/results/rows_2026-12-20.json`` holds the rows of main after the adhesion, start-up
 and re-fit changes (v0.2.0's file differs from them by the deliberate changes the CHANGELOG
 lists); ``rows_2026-12-22.json`` after the engine changes of that day (interior E and t within
-1.3e-8 of 2026-12-20's, 8 bound-running r+t rows at a lower residual, none higher): compare a
-refactor against the newest snapshot.
+1.3e-8 of 2026-12-20's, 8 bound-running r+t rows at a lower residual, none higher) and the
+onset sensitivity of the reported fit (18 rows reported at t = 0, the new key
+``sneddon_contact_point_m``): compare a refactor against the newest snapshot.
 
 Four settings per file: r only (E and t deduced), r + t, r + E, and the file's own defaults
 (r from the header where there is one). Every number is compared to ``--rtol`` relative
