@@ -95,14 +95,17 @@ def test_map_rows_through_ranges_equal_the_whole_file_path(big_map, monkeypatch,
     with monkeypatch.context() as m:
         m.setattr(batch, "STREAM_MIN_CURVES", 10 ** 9)
         whole = _rows([big_map], jobs=jobs)
-    real = batch._load
+    client_curves = []  # the curves the batch holds itself (to share them out one by one)
+    real = batch._curves_or_ranges
 
-    def no_whole_load(path, settings):
-        assert str(path) != str(big_map), "the map was loaded whole"
-        return real(path, settings)
+    def spy(path, *args):
+        got = real(path, *args)
+        client_curves.extend(got)
+        return got
 
-    monkeypatch.setattr(batch, "_load", no_whole_load)
+    monkeypatch.setattr(batch, "_curves_or_ranges", spy)
     ranged = _rows([big_map], jobs=jobs)
+    assert client_curves == [], "the map's curves were loaded by the batch, not by its ranges"
     assert len(ranged) == N_MAP and json.dumps(ranged) == json.dumps(whole)
     tasks: list = []
     batch._add_ranges(str(big_map), N_MAP, jobs, None, [], tasks)
