@@ -16,6 +16,11 @@ replace (every point in the normal equations, the grid's sub-fits one by one, th
 Hertz scan; the switches of tests/test_fast_paths.py), so their ratio is measured under the
 same machine load. Best of `--repeat` rounds of a few fits; the Hertz scan's cache is cleared
 before every fit, so each one counts as a new curve (as in a force map).
+
+``--scan-only``: the Hertz scan alone on each curve of the 2x2 JPK map (1627 to 12 030 points),
+its coarse pass on every k-th point of a curve longer than ``start.SCAN_POINTS`` against on
+every point (the baseline, ``SCAN_POINTS`` raised), and whether the two give the same contact
+point.
 """
 
 from __future__ import annotations
@@ -92,11 +97,53 @@ def synthetic(tmp: Path, n_points: int, baseline_factor: float):
     return load_curves(str(p))[0], r
 
 
+def scan_costs(repeat: int) -> list[str]:
+    """ms of the Hertz scan of each 2x2-map curve, decimated coarse pass against full."""
+    from afmfit.curves import load_curves, prepare
+    from afmfit.fitting import start
+    from afmfit.fitting.data import _data
+
+    lines = [f"# long_curves.py --scan-only, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}"
+             f", load average {os.getloadavg()[0]:.2f}; best of {repeat} x 5 scans",
+             f"{'curve':>5s} {'points':>7s} {'decimated ms':>13s} {'full ms':>8s} "
+             f"{'ratio':>6s}  same contact point"]
+    print("\n".join(lines), flush=True)
+    path = ROOT / "tests" / "data" / "fmt-jpk-fd_map2x2_extracted.jpk-force-map"
+    saved = start.SCAN_POINTS
+    try:
+        for c in load_curves(str(path)):
+            d = _data(prepare(c, "approach"))
+            out = {}
+            for label, pts in (("decimated", saved), ("full", 10 ** 9)):
+                start.SCAN_POINTS = pts
+                best = float("inf")
+                for _ in range(repeat):
+                    t0 = time.perf_counter()
+                    for _ in range(5):
+                        got = start._hertz_scan_uncached(d.z, d.f, 201, 101)
+                    best = min(best, (time.perf_counter() - t0) / 5)
+                out[label] = (best, got)
+            line = (f"{c.index:5d} {d.z.size:7d} {1e3 * out['decimated'][0]:13.2f} "
+                    f"{1e3 * out['full'][0]:8.2f} {out['full'][0] / out['decimated'][0]:6.1f}"
+                    f"  {out['decimated'][1][0] == out['full'][1][0]}")
+            lines.append(line)
+            print(line, flush=True)
+    finally:
+        start.SCAN_POINTS = saved
+    return lines
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=7)
     ap.add_argument("--out", default=None)
+    ap.add_argument("--scan-only", action="store_true", help="only the Hertz scan on map curves")
     a = ap.parse_args(argv)
+    if a.scan_only:
+        lines = scan_costs(a.repeat)
+        if a.out:
+            Path(a.out).write_text("\n".join(lines) + "\n", encoding="utf-8")
+        return 0
     from afmfit.curves import load_curves
     from afmfit.fitting import FitSettings
 
