@@ -102,6 +102,7 @@ class TableSlice:
     attrs: dict = field(default_factory=dict)
     _spline: object = None
     _cells: object = None       # bicubic coefficients per grid cell (see ForceTable._cells)
+    _cells16: object = None     # the same, by coefficient (ForceTable._cells_by_coefficient)
 
 
 class ForceTable:
@@ -217,9 +218,20 @@ class ForceTable:
             sl._cells = np.einsum("ab,ijbc,dc->ijad", _HERMITE, F, _HERMITE)
         return sl._cells
 
+    def _cells_by_coefficient(self, sl: TableSlice) -> np.ndarray:
+        """:meth:`_cells` as (16, n_cells), coefficient c_ab in row 4a + b: gathering a
+        column per point leaves each coefficient a contiguous vector (long ufunc loops)."""
+        if sl._cells16 is None:
+            sl._cells16 = np.ascontiguousarray(self._cells(sl).reshape(-1, 16).T)
+        return sl._cells16
+
     def _cell_grad(self, sl, lt, ld):
         """(ln R, d/d ln tau, d/d ln delta) at points (lt, ld) inside the tau range, from the
-        cell polynomials (each point its own cell); below delta_min linear in ln delta."""
+        cell polynomials (each point its own cell); below delta_min linear in ln delta.
+
+        Each point's 16 coefficients are gathered in one ``take`` and summed by Horner's
+        rule, in s (tau) then u (delta): a fifth of the cost of power matrices and einsum
+        (benchmarks/table_speed.py); the same polynomials, so equal to rounding."""
         X, Y = self._lt, self._ld
         i = np.minimum(np.maximum(np.searchsorted(X, lt) - 1, 0), X.size - 2)
         ldc = np.minimum(np.maximum(ld, Y[0]), Y[-1])
@@ -228,22 +240,19 @@ class ForceTable:
         hy = Y[j + 1] - Y[j]
         s = (lt - X[i]) / hx
         u = (ldc - Y[j]) / hy
-        A = self._cells(sl)[i, j]                          # (n, 4, 4)
-        one = np.ones_like(s)
-        S = np.stack([one, s, s * s, s * s * s], axis=1)
-        dS = np.stack([0 * s, one, 2 * s, 3 * s * s], axis=1) / hx[:, None]
-        U = np.stack([one, u, u * u, u * u * u], axis=1)
-        dU = np.stack([0 * u, one, 2 * u, 3 * u * u], axis=1) / hy[:, None]
-        SA = np.einsum("na,nab->nb", S, A)
-        L = np.einsum("nb,nb->n", SA, U)
-        Ld = np.einsum("nb,nb->n", SA, dU)
-        dSA = np.einsum("na,nab->nb", dS, A)
-        Lt = np.einsum("nb,nb->n", dSA, U)
+        # (16, n): coefficient c_ab of each point's cell in row 4a + b
+        A = self._cells_by_coefficient(sl).take(i * (Y.size - 1) + j, axis=1)
+        # the u-polynomial's coefficients at s and their d/d ln tau, (4, n) each
+        SA = ((A[12:16] * s + A[8:12]) * s + A[4:8]) * s + A[0:4]
+        dSA = ((3.0 * A[12:16] * s + 2.0 * A[8:12]) * s + A[4:8]) / hx
+        L, Lu = _horner(SA, u)
+        Lt, Ltu = _horner(dSA, u)
+        Ld = Lu / hy
         below = ld < Y[0]
         if below.any():
             ext = ld[below] - Y[0]
             L[below] += Ld[below] * ext
-            Lt[below] += np.einsum("nb,nb->n", dSA[below], dU[below]) * ext
+            Lt[below] += Ltu[below] / hy[below] * ext
         return L, Lt, Ld
 
     def _scalar_tau_grad(self, d, tau: float, nu: float, contact: str, need_lt: bool):
@@ -269,20 +278,20 @@ class ForceTable:
         Lt = np.zeros(d.shape) if need_lt else None
         for sl, w in self._slices_for(nu, contact):
             A = self._cells(sl)[i]                       # (n_delta-1, 4, 4)
-            C = pw @ A                                   # coefficients in u per delta cell
-            v, dv = _horner(C[j], u)
+            C = (pw @ A).T                               # coefficients in u per delta cell
+            v, dv = _horner(C.take(j, axis=1), u)
             L += w * v
             Ld += w * dv / hy
             if need_lt:
-                Ct = dpw @ A
-                vt, _ = _horner(Ct[j], u)
+                Ct = (dpw @ A).T
+                vt, _ = _horner(Ct.take(j, axis=1), u)
                 Lt += w * vt
             if below.any():
                 ext = ld[below] - Y[0]
                 h0 = Y[1] - Y[0]
-                L[below] += w * (C[0, 1] / h0) * ext
+                L[below] += w * (C[1, 0] / h0) * ext
                 if need_lt:
-                    Lt[below] += w * (Ct[0, 1] / h0) * ext
+                    Lt[below] += w * (Ct[1, 0] / h0) * ext
         return L, Lt, Ld
 
     def _checked_depths(self, delta_over_r):

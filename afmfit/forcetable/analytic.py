@@ -70,8 +70,10 @@ def not_a_knot_slopes(x) -> np.ndarray:
 
 
 def _horner(c, u):
-    """(p, dp/du) of p = c0 + c1 u + c2 u^2 + c3 u^3, c of shape (n, 4)."""
-    c0, c1, c2, c3 = c[:, 0], c[:, 1], c[:, 2], c[:, 3]
+    """(p, dp/du) of p = c0 + c1 u + c2 u^2 + c3 u^3, c of shape (4, n) (gather the
+    coefficients with ``take(..., axis=1)`` of a (4, m) array: each row contiguous, so every
+    operation is one long loop; rows of an (n, 4) gather are 3x slower)."""
+    c0, c1, c2, c3 = c
     return ((c3 * u + c2) * u + c1) * u + c0, (3.0 * c3 * u + 2.0 * c2) * u + c1
 
 
@@ -92,7 +94,7 @@ def _sneddon_poly():
         Sx = x * dF / F - 1.5                      # dS/d ln x, exact
         h = lx[1] - lx[0]
         nodes = np.stack([S[:-1], S[1:], h * Sx[:-1], h * Sx[1:]], axis=1)
-        _SNEDDON_POLY.append((lx[0], h, nodes @ _HERMITE.T))
+        _SNEDDON_POLY.append((lx[0], h, np.ascontiguousarray((nodes @ _HERMITE.T).T)))
     return _SNEDDON_POLY[0]
 
 
@@ -111,8 +113,8 @@ def sneddon_log_ratio(x):
         return S.reshape(x.shape), Sx.reshape(x.shape)
     lx = np.log(x)
     q = (lx - lx0) / h
-    j = np.minimum(np.maximum(q, 0.0).astype(np.intp), coef.shape[0] - 1)
-    S, dS = _horner(coef[j], q - j)
+    j = np.minimum(np.maximum(q, 0.0).astype(np.intp), coef.shape[1] - 1)
+    S, dS = _horner(coef.take(j, axis=1), q - j)
     Sx = dS / h
     lo = x < _SNEDDON_X[0]
     if lo.any():
