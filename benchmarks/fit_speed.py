@@ -377,6 +377,7 @@ def model_calls() -> tuple[int, dict]:
 
     count = {"single": 0, "batched": 0, "grids": 0, "by stage": {}}
     real_gn, real_start = engine.gauss_newton, modelfit._start
+    real_single = engine.gauss_newton_single
     stages = {n for mod in (pipeline, row) for n in dir(mod) if n.startswith("_")}
 
     def counted(evaluate, theta0, *args):
@@ -390,12 +391,23 @@ def model_calls() -> tuple[int, dict]:
             return evaluate(th, act)
         return real_gn(ev, theta0, *args)
 
+    def counted_single(normal, *args):
+        where = next((f.name for f in reversed(traceback.extract_stack())
+                      if f.name in stages), "other")
+
+        def nm(th):
+            count["single"] += 1
+            count["by stage"][where] = count["by stage"].get(where, 0) + 1
+            return normal(th)
+        return real_single(nm, *args)
+
     def grid(*args, **kw):
         count["grids"] += 1
         return real_start(*args, **kw)
 
     patched = [(engine, "gauss_newton", counted), (start, "gauss_newton", counted),
-               (refits, "gauss_newton", counted), (modelfit, "_start", grid)]
+               (refits, "gauss_newton", counted), (modelfit, "_start", grid),
+               (engine, "gauss_newton_single", counted_single)]
     originals = [(m, n, getattr(m, n)) for m, n, _ in patched]
     for m, n, f in patched:
         setattr(m, n, f)

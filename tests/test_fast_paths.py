@@ -301,3 +301,48 @@ def test_the_coarse_to_fine_bound_of_t_equals_the_walk(monkeypatch):
     for got, ref in compared:
         assert got == ref
     assert 3 * fits["coarse"] <= 2 * fits["walk"], fits
+
+
+def test_the_single_problem_engine_equals_the_batched_one_bitwise(monkeypatch):
+    """Every one-problem Gauss–Newton fit made while fitting the sample curves and tests/data
+    (r only, r = 10 um; and t = 0) ends where the batched engine at K = 1 ends, to the last
+    bit, converged or not, or both find the same singular matrix: the single path is the same
+    algorithm without the batch bookkeeping (engine.gauss_newton_single)."""
+    from afmfit.fitting import engine
+
+    real = engine.gauss_newton_single
+    seen = {"fits": 0, "bound": 0, "failed": 0}
+
+    def both(normal, theta0, lb, ub, policy):
+        def evaluate(th, act):
+            c, g, H = normal(th[0])
+            return np.array([c]), g[None], H[None]
+
+        try:
+            ref = engine.gauss_newton(evaluate, np.asarray(theta0, float)[None], lb, ub,
+                                      policy)
+        except np.linalg.LinAlgError:
+            ref = None
+        try:
+            got = real(normal, theta0, lb, ub, policy)
+        except np.linalg.LinAlgError:
+            assert ref is None
+            raise
+        assert ref is not None
+        assert np.array_equal(got[0], ref[0][0]) and got[1] == bool(ref[1][0])
+        seen["fits"] += 1
+        seen["bound"] += bool(np.any((got[0] <= lb) | (got[0] >= ub)))
+        seen["failed"] += not got[1]
+        return got
+
+    monkeypatch.setattr(engine, "gauss_newton_single", both)
+    paths = SAMPLES + sorted(p for p in DATA.iterdir()
+                             if not p.name.startswith(("LICENSE", "README")))
+    for setting in ({"r": 10e-6}, {"r": 10e-6, "t": 0.0}):
+        settings = FitSettings(**setting).with_table()
+        for p in paths:
+            curves, _ = batch.load_file(str(p))
+            for c in curves:
+                batch.fit_one(c, settings)
+    # the comparison saw fits that ran to a bound and fits that did not converge
+    assert seen["fits"] > 200 and seen["bound"] > 0 and seen["failed"] > 0, seen

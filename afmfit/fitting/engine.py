@@ -218,29 +218,120 @@ def _new_steps(idx, step, alpha, pred, g, H, th, lb, ub, max_step, limited) -> N
         limited[idx] = ~full | (a < 1.0)
 
 
+def _gn_step_one(g, H, th, lb, ub, max_step):
+    """:func:`_gn_step` of one problem (1-D `g`, `th`): the same operations on the same
+    values, without the batch axis."""
+    frozen = ((th <= lb + 1e-12) & (g > 0)) | ((th >= ub - 1e-12) & (g < 0))
+    if frozen.any():
+        H = H.copy()
+        g = np.where(frozen, 0.0, g)
+        H[frozen[:, None] | frozen[None, :]] = 0.0
+        idx = np.arange(th.size)
+        H[idx, idx] = np.where(frozen, 1.0, H[idx, idx])
+    st = np.linalg.solve(H[None], -g[None, :, None])[0, :, 0]
+    if max_step is None:
+        return st, True
+    big = float(np.abs(st).max())
+    return st * min(1.0, max_step / max(big, 1e-300)), big <= max_step
+
+
+def _feasible_one(th, step, lb, ub) -> float:
+    """:func:`_feasible` of one problem."""
+    room = np.full(step.shape, np.inf)
+    np.divide(lb - th, step, out=room, where=step < 0)
+    np.divide(ub - th, step, out=room, where=step > 0)
+    room = np.where(room > 1e-12, room, np.inf)
+    return min(1.0, float(room.min()))
+
+
+def gauss_newton_single(normal, theta0, lb, ub, policy: GNPolicy):
+    """:func:`gauss_newton` for one problem (K = 1), without the batch bookkeeping.
+
+    Same steps, acceptance and stopping rules, in the same floating-point operations, so the
+    same θ to the last bit (tests/test_engine.py); a third of the overhead per iteration,
+    which is most of a warm-started fit's cost. The predicted decrease (`chi2_tol`) is not
+    supported: the batched re-fits, which use it, stay on :func:`gauss_newton`.
+
+    Parameters
+    ----------
+    normal : callable
+        ``normal(theta) -> (cost, g, H)`` (``cost = inf`` or non-finite g, H where the model
+        cannot be evaluated).
+    theta0, lb, ub : ndarray, shape (p,)
+    policy : GNPolicy
+        With ``chi2_tol = None``.
+
+    Returns
+    -------
+    theta : ndarray, shape (p,)
+    converged : bool
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        If a Gauss-Newton matrix is singular.
+    """
+    if policy.chi2_tol is not None:
+        raise ValueError("gauss_newton_single: chi2_tol needs gauss_newton")
+    th = np.array(theta0, dtype=float)
+    cost, g, H = normal(th)
+    if not (math.isfinite(cost) and np.isfinite(g).all() and np.isfinite(H).all()):
+        return th, False
+    tol, max_step = policy.tol, policy.max_step
+    step, full = _gn_step_one(g, H, th, lb, ub, max_step)
+    alpha = _feasible_one(th, step, lb, ub)
+    limited = not full or alpha < 1.0
+    lam, n_acc, passes = 1.0, 0, 0
+    while policy.max_passes is None or passes < policy.max_passes:
+        passes += 1
+        smax = float(np.abs(step).max())
+        if smax <= tol:  # converged: the last step taken without a model call
+            return np.clip(th + step, lb, ub), True
+        tr = np.clip(th + (lam * alpha) * step, lb, ub)
+        ca, ga, Ha = normal(tr)
+        if ca <= cost * (1.0 + 1e-12):  # accepted
+            moved = float(np.abs(tr - th).max())
+            th, cost, g, H, lam = tr, ca, ga, Ha, 1.0
+            n_acc += 1
+            if policy.stop_on_small_move and moved <= tol and not limited:
+                return th, True
+            if not (np.isfinite(ga).all() and np.isfinite(Ha).all()) or (
+                    policy.max_steps is not None and n_acc >= policy.max_steps):
+                return th, False
+            step, full = _gn_step_one(g, H, th, lb, ub, max_step)
+            alpha = _feasible_one(th, step, lb, ub)
+            limited = not full or alpha < 1.0
+        elif lam * smax <= tol:  # no better point within tol: converged (at a bound)
+            return th, True
+        else:
+            lam *= 0.5
+            if lam < 1e-3:  # stalled
+                return th, bool(policy.stall_factor and smax <= policy.stall_factor * tol)
+    return th, False
+
+
 def gauss_newton_one(prob, theta0, lb, ub, tol: float = 1e-8, max_iter: int = 25):
-    """:func:`gauss_newton` on one warm-started problem with an analytic gradient.
+    """:func:`gauss_newton_single` on one warm-started problem with an analytic gradient.
 
     One model-and-gradient evaluation per iteration (``least_squares`` evaluates the model
     and its Jacobian separately and, started this close, spends most of its time in set-up).
     Returns θ, or None when it cannot make progress (the caller then uses :func:`solve`'s
     ``least_squares``).
     """
+    p = len(theta0)
 
-    def evaluate(th, act):
+    def normal(th):
         try:
-            c, g, H = prob.normal(th[0])
+            return prob.normal(th)
         except _NonFinite:
-            return np.array([math.inf]), np.full((1, th.shape[1]), np.nan), np.full(
-                (1, th.shape[1], th.shape[1]), np.nan)
-        return np.array([c]), g[None], H[None]
+            return math.inf, np.full(p, np.nan), np.full((p, p), np.nan)
 
     try:
-        th, ok = gauss_newton(evaluate, np.asarray(theta0, dtype=float)[None, :], lb, ub,
-                              single_policy(tol, max_iter))
+        th, ok = gauss_newton_single(normal, np.asarray(theta0, dtype=float), lb, ub,
+                                     single_policy(tol, max_iter))
     except np.linalg.LinAlgError:
         return None
-    return th[0] if ok[0] else None
+    return th if ok else None
 
 
 def central_jacobian(fun, theta, lb, ub, rel=1e-5):
