@@ -214,6 +214,15 @@ def _fit_windows(st: _Setup, z0_start: float):
     return prob, theta, lb, ub, res
 
 
+def _near_bound(th: float, bound: float) -> bool:
+    """θ within 1e-6·max(1, |bound|) of `bound` (``np.isclose(th, bound, rtol=0, atol=…)``
+    on two floats: an infinite bound only equals itself)."""
+    th, bound = float(th), float(bound)
+    if not (math.isfinite(th) and math.isfinite(bound)):
+        return th == bound
+    return abs(th - bound) <= 1e-6 * max(1.0, abs(bound))
+
+
 def _wald(prob: _Problem, theta, lb, ub, se_th, q, all_names, values, warnings):
     """Standard errors and Wald intervals in SI of every fitted name; names on a bound."""
     se, intervals, methods, at_bound = {}, {}, {}, []
@@ -224,9 +233,7 @@ def _wald(prob: _Problem, theta, lb, ub, se_th, q, all_names, values, warnings):
             b_lo, b_hi = _to_si(prob, i, 0.0, 0.0, lb[i], ub[i])[1]
             intervals[name] = (max(intervals[name][0], b_lo), min(intervals[name][1], b_hi))
         methods[name] = "jacobian"
-        if np.isclose(theta[i], lb[i], rtol=0, atol=1e-6 * max(1, abs(lb[i]))) or np.isclose(
-            theta[i], ub[i], rtol=0, atol=1e-6 * max(1, abs(ub[i]))
-        ):
+        if _near_bound(theta[i], lb[i]) or _near_bound(theta[i], ub[i]):
             warnings.append(f"'{name}' ended on its bound ({values[name]:.4g}): not a minimum")
             at_bound.append(name)
     return se, intervals, methods, at_bound

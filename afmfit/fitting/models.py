@@ -152,6 +152,8 @@ class ContactModel:
 
 
 def _no_tension(name: str, t) -> None:
+    if type(t) is float and t == 0.0:  # the usual call, without an array
+        return
     if np.any(np.asarray(t) != 0):
         raise InputError(
             f"the {name} model has no surface tension (t = {np.max(t):g} N/m given); use a "
@@ -222,6 +224,10 @@ class SneddonModel(ContactModel):
         d = np.asarray(delta, dtype=float)
         x = np.maximum(d, 0.0) / r
         pos = x > 0
+        if d.ndim == 1 and pos.all():  # the fits' case (points in contact): no masking
+            S, Sx = sneddon_log_ratio(x)
+            F = TIP.prefactor * _e_star(E, nu) * r * r * x * np.sqrt(x) * np.exp(S)
+            return F, F * (TIP.exponent + Sx) / d
         S, Sx = sneddon_log_ratio(np.where(pos, x, 1.0))
         # the sphere's exact solution (sneddon_log_ratio): its Hertz law C E* r² x^1.5, exp(S)
         F = np.where(pos, TIP.prefactor * _e_star(E, nu) * r * r * x * np.sqrt(x) * np.exp(S), 0.0)

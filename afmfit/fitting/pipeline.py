@@ -10,7 +10,7 @@ apparent_E, adhesion, quality: each a named step building a frozen
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 from afmfit.curves import contact_point
@@ -161,7 +161,7 @@ class _Run:
     contact_kw: dict = field(default_factory=dict)
 
     def update(self, **changes) -> None:
-        self.res = replace(self.res, **changes)
+        self.res = self.res.with_changes(**changes)
 
     def stage(self, name: str, fn, required: bool = False):
         """``fn(changes)`` as stage `name`; what it put in `changes` goes into the result
@@ -203,9 +203,9 @@ def _fit_curve(data, *, r, nu, solve_for, model, model_name, model_kwargs, E, t,
     except StageFailed as exc:
         run.update(error=f"{label}: {exc.stage}: {exc}", error_stage=exc.stage,
                    quality="failed", quality_reasons=[f"stopped at {exc.stage}: {exc}"])
-        return replace(run.res, warnings=run.warnings)
+        return run.res.with_changes(warnings=run.warnings)
     quality, reasons = fit_quality(run.res)
-    return replace(run.res, warnings=run.warnings, quality=quality, quality_reasons=reasons)
+    return run.res.with_changes(warnings=run.warnings, quality=quality, quality_reasons=reasons)
 
 
 def _onset(run: _Run) -> None:

@@ -1,7 +1,7 @@
 """The record of one fitted curve (:class:`FitResult`) and the plain-JSON conversion of values.
 
 SI units throughout. A :class:`FitResult` is frozen: the stages of
-:mod:`afmfit.fitting.pipeline` build it with :func:`dataclasses.replace`.
+:mod:`afmfit.fitting.pipeline` build it by replacement (:meth:`FitResult.with_changes`).
 """
 
 from __future__ import annotations
@@ -22,6 +22,13 @@ def _is_plain(v) -> bool:
 
 def _jsonable(obj):
     """Plain-Python, JSON-serialisable copy (NaN/inf -> None, arrays -> lists)."""
+    kind = type(obj)  # the common plain cases first: a row holds a few hundred values
+    if kind is float:
+        return obj if math.isfinite(obj) else None
+    if kind is str or obj is None:
+        return obj
+    if kind is dict:
+        return {str(k): _jsonable(v) for k, v in obj.items()}
     if isinstance(obj, Mapping):
         return {str(k): _jsonable(v) for k, v in obj.items()}
     if isinstance(obj, np.ndarray):
@@ -107,6 +114,18 @@ class FitResult:
     errors: dict[str, str] = field(default_factory=dict)
     error: str | None = None
     error_stage: str | None = None
+
+    def with_changes(self, **changes) -> FitResult:
+        """A copy with `changes` (what :func:`dataclasses.replace` returns, without running
+        ``__init__`` over all its fields: the stages replace the result a dozen times a
+        curve)."""
+        unknown = changes.keys() - self.__dataclass_fields__.keys()
+        if unknown:
+            raise TypeError(f"FitResult has no field {', '.join(sorted(unknown))}")
+        new = object.__new__(type(self))
+        new.__dict__.update(self.__dict__)
+        new.__dict__.update(changes)
+        return new
 
     def to_dict(self) -> dict[str, Any]:
         """Every field, plain and JSON-able (NaN and inf as None)."""

@@ -9,7 +9,7 @@ calibration, quality, the row; docs/method/pipeline.md describes them. SI units.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -270,7 +270,7 @@ def _fit(c: _Curve) -> None:
             break
         r_cur = res.r_m
     c.errors.update(res.errors or {})
-    c.res = replace(res, errors=c.errors)
+    c.res = res.with_changes(errors=c.errors)
 
 
 def _sensitivity_after_tension(c: _Curve) -> bool:
@@ -317,7 +317,7 @@ def _sensitivity(c: _Curve) -> None:
         return {"parameter": par, "unit_shift_m": shift, "shift_m": s, "value": v}
 
     got = run_stage(c.errors, "sensitivity", sensitivity)
-    c.res = replace(res, onset_sensitivity=got or {})
+    c.res = res.with_changes(onset_sensitivity=got or {})
     if "sensitivity" in c.errors:
         c.warnings.append(f"onset sensitivity not computed: {c.errors['sensitivity']}")
 
@@ -415,7 +415,7 @@ def _tension(c: _Curve) -> dict | None:
 
 def _without_t(c: _Curve, free_E: bool) -> FitResult:
     """The result with t not determined: no t; with E free, E at t = 0 (Sneddon)."""
-    res = replace(c.res, t_N_per_m=None, interval_t_N_per_m=None, se_t_N_per_m=None)
+    res = c.res.with_changes(t_N_per_m=None, interval_t_N_per_m=None, se_t_N_per_m=None)
     if not free_E:
         return res
     # the joint fit is discarded: its warnings (t on its bound, a singular Jacobian,
@@ -423,7 +423,7 @@ def _without_t(c: _Curve, free_E: bool) -> FitResult:
     kept = [w for w in res.warnings if not (
         w.startswith(f"{c.model_name} fit:") or w.startswith("E and t are strongly"))]
     c.warnings.append("E reported at t = 0 (Sneddon, with its interval; Hertz E beside it)")
-    return replace(res, solved_for=["E"], E_Pa=res.sneddon_E_Pa,
+    return res.with_changes(solved_for=["E"], E_Pa=res.sneddon_E_Pa,
                    interval_E_Pa=res.sneddon_interval_E_Pa, se_E_Pa=res.sneddon_se_E_Pa,
                    interval_method={"E": "jacobian"}, corr_E_t=None, model="sneddon (t = 0)",
                    at_bound=[p for p in res.at_bound if p != "E"], warnings=kept, tau=None)
@@ -440,7 +440,7 @@ def _E_bound(c: _Curve) -> None:
             c.bound = {"parameter": "E", "side": "upper", "value": hi, "unit": "Pa",
                        "level": 0.95, "reason": why}
             c.warnings.append(why + f"; E ≤ {hi:.3g} Pa (95 %)")
-            c.res = replace(res, E_Pa=None, interval_E_Pa=None)
+            c.res = res.with_changes(E_Pa=None, interval_E_Pa=None)
 
 
 def _calibration(c: _Curve) -> dict | None:
@@ -450,16 +450,16 @@ def _calibration(c: _Curve) -> dict | None:
     cal_fixed = dict(c.fixed, t=0.0) if res.model == "sneddon (t = 0)" else c.fixed
     out, widened = intervals.calibration_intervals(c.prepared, c.model, res, solved, cal_fixed,
                                                    c.settings.as_dict(), c.window)
-    c.res = replace(res, **widened)
+    c.res = res.with_changes(**widened)
     return out
 
 
 def _verdict(c: _Curve) -> None:
     """The quality verdict, and the tip radius questioned when a much deeper curve than the
     table is fitted badly."""
-    c.res = replace(c.res, errors=c.errors)
+    c.res = c.res.with_changes(errors=c.errors)
     quality, reasons = fit_quality(c.res)
-    c.res = replace(c.res, quality=quality, quality_reasons=reasons)
+    c.res = c.res.with_changes(quality=quality, quality_reasons=reasons)
     res, cap, deepest = c.res, c.cap, c.deepest
     if (cap is not None and deepest > 2.0 * cap * res.r_m and res.quality == "poor"
             and "r" not in c.how.solve):
@@ -468,11 +468,11 @@ def _verdict(c: _Curve) -> None:
                f"kept is not described (R² = {res.r2:.3g}); the data ask for r ≥ "
                f"{deepest / cap:.3g} m to stay within the table")
         c.warnings.append(msg)
-        c.res = replace(res, bound_message=res.bound_message or msg)
+        c.res = res.with_changes(bound_message=res.bound_message or msg)
     if res.E_Pa and res.t_N_per_m is not None and res.r_m:
         from afmfit import reference
 
-        c.res = replace(c.res, tau=float(TIP.tau(
+        c.res = c.res.with_changes(tau=float(TIP.tau(
             res.t_N_per_m, reference.reduced_modulus(res.E_Pa, c.how.nu), res.r_m)))
 
 
