@@ -178,28 +178,32 @@ def gauss_newton(evaluate: Evaluate, theta0, lb, ub, policy: GNPolicy):
             break
         tr = np.clip(th[a] + (lam[a] * alpha[a])[:, None] * step[a], lb, ub)
         ca, ga, Ha = evaluate(tr, live)
-        upd = []
-        for j, k in enumerate(a.tolist()):
-            if ca[j] <= cost[k] * (1.0 + 1e-12):  # accepted
-                moved = float(np.abs(tr[j] - th[k]).max())
-                th[k], cost[k], g[k], H[k], lam[k] = tr[j], ca[j], ga[j], Ha[j], 1.0
-                n_acc[k] += 1
-                if policy.stop_on_small_move and moved <= tol and not limited[k]:
-                    done[k], live[k] = True, False
-                elif not (np.isfinite(ga[j]).all() and np.isfinite(Ha[j]).all()) or (
-                        policy.max_steps is not None and n_acc[k] >= policy.max_steps):
-                    live[k] = False
-                else:
-                    upd.append(k)
-            elif lam[k] * smax[k] <= tol:  # no better point within tol: converged (at a bound)
-                done[k], live[k] = True, False
-            else:
-                lam[k] *= 0.5
-                if lam[k] < 1e-3:  # stalled
-                    done[k] = bool(policy.stall_factor and smax[k] <= policy.stall_factor * tol)
-                    live[k] = False
-        _new_steps(np.array(upd, dtype=int), step, alpha, pred, g, H, th, lb, ub,
-                   policy.max_step, limited)
+        # every live problem at once (each row its own; the order of rows changes nothing)
+        acc = ca <= cost[a] * (1.0 + 1e-12)
+        ka, ja = a[acc], np.flatnonzero(acc)
+        moved = np.abs(tr[ja] - th[ka]).max(axis=1)
+        th[ka], cost[ka], g[ka], H[ka], lam[ka] = tr[ja], ca[ja], ga[ja], Ha[ja], 1.0
+        n_acc[ka] += 1
+        stop = (moved <= tol) & ~limited[ka] if policy.stop_on_small_move else \
+            np.zeros(ka.size, dtype=bool)
+        ended = ~stop & ~_finite_rows(ga[ja], Ha[ja])
+        if policy.max_steps is not None:
+            ended |= ~stop & (n_acc[ka] >= policy.max_steps)
+        done[ka[stop]] = True
+        live[ka[stop | ended]] = False
+        upd = ka[~stop & ~ended]
+        kr = a[~acc]
+        conv = lam[kr] * smax[kr] <= tol  # no better point within tol: converged (at a bound)
+        done[kr[conv]] = True
+        live[kr[conv]] = False
+        kh = kr[~conv]
+        lam[kh] *= 0.5
+        stalled = kh[lam[kh] < 1e-3]
+        if stalled.size:
+            done[stalled] = bool(policy.stall_factor) & (
+                smax[stalled] <= policy.stall_factor * tol)
+            live[stalled] = False
+        _new_steps(upd, step, alpha, pred, g, H, th, lb, ub, policy.max_step, limited)
     return th, done
 
 
