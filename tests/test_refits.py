@@ -181,3 +181,41 @@ def test_the_sensitivity_is_of_the_fit_the_row_reports():
         shift_m=os_["unit_shift_m"], value_at_zero=row["E_Pa"],
         delta_max=0.5 * 10e-6 * (1 - 1e-3))  # the table's depth, the window of the row
     np.testing.assert_allclose(os_["value"], values, rtol=1e-12)
+
+
+@pytest.mark.parametrize("model_name", ["sneddon", "hertz"])
+def test_amplitude_refits_in_closed_form_equal_the_gauss_newton_ones(monkeypatch, model_name):
+    """A force proportional to its one free parameter (Hertz, Sneddon) is re-fitted in closed
+    form: on the real spot3 JPK curve and the PDMS sample, at the default shifts and with a
+    bound that clips some of them, equal to the batched Gauss–Newton re-fits (which reach the
+    same parabola's minimum) to 1e-12 relative."""
+    from afmfit.fitting import models, refits
+    from afmfit.fitting.data import _data
+
+    model = models.as_force_model(model_name)
+    cases = [(DATA / "fmt-jpk-fd_spot3-0192.jpk-force", 10e-6), (SAMPLE, R)]
+    for path, r in cases:
+        p = prepare(load_curves(str(path))[0], "approach")
+        fit = fitting.fit_model(p, model, {"E": None}, {"r": r, "nu": NU})
+        d, E, z0 = _data(p), fit.values["E"], fit.contact_point_m
+        shift = diagnostics.noise_shift_m(fit, model, d.noise)
+        shifts = np.array([-3, -2, -1, 1, 2, 3]) * shift
+        fixed = {"r": r, "nu": NU}
+        closed = refits._held_refits_batched(d, model, {"E": E}, fixed, z0, shifts)
+        # the same re-fits through the engine: the closed form switched off
+        with monkeypatch.context() as m:
+            m.setattr(model, "amplitude", None)
+            gn = refits._held_refits_batched(d, model, {"E": E}, fixed, z0, shifts)
+        assert closed.shape == gn.shape == (6, 1) and np.all(np.isfinite(closed))
+        np.testing.assert_allclose(closed, gn, rtol=1e-12)
+        # a bound inside the spread of the values clips them as the engine's box does
+        lo = float(np.median(closed))
+        bounds = {"E": (lo, 10 * lo)}
+        closed_b = refits._held_refits_batched(d, model, {"E": E}, fixed, z0, shifts,
+                                               bounds=bounds)
+        with monkeypatch.context() as m:
+            m.setattr(model, "amplitude", None)
+            gn_b = refits._held_refits_batched(d, model, {"E": E}, fixed, z0, shifts,
+                                               bounds=bounds)
+        assert np.any(closed_b == lo) and np.all(closed_b >= lo)
+        np.testing.assert_allclose(closed_b, gn_b, rtol=1e-12)

@@ -112,7 +112,8 @@ def _held_refits_batched(d: _Data, model, start, fixed, z0, shifts_m, delta_max=
 
     :func:`engine.gauss_newton` on the stacked problems (:data:`engine.BATCH_POLICY`), the
     model's gradient taking one parameter value per point (``array_params``); started from
-    the linear response dθ/dz0 of the fit at z0. Same windows and bounds as
+    the linear response dθ/dz0 of the fit at z0; a force proportional to its one free
+    parameter (Hertz, Sneddon) in closed form instead. Same windows and bounds as
     :func:`_held_refit` (tests: equal to 1e-6). None when any problem cannot make progress:
     the caller re-fits one at a time; NaN rows for those that did not converge.
     """
@@ -130,6 +131,8 @@ def _held_refits_batched(d: _Data, model, start, fixed, z0, shifts_m, delta_max=
     keeps = [fit_window(d.z, zc, delta_max, delta_min) for zc in z0s]
     if any(int(k.sum()) < 3 + p for k in keeps):
         return None
+    if names == [getattr(model, "amplitude", None)] and is_contact_law(model):
+        return _amplitude_refits(d, model, start, fixed, z0s, keeps, bounds)
     L = max(float(np.ptp(d.z)), 1e-12)
     keep0 = fit_window(d.z, z0, delta_max, delta_min)
     prob0 = _Problem(d.z[keep0], d.f[keep0], model, names, list(logs), list(scales),
@@ -151,6 +154,52 @@ def _held_refits_batched(d: _Data, model, start, fixed, z0, shifts_m, delta_max=
     out = np.where(logs, np.exp(np.clip(th, -700.0, 700.0)), th * scales)
     out[~done] = np.nan  # not converged: the caller re-fits these one at a time
     return out
+
+
+def _amplitude_refits(d: _Data, model, start, fixed, z0s, keeps, bounds) -> np.ndarray | None:
+    """The held re-fits of a force proportional to its one free parameter (Hertz, Sneddon:
+    F = A·u(δ)), in closed form: A_k = A·Σ f u / Σ u² over each window, the optimum the
+    Gauss–Newton re-fits reach in one step (equal to rounding, tests/test_refits.py), clipped
+    to the same bounds (the cost is a parabola in A). (K, 1) SI values (NaN where a window
+    has no point in contact), or None when the model cannot be evaluated."""
+    name = next(iter(start))
+    A = float(start[name])
+    off = [0]
+    dls, fs = [], []
+    for zc, keep in zip(z0s, keeps, strict=True):
+        inside = keep & (d.z < zc)  # out of contact u = 0: nothing to either sum
+        dls.append(zc - d.z[inside])
+        fs.append(d.f[inside])
+        off.append(off[-1] + int(inside.sum()))
+    dl, f = np.concatenate(dls), np.concatenate(fs)
+    with np.errstate(all="ignore"):
+        try:
+            u = np.asarray(model.contact_force(dl, **{name: A}, **fixed), dtype=float)
+        except AfmfitError:
+            return None
+    sizes = np.diff(off)
+    sums = np.zeros((z0s.size, 2))
+    nz = sizes > 0
+    if dl.size:
+        sums[nz] = np.add.reduceat(np.column_stack([f * u, u * u]), np.array(off[:-1])[nz],
+                                   axis=0)
+    with np.errstate(all="ignore"):
+        out = A * sums[:, 0] / sums[:, 1]
+    lo, hi = _amplitude_bounds(model, name, bounds)
+    out = np.where(np.isfinite(out), np.clip(out, lo, hi), np.nan)
+    return out[:, None]
+
+
+def _amplitude_bounds(model, name, bounds) -> tuple[float, float]:
+    """The SI bounds :func:`_bounds` gives the linear-scale `name` of the re-fits."""
+    from .problem import PHYSICAL_BOUNDS
+
+    phys = PHYSICAL_BOUNDS.get(name) or model.bounds.get(name, (-np.inf, np.inf))
+    # fitted on a linear scale (LINEAR_REFIT): no bound but the given and physical ones
+    lo, hi = (float(b) for b in bounds[name]) if bounds and name in bounds else (
+        -np.inf, np.inf)
+    lo, hi = max(lo, phys[0]), min(hi, phys[1])
+    return (lo, hi) if lo < hi else phys
 
 
 def _held_refit(d: _Data, model, start, fixed, z0, delta_max=None, delta_min=None,
