@@ -51,6 +51,8 @@ class _Problem:
         # derivatives at δ <= 0, so the normal equations need the model only in contact
         self.contact_only = self.grad is not None and is_contact_law(self.model)
         self._fw2 = (np.asarray(f, dtype=float) / w) ** 2
+        self._log_limits = [_LOG_PHYSICAL.get(n) if lg else None
+                            for n, lg in zip(self.names, self.log, strict=True)]
 
     @property
     def contact_free(self) -> bool:
@@ -70,16 +72,20 @@ class _Problem:
         return np.array(th, dtype=float)
 
     def from_theta(self, theta) -> tuple[dict[str, float], float]:
+        th = theta.tolist() if isinstance(theta, np.ndarray) else [float(v) for v in theta]
         vals = {}
-        for i, (n, lg, s) in enumerate(zip(self.names, self.log, self.scales, strict=True)):
-            # an unbounded solver (Levenberg-Marquardt) may step anywhere: clipped to the
-            # physical range, so exp cannot overflow (its result is rejected if outside)
-            v = float(theta[i])
-            lim = _LOG_PHYSICAL.get(n) if lg else None
-            if lim is not None:
-                v = min(max(v, lim[0]), lim[1])
-            vals[n] = math.exp(min(max(v, -700.0), 700.0)) if lg else v * s
-        z0 = self.zref + self.L * theta[-1] if self.contact_free else self.contact
+        # th ends with the contact point when it is free: zip stops before it
+        for n, lg, s, lim, v in zip(self.names, self.log, self.scales, self._log_limits, th,
+                                    strict=False):
+            if lg:
+                # an unbounded solver (Levenberg-Marquardt) may step anywhere: clipped to the
+                # physical range, so exp cannot overflow (its result is rejected if outside)
+                if lim is not None:
+                    v = min(max(v, lim[0]), lim[1])
+                vals[n] = math.exp(min(max(v, -700.0), 700.0))
+            else:
+                vals[n] = v * s
+        z0 = self.zref + self.L * th[-1] if self.contact_free else self.contact
         return vals, float(z0)
 
     def predict(self, values: Mapping[str, float], z0: float, z=None) -> np.ndarray:
@@ -169,11 +175,14 @@ class _Problem:
         self.nfev += 1
         r = (pred - self.f[m]) / self.w
         J /= self.w
-        if not (np.isfinite(r).all() and np.isfinite(J).all()):
+        rr, H = float(r @ r), J.T @ J
+        # a NaN or inf in r or in a column of J makes rᵀr or that column's JᵀJ diagonal so
+        # (one check of p + 1 numbers instead of two passes over the points)
+        if not (math.isfinite(rr) and np.isfinite(H.diagonal()).all()):
             bad = {k: f"{v:.4g}" for k, v in vals.items()}
             raise _NonFinite(f"the model returned non-finite forces or derivatives at {bad}, "
                              f"z0 = {z0:.4g} m")
-        return float(r @ r) + float(np.sum(self._fw2[~m])), J.T @ r, J.T @ J
+        return rr + float(np.sum(self._fw2[~m])), J.T @ r, H
 
     def cost(self, theta) -> float:
         r = self.resid(theta)
