@@ -273,3 +273,40 @@ if __name__ == "__main__":
               f"{F_MAX:.3g} N, {N_POINTS} points; fit with r and t = 0 given")
         for line in table(Path(d), seeds=tuple(int(a) for a in args) or (1, 2, 3)):
             print(line)
+
+
+def _well_start_by_loop(resid, c, sigma, w=5):
+    """The adhesion well's start as _contact_estimate first found it: a Python walk down
+    the running mean (the reference for its vectorised search)."""
+    run = np.convolve(resid[: c + 1], np.ones(w) / w, mode="valid")
+    k = run.size - 1
+    floor = c // 2
+    while k > floor and run[k] < -sigma:
+        k -= 1
+    return min(c, k)
+
+
+def test_adhesion_well_search_equals_the_walk():
+    """The start of the contact region before an adhesion well (vectorised) is the walk's
+    on wells of every depth and width, noise only, and NaN residuals."""
+    from afmfit.curves.preprocess import _contact_estimate
+
+    rng = np.random.default_rng(7)
+    checked = 0
+    for trial in range(400):
+        n = int(rng.integers(40, 400))
+        resid = rng.normal(0.0, 1.0, n)
+        c = int(rng.integers(10, n - 10))
+        width = int(rng.integers(0, c))
+        resid[c - width:c] -= rng.uniform(0.0, 30.0)  # a well of some depth before contact
+        resid[c + 1:] = 50.0 + np.arange(n - c - 1)   # then the contact rise
+        if trial % 50 == 0:
+            resid[int(rng.integers(0, c))] = np.nan
+        est = _contact_estimate(np.arange(n, dtype=float)[::-1], resid, 1.0, 5.0)
+        if est is None:
+            continue
+        cc, _dep, start = est
+        if cc >= 5 and float(np.min(resid[:cc])) < -5.0:
+            assert start == _well_start_by_loop(resid, cc, 1.0)
+            checked += 1
+    assert checked > 100

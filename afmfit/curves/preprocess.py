@@ -238,9 +238,9 @@ def _orientation(
     m = max(3, n // 50)
     f_lo = float(np.mean(force[order[:m]]))
     f_hi = float(np.mean(force[order[-m:]]))
-    ref = float(np.median(force))
     sigma = robust_noise(force[order])
     if contact_low is None:
+        ref = float(np.median(force))
         contact_low = abs(f_lo - ref) >= abs(f_hi - ref)
     rise = (f_lo - f_hi) if contact_low else (f_hi - f_lo)
     if abs(rise) <= 10 * sigma:
@@ -304,8 +304,9 @@ def _contact_estimate(x, resid, sigma, n_sigma):
         run = np.convolve(resid[: c + 1], np.ones(w) / w, mode="valid")  # run[i]: mean i..i+w-1
         k = run.size - 1
         floor = c // 2  # a well lies next to the contact: at most half the points before it
-        while k > floor and run[k] < -sigma:
-            k -= 1
+        if k > floor:  # down from the contact while the running mean is below -σ
+            up = np.flatnonzero(~(run[floor + 1:] < -sigma))
+            k = floor + 1 + int(up[-1]) if up.size else floor
         start = min(c, k)
     return c, dep, start
 
