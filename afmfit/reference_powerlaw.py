@@ -63,7 +63,10 @@ def _levenberg_marquardt(resid, jac, p0, max_iter: int = 100):
                 break
             p, r, cost = p + step, r_new, c_new
             lam = lam * 0.1 if lam > 1e-12 else 0.0
-            if abs(step[0]) <= 1e-13 * abs(p[0]) and abs(step[1]) <= 1e-13 * abs(p[1]):
+            # a step this small leaves the optimum within rounding after the Gauss–Newton
+            # polish (quadratic there); at the optimum itself the steps are rounding noise
+            # that Levenberg–Marquardt would reject and retry up to lambda = 1e16
+            if abs(step[0]) <= 1e-10 * abs(p[0]) and abs(step[1]) <= 1e-10 * abs(p[1]):
                 break
         else:
             return None
