@@ -40,6 +40,7 @@ from ..tip import UNIT_SPHERE
 from .analytic import (
     _HERMITE,
     _horner,
+    _horner_value,
     _membrane_log_ratio_grad,
     not_a_knot_slopes,
     sneddon_log_ratio,
@@ -118,6 +119,7 @@ class ForceTable:
         self.accuracy = float(attrs.get("accuracy", np.nan))
         self._lt = np.log(self.tau)
         self._ld = np.log(self.delta)
+        self._dY = np.diff(self._ld)  # the delta cells' widths in ln(delta/r)
         self._slices_cache: dict = {}
         self._slopes = None     # (D_tau, D_delta) of not_a_knot_slopes, for the cells
 
@@ -268,15 +270,32 @@ class ForceTable:
         pw = np.array([1.0, sx, sx * sx, sx * sx * sx])
         dpw = np.array([0.0, 1.0, 2.0 * sx, 3.0 * sx * sx]) / hx
         ld = np.log(d)
-        ldc = np.minimum(np.maximum(ld, Y[0]), Y[-1])
-        j = np.minimum(np.maximum(np.searchsorted(Y, ldc) - 1, 0), Y.size - 2)
-        hy = (Y[j + 1] - Y[j])
-        u = (ldc - Y[j]) / hy
+        ldc = np.clip(ld, Y[0], Y[-1])
+        j = np.clip(np.searchsorted(Y, ldc) - 1, 0, Y.size - 2)
+        hy = self._dY.take(j)  # Y[j + 1] - Y[j]
+        u = (ldc - Y.take(j)) / hy
         below = ld < Y[0]
+        slices = self._slices_for(nu, contact)
+        if len(slices) == 1 and slices[0][1] == 1.0:  # one slice (frictionless): no sums
+            A = self._cells(slices[0][0])[i]             # (n_delta-1, 4, 4)
+            C = (pw @ A).T                               # coefficients in u per delta cell
+            L, dv = _horner(C.take(j, axis=1), u)
+            Ld = dv / hy
+            Lt = None
+            if need_lt:
+                Ct = (dpw @ A).T
+                Lt = _horner_value(Ct.take(j, axis=1), u)
+            if below.any():
+                ext = ld[below] - Y[0]
+                h0 = Y[1] - Y[0]
+                L[below] += (C[1, 0] / h0) * ext
+                if need_lt:
+                    Lt[below] += (Ct[1, 0] / h0) * ext
+            return L, Lt, Ld
         L = np.zeros(d.shape)
         Ld = np.zeros(d.shape)
         Lt = np.zeros(d.shape) if need_lt else None
-        for sl, w in self._slices_for(nu, contact):
+        for sl, w in slices:
             A = self._cells(sl)[i]                       # (n_delta-1, 4, 4)
             C = (pw @ A).T                               # coefficients in u per delta cell
             v, dv = _horner(C.take(j, axis=1), u)
@@ -284,8 +303,7 @@ class ForceTable:
             Ld += w * dv / hy
             if need_lt:
                 Ct = (dpw @ A).T
-                vt, _ = _horner(Ct.take(j, axis=1), u)
-                Lt += w * vt
+                Lt += w * _horner_value(Ct.take(j, axis=1), u)
             if below.any():
                 ext = ld[below] - Y[0]
                 h0 = Y[1] - Y[0]

@@ -77,6 +77,12 @@ def _horner(c, u):
     return ((c3 * u + c2) * u + c1) * u + c0, (3.0 * c3 * u + 2.0 * c2) * u + c1
 
 
+def _horner_value(c, u):
+    """p of :func:`_horner` alone."""
+    c0, c1, c2, c3 = c
+    return ((c3 * u + c2) * u + c1) * u + c0
+
+
 #: nodes of the Sneddon-ratio interpolant in ln(delta/r): uniform over [1e-6, 1]
 _SNEDDON_X = (1e-6, 1.0, 721)
 #: S = -x/10 - C2 x^2 + O(x^3) at small x: F_S/F_H = 1 - x/10 - x^2/840 + ..., so
