@@ -1,0 +1,123 @@
+"""Per-curve fit time of this working tree against the code of a named commit, in one run.
+
+    python benchmarks/against_commit.py [--commit 9a157db] [--rounds 4] [--repeat 20]
+                                        [--out benchmarks/results/against_commit.txt]
+
+The baseline is the commit's own code, checked out into a temporary ``git worktree``; both
+run in child processes (``PYTHONPATH`` set to either tree, one BLAS thread), alternating
+baseline and working tree `--rounds` times so that the VM's fast and slow states fall on both.
+Each child times :func:`afmfit.batch.fit_one` in one process (no start-up, the curve loaded
+once): the best of 9 loops of `--repeat` fits, after 5 warm-up fits. Printed per case: the
+best over the rounds of each tree, and their ratio. The cases are the targets' curves:
+
+- the PDMS sample, r only (E and t found), defaults (issue 10, item 7);
+- the PDMS sample, r and t given (the table model, E solved for: the 1000 simulated curves of
+  issue 11 are this scene);
+- the real spot3 JPK curve, r = 10 µm, t = 0 (Sneddon; the nanite comparison).
+
+The rows themselves are compared by ``benchmarks/rows_unchanged.py``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+CASES = [
+    ("PDMS sample, r only (E and t found)", "sample_curves/pdms_sharp_tip.csv",
+     {"r": 50e-9}),
+    ("PDMS sample, r and t given (table model)", "sample_curves/pdms_sharp_tip.csv",
+     {"r": 50e-9, "t": 4.333e-3}),
+    ("JPK spot3, r = 10 um, t = 0 (Sneddon)", "tests/data/fmt-jpk-fd_spot3-0192.jpk-force",
+     {"r": 10e-6, "t": 0.0}),
+]
+
+CHILD = r"""
+import json, sys, time
+import afmfit
+from afmfit import batch
+from afmfit.fitting.settings import FitSettings
+cases, repeat = json.loads(sys.argv[1]), int(sys.argv[2])
+out = []
+for path, kw in cases:
+    settings = FitSettings(**kw)
+    curve = batch.load_file(path)[0][0]
+    for _ in range(5):
+        batch.fit_one(curve, settings)
+    best = float("inf")
+    for _ in range(9):
+        t0 = time.perf_counter()
+        for _ in range(repeat):
+            batch.fit_one(curve, settings)
+        best = min(best, (time.perf_counter() - t0) / repeat)
+    out.append(best)
+print(json.dumps([afmfit.__file__, out]))
+"""
+
+
+def _child(tree: Path, repeat: int) -> list[float]:
+    env = dict(os.environ, PYTHONPATH=str(tree), OMP_NUM_THREADS="1",
+               OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    cases = [(str(ROOT / path), kw) for _, path, kw in CASES]
+    # run outside ROOT: the child's sys.path starts with its working directory
+    got = subprocess.run([sys.executable, "-c", CHILD, json.dumps(cases), str(repeat)],
+                         env=env, capture_output=True, text=True, check=True,
+                         cwd=tempfile.gettempdir())
+    where, times = json.loads(got.stdout.strip().splitlines()[-1])
+    if not Path(where).resolve().is_relative_to(tree.resolve()):
+        raise RuntimeError(f"the child imported {where}, not the code of {tree}")
+    return times
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--commit", default="9a157db", help="the baseline (default: main at the "
+                    "start of the 2026-12-22 speed work)")
+    ap.add_argument("--rounds", type=int, default=4)
+    ap.add_argument("--repeat", type=int, default=20)
+    ap.add_argument("--out", help="also write the table to this file")
+    args = ap.parse_args(argv)
+    head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
+                          capture_output=True, text=True, check=True).stdout.strip()
+    dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "afmfit"],
+                           capture_output=True, text=True, check=True).stdout.strip()
+    lines = [f"# against_commit.py --commit {args.commit} --rounds {args.rounds} --repeat "
+             f"{args.repeat}",
+             f"# {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, working tree "
+             f"{head}{' (modified)' if dirty else ''}, load average "
+             f"{os.getloadavg()[0]:.2f} at start; fit_one in one process, ms per curve, best "
+             "of every round"]
+    with tempfile.TemporaryDirectory(prefix="afmfit_base_") as tmp:
+        base = Path(tmp) / "tree"
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "-q", str(base),
+                        args.commit], check=True)
+        try:
+            runs: dict[str, list[list[float]]] = {"base": [], "tree": []}
+            for _ in range(args.rounds):
+                runs["base"].append(_child(base, args.repeat))
+                runs["tree"].append(_child(ROOT, args.repeat))
+        finally:
+            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force",
+                            str(base)], check=False)
+    lines.append(f"{'case':44s} {args.commit:>10s} {head:>10s}  ratio")
+    for i, (label, _, _) in enumerate(CASES):
+        b = min(r[i] for r in runs["base"]) * 1e3
+        t = min(r[i] for r in runs["tree"]) * 1e3
+        lines.append(f"{label:44s} {b:10.2f} {t:10.2f}  {b / t:.2f}x faster")
+    text = "\n".join(lines)
+    print(text)
+    if args.out:
+        Path(args.out).write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
