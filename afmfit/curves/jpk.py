@@ -45,6 +45,7 @@ from afmfit.curves.jpk_header import (
     parse_properties,
     set_meta,
 )
+from afmfit.curves.zipindex import ZipIndex, ZipNotUnderstood
 
 __all__ = [
     "JPK_SUFFIXES",
@@ -113,7 +114,11 @@ class _JPKArchive:
     def __init__(self, path: Path):
         self.path = path
         self.format = JPK_SUFFIXES[path.suffix]
-        self.zip = zipfile.ZipFile(path)
+        try:
+            # a compact index of the directory; zipfile where it declines
+            self.zip: ZipIndex | zipfile.ZipFile = ZipIndex(path)
+        except ZipNotUnderstood:
+            self.zip = zipfile.ZipFile(path)
         try:
             self._layout()
         except BaseException:
