@@ -168,8 +168,14 @@ def parse_properties(raw: bytes | str) -> dict[str, str]:
                 raise JPKNotUnderstood("a header comment ends in a line continuation")
             continue
         if "\\" not in s:
-            m = match(s)
-            props[m.group(1)] = s[m.end() :]
+            key, sep, value = s.partition("=")
+            if sep and ":" not in key and " " not in key and "\t" not in key and \
+                    "\f" not in key:
+                # key=value, the usual line: what _KEY_VALUE splits, without a regex
+                props[key] = value.lstrip(_WS)
+            else:
+                m = match(s)
+                props[m.group(1)] = s[m.end() :]
             continue
         while _odd_backslashes(s):
             s = s[:-1]
