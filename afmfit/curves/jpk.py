@@ -26,6 +26,7 @@ from __future__ import annotations
 import logging
 import os
 import re
+import sys
 import zipfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -131,7 +132,8 @@ class _JPKArchive:
             raise JPKNotUnderstood("empty archive")
         digits = int(np.ceil(np.log10(len(names)))) + 1
         self.names = sorted(names, key=lambda n: _sort_key(n, digits))
-        self.name_set = set(names)
+        # membership: the zip index answers it itself; a set of the names for zipfile
+        self.name_set = self.zip if isinstance(self.zip, ZipIndex) else set(names)
         if "segments/" in self.name_set:
             self.indexed = False
             self.enums = [0]
@@ -160,7 +162,8 @@ class _JPKArchive:
             if m is None or (m.group(1) and "segments/" in m.group(2)):
                 raise JPKNotUnderstood(f"unexpected archive member {name!r}")
             if m.group(1):
-                self.seg_files.setdefault(m.group(1), []).append(m.group(2))
+                # the same few file names in every segment folder: one string each
+                self.seg_files.setdefault(m.group(1), []).append(sys.intern(m.group(2)))
         self.general = self._props("header.properties")
         self.shared = (
             self._props("shared-data/header.properties")
