@@ -231,6 +231,18 @@ def test_the_step_cap_never_makes_a_fit_worse(monkeypatch, setting):
                     assert a[k] == pytest.approx(b[k], rel=1e-4), (c.label, k)
 
 
+def _fit_every_file(*settings_kw) -> None:
+    """Fit every curve of the sample curves and tests/data with each of the settings."""
+    paths = SAMPLES + sorted(p for p in DATA.iterdir()
+                             if not p.name.startswith(("LICENSE", "README")))
+    for kw in settings_kw:
+        settings = FitSettings(**kw).with_table()
+        for p in paths:
+            curves, _ = batch.load_file(str(p))
+            for c in curves:
+                batch.fit_one(c, settings)
+
+
 def _t_bound_walk(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held, z0, window,
                   rss_min, thresh, e_bounds=None):
     """The upper bound of t by walking the whole τ grid (the reference of the coarse-to-fine
@@ -289,14 +301,7 @@ def test_the_coarse_to_fine_bound_of_t_equals_the_walk(monkeypatch):
 
     monkeypatch.setattr(intervals, "profile_rss", counted_rss)
     monkeypatch.setattr(intervals, "t_upper_bound", both)
-    paths = SAMPLES + sorted(p for p in DATA.iterdir()
-                             if not p.name.startswith(("LICENSE", "README")))
-    for setting in ({"r": 10e-6}, {"r": 10e-6, "E": 100e3}):
-        settings = FitSettings(**setting).with_table()
-        for p in paths:
-            curves, _ = batch.load_file(str(p))
-            for c in curves:
-                batch.fit_one(c, settings)
+    _fit_every_file({"r": 10e-6}, {"r": 10e-6, "E": 100e3})
     assert len(compared) >= 10 and any(g is not None for g, _ in compared)
     for got, ref in compared:
         assert got == ref
@@ -336,13 +341,6 @@ def test_the_single_problem_engine_equals_the_batched_one_bitwise(monkeypatch):
         return got
 
     monkeypatch.setattr(engine, "gauss_newton_single", both)
-    paths = SAMPLES + sorted(p for p in DATA.iterdir()
-                             if not p.name.startswith(("LICENSE", "README")))
-    for setting in ({"r": 10e-6}, {"r": 10e-6, "t": 0.0}):
-        settings = FitSettings(**setting).with_table()
-        for p in paths:
-            curves, _ = batch.load_file(str(p))
-            for c in curves:
-                batch.fit_one(c, settings)
+    _fit_every_file({"r": 10e-6}, {"r": 10e-6, "t": 0.0})
     # the comparison saw fits that ran to a bound and fits that did not converge
     assert seen["fits"] > 200 and seen["bound"] > 0 and seen["failed"] > 0, seen
