@@ -217,5 +217,7 @@ def test_amplitude_refits_in_closed_form_equal_the_gauss_newton_ones(monkeypatch
             m.setattr(model, "amplitude", None)
             gn_b = refits._held_refits_batched(d, model, {"E": E}, fixed, z0, shifts,
                                                bounds=bounds)
-        assert np.any(closed_b == lo) and np.all(closed_b >= lo)
+        # (the box is the re-fits' θ box, E/E_main, back in SI: lo to rounding)
+        on_lo = np.isclose(closed_b, lo, rtol=1e-15, atol=0)
+        assert np.any(on_lo) and np.all(on_lo | (closed_b > lo))
         np.testing.assert_allclose(closed_b, gn_b, rtol=1e-12)

@@ -252,9 +252,10 @@ def gauss_newton_single(normal, theta0, lb, ub, policy: GNPolicy):
     """:func:`gauss_newton` for one problem (K = 1), without the batch bookkeeping.
 
     Same steps, acceptance and stopping rules, in the same floating-point operations, so the
-    same θ to the last bit (tests/test_engine.py); a third of the overhead per iteration,
-    which is most of a warm-started fit's cost. The predicted decrease (`chi2_tol`) is not
-    supported: the batched re-fits, which use it, stay on :func:`gauss_newton`.
+    same θ to the last bit (tests/test_fast_paths.py); without the batch axis's masks and
+    index arrays, which were most of a warm-started fit's cost. The predicted decrease
+    (`chi2_tol`) is not supported: the batched re-fits, which use it, stay on
+    :func:`gauss_newton`.
 
     Parameters
     ----------

@@ -131,14 +131,16 @@ def _held_refits_batched(d: _Data, model, start, fixed, z0, shifts_m, delta_max=
     keeps = [fit_window(d.z, zc, delta_max, delta_min) for zc in z0s]
     if any(int(k.sum()) < 3 + p for k in keeps):
         return None
-    if names == [getattr(model, "amplitude", None)] and is_contact_law(model):
-        return _amplitude_refits(d, model, start, fixed, z0s, keeps, bounds)
     L = max(float(np.ptp(d.z)), 1e-12)
     keep0 = fit_window(d.z, z0, delta_max, delta_min)
     prob0 = _Problem(d.z[keep0], d.f[keep0], model, names, list(logs), list(scales),
                      fixed, None, zref=float(z0), L=L, w=d.noise)
     lb, ub = _bounds(prob0, start, bounds, prob0.z)
     lb, ub = lb[:p], ub[:p]
+    if names == [getattr(model, "amplitude", None)] and is_contact_law(model) and not logs[0]:
+        # the box of θ back in SI as the re-fits' own θ · scale
+        return _amplitude_refits(d, model, start, fixed, z0s, keeps,
+                                 (lb[0] * scales[0], ub[0] * scales[0]))
     th0 = prob0.to_theta(start, float(z0))
     try:
         # start: the linear response of the free parameters to the contact point at z0
@@ -156,11 +158,12 @@ def _held_refits_batched(d: _Data, model, start, fixed, z0, shifts_m, delta_max=
     return out
 
 
-def _amplitude_refits(d: _Data, model, start, fixed, z0s, keeps, bounds) -> np.ndarray | None:
+def _amplitude_refits(d: _Data, model, start, fixed, z0s, keeps,
+                      box: tuple[float, float]) -> np.ndarray | None:
     """The held re-fits of a force proportional to its one free parameter (Hertz, Sneddon:
     F = A·u(δ)), in closed form: A_k = A·Σ f u / Σ u² over each window, the optimum the
     Gauss–Newton re-fits reach in one step (equal to rounding, tests/test_refits.py), clipped
-    to the same bounds (the cost is a parabola in A). (K, 1) SI values (NaN where a window
+    to their `box` (SI; the cost is a parabola in A). (K, 1) SI values (NaN where a window
     has no point in contact), or None when the model cannot be evaluated."""
     name = next(iter(start))
     A = float(start[name])
@@ -185,21 +188,8 @@ def _amplitude_refits(d: _Data, model, start, fixed, z0s, keeps, bounds) -> np.n
                                    axis=0)
     with np.errstate(all="ignore"):
         out = A * sums[:, 0] / sums[:, 1]
-    lo, hi = _amplitude_bounds(model, name, bounds)
-    out = np.where(np.isfinite(out), np.clip(out, lo, hi), np.nan)
+    out = np.where(np.isfinite(out), np.clip(out, box[0], box[1]), np.nan)
     return out[:, None]
-
-
-def _amplitude_bounds(model, name, bounds) -> tuple[float, float]:
-    """The SI bounds :func:`_bounds` gives the linear-scale `name` of the re-fits."""
-    from .problem import PHYSICAL_BOUNDS
-
-    phys = PHYSICAL_BOUNDS.get(name) or model.bounds.get(name, (-np.inf, np.inf))
-    # fitted on a linear scale (LINEAR_REFIT): no bound but the given and physical ones
-    lo, hi = (float(b) for b in bounds[name]) if bounds and name in bounds else (
-        -np.inf, np.inf)
-    lo, hi = max(lo, phys[0]), min(hi, phys[1])
-    return (lo, hi) if lo < hi else phys
 
 
 def _held_refit(d: _Data, model, start, fixed, z0, delta_max=None, delta_min=None,
