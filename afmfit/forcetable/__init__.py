@@ -232,8 +232,9 @@ class ForceTable:
         cell polynomials (each point its own cell); below delta_min linear in ln delta.
 
         Each point's 16 coefficients are gathered in one ``take`` and summed by Horner's
-        rule, in s (tau) then u (delta): a fifth of the cost of power matrices and einsum
-        (benchmarks/table_speed.py); the same polynomials, so equal to rounding."""
+        rule, in s (tau) then u (delta), instead of power matrices and einsum over (n, 4)
+        rows (ten stacked curves' force and gradient 430 instead of 616 µs,
+        benchmarks/table_speed.py); the same polynomials, so equal to rounding."""
         X, Y = self._lt, self._ld
         i = np.minimum(np.maximum(np.searchsorted(X, lt) - 1, 0), X.size - 2)
         ldc = np.minimum(np.maximum(ld, Y[0]), Y[-1])
