@@ -9,7 +9,9 @@ each, ~0.25 MB a curve on disk). Each map is fitted in a fresh process, ``--r 10
 time) and, as the baseline in the same run, the whole-file path (the map loaded whole and its
 curves sent to the workers: ``batch.STREAM_MIN_CURVES`` set beyond N). Peak memory is the
 largest resident set of the process and its workers (``RUSAGE_CHILDREN`` of a wrapper
-process). The rows of both paths are compared (identical CSV files).
+process). The rows of both paths are compared (identical CSV files). Then the memory the JPK
+reader's open archive holds (tracemalloc), through the compact zip index and through
+zipfile (the reader's fall-back), per curve of each map.
 """
 
 from __future__ import annotations
@@ -39,6 +41,32 @@ def build_map(dst: Path, n: int) -> Path:
     from afmfit.curves.jpk_maps import repeat_map
 
     return repeat_map(MAP, dst, n)
+
+
+def archive_kb(path: Path, zip_index: bool) -> float:
+    """kB traced for the JPK reader's open archive of `path`: through the compact zip index,
+    or (`zip_index` False) through zipfile, the reader's fall-back."""
+    import gc
+    import tracemalloc
+
+    from afmfit.curves import jpk, zipindex
+
+    def declined(_path):
+        raise zipindex.ZipNotUnderstood("benchmark: zipfile asked for")
+
+    real = jpk.ZipIndex
+    if not zip_index:
+        jpk.ZipIndex = declined
+    gc.collect()
+    tracemalloc.start()
+    try:
+        archive = jpk._JPKArchive(path)
+        kb = tracemalloc.get_traced_memory()[0] / 1e3
+        archive.close()
+    finally:
+        tracemalloc.stop()
+        jpk.ZipIndex = real
+    return kb
 
 
 def run(code: str, path: Path, out: Path, jobs: int) -> tuple[float, float]:
@@ -84,6 +112,12 @@ def main(argv=None) -> int:
                     else "DIFFER")
                 say(f"{n:>7} {mb:>8.1f} {label:>9} {wall:>7.2f} {n / wall:>9.1f} "
                     f"{peak:>8.0f}  {same}")
+        say("memory of the open archive (tracemalloc), what every process reading the map holds:")
+        for n in (int(s) for s in args.sizes.split(",")):
+            path = build_map(tmp / f"map{n}.jpk-force-map", n)
+            index, zipf = archive_kb(path, True) / n, archive_kb(path, False) / n
+            say(f"   {n:>5} curves: {index:.1f} kB a curve (zip index), {zipf:.1f} kB a curve "
+                "(zipfile, the baseline)")
             path.unlink()
     say(f"# load average {os.getloadavg()[0]:.2f} at the end")
     if args.out:

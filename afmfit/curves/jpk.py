@@ -133,7 +133,7 @@ class _JPKArchive:
         digits = int(np.ceil(np.log10(len(names)))) + 1
         self.names = sorted(names, key=lambda n: _sort_key(n, digits))
         # membership: the zip index answers it itself; a set of the names for zipfile
-        self.name_set = self.zip if isinstance(self.zip, ZipIndex) else set(names)
+        self.name_set = set(names) if isinstance(self.zip, zipfile.ZipFile) else self.zip
         if "segments/" in self.name_set:
             self.indexed = False
             self.enums = [0]
