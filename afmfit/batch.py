@@ -25,8 +25,8 @@ from typing import Any, NamedTuple
 
 from . import __version__
 from .errors import AfmfitError
+from .fitting.row import BATCH_CURVES, fit_many, fit_one
 from .fitting.row import error_row as _error_row
-from .fitting.row import fit_one
 from .fitting.schema import STABLE_KEYS
 from .fitting.settings import FitSettings, parse_range
 from .parallel import one_blas_thread, pin_blas_threads, single_blas_thread_env
@@ -102,12 +102,21 @@ STREAM_MIN_CURVES = 32
 RANGE_CURVES = 64
 
 
-def _work(args):
-    """One task of the curve-spreading path: a loaded curve (its row) or a range (its rows)."""
-    item, settings = args
-    if isinstance(item, _Range):
-        return _work_range(item, settings)
-    return fit_one(item, settings)
+def _work_group(args) -> list:
+    """One task: consecutive items of the batch (files, loaded curves or ranges), their
+    curves fitted together (:func:`afmfit.fitting.row.fit_many`); per item its result (a
+    file's or a range's row list, a curve's row)."""
+    items, settings, by_file = args
+    if by_file:
+        return _work_files(items, settings)
+    out: list[Any] = [None] * len(items)
+    curves = [(j, x) for j, x in enumerate(items) if not isinstance(x, _Range)]
+    for (j, _), row in zip(curves, fit_many([x for _, x in curves], settings), strict=True):
+        out[j] = row
+    for j, x in enumerate(items):
+        if isinstance(x, _Range):
+            out[j] = _work_range(x, settings)
+    return out
 
 
 def _open_file(path: str, settings: FitSettings, start: int = 0, stop: int | None = None):
@@ -130,17 +139,25 @@ def _unreadable(path, exc) -> str:
 
 
 def _fit_stream(path: str, curves, settings: FitSettings, first: int, last: int) -> list:
-    """The rows of curves first..last-1 of `path` as `curves` yields them; from a curve the
-    reader cannot give on, error rows (one per curve, the reader's reason)."""
+    """The rows of curves first..last-1 of `path` as `curves` yields them, fitted
+    :data:`~afmfit.fitting.row.BATCH_CURVES` at a time; from a curve the reader cannot give
+    on, error rows (one per curve, the reader's reason)."""
     rows: list[dict] = []
+    chunk: list = []
+    msg = None
     try:
         for c in curves:
-            rows.append(fit_one(c, settings))
-        return rows
+            chunk.append(c)
+            if len(chunk) == BATCH_CURVES:
+                rows += fit_many(chunk, settings)
+                chunk = []
     except AfmfitError as exc:
         msg = str(exc)
     except Exception as exc:  # noqa: BLE001 - vendor readers raise anything
         msg = _unreadable(path, exc)
+    rows += fit_many(chunk, settings)
+    if msg is None:
+        return rows
     return rows + [_error_row(settings, path, i, msg, "load")
                    for i in range(first + len(rows), last)]
 
@@ -195,12 +212,58 @@ def _work_file(args) -> list[dict]:
     """Load one file and fit all its curves (in a worker: only the path crosses over); a
     file that streams is read one curve at a time."""
     path, settings = args
-    if not isinstance(path, str):
-        return [fit_one(path, settings)]
-    got = _open_file(path, settings)
-    if isinstance(got, dict):
-        return [got]
-    return _fit_stream(path, got[1], settings, 0, got[0])
+    return _work_files([path], settings)[0]
+
+
+def _work_files(paths: list, settings: FitSettings) -> list[list[dict]]:
+    """Load files and fit their curves, the curves of small files together
+    (:func:`afmfit.fitting.row.fit_many`, at most BATCH_CURVES read ahead); a force map
+    that streams is fitted as it is read. One row list per path, in order."""
+    out: list[Any] = [None] * len(paths)
+    pending: list[tuple[int, list, list]] = []  # (path index, its curves, its error rows)
+
+    def flush():
+        rows = fit_many([c for _, cs, _ in pending for c in cs], settings)
+        i = 0
+        for j, cs, tail in pending:
+            out[j] = rows[i:i + len(cs)] + tail
+            i += len(cs)
+        pending.clear()
+
+    for j, path in enumerate(paths):
+        if not isinstance(path, str):
+            pending.append((j, [path], []))
+        else:
+            got = _open_file(path, settings)
+            if isinstance(got, dict):
+                out[j] = [got]
+                continue
+            n, curves, streamed = got
+            if streamed and n > STREAM_MIN_CURVES:
+                out[j] = _fit_stream(path, curves, settings, 0, n)
+                continue
+            pending.append((j, *_read_stream(path, curves, settings, 0, n)))
+        if sum(len(cs) for _, cs, _ in pending) >= BATCH_CURVES:
+            flush()
+    flush()
+    return out
+
+
+def _read_stream(path: str, curves, settings: FitSettings, first: int, last: int
+                 ) -> tuple[list, list[dict]]:
+    """(the curves `curves` yields, error rows from the first curve the reader cannot
+    give on): :func:`_fit_stream` without the fitting."""
+    got: list = []
+    try:
+        for c in curves:
+            got.append(c)
+        return got, []
+    except AfmfitError as exc:
+        msg = str(exc)
+    except Exception as exc:  # noqa: BLE001 - vendor readers raise anything
+        msg = _unreadable(path, exc)
+    return got, [_error_row(settings, path, i, msg, "load")
+                 for i in range(first + len(got), last)]
 
 
 def _fingerprint(settings: FitSettings, entries) -> dict:
@@ -407,26 +470,31 @@ def _run(slots, tasks, settings, jrn, by_file, parallel, jobs, client, progress)
         if parallel and len(tasks) > 1:
             from concurrent.futures import ProcessPoolExecutor
 
-            fn = _work_file if by_file else _work
+            # small groups: the last ones do not leave a worker idle for long
+            ranged = any(isinstance(x, _Range) for _, x, _ in tasks)
+            size = 1 if ranged else max(1, min(BATCH_CURVES, len(tasks) // (8 * int(jobs))))
+            groups = [tasks[g:g + size] for g in range(0, len(tasks), size)]
             with single_blas_thread_env(), ProcessPoolExecutor(
                     max_workers=int(jobs), initializer=pin_blas_threads) as ex:
-                # small chunks: the last ones do not leave a worker idle for long
-                ranged = any(isinstance(x, _Range) for _, x, _ in tasks)
-                chunk = 1 if ranged else max(1, min(16, len(tasks) // (8 * int(jobs))))
-                results = ex.map(fn, [(x, settings) for _, x, _ in tasks], chunksize=chunk)
-                for (i, x, unit), res in zip(tasks, results, strict=True):
-                    rows = rows_of(x, res)
-                    done(i, unit, rows)
-                    if bar:
-                        bar.update(len(rows) if isinstance(x, _Range) else 1)
+                results = ex.map(_work_group, [([x for _, x, _ in grp], settings, by_file)
+                                               for grp in groups])
+                for grp, res in zip(groups, results, strict=True):
+                    for (i, x, unit), got in zip(grp, res, strict=True):
+                        rows = rows_of(x, got)
+                        done(i, unit, rows)
+                        if bar:
+                            bar.update(len(rows) if isinstance(x, _Range) else 1)
                     yield from ready()
         else:
             with one_blas_thread():
-                for i, x, unit in tasks:
-                    rows = rows_of(x, (_work_file if by_file else _work)((x, settings)))
-                    done(i, unit, rows)
-                    if bar:
-                        bar.update(len(rows) if isinstance(x, _Range) else 1)
+                for g in range(0, len(tasks), BATCH_CURVES):
+                    grp = tasks[g:g + BATCH_CURVES]
+                    res = _work_group(([x for _, x, _ in grp], settings, by_file))
+                    for (i, x, unit), got in zip(grp, res, strict=True):
+                        rows = rows_of(x, got)
+                        done(i, unit, rows)
+                        if bar:
+                            bar.update(len(rows) if isinstance(x, _Range) else 1)
                     yield from ready()
     finally:
         if bar:

@@ -33,10 +33,11 @@ MAX_CHUNK_FILES = 64
 
 
 def _fit_files(paths: list[str], settings: dict) -> list[list[dict]]:
-    """On a worker: load and fit whole files; one row list per file."""
-    from .batch import _work_file
+    """On a worker: load and fit whole files (the curves of small files together); one row
+    list per file."""
+    from .batch import _work_files
 
-    return [_work_file((p, settings)) for p in paths]
+    return _work_files(paths, settings)
 
 
 #: the function the workers run on a chunk of paths (a module attribute, so tests can inject

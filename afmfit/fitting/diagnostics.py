@@ -4,7 +4,7 @@ seed's eq. 3 cross-check of the power-law exponent."""
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Generator, Mapping, Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -17,7 +17,7 @@ from afmfit.forcetable import TIP
 from .data import CurveLike, _as_prepared, _data, _retract_of
 from .modelfit import ModelFit, fit_model
 from .models import as_force_model
-from .refits import _held_refit, _held_refits_batched, _log_set
+from .refits import RefitRequest, _held_refit, _log_set, answer_alone
 from .start import _noise_depth
 
 #: pull-off force, as a fraction of the maximum indentation force, above which we warn
@@ -46,19 +46,8 @@ def noise_shift_m(fit: ModelFit, model, noise_N: float) -> float:
     return _noise_depth(model, fit.params, noise_N, max(fit.delta_max_m, 1e-12))
 
 
-def onset_sensitivity(
-    data: CurveLike,
-    model,
-    params: Mapping[str, float | None],
-    fixed: Mapping[str, Any] | None = None,
-    *,
-    contact_point_m: float,
-    parameter: str | None = None,
-    shift_m: float | None = None,
-    shifts: Sequence[float] = DEFAULT_SHIFTS,
-    value_at_zero: float | None = None,
-    **kw,
-) -> tuple[np.ndarray, np.ndarray]:
+def onset_sensitivity(data: CurveLike, model, params, fixed=None, **kw
+                      ) -> tuple[np.ndarray, np.ndarray]:
     """Re-fit `parameter` with the onset held at ``contact_point_m + k·shift_m`` (seed fig. 12).
 
     A positive shift moves the contact away from the sample (earlier onset, deeper
@@ -76,7 +65,7 @@ def onset_sensitivity(
         The unit shift [m] (default: the baseline noise width as a distance,
         :func:`noise_shift_m`, from a fit at `contact_point_m`).
     shifts : sequence of float
-        The multiples k.
+        The multiples k (default :data:`DEFAULT_SHIFTS`).
     value_at_zero : float, optional
         The value at shift 0 when already known (the fit with the onset free), used instead
         of a re-fit.
@@ -93,6 +82,26 @@ def onset_sensitivity(
     InputError
         If `parameter` is not free.
     """
+    return answer_alone(onset_sensitivity_steps(data, model, params, fixed, **kw))
+
+
+def onset_sensitivity_steps(
+    data: CurveLike,
+    model,
+    params: Mapping[str, float | None],
+    fixed: Mapping[str, Any] | None = None,
+    *,
+    contact_point_m: float,
+    parameter: str | None = None,
+    shift_m: float | None = None,
+    shifts: Sequence[float] = DEFAULT_SHIFTS,
+    value_at_zero: float | None = None,
+    **kw,
+) -> Generator[RefitRequest, Any, tuple[np.ndarray, np.ndarray]]:
+    """:func:`onset_sensitivity` as steps: a generator that yields its batched re-fits as
+    one :class:`~afmfit.fitting.refits.RefitRequest` (sent back their answer) and returns
+    ``(shift_m, value)``; the caller may solve the requests of many curves at once
+    (:func:`afmfit.fitting.refits.held_refits_many`)."""
     parameter = parameter or next(iter(params))
     if parameter not in params:
         raise InputError(f"onset sensitivity: '{parameter}' is not a free parameter")
@@ -110,8 +119,8 @@ def onset_sensitivity(
     pre_solved: dict[float, dict[str, float]] = {}
     fm = as_force_model(model)
     if lean and todo and fm.grad is not None and fm.array_params:
-        got = _held_refits_batched(d, fm, start, fixed or {}, contact_point_m,
-                                   ks[todo] * shift_m, **kw)
+        got = yield RefitRequest(d, fm, start, fixed or {}, contact_point_m,
+                                 ks[todo] * shift_m, kw)
         if got is not None:
             out[todo] = got[:, list(start).index(parameter)]
             if value_at_zero is not None:

@@ -131,8 +131,9 @@ def gauss_newton(evaluate: Evaluate, theta0, lb, ub, policy: GNPolicy):
         ``JᵀJ``, one row per active problem.
     theta0 : ndarray, shape (K, p)
         Starting points (scaled parameters).
-    lb, ub : ndarray, shape (p,)
-        Bounds of θ, shared by the K problems.
+    lb, ub : ndarray, shape (p,) or (K, p)
+        Bounds of θ, shared by the K problems or one row each (the re-fits of several
+        curves at once: :func:`afmfit.fitting.refits.held_refits_many`).
     policy : GNPolicy
         Stopping rules.
 
@@ -141,6 +142,13 @@ def gauss_newton(evaluate: Evaluate, theta0, lb, ub, policy: GNPolicy):
     theta : ndarray, shape (K, p)
     converged : ndarray of bool, shape (K,)
 
+    Notes
+    -----
+    Each problem's steps, acceptance and stopping depend on its own row only (the passes
+    are counted from the common start), so a problem ends at the same θ, to the last bit,
+    whichever other problems share the batch, provided `evaluate` computes each row from
+    that row alone.
+
     Raises
     ------
     numpy.linalg.LinAlgError
@@ -148,6 +156,7 @@ def gauss_newton(evaluate: Evaluate, theta0, lb, ub, policy: GNPolicy):
     """
     th = np.array(theta0, dtype=float)
     K = th.shape[0]
+    per_row = np.ndim(lb) == 2  # one box per problem: index it with the problems
     cost, g, H = evaluate(th, np.ones(K, dtype=bool))
     live = np.isfinite(cost) & _finite_rows(g, H)  # neither converged nor failed
     done = np.zeros(K, dtype=bool)
@@ -158,7 +167,7 @@ def gauss_newton(evaluate: Evaluate, theta0, lb, ub, policy: GNPolicy):
     # is not convergence (a flat, ill-determined component capped the others to nothing)
     limited = np.zeros(K, dtype=bool)
     _new_steps(np.flatnonzero(live), step, alpha, pred, g, H, th, lb, ub, policy.max_step,
-               limited)
+               limited, per_row)
     lam = np.ones(K)  # step fraction, halved on each rejection (powers of 2: exact)
     n_acc = np.zeros(K, dtype=int)
     tol = policy.tol
@@ -170,13 +179,13 @@ def gauss_newton(evaluate: Evaluate, theta0, lb, ub, policy: GNPolicy):
         if policy.chi2_tol is not None:
             small |= live & (pred <= policy.chi2_tol)
         if small.any():
-            th[small] = np.clip(th[small] + step[small], lb, ub)
+            th[small] = np.clip(th[small] + step[small], *_box(lb, ub, small, per_row))
             done |= small
             live &= ~small
         a = np.flatnonzero(live)
         if not a.size:
             break
-        tr = np.clip(th[a] + (lam[a] * alpha[a])[:, None] * step[a], lb, ub)
+        tr = np.clip(th[a] + (lam[a] * alpha[a])[:, None] * step[a], *_box(lb, ub, a, per_row))
         ca, ga, Ha = evaluate(tr, live)
         # every live problem at once (each row its own; the order of rows changes nothing)
         acc = ca <= cost[a] * (1.0 + 1e-12)
@@ -203,15 +212,23 @@ def gauss_newton(evaluate: Evaluate, theta0, lb, ub, policy: GNPolicy):
             done[stalled] = bool(policy.stall_factor) & (
                 smax[stalled] <= policy.stall_factor * tol)
             live[stalled] = False
-        _new_steps(upd, step, alpha, pred, g, H, th, lb, ub, policy.max_step, limited)
+        _new_steps(upd, step, alpha, pred, g, H, th, lb, ub, policy.max_step, limited,
+                   per_row)
     return th, done
 
 
-def _new_steps(idx, step, alpha, pred, g, H, th, lb, ub, max_step, limited) -> None:
+def _box(lb, ub, sel, per_row: bool):
+    """The bounds of the problems `sel` (a mask or indices): their rows, or the shared box."""
+    return (lb[sel], ub[sel]) if per_row else (lb, ub)
+
+
+def _new_steps(idx, step, alpha, pred, g, H, th, lb, ub, max_step, limited,
+               per_row: bool = False) -> None:
     """Gauss-Newton steps, their feasible fractions, for full steps the predicted decrease
     of the cost, and whether each step is limited (capped or shortened by the box), for the
     problems `idx` (in place)."""
     if idx.size:
+        lb, ub = _box(lb, ub, idx, per_row)
         st, full = _gn_step(g[idx], H[idx], th[idx], lb, ub, max_step)
         step[idx] = st
         alpha[idx] = a = _feasible(th[idx], st, lb, ub)

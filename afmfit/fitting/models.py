@@ -300,6 +300,14 @@ class TableModel(ContactModel):
     def __init__(self, table):
         self.table = table
 
+    # one model per table (as_force_model wraps its ``force`` anew each time): the re-fits
+    # of several curves share a batch when their models are equal
+    def __eq__(self, other):
+        return isinstance(other, TableModel) and other.table is self.table
+
+    def __hash__(self):
+        return hash((TableModel, id(self.table)))
+
     def contact_force(self, delta, **params):
         return self.table.force(delta, **params)
 

@@ -9,7 +9,7 @@ apparent_E, adhesion, quality: each a named step building a frozen
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Generator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -18,9 +18,10 @@ from afmfit.errors import AfmfitError, InputError
 from afmfit.fitting import data as curvedata
 from afmfit.fitting import diagnostics, fits, modelfit, models
 from afmfit.fitting.quality import _contact_residuals, fit_quality, residual_stats
+from afmfit.fitting.refits import answer_alone
 from afmfit.fitting.result import FitResult
 from afmfit.fitting.schema import PARAM_KEY
-from afmfit.fitting.stages import StageFailed, bound_message, on_lower, run_stage
+from afmfit.fitting.stages import StageFailed, bound_message, on_lower, run_stage, run_stage_steps
 from afmfit.forcetable import TIP
 
 __all__ = ["fit_curve"]
@@ -49,6 +50,7 @@ def fit_curve(
     label: str | None = None,
     on_error: str = "raise",
     spring_constant: float | None = None,
+    as_steps: bool = False,
 ) -> FitResult:
     """Everything ``afmfit fit`` reports for one curve.
 
@@ -92,6 +94,11 @@ def fit_curve(
         ``'record'``: a result with `error` set instead of an exception.
     spring_constant : float, optional
         The cantilever's (N/m), for the expected contact noise (default: the curve's).
+    as_steps : bool
+        Return the fit as steps instead: a generator that yields its onset-held re-fits
+        (:class:`~afmfit.fitting.refits.RefitRequest`, sent back their answer) and returns
+        the FitResult, so that the re-fits of many curves are solved as one batch
+        (:func:`afmfit.fitting.row.fit_many`).
 
     Returns
     -------
@@ -104,16 +111,20 @@ def fit_curve(
     InputError
         Bad arguments or, with ``on_error='raise'``, a stage the answer needs failed.
     """
+    steps = _fit_curve_steps(data, on_error, label, solve_for, dict(
+        r=r, nu=nu, model=model, model_name=model_name, model_kwargs=model_kwargs, E=E, t=t,
+        onset=onset, interval=interval, level=level, delta_max=delta_max,
+        delta_min=delta_min, powerlaw_delta_max=powerlaw_delta_max,
+        sensitivity_shifts=sensitivity_shifts, sensitivity_shift_m=sensitivity_shift_m,
+        retract=retract,
+        spring_constant=spring_constant if spring_constant is not None else getattr(
+            data, "spring_constant", None)))
+    return steps if as_steps else answer_alone(steps)
+
+
+def _fit_curve_steps(data, on_error, label, solve_for, kw):
     try:
-        res = _fit_curve(
-            data, r=r, nu=nu, solve_for=solve_for, model=model, model_name=model_name,
-            model_kwargs=model_kwargs, E=E, t=t, onset=onset, interval=interval, level=level,
-            delta_max=delta_max, delta_min=delta_min, powerlaw_delta_max=powerlaw_delta_max,
-            sensitivity_shifts=sensitivity_shifts, sensitivity_shift_m=sensitivity_shift_m,
-            retract=retract, label=label,
-            spring_constant=spring_constant if spring_constant is not None else getattr(
-                data, "spring_constant", None),
-        )
+        res = yield from _fit_curve(data, solve_for=solve_for, label=label, **kw)
     except AfmfitError as exc:
         if on_error != "record":
             raise
@@ -173,10 +184,20 @@ class _Run:
             if changes:
                 self.update(**changes)
 
+    def stage_steps(self, name: str, fn):
+        """:meth:`stage` of a stage written as steps (``fn(changes)`` a generator)."""
+        changes: dict[str, Any] = {}
+        try:
+            return (yield from run_stage_steps(self.errors, name, fn(changes)))
+        finally:
+            if changes:
+                self.update(**changes)
+
 
 def _fit_curve(data, *, r, nu, solve_for, model, model_name, model_kwargs, E, t, onset,
                interval, level, delta_max, delta_min, powerlaw_delta_max, sensitivity_shifts,
-               sensitivity_shift_m, retract, label, spring_constant=None) -> FitResult:
+               sensitivity_shift_m, retract, label, spring_constant=None
+               ) -> Generator[Any, Any, FitResult]:
     solve_for = list(dict.fromkeys(solve_for))
     bad = [s for s in solve_for if s not in PARAM_KEY]
     if bad or not solve_for:
@@ -197,8 +218,10 @@ def _fit_curve(data, *, r, nu, solve_for, model, model_name, model_kwargs, E, t,
                powerlaw_delta_max, sensitivity_shifts, sensitivity_shift_m, retract,
                spring_constant, errors=errors)
     try:
-        for step in (_onset, _references, _main_fit, _power_law, _sensitivity, _apparent_E,
-                     _adhesion, _quality):
+        for step in (_onset, _references, _main_fit, _power_law):
+            step(run)
+        yield from _sensitivity(run)  # pauses at its re-fits (see fit_curve's as_steps)
+        for step in (_apparent_E, _adhesion, _quality):
             step(run)
     except StageFailed as exc:
         run.update(error=f"{label}: {exc.stage}: {exc}", error_stage=exc.stage,
@@ -346,9 +369,10 @@ def _power_law(run: _Run) -> None:
         run.warnings.append(f"power law not fitted: {run.errors['power_law']}")
 
 
-def _sensitivity(run: _Run) -> None:
+def _sensitivity(run: _Run):
     """The first solved parameter with the contact point held at shifted positions (the
-    others re-fitted, same bounds); ``sensitivity_shifts=()`` skips it."""
+    others re-fitted, same bounds); ``sensitivity_shifts=()`` skips it. Steps: yields its
+    re-fits."""
     if not len(run.sensitivity_shifts):
         return
     main, solve_for = run.main, run.solve_for
@@ -358,7 +382,7 @@ def _sensitivity(run: _Run) -> None:
         shift = run.sensitivity_shift_m
         if shift is None:
             shift = diagnostics.noise_shift_m(main, run.model, run.d.noise)
-        s, v = diagnostics.onset_sensitivity(
+        s, v = yield from diagnostics.onset_sensitivity_steps(
             run.d.prepared, run.model, {k: main.values[k] for k in solve_for}, run.fixed,
             contact_point_m=main.contact_point_m, parameter=par, shift_m=shift,
             shifts=run.sensitivity_shifts, delta_max=run.delta_max, delta_min=run.delta_min,
@@ -367,7 +391,7 @@ def _sensitivity(run: _Run) -> None:
         upd["onset_sensitivity"] = {"parameter": par, "unit_shift_m": shift, "shift_m": s,
                                     "value": v}
 
-    run.stage("sensitivity", sensitivity)
+    yield from run.stage_steps("sensitivity", sensitivity)
     if "sensitivity" in run.errors:
         run.warnings.append(f"onset sensitivity not computed: {run.errors['sensitivity']}")
 

@@ -3,6 +3,9 @@ a curve at once through the batched Gauss–Newton engine."""
 
 from __future__ import annotations
 
+from collections.abc import Generator
+from typing import Any, NamedTuple
+
 import numpy as np
 
 from afmfit.errors import AfmfitError, InputError
@@ -28,11 +31,13 @@ class _Stacked:
     `z`, `f` (m, N) and the masks `keeps` (one per problem) select each problem's points;
     residuals are in units of `noise` (N). For a contact law only the points in contact are
     stacked: the others add a constant (F/σ)² to each problem's cost and nothing else.
+    :meth:`concat` stacks the problems of several curves (each its noise and scales) into
+    one; every row is computed from its own points and parameters alone.
     """
 
     def __init__(self, z, f, noise, model, names, logs, scales, fixed, z0s, keeps):
-        self.model, self.names, self.logs, self.scales = model, names, logs, scales
-        self.fixed, self.noise = fixed, noise
+        self.model, self.names, self.logs = model, names, logs
+        self.fixed = fixed
         self.K = z0s.size
         contact = is_contact_law(model)
         self.rest = np.zeros(self.K)  # cost of the points left out (out of contact)
@@ -45,13 +50,36 @@ class _Stacked:
                 keep = inside
             sel.append(np.flatnonzero(keep))
         self.sizes = np.array([s.size for s in sel])
-        self.off = np.concatenate(([0], np.cumsum(self.sizes)))  # problem k: off[k]:off[k+1]
         idx = np.concatenate(sel)
         self.fc = f[idx]
         self.dl = np.concatenate([z0s[k] - z[s] for k, s in enumerate(sel)])
+        # per problem: the scales of θ and the noise; per point: the noise
+        self.scale_rows = np.broadcast_to(np.asarray(scales, dtype=float),
+                                          (self.K, len(names)))
+        self.noise_rows = np.full(self.K, float(noise))
+        self.noise_pts = np.full(idx.size, float(noise))
         self.grad = model.contact_grad if contact else model.grad
+        self._index()
+
+    def _index(self) -> None:
+        self.off = np.concatenate(([0], np.cumsum(self.sizes)))  # problem k: off[k]:off[k+1]
         self._loc_all = np.repeat(np.arange(self.K), self.sizes)  # the problem of each point
-        self._iu = np.triu_indices(len(names))  # H's upper triangle, packed after cost and g
+        self._iu = np.triu_indices(len(self.names))  # H's upper triangle, after cost and g
+
+    @classmethod
+    def concat(cls, parts: list[_Stacked]) -> _Stacked:
+        """The problems of `parts` (same model, parameters, log flags and fixed values) as
+        one batch, in order."""
+        new = object.__new__(cls)
+        first = parts[0]
+        new.model, new.names, new.logs = first.model, first.names, first.logs
+        new.fixed, new.grad = first.fixed, first.grad
+        new.K = sum(p.K for p in parts)
+        for name in ("rest", "sizes", "fc", "dl", "noise_rows", "noise_pts"):
+            setattr(new, name, np.concatenate([getattr(p, name) for p in parts]))
+        new.scale_rows = np.concatenate([p.scale_rows for p in parts])
+        new._index()
+        return new
 
     def __call__(self, th, act):
         """(cost, g = Jᵀr, H = JᵀJ) of the problems in `act` (bool, K) at their θ rows."""
@@ -59,18 +87,20 @@ class _Stacked:
         n_act, p, names = rows.size, len(self.names), self.names
         if n_act == self.K:  # all problems: the stacked points as they are
             L, first, loc, dl, fc = self.sizes, self.off[:-1], self._loc_all, self.dl, self.fc
+            noise_pts, scales, noise = self.noise_pts, self.scale_rows, self.noise_rows
         else:
             L = self.sizes[rows]
             first = np.cumsum(L) - L                          # each row's first point
             loc = np.repeat(np.arange(n_act), L)              # the row of each point
             pts = np.arange(loc.size) + np.repeat(self.off[rows] - first, L)
-            dl, fc = self.dl[pts], self.fc[pts]
+            dl, fc, noise_pts = self.dl[pts], self.fc[pts], self.noise_pts[pts]
+            scales, noise = self.scale_rows[rows], self.noise_rows[rows]
         n_pts = loc.size
         iu, ju = self._iu
         with np.errstate(all="ignore"):
-            v = np.where(self.logs, np.exp(th), th * self.scales)  # (n_act, p) SI values
+            v = np.where(self.logs, np.exp(th), th * scales)  # (n_act, p) SI values
             # ∂r/∂θ_i = ∂F/∂p_i · (p_i for a log parameter, else its scale) / σ
-            fac = np.where(self.logs, v, self.scales) / self.noise
+            fac = np.where(self.logs, v, scales) / noise[:, None]
             M = np.empty((n_pts, 1 + p + iu.size))  # per point: r, J, packed J_i J_j
             if n_pts:
                 va = v[loc]
@@ -82,7 +112,7 @@ class _Stacked:
                     raise _NonFinite(str(exc)) from None
                 r = M[:, 0]
                 np.subtract(pred, fc, out=r)
-                r /= self.noise
+                r /= noise_pts
                 fl = fac[loc]
                 J = M[:, 1:1 + p]
                 for i, n in enumerate(names):
@@ -117,6 +147,75 @@ def _held_refits_batched(d: _Data, model, start, fixed, z0, shifts_m, delta_max=
     :func:`_held_refit` (tests: equal to 1e-6). None when any problem cannot make progress:
     the caller re-fits one at a time; NaN rows for those that did not converge.
     """
+    plan, value = _refit_plan(d, model, start, fixed, z0, shifts_m, delta_max, delta_min,
+                              log_params, bounds)
+    return value if plan is None else _solve_plans([plan])[0]
+
+
+class RefitRequest(NamedTuple):
+    """A curve's onset-held re-fits, as :func:`_held_refits_batched` takes them: what a
+    curve's fit, run as steps, hands over so that the re-fits of many curves are solved as
+    one batch (:func:`held_refits_many`)."""
+
+    d: _Data
+    model: Any
+    start: dict
+    fixed: dict
+    z0: float
+    shifts_m: np.ndarray
+    kw: dict
+
+    def solve(self) -> np.ndarray | None:
+        """The re-fits of this curve alone."""
+        return _held_refits_batched(self.d, self.model, self.start, self.fixed, self.z0,
+                                    self.shifts_m, **self.kw)
+
+
+def answer_alone(steps: Generator[RefitRequest, Any, Any]) -> Any:
+    """Run a fit written as steps (a generator yielding :class:`RefitRequest`), each request
+    solved for its curve alone; returns what the generator returns."""
+    try:
+        req = next(steps)
+        while True:
+            req = steps.send(req.solve())
+    except StopIteration as stop:
+        return stop.value
+
+
+class _Plan(NamedTuple):
+    """The Gauss–Newton part of a curve's batched re-fits: its stacked problems, starts,
+    boxes (one row per problem) and the scaling back to SI."""
+
+    stacked: _Stacked
+    theta: np.ndarray
+    lb: np.ndarray
+    ub: np.ndarray
+    logs: np.ndarray
+    scales: np.ndarray
+
+    def key(self):
+        """Plans with equal keys can share one batch: the same model (and gradient),
+        parameters, scaling kinds and fixed values (hashable; None when a fixed value is
+        not)."""
+        st = self.stacked
+        try:
+            key = (st.model, st.grad.__name__, tuple(st.names), tuple(bool(x) for x in st.logs),
+                   tuple(sorted(st.fixed.items())))
+            hash(key)
+        except TypeError:
+            return None
+        return key
+
+    def values(self, th, done) -> np.ndarray:
+        out = np.where(self.logs, np.exp(np.clip(th, -700.0, 700.0)), th * self.scales)
+        out[~done] = np.nan  # not converged: the caller re-fits these one at a time
+        return out
+
+
+def _refit_plan(d: _Data, model, start, fixed, z0, shifts_m, delta_max=None, delta_min=None,
+                log_params=None, bounds=None) -> tuple[_Plan | None, np.ndarray | None]:
+    """(the Gauss–Newton plan, None), or (None, the answer) when none is needed: the
+    closed-form re-fits of an amplitude, or None when the batch cannot be set up."""
     model = as_force_model(model)
     log_set = set(POSITIVE_PARAMS if log_params is None else log_params)
     names = list(start)
@@ -130,7 +229,7 @@ def _held_refits_batched(d: _Data, model, start, fixed, z0, shifts_m, delta_max=
     z0s = z0 + np.asarray(shifts_m, dtype=float)
     keeps = [fit_window(d.z, zc, delta_max, delta_min) for zc in z0s]
     if any(int(k.sum()) < 3 + p for k in keeps):
-        return None
+        return None, None
     L = max(float(np.ptp(d.z)), 1e-12)
     keep0 = fit_window(d.z, z0, delta_max, delta_min)
     prob0 = _Problem(d.z[keep0], d.f[keep0], model, names, list(logs), list(scales),
@@ -139,22 +238,91 @@ def _held_refits_batched(d: _Data, model, start, fixed, z0, shifts_m, delta_max=
     lb, ub = lb[:p], ub[:p]
     if names == [getattr(model, "amplitude", None)] and is_contact_law(model) and not logs[0]:
         # the box of θ back in SI as the re-fits' own θ · scale
-        return _amplitude_refits(d, model, start, fixed, z0s, keeps,
-                                 (lb[0] * scales[0], ub[0] * scales[0]))
+        return None, _amplitude_refits(d, model, start, fixed, z0s, keeps,
+                                       (lb[0] * scales[0], ub[0] * scales[0]))
     th0 = prob0.to_theta(start, float(z0))
     try:
         # start: the linear response of the free parameters to the contact point at z0
         J0 = prob0.jac(th0)
         if not np.all(np.isfinite(J0)):
-            return None
+            return None, None
         slope = np.linalg.lstsq(J0[:, :p], -J0[:, p], rcond=None)[0] / L
         th = np.clip(th0[:p][None, :] + np.outer(z0s - z0, slope), lb, ub)
         stacked = _Stacked(d.z, d.f, d.noise, model, names, logs, scales, fixed, z0s, keeps)
-        th, done = gauss_newton(stacked, th, lb, ub, BATCH_POLICY)
     except (_NonFinite, AfmfitError, np.linalg.LinAlgError):
-        return None
-    out = np.where(logs, np.exp(np.clip(th, -700.0, 700.0)), th * scales)
-    out[~done] = np.nan  # not converged: the caller re-fits these one at a time
+        return None, None
+    return _Plan(stacked, th, lb, ub, logs, scales), None
+
+
+def _solve_plans(plans: list[_Plan]) -> list[np.ndarray | None]:
+    """Each plan's SI values (K_i, p) (NaN rows: not converged), or None where its batch
+    failed. Several plans are solved as one batch (the boxes one row per problem); if that
+    batch fails (a singular matrix, a model error anywhere in it), each alone, so a plan's
+    answer never depends on the others (each row of the batch is computed from its own
+    points and parameters: the same θ to the last bit, tests/test_batched_fits.py)."""
+    if len(plans) > 1:
+        stacked = _Stacked.concat([pl.stacked for pl in plans])
+        th = np.concatenate([pl.theta for pl in plans])
+        lb = np.concatenate([np.broadcast_to(pl.lb, pl.theta.shape) for pl in plans])
+        ub = np.concatenate([np.broadcast_to(pl.ub, pl.theta.shape) for pl in plans])
+        try:
+            th, done = gauss_newton(stacked, th, lb, ub, BATCH_POLICY)
+        except (_NonFinite, AfmfitError, np.linalg.LinAlgError):
+            return [_solve_plans([pl])[0] for pl in plans]
+        out, i = [], 0
+        for pl in plans:
+            k = pl.theta.shape[0]
+            out.append(pl.values(th[i:i + k], done[i:i + k]))
+            i += k
+        return out
+    pl = plans[0]
+    try:
+        th, done = gauss_newton(pl.stacked, pl.theta, pl.lb, pl.ub, BATCH_POLICY)
+    except (_NonFinite, AfmfitError, np.linalg.LinAlgError):
+        return [None]
+    return [pl.values(th, done)]
+
+
+#: the most problems solved as one batch by :func:`held_refits_many` (benchmarks/
+#: fit_speed.py part 4 measures the gain; beyond some hundred the per-point work dominates)
+MAX_BATCH_PROBLEMS = 256
+
+
+def held_refits_many(requests: list[RefitRequest]) -> list[np.ndarray | None]:
+    """The re-fits of several curves, those that can share a batch solved together.
+
+    Parameters
+    ----------
+    requests : list of RefitRequest
+
+    Returns
+    -------
+    list
+        For each request what ``request.solve()`` returns, to the last bit (each problem's
+        iterations depend on its own row only; a batch that fails is solved curve by curve).
+    """
+    out: list[np.ndarray | None] = [None] * len(requests)
+    groups: dict[Any, list[tuple[int, _Plan]]] = {}
+    for i, rq in enumerate(requests):
+        plan, value = _refit_plan(rq.d, rq.model, rq.start, rq.fixed, rq.z0, rq.shifts_m,
+                                  **rq.kw)
+        if plan is None:
+            out[i] = value
+            continue
+        key = plan.key()
+        groups.setdefault(key if key is not None else ("alone", i), []).append((i, plan))
+    for members in groups.values():
+        chunk: list[tuple[int, _Plan]] = []
+        size = 0
+        for item in members + [None]:
+            if item is None or (chunk and size + item[1].theta.shape[0] > MAX_BATCH_PROBLEMS):
+                for (j, _), got in zip(chunk, _solve_plans([pl for _, pl in chunk]),
+                                       strict=True):
+                    out[j] = got
+                chunk, size = [], 0
+            if item is not None:
+                chunk.append(item)
+                size += item[1].theta.shape[0]
     return out
 
 

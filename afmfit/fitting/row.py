@@ -9,6 +9,7 @@ calibration, quality, the row; docs/method/pipeline.md describes them. SI units.
 
 from __future__ import annotations
 
+from collections.abc import Generator
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -17,13 +18,14 @@ from afmfit import __version__
 from afmfit.errors import AfmfitError, InputError
 from afmfit.fitting import diagnostics, fits, intervals, models, pipeline, problem
 from afmfit.fitting.quality import fit_quality
+from afmfit.fitting.refits import RefitRequest
 from afmfit.fitting.result import FitResult, _jsonable
 from afmfit.fitting.schema import ADHESION_KEYS, PARAM_KEY, STABLE_KEYS
 from afmfit.fitting.settings import FitSettings, Resolved
-from afmfit.fitting.stages import run_stage
+from afmfit.fitting.stages import run_stage, run_stage_steps
 from afmfit.forcetable import TIP
 
-__all__ = ["UNDETERMINED_FACTOR", "error_row", "fit_one"]
+__all__ = ["BATCH_CURVES", "UNDETERMINED_FACTOR", "error_row", "fit_many", "fit_one"]
 
 #: an interval wider than this factor (high/low) means "not determined"
 UNDETERMINED_FACTOR = 10.0
@@ -79,24 +81,91 @@ def fit_one(curve, settings: FitSettings) -> dict[str, Any]:
         The row (JSON-plain, SI); an error row when the curve cannot be fitted, never an
         exception, whatever went wrong.
     """
+    return fit_many([curve], settings)[0]
+
+
+#: curves whose onset-held re-fits :func:`fit_many` solves as one batch at most
+BATCH_CURVES = 16
+
+
+def fit_many(curves, settings: FitSettings) -> list[dict[str, Any]]:
+    """Fit loaded curves with the batch settings, their onset-held re-fits stacked.
+
+    Each curve's fit runs as steps up to its onset sensitivity; the re-fits of the curves
+    waiting there (up to :data:`BATCH_CURVES` of them) are solved as one batch of the
+    Gauss–Newton engine (:func:`afmfit.fitting.refits.held_refits_many`), which pays the
+    per-call overhead of the model once for all of them. Each row is the one :func:`fit_one`
+    gives for its curve alone, to the last bit (tests/test_batched_fits.py): every problem
+    of the batch is computed from its own points and parameters only.
+
+    Parameters
+    ----------
+    curves : sequence of afmfit.curves.Curve
+    settings : FitSettings
+        Checked, with the table resolved (:meth:`FitSettings.with_table`).
+
+    Returns
+    -------
+    list of dict
+        One row per curve, in order (error rows for the curves that cannot be fitted).
+    """
+    import numpy as np
+
+    from afmfit.fitting.refits import held_refits_many
+
+    curves = list(curves)
+    rows: list[Any] = [None] * len(curves)
+    for lo in range(0, len(curves), BATCH_CURVES):
+        steps, answers = {}, {}  # curve index -> its steps; -> what to send them next
+        for i in range(lo, min(lo + BATCH_CURVES, len(curves))):
+            got = _steps_or_row(curves[i], settings)
+            if isinstance(got, dict):
+                rows[i] = got
+            else:
+                steps[i], answers[i] = got, None
+        while steps:
+            requests = {}
+            for i in list(steps):
+                with np.errstate(all="ignore"):
+                    done, got = _advance(curves[i], settings, steps[i], answers[i])
+                if done:
+                    rows[i] = got
+                    del steps[i]
+                else:
+                    requests[i] = got
+            if requests:
+                answers = dict(zip(requests, held_refits_many(list(requests.values())),
+                                   strict=True))
+    return rows
+
+
+def _steps_or_row(curve, settings: FitSettings):
+    """The curve's fit as steps (a generator), or its error row (settings it cannot take)."""
     file = str(curve.source)
     row = base_row(settings, file, curve.index)
     try:
         how = settings.resolve(curve)
     except AfmfitError as exc:
         return error_row(settings, file, curve.index, str(exc), "settings")
-    try:
-        import numpy as np
+    return _fit_one(curve, settings, how, row)
 
-        with np.errstate(all="ignore"):
-            return _fit_one(curve, settings, how, row)
+
+def _advance(curve, settings: FitSettings, steps, answer) -> tuple[bool, Any]:
+    """Run a curve's steps to their next request, `answer` sent in (None to start): (False,
+    the request) or (True, the row); an error row, never an exception, whatever went wrong."""
+    file = str(curve.source)
+    try:
+        return False, steps.send(answer)  # send(None) starts it
+    except StopIteration as stop:
+        return True, stop.value
     except AfmfitError as exc:
-        return error_row(settings, file, curve.index, str(exc), getattr(exc, "stage", "fit"))
+        return True, error_row(settings, file, curve.index, str(exc),
+                               getattr(exc, "stage", "fit"))
     except Exception as exc:  # noqa: BLE001 - a bug must not cost the batch its other rows
-        return error_row(settings, file, curve.index,
-                         f"{curve.label}: an internal error stopped the fit "
-                         f"({str(exc)[:200] or 'no message'}); please report it with the file",
-                         "internal")
+        return True, error_row(settings, file, curve.index,
+                               f"{curve.label}: an internal error stopped the fit "
+                               f"({str(exc)[:200] or 'no message'}); please report it with "
+                               "the file", "internal")
 
 
 @dataclass
@@ -127,11 +196,13 @@ class _Curve:
         return {"delta_max": self.dmax, "delta_min": self.dmin}
 
 
-def _fit_one(curve, settings: FitSettings, how: Resolved, row: dict) -> dict[str, Any]:
+def _fit_one(curve, settings: FitSettings, how: Resolved, row: dict
+             ) -> Generator[RefitRequest, Any, dict[str, Any]]:
+    """One curve's row, as steps: pauses at its onset-held re-fits (see :func:`fit_many`)."""
     c = _Curve(curve, settings, how, row, list(how.notes))
     _preprocess(c)
     _choose_model(c)
-    _fit(c)
+    yield from _fit(c)
     if c.res.error:  # a stage the answer needs failed: the row keeps what the others found
         return _failed_row(c)
     _depth_warning(c)
@@ -141,7 +212,7 @@ def _fit_one(curve, settings: FitSettings, how: Resolved, row: dict) -> dict[str
         if "tension" in c.errors:
             c.warnings.append(f"identifiability of t not tested: {c.errors['tension']}")
     if _sensitivity_after_tension(c):
-        _sensitivity(c)
+        yield from _sensitivity(c)
     _E_bound(c)
     cal = run_stage(c.errors, "calibration", lambda: _calibration(c))
     if "calibration" in c.errors:
@@ -246,9 +317,9 @@ def _start_r(c: _Curve) -> float:
     return r
 
 
-def _fit(c: _Curve) -> None:
+def _fit(c: _Curve):
     """:func:`~afmfit.fitting.pipeline.fit_curve` on the fit range; when r is solved for and
-    the range depends on it, repeated (up to 3 times) with the range of the new r."""
+    the range depends on it, repeated (up to 3 times) with the range of the new r. Steps."""
     s, how = c.settings, c.how
     r_cur = _start_r(c)
     for _ in range(3 if "r" in how.solve and (s.range or c.cap) else 1):
@@ -258,14 +329,14 @@ def _fit(c: _Curve) -> None:
             raise InputError(f"--range: the lower end {c.dmin:.3g} m is not below the upper "
                              f"end {c.dmax:.3g} m (with r = {r_cur:.3g} m and the table's "
                              "depth)")
-        res = pipeline.fit_curve(
+        res = yield from pipeline.fit_curve(
             c.prepared, r=r_cur, nu=how.nu, solve_for=how.solve, model=c.model,
             model_name=c.model_name, model_kwargs=c.model_kwargs, E=how.E, t=how.t,
             onset=s.onset, interval=s.interval, delta_max=c.dmax, delta_min=c.dmin,
             sensitivity_shifts=(diagnostics.DEFAULT_SHIFTS if s.sensitivity
                                 and not _sensitivity_after_tension(c) else ()),
             retract=c.retract, label=c.curve.label, on_error="record",
-            spring_constant=c.curve.spring_constant)
+            spring_constant=c.curve.spring_constant, as_steps=True)
         if res.error or "r" not in how.solve or abs(res.r_m / r_cur - 1) < 1e-3:
             break
         r_cur = res.r_m
@@ -279,10 +350,10 @@ def _sensitivity_after_tension(c: _Curve) -> bool:
     return bool(c.settings.sensitivity and {"E", "t"} <= set(c.how.solve))
 
 
-def _sensitivity(c: _Curve) -> None:
+def _sensitivity(c: _Curve):
     """The onset sensitivity of the reported E: of the joint E, t fit (as the pipeline makes
     it), or of the Sneddon fit when E is reported at t = 0 (the joint re-fits would describe
-    a fit the row no longer reports, and wander along the E–t valley)."""
+    a fit the row no longer reports, and wander along the E–t valley). Steps."""
     import numpy as np
 
     from afmfit.fitting.data import _data, fit_window
@@ -310,13 +381,13 @@ def _sensitivity(c: _Curve) -> None:
         deepest = float(np.max(z0 - dd.z[keep])) if keep.any() else 0.0
         shift = _noise_depth(model, {**fixed, **params}, dd.noise, max(deepest, 1e-12))
         par = next(iter(params))
-        s, v = diagnostics.onset_sensitivity(
+        s, v = yield from diagnostics.onset_sensitivity_steps(
             d, model, params, fixed, contact_point_m=z0, parameter=par, shift_m=shift,
             shifts=diagnostics.DEFAULT_SHIFTS, delta_max=c.dmax, delta_min=c.dmin,
             value_at_zero=params[par], bounds=bounds)
         return {"parameter": par, "unit_shift_m": shift, "shift_m": s, "value": v}
 
-    got = run_stage(c.errors, "sensitivity", sensitivity)
+    got = yield from run_stage_steps(c.errors, "sensitivity", sensitivity())
     c.res = res.with_changes(onset_sensitivity=got or {})
     if "sensitivity" in c.errors:
         c.warnings.append(f"onset sensitivity not computed: {c.errors['sensitivity']}")

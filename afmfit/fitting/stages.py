@@ -1,6 +1,7 @@
 """Running the stages of a fit: a failed stage is recorded, never allowed to cost the result.
 
-:func:`run_stage` runs one stage; a stage the answer needs (``required``) raises
+:func:`run_stage` runs one stage (:func:`run_stage_steps` one written as steps, which
+pauses at its re-fits); a stage the answer needs (``required``) raises
 :class:`StageFailed` instead. :func:`bound_message` words what a fit that ran to a bound
 tells about the inputs.
 """
@@ -8,14 +9,15 @@ tells about the inputs.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Generator, Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
 from afmfit.errors import AfmfitError
 
-__all__ = ["STAGE_EXCEPTIONS", "StageFailed", "bound_message", "run_stage", "stage_message"]
+__all__ = ["STAGE_EXCEPTIONS", "StageFailed", "bound_message", "run_stage", "run_stage_steps",
+           "stage_message"]
 
 
 class StageFailed(AfmfitError):
@@ -83,16 +85,18 @@ def run_stage(errors: dict[str, str], name: str, fn: Callable[[], Any],
     try:
         with np.errstate(all="ignore"):
             return fn()
-    except STAGE_EXCEPTIONS as exc:
-        errors[name] = stage_message(exc)
-        if required:
-            raise StageFailed(name, errors[name]) from None
-        return None
     except Exception as exc:  # noqa: BLE001 - a failing side stage never costs the result
-        if required:
-            raise
-        errors[name] = stage_message(exc)
-        return None
+        return _failed(errors, name, exc, required)
+
+
+def _failed(errors: dict[str, str], name: str, exc: Exception, required: bool) -> None:
+    """Record the failed stage; a required one raises StageFailed (one of
+    :data:`STAGE_EXCEPTIONS`) or `exc` itself (a bug)."""
+    if not isinstance(exc, STAGE_EXCEPTIONS) and required:
+        raise exc
+    errors[name] = stage_message(exc)
+    if required:
+        raise StageFailed(name, errors[name]) from None
 
 
 
@@ -173,3 +177,22 @@ def on_lower(fit, p: str) -> bool:
         return v - lo < hi - v
     return abs(math.log(v / lo)) < abs(math.log(hi / v))
 
+
+
+def run_stage_steps(errors: dict[str, str], name: str, steps: Generator[Any, Any, Any],
+                    required: bool = False) -> Generator[Any, Any, Any]:
+    """:func:`run_stage` of a stage written as steps (a generator: its requests pass through
+    to the caller, the answers back in); numpy's warnings off while the stage runs, never
+    across a pause (the paused curves of a batch take turns). Returns what the stage
+    returns, or None when it failed (not `required`)."""
+    try:
+        with np.errstate(all="ignore"):
+            req = next(steps)
+        while True:
+            got = yield req
+            with np.errstate(all="ignore"):
+                req = steps.send(got)
+    except StopIteration as stop:
+        return stop.value
+    except Exception as exc:  # noqa: BLE001 - a failing side stage never costs the result
+        return _failed(errors, name, exc, required)

@@ -163,12 +163,17 @@ def _membrane_drum_a(d, D, iters: int = 40):
         for _ in range(2):
             lg = np.log(D / a) + 0.5
             a = np.where(lg > 0.5, np.minimum(np.sqrt(d / np.maximum(lg, 0.5)), 0.99 * top), a)
+        # each point stops after its own step below 1e-8: its a then depends on its own
+        # (d, D) alone, not on how long the other points of the call take (the re-fits of
+        # several curves share one call, afmfit.fitting.refits.held_refits_many)
+        live = np.ones(a.shape, dtype=bool)
         for _ in range(iters):
             g, slope = _drum_delta_and_slope(a, D)
             step = np.clip(-(g - d) / (slope * a), -1.0, 1.0)
-            step = np.where(np.isfinite(step), step, 0.0)
+            step = np.where(live & np.isfinite(step), step, 0.0)
             a = np.minimum(a * np.exp(step), top)
-            if float(np.max(np.abs(step))) <= 1e-8:
+            live &= np.abs(step) > 1e-8
+            if not live.any():
                 break
     return a
 

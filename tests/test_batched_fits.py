@@ -1,0 +1,186 @@
+"""Curves fitted together give the rows they give alone, to the last bit (issue 11: batches
+of curves in one vectorised fit).
+
+:func:`afmfit.fitting.row.fit_many` runs each curve's fit as steps and solves the onset-held
+re-fits of the curves waiting at their sensitivity as one batch of the Gauss–Newton engine.
+A row must not depend on which other curves share its batch, so every check here is exact
+(``==`` on the JSON of the rows, NaN included), on the sample curves and the real files of
+tests/data, for the three kinds of fit that make re-fits (r only: E and t found; t given: E
+found with the table; t = 0: Sneddon) — and each check first asserts that batches of several
+curves were in fact solved, so it cannot pass by solving every curve alone.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from afmfit import batch
+from afmfit.curves import load_curves
+from afmfit.fitting import FitSettings, refits, row
+from afmfit.fitting.engine import BATCH_POLICY, gauss_newton
+from afmfit.forcetable import analytic
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT / "tests" / "data"
+FILES = sorted((ROOT / "sample_curves").glob("*.csv")) + [
+    DATA / "fmt-jpk-fd_spot3-0192.jpk-force",
+    DATA / "fmt-jpk-fd_flipsign_2015.05.22-15.31.49.352.jpk-force",
+    DATA / "fmt-jpk-fd_map2x2_extracted.jpk-force-map",
+    DATA / "fmt-jpk-fd_2020.02.07-16.29.05.036.jpk-qi-data",
+    DATA / "fmt-tab-fd_version_0.13.3.tab",
+]
+SETTINGS = {
+    "r only": dict(r=10e-6),
+    "t given": dict(r=10e-6, t=0.03),
+    "t = 0": dict(r=10e-6, t=0.0),
+}
+
+
+def _curves():
+    return [c for f in FILES for c in load_curves(str(f))]
+
+
+def _plain(rows):
+    return [json.dumps(r, sort_keys=True, default=str) for r in rows]
+
+
+@pytest.fixture
+def batch_sizes(monkeypatch):
+    """The number of curves in each batch of re-fits solved together."""
+    sizes: list[int] = []
+    real = refits._solve_plans
+
+    def spy(plans):
+        sizes.append(len(plans))
+        return real(plans)
+
+    monkeypatch.setattr(refits, "_solve_plans", spy)
+    return sizes
+
+
+@pytest.mark.parametrize("name", list(SETTINGS))
+def test_curves_fitted_together_give_the_rows_they_give_alone(name, batch_sizes):
+    settings = FitSettings(**SETTINGS[name]).with_table()
+    curves = _curves()
+    alone = [row.fit_one(c, settings) for c in curves]
+    batch_sizes.clear()
+    # the sample curves and the real files mixed, in reverse order, in batches of BATCH_CURVES
+    together = row.fit_many(curves[::-1], settings)[::-1]
+    if name != "t = 0":  # Sneddon's held re-fits are in closed form: no Gauss–Newton batch
+        assert max(batch_sizes) >= 4, batch_sizes
+    assert sum(r["error"] is None for r in alone) >= len(curves) - 3
+    assert _plain(together) == _plain(alone)
+
+
+def test_a_curve_in_a_batch_of_its_copies_keeps_its_row(batch_sizes):
+    """The cheap case a force map is made of (benchmarks/fit_speed.py part 4)."""
+    settings = FitSettings(r=50e-9).with_table()
+    c = load_curves(str(ROOT / "sample_curves" / "pdms_sharp_tip.csv"))[0]
+    alone = row.fit_one(c, settings)
+    rows = row.fit_many([c] * 20, settings)
+    assert sorted(batch_sizes)[-2:] == [4, 16]  # 20 curves: a batch of 16, one of 4
+    assert _plain(rows) == _plain([alone] * 20)
+
+
+def _requests(settings):
+    """The RefitRequests of the r-only fits of the sample curves and real files."""
+    got = []
+    real = refits.held_refits_many
+
+    def spy(reqs):
+        got.extend(reqs)
+        return real(reqs)
+
+    mp = pytest.MonkeyPatch()
+    mp.setattr(row, "held_refits_many", spy, raising=False)
+    mp.setattr(refits, "held_refits_many", spy)
+    try:
+        row.fit_many(_curves(), settings)
+    finally:
+        mp.undo()
+    return got
+
+
+def _same(a, b):
+    if a is None or b is None:
+        return a is None and b is None
+    return a.shape == b.shape and np.array_equal(a, b, equal_nan=True)
+
+
+def test_a_batch_that_fails_is_solved_curve_by_curve():
+    """One curve whose model cannot be evaluated (NaN forces) makes the stacked batch raise;
+    the others then get their own answers, and it gets what it gets alone (None)."""
+    reqs = _requests(FitSettings(r=10e-6).with_table())
+    assert len(reqs) >= 6
+    bad = reqs[0]._replace(d=dataclasses.replace(reqs[0].d,
+                                                 f=np.full_like(reqs[0].d.f, np.nan)))
+    mixed = [reqs[1], bad, *reqs[2:]]
+    assert bad.solve() is None
+    got = refits.held_refits_many(mixed)
+    assert got[1] is None
+    assert all(_same(g, rq.solve()) for g, rq in zip(got, mixed, strict=True))
+    assert sum(g is not None for g in got) >= len(mixed) - 2
+
+
+def test_box_per_problem_equals_the_shared_box():
+    """gauss_newton with the bounds given once or one row per problem: the same θ."""
+    reqs = _requests(FitSettings(r=10e-6).with_table())
+    plan = next(p for rq in reqs if (p := refits._refit_plan(
+        rq.d, rq.model, rq.start, rq.fixed, rq.z0, rq.shifts_m, **rq.kw)[0]) is not None)
+    th1, ok1 = gauss_newton(plan.stacked, plan.theta, plan.lb, plan.ub, BATCH_POLICY)
+    rows_lb = np.broadcast_to(plan.lb, plan.theta.shape).copy()
+    rows_ub = np.broadcast_to(plan.ub, plan.theta.shape).copy()
+    th2, ok2 = gauss_newton(plan.stacked, plan.theta, rows_lb, rows_ub, BATCH_POLICY)
+    assert np.array_equal(th1, th2) and np.array_equal(ok1, ok2)
+    # a tighter box for one problem binds that problem only
+    tight = rows_ub.copy()
+    tight[0] = th1[0] - 0.1 * np.abs(th1[0]) - 1e-3
+    th3, _ = gauss_newton(plan.stacked, plan.theta, rows_lb, tight, BATCH_POLICY)
+    assert np.all(th3[0] <= tight[0])
+    assert np.array_equal(th3[1:], th1[1:])
+
+
+def test_membrane_contact_radius_of_a_point_does_not_depend_on_the_others():
+    """The membrane asymptote's Newton solve stops point by point: a point's a is the same
+    alone and among points that take longer (the re-fits of several curves share a call).
+    The loop before stopped when every point had (the extra steps of a converged point are
+    of order 1e-16, where exp(step) rounds to 1, so it met this too on these points); the
+    freeze makes it hold by construction, and this pins it."""
+    rng = np.random.default_rng(3)
+    D = 10 ** rng.uniform(2, 5, 200)
+    d = 10 ** rng.uniform(-4, -0.5, 200)
+    together = analytic._membrane_drum_a(d, D)
+    alone = np.array([analytic._membrane_drum_a(d[i:i + 1], D[i:i + 1])[0]
+                      for i in range(d.size)])
+    assert np.array_equal(together, alone)
+    # and it solves the drum equation (reference: afmfit.reference.drum_delta)
+    from afmfit import reference
+
+    assert np.allclose(reference.drum_delta(together, 1.0, D), d, rtol=1e-12)
+
+
+def test_files_fitted_in_groups_keep_their_rows_and_a_bad_file_its_own(tmp_path):
+    """batch._work_files (a worker's task, a Dask chunk): the curves of small files fitted
+    together, an unreadable file in the middle its error row, every row as alone."""
+    src = ROOT / "sample_curves"
+    paths = []
+    for i, name in enumerate(["pdms_sharp_tip.csv", "soft_gel.csv", "noisy.csv"] * 7):
+        p = tmp_path / f"c{i:02d}_{name}"
+        p.write_bytes((src / name).read_bytes())
+        paths.append(str(p))
+    broken = tmp_path / "broken.csv"
+    broken.write_text("this is not a force curve\n")
+    paths.insert(5, str(broken))
+    settings = FitSettings(r=10e-6).with_table()
+    got = batch._work_files(paths, settings)
+    assert len(got) == len(paths)
+    assert got[5][0]["error_stage"] == "load" and "broken.csv" in got[5][0]["error"]
+    for p, rows in zip(paths, got, strict=True):
+        if p == str(broken):
+            continue
+        assert _plain(rows) == _plain([row.fit_one(c, settings) for c in load_curves(p)])
