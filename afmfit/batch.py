@@ -1,9 +1,11 @@
 """Batch fitting behind ``afmfit fit``: files, globs, folders and force maps -> one row per curve.
 
-:func:`fit_paths` expands the paths, loads every curve and fits each with
-:func:`afmfit.fitting.row.fit_one` (settings: :class:`~afmfit.fitting.settings.FitSettings`),
-returning one plain dict per curve (SI units; keys: :mod:`afmfit.fitting.schema`). A file that
-cannot be read, or a curve that cannot be fitted, gives an *error row* and the batch goes on.
+:func:`fit_paths` expands the paths, loads every curve and fits them with
+:func:`afmfit.fitting.row.fit_many` (up to 16 curves together, their onset re-fits stacked;
+each row the one :func:`~afmfit.fitting.row.fit_one` gives alone; settings:
+:class:`~afmfit.fitting.settings.FitSettings`), returning one plain dict per curve (SI
+units; keys: :mod:`afmfit.fitting.schema`). A file that cannot be read, or a curve that
+cannot be fitted, gives an *error row* and the batch goes on.
 What is solved for, the identifiability of t, the calibration uncertainties, the fit range and
 the stages of a row are described in docs/method/pipeline.md.
 
@@ -25,7 +27,7 @@ from typing import Any, NamedTuple
 
 from . import __version__
 from .errors import AfmfitError
-from .fitting.row import BATCH_CURVES, fit_many, fit_one
+from .fitting.row import BATCH_CURVES, fit_many, fit_one, refit_batch_size
 from .fitting.row import error_row as _error_row
 from .fitting.schema import STABLE_KEYS
 from .fitting.settings import FitSettings, parse_range
@@ -96,7 +98,8 @@ class _Range(NamedTuple):
 
 #: a file that streams (a force map through the fast JPK reader) with more curves than this
 #: is shared out as ranges of curves read where they are fitted: neither the client nor a
-#: worker holds more than one curve's arrays (a 12030-point map curve is ~0.8 MB)
+#: worker holds more than one curve's arrays (a 12030-point map curve is ~0.8 MB), or the
+#: :func:`~afmfit.fitting.row.refit_batch_size` curves whose re-fits are stacked
 STREAM_MIN_CURVES = 32
 #: the most curves of one range task
 RANGE_CURVES = 64
@@ -140,15 +143,16 @@ def _unreadable(path, exc) -> str:
 
 def _fit_stream(path: str, curves, settings: FitSettings, first: int, last: int) -> list:
     """The rows of curves first..last-1 of `path` as `curves` yields them, fitted
-    :data:`~afmfit.fitting.row.BATCH_CURVES` at a time; from a curve the reader cannot give
-    on, error rows (one per curve, the reader's reason)."""
+    :func:`~afmfit.fitting.row.refit_batch_size` at a time; from a curve the reader cannot
+    give on, error rows (one per curve, the reader's reason)."""
     rows: list[dict] = []
     chunk: list = []
+    size = refit_batch_size(settings)
     msg = None
     try:
         for c in curves:
             chunk.append(c)
-            if len(chunk) == BATCH_CURVES:
+            if len(chunk) == size:
                 rows += fit_many(chunk, settings)
                 chunk = []
     except AfmfitError as exc:
@@ -243,7 +247,7 @@ def _work_files(paths: list, settings: FitSettings) -> list[list[dict]]:
                 out[j] = _fit_stream(path, curves, settings, 0, n)
                 continue
             pending.append((j, *_read_stream(path, curves, settings, 0, n)))
-        if sum(len(cs) for _, cs, _ in pending) >= BATCH_CURVES:
+        if sum(len(cs) for _, cs, _ in pending) >= refit_batch_size(settings):
             flush()
     flush()
     return out

@@ -14,7 +14,8 @@ Measured (wall clock, this machine; best of `--repeat` / `--batch-repeat` runs):
    independent noise seeds), with the default onset sensitivity and with
    ``--no-sensitivity``; and on `--n-jpk` copies of tests/data/fmt-jpk-fd_spot3-0192.jpk-force
    (Sneddon, t = 0, r = 5 um); plus the in-process per-curve time (one process, no start-up)
-   of :func:`afmfit.batch.fit_one`;
+   of :func:`afmfit.batch.fit_one` (each curve alone, the baseline) and of
+   :func:`afmfit.fitting.row.fit_many` (the curves together, the same rows);
 3. loading and preparing the sample CSV, then the costs inside
    :func:`afmfit.fitting.fit_curve` (table model, onset free): full;
    without the onset sensitivity (``sensitivity_shifts=()``); without the Jacobian interval
@@ -24,7 +25,9 @@ Measured (wall clock, this machine; best of `--repeat` / `--batch-repeat` runs):
 4. (issue 10) r only, E and t found, all defaults (onset sensitivity on): ``afmfit fit DIR
    --r 50e-9 --jobs N --json --quiet`` on `--n-ronly` copies of
    sample_curves/pdms_sharp_tip.csv, and the same with ``--no-sensitivity``; the in-process
-   time per curve of :func:`afmfit.batch.fit_one` for it, and the model calls and problem
+   time per curve of :func:`afmfit.batch.fit_one` for it (each curve alone, the baseline)
+   and of :func:`afmfit.fitting.row.fit_many` (32 copies together, the same rows), and the
+   model calls and problem
    evaluations of its batched onset re-fits (independent of the load). ``--only-ronly`` runs
    only this and part 5.
 5. the engine changes of 2026-12-22 (one fit's Gauss-Newton steps capped at 1 in θ, the exact
@@ -129,20 +132,43 @@ def best_of(fn, repeat: int) -> float:
 
 def in_process(files, settings_kw, repeat) -> float:
     """Seconds per curve of afmfit.batch.fit_one in this process (curves already loaded)."""
+    return in_process_pair(files, settings_kw, repeat)[0]
+
+
+def in_process_pair(files, settings_kw, repeat, n_min: int = 1) -> tuple[float, float]:
+    """Seconds per curve in this process (curves already loaded, repeated to at least
+    `n_min`): each curve alone (:func:`afmfit.batch.fit_one`, the baseline) and the curves
+    together (:func:`afmfit.fitting.row.fit_many`, their re-fits stacked BATCH_CURVES at a
+    time), the two alternating, best of `repeat` each; the rows must be identical."""
+    import json
+
     from afmfit import batch
     from afmfit.curves import load_curves
-    from afmfit.fitting import FitSettings
+    from afmfit.fitting import FitSettings, row
 
     curves = [c for f in files for c in load_curves(str(f))]
+    curves = curves * max(1, -(-n_min // len(curves)))
     settings = FitSettings(**settings_kw).with_table()
 
-    def run():
-        for c in curves:
-            row = batch.fit_one(c, settings)
-            if row.get("error"):
-                raise SystemExit(f"fit failed: {row['error']}")
+    def alone():
+        return [batch.fit_one(c, settings) for c in curves]
 
-    return best_of(run, repeat) / len(curves)
+    def together():
+        return row.fit_many(curves, settings)
+
+    a, b = alone(), together()
+    bad = [r["error"] for r in a if r.get("error")]
+    if bad:
+        raise SystemExit(f"fit failed: {bad[0]}")
+    if json.dumps(a, default=str) != json.dumps(b, default=str):
+        raise SystemExit("fit_many's rows differ from fit_one's")
+    best = [math.inf, math.inf]
+    for _ in range(repeat):
+        for i, fn in enumerate((alone, together)):
+            t0 = time.perf_counter()
+            fn()
+            best[i] = min(best[i], time.perf_counter() - t0)
+    return best[0] / len(curves), best[1] / len(curves)
 
 
 def costs(repeat: int) -> dict[str, float]:
@@ -250,15 +276,17 @@ def main(argv=None) -> int:
             n_err = rj.stdout.count('"error": "')
             say(f"   {args.n_jpk} copies of the JPK spot3 curve, Sneddon (t = 0): {wj:.2f} s = "
                 f"{args.n_jpk / wj:.1f} curves/s; {n_err} errors")
-            say("   in-process, one core, no start-up (batch.fit_one per curve, best of "
-                f"{args.repeat}):")
-            files = sorted(sim.glob("*.csv"))[:10]
-            s_tab = in_process(files, {"r": R, "t": t}, args.repeat)
-            say(f"     table model (10 simulated curves): {1e3 * s_tab:.1f} ms/curve = "
-                f"{1 / s_tab:.1f} curves/s per core")
-            s_jpk = in_process([JPK], {"r": 5e-6, "t": 0.0}, args.repeat)
-            say(f"     Sneddon, JPK spot3: {1e3 * s_jpk:.1f} ms/curve = {1 / s_jpk:.1f} "
+            say("   in-process, one core, no start-up (best of "
+                f"{args.repeat}): each curve alone (batch.fit_one) -> the curves together "
+                "(fit_many, re-fits stacked 16 curves at a time; the same rows)")
+            files = sorted(sim.glob("*.csv"))[:32]
+            s_tab, m_tab = in_process_pair(files, {"r": R, "t": t}, args.repeat)
+            say(f"     table model ({len(files)} simulated curves): {1e3 * s_tab:.1f} -> "
+                f"{1e3 * m_tab:.1f} ms/curve ({s_tab / m_tab:.2f}x) = {1 / m_tab:.1f} "
                 "curves/s per core")
+            s_jpk, m_jpk = in_process_pair([JPK], {"r": 5e-6, "t": 0.0}, args.repeat, 32)
+            say(f"     Sneddon, JPK spot3 (32 copies): {1e3 * s_jpk:.1f} -> {1e3 * m_jpk:.1f} "
+                f"ms/curve ({s_jpk / m_jpk:.2f}x) = {1 / m_jpk:.1f} curves/s per core")
         say()
 
     say("3. inside fitting.fit_curve, table model, pdms_sharp_tip.csv, onset free (best of "
@@ -306,10 +334,12 @@ def r_only(args, say) -> None:
                                              f"{'met' if rate >= target else 'MISSED'})")
             say(f"   {label}: {ws:.2f} s = {rate:.1f} curves/s{tgt}; {n_err} errors; every "
                 f"run: {', '.join(f'{w:.2f}' for w in each)} s")
-        s1 = in_process([SAMPLE], {"r": R, "sensitivity": True}, args.repeat)
-        s0 = in_process([SAMPLE], {"r": R, "sensitivity": False}, args.repeat)
-        say(f"   in-process, one core (batch.fit_one): {1e3 * s1:.1f} ms/curve with the onset "
-            f"sensitivity, {1e3 * s0:.1f} ms/curve without")
+        s1, m1 = in_process_pair([SAMPLE], {"r": R, "sensitivity": True}, args.repeat, 32)
+        s0, m0 = in_process_pair([SAMPLE], {"r": R, "sensitivity": False}, args.repeat, 32)
+        say(f"   in-process, one core, 32 copies: each alone (batch.fit_one) {1e3 * s1:.1f} "
+            f"ms/curve with the onset sensitivity, {1e3 * s0:.1f} ms/curve without; "
+            f"together (fit_many, the same rows) {1e3 * m1:.1f} ms/curve ({s1 / m1:.2f}x) "
+            f"with it, {1e3 * m0:.1f} ms/curve without")
         calls, rows = refit_calls()
         say(f"   batched onset re-fits of the sample (load-independent): {calls} model calls "
             f"(passes), {rows} problem evaluations")
@@ -380,10 +410,19 @@ def model_calls() -> tuple[int, dict]:
     real_single = engine.gauss_newton_single
     stages = {n for mod in (pipeline, row) for n in dir(mod) if n.startswith("_")}
 
+    def stage_now() -> str:
+        # fit_many solves the curves' re-fits outside their steps: held_refits_many is the
+        # sensitivity's
+        for f in reversed(traceback.extract_stack()):
+            if f.name == "held_refits_many":
+                return "_sensitivity"
+            if f.name in stages:
+                return f.name
+        return "other"
+
     def counted(evaluate, theta0, *args):
         key = "single" if np.shape(theta0)[0] == 1 else "batched"
-        where = next((f.name for f in reversed(traceback.extract_stack())
-                      if f.name in stages), "other")
+        where = stage_now()
 
         def ev(th, act):
             count[key] += 1
@@ -392,8 +431,7 @@ def model_calls() -> tuple[int, dict]:
         return real_gn(ev, theta0, *args)
 
     def counted_single(normal, *args):
-        where = next((f.name for f in reversed(traceback.extract_stack())
-                      if f.name in stages), "other")
+        where = stage_now()
 
         def nm(th):
             count["single"] += 1

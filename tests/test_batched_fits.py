@@ -184,3 +184,26 @@ def test_files_fitted_in_groups_keep_their_rows_and_a_bad_file_its_own(tmp_path)
         if p == str(broken):
             continue
         assert _plain(rows) == _plain([row.fit_one(c, settings) for c in load_curves(p)])
+
+
+@pytest.mark.parametrize("kw, size", [(dict(r=10e-6), row.BATCH_CURVES),
+                                      (dict(r=10e-6, t=0.0), 1),
+                                      (dict(r=10e-6, sensitivity=False), 1)])
+def test_a_streamed_map_is_held_only_as_many_curves_as_can_share_a_batch(kw, size,
+                                                                         monkeypatch):
+    """A streamed map's curves are read ahead only when their re-fits go through the
+    engine (t = 0: Sneddon's are in closed form; no sensitivity: none), so a map at t = 0
+    keeps one curve's arrays at a time; the rows are those of the curves alone."""
+    settings = FitSettings(**kw).with_table()
+    curves = load_curves(str(DATA / "fmt-jpk-fd_map2x2_extracted.jpk-force-map")) * 5
+    held = []
+    real = batch.fit_many
+
+    def spy(cs, s):
+        held.append(len(cs))
+        return real(cs, s)
+
+    monkeypatch.setattr(batch, "fit_many", spy)
+    rows = batch._fit_stream("map", iter(curves), settings, 0, len(curves))
+    assert max(held) == min(size, len(curves))
+    assert _plain(rows) == _plain([row.fit_one(c, settings) for c in curves])

@@ -25,7 +25,8 @@ from afmfit.fitting.settings import FitSettings, Resolved
 from afmfit.fitting.stages import run_stage, run_stage_steps
 from afmfit.forcetable import TIP
 
-__all__ = ["BATCH_CURVES", "UNDETERMINED_FACTOR", "error_row", "fit_many", "fit_one"]
+__all__ = ["BATCH_CURVES", "UNDETERMINED_FACTOR", "error_row", "fit_many", "fit_one",
+           "refit_batch_size"]
 
 #: an interval wider than this factor (high/low) means "not determined"
 UNDETERMINED_FACTOR = 10.0
@@ -86,6 +87,18 @@ def fit_one(curve, settings: FitSettings) -> dict[str, Any]:
 
 #: curves whose onset-held re-fits :func:`fit_many` solves as one batch at most
 BATCH_CURVES = 16
+
+
+def refit_batch_size(settings: FitSettings) -> int:
+    """How many curves are worth holding for one :func:`fit_many` batch: BATCH_CURVES when
+    their onset-held re-fits go through the Gauss–Newton engine, 1 when there is nothing to
+    stack (no sensitivity; t = 0 with Sneddon or Hertz, whose re-fits are in closed form), so
+    that a streamed force map is not held BATCH_CURVES curves at a time for nothing. Rows
+    are the same either way."""
+    if not settings.sensitivity or (settings.t == 0 and settings.model in (None, "sneddon",
+                                                                             "hertz")):
+        return 1
+    return BATCH_CURVES
 
 
 def fit_many(curves, settings: FitSettings) -> list[dict[str, Any]]:
