@@ -207,3 +207,28 @@ def test_a_streamed_map_is_held_only_as_many_curves_as_can_share_a_batch(kw, siz
     rows = batch._fit_stream("map", iter(curves), settings, 0, len(curves))
     assert max(held) == min(size, len(curves))
     assert _plain(rows) == _plain([row.fit_one(c, settings) for c in curves])
+
+
+def test_a_re_fit_that_raises_costs_only_its_own_curve_its_sensitivity(monkeypatch):
+    """An exception the engine does not catch, while one curve's re-fits are set up, is that
+    curve's sensitivity error (as when it is fitted alone); the other curves of the batch
+    keep their rows."""
+    settings = FitSettings(r=10e-6).with_table()
+    curves = [c for f in FILES[:5] for c in load_curves(str(f))]
+    victim = curves[2].label
+    real = refits._refit_plan
+
+    def faulty(d, *a, **k):
+        if d.label == victim:
+            raise RuntimeError("a bug in the re-fits' set-up")
+        return real(d, *a, **k)
+
+    monkeypatch.setattr(refits, "_refit_plan", faulty)
+    together = row.fit_many(curves, settings)
+    alone = [row.fit_one(c, settings) for c in curves]
+    assert _plain(together) == _plain(alone)
+    hit = together[2]
+    assert hit["error"] is None and "sensitivity" in (hit["errors"] or {})
+    assert "a bug in the re-fits" in hit["errors"]["sensitivity"]
+    assert all("sensitivity" not in (r["errors"] or {}) for i, r in enumerate(together)
+               if i != 2)

@@ -173,13 +173,32 @@ class RefitRequest(NamedTuple):
 
 def answer_alone(steps: Generator[RefitRequest, Any, Any]) -> Any:
     """Run a fit written as steps (a generator yielding :class:`RefitRequest`), each request
-    solved for its curve alone; returns what the generator returns."""
+    solved for its curve alone; returns what the generator returns. A request whose solving
+    raises has the exception thrown into the steps where they paused, as if raised there
+    (the stage around it records it)."""
     try:
-        req = next(steps)
+        got = None
         while True:
-            req = steps.send(req.solve())
+            req = resume(steps, got)
+            got = answer(req)
     except StopIteration as stop:
         return stop.value
+
+
+def answer(req: RefitRequest) -> np.ndarray | None | Exception:
+    """``req.solve()``, or the exception it raised."""
+    try:
+        return req.solve()
+    except Exception as exc:  # noqa: BLE001 - handed back to the curve's own stage
+        return exc
+
+
+def resume(steps: Generator, got):
+    """Send `got` into paused steps (None starts them), or throw it in if it is an
+    exception; returns their next request (StopIteration: their result)."""
+    if isinstance(got, Exception):
+        return steps.throw(got)
+    return steps.send(got)
 
 
 class _Plan(NamedTuple):
@@ -283,6 +302,17 @@ def _solve_plans(plans: list[_Plan]) -> list[np.ndarray | None]:
     return [pl.values(th, done)]
 
 
+def _solve_guarded(plans: list[_Plan]) -> list:
+    """:func:`_solve_plans`; should the batch raise what the engine does not catch, each
+    plan alone, its exception its answer (one curve's failure stays its own)."""
+    try:
+        return _solve_plans(plans)
+    except Exception as exc:  # noqa: BLE001 - one plan's failure must not cost the others
+        if len(plans) == 1:
+            return [exc]  # handed back to its curve's stage
+        return [got for pl in plans for got in _solve_guarded([pl])]
+
+
 #: the most problems solved as one batch by :func:`held_refits_many` (benchmarks/
 #: fit_speed.py part 4 measures the gain; beyond some hundred the per-point work dominates)
 MAX_BATCH_PROBLEMS = 256
@@ -299,13 +329,18 @@ def held_refits_many(requests: list[RefitRequest]) -> list[np.ndarray | None]:
     -------
     list
         For each request what ``request.solve()`` returns, to the last bit (each problem's
-        iterations depend on its own row only; a batch that fails is solved curve by curve).
+        iterations depend on its own row only; a batch that fails is solved curve by curve),
+        or the exception it raises (:func:`answer`).
     """
-    out: list[np.ndarray | None] = [None] * len(requests)
+    out: list[Any] = [None] * len(requests)
     groups: dict[Any, list[tuple[int, _Plan]]] = {}
     for i, rq in enumerate(requests):
-        plan, value = _refit_plan(rq.d, rq.model, rq.start, rq.fixed, rq.z0, rq.shifts_m,
-                                  **rq.kw)
+        try:
+            plan, value = _refit_plan(rq.d, rq.model, rq.start, rq.fixed, rq.z0,
+                                      rq.shifts_m, **rq.kw)
+        except Exception as exc:  # noqa: BLE001 - as solving it alone would raise
+            out[i] = exc
+            continue
         if plan is None:
             out[i] = value
             continue
@@ -316,7 +351,7 @@ def held_refits_many(requests: list[RefitRequest]) -> list[np.ndarray | None]:
         size = 0
         for item in members + [None]:
             if item is None or (chunk and size + item[1].theta.shape[0] > MAX_BATCH_PROBLEMS):
-                for (j, _), got in zip(chunk, _solve_plans([pl for _, pl in chunk]),
+                for (j, _), got in zip(chunk, _solve_guarded([pl for _, pl in chunk]),
                                        strict=True):
                     out[j] = got
                 chunk, size = [], 0

@@ -18,7 +18,7 @@ from afmfit import __version__
 from afmfit.errors import AfmfitError, InputError
 from afmfit.fitting import diagnostics, fits, intervals, models, pipeline, problem
 from afmfit.fitting.quality import fit_quality
-from afmfit.fitting.refits import RefitRequest
+from afmfit.fitting.refits import RefitRequest, resume
 from afmfit.fitting.result import FitResult, _jsonable
 from afmfit.fitting.schema import ADHESION_KEYS, PARAM_KEY, STABLE_KEYS
 from afmfit.fitting.settings import FitSettings, Resolved
@@ -124,7 +124,7 @@ def fit_many(curves, settings: FitSettings) -> list[dict[str, Any]]:
     """
     import numpy as np
 
-    from afmfit.fitting.refits import held_refits_many
+    from afmfit.fitting.refits import answer, held_refits_many
 
     curves = list(curves)
     rows: list[Any] = [None] * len(curves)
@@ -147,8 +147,11 @@ def fit_many(curves, settings: FitSettings) -> list[dict[str, Any]]:
                 else:
                     requests[i] = got
             if requests:
-                answers = dict(zip(requests, held_refits_many(list(requests.values())),
-                                   strict=True))
+                try:
+                    solved = held_refits_many(list(requests.values()))
+                except Exception:  # noqa: BLE001 - a bug there: each curve's own, alone
+                    solved = [answer(rq) for rq in requests.values()]
+                answers = dict(zip(requests, solved, strict=True))
     return rows
 
 
@@ -163,12 +166,13 @@ def _steps_or_row(curve, settings: FitSettings):
     return _fit_one(curve, settings, how, row)
 
 
-def _advance(curve, settings: FitSettings, steps, answer) -> tuple[bool, Any]:
-    """Run a curve's steps to their next request, `answer` sent in (None to start): (False,
-    the request) or (True, the row); an error row, never an exception, whatever went wrong."""
+def _advance(curve, settings: FitSettings, steps, got) -> tuple[bool, Any]:
+    """Run a curve's steps to their next request, `got` sent in (None starts them; an
+    exception is thrown in): (False, the request) or (True, the row); an error row, never an
+    exception, whatever went wrong."""
     file = str(curve.source)
     try:
-        return False, steps.send(answer)  # send(None) starts it
+        return False, resume(steps, got)
     except StopIteration as stop:
         return True, stop.value
     except AfmfitError as exc:
