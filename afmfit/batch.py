@@ -1,7 +1,7 @@
 """Batch fitting behind ``afmfit fit``: files, globs, folders and force maps -> one row per curve.
 
 :func:`fit_paths` expands the paths, loads every curve and fits them with
-:func:`afmfit.fitting.row.fit_many` (up to 16 curves together, their onset re-fits stacked;
+:func:`afmfit.fitting.many.fit_many` (up to 16 curves together, their onset re-fits stacked;
 each row the one :func:`~afmfit.fitting.row.fit_one` gives alone; settings:
 :class:`~afmfit.fitting.settings.FitSettings`), returning one plain dict per curve (SI
 units; keys: :mod:`afmfit.fitting.schema`). A file that cannot be read, or a curve that
@@ -27,8 +27,9 @@ from typing import Any, NamedTuple
 
 from . import __version__
 from .errors import AfmfitError
-from .fitting.row import BATCH_CURVES, fit_many, fit_one, refit_batch_size
+from .fitting.many import BATCH_CURVES, fit_many, refit_batch_size
 from .fitting.row import error_row as _error_row
+from .fitting.row import fit_one
 from .fitting.schema import STABLE_KEYS
 from .fitting.settings import FitSettings, parse_range
 from .parallel import one_blas_thread, pin_blas_threads, single_blas_thread_env
@@ -99,7 +100,7 @@ class _Range(NamedTuple):
 #: a file that streams (a force map through the fast JPK reader) with more curves than this
 #: is shared out as ranges of curves read where they are fitted: neither the client nor a
 #: worker holds more than one curve's arrays (a 12030-point map curve is ~0.8 MB), or the
-#: :func:`~afmfit.fitting.row.refit_batch_size` curves whose re-fits are stacked
+#: :func:`~afmfit.fitting.many.refit_batch_size` curves whose re-fits are stacked
 STREAM_MIN_CURVES = 32
 #: the most curves of one range task
 RANGE_CURVES = 64
@@ -107,7 +108,7 @@ RANGE_CURVES = 64
 
 def _work_group(args) -> list:
     """One task: consecutive items of the batch (files, loaded curves or ranges), their
-    curves fitted together (:func:`afmfit.fitting.row.fit_many`); per item its result (a
+    curves fitted together (:func:`afmfit.fitting.many.fit_many`); per item its result (a
     file's or a range's row list, a curve's row)."""
     items, settings, by_file = args
     if by_file:
@@ -143,7 +144,7 @@ def _unreadable(path, exc) -> str:
 
 def _fit_stream(path: str, curves, settings: FitSettings, first: int, last: int) -> list:
     """The rows of curves first..last-1 of `path` as `curves` yields them, fitted
-    :func:`~afmfit.fitting.row.refit_batch_size` at a time; from a curve the reader cannot
+    :func:`~afmfit.fitting.many.refit_batch_size` at a time; from a curve the reader cannot
     give on, error rows (one per curve, the reader's reason)."""
     rows: list[dict] = []
     chunk: list = []
@@ -221,7 +222,7 @@ def _work_file(args) -> list[dict]:
 
 def _work_files(paths: list, settings: FitSettings) -> list[list[dict]]:
     """Load files and fit their curves, the curves of small files together
-    (:func:`afmfit.fitting.row.fit_many`, at most BATCH_CURVES read ahead); a force map
+    (:func:`afmfit.fitting.many.fit_many`, at most BATCH_CURVES read ahead); a force map
     that streams is fitted as it is read. One row list per path, in order."""
     out: list[Any] = [None] * len(paths)
     pending: list[tuple[int, list, list]] = []  # (path index, its curves, its error rows)

@@ -15,7 +15,7 @@ Measured (wall clock, this machine; best of `--repeat` / `--batch-repeat` runs):
    ``--no-sensitivity``; and on `--n-jpk` copies of tests/data/fmt-jpk-fd_spot3-0192.jpk-force
    (Sneddon, t = 0, r = 5 um); plus the in-process per-curve time (one process, no start-up)
    of :func:`afmfit.batch.fit_one` (each curve alone, the baseline) and of
-   :func:`afmfit.fitting.row.fit_many` (the curves together, the same rows);
+   :func:`afmfit.fitting.many.fit_many` (the curves together, the same rows);
 3. loading and preparing the sample CSV, then the costs inside
    :func:`afmfit.fitting.fit_curve` (table model, onset free): full;
    without the onset sensitivity (``sensitivity_shifts=()``); without the Jacobian interval
@@ -26,7 +26,7 @@ Measured (wall clock, this machine; best of `--repeat` / `--batch-repeat` runs):
    --r 50e-9 --jobs N --json --quiet`` on `--n-ronly` copies of
    sample_curves/pdms_sharp_tip.csv, and the same with ``--no-sensitivity``; the in-process
    time per curve of :func:`afmfit.batch.fit_one` for it (each curve alone, the baseline)
-   and of :func:`afmfit.fitting.row.fit_many` (32 copies together, the same rows), and the
+   and of :func:`afmfit.fitting.many.fit_many` (32 copies together, the same rows), and the
    model calls and problem
    evaluations of its batched onset re-fits (independent of the load). ``--only-ronly`` runs
    only this and part 5.
@@ -138,13 +138,13 @@ def in_process(files, settings_kw, repeat) -> float:
 def in_process_pair(files, settings_kw, repeat, n_min: int = 1) -> tuple[float, float]:
     """Seconds per curve in this process (curves already loaded, repeated to at least
     `n_min`): each curve alone (:func:`afmfit.batch.fit_one`, the baseline) and the curves
-    together (:func:`afmfit.fitting.row.fit_many`, their re-fits stacked BATCH_CURVES at a
+    together (:func:`afmfit.fitting.many.fit_many`, their re-fits stacked BATCH_CURVES at a
     time), the two alternating, best of `repeat` each; the rows must be identical."""
     import json
 
     from afmfit import batch
     from afmfit.curves import load_curves
-    from afmfit.fitting import FitSettings, row
+    from afmfit.fitting import FitSettings, many
 
     curves = [c for f in files for c in load_curves(str(f))]
     curves = curves * max(1, -(-n_min // len(curves)))
@@ -154,7 +154,7 @@ def in_process_pair(files, settings_kw, repeat, n_min: int = 1) -> tuple[float, 
         return [batch.fit_one(c, settings) for c in curves]
 
     def together():
-        return row.fit_many(curves, settings)
+        return many.fit_many(curves, settings)
 
     a, b = alone(), together()
     bad = [r["error"] for r in a if r.get("error")]

@@ -1,7 +1,7 @@
 """Curves fitted together give the rows they give alone, to the last bit (issue 11: batches
 of curves in one vectorised fit).
 
-:func:`afmfit.fitting.row.fit_many` runs each curve's fit as steps and solves the onset-held
+:func:`afmfit.fitting.many.fit_many` runs each curve's fit as steps and solves the onset-held
 re-fits of the curves waiting at their sensitivity as one batch of the Gauss–Newton engine.
 A row must not depend on which other curves share its batch, so every check here is exact
 (``==`` on the JSON of the rows, NaN included), on the sample curves and the real files of
@@ -21,7 +21,7 @@ import pytest
 
 from afmfit import batch
 from afmfit.curves import load_curves
-from afmfit.fitting import FitSettings, refits, row
+from afmfit.fitting import FitSettings, many, models, refits, row, stacking
 from afmfit.fitting.engine import BATCH_POLICY, gauss_newton
 from afmfit.forcetable import analytic
 
@@ -63,16 +63,38 @@ def batch_sizes(monkeypatch):
     return sizes
 
 
+@pytest.fixture
+def stacked_fits(monkeypatch):
+    """The number of problems of each model call shared by several curves' fits."""
+    sizes: list[int] = []
+    real = stacking._stacked
+
+    def spy(probs, p):
+        evaluate = real(probs, p)
+
+        def counted(th, act):
+            sizes.append(int(np.sum(act)))
+            return evaluate(th, act)
+        return counted
+
+    monkeypatch.setattr(stacking, "_stacked", spy)
+    return sizes
+
+
 @pytest.mark.parametrize("name", list(SETTINGS))
-def test_curves_fitted_together_give_the_rows_they_give_alone(name, batch_sizes):
+def test_curves_fitted_together_give_the_rows_they_give_alone(name, batch_sizes,
+                                                              stacked_fits):
     settings = FitSettings(**SETTINGS[name]).with_table()
     curves = _curves()
     alone = [row.fit_one(c, settings) for c in curves]
     batch_sizes.clear()
+    assert not stacked_fits  # a curve alone shares nothing
     # the sample curves and the real files mixed, in reverse order, in batches of BATCH_CURVES
-    together = row.fit_many(curves[::-1], settings)[::-1]
+    together = many.fit_many(curves[::-1], settings)[::-1]
     if name != "t = 0":  # Sneddon's held re-fits are in closed form: no Gauss–Newton batch
         assert max(batch_sizes) >= 4, batch_sizes
+    # the Hertz, Sneddon and table fits of several curves shared model calls
+    assert max(stacked_fits) >= 4, stacked_fits
     assert sum(r["error"] is None for r in alone) >= len(curves) - 3
     assert _plain(together) == _plain(alone)
 
@@ -82,7 +104,7 @@ def test_a_curve_in_a_batch_of_its_copies_keeps_its_row(batch_sizes):
     settings = FitSettings(r=50e-9).with_table()
     c = load_curves(str(ROOT / "sample_curves" / "pdms_sharp_tip.csv"))[0]
     alone = row.fit_one(c, settings)
-    rows = row.fit_many([c] * 20, settings)
+    rows = many.fit_many([c] * 20, settings)
     assert sorted(batch_sizes)[-2:] == [4, 16]  # 20 curves: a batch of 16, one of 4
     assert _plain(rows) == _plain([alone] * 20)
 
@@ -97,10 +119,9 @@ def _requests(settings):
         return real(reqs)
 
     mp = pytest.MonkeyPatch()
-    mp.setattr(row, "held_refits_many", spy, raising=False)
     mp.setattr(refits, "held_refits_many", spy)
     try:
-        row.fit_many(_curves(), settings)
+        many.fit_many(_curves(), settings)
     finally:
         mp.undo()
     return got
@@ -186,7 +207,7 @@ def test_files_fitted_in_groups_keep_their_rows_and_a_bad_file_its_own(tmp_path)
         assert _plain(rows) == _plain([row.fit_one(c, settings) for c in load_curves(p)])
 
 
-@pytest.mark.parametrize("kw, size", [(dict(r=10e-6), row.BATCH_CURVES),
+@pytest.mark.parametrize("kw, size", [(dict(r=10e-6), many.BATCH_CURVES),
                                       (dict(r=10e-6, t=0.0), 1),
                                       (dict(r=10e-6, sensitivity=False), 1)])
 def test_a_streamed_map_is_held_only_as_many_curves_as_can_share_a_batch(kw, size,
@@ -224,7 +245,7 @@ def test_a_re_fit_that_raises_costs_only_its_own_curve_its_sensitivity(monkeypat
         return real(d, *a, **k)
 
     monkeypatch.setattr(refits, "_refit_plan", faulty)
-    together = row.fit_many(curves, settings)
+    together = many.fit_many(curves, settings)
     alone = [row.fit_one(c, settings) for c in curves]
     assert _plain(together) == _plain(alone)
     hit = together[2]
@@ -232,3 +253,88 @@ def test_a_re_fit_that_raises_costs_only_its_own_curve_its_sensitivity(monkeypat
     assert "a bug in the re-fits" in hit["errors"]["sensitivity"]
     assert all("sensitivity" not in (r["errors"] or {}) for i, r in enumerate(together)
                if i != 2)
+
+
+def _stack_of(fn_alone, problems):
+    """(F, dF/dδ, parts) of `problems` ((δ, params) pairs) stacked, and alone, concatenated."""
+    outs = [fn_alone(d, p) for d, p in problems]
+    F = np.concatenate([o[0] for o in outs])
+    Fd = np.concatenate([o[1] for o in outs])
+    parts = {k: np.concatenate([o[2][k] for o in outs]) for k in outs[0][2]}
+    return F, Fd, parts
+
+
+@pytest.mark.parametrize("which", ["table", "hertz", "sneddon"])
+def test_a_stacked_model_call_gives_each_problem_what_a_call_alone_gives(which):
+    """ContactModel.stacked_grad against one contact_grad per problem, bitwise: the table at
+    tau inside its grid, below it, above it (membrane asymptote) and at t = 0; Hertz and
+    Sneddon (elementwise in E and r)."""
+    rng = np.random.default_rng(7)
+    if which == "table":
+        from afmfit.forcetable import load_table
+
+        model = models.TableModel(load_table())
+        names, fixed = ["E", "t"], {"r": 1e-6, "nu": 0.5, "contact": "frictionless"}
+        E = 10 ** rng.uniform(2, 6, 8)
+        tau = np.array([3e-5, 1e-4, 0.01, 0.3, 5.0, 200.0, 3e3, 0.0])  # t = tau r E*
+        t = tau * 1e-6 * E / 0.75
+        params = {"E": E, "t": t}
+    else:
+        model = models.get_model(which)
+        names, fixed = ["E", "r"], {"nu": 0.45}
+        params = {"E": 10 ** rng.uniform(2, 6, 8), "r": 10 ** rng.uniform(-7, -5, 8)}
+    sizes = rng.integers(0, 60, 8)
+    depth = params.get("r", np.full(8, fixed.get("r", 1.0)))
+    dls = [np.sort(rng.uniform(1e-4, 0.45, n))[::-1] * depth[k] for k, n in enumerate(sizes)]
+    got = model.stacked_grad(np.concatenate(dls), sizes, names, params, fixed)
+    want = _stack_of(lambda d, k: model.contact_grad(
+        d, tuple(names), **{n: float(params[n][k]) for n in names}, **fixed),
+        [(d, k) for k, d in enumerate(dls)])
+    assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+    for n in names:
+        assert np.array_equal(got[2][n], want[2][n], equal_nan=True), n
+
+
+def test_fits_that_cannot_share_a_model_call_are_solved_each_alone(monkeypatch):
+    """A stacked call that raises (here: one curve's fit beyond the table's depth is asked
+    for) is evaluated problem by problem: every answer is still the one alone."""
+    from afmfit.fitting.engine import FitRequest
+
+    settings = FitSettings(r=10e-6).with_table()
+    reqs: list = []
+    real = stacking.solve_fit_requests
+
+    def spy(rs):
+        reqs.extend(r for r in rs if isinstance(r, FitRequest))
+        return real(rs)
+
+    monkeypatch.setattr(stacking, "solve_fit_requests", spy)
+    many.fit_many(_curves(), settings)
+    monkeypatch.undo()
+    table_reqs = [r for r in reqs if isinstance(r.prob.model, models.TableModel)]
+    assert len(table_reqs) >= 6
+    bad = table_reqs[0].prob
+    huge = FitRequest(bad, table_reqs[0].theta0, table_reqs[0].lb, table_reqs[0].ub,
+                      table_reqs[0].tol, table_reqs[0].max_iter)
+    # a contact point far below the data: depths beyond the table for this problem only
+    th = huge.theta0.copy()
+    th[-1] = th[-1] + 50.0
+    huge = huge._replace(theta0=th, ub=np.maximum(huge.ub, th + 1))
+    mixed = [huge, *table_reqs[1:8]]
+    alone = [rq.solve() for rq in mixed]
+    assert alone[0] is None and sum(a is not None for a in alone) >= 4
+    raised = []
+    real_grad = models.TableModel.stacked_grad
+
+    def recording(self, *a, **k):
+        try:
+            return real_grad(self, *a, **k)
+        except Exception as exc:
+            raised.append(exc)
+            raise
+
+    monkeypatch.setattr(models.TableModel, "stacked_grad", recording)
+    got = stacking.solve_fit_requests(mixed)
+    assert raised  # the stacked call failed, and the fits were evaluated one by one
+    for a, b in zip(got, alone, strict=True):
+        assert (a is None and b is None) or np.array_equal(a, b)

@@ -17,8 +17,9 @@ from afmfit.forcetable import TIP
 from .data import CurveLike, _as_prepared, _data, _retract_of
 from .modelfit import ModelFit, fit_model
 from .models import as_force_model
-from .refits import RefitRequest, _held_refit, _log_set, answer_alone
+from .refits import RefitRequest, _held_refit, _log_set
 from .start import _noise_depth
+from .steps import answer_alone
 
 #: pull-off force, as a fraction of the maximum indentation force, above which we warn
 ADHESION_WARN_FRACTION = 0.10

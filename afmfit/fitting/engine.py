@@ -18,6 +18,8 @@ import numpy as np
 
 from afmfit.errors import AfmfitError
 
+from .steps import answer_alone
+
 #: largest Gauss-Newton step of the batched re-fits in θ (log parameters: e-folds)
 _MAX_STEP = 4.0
 #: residual returned for parameter values outside the model's range (see :func:`solve`)
@@ -417,6 +419,24 @@ def _least_squares(prob, x0, free, lb, ub, max_nfev, tol):
     return res
 
 
+class FitRequest(NamedTuple):
+    """One warm-started Gauss–Newton fit (:func:`gauss_newton_one`'s arguments), as a fit
+    written as steps hands it over (:func:`solve_steps`): the fits of many curves are then
+    solved as one batch (:func:`afmfit.fitting.stacking.solve_fit_requests`)."""
+
+    prob: Any
+    theta0: np.ndarray
+    lb: np.ndarray
+    ub: np.ndarray
+    tol: float
+    max_iter: int
+
+    def solve(self):
+        """θ, or None (as :func:`gauss_newton_one`), of this fit alone."""
+        return gauss_newton_one(self.prob, self.theta0, self.lb, self.ub, tol=self.tol,
+                                max_iter=self.max_iter)
+
+
 def solve(prob, theta0, lb, ub, hold=(), max_nfev=None, tol=1e-10):
     """Minimise `prob`'s residuals over the components of θ not in `hold`, within [lb, ub].
 
@@ -441,6 +461,12 @@ def solve(prob, theta0, lb, ub, hold=(), max_nfev=None, tol=1e-10):
         ``(theta, cost, result)``: cost ``½ rᵀr``; `result` has ``success`` and ``message``
         (None when nothing was free).
     """
+    return answer_alone(solve_steps(prob, theta0, lb, ub, hold, max_nfev, tol))
+
+
+def solve_steps(prob, theta0, lb, ub, hold=(), max_nfev=None, tol=1e-10):
+    """:func:`solve` as steps (:mod:`afmfit.fitting.steps`): yields its Gauss–Newton fit as
+    a :class:`FitRequest`, returns ``(theta, cost, result)``."""
     theta0 = np.asarray(theta0, dtype=float)
     free = np.array([i not in hold for i in range(theta0.size)])
     if not np.any(free):
@@ -452,7 +478,7 @@ def solve(prob, theta0, lb, ub, hold=(), max_nfev=None, tol=1e-10):
         # analytic gradient: Gauss-Newton first (one model call per iteration); θ to 1e-7
         # (E to 1e-7 relative, the contact to 1e-7 of the z range) is far below the
         # statistical errors; the contact point makes convergence only linear
-        th = gauss_newton_one(prob, x0, lb, ub, tol=max(tol, 1e-7), max_iter=60)
+        th = yield FitRequest(prob, x0, lb, ub, max(tol, 1e-7), 60)
         if th is not None:
             r = prob.resid(th)
             return th, 0.5 * float(r @ r), _Solved(True, "Gauss-Newton converged")

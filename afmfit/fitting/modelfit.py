@@ -25,6 +25,7 @@ from .start import (
     grid_candidates,
     grid_cannot_improve,
 )
+from .steps import answer_alone
 
 INTERVAL_METHODS = ("jacobian", "profile")
 
@@ -167,13 +168,14 @@ class _Setup:
 
 
 def _first_solve(st: _Setup, prob: _Problem, lb, ub, z0_start):
-    """The fit on the first window: quick start, else the grid of contact points."""
+    """The fit on the first window: quick start, else the grid of contact points. Steps."""
     extra = [st.start_contact_m] if st.start_contact_m is not None else []
     cands = None
     if prob.contact_free and st.n_grid > 1:
         # Hertz at the scan's contact point, on this window: the bar for "good"
         rss_h = float(_hertz_profile(prob.z, prob.f, np.array([st.z0h]))[0][0])
-        quick = _quick_start(prob, st.values0, extra[0] if extra else z0_start, lb, ub, rss_h)
+        quick = yield from _quick_start(prob, st.values0, extra[0] if extra else z0_start, lb,
+                                        ub, rss_h)
         if quick is not None:  # the quick start is already the full fit on this window
             theta, res, good, rss = quick
             if good:
@@ -182,12 +184,13 @@ def _first_solve(st: _Setup, prob: _Problem, lb, ub, z0_start):
             if grid_cannot_improve(prob, st.values0, cands, rss):
                 return theta, res
     theta = _start(prob, st.values0, z0_start, lb, ub, st.d, st.n_grid, extra, cands)
-    return _solve(st, prob, theta, lb, ub)
+    return (yield from _solve(st, prob, theta, lb, ub))
 
 
 def _solve(st: _Setup, prob: _Problem, theta, lb, ub):
+    """The fit from `theta`: (θ, solver result). Steps."""
     try:
-        theta, _cost, res = prob.solve(theta, lb, ub)
+        theta, _cost, res = yield from prob.solve_steps(theta, lb, ub)
     except _NonFinite as exc:
         raise InputError(f"{st.d.label}: {exc}") from None
     return theta, res
@@ -195,16 +198,17 @@ def _solve(st: _Setup, prob: _Problem, theta, lb, ub):
 
 def _fit_windows(st: _Setup, z0_start: float):
     """Fit, re-select the window around the fitted contact, re-fit, until the window is
-    stable (at most 4 times). Returns (prob, θ, lb, ub, solver result)."""
+    stable (at most 4 times). Returns (prob, θ, lb, ub, solver result). Steps."""
     keep = st.select(z0_start)
     prev = None
     for _iteration in range(4):
         prob = st.problem(keep, z0_start)
         lb, ub = _bounds(prob, st.values0, st.bounds, prob.z)
         if prev is None:
-            theta, res = _first_solve(st, prob, lb, ub, z0_start)
+            theta, res = yield from _first_solve(st, prob, lb, ub, z0_start)
         else:
-            theta, res = _solve(st, prob, np.clip(prob.to_theta(*prev), lb, ub), lb, ub)
+            theta, res = yield from _solve(st, prob, np.clip(prob.to_theta(*prev), lb, ub),
+                                           lb, ub)
         prev = prob.from_theta(theta)
         new_keep = st.select(prev[1])
         if np.array_equal(new_keep, keep):
@@ -279,6 +283,7 @@ def fit_model(
     level: float = 0.95,
     n_grid: int = 9,
     start_contact_m: float | None = None,
+    as_steps: bool = False,
 ) -> ModelFit:
     """Least-squares fit of ``F = model(z0 − z, **params, **fixed)`` with a free contact z0.
 
@@ -317,6 +322,10 @@ def fit_model(
         Starting contact points of the grid (1: the Hertz scan's only).
     start_contact_m : float, optional
         A first guess of the contact point added to the automatic ones [m].
+    as_steps : bool
+        Return the fit as steps instead (:mod:`afmfit.fitting.steps`): a generator that
+        yields its Gauss–Newton fits (:class:`~afmfit.fitting.engine.FitRequest`) and
+        returns the ModelFit, so that the fits of many curves are solved as one batch.
 
     Returns
     -------
@@ -327,10 +336,22 @@ def fit_model(
     InputError
         Bad arguments, too few points in the window, a model that cannot be evaluated.
     """
+    steps = _fit_model_steps(data, model, params, fixed, dict(
+        contact_point_m=contact_point_m, delta_max=delta_max, delta_min=delta_min,
+        precontact_m=precontact_m, log_params=log_params, bounds=bounds, interval=interval,
+        profile_param=profile_param, level=level, n_grid=n_grid,
+        start_contact_m=start_contact_m))
+    return steps if as_steps else answer_alone(steps)
+
+
+def _fit_model_steps(data, model, params, fixed, kw):
+    contact_point_m, delta_max, delta_min = (kw["contact_point_m"], kw["delta_max"],
+                                             kw["delta_min"])
+    interval, profile_param, level = kw["interval"], kw["profile_param"], kw["level"]
     fixed = dict(fixed or {})
     names = _check_args(params, fixed, contact_point_m, interval, level)
     d = _data(data)
-    log_set = set(POSITIVE_PARAMS if log_params is None else log_params)
+    log_set = set(POSITIVE_PARAMS if kw["log_params"] is None else kw["log_params"])
     # starting contact point and amplitude from a global Hertz scan (not needed when the
     # contact is held and every initial value is given, e.g. the onset-sensitivity re-fits)
     if contact_point_m is None or any(params[n] is None for n in names):
@@ -342,8 +363,9 @@ def fit_model(
         if n in log_set and not values0[n] > 0:
             raise InputError(f"initial value of '{n}' must be > 0 (fitted in log space)")
     st = _Setup(d, model, names, fixed, log_set, values0, z0h, contact_point_m, delta_max,
-                delta_min, precontact_m, bounds, n_grid, start_contact_m)
-    prob, theta, lb, ub, res = _fit_windows(
+                delta_min, kw["precontact_m"], kw["bounds"], kw["n_grid"],
+                kw["start_contact_m"])
+    prob, theta, lb, ub, res = yield from _fit_windows(
         st, float(contact_point_m) if contact_point_m is not None else z0h)
     return _result(st, prob, theta, lb, ub, res, interval, profile_param, level)
 

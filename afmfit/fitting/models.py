@@ -16,6 +16,10 @@ import numpy as np
 from afmfit import reference
 from afmfit.errors import InputError
 from afmfit.forcetable import TIP, ForceTable, sneddon_log_ratio
+from afmfit.forcetable.analytic import _SNEDDON_X
+
+#: the largest δ/r of the Sneddon spline (beyond it, the exact inversion)
+_SNEDDON_X_MAX = _SNEDDON_X[1]
 
 __all__ = [
     "ForceModel",
@@ -101,6 +105,18 @@ class ContactModel:
     example: Mapping[str, Any] = {}
     array_params = True
     amplitude: str | None = None
+
+    def stacked_grad(self, delta, sizes, wrt, params, fixed) -> Gradient | None:
+        """:meth:`contact_grad` of K problems whose depths are stacked (`sizes` points each),
+        each with its own `params` (name -> array of K): the same numbers as K calls, to the
+        last bit, or None when this model cannot promise that (then the problems are
+        evaluated one by one). Models whose arithmetic is elementwise in their parameters
+        (Hertz, Sneddon) give each point its problem's values."""
+        return None
+
+    def _stacked_elementwise(self, delta, sizes, wrt, params, fixed) -> Gradient:
+        per_point = {n: np.repeat(np.asarray(v, dtype=float), sizes) for n, v in params.items()}
+        return self.contact_grad(delta, tuple(wrt), **per_point, **fixed)
 
     def contact_force(self, delta, **params) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -189,6 +205,10 @@ class HertzModel(ContactModel):
         _no_tension("Hertz", t)
         return TIP.small_depth_force(delta, _e_star(E, nu), r)
 
+    # C E* r^(2-n) δ^n and its derivatives: elementwise in E and r, each point's value the
+    # one a call with that problem's scalars gives
+    stacked_grad = ContactModel._stacked_elementwise
+
     def contact_grad(self, delta, wrt=("E",), r=None, E=None, nu=0.5, t=0.0):
         F = self.contact_force(delta, r, E, nu, t)
         parts = {}
@@ -237,6 +257,14 @@ class SneddonModel(ContactModel):
 
     def contact_force(self, delta, r, E, nu=0.5, t=0.0):
         return self._fast(delta, r, E, nu, t)[0]
+
+    def stacked_grad(self, delta, sizes, wrt, params, fixed):
+        # elementwise in E and r, but beyond the spline (δ > r) sneddon_log_ratio solves the
+        # exact inversion, whose slow fallback is not promised point by point
+        if np.any(np.asarray(delta) > _SNEDDON_X_MAX * np.repeat(
+                np.asarray(params.get("r", fixed.get("r")), dtype=float), sizes)):
+            return None
+        return self._stacked_elementwise(delta, sizes, wrt, params, fixed)
 
     def contact_grad(self, delta, wrt=("E",), r=None, E=None, nu=0.5, t=0.0):
         # F = E* r² g(δ/r): ∂F/∂r = 2F/r − (δ/r) dF/dδ
@@ -313,6 +341,14 @@ class TableModel(ContactModel):
 
     def contact_grad(self, delta, wrt=("E",), **params):
         return self.table.force_grad(delta, wrt=wrt, **params)
+
+    def stacked_grad(self, delta, sizes, wrt, params, fixed):
+        from afmfit.forcetable.stacked import force_grad_stacked
+
+        kw = {**fixed, **params}
+        return force_grad_stacked(self.table, delta, sizes, kw["r"], kw["E"], kw["t"],
+                                  kw.get("nu", 0.5), kw.get("contact", "frictionless"),
+                                  wrt=wrt)
 
 
 class CallableModel(ContactModel):

@@ -18,10 +18,10 @@ from afmfit.errors import AfmfitError, InputError
 from afmfit.fitting import data as curvedata
 from afmfit.fitting import diagnostics, fits, modelfit, models
 from afmfit.fitting.quality import _contact_residuals, fit_quality, residual_stats
-from afmfit.fitting.refits import answer_alone
 from afmfit.fitting.result import FitResult
 from afmfit.fitting.schema import PARAM_KEY
 from afmfit.fitting.stages import StageFailed, bound_message, on_lower, run_stage, run_stage_steps
+from afmfit.fitting.steps import answer_alone
 from afmfit.forcetable import TIP
 
 __all__ = ["fit_curve"]
@@ -98,7 +98,7 @@ def fit_curve(
         Return the fit as steps instead: a generator that yields its onset-held re-fits
         (:class:`~afmfit.fitting.refits.RefitRequest`, sent back their answer) and returns
         the FitResult, so that the re-fits of many curves are solved as one batch
-        (:func:`afmfit.fitting.row.fit_many`).
+        (:func:`afmfit.fitting.many.fit_many`).
 
     Returns
     -------
@@ -218,9 +218,11 @@ def _fit_curve(data, *, r, nu, solve_for, model, model_name, model_kwargs, E, t,
                powerlaw_delta_max, sensitivity_shifts, sensitivity_shift_m, retract,
                spring_constant, errors=errors)
     try:
-        for step in (_onset, _references, _main_fit, _power_law):
-            step(run)
-        yield from _sensitivity(run)  # pauses at its re-fits (see fit_curve's as_steps)
+        _onset(run)
+        yield from _references(run)  # these pause at their fits (see fit_curve's as_steps)
+        yield from _main_fit(run)
+        _power_law(run)
+        yield from _sensitivity(run)  # and this at its re-fits
         for step in (_apparent_E, _adhesion, _quality):
             step(run)
     except StageFailed as exc:
@@ -248,12 +250,12 @@ def _onset(run: _Run) -> None:
     run.contact_kw = contact_kw
 
 
-def _references(run: _Run) -> None:
+def _references(run: _Run):
     """The t = 0 references: Hertz (what nanite / JPK DP report), Sneddon (the t = 0
-    answer; required when it is the model)."""
+    answer; required when it is the model). Steps: yields their fits."""
     prepared, r, nu, kw = run.d.prepared, run.r, run.nu, run.contact_kw
-    hz = run_stage(run.errors, "hertz", lambda: fits.hertz_E_Pa(
-        prepared, r, nu, delta_max=run.delta_max, **kw))
+    hz = yield from run_stage_steps(run.errors, "hertz", fits.hertz_E_Pa(
+        prepared, r, nu, delta_max=run.delta_max, as_steps=True, **kw))
     sn_start, start_contact = None, None
     if hz is not None:
         run.update(hertz_E_Pa=hz.values["E"])
@@ -262,9 +264,9 @@ def _references(run: _Run) -> None:
                                     models.hertz_model(depth, r, hz.values["E"], nu), depth,
                                     steps=1)
         start_contact = hz.contact_point_m
-    sn = run_stage(run.errors, "sneddon", lambda: fits.sneddon_E_Pa(
+    sn = yield from run_stage_steps(run.errors, "sneddon", fits.sneddon_E_Pa(
         prepared, r, nu, delta_max=run.delta_max, start_contact_m=start_contact,
-        start_E=sn_start, **kw), required=_sneddon_is_main(run))
+        start_E=sn_start, as_steps=True, **kw), required=_sneddon_is_main(run))
     if sn is not None:
         run.update(sneddon_E_Pa=sn.values["E"], sneddon_interval_E_Pa=list(sn.intervals["E"]),
                    sneddon_se_E_Pa=sn.se["E"], sneddon_rms_N=sn.rms_N,
@@ -296,20 +298,21 @@ def _held_and_start(run: _Run) -> tuple[dict, dict, float | None]:
     return fixed, start, ref.contact_point_m if ref is not None else None
 
 
-def _main_fit(run: _Run) -> None:
-    """The asked-for fit, its intervals, and what a bound it ran to says."""
+def _main_fit(run: _Run):
+    """The asked-for fit, its intervals, and what a bound it ran to says. Steps: yields
+    its fits."""
     fixed, start, start_contact = _held_and_start(run)
     solve_for = run.solve_for
 
     def main_fit():
         if _sneddon_is_main(run) and run.interval != "profile":
             return run.sn
-        return modelfit.fit_model(run.d.prepared, run.model, start, fixed,
-                               delta_max=run.delta_max, interval=run.interval,
-                               level=run.level, start_contact_m=start_contact,
-                               **run.contact_kw)
+        return (yield from modelfit.fit_model(
+            run.d.prepared, run.model, start, fixed, delta_max=run.delta_max,
+            interval=run.interval, level=run.level, start_contact_m=start_contact,
+            as_steps=True, **run.contact_kw))
 
-    main = run_stage(run.errors, "model", main_fit, required=True)
+    main = yield from run_stage_steps(run.errors, "model", main_fit(), required=True)
     run.main, run.fixed = main, fixed
     if main.interval_error:
         run.errors["intervals"] = main.interval_error

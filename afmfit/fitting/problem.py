@@ -192,6 +192,11 @@ class _Problem:
         """Minimise over the components not in `hold`: :func:`engine.solve`."""
         return engine.solve(self, theta0, lb, ub, hold=hold, max_nfev=max_nfev, tol=tol)
 
+    def solve_steps(self, theta0, lb, ub, hold=(), max_nfev=None, tol=1e-10):
+        """:meth:`solve` as steps (:func:`engine.solve_steps`)."""
+        return engine.solve_steps(self, theta0, lb, ub, hold=hold, max_nfev=max_nfev,
+                                  tol=tol)
+
 
 def is_contact_law(model) -> bool:
     """Whether `model` gives zero force and derivatives out of contact through

@@ -3,7 +3,6 @@ a curve at once through the batched Gauss–Newton engine."""
 
 from __future__ import annotations
 
-from collections.abc import Generator
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -169,36 +168,6 @@ class RefitRequest(NamedTuple):
         """The re-fits of this curve alone."""
         return _held_refits_batched(self.d, self.model, self.start, self.fixed, self.z0,
                                     self.shifts_m, **self.kw)
-
-
-def answer_alone(steps: Generator[RefitRequest, Any, Any]) -> Any:
-    """Run a fit written as steps (a generator yielding :class:`RefitRequest`), each request
-    solved for its curve alone; returns what the generator returns. A request whose solving
-    raises has the exception thrown into the steps where they paused, as if raised there
-    (the stage around it records it)."""
-    try:
-        got = None
-        while True:
-            req = resume(steps, got)
-            got = answer(req)
-    except StopIteration as stop:
-        return stop.value
-
-
-def answer(req: RefitRequest) -> np.ndarray | None | Exception:
-    """``req.solve()``, or the exception it raised."""
-    try:
-        return req.solve()
-    except Exception as exc:  # noqa: BLE001 - handed back to the curve's own stage
-        return exc
-
-
-def resume(steps: Generator, got):
-    """Send `got` into paused steps (None starts them), or throw it in if it is an
-    exception; returns their next request (StopIteration: their result)."""
-    if isinstance(got, Exception):
-        return steps.throw(got)
-    return steps.send(got)
 
 
 class _Plan(NamedTuple):

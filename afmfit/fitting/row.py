@@ -18,15 +18,14 @@ from afmfit import __version__
 from afmfit.errors import AfmfitError, InputError
 from afmfit.fitting import diagnostics, fits, intervals, models, pipeline, problem
 from afmfit.fitting.quality import fit_quality
-from afmfit.fitting.refits import RefitRequest, resume
+from afmfit.fitting.refits import RefitRequest
 from afmfit.fitting.result import FitResult, _jsonable
 from afmfit.fitting.schema import ADHESION_KEYS, PARAM_KEY, STABLE_KEYS
 from afmfit.fitting.settings import FitSettings, Resolved
 from afmfit.fitting.stages import run_stage, run_stage_steps
 from afmfit.forcetable import TIP
 
-__all__ = ["BATCH_CURVES", "UNDETERMINED_FACTOR", "error_row", "fit_many", "fit_one",
-           "refit_batch_size"]
+__all__ = ["UNDETERMINED_FACTOR", "error_row", "fit_one"]
 
 #: an interval wider than this factor (high/low) means "not determined"
 UNDETERMINED_FACTOR = 10.0
@@ -82,107 +81,9 @@ def fit_one(curve, settings: FitSettings) -> dict[str, Any]:
         The row (JSON-plain, SI); an error row when the curve cannot be fitted, never an
         exception, whatever went wrong.
     """
+    from afmfit.fitting.many import fit_many
+
     return fit_many([curve], settings)[0]
-
-
-#: curves whose onset-held re-fits :func:`fit_many` solves as one batch at most
-BATCH_CURVES = 16
-
-
-def refit_batch_size(settings: FitSettings) -> int:
-    """How many curves are worth holding for one :func:`fit_many` batch: BATCH_CURVES when
-    their onset-held re-fits go through the Gauss–Newton engine, 1 when there is nothing to
-    stack (no sensitivity; t = 0 with Sneddon or Hertz, whose re-fits are in closed form), so
-    that a streamed force map is not held BATCH_CURVES curves at a time for nothing. Rows
-    are the same either way."""
-    if not settings.sensitivity or (settings.t == 0 and settings.model in (None, "sneddon",
-                                                                             "hertz")):
-        return 1
-    return BATCH_CURVES
-
-
-def fit_many(curves, settings: FitSettings) -> list[dict[str, Any]]:
-    """Fit loaded curves with the batch settings, their onset-held re-fits stacked.
-
-    Each curve's fit runs as steps up to its onset sensitivity; the re-fits of the curves
-    waiting there (up to :data:`BATCH_CURVES` of them) are solved as one batch of the
-    Gauss–Newton engine (:func:`afmfit.fitting.refits.held_refits_many`), which pays the
-    per-call overhead of the model once for all of them. Each row is the one :func:`fit_one`
-    gives for its curve alone, to the last bit (tests/test_batched_fits.py): every problem
-    of the batch is computed from its own points and parameters only.
-
-    Parameters
-    ----------
-    curves : sequence of afmfit.curves.Curve
-    settings : FitSettings
-        Checked, with the table resolved (:meth:`FitSettings.with_table`).
-
-    Returns
-    -------
-    list of dict
-        One row per curve, in order (error rows for the curves that cannot be fitted).
-    """
-    import numpy as np
-
-    from afmfit.fitting.refits import answer, held_refits_many
-
-    curves = list(curves)
-    rows: list[Any] = [None] * len(curves)
-    for lo in range(0, len(curves), BATCH_CURVES):
-        steps, answers = {}, {}  # curve index -> its steps; -> what to send them next
-        for i in range(lo, min(lo + BATCH_CURVES, len(curves))):
-            got = _steps_or_row(curves[i], settings)
-            if isinstance(got, dict):
-                rows[i] = got
-            else:
-                steps[i], answers[i] = got, None
-        while steps:
-            requests = {}
-            for i in list(steps):
-                with np.errstate(all="ignore"):
-                    done, got = _advance(curves[i], settings, steps[i], answers[i])
-                if done:
-                    rows[i] = got
-                    del steps[i]
-                else:
-                    requests[i] = got
-            if requests:
-                try:
-                    solved = held_refits_many(list(requests.values()))
-                except Exception:  # noqa: BLE001 - a bug there: each curve's own, alone
-                    solved = [answer(rq) for rq in requests.values()]
-                answers = dict(zip(requests, solved, strict=True))
-    return rows
-
-
-def _steps_or_row(curve, settings: FitSettings):
-    """The curve's fit as steps (a generator), or its error row (settings it cannot take)."""
-    file = str(curve.source)
-    row = base_row(settings, file, curve.index)
-    try:
-        how = settings.resolve(curve)
-    except AfmfitError as exc:
-        return error_row(settings, file, curve.index, str(exc), "settings")
-    return _fit_one(curve, settings, how, row)
-
-
-def _advance(curve, settings: FitSettings, steps, got) -> tuple[bool, Any]:
-    """Run a curve's steps to their next request, `got` sent in (None starts them; an
-    exception is thrown in): (False, the request) or (True, the row); an error row, never an
-    exception, whatever went wrong."""
-    file = str(curve.source)
-    try:
-        return False, resume(steps, got)
-    except StopIteration as stop:
-        return True, stop.value
-    except AfmfitError as exc:
-        return True, error_row(settings, file, curve.index, str(exc),
-                               getattr(exc, "stage", "fit"))
-    except Exception as exc:  # noqa: BLE001 - a bug must not cost the batch its other rows
-        return True, error_row(settings, file, curve.index,
-                               f"{curve.label}: an internal error stopped the fit "
-                               f"({str(exc)[:200] or 'no message'}); please report it with "
-                               "the file", "internal")
 
 
 @dataclass

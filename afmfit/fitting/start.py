@@ -159,7 +159,8 @@ QUICK_CHI2 = 1.5
 
 def _quick_start(prob: _Problem, values0, z0, lb, ub, rss_hertz):
     """One full fit from the best single guess of the contact point: (θ, result, good,
-    residual sum of squares [N²]), or None when it cannot be evaluated.
+    residual sum of squares [N²]), or None when it cannot be evaluated. Steps
+    (:mod:`afmfit.fitting.steps`): yields its solves.
 
     "Good": consistent with the noise (reduced chi-square <= :data:`QUICK_CHI2`), or at
     least as good as the global Hertz optimum `rss_hertz` (scan over every contact point).
@@ -175,7 +176,7 @@ def _quick_start(prob: _Problem, values0, z0, lb, ub, rss_hertz):
         if prob.grad is None:  # finite differences: a cheap sub-fit first pays off
             th0, _, _ = prob.solve(th0, lb, ub, hold=(j,),
                                    max_nfev=20 * max(len(prob.names), 1), tol=1e-6)
-        th, cost, res = prob.solve(th0, lb, ub)
+        th, cost, res = yield from prob.solve_steps(th0, lb, ub)
     except (_NonFinite, ValueError, FloatingPointError, InputError):
         return None
     if not np.isfinite(cost) or cost >= 0.5 * _PENALTY ** 2:
