@@ -27,12 +27,12 @@ from typing import Any, NamedTuple
 
 from . import __version__
 from .errors import AfmfitError
-from .fitting.many import BATCH_CURVES, fit_many, refit_batch_size
+from .fitting.many import BATCH_CURVES, curves_per_batch, fit_many
 from .fitting.row import error_row as _error_row
 from .fitting.row import fit_one
 from .fitting.schema import STABLE_KEYS
 from .fitting.settings import FitSettings, parse_range
-from .parallel import one_blas_thread, pin_blas_threads, single_blas_thread_env
+from .parallel import one_blas_thread, pin_loaded_blas_threads, single_blas_thread_env
 
 __all__ = ["STABLE_KEYS", "expand_paths", "fit_one", "fit_paths", "iter_fit_paths", "load_file",
            "parse_range"]
@@ -100,7 +100,7 @@ class _Range(NamedTuple):
 #: a file that streams (a force map through the fast JPK reader) with more curves than this
 #: is shared out as ranges of curves read where they are fitted: neither the client nor a
 #: worker holds more than one curve's arrays (a 12030-point map curve is ~0.8 MB), or the
-#: :func:`~afmfit.fitting.many.refit_batch_size` curves whose re-fits are stacked
+#: :func:`~afmfit.fitting.many.curves_per_batch` curves whose fits are stacked
 STREAM_MIN_CURVES = 32
 #: the most curves of one range task
 RANGE_CURVES = 64
@@ -144,11 +144,11 @@ def _unreadable(path, exc) -> str:
 
 def _fit_stream(path: str, curves, settings: FitSettings, first: int, last: int) -> list:
     """The rows of curves first..last-1 of `path` as `curves` yields them, fitted
-    :func:`~afmfit.fitting.many.refit_batch_size` at a time; from a curve the reader cannot
+    :func:`~afmfit.fitting.many.curves_per_batch` at a time; from a curve the reader cannot
     give on, error rows (one per curve, the reader's reason)."""
     rows: list[dict] = []
     chunk: list = []
-    size = refit_batch_size(settings)
+    size = curves_per_batch(settings)
     msg = None
     try:
         for c in curves:
@@ -248,7 +248,7 @@ def _work_files(paths: list, settings: FitSettings) -> list[list[dict]]:
                 out[j] = _fit_stream(path, curves, settings, 0, n)
                 continue
             pending.append((j, *_read_stream(path, curves, settings, 0, n)))
-        if sum(len(cs) for _, cs, _ in pending) >= refit_batch_size(settings):
+        if sum(len(cs) for _, cs, _ in pending) >= curves_per_batch(settings):
             flush()
     flush()
     return out
@@ -480,7 +480,7 @@ def _run(slots, tasks, settings, jrn, by_file, parallel, jobs, client, progress)
             size = 1 if ranged else max(1, min(BATCH_CURVES, len(tasks) // (8 * int(jobs))))
             groups = [tasks[g:g + size] for g in range(0, len(tasks), size)]
             with single_blas_thread_env(), ProcessPoolExecutor(
-                    max_workers=int(jobs), initializer=pin_blas_threads) as ex:
+                    max_workers=int(jobs), initializer=pin_loaded_blas_threads) as ex:
                 results = ex.map(_work_group, [([x for _, x, _ in grp], settings, by_file)
                                                for grp in groups])
                 for grp, res in zip(groups, results, strict=True):
@@ -492,8 +492,9 @@ def _run(slots, tasks, settings, jrn, by_file, parallel, jobs, client, progress)
                     yield from ready()
         else:
             with one_blas_thread():
-                for g in range(0, len(tasks), BATCH_CURVES):
-                    grp = tasks[g:g + BATCH_CURVES]
+                size = curves_per_batch(settings)
+                for g in range(0, len(tasks), size):
+                    grp = tasks[g:g + size]
                     res = _work_group(([x for _, x, _ in grp], settings, by_file))
                     for (i, x, unit), got in zip(grp, res, strict=True):
                         rows = rows_of(x, got)

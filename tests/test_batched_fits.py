@@ -209,12 +209,13 @@ def test_files_fitted_in_groups_keep_their_rows_and_a_bad_file_its_own(tmp_path)
 
 @pytest.mark.parametrize("kw, size", [(dict(r=10e-6), many.BATCH_CURVES),
                                       (dict(r=10e-6, t=0.0), 1),
-                                      (dict(r=10e-6, sensitivity=False), 1)])
+                                      (dict(r=10e-6, sensitivity=False), many.BATCH_CURVES)])
 def test_a_streamed_map_is_held_only_as_many_curves_as_can_share_a_batch(kw, size,
                                                                          monkeypatch):
-    """A streamed map's curves are read ahead only when their re-fits go through the
-    engine (t = 0: Sneddon's are in closed form; no sensitivity: none), so a map at t = 0
-    keeps one curve's arrays at a time; the rows are those of the curves alone."""
+    """A streamed map's curves are read ahead only when their fits go through the table
+    (t = 0: Sneddon's re-fits are in closed form and its shared calls save nothing), so a
+    map at t = 0 keeps one curve's arrays at a time; the rows are those of the curves
+    alone."""
     settings = FitSettings(**kw).with_table()
     curves = load_curves(str(DATA / "fmt-jpk-fd_map2x2_extracted.jpk-force-map")) * 5
     held = []
