@@ -410,15 +410,26 @@ def model_calls() -> tuple[int, dict]:
     real_single = engine.gauss_newton_single
     stages = {n for mod in (pipeline, row) for n in dir(mod) if n.startswith("_")}
 
+    def paused_chain() -> list[str]:
+        # fit_many solves the requests of a curve's steps while they are paused: the stage
+        # is then the innermost of the suspended generators (one curve: fit_one)
+        frame = sys._getframe()
+        while frame is not None and frame.f_code.co_name != "fit_many":
+            frame = frame.f_back
+        names: list[str] = []
+        for gen in (frame.f_locals.get("steps") or {}).values() if frame else ():
+            while gen is not None and hasattr(gen, "gi_code"):
+                names.append(gen.gi_code.co_name)
+                gen = gen.gi_yieldfrom
+        return names
+
     def stage_now() -> str:
-        # fit_many solves the curves' re-fits outside their steps: held_refits_many is the
-        # sensitivity's
         for f in reversed(traceback.extract_stack()):
             if f.name == "held_refits_many":
                 return "_sensitivity"
             if f.name in stages:
                 return f.name
-        return "other"
+        return next((n for n in reversed(paused_chain()) if n in stages), "other")
 
     def counted(evaluate, theta0, *args):
         key = "single" if np.shape(theta0)[0] == 1 else "batched"
