@@ -63,10 +63,17 @@ def batch_sizes(monkeypatch):
     return sizes
 
 
+class _Sizes(list):
+    def __init__(self):
+        super().__init__()
+        self.errors: list[Exception] = []
+
+
 @pytest.fixture
 def stacked_fits(monkeypatch):
-    """The number of problems of each model call shared by several curves' fits."""
-    sizes: list[int] = []
+    """The number of problems of each model call shared by several curves' fits (and, in
+    `.errors`, what a stacked batch raised other than a singular matrix)."""
+    sizes = _Sizes()
     real = stacking._stacked
 
     def spy(probs, p):
@@ -78,6 +85,18 @@ def stacked_fits(monkeypatch):
         return counted
 
     monkeypatch.setattr(stacking, "_stacked", spy)
+    real_gn = stacking.gauss_newton
+
+    def gn(*a, **k):  # a batch may fail on a singular matrix, never on a bug of its own
+        try:
+            return real_gn(*a, **k)
+        except np.linalg.LinAlgError:
+            raise
+        except Exception as exc:
+            sizes.errors.append(exc)  # the batch falls back to each alone: rows hide it
+            raise
+
+    monkeypatch.setattr(stacking, "gauss_newton", gn)
     return sizes
 
 
@@ -95,6 +114,7 @@ def test_curves_fitted_together_give_the_rows_they_give_alone(name, batch_sizes,
         assert max(batch_sizes) >= 4, batch_sizes
     # the Hertz, Sneddon and table fits of several curves shared model calls
     assert max(stacked_fits) >= 4, stacked_fits
+    assert not stacked_fits.errors
     assert sum(r["error"] is None for r in alone) >= len(curves) - 3
     assert _plain(together) == _plain(alone)
 
@@ -265,13 +285,18 @@ def _stack_of(fn_alone, problems):
     return F, Fd, parts
 
 
-@pytest.mark.parametrize("which", ["table", "hertz", "sneddon"])
+@pytest.mark.parametrize("which", ["table", "hertz", "sneddon", "hertz, r fixed",
+                                   "sneddon, r fixed"])
 def test_a_stacked_model_call_gives_each_problem_what_a_call_alone_gives(which):
     """ContactModel.stacked_grad against one contact_grad per problem, bitwise: the table at
     tau inside its grid, below it, above it (membrane asymptote) and at t = 0; Hertz and
-    Sneddon (elementwise in E and r)."""
+    Sneddon (elementwise in E and r), with r fitted or fixed."""
     rng = np.random.default_rng(7)
-    if which == "table":
+    if which.endswith("r fixed"):
+        model = models.get_model(which.split(",")[0])
+        names, fixed = ["E"], {"nu": 0.45, "r": 2e-6}
+        params = {"E": 10 ** rng.uniform(2, 6, 8)}
+    elif which == "table":
         from afmfit.forcetable import load_table
 
         model = models.TableModel(load_table())
@@ -288,6 +313,7 @@ def test_a_stacked_model_call_gives_each_problem_what_a_call_alone_gives(which):
     depth = params.get("r", np.full(8, fixed.get("r", 1.0)))
     dls = [np.sort(rng.uniform(1e-4, 0.45, n))[::-1] * depth[k] for k, n in enumerate(sizes)]
     got = model.stacked_grad(np.concatenate(dls), sizes, names, params, fixed)
+    assert got is not None
     want = _stack_of(lambda d, k: model.contact_grad(
         d, tuple(names), **{n: float(params[n][k]) for n in names}, **fixed),
         [(d, k) for k, d in enumerate(dls)])

@@ -261,8 +261,9 @@ class SneddonModel(ContactModel):
     def stacked_grad(self, delta, sizes, wrt, params, fixed):
         # elementwise in E and r, but beyond the spline (δ > r) sneddon_log_ratio solves the
         # exact inversion, whose slow fallback is not promised point by point
-        if np.any(np.asarray(delta) > _SNEDDON_X_MAX * np.repeat(
-                np.asarray(params.get("r", fixed.get("r")), dtype=float), sizes)):
+        r = np.broadcast_to(np.asarray(params.get("r", fixed.get("r")), dtype=float),
+                            np.shape(sizes))
+        if np.any(np.asarray(delta) > _SNEDDON_X_MAX * np.repeat(r, sizes)):
             return None
         return self._stacked_elementwise(delta, sizes, wrt, params, fixed)
 
