@@ -27,7 +27,7 @@ from typing import Any, NamedTuple
 
 from . import __version__
 from .errors import AfmfitError
-from .fitting.many import BATCH_CURVES, curves_per_batch, fit_many
+from .fitting.many import BATCH_CURVES, fit_many
 from .fitting.row import error_row as _error_row
 from .fitting.row import fit_one
 from .fitting.schema import STABLE_KEYS
@@ -100,7 +100,7 @@ class _Range(NamedTuple):
 #: a file that streams (a force map through the fast JPK reader) with more curves than this
 #: is shared out as ranges of curves read where they are fitted: neither the client nor a
 #: worker holds more than one curve's arrays (a 12030-point map curve is ~0.8 MB), or the
-#: :func:`~afmfit.fitting.many.curves_per_batch` curves whose fits are stacked
+#: the BATCH_CURVES curves whose fits are stacked (:func:`~afmfit.fitting.many.fit_many`)
 STREAM_MIN_CURVES = 32
 #: the most curves of one range task
 RANGE_CURVES = 64
@@ -144,16 +144,15 @@ def _unreadable(path, exc) -> str:
 
 def _fit_stream(path: str, curves, settings: FitSettings, first: int, last: int) -> list:
     """The rows of curves first..last-1 of `path` as `curves` yields them, fitted
-    :func:`~afmfit.fitting.many.curves_per_batch` at a time; from a curve the reader cannot
+    :data:`~afmfit.fitting.many.BATCH_CURVES` at a time; from a curve the reader cannot
     give on, error rows (one per curve, the reader's reason)."""
     rows: list[dict] = []
     chunk: list = []
-    size = curves_per_batch(settings)
     msg = None
     try:
         for c in curves:
             chunk.append(c)
-            if len(chunk) == size:
+            if len(chunk) == BATCH_CURVES:
                 rows += fit_many(chunk, settings)
                 chunk = []
     except AfmfitError as exc:
@@ -248,7 +247,7 @@ def _work_files(paths: list, settings: FitSettings) -> list[list[dict]]:
                 out[j] = _fit_stream(path, curves, settings, 0, n)
                 continue
             pending.append((j, *_read_stream(path, curves, settings, 0, n)))
-        if sum(len(cs) for _, cs, _ in pending) >= curves_per_batch(settings):
+        if sum(len(cs) for _, cs, _ in pending) >= BATCH_CURVES:
             flush()
     flush()
     return out
@@ -492,9 +491,8 @@ def _run(slots, tasks, settings, jrn, by_file, parallel, jobs, client, progress)
                     yield from ready()
         else:
             with one_blas_thread():
-                size = curves_per_batch(settings)
-                for g in range(0, len(tasks), size):
-                    grp = tasks[g:g + size]
+                for g in range(0, len(tasks), BATCH_CURVES):
+                    grp = tasks[g:g + BATCH_CURVES]
                     res = _work_group(([x for _, x, _ in grp], settings, by_file))
                     for (i, x, unit), got in zip(grp, res, strict=True):
                         rows = rows_of(x, got)

@@ -227,15 +227,10 @@ def test_files_fitted_in_groups_keep_their_rows_and_a_bad_file_its_own(tmp_path)
         assert _plain(rows) == _plain([row.fit_one(c, settings) for c in load_curves(p)])
 
 
-@pytest.mark.parametrize("kw, size", [(dict(r=10e-6), many.BATCH_CURVES),
-                                      (dict(r=10e-6, t=0.0), 1),
-                                      (dict(r=10e-6, sensitivity=False), many.BATCH_CURVES)])
-def test_a_streamed_map_is_held_only_as_many_curves_as_can_share_a_batch(kw, size,
-                                                                         monkeypatch):
-    """A streamed map's curves are read ahead only when their fits go through the table
-    (t = 0: Sneddon's re-fits are in closed form and its shared calls save nothing), so a
-    map at t = 0 keeps one curve's arrays at a time; the rows are those of the curves
-    alone."""
+@pytest.mark.parametrize("kw", [dict(r=10e-6), dict(r=10e-6, t=0.0)])
+def test_a_streamed_map_is_fitted_batch_by_batch_as_it_is_read(kw, monkeypatch):
+    """A streamed map's curves are held BATCH_CURVES at a time (a constant, whatever the
+    size of the map), fitted together, and the rows are those of the curves alone."""
     settings = FitSettings(**kw).with_table()
     curves = load_curves(str(DATA / "fmt-jpk-fd_map2x2_extracted.jpk-force-map")) * 5
     held = []
@@ -247,7 +242,7 @@ def test_a_streamed_map_is_held_only_as_many_curves_as_can_share_a_batch(kw, siz
 
     monkeypatch.setattr(batch, "fit_many", spy)
     rows = batch._fit_stream("map", iter(curves), settings, 0, len(curves))
-    assert max(held) == min(size, len(curves))
+    assert held == [many.BATCH_CURVES, len(curves) - many.BATCH_CURVES]
     assert _plain(rows) == _plain([row.fit_one(c, settings) for c in curves])
 
 

@@ -17,23 +17,11 @@ from afmfit.fitting.row import _fit_one, base_row, error_row
 from afmfit.fitting.settings import FitSettings
 from afmfit.fitting.steps import resume
 
-__all__ = ["BATCH_CURVES", "curves_per_batch", "fit_many"]
+__all__ = ["BATCH_CURVES", "fit_many"]
 
 
 #: curves whose onset-held re-fits :func:`fit_many` solves as one batch at most
 BATCH_CURVES = 16
-
-
-def curves_per_batch(settings: FitSettings) -> int:
-    """How many curves are worth holding for one :func:`fit_many` batch: BATCH_CURVES when
-    their fits go through the table (the main fit, its re-fits: shared model calls pay), 1
-    at t = 0 with Sneddon or Hertz (their re-fits are in closed form, and a shared Sneddon
-    call on long curves saves nothing: benchmarks/fit_speed.py part 2, spot3), so that a
-    streamed force map is not held BATCH_CURVES curves at a time for nothing. Rows are the
-    same either way."""
-    if settings.t == 0 and settings.model in (None, "sneddon", "hertz"):
-        return 1
-    return BATCH_CURVES
 
 
 def fit_many(curves, settings: FitSettings) -> list[dict[str, Any]]:
