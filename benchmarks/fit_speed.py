@@ -138,7 +138,7 @@ def in_process(files, settings_kw, repeat) -> float:
 def in_process_pair(files, settings_kw, repeat, n_min: int = 1) -> tuple[float, float]:
     """Seconds per curve in this process (curves already loaded, repeated to at least
     `n_min`): each curve alone (:func:`afmfit.batch.fit_one`, the baseline) and the curves
-    together (:func:`afmfit.fitting.many.fit_many`, their re-fits stacked BATCH_CURVES at a
+    together (:func:`afmfit.fitting.many.fit_many`, their fits stacked BATCH_CURVES at a
     time), the two alternating, best of `repeat` each; the rows must be identical."""
     import json
 
@@ -278,7 +278,7 @@ def main(argv=None) -> int:
                 f"{args.n_jpk / wj:.1f} curves/s; {n_err} errors")
             say("   in-process, one core, no start-up (best of "
                 f"{args.repeat}): each curve alone (batch.fit_one) -> the curves together "
-                "(fit_many, re-fits stacked 16 curves at a time; the same rows)")
+                "(fit_many, fits and re-fits stacked 16 curves at a time; the same rows)")
             files = sorted(sim.glob("*.csv"))[:32]
             s_tab, m_tab = in_process_pair(files, {"r": R, "t": t}, args.repeat)
             say(f"     table model ({len(files)} simulated curves): {1e3 * s_tab:.1f} -> "
