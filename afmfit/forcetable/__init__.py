@@ -62,6 +62,28 @@ def _hertz_unit(x, scale):
     return TIP.unit_small_depth_force(x, scale)
 
 
+def _force_and_parts(delta, x, S, Sx, L, Lt, Ld, r, E, E_star, t, wrt):
+    """(F, dF/ddelta, {p: dF/dp}) from Sneddon's ratio (S, dS/d ln x) and the table's
+    (ln R, d ln R/d ln tau, d ln R/d ln x) at x = delta/r: the last step of
+    :meth:`ForceTable.force_grad`, shared with :mod:`afmfit.forcetable.stacked` (r, E, E*,
+    t scalars or one per depth; the same operations either way)."""
+    F = _hertz_unit(x, E_star * r * r) * np.exp(S + L)
+    Lx = 1.5 + Sx + Ld
+    parts = {}
+    for p in wrt:
+        if p == "E":
+            parts[p] = F / E * (1.0 - Lt)
+        elif p == "t":
+            tt = np.asarray(t, dtype=float)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                parts[p] = np.where(tt > 0, F * Lt / tt, np.nan)
+        elif p == "r":
+            parts[p] = F / r * (2.0 - Lx - Lt)
+        else:
+            raise OutOfRangeError(f"force_grad: no derivative with respect to {p!r}")
+    return F, F * Lx / delta, parts
+
+
 def default_table_path() -> Path:
     """The force table ``fit`` and ``simulate --model table`` use when none is given.
 
@@ -469,21 +491,7 @@ class ForceTable:
         x = delta / r
         S, Sx = sneddon_log_ratio(x)
         L, Lt, Ld = self.log_ratio_grad(x, tau, nu, contact)
-        F = _hertz_unit(x, E_star * r * r) * np.exp(S + L)
-        Lx = 1.5 + Sx + Ld
-        parts = {}
-        for p in wrt:
-            if p == "E":
-                parts[p] = F / E * (1.0 - Lt)
-            elif p == "t":
-                tt = np.asarray(t, dtype=float)
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    parts[p] = np.where(tt > 0, F * Lt / tt, np.nan)
-            elif p == "r":
-                parts[p] = F / r * (2.0 - Lx - Lt)
-            else:
-                raise OutOfRangeError(f"force_grad: no derivative with respect to {p!r}")
-        return F, F * Lx / delta, parts
+        return _force_and_parts(delta, x, S, Sx, L, Lt, Ld, r, E, E_star, t, wrt)
 
     def describe(self) -> str:
         return (f"{self.path} (sha256 {self.content_hash[:12]}, tau in [{self.tau[0]:.3g}, "

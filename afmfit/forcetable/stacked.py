@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import OutOfRangeError
-from . import _hertz_unit
+from . import _force_and_parts
 from .analytic import sneddon_log_ratio
 
 __all__ = ["force_grad_stacked"]
@@ -48,18 +48,5 @@ def force_grad_stacked(table, delta, sizes, r, E, t, nu: float = 0.5,
             L[a:a + n], Lt[a:a + n], Ld[a:a + n] = table.log_ratio_grad(
                 x[a:a + n], float(tau_k[k]), nu, contact)
         a += n
-    F = _hertz_unit(x, E_star_p * r_p * r_p) * np.exp(S + L)
-    Lx = 1.5 + Sx + Ld
-    parts = {}
-    for p in wrt:
-        if p == "E":
-            parts[p] = F / E_p * (1.0 - Lt)
-        elif p == "t":
-            tt = np.repeat(t_k, sizes)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                parts[p] = np.where(tt > 0, F * Lt / tt, np.nan)
-        elif p == "r":
-            parts[p] = F / r_p * (2.0 - Lx - Lt)
-        else:
-            raise OutOfRangeError(f"force_grad: no derivative with respect to {p!r}")
-    return F, F * Lx / delta, parts
+    return _force_and_parts(delta, x, S, Sx, L, Lt, Ld, r_p, E_p, E_star_p,
+                            np.repeat(t_k, sizes), wrt)
