@@ -34,8 +34,8 @@ def pin_loaded_blas_threads() -> None:
     """One thread in the BLAS libraries already loaded in this process (numpy's, in a
     worker forked inside :func:`single_blas_thread_env`, which sizes any loaded later: a
     scipy imported by a fit reads *_NUM_THREADS=1 when it loads). What the ``--jobs``
-    workers run at start: 5 ms, where :func:`pin_blas_threads`' import of scipy.linalg
-    costs each worker ~0.18 s that a CSV fit never needs. Best effort."""
+    workers run at start, instead of :func:`pin_blas_threads`' import of scipy.linalg,
+    which a CSV fit never needs. Best effort."""
     try:
         from threadpoolctl import threadpool_limits
 
