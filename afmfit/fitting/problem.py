@@ -198,6 +198,19 @@ class _Problem:
                                   tol=tol)
 
 
+def share_key(model, names, logs, fixed, *extra):
+    """A hashable key under which problems can share one batch of the engine: the same
+    model, parameters, scaling kinds and fixed values (and `extra`); None when a fixed
+    value is not hashable (such a problem is solved alone)."""
+    try:
+        key = (model, tuple(names), tuple(bool(x) for x in logs),
+               tuple(sorted(fixed.items())), *extra)
+        hash(key)
+    except TypeError:
+        return None
+    return key
+
+
 def is_contact_law(model) -> bool:
     """Whether `model` gives zero force and derivatives out of contact through
     :class:`ContactModel`'s own ``force``/``grad`` (then only the contact part needs it)."""

@@ -12,7 +12,7 @@ from afmfit.errors import AfmfitError, InputError
 from .data import _Data, fit_window
 from .engine import BATCH_POLICY, _NonFinite, gauss_newton, gauss_newton_one
 from .models import as_force_model
-from .problem import POSITIVE_PARAMS, _bounds, _Problem, is_contact_law
+from .problem import POSITIVE_PARAMS, _bounds, _Problem, is_contact_law, share_key
 
 #: log parameters re-fitted on a linear scale by :func:`_held_refits_batched`
 LINEAR_REFIT = frozenset({"E", "E_star"})
@@ -56,12 +56,12 @@ class _Stacked:
         self.scale_rows = np.broadcast_to(np.asarray(scales, dtype=float),
                                           (self.K, len(names)))
         self.noise_rows = np.full(self.K, float(noise))
-        self.noise_pts = np.full(idx.size, float(noise))
         self.grad = model.contact_grad if contact else model.grad
         self._index()
 
     def _index(self) -> None:
         self.off = np.concatenate(([0], np.cumsum(self.sizes)))  # problem k: off[k]:off[k+1]
+        self.noise_pts = np.repeat(self.noise_rows, self.sizes)  # each point its problem's
         self._loc_all = np.repeat(np.arange(self.K), self.sizes)  # the problem of each point
         self._iu = np.triu_indices(len(self.names))  # H's upper triangle, after cost and g
 
@@ -74,7 +74,7 @@ class _Stacked:
         new.model, new.names, new.logs = first.model, first.names, first.logs
         new.fixed, new.grad = first.fixed, first.grad
         new.K = sum(p.K for p in parts)
-        for name in ("rest", "sizes", "fc", "dl", "noise_rows", "noise_pts"):
+        for name in ("rest", "sizes", "fc", "dl", "noise_rows"):
             setattr(new, name, np.concatenate([getattr(p, name) for p in parts]))
         new.scale_rows = np.concatenate([p.scale_rows for p in parts])
         new._index()
@@ -186,13 +186,7 @@ class _Plan(NamedTuple):
         parameters, scaling kinds and fixed values (hashable; None when a fixed value is
         not)."""
         st = self.stacked
-        try:
-            key = (st.model, st.grad.__name__, tuple(st.names), tuple(bool(x) for x in st.logs),
-                   tuple(sorted(st.fixed.items())))
-            hash(key)
-        except TypeError:
-            return None
-        return key
+        return share_key(st.model, st.names, st.logs, st.fixed, st.grad.__name__)
 
     def values(self, th, done) -> np.ndarray:
         out = np.where(self.logs, np.exp(np.clip(th, -700.0, 700.0)), th * self.scales)
@@ -282,8 +276,8 @@ def _solve_guarded(plans: list[_Plan]) -> list:
         return [got for pl in plans for got in _solve_guarded([pl])]
 
 
-#: the most problems solved as one batch by :func:`held_refits_many` (benchmarks/
-#: fit_speed.py part 4 measures the gain; beyond some hundred the per-point work dominates)
+#: about the most problems solved as one batch by :func:`held_refits_many`: a bound on one
+#: batch's arrays (the rows do not depend on it)
 MAX_BATCH_PROBLEMS = 256
 
 
@@ -316,17 +310,13 @@ def held_refits_many(requests: list[RefitRequest]) -> list[np.ndarray | None]:
         key = plan.key()
         groups.setdefault(key if key is not None else ("alone", i), []).append((i, plan))
     for members in groups.values():
-        chunk: list[tuple[int, _Plan]] = []
-        size = 0
-        for item in members + [None]:
-            if item is None or (chunk and size + item[1].theta.shape[0] > MAX_BATCH_PROBLEMS):
-                for (j, _), got in zip(chunk, _solve_guarded([pl for _, pl in chunk]),
-                                       strict=True):
-                    out[j] = got
-                chunk, size = [], 0
-            if item is not None:
-                chunk.append(item)
-                size += item[1].theta.shape[0]
+        # the plans of a group usually have the same number of shifts
+        per = max(1, MAX_BATCH_PROBLEMS // members[0][1].theta.shape[0])
+        for lo in range(0, len(members), per):
+            chunk = members[lo:lo + per]
+            for (j, _), got in zip(chunk, _solve_guarded([pl for _, pl in chunk]),
+                                   strict=True):
+                out[j] = got
     return out
 
 

@@ -19,6 +19,7 @@ import numpy as np
 from afmfit.errors import AfmfitError
 
 from .engine import FitRequest, _NonFinite, gauss_newton, single_policy
+from .problem import share_key
 from .steps import answer
 
 __all__ = ["solve_fit_requests"]
@@ -81,13 +82,7 @@ def _share_key(prob):
     the same model, parameters, scaling kinds, contact freedom and fixed values."""
     if not prob.contact_only:
         return None
-    try:
-        key = (prob.model, tuple(prob.names), tuple(bool(x) for x in prob.log),
-               prob.contact_free, tuple(sorted(prob.fixed.items())))
-        hash(key)
-    except TypeError:
-        return None
-    return key
+    return share_key(prob.model, prob.names, prob.log, prob.fixed, prob.contact_free)
 
 
 def _stacked(probs, p: int):
@@ -173,8 +168,6 @@ def _solve_together(reqs: list[FitRequest]) -> list[Any]:
     try:
         th, done = gauss_newton(evaluate, theta0, lb, ub, single_policy(reqs[0].tol,
                                                                         reqs[0].max_iter))
-    except np.linalg.LinAlgError:  # one problem's singular matrix: each alone
-        return [answer(rq) for rq in reqs]
-    except Exception:  # noqa: BLE001 - one curve's failure must not cost the others
-        return [answer(rq) for rq in reqs]
+    except Exception:  # noqa: BLE001 - a singular matrix anywhere, or any failure: each
+        return [answer(rq) for rq in reqs]  # alone, so one curve's never costs the others
     return [th[j].copy() if done[j] else None for j in range(len(reqs))]
