@@ -360,3 +360,24 @@ def test_fits_that_cannot_share_a_model_call_are_solved_each_alone(monkeypatch):
     assert raised  # the stacked call failed, and the fits were evaluated one by one
     for a, b in zip(got, alone, strict=True):
         assert (a is None and b is None) or np.array_equal(a, b)
+
+
+def test_curves_fitted_together_scan_each_curve_once(monkeypatch):
+    """The global Hertz scan of a curve serves its Hertz, Sneddon and main fits even when the
+    stages of a batch's curves interleave (fit_many): one scan per distinct curve."""
+    from afmfit.fitting import start
+
+    scanned: list[int] = []
+    real = start._hertz_scan_uncached
+
+    def spy(z, f, n1, n2):
+        scanned.append(z.size)
+        return real(z, f, n1, n2)
+
+    monkeypatch.setattr(start, "_hertz_scan_uncached", spy)
+    start._SCAN_CACHE.clear()
+    curves = [c for f in FILES[:3] for c in load_curves(str(f))]
+    assert len(curves) >= 3
+    rows = many.fit_many(curves, FitSettings(r=50e-9).with_table())
+    assert all(not r.get("error") for r in rows)
+    assert len(scanned) == len(curves)

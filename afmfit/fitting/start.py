@@ -4,6 +4,7 @@ quick start and the grid of starting contact points."""
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from collections.abc import Mapping
 from typing import Any
 
@@ -57,20 +58,26 @@ def hertz_profile_dense(z, f, z0s):
     return float(np.dot(f, f)) - np.where(gg > 0, c * gf, 0.0), c
 
 
-#: one-entry cache of :func:`_hertz_scan` (fit_curve scans the same curve for Hertz,
-#: Sneddon and the main model): (z, f, n1, n2, result)
-_SCAN_CACHE: list = []
+#: cache of :func:`_hertz_scan`, least recently used first: fit_curve scans the same curve
+#: for Hertz, Sneddon and the main model, and :func:`afmfit.fitting.many.fit_many` interleaves
+#: the stages of up to 16 curves, so one entry per curve of a batch, and a margin, is kept.
+#: Keyed by (n1, n2, the bytes of z and f): a hit is the same scan of the same numbers.
+_SCAN_CACHE: OrderedDict = OrderedDict()
+_SCAN_CACHE_SIZE = 40
 
 
 def _hertz_scan(z, f, n1: int = 201, n2: int = 101) -> tuple[float, float]:
     """Global scan of the contact point for Hertz: returns (z0, c), F ≈ c δ^1.5, c > 0."""
-    if _SCAN_CACHE:
-        cz, cf, c1, c2, out = _SCAN_CACHE[0]
-        if (c1, c2) == (n1, n2) and cz.shape == z.shape and cf.shape == f.shape and \
-                np.array_equal(cz, z) and np.array_equal(cf, f):
-            return out
+    z, f = np.asarray(z, dtype=float), np.asarray(f, dtype=float)
+    key = (n1, n2, z.shape, z.tobytes(), f.tobytes())
+    out = _SCAN_CACHE.get(key)
+    if out is not None:
+        _SCAN_CACHE.move_to_end(key)
+        return out
     out = _hertz_scan_uncached(z, f, n1, n2)
-    _SCAN_CACHE[:] = [(np.array(z, copy=True), np.array(f, copy=True), n1, n2, out)]
+    _SCAN_CACHE[key] = out
+    if len(_SCAN_CACHE) > _SCAN_CACHE_SIZE:
+        _SCAN_CACHE.popitem(last=False)
     return out
 
 
