@@ -278,8 +278,10 @@ def _sneddon_is_main(run: _Run) -> bool:
     return run.model is models.sneddon_model and run.solve_for == ["E"]
 
 
-def _held_and_start(run: _Run) -> tuple[dict, dict, float | None]:
-    """(held parameters, start values, start contact) of the main fit."""
+def _held_and_start(run: _Run, *, need_start: bool = True
+                    ) -> tuple[dict, dict | None, float | None]:
+    """(held parameters, start values, start contact) of the main fit; the start values
+    are None when not `need_start` (the main fit is the Sneddon reference, already done)."""
     r, E, t, nu, solve_for = run.r, run.E, run.t, run.nu, run.solve_for
     held = {"r": r, "E": E, "t": 0.0 if t is None else t}
     fixed = {k: v for k, v in held.items() if k not in solve_for}
@@ -287,8 +289,10 @@ def _held_and_start(run: _Run) -> tuple[dict, dict, float | None]:
         raise InputError("E is neither solved for nor given")
     fixed["nu"] = nu
     fixed.update(run.model_kwargs or {})
-    start = {k: (r if k == "r" else (E if k == "E" else t)) for k in solve_for}
     ref = run.sn if run.sn is not None else run.hz
+    if not need_start:
+        return fixed, None, ref.contact_point_m if ref is not None else None
+    start = {k: (r if k == "r" else (E if k == "E" else t)) for k in solve_for}
     if "E" in start and start["E"] is None and ref is not None:
         start["E"] = ref.values["E"]
         if solve_for == ["E"]:  # the E at which the model matches the Sneddon fit's force
@@ -301,11 +305,12 @@ def _held_and_start(run: _Run) -> tuple[dict, dict, float | None]:
 def _main_fit(run: _Run):
     """The asked-for fit, its intervals, and what a bound it ran to says. Steps: yields
     its fits."""
-    fixed, start, start_contact = _held_and_start(run)
+    reuse = _sneddon_is_main(run) and run.interval != "profile"
+    fixed, start, start_contact = _held_and_start(run, need_start=not reuse)
     solve_for = run.solve_for
 
     def main_fit():
-        if _sneddon_is_main(run) and run.interval != "profile":
+        if reuse:
             return run.sn
         return (yield from modelfit.fit_model(
             run.d.prepared, run.model, start, fixed, delta_max=run.delta_max,
