@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -280,22 +281,25 @@ def _stack_of(fn_alone, problems):
     return F, Fd, parts
 
 
-@pytest.mark.parametrize("which", ["table", "hertz", "sneddon", "hertz, r fixed",
-                                   "sneddon, r fixed"])
+@pytest.mark.parametrize("which", ["table", "table, bonded", "hertz", "sneddon",
+                                   "hertz, r fixed", "sneddon, r fixed"])
 def test_a_stacked_model_call_gives_each_problem_what_a_call_alone_gives(which):
     """ContactModel.stacked_grad against one contact_grad per problem, bitwise: the table at
-    tau inside its grid, below it, above it (membrane asymptote) and at t = 0; Hertz and
-    Sneddon (elementwise in E and r), with r fitted or fixed."""
+    tau inside its grid, below it, above it (membrane asymptote) and at t = 0, at depths
+    below its delta_min too, frictionless (one slice) and bonded at a nu between two slices
+    (two, weighted); Hertz and Sneddon (elementwise in E and r), with r fitted or fixed."""
     rng = np.random.default_rng(7)
     if which.endswith("r fixed"):
         model = models.get_model(which.split(",")[0])
         names, fixed = ["E"], {"nu": 0.45, "r": 2e-6}
         params = {"E": 10 ** rng.uniform(2, 6, 8)}
-    elif which == "table":
+    elif which.startswith("table"):
         from afmfit.forcetable import load_table
 
         model = models.TableModel(load_table())
-        names, fixed = ["E", "t"], {"r": 1e-6, "nu": 0.5, "contact": "frictionless"}
+        names, fixed = ["E", "t"], ({"r": 1e-6, "nu": 0.42, "contact": "bonded"}
+                                    if which.endswith("bonded") else
+                                    {"r": 1e-6, "nu": 0.5, "contact": "frictionless"})
         E = 10 ** rng.uniform(2, 6, 8)
         tau = np.array([3e-5, 1e-4, 0.01, 0.3, 5.0, 200.0, 3e3, 0.0])  # t = tau r E*
         t = tau * 1e-6 * E / 0.75
@@ -306,7 +310,14 @@ def test_a_stacked_model_call_gives_each_problem_what_a_call_alone_gives(which):
         params = {"E": 10 ** rng.uniform(2, 6, 8), "r": 10 ** rng.uniform(-7, -5, 8)}
     sizes = rng.integers(0, 60, 8)
     depth = params.get("r", np.full(8, fixed.get("r", 1.0)))
-    dls = [np.sort(rng.uniform(1e-4, 0.45, n))[::-1] * depth[k] for k, n in enumerate(sizes)]
+    if which.startswith("table"):  # log-uniform: about a third of the points below
+        # the table's delta_min (1e-3), on its linear extension in ln delta
+        dls = [np.sort(10 ** rng.uniform(-4, math.log10(0.45), n))[::-1] * depth[k]
+               for k, n in enumerate(sizes)]
+        assert np.concatenate(dls).min() < model.table.delta[0] * 1e-6
+    else:
+        dls = [np.sort(rng.uniform(1e-4, 0.45, n))[::-1] * depth[k]
+               for k, n in enumerate(sizes)]
     got = model.stacked_grad(np.concatenate(dls), sizes, names, params, fixed)
     assert got is not None
     want = _stack_of(lambda d, k: model.contact_grad(

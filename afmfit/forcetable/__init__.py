@@ -335,6 +335,78 @@ class ForceTable:
                     Lt[below] += w * (Ct[1, 0] / h0) * ext
         return L, Lt, Ld
 
+    def _scalar_tau_grad_stacked(self, d, sizes, taus, nu: float, contact: str):
+        """:meth:`_scalar_tau_grad` (with d ln R/d ln tau) of K problems whose depths `d`
+        are stacked (`sizes` points each), each at its own scalar tau inside the grid.
+
+        The same numbers to the last bit: each problem's tau-cell coefficients are its own
+        single call's (the same matmul of the same arrays); the per-point part (cell lookup,
+        Horner sums, the extension below delta_min) is elementwise, so it is done once for
+        all the points instead of once per problem."""
+        X, Y = self._lt, self._ld
+        nc = Y.size - 1
+        sizes = [int(n) for n in sizes]
+        ld = np.log(d)
+        ldc = np.clip(ld, Y[0], Y[-1])
+        j = np.clip(np.searchsorted(Y, ldc) - 1, 0, Y.size - 2)
+        hy = self._dY.take(j)  # Y[j + 1] - Y[j]
+        u = (ldc - Y.take(j)) / hy
+        below = ld < Y[0]
+        any_below = bool(below.any())
+        # each point's column in the problems' side-by-side coefficient arrays
+        jj = j + np.repeat(np.arange(len(sizes)) * nc, sizes)
+        cells = []
+        for tau in taus:  # each problem's tau cell and powers, as its single call has them
+            lt = math.log(float(tau))
+            i = min(max(int(np.searchsorted(X, lt)) - 1, 0), X.size - 2)
+            hx = X[i + 1] - X[i]
+            sx = (lt - X[i]) / hx
+            cells.append((i, np.array([1.0, sx, sx * sx, sx * sx * sx]),
+                          np.array([0.0, 1.0, 2.0 * sx, 3.0 * sx * sx]) / hx))
+        slices = self._slices_for(nu, contact)
+        h0 = Y[1] - Y[0]
+
+        def coefficients(sl):
+            C = np.empty((4, len(sizes) * nc))
+            Ct = np.empty((4, len(sizes) * nc))
+            for k, (i, pw, dpw) in enumerate(cells):
+                A = self._cells(sl)[i]
+                C[:, k * nc:(k + 1) * nc] = (pw @ A).T
+                Ct[:, k * nc:(k + 1) * nc] = (dpw @ A).T
+            return C, Ct
+
+        def extension(C, w=None):
+            # C[1, 0] of each point's problem (its first delta cell), over h0, times the
+            # distance below delta_min: grouped as the single call groups it
+            c = C[1].take(first) / h0
+            return (c if w is None else w * c) * ext
+
+        if any_below:
+            ext = ld[below] - Y[0]
+            first = np.repeat(np.arange(len(sizes)) * nc, sizes)[below]
+        if len(slices) == 1 and slices[0][1] == 1.0:  # one slice (frictionless): no sums
+            C, Ct = coefficients(slices[0][0])
+            L, dv = _horner(C.take(jj, axis=1), u)
+            Ld = dv / hy
+            Lt = _horner_value(Ct.take(jj, axis=1), u)
+            if any_below:
+                L[below] += extension(C)
+                Lt[below] += extension(Ct)
+            return L, Lt, Ld
+        L = np.zeros(d.shape)
+        Ld = np.zeros(d.shape)
+        Lt = np.zeros(d.shape)
+        for sl, w in slices:
+            C, Ct = coefficients(sl)
+            v, dv = _horner(C.take(jj, axis=1), u)
+            L += w * v
+            Ld += w * dv / hy
+            Lt += w * _horner_value(Ct.take(jj, axis=1), u)
+            if any_below:
+                L[below] += extension(C, w)
+                Lt[below] += extension(Ct, w)
+        return L, Lt, Ld
+
     def _checked_depths(self, delta_over_r):
         d = np.asarray(delta_over_r, dtype=float)
         if d.size and d.max() > self.delta[-1] * (1 + 1e-9):

@@ -22,8 +22,9 @@ def force_grad_stacked(table, delta, sizes, r, E, t, nu: float = 0.5,
     each), each with its own r [m], E [Pa], t [N/m] (arrays of K, or one value for all).
 
     The same numbers as K calls of :meth:`~afmfit.forcetable.ForceTable.force_grad`, to
-    the last bit: ln R is computed problem by problem at its own scalar tau, as a single
-    call does; the rest is elementwise, in one call's worth of array operations.
+    the last bit: ln R at each problem's own scalar tau, as a single call has it (the
+    problems inside the tau grid together, :meth:`ForceTable._scalar_tau_grad_stacked`;
+    any other one alone); the rest is elementwise, in one call's worth of array operations.
 
     Returns
     -------
@@ -41,12 +42,27 @@ def force_grad_stacked(table, delta, sizes, r, E, t, nu: float = 0.5,
     r_p, E_p, E_star_p = (np.repeat(v, sizes) for v in (r_k, E_k, E_star_k))
     x = delta / r_p
     S, Sx = sneddon_log_ratio(x)
-    L, Lt, Ld = np.empty(x.shape), np.empty(x.shape), np.empty(x.shape)
-    a = 0
-    for k, n in enumerate(sizes.tolist()):
-        if n:
-            L[a:a + n], Lt[a:a + n], Ld[a:a + n] = table.log_ratio_grad(
-                x[a:a + n], float(tau_k[k]), nu, contact)
-        a += n
+    L, Lt, Ld = _log_ratio_grad(table, x, sizes, tau_k, nu, contact)
     return _force_and_parts(delta, x, S, Sx, L, Lt, Ld, r_p, E_p, E_star_p,
                             np.repeat(t_k, sizes), wrt)
+
+
+def _log_ratio_grad(table, x, sizes, tau_k, nu, contact):
+    """(ln R, d/d ln tau, d/d ln(delta/r)) of the stacked problems, each at its tau."""
+    L, Lt, Ld = np.empty(x.shape), np.empty(x.shape), np.empty(x.shape)
+    starts = np.concatenate(([0], np.cumsum(sizes)))
+    inside = (sizes > 0) & (tau_k >= table.tau[0]) & (tau_k <= table.tau[-1])
+    if inside.all() and sizes.size:
+        table._checked_depths(x)
+        return table._scalar_tau_grad_stacked(x, sizes, tau_k, nu, contact)
+    if inside.any():
+        pts = np.repeat(inside, sizes)
+        xin = x[pts]
+        table._checked_depths(xin)
+        L[pts], Lt[pts], Ld[pts] = table._scalar_tau_grad_stacked(
+            xin, sizes[inside], tau_k[inside], nu, contact)
+    for k in np.flatnonzero(~inside & (sizes > 0)).tolist():
+        a, b = int(starts[k]), int(starts[k + 1])
+        L[a:b], Lt[a:b], Ld[a:b] = table.log_ratio_grad(x[a:b], float(tau_k[k]), nu,
+                                                        contact)
+    return L, Lt, Ld
