@@ -107,11 +107,19 @@ def powerlaw_fit(delta, force) -> PowerLawFit:
     b_init, ln_a_init = np.polyfit(np.log(x[pos]), np.log(y[pos]), 1)
     lx = np.log(x)
 
+    powers: list = [None, None]  # (b, x**b) of the last call: the fit asks the Jacobian
+    # at the point whose residuals it has just computed
+
+    def x_to(b):
+        if powers[0] != b:
+            powers[:] = [b, x ** b]
+        return powers[1]
+
     def resid(p):
-        return p[0] * x ** p[1] - y
+        return p[0] * x_to(p[1]) - y
 
     def jac(p):
-        xb = x ** p[1]
+        xb = x_to(p[1])
         return np.column_stack([xb, p[0] * xb * lx])
 
     p = _levenberg_marquardt(resid, jac, [np.exp(ln_a_init), b_init])

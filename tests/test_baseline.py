@@ -310,3 +310,51 @@ def test_adhesion_well_search_equals_the_walk():
             assert start == _well_start_by_loop(resid, cc, 1.0)
             checked += 1
     assert checked > 100
+
+
+
+#: files whose curves have both segments and prepare (real ones of tests/data, the samples)
+PREPARABLE = [Path(__file__).parent / "data" / n for n in (
+    "fmt-jpk-fd_spot3-0192.jpk-force", "fmt-jpk-fd_flipsign_2015.05.22-15.31.49.352.jpk-force",
+    "fmt-jpk-fd_map2x2_extracted.jpk-force-map", "fmt-jpk-fd_2020.02.07-16.29.05.036.jpk-qi-data",
+    "fmt-igor-fd_U3_3_p10004.ibw", "fmt-tab-fd_version_0.13.3.tab",
+    "fmt-chiaro-txt_AEBP1_Indentation_002.txt")] + \
+    sorted((Path(__file__).parents[1] / "sample_curves").glob("*.csv"))
+
+
+def _flipped_copy(src: Path, dst: Path) -> Path:
+    """`src` (a height, force, segment CSV) with height and force negated: the file's
+    own convention inverted, which preprocessing must detect on the approach."""
+    out = []
+    for line in src.read_text().splitlines():
+        parts = line.split(",")
+        if line.startswith("#") or len(parts) != 3 or parts[0].strip().startswith("height"):
+            out.append(line)
+        else:
+            out.append(f"{-float(parts[0])!r}, {-float(parts[1])!r},{parts[2]}")
+    dst.write_text("\n".join(out) + "\n")
+    return dst
+
+
+@pytest.mark.parametrize("path", PREPARABLE + ["flipped"],
+                         ids=lambda p: p if isinstance(p, str) else p.name)
+def test_retract_prepared_with_the_approach_signs_is_the_retract_prepared_alone(path,
+                                                                                tmp_path):
+    """prepare(curve, "retract", approach=...) takes the sign conventions found on the
+    approach instead of finding them again: the same arrays and baseline, on real files
+    and on a sample whose height and force signs are inverted (both found flipped)."""
+    if path == "flipped":
+        path = _flipped_copy(Path(__file__).parents[1] / "sample_curves" / "soft_gel.csv",
+                             tmp_path / "flipped.csv")
+    curves = [c for c in load_curves(str(path)) if c.retract is not None and len(c.retract)]
+    assert curves
+    for c in curves:
+        app = prepare(c)
+        if path.name == "flipped.csv":
+            assert app.force_flipped and app.height_flipped
+        alone, given = prepare(c, "retract"), prepare(c, "retract", approach=app)
+        assert np.array_equal(alone.tip_position_m, given.tip_position_m)
+        assert np.array_equal(alone.force_N, given.force_N)
+        assert alone.baseline == given.baseline
+        assert (alone.force_flipped, alone.height_flipped) == \
+            (given.force_flipped, given.height_flipped)

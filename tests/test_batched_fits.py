@@ -375,7 +375,9 @@ def test_fits_that_cannot_share_a_model_call_are_solved_each_alone(monkeypatch):
 
 def test_curves_fitted_together_scan_each_curve_once(monkeypatch):
     """The global Hertz scan of a curve serves its Hertz, Sneddon and main fits even when the
-    stages of a batch's curves interleave (fit_many): one scan per distinct curve."""
+    stages of a batch's curves interleave (fit_many): one scan per curve, copies included
+    (no copy gets another's scan for free, so batches of copies time what distinct curves
+    cost)."""
     from afmfit.fitting import start
 
     scanned: list[int] = []
@@ -392,3 +394,8 @@ def test_curves_fitted_together_scan_each_curve_once(monkeypatch):
     rows = many.fit_many(curves, FitSettings(r=50e-9).with_table())
     assert all(not r.get("error") for r in rows)
     assert len(scanned) == len(curves)
+    # copies of one curve (the benchmarks' batches) are scanned as distinct curves are
+    scanned.clear()
+    rows = many.fit_many([curves[0]] * 5, FitSettings(r=50e-9).with_table())
+    assert all(not r.get("error") for r in rows)
+    assert len(scanned) == 5

@@ -409,6 +409,7 @@ def prepare(
     *,
     baseline: bool | None = None,
     tilt: bool = True,
+    approach: Prepared | None = None,
 ) -> Prepared:
     """Tip position and baseline-corrected force of one segment (see module docstring).
 
@@ -425,6 +426,9 @@ def prepare(
         Subtract the fitted baseline (default: yes).
     tilt : bool
         Allow a tilted baseline (kept only when significant).
+    approach : Prepared, optional
+        This curve's prepared approach: its sign conventions are taken instead of being
+        found again (they come from the approach whichever segment is prepared).
 
     Returns
     -------
@@ -441,13 +445,19 @@ def prepare(
     check_convertible(curve)
 
     # sign conventions, from the approach segment
-    x_app, kind = _raw_position(curve, app)
-    f_app = _raw_force(curve, app)
-    known = not curve.is_table or kind == "indentation"
-    # afmformats and processed curves have a defined position convention: contact at low x
-    x_sign, f_sign = _orientation(x_app, f_app, contact_low=True if known else None)
+    if approach is not None and approach.segment == "approach" and seg is not app:
+        x_sign = -1 if approach.height_flipped else 1
+        f_sign = -1 if approach.force_flipped else 1
+        x_app = f_app = None
+    else:
+        x_app, kind = _raw_position(curve, app)
+        f_app = _raw_force(curve, app)
+        known = not curve.is_table or kind == "indentation"
+        # afmformats and processed curves have a defined position convention: contact at
+        # low x
+        x_sign, f_sign = _orientation(x_app, f_app, contact_low=True if known else None)
 
-    if seg is app:
+    if seg is app and x_app is not None:
         x, force = x_app, f_app
     else:
         x, kind = _raw_position(curve, seg)

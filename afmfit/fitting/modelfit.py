@@ -355,7 +355,7 @@ def _fit_model_steps(data, model, params, fixed, kw):
     # starting contact point and amplitude from a global Hertz scan (not needed when the
     # contact is held and every initial value is given, e.g. the onset-sensitivity re-fits)
     if contact_point_m is None or any(params[n] is None for n in names):
-        z0h, ch = _hertz_scan(d.z, d.f)
+        z0h, ch = _hertz_scan(d.z, d.f, owner=d.prepared)
     else:
         z0h, ch = float(contact_point_m), 0.0
     values0 = _initial_values(params, fixed, d, z0h, ch)

@@ -189,7 +189,7 @@ def _preprocess(c: _Curve) -> None:
                            required=True)
     if segment == "approach" and curve.retract is not None and len(curve.retract):
         try:
-            c.retract = prepare(curve, "retract")
+            c.retract = prepare(curve, "retract", approach=c.prepared)
         except AfmfitError:
             c.retract = None
 

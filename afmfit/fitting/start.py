@@ -61,15 +61,20 @@ def hertz_profile_dense(z, f, z0s):
 #: cache of :func:`_hertz_scan`, least recently used first: fit_curve scans the same curve
 #: for Hertz, Sneddon and the main model, and :func:`afmfit.fitting.many.fit_many` interleaves
 #: the stages of up to 16 curves, so one entry per curve of a batch, and a margin, is kept.
-#: Keyed by (n1, n2, the bytes of z and f): a hit is the same scan of the same numbers.
+#: Keyed by the scanned data's owner (its Prepared segment: each fit of a curve has its own,
+#: so copies of one curve, as in the benchmarks, are each scanned as distinct curves are),
+#: n1, n2 and the bytes of z and f: a hit is the same scan of the same numbers.
 _SCAN_CACHE: OrderedDict = OrderedDict()
 _SCAN_CACHE_SIZE = 40
 
 
-def _hertz_scan(z, f, n1: int = 201, n2: int = 101) -> tuple[float, float]:
-    """Global scan of the contact point for Hertz: returns (z0, c), F ≈ c δ^1.5, c > 0."""
+def _hertz_scan(z, f, n1: int = 201, n2: int = 101, owner=None) -> tuple[float, float]:
+    """Global scan of the contact point for Hertz: returns (z0, c), F ≈ c δ^1.5, c > 0.
+
+    `owner`: the object the data belong to (a Prepared segment), whose other fits reuse the
+    scan; only its identity enters the cache key (a stale one still needs equal bytes)."""
     z, f = np.asarray(z, dtype=float), np.asarray(f, dtype=float)
-    key = (n1, n2, z.shape, z.tobytes(), f.tobytes())
+    key = (None if owner is None else id(owner), n1, n2, z.shape, z.tobytes(), f.tobytes())
     out = _SCAN_CACHE.get(key)
     if out is not None:
         _SCAN_CACHE.move_to_end(key)
