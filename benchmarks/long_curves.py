@@ -98,23 +98,29 @@ def synthetic(tmp: Path, n_points: int, baseline_factor: float):
 
 
 def scan_costs(repeat: int) -> list[str]:
-    """ms of the Hertz scan of each 2x2-map curve, decimated coarse pass against full."""
+    """ms of the Hertz scan of the spot3 curve and of each 2x2-map curve: the coarse pass
+    decimated to ``start.SCAN_POINTS`` points (today), to 2000 (before 2026-12-22's third
+    session) and on every point."""
     from afmfit.curves import load_curves, prepare
     from afmfit.fitting import start
     from afmfit.fitting.data import _data
 
     lines = [f"# long_curves.py --scan-only, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}"
-             f", load average {os.getloadavg()[0]:.2f}; best of {repeat} x 5 scans",
-             f"{'curve':>5s} {'points':>7s} {'decimated ms':>13s} {'full ms':>8s} "
-             f"{'ratio':>6s}  same contact point"]
+             f", load average {os.getloadavg()[0]:.2f}; best of {repeat} x 5 scans; coarse "
+             f"pass on {start.SCAN_POINTS} points (today), on 2000 (before), on all",
+             f"{'curve':>12s} {'points':>7s} {'today ms':>9s} {'2000 ms':>8s} {'full ms':>8s} "
+             f"{'full/today':>10s}  same contact point"]
     print("\n".join(lines), flush=True)
-    path = ROOT / "tests" / "data" / "fmt-jpk-fd_map2x2_extracted.jpk-force-map"
+    data = ROOT / "tests" / "data"
+    curves = [("spot3", c) for c in load_curves(str(data / "fmt-jpk-fd_spot3-0192.jpk-force"))]
+    curves += [(f"map2x2 {c.index}", c) for c in load_curves(
+        str(data / "fmt-jpk-fd_map2x2_extracted.jpk-force-map"))]
     saved = start.SCAN_POINTS
     try:
-        for c in load_curves(str(path)):
+        for name, c in curves:
             d = _data(prepare(c, "approach"))
             out = {}
-            for label, pts in (("decimated", saved), ("full", 10 ** 9)):
+            for label, pts in (("today", saved), ("2000", 2000), ("full", 10 ** 9)):
                 start.SCAN_POINTS = pts
                 best = float("inf")
                 for _ in range(repeat):
@@ -123,9 +129,10 @@ def scan_costs(repeat: int) -> list[str]:
                         got = start._hertz_scan_uncached(d.z, d.f, 201, 101)
                     best = min(best, (time.perf_counter() - t0) / 5)
                 out[label] = (best, got)
-            line = (f"{c.index:5d} {d.z.size:7d} {1e3 * out['decimated'][0]:13.2f} "
-                    f"{1e3 * out['full'][0]:8.2f} {out['full'][0] / out['decimated'][0]:6.1f}"
-                    f"  {out['decimated'][1][0] == out['full'][1][0]}")
+            same = out["today"][1][0] == out["full"][1][0] == out["2000"][1][0]
+            line = (f"{name:>12s} {d.z.size:7d} {1e3 * out['today'][0]:9.2f} "
+                    f"{1e3 * out['2000'][0]:8.2f} {1e3 * out['full'][0]:8.2f} "
+                    f"{out['full'][0] / out['today'][0]:10.1f}  {same}")
             lines.append(line)
             print(line, flush=True)
     finally:

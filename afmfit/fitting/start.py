@@ -88,10 +88,10 @@ def _hertz_scan(z, f, n1: int = 201, n2: int = 101, owner=None) -> tuple[float, 
 
 #: the coarse pass of the scan runs on every k-th point of a longer curve, k = ⌈n /
 #: SCAN_POINTS⌉ (its candidates high in the baseline reach every point: the cost was n × n1/2);
-#: the fine pass, around the coarse best, on every point. 500 (was 2000): the spot3 curve's
-#: scan 2.15 -> 0.94 ms, the same coarse best on every file of the rows check
-#: (benchmarks/rows_unchanged.py: 0 differences) and the 2x2 map's curves
-#: (benchmarks/long_curves.py --scan-only); tests/test_fast_paths.py against every point
+#: the fine pass, around the coarse best, on every point. 500 (2000 until 2026-12-22): the
+#: same contact points on every file of the rows check (benchmarks/rows_unchanged.py) and on
+#: the 2x2 map's curves, at half the cost for spot3 (benchmarks/long_curves.py --scan-only);
+#: tests/test_fast_paths.py checks the fits against scans on every point
 SCAN_POINTS = 500
 
 
