@@ -381,7 +381,7 @@ def engine_before(step_cap: bool = False, amplitude_check: bool = False):
     Gauss-Newton steps uncapped (``engine.SINGLE_MAX_STEP = None``) unless `step_cap`, and
     no exact grid check of amplitude models (the grid runs whenever the quick fit is not
     "good") unless `amplitude_check`."""
-    from afmfit.fitting import engine, modelfit, start
+    from afmfit.fitting import engine, modelfit
 
     saved = engine.SINGLE_MAX_STEP, modelfit.grid_cannot_improve
     if not step_cap:
@@ -392,7 +392,6 @@ def engine_before(step_cap: bool = False, amplitude_check: bool = False):
         yield
     finally:
         engine.SINGLE_MAX_STEP, modelfit.grid_cannot_improve = saved
-        start._SCAN_CACHE.clear()
 
 
 def model_calls() -> tuple[int, dict]:
@@ -476,7 +475,6 @@ def model_calls() -> tuple[int, dict]:
     finally:
         for m, name, f in originals:
             setattr(m, name, f)
-        start._SCAN_CACHE.clear()
     return n, count
 
 

@@ -14,10 +14,11 @@ for three settings: t = 0 (Sneddon), t given (table, E found), r only (table, E 
 Each case twice in the same run: the fast paths (default) and the exhaustive ones they
 replace (every point in the normal equations, the grid's sub-fits one by one, the dense
 Hertz scan; the switches of tests/test_fast_paths.py), so their ratio is measured under the
-same machine load. Best of `--repeat` rounds of a few fits; the Hertz scan's cache is cleared
-before every fit, so each one counts as a new curve (as in a force map).
+same machine load. Best of `--repeat` rounds of a few fits; each fit prepares the curve
+anew, so none reuses another's Hertz scan: each counts as a new curve (as in a force map).
 
-``--scan-only``: the Hertz scan alone on each curve of the 2x2 JPK map (1627 to 12 030 points),
+``--scan-only``: the Hertz scan alone on the spot3 curve and on each curve of the 2x2 JPK map
+(1627 to 12 030 points),
 its coarse pass on every k-th point of a curve longer than ``start.SCAN_POINTS`` against on
 every point (the baseline, ``SCAN_POINTS`` raised), and whether the two give the same contact
 point.
@@ -62,13 +63,11 @@ def exhaustive():
 def per_curve(curve, settings, n: int, repeat: int) -> float:
     """Best of `repeat` rounds of `n` fits: seconds per fit."""
     from afmfit import batch
-    from afmfit.fitting import start
 
     best = float("inf")
     for _ in range(repeat):
         t0 = time.perf_counter()
         for _ in range(n):
-            start._SCAN_CACHE.clear()
             row = batch.fit_one(curve, settings)
             if row.get("error"):
                 raise SystemExit(f"fit failed: {row['error']}")

@@ -388,7 +388,6 @@ def test_curves_fitted_together_scan_each_curve_once(monkeypatch):
         return real(z, f, n1, n2)
 
     monkeypatch.setattr(start, "_hertz_scan_uncached", spy)
-    start._SCAN_CACHE.clear()
     curves = [c for f in FILES[:3] for c in load_curves(str(f))]
     assert len(curves) >= 3
     rows = many.fit_many(curves, FitSettings(r=50e-9).with_table())

@@ -46,11 +46,9 @@ def _exhaustive(monkeypatch) -> None:
     monkeypatch.setattr(start, "_hertz_profile", start.hertz_profile_dense)
     monkeypatch.setattr(modelfit, "grid_cannot_improve", lambda *a, **k: False)
     monkeypatch.setattr(start, "SCAN_POINTS", 10 ** 9)
-    start._SCAN_CACHE.clear()
 
 
 def _rows(curves, settings):
-    start._SCAN_CACHE.clear()
     return [batch.fit_one(c, settings) for c in curves]
 
 
@@ -91,7 +89,6 @@ def _compare(monkeypatch, curves, settings, label):
     with monkeypatch.context() as m:
         _exhaustive(m)
         ref = _rows(curves, settings)
-    start._SCAN_CACHE.clear()
     for i, (a, b) in enumerate(zip(fast, ref, strict=True)):
         _agree(a, b, f"{label}[{i}]")
 

@@ -28,7 +28,7 @@ retract segment too. :func:`indentation` gives ``δ = contact − z`` (> 0 in co
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -88,6 +88,18 @@ class Prepared:
     force_flipped: bool
     height_flipped: bool
     processed: bool
+    #: what the fits of this segment compute from it alone (the Hertz scan, the onset
+    #: guesses), computed once (:meth:`cached`); a replaced copy starts empty
+    _memo: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+
+    def cached(self, key, compute):
+        """``compute()``, computed once per `key` for this segment (its arrays are taken as
+        read-only: a key that depends on them names them)."""
+        try:
+            return self._memo[key]
+        except KeyError:
+            out = self._memo[key] = compute()
+            return out
 
     @property
     def noise_N(self) -> float:

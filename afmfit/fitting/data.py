@@ -87,13 +87,19 @@ def _retract_of(data: CurveLike) -> Prepared | None:
 
 
 def _onset_guesses(d: _Data) -> list[float]:
+    """Contact points [m] of the ROV and baseline onset methods (those that find one), once
+    per prepared segment (each of its fits' grids starts from them)."""
+    return list(d.prepared.cached("onset_guesses", lambda: _onset_guesses_of(d.prepared)))
+
+
+def _onset_guesses_of(prepared: Prepared) -> tuple[float, ...]:
     out = []
     for method in ("rov", "baseline"):
         try:
-            out.append(contact_point(d.prepared, method).contact_m)
+            out.append(contact_point(prepared, method).contact_m)
         except (NoContactError, InputError):
             continue
-    return out
+    return tuple(out)
 
 
 def fit_window(z, z0, delta_max=None, delta_min=None) -> np.ndarray:

@@ -4,7 +4,6 @@ quick start and the grid of starting contact points."""
 from __future__ import annotations
 
 import math
-from collections import OrderedDict
 from collections.abc import Mapping
 from typing import Any
 
@@ -58,32 +57,19 @@ def hertz_profile_dense(z, f, z0s):
     return float(np.dot(f, f)) - np.where(gg > 0, c * gf, 0.0), c
 
 
-#: cache of :func:`_hertz_scan`, least recently used first: fit_curve scans the same curve
-#: for Hertz, Sneddon and the main model, and :func:`afmfit.fitting.many.fit_many` interleaves
-#: the stages of up to 16 curves, so one entry per curve of a batch, and a margin, is kept.
-#: Keyed by the scanned data's owner (its Prepared segment: each fit of a curve has its own,
-#: so copies of one curve, as in the benchmarks, are each scanned as distinct curves are),
-#: n1, n2 and the bytes of z and f: a hit is the same scan of the same numbers.
-_SCAN_CACHE: OrderedDict = OrderedDict()
-_SCAN_CACHE_SIZE = 40
-
-
 def _hertz_scan(z, f, n1: int = 201, n2: int = 101, owner=None) -> tuple[float, float]:
     """Global scan of the contact point for Hertz: returns (z0, c), F ≈ c δ^1.5, c > 0.
 
-    `owner`: the object the data belong to (a Prepared segment), whose other fits reuse the
-    scan; only its identity enters the cache key (a stale one still needs equal bytes)."""
+    `owner`: the Prepared segment the data are from; its fits (Hertz, Sneddon, the main
+    model: fit_curve scans the same curve for each) share the scan through its
+    :meth:`~afmfit.curves.Prepared.cached`, which names z and f by their bytes. Each fit of
+    a curve prepares its own segment, so copies of a curve are each scanned, as distinct
+    curves are (the benchmarks' batches of copies time what distinct curves cost)."""
+    if owner is None:
+        return _hertz_scan_uncached(z, f, n1, n2)
     z, f = np.asarray(z, dtype=float), np.asarray(f, dtype=float)
-    key = (None if owner is None else id(owner), n1, n2, z.shape, z.tobytes(), f.tobytes())
-    out = _SCAN_CACHE.get(key)
-    if out is not None:
-        _SCAN_CACHE.move_to_end(key)
-        return out
-    out = _hertz_scan_uncached(z, f, n1, n2)
-    _SCAN_CACHE[key] = out
-    if len(_SCAN_CACHE) > _SCAN_CACHE_SIZE:
-        _SCAN_CACHE.popitem(last=False)
-    return out
+    key = ("hertz_scan", n1, n2, z.shape, z.tobytes(), f.tobytes())
+    return owner.cached(key, lambda: _hertz_scan_uncached(z, f, n1, n2))
 
 
 #: the coarse pass of the scan runs on every k-th point of a longer curve, k = ⌈n /
