@@ -7,11 +7,13 @@ warm-started fits of many curves share their model calls (:mod:`afmfit.fitting.s
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..errors import OutOfRangeError
 from . import _force_and_parts
-from .analytic import sneddon_log_ratio
+from .analytic import _horner, _horner_value, sneddon_log_ratio
 
 __all__ = ["force_grad_stacked"]
 
@@ -23,7 +25,7 @@ def force_grad_stacked(table, delta, sizes, r, E, t, nu: float = 0.5,
 
     The same numbers as K calls of :meth:`~afmfit.forcetable.ForceTable.force_grad`, to
     the last bit: ln R at each problem's own scalar tau, as a single call has it (the
-    problems inside the tau grid together, :meth:`ForceTable._scalar_tau_grad_stacked`;
+    problems inside the tau grid together, :func:`_scalar_tau_grad_stacked`;
     any other one alone); the rest is elementwise, in one call's worth of array operations.
 
     Returns
@@ -54,15 +56,88 @@ def _log_ratio_grad(table, x, sizes, tau_k, nu, contact):
     inside = (sizes > 0) & (tau_k >= table.tau[0]) & (tau_k <= table.tau[-1])
     if inside.all() and sizes.size:
         table._checked_depths(x)
-        return table._scalar_tau_grad_stacked(x, sizes, tau_k, nu, contact)
+        return _scalar_tau_grad_stacked(table, x, sizes, tau_k, nu, contact)
     if inside.any():
         pts = np.repeat(inside, sizes)
         xin = x[pts]
         table._checked_depths(xin)
-        L[pts], Lt[pts], Ld[pts] = table._scalar_tau_grad_stacked(
-            xin, sizes[inside], tau_k[inside], nu, contact)
+        L[pts], Lt[pts], Ld[pts] = _scalar_tau_grad_stacked(
+            table, xin, sizes[inside], tau_k[inside], nu, contact)
     for k in np.flatnonzero(~inside & (sizes > 0)).tolist():
         a, b = int(starts[k]), int(starts[k + 1])
         L[a:b], Lt[a:b], Ld[a:b] = table.log_ratio_grad(x[a:b], float(tau_k[k]), nu,
                                                         contact)
+    return L, Lt, Ld
+
+
+def _scalar_tau_grad_stacked(table, d, sizes, taus, nu: float, contact: str):
+    """:meth:`ForceTable._scalar_tau_grad` (with d ln R/d ln tau) of K problems whose depths `d`
+    are stacked (`sizes` points each), each at its own scalar tau inside the grid.
+
+    The same numbers to the last bit: each problem's tau-cell coefficients are its own
+    single call's (the same matmul of the same arrays); the per-point part (cell lookup,
+    Horner sums, the extension below delta_min) is elementwise, so it is done once for
+    all the points instead of once per problem."""
+    X, Y = table._lt, table._ld
+    nc = Y.size - 1
+    sizes = [int(n) for n in sizes]
+    ld = np.log(d)
+    ldc = np.clip(ld, Y[0], Y[-1])
+    j = np.clip(np.searchsorted(Y, ldc) - 1, 0, Y.size - 2)
+    hy = table._dY.take(j)  # Y[j + 1] - Y[j]
+    u = (ldc - Y.take(j)) / hy
+    below = ld < Y[0]
+    any_below = bool(below.any())
+    # each point's column in the problems' side-by-side coefficient arrays
+    jj = j + np.repeat(np.arange(len(sizes)) * nc, sizes)
+    cells = []
+    for tau in taus:  # each problem's tau cell and powers, as its single call has them
+        lt = math.log(float(tau))
+        i = min(max(int(np.searchsorted(X, lt)) - 1, 0), X.size - 2)
+        hx = X[i + 1] - X[i]
+        sx = (lt - X[i]) / hx
+        cells.append((i, np.array([1.0, sx, sx * sx, sx * sx * sx]),
+                      np.array([0.0, 1.0, 2.0 * sx, 3.0 * sx * sx]) / hx))
+    slices = table._slices_for(nu, contact)
+    h0 = Y[1] - Y[0]
+
+    def coefficients(sl):
+        C = np.empty((4, len(sizes) * nc))
+        Ct = np.empty((4, len(sizes) * nc))
+        for k, (i, pw, dpw) in enumerate(cells):
+            A = table._cells(sl)[i]
+            C[:, k * nc:(k + 1) * nc] = (pw @ A).T
+            Ct[:, k * nc:(k + 1) * nc] = (dpw @ A).T
+        return C, Ct
+
+    def extension(C, w=None):
+        # C[1, 0] of each point's problem (its first delta cell), over h0, times the
+        # distance below delta_min: grouped as the single call groups it
+        c = C[1].take(first) / h0
+        return (c if w is None else w * c) * ext
+
+    if any_below:
+        ext = ld[below] - Y[0]
+        first = np.repeat(np.arange(len(sizes)) * nc, sizes)[below]
+    if len(slices) == 1 and slices[0][1] == 1.0:  # one slice (frictionless): no sums
+        C, Ct = coefficients(slices[0][0])
+        L, dv = _horner(C.take(jj, axis=1), u)
+        Ld = dv / hy
+        Lt = _horner_value(Ct.take(jj, axis=1), u)
+        if any_below:
+            L[below] += extension(C)
+            Lt[below] += extension(Ct)
+        return L, Lt, Ld
+    L = np.zeros(d.shape)
+    Ld = np.zeros(d.shape)
+    Lt = np.zeros(d.shape)
+    for sl, w in slices:
+        C, Ct = coefficients(sl)
+        v, dv = _horner(C.take(jj, axis=1), u)
+        L += w * v
+        Ld += w * dv / hy
+        Lt += w * _horner_value(Ct.take(jj, axis=1), u)
+        if any_below:
+            L[below] += extension(C, w)
+            Lt[below] += extension(Ct, w)
     return L, Lt, Ld
