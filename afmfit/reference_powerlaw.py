@@ -87,13 +87,53 @@ def _levenberg_marquardt(resid, jac, p0, max_iter: int = 100):
     return p if np.all(np.isfinite(p)) else None
 
 
+def _variable_projection(x, y, lx, b0, max_iter: int = 40):
+    """(A, b) minimising ``|A x^b - y|²``: Newton's method in b alone on the projected cost
+    ``|y|² - (x^b·y)²/(x^b·x^b)`` (A = x^b·y / x^b·x^b is linear least squares at each b;
+    Golub & Pereyra's variable projection), from `b0`, until a step is below 1e-13 of b
+    (Newton converges quadratically: the next one would be rounding). One power of x per
+    step; equal to :func:`_levenberg_marquardt`'s optimum to rounding
+    (tests/test_reference.py, on real curves too).
+
+    None when a step is not a Newton step towards a maximum of the projected fit (its second
+    derivative not negative), b leaves [-50, 50] or the steps do not settle: the caller then
+    runs :func:`_levenberg_marquardt`.
+    """
+    b = float(b0)
+    lx2 = lx * lx
+    for _ in range(max_iter):
+        u = x ** b
+        lu = u * lx
+        N, D = float(u @ y), float(u @ u)        # x^b·y, x^b·x^b, and their b-derivatives
+        N1, D1 = float(lu @ y), 2.0 * float(lu @ u)
+        N2 = float((u * lx2) @ y)
+        D2 = 2.0 * (float((u * lx2) @ u) + float(lu @ lu))
+        if not (D > 0 and N > 0):
+            return None
+        # phi = N²/D, the part of |y|² the fit at b explains; its first two b-derivatives
+        d1 = 2.0 * N * N1 / D - N * N * D1 / D ** 2
+        d2 = (2.0 * N1 * N1 / D + 2.0 * N * N2 / D - 4.0 * N * N1 * D1 / D ** 2
+              - N * N * D2 / D ** 2 + 2.0 * N * N * D1 * D1 / D ** 3)
+        if not (d2 < 0 and math.isfinite(d1)):
+            return None
+        step = -d1 / d2
+        step = max(-0.5, min(0.5, step))         # b is O(1): keep far starts in reach
+        b += step
+        if not -50.0 <= b <= 50.0:
+            return None
+        if abs(step) <= 1e-13 * max(abs(b), 1e-300):
+            u = x ** b
+            return np.array([float(u @ y) / float(u @ u), b])
+    return None
+
+
 def powerlaw_fit(delta, force) -> PowerLawFit:
     """Unweighted least-squares fit of ``F = a delta^b`` ([Seed] eq. 2) in linear space.
 
     Fitted in scaled variables (delta/max delta, F/max|F|) from a log-log initial guess, by
-    Levenberg–Marquardt to the optimum (``scipy.optimize.least_squares`` only when that does
-    not converge); standard errors from the Jacobian with residual variance RSS/(n-2) (as
-    curve_fit).
+    variable projection (Newton in b, :func:`_variable_projection`), else Levenberg–Marquardt,
+    to the optimum (``scipy.optimize.least_squares`` only when neither converges); standard
+    errors from the Jacobian with residual variance RSS/(n-2) (as curve_fit).
     """
     delta = np.asarray(delta, dtype=float).ravel()
     force = np.asarray(force, dtype=float).ravel()
@@ -122,7 +162,9 @@ def powerlaw_fit(delta, force) -> PowerLawFit:
         xb = x_to(p[1])
         return np.column_stack([xb, p[0] * xb * lx])
 
-    p = _levenberg_marquardt(resid, jac, [np.exp(ln_a_init), b_init])
+    p = _variable_projection(x, y, lx, b_init)
+    if p is None:
+        p = _levenberg_marquardt(resid, jac, [np.exp(ln_a_init), b_init])
     if p is None:
         from scipy import optimize
 

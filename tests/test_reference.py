@@ -1,5 +1,7 @@
 """Physics checks of the reference solutions in afmfit.reference (SI units)."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from scipy import integrate, optimize, special
@@ -464,3 +466,68 @@ def test_sneddon_force_grad_is_2_E_star_a():
         2 * h * d)
     assert np.allclose(dF, num, rtol=1e-8)
     assert np.allclose(dF, 2 * 3.0 * R.sneddon_contact_radius(d, 1.0), rtol=1e-14)
+
+
+def _lm_only(monkeypatch):
+    from afmfit import reference_powerlaw
+
+    monkeypatch.setattr(reference_powerlaw, "_variable_projection", lambda *a, **k: None)
+
+
+def test_powerlaw_variable_projection_equals_levenberg_marquardt(monkeypatch):
+    """The variable-projection Newton in b and the two-parameter Levenberg–Marquardt it runs
+    before reach the same optimum: a and b to 1e-9 relative and the same residual sum of
+    squares to 1e-12, on noisy synthetic power laws and on real curves (tests/data JPK
+    files and the samples, each at the contact point of its own fit, r only)."""
+    from afmfit.curves import load_curves, prepare
+    from afmfit.fitting import FitSettings, many
+    from afmfit.fitting.data import _data
+
+    cases = []
+    rng = np.random.default_rng(11)
+    for noise in (1e-3, 0.05, 0.3):
+        d = np.sort(rng.uniform(0.01, 1.0, 120)) * 50e-9
+        F = 1e-9 * (d / 50e-9) ** rng.uniform(1.1, 2.0) * (1 + noise * rng.standard_normal(120))
+        cases.append((d, F))
+    root = Path(__file__).resolve().parents[1]
+    files = [root / "tests" / "data" / n for n in (
+        "fmt-jpk-fd_spot3-0192.jpk-force", "fmt-jpk-fd_map2x2_extracted.jpk-force-map",
+        "fmt-jpk-fd_2020.02.07-16.29.05.036.jpk-qi-data")]
+    files += sorted((root / "sample_curves").glob("*.csv"))
+    for f in files:
+        for r in (10e-6, 2e-6):
+            curves = load_curves(str(f))
+            for c, row in zip(curves, many.fit_many(curves, FitSettings(r=r).with_table()),
+                              strict=True):
+                if row.get("error"):
+                    continue
+                d = _data(prepare(c))
+                delta = row["contact_point_m"] - d.z
+                m = (delta > 0) & (delta <= r / 4)
+                if int(np.sum(m & (d.f > 0))) >= 3:
+                    cases.append((delta[m], d.f[m]))
+    assert len(cases) >= 20
+
+    def rss(fit, d, F):
+        return float(np.sum((fit.a * d ** fit.b - F) ** 2))
+
+    vp = [R.powerlaw_fit(d, F) for d, F in cases]
+    with monkeypatch.context() as m:
+        _lm_only(m)
+        lm = [R.powerlaw_fit(d, F) for d, F in cases]
+    for (d, F), a, b in zip(cases, vp, lm, strict=True):
+        assert a.b == pytest.approx(b.b, rel=1e-9)
+        assert a.a == pytest.approx(b.a, rel=1e-9)
+        assert rss(a, d, F) == pytest.approx(rss(b, d, F), rel=1e-12)
+
+
+def test_powerlaw_variable_projection_hands_over_when_it_cannot_step():
+    """No positive x^b·y (a force that is negative everywhere) or a start where the
+    projected fit curves the wrong way: None, and powerlaw_fit runs Levenberg–Marquardt."""
+    from afmfit.reference_powerlaw import _variable_projection
+
+    x = np.linspace(0.05, 1.0, 30)
+    assert _variable_projection(x, -x ** 1.5, np.log(x), 1.5) is None
+    y = x ** 1.5
+    assert _variable_projection(x, y, np.log(x), 40.0) is None
+    assert _variable_projection(x, y, np.log(x), 1.2)[1] == pytest.approx(1.5, rel=1e-12)
