@@ -276,12 +276,15 @@ def _initial_window(force: np.ndarray) -> int:
 
 def _window_fit(x: np.ndarray, f: np.ndarray, tilt: bool):
     """(slope, offset, σ, se(slope), |slope|/se, method) of the baseline on the window."""
+    # the sums as ndarray methods, the spread as np.std computes it (the same pairwise sums
+    # and divisions, without the wrappers' cost, a third of this function's)
     m = x.size
-    xm, fm = float(np.mean(x)), float(np.mean(f))
-    sxx = float(np.sum((x - xm) ** 2))
-    a = float(np.sum((x - xm) * (f - fm)) / sxx) if m >= 3 and sxx > 0 else 0.0
-    res = f - fm - a * (x - xm)
-    s_line = float(np.sqrt(np.sum(res * res) / max(m - 2, 1)))
+    xm, fm = float(x.sum()) / m, float(f.sum()) / m
+    dx, df = x - xm, f - fm
+    sxx = float((dx ** 2).sum())
+    a = float((dx * df).sum()) / sxx if m >= 3 and sxx > 0 else 0.0
+    res = df - a * dx
+    s_line = math.sqrt(float((res * res).sum()) / max(m - 2, 1))
     se = s_line / math.sqrt(sxx) if sxx > 0 else math.inf
     if se > 0:
         signif = abs(a) / se
@@ -289,7 +292,7 @@ def _window_fit(x: np.ndarray, f: np.ndarray, tilt: bool):
         signif = math.inf if a != 0 else 0.0
     if tilt and signif > TILT_SIGNIFICANCE:
         return a, fm - a * xm, s_line, se, signif, "offset+tilt"
-    s_off = float(np.std(f, ddof=1)) if m > 1 else 0.0
+    s_off = math.sqrt(float((df ** 2).sum()) / (m - 1)) if m > 1 else 0.0  # np.std, ddof 1
     return 0.0, fm, s_off, se, signif, "offset"
 
 

@@ -110,6 +110,14 @@ def residual_stats(resid_contact, resid_free, noise_N: float, n_free: int,
             "lag1_baseline": _lag1(resid_free), "n_contact": int(resid_contact.size)}
 
 
+def _near(a: np.ndarray, b: float, rtol: float, atol: float) -> np.ndarray:
+    """``np.isclose(a, b, rtol, atol)`` for a finite `b`: the same test (``|a − b| <= atol +
+    rtol·|b|``, NaN never close, an infinite `a` never close to a finite `b`) without its
+    broadcasting and special-value bookkeeping, which was most of the call."""
+    with np.errstate(invalid="ignore"):
+        return np.abs(a - b) <= atol + rtol * abs(b)
+
+
 def fit_quality(res: FitResult) -> tuple[str, list[str]]:
     """The quality verdict of a fitted curve.
 
@@ -154,13 +162,13 @@ def fit_quality(res: FitResult) -> tuple[str, list[str]]:
         vs = np.asarray([np.nan if x is None else x for x in _or_empty(os_.get("value"))],
                         dtype=float)
         u = os_.get("unit_shift_m") or 0.0
-        at0 = vs[np.isclose(ks, 0.0, rtol=0, atol=1e-3 * u)] if u > 0 else vs[:0]
+        at0 = vs[_near(ks, 0.0, 0.0, 1e-3 * u)] if u > 0 else vs[:0]
         # the re-fits describe the reported value only when they are of its fit (not when
         # the batch reports the t = 0 Sneddon E instead of the joint fit's)
         same = at0.size and v0 and abs(float(at0[0]) / v0 - 1.0) < 1e-9
         if same and iv and u > 0 and ks.size == vs.size and ks.size:
-            up = np.isclose(ks, u, rtol=1e-6, atol=0.0) & np.isfinite(vs)
-            dn = np.isclose(ks, -u, rtol=1e-6, atol=0.0) & np.isfinite(vs)
+            up = _near(ks, u, 1e-6, 0.0) & np.isfinite(vs)
+            dn = _near(ks, -u, 1e-6, 0.0) & np.isfinite(vs)
             half = 0.5 * (iv[1] - iv[0])
             if np.any(up) and np.any(dn) and half > 0:
                 slope = float((vs[up][0] - vs[dn][0]) / (2.0 * u))  # d p / d z0

@@ -107,10 +107,15 @@ def _hertz_scan_uncached(z, f, n1: int, n2: int) -> tuple[float, float]:
     return z0, float(c[i])
 
 
+#: depths of :func:`_noise_depth`, in units of the deepest one (made once: a constant)
+_NOISE_DEPTHS = np.logspace(-6, 0, 241)
+_NOISE_DEPTHS.flags.writeable = False
+
+
 def _noise_depth(model, values: Mapping[str, Any], sigma: float, dmax: float) -> float:
     """Depth at which the model force first reaches σ (the noise width as a distance)."""
     dmax = max(float(dmax), 1e-15)
-    d = dmax * np.logspace(-6, 0, 241)
+    d = dmax * _NOISE_DEPTHS
     with np.errstate(all="ignore"):
         F = np.asarray(as_force_model(model).force(d, **values), dtype=float)
     ok = np.isfinite(F)
