@@ -7,8 +7,10 @@ The baseline is the commit's own code, checked out into a temporary ``git worktr
 run in child processes (``PYTHONPATH`` set to either tree, one BLAS thread), alternating
 baseline and working tree `--rounds` times so that the VM's fast and slow states fall on both.
 Each child times :func:`afmfit.batch.fit_one` in one process (no start-up, the curve loaded
-once): the best of 9 loops of `--repeat` fits, after 5 warm-up fits. Printed per case: the
-best over the rounds of each tree, and their ratio. The cases are the targets' curves:
+once): the best of 9 loops of `--repeat` fits, after 5 warm-up fits, each fit scanning the
+curve as a new one (a baseline with the global scan cache of before 2026-12-22's third
+session has it emptied first). Printed per case: the best over the rounds of each tree, and
+their ratio. The cases are the targets' curves:
 
 - the PDMS sample, r only (E and t found), defaults (issue 10, item 7);
 - the PDMS sample, r and t given (the table model, E solved for: the 1000 simulated curves of
@@ -44,19 +46,27 @@ CHILD = r"""
 import json, sys, time
 import afmfit
 from afmfit import batch
+from afmfit.fitting import start
 from afmfit.fitting.settings import FitSettings
 cases, repeat = json.loads(sys.argv[1]), int(sys.argv[2])
+# code before 2026-12-22's third session kept the last Hertz scan in a global cache, so a
+# curve fitted again skipped it: emptied before each fit, every fit scans, as a new curve does
+scans = getattr(start, "_SCAN_CACHE", None)
+def fit(curve, settings):
+    if scans is not None:
+        scans.clear()
+    return batch.fit_one(curve, settings)
 out = []
 for path, kw in cases:
     settings = FitSettings(**kw)
     curve = batch.load_file(path)[0][0]
     for _ in range(5):
-        batch.fit_one(curve, settings)
+        fit(curve, settings)
     best = float("inf")
     for _ in range(9):
         t0 = time.perf_counter()
         for _ in range(repeat):
-            batch.fit_one(curve, settings)
+            fit(curve, settings)
         best = min(best, (time.perf_counter() - t0) / repeat)
     out.append(best)
 print(json.dumps([afmfit.__file__, out]))
