@@ -12,7 +12,9 @@ and re-fit changes (v0.2.0's file differs from them by the deliberate changes th
 lists); ``rows_2026-12-22.json`` after the engine changes of that day (interior E and t within
 1.3e-8 of 2026-12-20's, 8 bound-running r+t rows at a lower residual, none higher) and the
 onset sensitivity of the reported fit (18 rows reported at t = 0, the new key
-``sneddon_contact_point_m``): compare a refactor against the newest snapshot.
+``sneddon_contact_point_m``); ``rows_2026-12-22_powerlaw.json`` after the power law's
+variable projection (a, b and their errors within 4e-11 of ``rows_2026-12-22_speed.json``,
+every other number bitwise): compare a refactor against the newest snapshot.
 
 Four settings per file: r only (E and t deduced), r + t, r + E, and the file's own defaults
 (r from the header where there is one). Every number is compared to ``--rtol`` relative
