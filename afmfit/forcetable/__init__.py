@@ -280,24 +280,35 @@ class ForceTable:
             Lt[below] += Ltu[below] / hy[below] * ext
         return L, Lt, Ld
 
+    def _tau_cell(self, tau: float):
+        """(i, powers of s, their d/d ln tau) of one tau inside the grid: its cell i in ln
+        tau and s, its position there in [0, 1]."""
+        lt = math.log(tau)
+        X = self._lt
+        i = min(max(int(np.searchsorted(X, lt)) - 1, 0), X.size - 2)
+        hx = X[i + 1] - X[i]
+        sx = (lt - X[i]) / hx
+        return (i, np.array([1.0, sx, sx * sx, sx * sx * sx]),
+                np.array([0.0, 1.0, 2.0 * sx, 3.0 * sx * sx]) / hx)
+
+    def _delta_cells(self, d):
+        """(ln delta, cell j, its width, the position u in it, below delta_min) of each
+        depth delta/r in `d` (clamped to the grid; below it the caller extends linearly)."""
+        Y = self._ld
+        ld = np.log(d)
+        ldc = np.clip(ld, Y[0], Y[-1])
+        j = np.clip(np.searchsorted(Y, ldc) - 1, 0, Y.size - 2)
+        hy = self._dY.take(j)  # Y[j + 1] - Y[j]
+        return ld, j, hy, (ldc - Y.take(j)) / hy, ld < Y[0]
+
     def _scalar_tau_grad(self, d, tau: float, nu: float, contact: str, need_lt: bool):
         """(ln R, d ln R/d ln tau or None, d ln R/d ln delta) for one tau inside the grid."""
         if d.ndim != 1:
             out = self._scalar_tau_grad(d.reshape(-1), tau, nu, contact, need_lt)
             return tuple(None if a is None else a.reshape(d.shape) for a in out)
-        lt = math.log(tau)
-        X, Y = self._lt, self._ld
-        i = min(max(int(np.searchsorted(X, lt)) - 1, 0), X.size - 2)
-        hx = X[i + 1] - X[i]
-        sx = (lt - X[i]) / hx
-        pw = np.array([1.0, sx, sx * sx, sx * sx * sx])
-        dpw = np.array([0.0, 1.0, 2.0 * sx, 3.0 * sx * sx]) / hx
-        ld = np.log(d)
-        ldc = np.clip(ld, Y[0], Y[-1])
-        j = np.clip(np.searchsorted(Y, ldc) - 1, 0, Y.size - 2)
-        hy = self._dY.take(j)  # Y[j + 1] - Y[j]
-        u = (ldc - Y.take(j)) / hy
-        below = ld < Y[0]
+        Y = self._ld
+        i, pw, dpw = self._tau_cell(tau)
+        ld, j, hy, u, below = self._delta_cells(d)
         slices = self._slices_for(nu, contact)
         if len(slices) == 1 and slices[0][1] == 1.0:  # one slice (frictionless): no sums
             A = self._cells(slices[0][0])[i]             # (n_delta-1, 4, 4)

@@ -7,8 +7,6 @@ warm-started fits of many curves share their model calls (:mod:`afmfit.fitting.s
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from ..errors import OutOfRangeError
@@ -78,26 +76,15 @@ def _scalar_tau_grad_stacked(table, d, sizes, taus, nu: float, contact: str):
     single call's (the same matmul of the same arrays); the per-point part (cell lookup,
     Horner sums, the extension below delta_min) is elementwise, so it is done once for
     all the points instead of once per problem."""
-    X, Y = table._lt, table._ld
+    Y = table._ld
     nc = Y.size - 1
     sizes = [int(n) for n in sizes]
-    ld = np.log(d)
-    ldc = np.clip(ld, Y[0], Y[-1])
-    j = np.clip(np.searchsorted(Y, ldc) - 1, 0, Y.size - 2)
-    hy = table._dY.take(j)  # Y[j + 1] - Y[j]
-    u = (ldc - Y.take(j)) / hy
-    below = ld < Y[0]
+    ld, j, hy, u, below = table._delta_cells(d)
     any_below = bool(below.any())
     # each point's column in the problems' side-by-side coefficient arrays
     jj = j + np.repeat(np.arange(len(sizes)) * nc, sizes)
-    cells = []
-    for tau in taus:  # each problem's tau cell and powers, as its single call has them
-        lt = math.log(float(tau))
-        i = min(max(int(np.searchsorted(X, lt)) - 1, 0), X.size - 2)
-        hx = X[i + 1] - X[i]
-        sx = (lt - X[i]) / hx
-        cells.append((i, np.array([1.0, sx, sx * sx, sx * sx * sx]),
-                      np.array([0.0, 1.0, 2.0 * sx, 3.0 * sx * sx]) / hx))
+    # each problem's tau cell and powers, as its single call has them
+    cells = [table._tau_cell(float(tau)) for tau in taus]
     slices = table._slices_for(nu, contact)
     h0 = Y[1] - Y[0]
 
