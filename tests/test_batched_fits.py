@@ -398,3 +398,24 @@ def test_curves_fitted_together_scan_each_curve_once(monkeypatch):
     rows = many.fit_many([curves[0]] * 5, FitSettings(r=50e-9).with_table())
     assert all(not r.get("error") for r in rows)
     assert len(scanned) == 5
+
+
+def test_onset_guesses_are_found_once_per_segment(monkeypatch):
+    """The grid's starting contact points from the onset detectors are found once per
+    prepared segment, whichever of its fits (Hertz, Sneddon, the table's with r only) needs
+    them first (found again by each, the check fails on these files)."""
+    from afmfit.fitting import data as fitdata
+
+    found: list = []  # the segments themselves: alive, so no two share an id
+    real = fitdata._onset_guesses_of
+
+    def spy(prepared):
+        found.append(prepared)
+        return real(prepared)
+
+    monkeypatch.setattr(fitdata, "_onset_guesses_of", spy)
+    curves = [c for f in FILES for c in load_curves(str(f))]
+    rows = many.fit_many(curves, FitSettings(r=10e-6).with_table())
+    assert all(not r.get("error") for r in rows)
+    assert found, "no fit needed the grid: the check would be empty"
+    assert len({id(p) for p in found}) == len(found) <= len(curves)
