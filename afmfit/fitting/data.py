@@ -89,7 +89,9 @@ def _retract_of(data: CurveLike) -> Prepared | None:
 def _onset_guesses(d: _Data) -> list[float]:
     """Contact points [m] of the ROV and baseline onset methods (those that find one), once
     per prepared segment (each of its fits' grids starts from them)."""
-    return list(d.prepared.cached("onset_guesses", lambda: _onset_guesses_of(d.prepared)))
+    p = d.prepared
+    key = ("onset_guesses", p.tip_position_m.tobytes(), p.force_N.tobytes())
+    return list(p.cached(key, lambda: _onset_guesses_of(p)))
 
 
 def _onset_guesses_of(prepared: Prepared) -> tuple[float, ...]:
