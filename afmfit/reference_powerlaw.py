@@ -92,8 +92,8 @@ def _variable_projection(x, y, lx, b0, max_iter: int = 40):
     ``|y|² - (x^b·y)²/(x^b·x^b)`` (A = x^b·y / x^b·x^b is linear least squares at each b;
     Golub & Pereyra's variable projection), from `b0`, until a step is below 1e-13 of b
     (Newton converges quadratically: the next one would be rounding). One power of x per
-    step; equal to :func:`_levenberg_marquardt`'s optimum to rounding
-    (tests/test_reference.py, on real curves too).
+    step; the same optimum as :func:`_levenberg_marquardt` (a, b to 1e-9 and the RSS to
+    1e-12 in tests/test_reference.py, on real curves too; within 4e-11 on the rows check).
 
     None when a step is not a Newton step towards a maximum of the projected fit (its second
     derivative not negative), b leaves [-50, 50] or the steps do not settle: the caller then

@@ -511,6 +511,16 @@ def test_powerlaw_variable_projection_equals_levenberg_marquardt(monkeypatch):
     def rss(fit, d, F):
         return float(np.sum((fit.a * d ** fit.b - F) ** 2))
 
+    # the comparison means something only where the variable projection did the fit
+    from afmfit.reference_powerlaw import _variable_projection
+
+    solved = 0
+    for d, F in cases:
+        x, y = d / d.max(), F / np.abs(F).max()
+        pos = (x > 0) & (y > 0)
+        b0 = np.polyfit(np.log(x[pos]), np.log(y[pos]), 1)[0]
+        solved += _variable_projection(x, y, np.log(x), b0) is not None
+    assert solved >= 0.9 * len(cases), f"variable projection solved {solved} of {len(cases)}"
     vp = [R.powerlaw_fit(d, F) for d, F in cases]
     with monkeypatch.context() as m:
         _lm_only(m)

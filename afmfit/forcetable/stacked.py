@@ -49,12 +49,12 @@ def force_grad_stacked(table, delta, sizes, r, E, t, nu: float = 0.5,
 
 def _log_ratio_grad(table, x, sizes, tau_k, nu, contact):
     """(ln R, d/d ln tau, d/d ln(delta/r)) of the stacked problems, each at its tau."""
-    L, Lt, Ld = np.empty(x.shape), np.empty(x.shape), np.empty(x.shape)
-    starts = np.concatenate(([0], np.cumsum(sizes)))
     inside = (sizes > 0) & (tau_k >= table.tau[0]) & (tau_k <= table.tau[-1])
     if inside.all() and sizes.size:
         table._checked_depths(x)
         return _scalar_tau_grad_stacked(table, x, sizes, tau_k, nu, contact)
+    L, Lt, Ld = np.empty(x.shape), np.empty(x.shape), np.empty(x.shape)
+    starts = np.concatenate(([0], np.cumsum(sizes)))
     if inside.any():
         pts = np.repeat(inside, sizes)
         xin = x[pts]
