@@ -14,7 +14,9 @@ lists); ``rows_2026-12-22.json`` after the engine changes of that day (interior 
 onset sensitivity of the reported fit (18 rows reported at t = 0, the new key
 ``sneddon_contact_point_m``); ``rows_2026-12-22_powerlaw.json`` after the power law's
 variable projection (a, b and their errors within 4e-11 of ``rows_2026-12-22_speed.json``,
-every other number bitwise): compare a refactor against the newest snapshot.
+every other number bitwise); ``rows_2026-12-22_plverdict.json`` after the power law's
+verdict against b's physical range (43 rows' eq. 3 message replaced by it, every number
+bitwise): compare a refactor against the newest snapshot.
 
 Four settings per file: r only (E and t deduced), r + t, r + E, and the file's own defaults
 (r from the header where there is one). Every number is compared to ``--rtol`` relative

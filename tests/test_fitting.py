@@ -12,6 +12,7 @@ import json
 import math
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -217,6 +218,55 @@ def test_seed_eq3_crosscheck():
     b_sneddon = R.canonical_powerlaw(lambda d: R.sneddon_force(d, RADIUS, E_STAR), RADIUS).b
     chk = F.seed_eq3_crosscheck(b_sneddon)
     assert np.isfinite(chk.tau) and "not detectable" in chk.message
+
+
+def test_powerlaw_verdict_against_the_physical_range():
+    """b against (1, 1.5] on curves of known exponent: a Sneddon curve passes; δ^2 and δ^0.7
+    curves are flagged above and below; a Sneddon curve buried in noise 10× its largest
+    force is flagged as not determined."""
+    z = tip_positions()
+    f_depth = float(F.sneddon_model(np.array([DEPTH]), r=RADIUS, E=E_TRUE, nu=NU)[0])
+    zs, fs = synthetic(F.sneddon_model, 5, r=RADIUS, E=E_TRUE, nu=NU)
+    pl, _ = F.powerlaw((zs, fs), Z_C, r=RADIUS)
+    assert diagnostics.powerlaw_verdict(pl.b, pl.se_b) is None
+    for b_true, word in ((2.0, "above"), (0.7, "below")):
+        c = f_depth / DEPTH ** b_true
+        zb, fb = approach_curve(lambda d, c=c, b=b_true: c * d ** b, z, Z_C, sigma=SIGMA, seed=4)
+        pl, _ = F.powerlaw((zb, fb), Z_C, r=RADIUS)
+        assert within_abs(pl.b, b_true, 4 * pl.se_b)
+        assert f"lies {word} the range" in diagnostics.powerlaw_verdict(pl.b, pl.se_b)
+    zn, fn = synthetic(F.sneddon_model, 5, sigma=10 * f_depth, r=RADIUS, E=E_TRUE, nu=NU)
+    pl, _ = F.powerlaw((zn, fn), Z_C, r=RADIUS)
+    assert "not determined" in diagnostics.powerlaw_verdict(pl.b, pl.se_b)
+    assert "not determined" in diagnostics.powerlaw_verdict(float("nan"), 0.1)
+
+
+def within_abs(value, truth, tol):
+    return abs(value - truth) <= tol
+
+
+def test_powerlaw_verdict_on_real_curves_replaces_eq3s_word():
+    """Real curves: the shipped noisy sample with a 50 nm radius (b = 309 ± 1e17 before this
+    check existed) gets the not-determined warning instead of eq. 3's "use Hertz/Sneddon";
+    the spot3 JPK curve, b ≈ 1.53 within its interval of 1.5, keeps eq. 3's message; every
+    curve's warning agrees with its row's b and se_b."""
+    from afmfit.fitting import FitSettings
+    from afmfit.fitting.row import fit_one
+
+    root = Path(__file__).resolve().parents[1]
+    cases = [(root / "sample_curves" / "noisy.csv", dict(r=50e-9), "not determined"),
+             (root / "tests" / "data" / "fmt-jpk-fd_spot3-0192.jpk-force", dict(r=10e-6, t=0.0),
+              None)]
+    for path, kw, expect in cases:
+        (curve,) = load_curves(str(path))
+        row = fit_one(curve, FitSettings(**kw).with_table())
+        verdict = diagnostics.powerlaw_verdict(row["b"], row["se_b"])
+        mine = [w for w in row["warnings"] if w.startswith("power law: b =")]
+        eq3 = [w for w in row["warnings"] if w.startswith("eq. 3")]
+        if expect is None:
+            assert verdict is None and not mine and eq3
+        else:
+            assert expect in verdict and mine == [verdict] and not eq3
 
 
 class _FakeTable:

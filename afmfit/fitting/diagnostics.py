@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Generator, Mapping, Sequence
+from statistics import NormalDist
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -301,6 +302,68 @@ def adhesion_check(
     }
 
 
+#: the exponents of F = a δ^b a rigid sphere gives on an elastic solid with constant surface
+#: tension: b in (1, 1.5] ([Seed]; 1.5 is Hertz, 1 the tension-dominated limit)
+PHYSICAL_B_RANGE = (1.0, 1.5)
+#: a difference in b below which two exponents are not told apart in practice: a few nm of
+#: contact point move b on [0, r/4] by this much (the Sneddon b is 1.49 there, Hertz's 1.5)
+B_PRACTICAL_TOL = 0.005
+
+
+def powerlaw_verdict(b: float, se_b: float, level: float = 0.95) -> str | None:
+    """What the power-law exponent says against the physical range, or None when b is
+    consistent with it.
+
+    With the interval b ± z·se_b at `level` (normal quantile: se_b is itself a
+    large-sample error) and the range :data:`PHYSICAL_B_RANGE` (1, 1.5]:
+
+    - b not determined: b or se_b not finite, or the interval contains the whole range
+      (every exponent a sphere on an elastic solid can give fits the data);
+    - b below the range: the interval ends below 1 − :data:`B_PRACTICAL_TOL` (the force
+      does not rise like an indentation: no contact in the range, or a wrong contact
+      point);
+    - b above the range: the interval starts above 1.5 + :data:`B_PRACTICAL_TOL` (steeper
+      than Hertz: adhesion, a thin sample on a stiff substrate, a stiffening material, or a
+      wrong contact point).
+
+    Parameters
+    ----------
+    b, se_b : float
+        The exponent and its standard error.
+    level : float
+        Confidence level of the interval, in (0, 1).
+
+    Returns
+    -------
+    str or None
+        The warning, worded for the user.
+    """
+    lo, hi = PHYSICAL_B_RANGE
+    rng = f"({lo:g}, {hi:g}]"
+    if not (math.isfinite(b) and math.isfinite(se_b)):
+        return (f"power law: b = {b:.4g} ± {se_b:.3g} is not determined by the data (not "
+                "finite); a, b and eq. 3's τ mean nothing for this curve")
+    z = NormalDist().inv_cdf(0.5 + 0.5 * level)
+    b_lo, b_hi = b - z * se_b, b + z * se_b
+    pct = f"{100 * level:g} %"
+    if b_lo <= lo and b_hi >= hi:
+        return (f"power law: b = {b:.4g} ± {se_b:.3g} (standard error) is not determined by "
+                f"the data: its {pct} interval contains the whole range {rng} a sphere on an "
+                "elastic solid gives; a, b and eq. 3's τ mean nothing for this curve")
+    if b_hi < lo - B_PRACTICAL_TOL:
+        return (f"power law: b = {b:.4g} ± {se_b:.3g} lies below the range {rng} of a sphere "
+                f"on an elastic solid (its {pct} interval ends at {b_hi:.3g}): the force does "
+                "not rise like an indentation on [0, r/4] (little contact in the range, or a "
+                "wrong contact point); eq. 3's τ means nothing for this curve")
+    if b_lo > hi + B_PRACTICAL_TOL:
+        return (f"power law: b = {b:.4g} ± {se_b:.3g} lies above the range {rng} of a sphere "
+                f"on an elastic solid (its {pct} interval starts at {b_lo:.3g}): the force "
+                "rises more steeply than Hertz (adhesion, a thin sample on a stiff "
+                "substrate, a stiffening material, or a wrong contact point), so Hertz and "
+                "Sneddon E are biased too")
+    return None
+
+
 class Eq3Check(NamedTuple):
     """τ from [Seed] eq. 3 (NaN outside its range) and an explanation when not usable."""
 
@@ -323,8 +386,9 @@ def seed_eq3_crosscheck(b: float, se_b: float | None = None) -> Eq3Check:
     """The seed's eq. 3 estimate ``τ = 0.2 {0.41/(b − 1.09) − 1}^1.15``, guarded.
 
     Eq. 3 is a Boltzmann fit of b(τ) whose τ = 0 end is the Hertz b = 1.5; a pure Sneddon
-    curve already gives b ≈ 1.49 on [0, r/4], so a b within ~2 se_b (or 0.005) of that value
-    gets τ but with the message that tension is not detectable by eq. 3.
+    curve already gives b ≈ 1.49 on [0, r/4], so a b within ~2 se_b (or
+    :data:`B_PRACTICAL_TOL`) of that value gets τ but with the message that tension is not
+    detectable by eq. 3.
 
     Parameters
     ----------
@@ -352,7 +416,8 @@ def seed_eq3_crosscheck(b: float, se_b: float | None = None) -> Eq3Check:
                         "range of the seed's fit")
     tau = float(reference.seed_eq3_tau(b))
     bs = _sneddon_b()
-    tol = max(2.0 * se_b, 0.005) if se_b is not None and np.isfinite(se_b) else 0.005
+    tol = max(2.0 * se_b, B_PRACTICAL_TOL) if se_b is not None and np.isfinite(se_b) \
+        else B_PRACTICAL_TOL
     if b >= bs - tol:
         return Eq3Check(tau, f"b = {b:.4f} is within {tol:.3g} of the pure Sneddon value "
                         f"{bs:.4f}: tension not detectable by eq. 3 (τ = {tau:.3g} is an upper "

@@ -369,7 +369,10 @@ def _power_law(run: _Run) -> None:
                                 f"{want:.3g} m; a, b are not the canonical [0, r/4] values")
         eq3 = diagnostics.seed_eq3_crosscheck(pl.b, pl.se_b)
         upd["tau_eq3"] = eq3.tau
-        if eq3.message:
+        verdict = diagnostics.powerlaw_verdict(pl.b, pl.se_b, run.level)
+        if verdict:  # b outside the physical range or undetermined: eq. 3's word would mislead
+            run.warnings.append(verdict)
+        elif eq3.message:
             run.warnings.append(eq3.message)
 
     run.stage("power_law", power_law)
