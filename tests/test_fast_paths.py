@@ -341,3 +341,52 @@ def test_the_single_problem_engine_equals_the_batched_one_bitwise(monkeypatch):
     _fit_every_file({"r": 10e-6}, {"r": 10e-6, "t": 0.0})
     # the comparison saw fits that ran to a bound and fits that did not converge
     assert seen["fits"] > 200 and seen["bound"] > 0 and seen["failed"] > 0, seen
+
+
+def test_median_equals_numpys_bitwise():
+    """preprocess.median against np.median, bit for bit: odd and even sizes, ties, ±inf and
+    NaN; and on every array the preprocessing takes medians of (the point-to-point steps of
+    z and F, F itself) in every tests/data file."""
+    import math
+
+    from afmfit.curves.preprocess import median
+
+    def same(a):
+        ref = float(np.median(a))
+        got = median(a.copy()), median(a.copy(), overwrite=True)
+        return all(g == ref or (math.isnan(g) and math.isnan(ref)) for g in got)
+
+    rng = np.random.default_rng(7)
+    cases = 0
+    for n in [*range(1, 40), 399, 400, 2000, 2001]:
+        for kind in range(5):
+            a = rng.normal(size=n) * 10.0 ** rng.integers(-12, 3)
+            if kind == 1:
+                a = np.round(a, 1)  # ties
+            elif kind == 2:
+                a[rng.integers(n)] = np.inf
+                a[rng.integers(n)] = -np.inf
+            elif kind == 3:
+                a[rng.integers(n)] = np.nan
+            elif kind == 4:
+                a = np.abs(np.diff(np.cumsum(a))) if n > 1 else a
+            assert same(a), (n, kind)
+            cases += 1
+    real = 0
+    for path in sorted(DATA.iterdir()):
+        try:
+            curves = load_curves(str(path))
+        except Exception:  # noqa: BLE001 - not a curve file (the licence, a corrupt sample)
+            continue
+        for c in curves[:4]:
+            for seg in (c.approach, c.retract):
+                if seg is None or len(seg) < 3:
+                    continue
+                for col in ("height_m", "tip_position_m", "force_N"):
+                    v = getattr(seg, col)
+                    if v is None:
+                        continue
+                    for a in (v, np.abs(np.diff(v))):
+                        assert same(a), (path.name, col)
+                        real += 1
+    assert cases > 200 and real > 50

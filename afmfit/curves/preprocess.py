@@ -227,11 +227,32 @@ def check_convertible(curve: Curve) -> None:
         )
 
 
+def median(a: np.ndarray, overwrite: bool = False) -> float:
+    """``float(np.median(a))`` of a non-empty 1-D float array, bit for bit, at a third of its
+    cost on a curve (np.median's wrappers, not its partition, are most of it).
+
+    The same order statistics of a partition (NaN when `a` holds one, as np.median gives);
+    the even case is np.mean's ``(x + y) / 2``. `overwrite`: partition `a` in place (a
+    temporary). Checked against np.median in tests/test_fast_paths.py.
+    """
+    n = a.size
+    h = n // 2
+    kth = [h - 1, h, n - 1] if n % 2 == 0 else [h, n - 1]
+    if overwrite:
+        a.partition(kth)
+        part = a
+    else:
+        part = np.partition(a, kth)
+    if math.isnan(part[-1]):  # NaNs sort last: np.median's check
+        return math.nan
+    return float(part[h]) if n % 2 else float((part[h - 1] + part[h]) / 2)
+
+
 def robust_noise(force: np.ndarray) -> float:
     """Noise σ from the median absolute point-to-point difference (insensitive to slopes)."""
     if force.size < 3:
         return 0.0
-    return float(1.4826 * np.median(np.abs(np.diff(force))) / np.sqrt(2.0))
+    return float(1.4826 * median(np.abs(np.diff(force)), overwrite=True) / np.sqrt(2.0))
 
 
 def _orientation(
@@ -252,7 +273,7 @@ def _orientation(
     f_hi = float(np.mean(force[order[-m:]]))
     sigma = robust_noise(force[order])
     if contact_low is None:
-        ref = float(np.median(force))
+        ref = median(force)
         contact_low = abs(f_lo - ref) >= abs(f_hi - ref)
     rise = (f_lo - f_hi) if contact_low else (f_hi - f_lo)
     if abs(rise) <= 10 * sigma:
@@ -265,7 +286,7 @@ def _initial_window(force: np.ndarray) -> int:
     before the force last stays below 10 % of its rise (far-end level to maximum)."""
     n = force.size
     imax = int(np.argmax(force))
-    level = float(np.median(force[: max(3, n // 20)]))
+    level = median(force[: max(3, n // 20)])
     rise = float(force[imax]) - level
     if not rise > 0:
         return n
@@ -356,7 +377,7 @@ def fit_baseline(
         return Baseline(0.0, off, 0.0, n, method="offset", reason="fewer than 3 points")
     cap = n if limit is None else max(1, min(int(limit), n))
     m = min(max(_initial_window(force), min(MIN_BASELINE_POINTS, n)), cap)
-    dx = float(np.median(np.abs(np.diff(x)))) if n > 1 else 0.0
+    dx = median(np.abs(np.diff(x)), overwrite=True) if n > 1 else 0.0
     seen: dict[int, int] = {}
     contact = None
     converged = False
