@@ -134,7 +134,7 @@ def load(path, *, k: float | None = None, invols: float | None = None,
     return curves
 
 
-def fit(data, settings=None, *, jobs: int = 1, progress: bool = False, client=None,
+def fit(data, settings=None, *, jobs: int | str = 1, progress: bool = False, client=None,
         journal=None, resume: bool = False, **options) -> FitResults:
     """Fit force curves and deduce the missing one of r, E, t (``afmfit fit``).
 
@@ -148,8 +148,12 @@ def fit(data, settings=None, *, jobs: int = 1, progress: bool = False, client=No
         Files, globs, folders, force maps (str or path-like), or curves from :func:`load`.
     settings : afmfit.fitting.FitSettings, optional
         The fit options as one object; else given as keywords (`options`).
-    jobs : int
-        Parallel processes.
+    jobs : int or "auto"
+        Parallel processes; "auto" (``afmfit fit``'s default): one per available CPU when
+        the batch is large enough to gain from them (:func:`afmfit.batch.auto_jobs`). The
+        default 1 starts no process: a script that calls this on macOS or Windows (spawned
+        workers) needs the ``if __name__ == "__main__":`` guard for more. The rows are the
+        same for every `jobs`.
     progress : bool
         A progress bar on stderr for more than a few curves.
     client : distributed.Client, optional
@@ -193,7 +197,7 @@ def fit(data, settings=None, *, jobs: int = 1, progress: bool = False, client=No
                                 journal=journal, resume=resume))
 
 
-def iter_fit(data, settings=None, *, jobs: int = 1, progress: bool = False, client=None,
+def iter_fit(data, settings=None, *, jobs: int | str = 1, progress: bool = False, client=None,
              journal=None, resume: bool = False, **options) -> Iterator[CurveResult]:
     """The results of :func:`fit` one at a time, in order, as they are done.
 
@@ -236,8 +240,9 @@ def _fit_arguments(data, settings, jobs, options) -> tuple[list, Any]:
     table = options.get("table")
     if table is not None and not isinstance(table, (str, os.PathLike)):
         options["table"] = getattr(table, "path", table)
-    if not isinstance(jobs, int) or jobs < 1:
-        raise InputError("--jobs must be >= 1")
+    from .batch import check_jobs
+
+    check_jobs(jobs)
     if settings is None:
         settings = FitSettings(**options)
     elif options:

@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 from . import __version__
-from .errors import AfmfitError
+from .errors import AfmfitError, InputError
 from .fitting.many import BATCH_CURVES, fit_many
 from .fitting.row import error_row as _error_row
 from .fitting.row import fit_one
@@ -39,6 +39,36 @@ __all__ = ["STABLE_KEYS", "expand_paths", "fit_one", "fit_paths", "iter_fit_path
 
 #: curves above which a progress bar is shown
 PROGRESS_MIN = 5
+#: work units (files of a folder, else curves) each worker of ``jobs="auto"`` gets at least:
+#: a batch of fewer than twice this is fitted in this process. Two workers tie with one at
+#: 16 curves and win from 32 on (CSV files, JPK files, a force map:
+#: benchmarks/results/jobs_default.txt)
+MIN_UNITS_PER_JOB = 16
+
+
+def available_cpus() -> int:
+    """The CPUs this process may run on (its affinity mask where the OS has one)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # macOS, Windows
+        return max(1, os.cpu_count() or 1)
+
+
+def auto_jobs(n_units: int) -> int:
+    """The worker processes of ``jobs="auto"`` for `n_units` files or curves: one per
+    available CPU, as long as each gets :data:`MIN_UNITS_PER_JOB` of them (1: this
+    process)."""
+    return max(1, min(available_cpus(), int(n_units) // MIN_UNITS_PER_JOB))
+
+
+def check_jobs(jobs) -> int | str:
+    """`jobs` as given to :func:`iter_fit_paths`: a positive int or ``"auto"``; InputError
+    otherwise."""
+    if isinstance(jobs, str) and jobs.strip().lower() == "auto":
+        return "auto"
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise InputError(f"jobs must be a number of processes >= 1 or 'auto', got {jobs!r}")
+    return jobs
 
 
 # --------------------------------------------------------------------------------------
@@ -304,7 +334,7 @@ def fit_paths(paths: list, settings: FitSettings | None = None, **options) -> li
     return list(iter_fit_paths(paths, settings, **options))
 
 
-def iter_fit_paths(paths: list, settings: FitSettings | None = None, *, jobs: int = 1,
+def iter_fit_paths(paths: list, settings: FitSettings | None = None, *, jobs: int | str = 1,
                    progress: bool = True, client=None, journal=None, resume: bool = False,
                    **options) -> Iterator[dict]:
     """The rows of :func:`fit_paths` one at a time, in the order of `paths`, as they are done.
@@ -319,8 +349,10 @@ def iter_fit_paths(paths: list, settings: FitSettings | None = None, *, jobs: in
         Files, globs, folders (str) and loaded curves.
     settings : FitSettings, optional
         The fit options; else ``FitSettings(**options)``.
-    jobs : int
-        Local worker processes.
+    jobs : int or "auto"
+        Local worker processes; "auto" (the CLI's default): one per available CPU, as many as
+        keep :data:`MIN_UNITS_PER_JOB` files or curves each (a small batch: this process).
+        The rows are the same for every `jobs`.
     progress : bool
         A progress bar on stderr for more than a few files or curves.
     client : distributed.Client, optional
@@ -356,11 +388,16 @@ def iter_fit_paths(paths: list, settings: FitSettings | None = None, *, jobs: in
 
         jrn = Journal(journal, _fingerprint(settings, entries), resume=resume)
     files = [p for p, problem in entries if not problem]
-    parallel = bool(jobs and jobs > 1)
+    jobs = check_jobs(jobs)
+    auto = jobs == "auto"
+    if auto:  # first the files decide; for few files, their curves below
+        jobs = auto_jobs(len(files))
+    parallel = jobs > 1
     # many files: each worker loads and fits whole files (only paths cross processes);
     # few files (e.g. one force map): load here and spread the curves over the workers;
     # on a Dask cluster, always whole files (the workers read them)
-    by_file = client is not None or (parallel and len(files) >= 4 * int(jobs))
+    by_file = client is not None or (parallel and len(files) >= 4 * jobs)
+    plan_jobs = available_cpus() if auto and not by_file else jobs  # a map's range sizes
     slots: list[Any] = []       # per entry: a row list, or None (filled by the workers)
     tasks = []                  # (slot, path or curve, journal unit)
     for path, problem in entries:
@@ -371,13 +408,16 @@ def iter_fit_paths(paths: list, settings: FitSettings | None = None, *, jobs: in
             if slots[-1] is None:
                 tasks.append((len(slots) - 1, path, path))
         else:
-            curves = _curves_or_ranges(path, settings, jobs, jrn, slots, tasks)
+            curves = _curves_or_ranges(path, settings, plan_jobs, jrn, slots, tasks)
             for c in curves:
                 unit = f"{c.source}#{c.index}"
                 rows = jrn.get(unit) if jrn else None
                 slots.append(None if rows is None else rows)
                 if rows is None:
                     tasks.append((len(slots) - 1, c, unit))
+    if auto and not by_file:  # the curves to fit decide
+        jobs = auto_jobs(sum(len(u) if isinstance(u, list) else 1 for _, _, u in tasks))
+        parallel = jobs > 1
     return _run(slots, tasks, settings, jrn, by_file, parallel, jobs, client, progress)
 
 

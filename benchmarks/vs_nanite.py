@@ -5,7 +5,8 @@
 `--n` copies of tests/data/fmt-jpk-fd_spot3-0192.jpk-force in a temporary folder, each tool in
 one whole process (start-up included), median of `--repeat` runs, interleaved:
 
-- afmfit: ``afmfit fit FOLDER --r 10e-6 --t 0 --quiet --out rows.csv`` (Sneddon and Hertz E,
+- afmfit: ``afmfit fit FOLDER --r 10e-6 --t 0 --jobs 1 --quiet --out rows.csv`` (one
+  process, as nanite's; Sneddon and Hertz E,
   the contact point fitted, its interval, the onset sensitivity, the default path);
 - nanite 4.2.3's usual use (needs ``pip install nanite``; an optional benchmark dependency,
   never a runtime one): ``nanite.load_group`` per file, preprocessing ``compute_tip_position``,
@@ -75,8 +76,9 @@ def run_floor() -> float:
 
 def run_afmfit(folder: Path, out: Path) -> tuple[float, list[float]]:
     t0 = time.perf_counter()
+    # one process, as nanite runs (the CLI's default --jobs auto would use every CPU)
     subprocess.run([sys.executable, "-m", "afmfit", "fit", str(folder), "--r", str(R), "--t",
-                    "0", "--quiet", "--out", str(out)], check=True, env=_env(),
+                    "0", "--jobs", "1", "--quiet", "--out", str(out)], check=True, env=_env(),
                    capture_output=True)
     wall = time.perf_counter() - t0
     with open(out, newline="", encoding="utf-8") as fh:

@@ -151,6 +151,7 @@ def test_missing_radius_names_the_option(tmp_path):
     (["--r", "1e-6", "--t", "0", "--range", "12nm:5nm"], "lower end"),
     (["--r", "-1", "--t", "0"], "--r"),
     (["--r", "1e-6", "--t", "0", "--jobs", "0"], "--jobs"),
+    (["--r", "1e-6", "--t", "0", "--jobs", "two"], "--jobs"),
 ])
 def test_bad_usage_exits_2(args, word):
     res = run(DATA / "fmt-jpk-fd_spot3-0192.jpk-force", *args)
@@ -223,6 +224,55 @@ def test_jobs_2_gives_the_same_rows():
     b = json.loads(run(*args, "--jobs", "2", env={}).stdout)
     assert len(a) == 3
     assert [r["E_Pa"] for r in a] == pytest.approx([r["E_Pa"] for r in b], rel=1e-9)
+
+
+def test_auto_jobs_gives_each_worker_enough_curves(monkeypatch):
+    """--jobs auto: one worker per available CPU as long as each gets MIN_UNITS_PER_JOB
+    files or curves (the smallest batch benchmarks/jobs_default.py found two workers to win
+    on); fewer: this process. The --help text states the same number."""
+    from afmfit import batch
+
+    m = batch.MIN_UNITS_PER_JOB
+    monkeypatch.setattr(batch, "available_cpus", lambda: 2)
+    assert [batch.auto_jobs(n) for n in (0, 1, 2 * m - 1, 2 * m, 1000)] == [1, 1, 1, 2, 2]
+    monkeypatch.setattr(batch, "available_cpus", lambda: 1)
+    assert batch.auto_jobs(1000) == 1
+    help_text = " ".join(CliRunner().invoke(cli, ["fit", "--help"]).output.split())
+    assert f"has at least {m} files or curves per worker" in help_text
+    for bad in (0, -1, 1.5, "two", True):
+        with pytest.raises(InputError):
+            batch.check_jobs(bad)
+
+
+def test_auto_jobs_on_real_files_same_rows_and_no_pool_for_few(tmp_path, monkeypatch):
+    """The CLI's default (--jobs auto) on 2·MIN_UNITS_PER_JOB copies of the spot3 JPK curve
+    starts two workers (two CPUs) and gives the rows of --jobs 1 bit for bit; a batch
+    of fewer curves is fitted in this process (no pool started)."""
+    import concurrent.futures
+
+    from afmfit import batch
+
+    monkeypatch.setattr(batch, "available_cpus", lambda: 2)
+    started = []
+    real_pool = concurrent.futures.ProcessPoolExecutor
+
+    def pool(*args, **kw):
+        started.append(kw.get("max_workers"))
+        return real_pool(*args, **kw)
+
+    monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor", pool)
+    n = 2 * batch.MIN_UNITS_PER_JOB
+    for i in range(n):
+        shutil.copy(DATA / "fmt-jpk-fd_spot3-0192.jpk-force", tmp_path / f"s{i:02d}.jpk-force")
+    args = ("--r", "10e-6", "--t", "0", "--json")
+    auto = run(tmp_path, *args, env={})
+    assert started == [2], started
+    one = run(tmp_path, *args, "--jobs", "1", env={})
+    assert auto.exit_code == one.exit_code == 0
+    assert auto.stdout == one.stdout and len(json.loads(one.stdout)) == n
+    started.clear()
+    few = sorted(tmp_path.iterdir())[: n - 1]
+    assert run(*few, *args, env={}).exit_code == 0 and started == []
 
 
 @needs_table

@@ -17,6 +17,20 @@ import click
 from afmfit.cli.choices import RegistryChoice, model_choices, onset_choices
 
 
+def _jobs(value: str) -> int | str:
+    """``--jobs``: a number of processes >= 1, or ``auto``; one error line otherwise."""
+    v = str(value).strip().lower()
+    if v == "auto":
+        return "auto"
+    try:
+        n = int(v)
+    except ValueError:
+        n = 0
+    if n < 1:
+        _fail(f"--jobs {value}: give a number of processes >= 1, or auto")
+    return n
+
+
 def _display(key: str) -> tuple[float, str]:
     """(scale, unit) the summary shows row key `key` in (its schema unit, SI, converted)."""
     from afmfit.fitting.schema import DISPLAY, field
@@ -209,7 +223,10 @@ def _fail(msg, code=2):
                    "w, its interval and its correlations with E and t")
 @click.option("--w", "w", type=float, default=None,
               help="work of adhesion in J/m^2, held in the --adhesion fit (default: deduced)")
-@click.option("--jobs", type=int, default=1, show_default=True, help="parallel processes")
+@click.option("--jobs", default="auto", show_default=True, metavar="N|auto",
+              help="worker processes: a number, or auto (one per available CPU when the batch "
+                   "has at least 16 files or curves per worker; else this process alone); the "
+                   "rows are the same for every --jobs")
 @click.option("--dask", "dask", default=None, metavar="ADDRESS|local[:N]",
               help="fit on a Dask cluster: a scheduler address (tcp://host:8786) or local:N "
                    "worker processes; the workers read the files, so paths must be "
@@ -241,8 +258,7 @@ def fit(files, jobs, dask, resume, as_json, out, quiet, **options):
         from afmfit.fitting.settings import FitSettings
     except KeyboardInterrupt:  # pragma: no cover
         sys.exit(130)
-    if jobs < 1:
-        _fail("--jobs must be >= 1")
+    jobs = _jobs(jobs)
     if resume and not out:
         _fail("--resume continues an interrupted --out batch: give the same --out FILE")
     from contextlib import nullcontext
