@@ -40,8 +40,8 @@ __all__ = ["STABLE_KEYS", "expand_paths", "fit_one", "fit_paths", "iter_fit_path
 #: curves above which a progress bar is shown
 PROGRESS_MIN = 5
 #: work units (files of a folder, else curves) each worker of ``jobs="auto"`` gets at least:
-#: a batch of fewer than twice this is fitted in this process. Two workers tie with one at
-#: 16 curves and win from 32 on (CSV files, JPK files, a force map:
+#: a batch of fewer than twice this is fitted in this process. Two workers lose 5-12 % at 2-8
+#: curves, tie at 16-32 and win from 64 on (CSV files, JPK files, a force map:
 #: benchmarks/results/jobs_default.txt)
 MIN_UNITS_PER_JOB = 16
 

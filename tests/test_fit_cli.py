@@ -228,8 +228,8 @@ def test_jobs_2_gives_the_same_rows():
 
 def test_auto_jobs_gives_each_worker_enough_curves(monkeypatch):
     """--jobs auto: one worker per available CPU as long as each gets MIN_UNITS_PER_JOB
-    files or curves (the smallest batch benchmarks/jobs_default.py found two workers to win
-    on); fewer: this process. The --help text states the same number."""
+    files or curves (benchmarks/jobs_default.py: from 2 × 16 curves on two workers are no
+    slower than one); fewer: this process. The --help text states the same number."""
     from afmfit import batch
 
     m = batch.MIN_UNITS_PER_JOB
