@@ -145,6 +145,22 @@ def test_missing_radius_names_the_option(tmp_path):
     assert "--r" in res.stderr and "tip radius" in res.stderr
 
 
+def test_a_header_radius_without_unit_is_refused_with_the_fix(tmp_path):
+    """'# tip radius: 5' is read as 5 m (SI): refused for that curve with how to mend it; the
+    same header with its unit (5 um) fits, and finds r = 5e-6 m."""
+    body = "indentation (nm), force (nN)\n" + "".join(
+        f"{d}, {0.001 * max(d, 0) ** 1.5:.6f}\n" for d in range(-50, 100))
+    bad, good = tmp_path / "bad.csv", tmp_path / "good.csv"
+    bad.write_text("# tip radius: 5\n" + body)
+    good.write_text("# tip radius: 5 um\n" + body)
+    res = run(bad, "--t", "0")
+    assert res.exit_code == 2
+    one_line_error(res)
+    assert "tip radius 5 m" in res.stderr and "5 um" in res.stderr
+    res = run(good, "--t", "0", "--json", env={})
+    assert res.exit_code == 0 and json.loads(res.stdout)[0]["r_m"] == pytest.approx(5e-6)
+
+
 @pytest.mark.parametrize("args, word", [
     (["--r", "1e-6", "--E", "1e3", "--t", "0.01"], "nothing to solve"),
     (["--r", "1e-6", "--t", "0", "--range", "0:12"], "unit"),
@@ -152,6 +168,10 @@ def test_missing_radius_names_the_option(tmp_path):
     (["--r", "-1", "--t", "0"], "--r"),
     (["--r", "1e-6", "--t", "0", "--jobs", "0"], "--jobs"),
     (["--r", "1e-6", "--t", "0", "--jobs", "two"], "--jobs"),
+    # values in another unit than SI: 10 µm typed as 10, 30 mN/m as 30, 130 kPa as 130e12
+    (["--r", "10", "--t", "0"], "--r 10 m is not an AFM tip radius"),
+    (["--r", "10e-6", "--t", "30"], "--t 30 N/m is not a surface tension"),
+    (["--r", "10e-6", "--E", "130e12"], "--E 1.3e+14 Pa is not a Young's modulus"),
 ])
 def test_bad_usage_exits_2(args, word):
     res = run(DATA / "fmt-jpk-fd_spot3-0192.jpk-force", *args)

@@ -28,6 +28,10 @@ R_FILE = 5e-8  # the file's "# tip radius"
     (dict(fit_range="12nm"), "--range takes LOW:HIGH"),
     (dict(fit_range="0:12"), "needs a unit"),
     (dict(fit_range="5nm:2nm"), "the lower end must be below the upper end"),
+    # SI values outside the physical bounds the fits use: another unit, most likely
+    (dict(r=1, t=0), "--r 1 m is not an AFM tip radius"),
+    (dict(r=1e-6, t=30), "--t 30 N/m is not a surface tension"),
+    (dict(E=1e13, t=0), "--E 1e+13 Pa is not a Young's modulus"),
 ])
 def test_bad_options_give_the_cli_message(kw, msg):
     with pytest.raises(InputError) as err:
@@ -36,8 +40,8 @@ def test_bad_options_give_the_cli_message(kw, msg):
 
 
 def test_frozen_normalised_and_replaced_not_mutated():
-    s = FitSettings(r=1, t=0, fit_range="2nm:0.25r", sensitivity=0)
-    assert (s.r, s.t, s.sensitivity) == (1.0, 0.0, False) and isinstance(s.r, float)
+    s = FitSettings(r=1e-6, t=0, fit_range="2nm:0.25r", sensitivity=0)
+    assert (s.r, s.t, s.sensitivity) == (1e-6, 0.0, False) and isinstance(s.t, float)
     assert s.range == FitRange(2e-9, "m", 0.25, "r")
     with pytest.raises(dataclasses.FrozenInstanceError):
         s.r = 2.0

@@ -115,6 +115,44 @@ def check_positive(name: str, v, allow_zero: bool = False) -> float | None:
     return v
 
 
+#: what each SI option means, and an example of it in SI, for the unit hint of
+#: :func:`check_plausible`
+_SI_HINT = {"r": ("an AFM tip radius", "m", "--r 10e-6 for 10 µm"),
+            "E": ("a Young's modulus (gels to diamond)", "Pa", "--E 130e3 for 130 kPa"),
+            "t": ("a surface tension (up to ten times water's)", "N/m",
+                  "--t 30e-3 for 30 mN/m")}
+
+
+def check_plausible(name: str, v: float | None, where: str = "",
+                    fix: str = "") -> float | None:
+    """`v` (r, E or t in SI) if within the physical range the fits use
+    (:data:`afmfit.fitting.problem.PHYSICAL_BOUNDS`; t may be 0), else InputError naming
+    the likely cause, a value in another unit (``--r 10`` meant as 10 µm is 10 m).
+
+    Parameters
+    ----------
+    name : {'r', 'E', 't'}
+    v : float or None
+        The value given [m, Pa, N/m].
+    where : str
+        Where it came from, for the message (default: the option ``--name``).
+    fix : str
+        How to mend it (default: the option in SI, with an example).
+    """
+    if v is None:
+        return None
+    from afmfit.fitting.problem import PHYSICAL_BOUNDS
+
+    lo, hi = PHYSICAL_BOUNDS[name]
+    if name == "t":
+        lo = 0.0  # a given t may be 0 (or below what a fit could tell from 0)
+    if lo <= v <= hi:
+        return v
+    what, unit, example = _SI_HINT[name]
+    raise InputError(f"{where or '--' + name} {v:g} {unit} is not {what}: expected {lo:g} to "
+                     f"{hi:g} {unit}; {fix or 'values are in SI units, e.g. ' + example}")
+
+
 class Resolved(NamedTuple):
     """What one curve is fitted for: `solve` (subset of E, t, r), the values held or the
     start (`r` may be None when r is solved for without a start), ν, notes for the row's
@@ -202,9 +240,9 @@ class FitSettings:
         from afmfit.curves import METHODS, ONSET_CHOICES
 
         put = object.__setattr__  # frozen: the normalised values are set once, here
-        put(self, "r", check_positive("--r", self.r))
-        put(self, "E", check_positive("--E", self.E))
-        put(self, "t", check_positive("--t", self.t, allow_zero=True))
+        put(self, "r", check_plausible("r", check_positive("--r", self.r)))
+        put(self, "E", check_plausible("E", check_positive("--E", self.E)))
+        put(self, "t", check_plausible("t", check_positive("--t", self.t, allow_zero=True)))
         for name, v in (("--k-err", self.k_err), ("--invols-err", self.invols_err),
                         ("--r-err", self.r_err)):
             check_positive(name, v, allow_zero=True)
@@ -304,7 +342,10 @@ class FitSettings:
                 how = (" or add '# tip radius: 5 um' to the file header" if curve.is_table
                        else "")
                 raise InputError(f"{curve.label}: needs the tip radius: pass --r (m){how}")
-            r, r_source = float(r_file), "file"
+            r = check_plausible("r", float(r_file), f"{curve.label}: the file's tip radius",
+                                "give it a unit in the header ('# tip radius: 5 um') or "
+                                "pass --r (m)")
+            r_source = "file"
         else:
             r_source = "option --r"
         return Resolved(self.solve_for, r, E, t, nu, notes, r_source)
