@@ -150,7 +150,7 @@ def fit(data, settings=None, *, jobs: int | str = 1, progress: bool = False, cli
         The fit options as one object; else given as keywords (`options`).
     jobs : int or "auto"
         Parallel processes; "auto" (``afmfit fit``'s default): one per available CPU when
-        the batch is large enough to gain from them (:func:`afmfit.batch.auto_jobs`). The
+        the batch is large enough to gain from them (:func:`afmfit.parallel.auto_jobs`). The
         default 1 starts no process: a script that calls this on macOS or Windows (spawned
         workers) needs the ``if __name__ == "__main__":`` guard for more. The rows are the
         same for every `jobs`.
@@ -240,7 +240,7 @@ def _fit_arguments(data, settings, jobs, options) -> tuple[list, Any]:
     table = options.get("table")
     if table is not None and not isinstance(table, (str, os.PathLike)):
         options["table"] = getattr(table, "path", table)
-    from .batch import check_jobs
+    from .parallel import check_jobs
 
     check_jobs(jobs)
     if settings is None:

@@ -12,8 +12,13 @@ the stages of a row are described in docs/method/pipeline.md.
 Parallel: ``jobs > 1`` fits in a process pool with one BLAS thread per process
 (:mod:`afmfit.parallel`). With many files (at least 4 per job) each worker loads and fits
 whole files, so only paths cross processes; with few files (e.g. one force map) the files are
-loaded here and their curves spread over the workers. Rows keep the order of the paths. A tqdm
-bar on stderr when there are more than a few files or curves.
+loaded here and their curves spread over the workers. Rows keep the order of the paths. A
+worker that dies (killed for its memory, a crash in a library) costs only the file or curve it
+was fitting: the tasks it took down are fitted again one by one, each in a process of its
+own, and the item that kills again gets an error row. ``jobs="auto"`` (the CLI's default):
+one worker per available CPU for batches large enough to gain from them
+(:data:`afmfit.parallel.MIN_UNITS_PER_JOB`). A tqdm bar on stderr when there are more than a
+few files or curves.
 """
 
 from __future__ import annotations
@@ -26,7 +31,8 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 from . import __version__
-from .errors import AfmfitError, InputError
+from . import parallel as workers
+from .errors import AfmfitError
 from .fitting.many import BATCH_CURVES, fit_many
 from .fitting.row import error_row as _error_row
 from .fitting.row import fit_one
@@ -39,36 +45,6 @@ __all__ = ["STABLE_KEYS", "expand_paths", "fit_one", "fit_paths", "iter_fit_path
 
 #: curves above which a progress bar is shown
 PROGRESS_MIN = 5
-#: work units (files of a folder, else curves) each worker of ``jobs="auto"`` gets at least:
-#: a batch of fewer than twice this is fitted in this process. Two workers lose 5-12 % at 2-8
-#: curves, tie at 16-32 and win from 64 on (CSV files, JPK files, a force map:
-#: benchmarks/results/jobs_default.txt)
-MIN_UNITS_PER_JOB = 16
-
-
-def available_cpus() -> int:
-    """The CPUs this process may run on (its affinity mask where the OS has one)."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # macOS, Windows
-        return max(1, os.cpu_count() or 1)
-
-
-def auto_jobs(n_units: int) -> int:
-    """The worker processes of ``jobs="auto"`` for `n_units` files or curves: one per
-    available CPU, as long as each gets :data:`MIN_UNITS_PER_JOB` of them (1: this
-    process)."""
-    return max(1, min(available_cpus(), int(n_units) // MIN_UNITS_PER_JOB))
-
-
-def check_jobs(jobs) -> int | str:
-    """`jobs` as given to :func:`iter_fit_paths`: a positive int or ``"auto"``; InputError
-    otherwise."""
-    if isinstance(jobs, str) and jobs.strip().lower() == "auto":
-        return "auto"
-    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
-        raise InputError(f"jobs must be a number of processes >= 1 or 'auto', got {jobs!r}")
-    return jobs
 
 
 # --------------------------------------------------------------------------------------
@@ -151,6 +127,66 @@ def _work_group(args) -> list:
         if isinstance(x, _Range):
             out[j] = _work_range(x, settings)
     return out
+
+
+def _pool_results(groups: list, settings: FitSettings, by_file: bool, jobs: int):
+    """(group, its _work_group results) of every group of tasks, fitted by `jobs` worker
+    processes; the groups done first come first. A group whose worker died (killed by the
+    system for its memory, a crash in a library) or whose task raised is fitted again item
+    by item, each alone in a worker of its own (:func:`_alone`): only the item that kills
+    gets an error row, the batch goes on."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    failed = []
+    with single_blas_thread_env(), ProcessPoolExecutor(
+            max_workers=int(jobs), initializer=pin_loaded_blas_threads) as ex:
+        futures = [ex.submit(_work_group, ([x for _, x, _ in grp], settings, by_file))
+                   for grp in groups]
+        for grp, fut in zip(groups, futures, strict=True):
+            try:
+                res = fut.result()
+            except Exception:  # noqa: BLE001 - BrokenProcessPool, or the task raised
+                failed.append(grp)
+                continue
+            yield grp, res
+    for grp in failed:
+        yield grp, [_alone(x, settings, by_file) for _, x, _ in grp]
+
+
+def _alone(x, settings: FitSettings, by_file: bool):
+    """What :func:`_work_group` gives for the one item `x` (a file, a curve, a range of a
+    map's curves), fitted in a worker process of its own; if that dies too, the item's error
+    rows (a range is split into its curves first, so that only the curve that kills is
+    blamed)."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    try:
+        with single_blas_thread_env(), ProcessPoolExecutor(
+                max_workers=1, initializer=pin_loaded_blas_threads) as ex:
+            return ex.submit(_work_group, ([x], settings, by_file)).result()[0]
+    except Exception as exc:  # noqa: BLE001 - the worker died again, or the task raised
+        if isinstance(x, _Range) and x.stop - x.start > 1:
+            return [row for k in range(x.start, x.stop)
+                    for row in _alone(_Range(x.path, k, k + 1), settings, by_file)]
+        return _died(x, settings, exc)
+
+
+def _died(x, settings: FitSettings, exc: BaseException):
+    """The error rows (a file's or a range's list, a curve's row) of item `x`, whose worker
+    process died each time it fitted it."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    if isinstance(exc, BrokenProcessPool):
+        why = ("the worker process fitting it died each time (killed by the system, e.g. out "
+               "of memory, or a crash in a library); the other curves are fitted")
+    else:
+        said = " ".join(str(exc).split())[:200] or "no reason given"
+        why = f"its worker process stopped it ({said}); the other curves are fitted"
+    if isinstance(x, _Range):
+        return [_error_row(settings, x.path, x.start, f"{x.path} #{x.start}: {why}", "fit")]
+    if isinstance(x, str):
+        return [_error_row(settings, x, None, f"{x}: {why}", "fit")]
+    return _error_row(settings, str(x.source), x.index, f"{x.label}: {why}", "fit")
 
 
 def _open_file(path: str, settings: FitSettings, start: int = 0, stop: int | None = None):
@@ -351,8 +387,8 @@ def iter_fit_paths(paths: list, settings: FitSettings | None = None, *, jobs: in
         The fit options; else ``FitSettings(**options)``.
     jobs : int or "auto"
         Local worker processes; "auto" (the CLI's default): one per available CPU, as many as
-        keep :data:`MIN_UNITS_PER_JOB` files or curves each (a small batch: this process).
-        The rows are the same for every `jobs`.
+        keep :data:`afmfit.parallel.MIN_UNITS_PER_JOB` files or curves each (a small batch:
+        this process). The rows are the same for every `jobs`.
     progress : bool
         A progress bar on stderr for more than a few files or curves.
     client : distributed.Client, optional
@@ -388,16 +424,16 @@ def iter_fit_paths(paths: list, settings: FitSettings | None = None, *, jobs: in
 
         jrn = Journal(journal, _fingerprint(settings, entries), resume=resume)
     files = [p for p, problem in entries if not problem]
-    jobs = check_jobs(jobs)
+    jobs = workers.check_jobs(jobs)
     auto = jobs == "auto"
     if auto:  # first the files decide; for few files, their curves below
-        jobs = auto_jobs(len(files))
+        jobs = workers.auto_jobs(len(files))
     parallel = jobs > 1
     # many files: each worker loads and fits whole files (only paths cross processes);
     # few files (e.g. one force map): load here and spread the curves over the workers;
     # on a Dask cluster, always whole files (the workers read them)
     by_file = client is not None or (parallel and len(files) >= 4 * jobs)
-    plan_jobs = available_cpus() if auto and not by_file else jobs  # a map's range sizes
+    plan_jobs = workers.available_cpus() if auto and not by_file else jobs  # a map's range sizes
     slots: list[Any] = []       # per entry: a row list, or None (filled by the workers)
     tasks = []                  # (slot, path or curve, journal unit)
     for path, problem in entries:
@@ -416,7 +452,8 @@ def iter_fit_paths(paths: list, settings: FitSettings | None = None, *, jobs: in
                 if rows is None:
                     tasks.append((len(slots) - 1, c, unit))
     if auto and not by_file:  # the curves to fit decide
-        jobs = auto_jobs(sum(len(u) if isinstance(u, list) else 1 for _, _, u in tasks))
+        jobs = workers.auto_jobs(sum(len(u) if isinstance(u, list) else 1
+                                      for _, _, u in tasks))
         parallel = jobs > 1
     return _run(slots, tasks, settings, jrn, by_file, parallel, jobs, client, progress)
 
@@ -512,23 +549,17 @@ def _run(slots, tasks, settings, jrn, by_file, parallel, jobs, client, progress)
         load_table(settings.table).force(np.array([1e-9]), 1e-6, 1e4, 0.0)
     try:
         if parallel and len(tasks) > 1:
-            from concurrent.futures import ProcessPoolExecutor
-
             # small groups: the last ones do not leave a worker idle for long
             ranged = any(isinstance(x, _Range) for _, x, _ in tasks)
             size = 1 if ranged else max(1, min(BATCH_CURVES, len(tasks) // (8 * int(jobs))))
             groups = [tasks[g:g + size] for g in range(0, len(tasks), size)]
-            with single_blas_thread_env(), ProcessPoolExecutor(
-                    max_workers=int(jobs), initializer=pin_loaded_blas_threads) as ex:
-                results = ex.map(_work_group, [([x for _, x, _ in grp], settings, by_file)
-                                               for grp in groups])
-                for grp, res in zip(groups, results, strict=True):
-                    for (i, x, unit), got in zip(grp, res, strict=True):
-                        rows = rows_of(x, got)
-                        done(i, unit, rows)
-                        if bar:
-                            bar.update(len(rows) if isinstance(x, _Range) else 1)
-                    yield from ready()
+            for grp, res in _pool_results(groups, settings, by_file, jobs):
+                for (i, x, unit), got in zip(grp, res, strict=True):
+                    rows = rows_of(x, got)
+                    done(i, unit, rows)
+                    if bar:
+                        bar.update(len(rows) if isinstance(x, _Range) else 1)
+                yield from ready()
         else:
             with one_blas_thread():
                 for g in range(0, len(tasks), BATCH_CURVES):

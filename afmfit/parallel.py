@@ -1,4 +1,5 @@
-"""One BLAS thread per process: worker processes (`--jobs`, Dask) and the in-process fit.
+"""Worker processes: how many (``jobs="auto"``), and one BLAS thread per process (the
+`--jobs` and Dask workers and the in-process fit).
 
 Several processes whose BLAS pools busy-wait on the same cores slow each other down many times
 over, and a different thread count sums in a different order (results ~1 ulp apart). Setting
@@ -10,6 +11,8 @@ from __future__ import annotations
 
 import os
 from contextlib import contextmanager
+
+from .errors import InputError
 
 #: environment variables that size the BLAS/OpenMP thread pools of a new process
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
@@ -72,3 +75,35 @@ def one_blas_thread():
             return
         with threadpool_limits(1):
             yield
+
+
+#: work units (files of a folder, else curves) each worker of ``jobs="auto"`` gets at least:
+#: a batch of fewer than twice this is fitted in this process. Two workers lose 5-12 % at 2-8
+#: curves, tie at 16-32 and win from 64 on (CSV files, JPK files, a force map:
+#: benchmarks/results/jobs_default.txt)
+MIN_UNITS_PER_JOB = 16
+
+
+def available_cpus() -> int:
+    """The CPUs this process may run on (its affinity mask where the OS has one)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # macOS, Windows
+        return max(1, os.cpu_count() or 1)
+
+
+def auto_jobs(n_units: int) -> int:
+    """The worker processes of ``jobs="auto"`` for `n_units` files or curves: one per
+    available CPU, as long as each gets :data:`MIN_UNITS_PER_JOB` of them (1: this
+    process)."""
+    return max(1, min(available_cpus(), int(n_units) // MIN_UNITS_PER_JOB))
+
+
+def check_jobs(jobs) -> int | str:
+    """`jobs` as given to :func:`afmfit.batch.iter_fit_paths`: a positive int or ``"auto"``;
+    InputError otherwise."""
+    if isinstance(jobs, str) and jobs.strip().lower() == "auto":
+        return "auto"
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise InputError(f"jobs must be a number of processes >= 1 or 'auto', got {jobs!r}")
+    return jobs

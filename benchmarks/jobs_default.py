@@ -15,7 +15,7 @@ the settings, so a slow spell of the shared VM hits all of them):
 
 The worker pool costs its start-up (forked workers: little) and its hand-over; the smallest
 batch at which two workers beat one is where ``--jobs auto`` starts to use them
-(``batch.MIN_UNITS_PER_JOB``). The rows of every setting are compared (identical files).
+(``parallel.MIN_UNITS_PER_JOB``). The rows of every setting are compared (identical files).
 """
 
 from __future__ import annotations

@@ -250,18 +250,18 @@ def test_auto_jobs_gives_each_worker_enough_curves(monkeypatch):
     """--jobs auto: one worker per available CPU as long as each gets MIN_UNITS_PER_JOB
     files or curves (benchmarks/jobs_default.py: from 2 × 16 curves on two workers are no
     slower than one); fewer: this process. The --help text states the same number."""
-    from afmfit import batch
+    from afmfit import parallel
 
-    m = batch.MIN_UNITS_PER_JOB
-    monkeypatch.setattr(batch, "available_cpus", lambda: 2)
-    assert [batch.auto_jobs(n) for n in (0, 1, 2 * m - 1, 2 * m, 1000)] == [1, 1, 1, 2, 2]
-    monkeypatch.setattr(batch, "available_cpus", lambda: 1)
-    assert batch.auto_jobs(1000) == 1
+    m = parallel.MIN_UNITS_PER_JOB
+    monkeypatch.setattr(parallel, "available_cpus", lambda: 2)
+    assert [parallel.auto_jobs(n) for n in (0, 1, 2 * m - 1, 2 * m, 1000)] == [1, 1, 1, 2, 2]
+    monkeypatch.setattr(parallel, "available_cpus", lambda: 1)
+    assert parallel.auto_jobs(1000) == 1
     help_text = " ".join(CliRunner().invoke(cli, ["fit", "--help"]).output.split())
     assert f"has at least {m} files or curves per worker" in help_text
     for bad in (0, -1, 1.5, "two", True):
         with pytest.raises(InputError):
-            batch.check_jobs(bad)
+            parallel.check_jobs(bad)
 
 
 def test_auto_jobs_on_real_files_same_rows_and_no_pool_for_few(tmp_path, monkeypatch):
@@ -270,9 +270,9 @@ def test_auto_jobs_on_real_files_same_rows_and_no_pool_for_few(tmp_path, monkeyp
     of fewer curves is fitted in this process (no pool started)."""
     import concurrent.futures
 
-    from afmfit import batch
+    from afmfit import parallel
 
-    monkeypatch.setattr(batch, "available_cpus", lambda: 2)
+    monkeypatch.setattr(parallel, "available_cpus", lambda: 2)
     started = []
     real_pool = concurrent.futures.ProcessPoolExecutor
 
@@ -281,7 +281,7 @@ def test_auto_jobs_on_real_files_same_rows_and_no_pool_for_few(tmp_path, monkeyp
         return real_pool(*args, **kw)
 
     monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor", pool)
-    n = 2 * batch.MIN_UNITS_PER_JOB
+    n = 2 * parallel.MIN_UNITS_PER_JOB
     for i in range(n):
         shutil.copy(DATA / "fmt-jpk-fd_spot3-0192.jpk-force", tmp_path / f"s{i:02d}.jpk-force")
     args = ("--r", "10e-6", "--t", "0", "--json")

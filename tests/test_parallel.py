@@ -5,6 +5,7 @@ and another thread count sums in another order (rows ~1 ulp apart)."""
 from __future__ import annotations
 
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 
 from afmfit.parallel import pin_loaded_blas_threads, single_blas_thread_env
 
@@ -24,3 +25,65 @@ def test_workers_run_one_blas_thread_in_libraries_loaded_before_and_after_they_s
     for libs in seen:
         assert len(libs) >= 2  # numpy's OpenBLAS and scipy's
         assert all(n == 1 for _, n in libs), libs
+
+
+#: what _dying_group kills on (set by the test; forked workers inherit it)
+_DYING: dict = {}
+
+
+def _dying_group(args):
+    """batch._work_group, but a worker process (not the test's) exits on the item the test
+    names: a module-level function, so that the pool can send it to its workers."""
+    import os
+
+    if os.getpid() != _DYING["parent"] and any(_DYING["killer"](x) for x in args[0]):
+        os._exit(3)
+    return _DYING["work"](args)
+
+
+def test_a_worker_that_dies_costs_only_its_file_or_its_curve(tmp_path, monkeypatch):
+    """A worker process killed while it fits one item (``os._exit`` in the forked worker, as
+    a crash in a library or the system's out-of-memory killer would) costs only that item:
+    every other row is the one ``jobs=1`` gives, and the item gets one error row saying its
+    worker died. For whole files (a folder of the spot3 JPK curve, files shared out), and for
+    one curve of a force map shared out in ranges of curves (the range is split to find it)."""
+    import os
+    import shutil
+
+    from afmfit import batch
+    from afmfit.curves.jpk_maps import repeat_map
+
+    data = Path(__file__).parent / "data"
+    folder = tmp_path / "files"
+    folder.mkdir()
+    for i in range(20):
+        shutil.copy(data / "fmt-jpk-fd_spot3-0192.jpk-force", folder / f"s{i:02d}.jpk-force")
+    fmap = repeat_map(data / "fmt-jpk-fd_map2x2_extracted.jpk-force-map",
+                      tmp_path / "m.jpk-force-map", batch.STREAM_MIN_CURVES + 8)
+    work = batch._work_group
+    _DYING["parent"], _DYING["work"] = os.getpid(), work
+
+    kw = dict(r=10e-6, t=0.0, sensitivity=False, progress=False)
+    # (batch, kills its worker, the row of the item killed, that row's curve number: a whole
+    # file's error row has none, as a load error's)
+    cases = [(str(folder), lambda x: isinstance(x, str) and x.endswith("s07.jpk-force"),
+              lambda r: r["file"].endswith("s07.jpk-force"), None),
+             (str(fmap), lambda x: isinstance(x, batch._Range) and x.start <= 13 < x.stop,
+              lambda r: r["curve"] == 13, 13)]
+    for target, killer, is_killed, killed_curve in cases:
+        alone = batch.fit_paths([target], jobs=1, **kw)
+        _DYING["killer"] = killer
+        monkeypatch.setattr(batch, "_work_group", _dying_group)
+        rows = batch.fit_paths([target], jobs=2, **kw)
+        monkeypatch.setattr(batch, "_work_group", work)
+        assert len(rows) == len(alone) > 16
+        for a, b in zip(alone, rows, strict=True):
+            assert a["file"] == b["file"]
+            if is_killed(b):
+                assert b["curve"] == killed_curve and b["E_Pa"] is None
+                assert "worker process" in b["error"]
+                assert "died" in b["error"] and b["error_stage"] == "fit"
+            else:
+                assert b["error"] is None and b["E_Pa"] == a["E_Pa"]
+                assert b["curve"] == a["curve"]
+        assert sum(map(is_killed, rows)) == 1
