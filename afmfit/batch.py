@@ -426,13 +426,14 @@ def iter_fit_paths(paths: list, settings: FitSettings | None = None, *, jobs: in
     files = [p for p, problem in entries if not problem]
     jobs = workers.check_jobs(jobs)
     auto = jobs == "auto"
-    if auto:  # first the files decide; for few files, their curves below
-        jobs = workers.auto_jobs(len(files))
+    if auto:  # many files: how many curves they hold decides; else the curves, below
+        jobs = _auto_file_jobs(files, settings)
     parallel = jobs > 1
     # many files: each worker loads and fits whole files (only paths cross processes);
-    # few files (e.g. one force map): load here and spread the curves over the workers;
-    # on a Dask cluster, always whole files (the workers read them)
-    by_file = client is not None or (parallel and len(files) >= 4 * jobs)
+    # few files (e.g. one force map) or loaded curves: load here and spread the curves over
+    # the workers; on a Dask cluster, always whole files (the workers read them)
+    by_file = client is not None or (parallel and len(files) >= 4 * jobs and all(
+        isinstance(p, str) for p in files))
     plan_jobs = workers.available_cpus() if auto and not by_file else jobs  # a map's range sizes
     slots: list[Any] = []       # per entry: a row list, or None (filled by the workers)
     tasks = []                  # (slot, path or curve, journal unit)
@@ -456,6 +457,20 @@ def iter_fit_paths(paths: list, settings: FitSettings | None = None, *, jobs: in
                                       for _, _, u in tasks))
         parallel = jobs > 1
     return _run(slots, tasks, settings, jrn, by_file, parallel, jobs, client, progress)
+
+
+def _auto_file_jobs(files: list, settings: FitSettings) -> int:
+    """``jobs="auto"`` for a batch fitted as whole files: when there are 4 files per CPU or
+    more (paths only), one worker per :data:`~afmfit.parallel.MIN_UNITS_PER_JOB` curves up
+    to every CPU, the curves counted as the files times the first file's curves (a folder
+    of force maps uses every CPU, a folder of single curves one per 16 files); 1 otherwise
+    (few files: their curves decide once loaded)."""
+    cpus = workers.available_cpus()
+    if cpus < 2 or len(files) < 4 * cpus or not all(isinstance(p, str) for p in files):
+        return 1
+    got = _open_file(files[0], settings)
+    per_file = 1 if isinstance(got, dict) else max(1, int(got[0]))
+    return workers.auto_jobs(len(files) * per_file)
 
 
 def _curves_or_ranges(path, settings: FitSettings, jobs, jrn, slots, tasks) -> list:

@@ -10,6 +10,7 @@ the thread counts in the environment before the workers start covers the librari
 from __future__ import annotations
 
 import os
+import sys
 from contextlib import contextmanager
 
 from .errors import InputError
@@ -84,12 +85,34 @@ def one_blas_thread():
 MIN_UNITS_PER_JOB = 16
 
 
+#: the most worker processes ProcessPoolExecutor takes on Windows
+WINDOWS_MAX_WORKERS = 61
+
+
 def available_cpus() -> int:
-    """The CPUs this process may run on (its affinity mask where the OS has one)."""
+    """The CPUs this process may run on: its affinity mask where the OS has one, within the
+    CPU quota of its cgroup (a container's ``--cpus``), at most :data:`WINDOWS_MAX_WORKERS`
+    on Windows."""
     try:
-        return max(1, len(os.sched_getaffinity(0)))
+        n = len(os.sched_getaffinity(0))
     except AttributeError:  # macOS, Windows
-        return max(1, os.cpu_count() or 1)
+        n = os.cpu_count() or 1
+    quota = _cgroup_cpu_quota()
+    if quota is not None:
+        n = min(n, max(1, int(quota)))
+    if sys.platform == "win32":
+        n = min(n, WINDOWS_MAX_WORKERS)
+    return max(1, n)
+
+
+def _cgroup_cpu_quota(path: str = "/sys/fs/cgroup/cpu.max") -> float | None:
+    """CPUs the cgroup v2 quota allows (``quota period`` in `path`), None without one."""
+    try:
+        with open(path, encoding="ascii") as fh:
+            quota, period = fh.read().split()[:2]
+        return None if quota == "max" else float(quota) / float(period)
+    except (OSError, ValueError):
+        return None
 
 
 def auto_jobs(n_units: int) -> int:

@@ -344,22 +344,23 @@ def test_the_single_problem_engine_equals_the_batched_one_bitwise(monkeypatch):
 
 
 def test_median_equals_numpys_bitwise():
-    """preprocess.median against np.median, bit for bit: odd and even sizes, ties, ±inf and
-    NaN; and on every array the preprocessing takes medians of (the point-to-point steps of
-    z and F, F itself) in every tests/data file."""
+    """preprocess.median against np.median, bit for bit: odd and even sizes, ties, ±inf,
+    NaN and signed zeros; and on every array the preprocessing takes medians of (the
+    point-to-point steps of z and F, F itself) in every tests/data file."""
     import math
 
     from afmfit.curves.preprocess import median
 
-    def same(a):
-        ref = float(np.median(a))
+    def same(a):  # the same bits: -0.0 and +0.0 differ, NaN equals NaN
+        ref = np.float64(np.median(a)).tobytes()
         got = median(a.copy()), median(a.copy(), overwrite=True)
-        return all(g == ref or (math.isnan(g) and math.isnan(ref)) for g in got)
+        return all(np.float64(g).tobytes() == ref or (math.isnan(g) and math.isnan(
+            np.median(a))) for g in got)
 
     rng = np.random.default_rng(7)
     cases = 0
     for n in [*range(1, 40), 399, 400, 2000, 2001]:
-        for kind in range(5):
+        for kind in range(6):
             a = rng.normal(size=n) * 10.0 ** rng.integers(-12, 3)
             if kind == 1:
                 a = np.round(a, 1)  # ties
@@ -370,6 +371,8 @@ def test_median_equals_numpys_bitwise():
                 a[rng.integers(n)] = np.nan
             elif kind == 4:
                 a = np.abs(np.diff(np.cumsum(a))) if n > 1 else a
+            elif kind == 5:  # signed zeros around the middle
+                a = rng.choice([-0.0, 0.0, -1.0, 1.0], size=n)
             assert same(a), (n, kind)
             cases += 1
     real = 0

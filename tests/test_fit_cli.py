@@ -264,6 +264,21 @@ def test_auto_jobs_gives_each_worker_enough_curves(monkeypatch):
             parallel.check_jobs(bad)
 
 
+def test_available_cpus_honours_a_cgroup_quota(tmp_path, monkeypatch):
+    """A container's CPU quota (cgroup v2 cpu.max: quota and period in µs) caps the workers
+    of --jobs auto below the CPUs the affinity mask shows; 'max' is no quota."""
+    from afmfit import parallel
+
+    f = tmp_path / "cpu.max"
+    for text, want in (("max 100000\n", None), ("150000 100000\n", 1.5),
+                       ("400000 100000\n", 4.0), ("garbage\n", None)):
+        f.write_text(text)
+        assert parallel._cgroup_cpu_quota(str(f)) == want
+    assert parallel._cgroup_cpu_quota(str(tmp_path / "absent")) is None
+    monkeypatch.setattr(parallel, "_cgroup_cpu_quota", lambda: 1.5)
+    assert parallel.available_cpus() == 1
+
+
 def test_auto_jobs_on_real_files_same_rows_and_no_pool_for_few(tmp_path, monkeypatch):
     """The CLI's default (--jobs auto) on 2·MIN_UNITS_PER_JOB copies of the spot3 JPK curve
     starts two workers (two CPUs) and gives the rows of --jobs 1 bit for bit; a batch
@@ -293,6 +308,50 @@ def test_auto_jobs_on_real_files_same_rows_and_no_pool_for_few(tmp_path, monkeyp
     started.clear()
     few = sorted(tmp_path.iterdir())[: n - 1]
     assert run(*few, *args, env={}).exit_code == 0 and started == []
+
+
+def test_auto_jobs_counts_curves_not_files(tmp_path, monkeypatch):
+    """What --jobs auto decides, on a machine of 2 or 64 CPUs (the pool itself stubbed out):
+    a folder of force maps uses every CPU, whether it has few maps (their curves shared out)
+    or many (whole files, the first map's curve count times the files); a folder of single
+    curves one worker per MIN_UNITS_PER_JOB of them; loaded curves never go as whole files
+    (with a journal they once crashed: a curve is no journal key)."""
+    import os
+
+    from afmfit import batch, load, parallel
+    from afmfit.curves.jpk_maps import repeat_map
+
+    decided = []
+    monkeypatch.setattr(batch, "_run", lambda slots, tasks, settings, jrn, by_file, par, jobs,
+                        client, progress: decided.append((by_file, jobs)) or iter(()))
+    fmap = repeat_map(DATA / "fmt-jpk-fd_map2x2_extracted.jpk-force-map",
+                      tmp_path / "m.jpk-force-map", 40)
+    maps, singles = tmp_path / "maps", tmp_path / "singles"
+    maps.mkdir()
+    singles.mkdir()
+    for i in range(300):
+        if i < 32:
+            os.link(fmap, maps / f"m{i:03d}.jpk-force-map")
+        os.link(DATA / "fmt-jpk-fd_spot3-0192.jpk-force", singles / f"s{i:03d}.jpk-force")
+    m = parallel.MIN_UNITS_PER_JOB
+    spot3 = sorted(singles.iterdir())
+    cases = [(64, [maps], (False, 64)),                        # 32 maps: curves shared out
+             (64, [*[maps] * 8], (True, 64)),                  # 256 maps: whole files
+             (64, [singles], (True, 300 // m)),                 # 300 single curves
+             (2, spot3[:40], (True, 2)),
+             (2, spot3[:2 * m - 1], (False, 1)),
+             (2, [fmap], (False, 2))]                           # one map's 40 curves
+    for cpus, paths, want in cases:
+        monkeypatch.setattr(parallel, "available_cpus", lambda cpus=cpus: cpus)
+        decided.clear()
+        list(batch.iter_fit_paths([str(p) for p in paths], r=10e-6, t=0.0, jobs="auto",
+                                  progress=False))
+        assert decided == [want], (cpus, len(paths), decided)
+    curves = [c for p in spot3[:40] for c in load(p)]
+    decided.clear()
+    list(batch.iter_fit_paths(curves, r=10e-6, t=0.0, jobs="auto", progress=False,
+                              journal=tmp_path / "j.journal"))
+    assert decided == [(False, 2)]
 
 
 @needs_table

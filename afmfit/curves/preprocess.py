@@ -232,8 +232,9 @@ def median(a: np.ndarray, overwrite: bool = False) -> float:
     cost on a curve (np.median's wrappers, not its partition, are most of it).
 
     The same order statistics of a partition (NaN when `a` holds one, as np.median gives);
-    the even case is np.mean's ``(x + y) / 2``. `overwrite`: partition `a` in place (a
-    temporary). Checked against np.median in tests/test_fast_paths.py.
+    then np.mean's ``(0 + x + y) / 2`` (or ``0 + x``: a -0.0 median is +0.0, as there).
+    `overwrite`: partition `a` in place (a temporary). Checked against np.median in
+    tests/test_fast_paths.py.
     """
     n = a.size
     h = n // 2
@@ -245,7 +246,8 @@ def median(a: np.ndarray, overwrite: bool = False) -> float:
         part = np.partition(a, kth)
     if math.isnan(part[-1]):  # NaNs sort last: np.median's check
         return math.nan
-    return float(part[h]) if n % 2 else float((part[h - 1] + part[h]) / 2)
+    # np.mean's sum starts from +0.0: a -0.0 median comes out +0.0 there, and here
+    return float(0.0 + part[h]) if n % 2 else float((0.0 + part[h - 1] + part[h]) / 2)
 
 
 def robust_noise(force: np.ndarray) -> float:
