@@ -344,12 +344,12 @@ def test_the_single_problem_engine_equals_the_batched_one_bitwise(monkeypatch):
 
 
 def test_median_equals_numpys_bitwise():
-    """preprocess.median against np.median, bit for bit: odd and even sizes, ties, ±inf,
+    """curves.robust.median against np.median, bit for bit: odd and even sizes, ties, ±inf,
     NaN and signed zeros; and on every array the preprocessing takes medians of (the
     point-to-point steps of z and F, F itself) in every tests/data file."""
     import math
 
-    from afmfit.curves.preprocess import median
+    from afmfit.curves.robust import median
 
     def same(a):  # the same bits: -0.0 and +0.0 differ, NaN equals NaN
         ref = np.float64(np.median(a)).tobytes()
