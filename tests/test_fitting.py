@@ -228,17 +228,19 @@ def test_powerlaw_verdict_against_the_physical_range():
     f_depth = float(F.sneddon_model(np.array([DEPTH]), r=RADIUS, E=E_TRUE, nu=NU)[0])
     zs, fs = synthetic(F.sneddon_model, 5, r=RADIUS, E=E_TRUE, nu=NU)
     pl, _ = F.powerlaw((zs, fs), Z_C, r=RADIUS)
-    assert diagnostics.powerlaw_verdict(pl.b, pl.se_b) is None
+    assert diagnostics.powerlaw_verdict(pl.b, pl.se_b) == (None, None)
     for b_true, word in ((2.0, "above"), (0.7, "below")):
         c = f_depth / DEPTH ** b_true
         zb, fb = approach_curve(lambda d, c=c, b=b_true: c * d ** b, z, Z_C, sigma=SIGMA, seed=4)
         pl, _ = F.powerlaw((zb, fb), Z_C, r=RADIUS)
         assert within_abs(pl.b, b_true, 4 * pl.se_b)
-        assert f"lies {word} the range" in diagnostics.powerlaw_verdict(pl.b, pl.se_b)
+        verdict = diagnostics.powerlaw_verdict(pl.b, pl.se_b)
+        assert verdict.kind == word and f"lies {word} the range" in verdict.message
     zn, fn = synthetic(F.sneddon_model, 5, sigma=10 * f_depth, r=RADIUS, E=E_TRUE, nu=NU)
     pl, _ = F.powerlaw((zn, fn), Z_C, r=RADIUS)
-    assert "not determined" in diagnostics.powerlaw_verdict(pl.b, pl.se_b)
-    assert "not determined" in diagnostics.powerlaw_verdict(float("nan"), 0.1)
+    assert diagnostics.powerlaw_verdict(pl.b, pl.se_b).kind == "undetermined"
+    verdict = diagnostics.powerlaw_verdict(float("nan"), 0.1)
+    assert verdict.kind == "undetermined" and "not determined" in verdict.message
 
 
 def within_abs(value, truth, tol):
@@ -260,13 +262,14 @@ def test_powerlaw_verdict_on_real_curves_replaces_eq3s_word():
     for path, kw, expect in cases:
         (curve,) = load_curves(str(path))
         row = fit_one(curve, FitSettings(**kw).with_table())
-        verdict = diagnostics.powerlaw_verdict(row["b"], row["se_b"])
+        verdict = diagnostics.powerlaw_verdict(row["b"], row["se_b"], held=list(kw)[1:])
         mine = [w for w in row["warnings"] if w.startswith("power law: b =")]
         eq3 = [w for w in row["warnings"] if w.startswith("eq. 3")]
         if expect is None:
-            assert verdict is None and not mine and eq3
-        else:
-            assert expect in verdict and mine == [verdict] and not eq3
+            assert verdict.message is None and not mine and eq3
+        else:  # not determined: no τ in the row either
+            assert expect in verdict.message and mine == [verdict.message] and not eq3
+            assert row["tau_eq3"] is None or math.isnan(row["tau_eq3"])
 
 
 class _FakeTable:

@@ -310,21 +310,29 @@ PHYSICAL_B_RANGE = (1.0, 1.5)
 B_PRACTICAL_TOL = 0.005
 
 
-def powerlaw_verdict(b: float, se_b: float, level: float = 0.95) -> str | None:
-    """What the power-law exponent says against the physical range, or None when b is
-    consistent with it.
+class PowerLawVerdict(NamedTuple):
+    """What b says against the physical range: `kind` None (consistent), "undetermined",
+    "below" or "above", and the warning worded for the user (None when consistent)."""
+
+    kind: str | None
+    message: str | None
+
+
+def powerlaw_verdict(b: float, se_b: float, level: float = 0.95,
+                     held: Sequence[str] = ()) -> PowerLawVerdict:
+    """What the power-law exponent says against the physical range.
 
     With the interval b ± z·se_b at `level` (normal quantile: se_b is itself a
     large-sample error) and the range :data:`PHYSICAL_B_RANGE` (1, 1.5]:
 
-    - b not determined: b or se_b not finite, or the interval contains the whole range
-      (every exponent a sphere on an elastic solid can give fits the data);
-    - b below the range: the interval ends below 1 − :data:`B_PRACTICAL_TOL` (the force
-      does not rise like an indentation: no contact in the range, or a wrong contact
-      point);
-    - b above the range: the interval starts above 1.5 + :data:`B_PRACTICAL_TOL` (steeper
-      than Hertz: adhesion, a thin sample on a stiff substrate, a stiffening material, or a
-      wrong contact point).
+    - "undetermined": b or se_b not finite, or the interval contains the whole range (every
+      exponent a sphere on an elastic solid can give fits the data);
+    - "below": the interval ends below 1 − :data:`B_PRACTICAL_TOL` (the force does not rise
+      like an indentation: little contact in the range, or a wrong contact point, which a
+      held E or t that does not describe the curve moves);
+    - "above": the interval starts above 1.5 + :data:`B_PRACTICAL_TOL` (steeper than Hertz:
+      adhesion, a thin sample on a stiff substrate, a stiffening material, a tip that is not
+      a sphere at these depths, or a wrong contact point).
 
     Parameters
     ----------
@@ -332,36 +340,45 @@ def powerlaw_verdict(b: float, se_b: float, level: float = 0.95) -> str | None:
         The exponent and its standard error.
     level : float
         Confidence level of the interval, in (0, 1).
+    held : sequence of str
+        The parameters the user held (``"E"``, ``"t"``): named among the causes of "below".
 
     Returns
     -------
-    str or None
-        The warning, worded for the user.
+    PowerLawVerdict
     """
     lo, hi = PHYSICAL_B_RANGE
     rng = f"({lo:g}, {hi:g}]"
     if not (math.isfinite(b) and math.isfinite(se_b)):
-        return (f"power law: b = {b:.4g} ± {se_b:.3g} is not determined by the data (not "
-                "finite); a, b and eq. 3's τ mean nothing for this curve")
+        return PowerLawVerdict("undetermined", (
+            f"power law: b = {b:.4g} ± {se_b:.3g} is not determined by the data (not "
+            "finite); a, b and eq. 3's τ mean nothing for this curve"))
     z = NormalDist().inv_cdf(0.5 + 0.5 * level)
     b_lo, b_hi = b - z * se_b, b + z * se_b
     pct = f"{100 * level:g} %"
     if b_lo <= lo and b_hi >= hi:
-        return (f"power law: b = {b:.4g} ± {se_b:.3g} (standard error) is not determined by "
-                f"the data: its {pct} interval contains the whole range {rng} a sphere on an "
-                "elastic solid gives; a, b and eq. 3's τ mean nothing for this curve")
+        return PowerLawVerdict("undetermined", (
+            f"power law: b = {b:.4g} ± {se_b:.3g} (standard error) is not determined by the "
+            f"data: its {pct} interval contains the whole range {rng} a sphere on an elastic "
+            "solid gives; a, b and eq. 3's τ mean nothing for this curve"))
     if b_hi < lo - B_PRACTICAL_TOL:
-        return (f"power law: b = {b:.4g} ± {se_b:.3g} lies below the range {rng} of a sphere "
-                f"on an elastic solid (its {pct} interval ends at {b_hi:.3g}): the force does "
-                "not rise like an indentation on [0, r/4] (little contact in the range, or a "
-                "wrong contact point); eq. 3's τ means nothing for this curve")
+        why = "little contact in the range, or a wrong contact point"
+        if held:
+            why += (f" (the fitted one, which a held {' or '.join(held)} that does not "
+                    "describe the curve moves)")
+        return PowerLawVerdict("below", (
+            f"power law: b = {b:.4g} ± {se_b:.3g} lies below the range {rng} of a sphere on an "
+            f"elastic solid (its {pct} interval ends at {b_hi:.3g}): the force does not rise "
+            f"like an indentation on [0, r/4] ({why}); eq. 3's τ means nothing for this "
+            "curve"))
     if b_lo > hi + B_PRACTICAL_TOL:
-        return (f"power law: b = {b:.4g} ± {se_b:.3g} lies above the range {rng} of a sphere "
-                f"on an elastic solid (its {pct} interval starts at {b_lo:.3g}): the force "
-                "rises more steeply than Hertz (adhesion, a thin sample on a stiff "
-                "substrate, a stiffening material, or a wrong contact point), so Hertz and "
-                "Sneddon E are biased too")
-    return None
+        return PowerLawVerdict("above", (
+            f"power law: b = {b:.4g} ± {se_b:.3g} lies above the range {rng} of a sphere on an "
+            f"elastic solid (its {pct} interval starts at {b_lo:.3g}): the force rises more "
+            "steeply than Hertz (adhesion, a thin sample on a stiff substrate, a stiffening "
+            "material, a tip that is not a sphere at these depths — a cone or pyramid gives "
+            "b = 2 — or a wrong contact point); Hertz and Sneddon E may be biased too"))
+    return PowerLawVerdict(None, None)
 
 
 class Eq3Check(NamedTuple):

@@ -369,9 +369,12 @@ def _power_law(run: _Run) -> None:
                                 f"{want:.3g} m; a, b are not the canonical [0, r/4] values")
         eq3 = diagnostics.seed_eq3_crosscheck(pl.b, pl.se_b)
         upd["tau_eq3"] = eq3.tau
-        verdict = diagnostics.powerlaw_verdict(pl.b, pl.se_b, run.level)
-        if verdict:  # b outside the physical range or undetermined: eq. 3's word would mislead
-            run.warnings.append(verdict)
+        held = [n for n, v in (("E", run.E), ("t", run.t)) if v is not None]
+        verdict = diagnostics.powerlaw_verdict(pl.b, pl.se_b, run.level, held)
+        if verdict.kind == "undetermined":  # the row does not carry a τ it says means nothing
+            upd["tau_eq3"] = float("nan")
+        if verdict.message:  # b outside the physical range or undetermined: eq. 3's word
+            run.warnings.append(verdict.message)  # would mislead
         elif eq3.message:
             run.warnings.append(eq3.message)
 
