@@ -57,8 +57,12 @@ def run(*args, env=None):
 
 
 def one_line_error(res):
+    """The run failed with exactly one line on stderr (what, where, how to fix), no
+    traceback."""
     assert "Traceback" not in res.output
     assert res.exception is None or isinstance(res.exception, SystemExit)
+    lines = [x for x in res.stderr.splitlines() if x.strip()]
+    assert len(lines) == 1 and lines[0].startswith("afmfit: error: "), lines
 
 
 @needs_table
@@ -159,6 +163,24 @@ def test_a_header_radius_without_unit_is_refused_with_the_fix(tmp_path):
     assert "tip radius 5 m" in res.stderr and "5 um" in res.stderr
     res = run(good, "--t", "0", "--json", env={})
     assert res.exit_code == 0 and json.loads(res.stdout)[0]["r_m"] == pytest.approx(5e-6)
+    # solving for r, the header's 5 m is only a start: not used, said, and r still found
+    E = json.loads(res.stdout)[0]["E_Pa"]
+    res = run(bad, "--E", repr(E), "--t", "0", "--json", env={})
+    row = json.loads(res.stdout)[0]
+    assert res.exit_code == 0 and row["r_m"] == pytest.approx(5e-6, rel=1e-3)
+    assert any("tip radius 5 m" in w and "not used as the start" in w for w in row["warnings"])
+
+
+def test_a_given_t_above_any_soft_solids_gets_a_unit_hint():
+    """--t 4.333 (meant as mN/m) is within the fits' 10 N/m, so it is fitted, but the row
+    says it is 60 times water's surface tension and how to give 4.333 mN/m."""
+    res = run(DATA / "fmt-jpk-fd_spot3-0192.jpk-force", "--r", "10e-6", "--t", "4.333",
+              "--json", env={})
+    (row,) = json.loads(res.stdout)
+    assert any("meant in mN/m" in w and "--t 4.333e-3" in w for w in row["warnings"])
+    res = run(DATA / "fmt-jpk-fd_spot3-0192.jpk-force", "--r", "10e-6", "--t", "4.333e-3",
+              "--json", env={})
+    assert not any("meant in mN/m" in w for w in json.loads(res.stdout)[0]["warnings"])
 
 
 @pytest.mark.parametrize("args, word", [

@@ -118,9 +118,11 @@ def check_positive(name: str, v, allow_zero: bool = False) -> float | None:
 #: what each SI option means, and an example of it in SI, for the unit hint of
 #: :func:`check_plausible`
 _SI_HINT = {"r": ("an AFM tip radius", "m", "--r 10e-6 for 10 µm"),
-            "E": ("a Young's modulus (gels to diamond)", "Pa", "--E 130e3 for 130 kPa"),
-            "t": ("a surface tension (up to ten times water's)", "N/m",
-                  "--t 30e-3 for 30 mN/m")}
+            "E": ("a Young's modulus", "Pa", "--E 130e3 for 130 kPa"),
+            "t": ("a surface tension", "N/m", "--t 30e-3 for 30 mN/m")}
+#: a given t above this [N/m] gets a unit hint in the row's warnings: soft solids' surface
+#: tensions are 0.02-0.07 N/m, mercury's 0.49 N/m (the fits take up to 10 N/m)
+T_UNIT_HINT = 1.0
 
 
 def check_plausible(name: str, v: float | None, where: str = "",
@@ -332,10 +334,21 @@ class FitSettings:
         if nu is None:
             nu = float(curve.metadata.get("poisson_ratio") or 0.5)
         notes = []
+        if t is not None and t > T_UNIT_HINT:
+            notes.append(f"t = {t:.4g} N/m given, {t / 0.072:.0f} times water's surface "
+                         "tension and more than any soft solid's: if it was meant in mN/m, "
+                         f"give --t {t:.4g}e-3")
+        fix = ("give it a unit in the header ('# tip radius: 5 um') or pass --r (m)"
+               if curve.is_table else "pass --r (m)")
         if r is None and E is not None and t is not None:
             if r_file:
-                notes.append(f"solving for r: the file's tip radius {r_file:.4g} m is only "
-                             "the start")
+                try:
+                    check_plausible("r", float(r_file), "the file's tip radius", fix)
+                    notes.append(f"solving for r: the file's tip radius {r_file:.4g} m is "
+                                 "only the start")
+                except InputError as exc:
+                    notes.append(f"solving for r: {exc}; it is not used as the start")
+                    r_file = None
             return Resolved(["r"], r_file, E, t, nu, notes, "solved")
         if r is None:
             if not r_file:
@@ -343,8 +356,7 @@ class FitSettings:
                        else "")
                 raise InputError(f"{curve.label}: needs the tip radius: pass --r (m){how}")
             r = check_plausible("r", float(r_file), f"{curve.label}: the file's tip radius",
-                                "give it a unit in the header ('# tip radius: 5 um') or "
-                                "pass --r (m)")
+                                fix)
             r_source = "file"
         else:
             r_source = "option --r"
