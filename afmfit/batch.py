@@ -27,6 +27,7 @@ import glob as _glob
 import os
 import sys
 from collections.abc import Iterator
+from contextlib import nullcontext
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -562,30 +563,26 @@ def _run(slots, tasks, settings, jrn, by_file, parallel, jobs, client, progress)
         from .forcetable import load_table
 
         load_table(settings.table).force(np.array([1e-9]), 1e-6, 1e4, 0.0)
+    if parallel and len(tasks) > 1:
+        # small groups: the last ones do not leave a worker idle for long
+        ranged = any(isinstance(x, _Range) for _, x, _ in tasks)
+        size = 1 if ranged else max(1, min(BATCH_CURVES, len(tasks) // (8 * int(jobs))))
+        groups = [tasks[g:g + size] for g in range(0, len(tasks), size)]
+        results, blas = _pool_results(groups, settings, by_file, jobs), nullcontext()
+    else:  # in this process, with the workers' one BLAS thread (the same bits)
+        groups = [tasks[g:g + BATCH_CURVES] for g in range(0, len(tasks), BATCH_CURVES)]
+        results = ((grp, _work_group(([x for _, x, _ in grp], settings, by_file)))
+                   for grp in groups)
+        blas = one_blas_thread()
     try:
-        if parallel and len(tasks) > 1:
-            # small groups: the last ones do not leave a worker idle for long
-            ranged = any(isinstance(x, _Range) for _, x, _ in tasks)
-            size = 1 if ranged else max(1, min(BATCH_CURVES, len(tasks) // (8 * int(jobs))))
-            groups = [tasks[g:g + size] for g in range(0, len(tasks), size)]
-            for grp, res in _pool_results(groups, settings, by_file, jobs):
+        with blas:
+            for grp, res in results:
                 for (i, x, unit), got in zip(grp, res, strict=True):
                     rows = rows_of(x, got)
                     done(i, unit, rows)
                     if bar:
                         bar.update(len(rows) if isinstance(x, _Range) else 1)
                 yield from ready()
-        else:
-            with one_blas_thread():
-                for g in range(0, len(tasks), BATCH_CURVES):
-                    grp = tasks[g:g + BATCH_CURVES]
-                    res = _work_group(([x for _, x, _ in grp], settings, by_file))
-                    for (i, x, unit), got in zip(grp, res, strict=True):
-                        rows = rows_of(x, got)
-                        done(i, unit, rows)
-                        if bar:
-                            bar.update(len(rows) if isinstance(x, _Range) else 1)
-                    yield from ready()
     finally:
         if bar:
             bar.close()
