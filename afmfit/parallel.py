@@ -79,9 +79,9 @@ def one_blas_thread():
 
 
 #: work units (files of a folder, else curves) each worker of ``jobs="auto"`` gets at least:
-#: a batch of fewer than twice this is fitted in this process. Two workers against one: 5-12 %
-#: slower at 2-8 curves, 0.98-1.11x at 16-32, 1.04-1.33x at 64, 1.45-1.48x at 128 (CSV files,
-#: JPK files, a force map: benchmarks/results/jobs_default.txt)
+#: a batch of fewer than twice this is fitted in this process. Two workers against one on 2
+#: CPUs: 0.77-1.01x as fast at 2-8 curves, 0.96-1.07x at 16-32, 1.24-1.36x at 64, 1.49-1.58x
+#: at 128 (CSV files, JPK files, a force map: benchmarks/results/jobs_default.txt)
 MIN_UNITS_PER_JOB = 16
 
 
