@@ -123,6 +123,10 @@ _SI_HINT = {"r": ("an AFM tip radius", "m", "--r 10e-6 for 10 µm"),
 #: a given t above this [N/m] gets a unit hint in the row's warnings: soft solids' surface
 #: tensions are 0.02-0.07 N/m, mercury's 0.49 N/m (the fits take up to 10 N/m)
 T_UNIT_HINT = 1.0
+#: water's surface tension at 20 °C [N/m], the scale the hint gives t on
+WATER_SURFACE_TENSION = 0.0728
+#: how a plain-text file's header gives the tip radius with its unit
+HEADER_RADIUS = "'# tip radius: 5 um'"
 
 
 def check_plausible(name: str, v: float | None, where: str = "",
@@ -335,10 +339,10 @@ class FitSettings:
             nu = float(curve.metadata.get("poisson_ratio") or 0.5)
         notes = []
         if t is not None and t > T_UNIT_HINT:
-            notes.append(f"t = {t:.4g} N/m given, {t / 0.072:.0f} times water's surface "
-                         "tension and more than any soft solid's: if it was meant in mN/m, "
-                         f"give --t {t:.4g}e-3")
-        fix = ("give it a unit in the header ('# tip radius: 5 um') or pass --r (m)"
+            notes.append(f"t = {t:.4g} N/m given, {t / WATER_SURFACE_TENSION:.0f} times water's "
+                         "surface tension and more than any soft solid's: if it was meant in "
+                         f"mN/m, give --t {t:.4g}e-3")
+        fix = (f"give it a unit in the header ({HEADER_RADIUS}) or pass --r (m)"
                if curve.is_table else "pass --r (m)")
         if r is None and E is not None and t is not None:
             if r_file:
@@ -352,8 +356,7 @@ class FitSettings:
             return Resolved(["r"], r_file, E, t, nu, notes, "solved")
         if r is None:
             if not r_file:
-                how = (" or add '# tip radius: 5 um' to the file header" if curve.is_table
-                       else "")
+                how = f" or add {HEADER_RADIUS} to the file header" if curve.is_table else ""
                 raise InputError(f"{curve.label}: needs the tip radius: pass --r (m){how}")
             r = check_plausible("r", float(r_file), f"{curve.label}: the file's tip radius",
                                 fix)
