@@ -14,11 +14,11 @@ Parallel: ``jobs > 1`` fits in a process pool with one BLAS thread per process
 whole files, so only paths cross processes; with few files (e.g. one force map) the files are
 loaded here and their curves spread over the workers. Rows keep the order of the paths. A
 worker that dies (killed for its memory, a crash in a library) costs only the file or curve it
-was fitting: the tasks it took down are fitted again one by one, each in a process of its
-own, and the item that kills again gets an error row. ``jobs="auto"`` (the CLI's default):
-one worker per available CPU for batches large enough to gain from them
-(:data:`afmfit.parallel.MIN_UNITS_PER_JOB`). A tqdm bar on stderr when there are more than a
-few files or curves.
+was fitting: the few tasks it took down are fitted again alone, halved until the item that
+kills is found (:mod:`afmfit.workerpool`), which gets an error row; the rest go on in
+parallel. ``jobs="auto"`` (the CLI's default): one worker per available CPU for batches large
+enough to gain from them (:data:`afmfit.parallel.MIN_UNITS_PER_JOB`). A tqdm bar on stderr
+when there are more than a few files or curves.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ import glob as _glob
 import os
 import sys
 from collections.abc import Iterator
-from contextlib import nullcontext
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -132,44 +132,46 @@ def _work_group(args) -> list:
 
 def _pool_results(groups: list, settings: FitSettings, by_file: bool, jobs: int):
     """(group, its _work_group results) of every group of tasks, fitted by `jobs` worker
-    processes; the groups done first come first. A group whose worker died (killed by the
-    system for its memory, a crash in a library) or whose task raised is fitted again item
-    by item, each alone in a worker of its own (:func:`_alone`): only the item that kills
-    gets an error row, the batch goes on."""
+    processes; the groups done first come first. A worker that dies (killed by the system
+    for its memory, a crash in a library) costs only the tasks it took down: they are fitted
+    again alone, halved until the item that kills is found
+    (:func:`afmfit.workerpool.surviving_results`), and only that item gets an error row."""
+    from .workerpool import surviving_results
+
+    yield from surviving_results(
+        groups, _work_group, lambda grp: ([x for _, x, _ in grp], settings, by_file), jobs,
+        lambda task, exc: _lone(task[1], settings, by_file, exc), pool=_pool)
+
+
+@contextmanager
+def _pool(jobs: int):
+    """A fresh pool of `jobs` worker processes, each with one BLAS thread."""
     from concurrent.futures import ProcessPoolExecutor
 
-    failed = []
     with single_blas_thread_env(), ProcessPoolExecutor(
             max_workers=int(jobs), initializer=pin_loaded_blas_threads) as ex:
-        futures = [ex.submit(_work_group, ([x for _, x, _ in grp], settings, by_file))
-                   for grp in groups]
-        for grp, fut in zip(groups, futures, strict=True):
-            try:
-                res = fut.result()
-            except Exception:  # noqa: BLE001 - BrokenProcessPool, or the task raised
-                failed.append(grp)
-                continue
-            yield grp, res
-    for grp in failed:
-        yield grp, [_alone(x, settings, by_file) for _, x, _ in grp]
+        yield ex
+
+
+def _lone(x, settings: FitSettings, by_file: bool, exc: BaseException):
+    """The result of item `x`, whose worker died (or which raised `exc`) while it ran alone:
+    a range of a map's curves is halved and each half fitted alone again (:func:`_alone`), so
+    that only the curve that kills is blamed; any other item gets its error rows."""
+    if isinstance(x, _Range) and x.stop - x.start > 1:
+        mid = (x.start + x.stop) // 2
+        return [row for part in (_Range(x.path, x.start, mid), _Range(x.path, mid, x.stop))
+                for row in _alone(part, settings, by_file)]
+    return _died(x, settings, exc)
 
 
 def _alone(x, settings: FitSettings, by_file: bool):
-    """What :func:`_work_group` gives for the one item `x` (a file, a curve, a range of a
-    map's curves), fitted in a worker process of its own; if that dies too, the item's error
-    rows (a range is split into its curves first, so that only the curve that kills is
-    blamed)."""
-    from concurrent.futures import ProcessPoolExecutor
-
+    """What :func:`_work_group` gives for the one item `x`, fitted in a worker process of its
+    own; if that dies too, :func:`_lone`'s answer."""
     try:
-        with single_blas_thread_env(), ProcessPoolExecutor(
-                max_workers=1, initializer=pin_loaded_blas_threads) as ex:
+        with _pool(1) as ex:
             return ex.submit(_work_group, ([x], settings, by_file)).result()[0]
     except Exception as exc:  # noqa: BLE001 - the worker died again, or the task raised
-        if isinstance(x, _Range) and x.stop - x.start > 1:
-            return [row for k in range(x.start, x.stop)
-                    for row in _alone(_Range(x.path, k, k + 1), settings, by_file)]
-        return _died(x, settings, exc)
+        return _lone(x, settings, by_file, exc)
 
 
 def _died(x, settings: FitSettings, exc: BaseException):

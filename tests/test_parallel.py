@@ -45,8 +45,11 @@ def test_a_worker_that_dies_costs_only_its_file_or_its_curve(tmp_path, monkeypat
     """A worker process killed while it fits one item (``os._exit`` in the forked worker, as
     a crash in a library or the system's out-of-memory killer would) costs only that item:
     every other row is the one ``jobs=1`` gives, and the item gets one error row saying its
-    worker died. For whole files (a folder of the spot3 JPK curve, files shared out), and for
-    one curve of a force map shared out in ranges of curves (the range is split to find it)."""
+    worker died. For whole files (a folder of the spot3 JPK curve, files shared out two to a
+    task), and for one curve of a force map shared out in ranges of curves (the range is
+    split to find it). The tasks the death took down are fitted again, halved until the one
+    that kills is found, each death a fresh pool: a handful of pools, not one per item left
+    (the recovery until 2026-12-22 started 36 for the folder)."""
     import os
     import shutil
 
@@ -56,26 +59,36 @@ def test_a_worker_that_dies_costs_only_its_file_or_its_curve(tmp_path, monkeypat
     data = Path(__file__).parent / "data"
     folder = tmp_path / "files"
     folder.mkdir()
-    for i in range(20):
+    for i in range(40):
         shutil.copy(data / "fmt-jpk-fd_spot3-0192.jpk-force", folder / f"s{i:02d}.jpk-force")
     fmap = repeat_map(data / "fmt-jpk-fd_map2x2_extracted.jpk-force-map",
                       tmp_path / "m.jpk-force-map", batch.STREAM_MIN_CURVES + 8)
-    work = batch._work_group
+    work, pool = batch._work_group, batch._pool
     _DYING["parent"], _DYING["work"] = os.getpid(), work
 
     kw = dict(r=10e-6, t=0.0, sensitivity=False, progress=False)
     # (batch, kills its worker, the row of the item killed, that row's curve number: a whole
-    # file's error row has none, as a load error's)
+    # file's error row has none, as a load error's; the pools started: the first and one per
+    # death after it)
     cases = [(str(folder), lambda x: isinstance(x, str) and x.endswith("s07.jpk-force"),
-              lambda r: r["file"].endswith("s07.jpk-force"), None),
+              lambda r: r["file"].endswith("s07.jpk-force"), None,
+              # deaths: in the first pool, the killer's task (two files) alone, s07 alone
+              [2, 2, 2, 2]),
              (str(fmap), lambda x: isinstance(x, batch._Range) and x.start <= 13 < x.stop,
-              lambda r: r["curve"] == 13, 13)]
-    for target, killer, is_killed, killed_curve in cases:
+              lambda r: r["curve"] == 13, 13,
+              # ranges of 3 curves (40 over 8 per worker): deaths in the first pool, of the
+              # range 12-14 alone (then 12 and 13-14 alone, each in a pool of its own), of
+              # 13-14, of 13 (then 14 alone); the rest in a fresh pool
+              [2, 2, 1, 1, 1, 1, 2])]
+    for target, killer, is_killed, killed_curve, pools_started in cases:
         alone = batch.fit_paths([target], jobs=1, **kw)
         _DYING["killer"] = killer
         monkeypatch.setattr(batch, "_work_group", _dying_group)
+        pools = []
+        monkeypatch.setattr(batch, "_pool", lambda n, seen=pools: seen.append(n) or pool(n))
         rows = batch.fit_paths([target], jobs=2, **kw)
         monkeypatch.setattr(batch, "_work_group", work)
+        assert pools == pools_started
         assert len(rows) == len(alone) > 16
         for a, b in zip(alone, rows, strict=True):
             assert a["file"] == b["file"]
@@ -87,3 +100,4 @@ def test_a_worker_that_dies_costs_only_its_file_or_its_curve(tmp_path, monkeypat
                 assert b["error"] is None and b["E_Pa"] == a["E_Pa"]
                 assert b["curve"] == a["curve"]
         assert sum(map(is_killed, rows)) == 1
+
