@@ -339,14 +339,6 @@ def _read_stream(path: str, curves, settings: FitSettings, first: int, last: int
                  for i in range(first + len(got), last)]
 
 
-def _fingerprint(settings: FitSettings, entries) -> dict:
-    """What a journal must match to be resumed: the settings and the paths, JSON-plain."""
-    plain = {k: (list(v) if isinstance(v, tuple) else v)
-             for k, v in settings.as_dict().items()}
-    return {"settings": plain, "paths": [str(p) for p, _ in entries],
-            "afmfit_version": __version__}
-
-
 def fit_paths(paths: list, settings: FitSettings | None = None, **options) -> list[dict]:
     """One row per curve of every file in `paths`, in order (SI units).
 
@@ -423,9 +415,10 @@ def iter_fit_paths(paths: list, settings: FitSettings | None = None, *, jobs: in
     entries = expand_paths(list(paths))
     jrn = None
     if journal is not None:
-        from .journal import Journal
+        from .journal import Journal, batch_fingerprint
 
-        jrn = Journal(journal, _fingerprint(settings, entries), resume=resume)
+        jrn = Journal(journal, batch_fingerprint(settings, entries, __version__),
+                      resume=resume)
     files = [p for p, problem in entries if not problem]
     jobs = workers.check_jobs(jobs)
     auto = jobs == "auto"
@@ -437,6 +430,8 @@ def iter_fit_paths(paths: list, settings: FitSettings | None = None, *, jobs: in
     # the workers; on a Dask cluster, always whole files (the workers read them)
     by_file = client is not None or (parallel and len(files) >= 4 * jobs and all(
         isinstance(p, str) for p in files))
+    if jrn is not None and jrn.done and client is None:  # as the journal was written (the
+        by_file = jrn.holds_any(map(str, files))       # CPUs decide), or it is not read
     plan_jobs = workers.available_cpus() if auto and not by_file else jobs  # a map's range sizes
     slots: list[Any] = []       # per entry: a row list, or None (filled by the workers)
     tasks = []                  # (slot, path or curve, journal unit)

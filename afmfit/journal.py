@@ -28,6 +28,15 @@ VERSION = 1
 SYNC_INTERVAL_S = 1.0
 
 
+def batch_fingerprint(settings, entries, version: str) -> dict:
+    """What a journal of a batch must match to be resumed: the settings
+    (:class:`~afmfit.fitting.settings.FitSettings`), the paths and afmfit's `version`."""
+    plain = {k: (list(v) if isinstance(v, tuple) else v)
+             for k, v in settings.as_dict().items()}
+    return {"settings": plain, "paths": [str(p) for p, _ in entries],
+            "afmfit_version": version}
+
+
 def journal_path(out) -> Path:
     """The journal beside the output file `out`."""
     return Path(str(out) + ".journal")
@@ -105,6 +114,11 @@ class Journal:
     def get(self, unit: str) -> list[dict] | None:
         """The rows of a finished unit, or None."""
         return self.done.get(unit)
+
+    def holds_any(self, units) -> bool:
+        """Whether any of `units` is finished (a batch resumed with ``jobs`` on another
+        machine shares its work out as the journal's units were: whole files or curves)."""
+        return any(u in self.done for u in units)
 
     def record(self, unit: str, rows: list[dict]) -> None:
         """Write a finished unit: in the file before this returns (a killed process loses

@@ -101,3 +101,36 @@ def test_a_worker_that_dies_costs_only_its_file_or_its_curve(tmp_path, monkeypat
                 assert b["curve"] == a["curve"]
         assert sum(map(is_killed, rows)) == 1
 
+
+def test_a_journal_resumes_with_another_number_of_workers(tmp_path):
+    """A batch interrupted while its files were fitted in this process (``jobs=1``, curve by
+    curve: one CPU) and resumed with two workers (which share whole files out), and the
+    other way round, as when a batch is resumed on another machine: the journal's units are
+    read, only the rest is fitted (each unit once in the journal), and the rows are those of
+    an uninterrupted run. Until 2026-12-22 the other way of sharing out named its units
+    otherwise and fitted everything again."""
+    import json
+    import shutil
+
+    from afmfit import batch
+
+    data = Path(__file__).parent / "data"
+    paths = []
+    for i in range(40):  # 4 files or more per worker: whole files go to the workers; more
+        # than the 16 curves this process fits at a time, so that some are left to resume
+        paths.append(str(tmp_path / f"s{i}.jpk-force"))
+        shutil.copy(data / "fmt-jpk-fd_spot3-0192.jpk-force", paths[-1])
+    kw = dict(r=10e-6, t=0.0, sensitivity=False, progress=False)
+    full = json.dumps(batch.fit_paths(paths, jobs=1, **kw))
+    for first, then in ((1, 2), (2, 1)):
+        journal = tmp_path / f"{first}then{then}.journal"
+        rows = batch.iter_fit_paths(paths, jobs=first, journal=journal, **kw)
+        assert [next(rows)["file"] for _ in range(3)] == paths[:3]
+        rows.close()
+        units = [json.loads(line)["unit"] for line in journal.read_text().splitlines()[1:]]
+        assert 3 <= len(units) < len(paths)
+        resumed = list(batch.iter_fit_paths(paths, jobs=then, journal=journal, resume=True,
+                                            **kw))
+        assert json.dumps(resumed) == full
+        units = [json.loads(line)["unit"] for line in journal.read_text().splitlines()[1:]]
+        assert len(units) == len(set(units)) == len(paths), (first, then, units)
