@@ -209,17 +209,21 @@ def grid_cannot_improve(prob: _Problem, values0, cands, rss_quick: float) -> boo
     if not (unit > 0 and math.isfinite(unit) and math.isfinite(rss_quick)):
         return False
     z0s = np.asarray(cands, dtype=float)
+    # only the points some candidate touches: at the others every candidate's force is 0
+    # (most of a long curve's window is its baseline)
+    reach = prob.z < z0s.max()
+    z = prob.z[reach]
     try:
         with np.errstate(all="ignore"):
-            g = np.asarray(prob.model.force(z0s[:, None] - prob.z[None, :],
+            g = np.asarray(prob.model.force(z0s[:, None] - z[None, :],
                                             **{amp: unit}, **prob.fixed), dtype=float)
     except (AfmfitError, ValueError, FloatingPointError):
         return False
-    if g.shape != (z0s.size, prob.z.size) or not np.all(np.isfinite(g)):
+    if g.shape != (z0s.size, z.size) or not np.all(np.isfinite(g)):
         return False
     f = prob.f
     gg = np.einsum("ij,ij->i", g, g)
-    gf = g @ f
+    gf = g @ f[reach]
     # the best amplitude is gf/gg when positive, else 0 (a positive parameter)
     gain = np.where((gg > 0) & (gf > 0), gf * gf / np.where(gg > 0, gg, 1.0), 0.0)
     rss_best = float(np.dot(f, f) - gain.max())
