@@ -186,6 +186,9 @@ def test_override_rescales_vendor_force():
     assert c.spring_constant == pytest.approx(2 * k0)
     assert c.provenance[SENSITIVITY] == "option --invols"
     np.testing.assert_allclose(c.approach.force_N, 6 * ref.approach.force_N)
+    # an InvOLS in nm/V given as m/V would scale the force by 1e9: refused, in one line
+    with pytest.raises(InputError, match=r"70 m/V \(option --invols\).*--invols 50e-9"):
+        load_curves(SPOT, invols=70)
 
 
 def test_missing_calibration_errors_name_the_option():

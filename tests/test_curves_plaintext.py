@@ -95,6 +95,35 @@ def test_deflection_in_volts_needs_sensitivity_and_k(tmp_path):
     assert p.tip_position_m[-1] == pytest.approx(105e-9)
 
 
+def test_a_calibration_value_in_another_unit_is_refused(tmp_path):
+    """A deflection sensitivity or spring constant outside the range of AFMs
+    (curve.PLAUSIBLE_CALIBRATION) was given in another unit: a header's 'sensitivity: 50'
+    (50 nm/V meant: 50 m/V) and --invols 50 get one line naming where the value came from and
+    how to give it; the same value with its unit converts (F = V x InvOLS x k). A --k of
+    1e5 N/m is refused as it is given; a file's own calibration is not judged (vendor files:
+    tests/test_curves_io.py)."""
+    from afmfit.curves.curve import PLAUSIBLE_CALIBRATION
+
+    body = "height (nm),deflection (mV)\n300,0\n200,0\n100,100\n"
+    bare = write(tmp_path, "# spring constant: 0.1 N/m\n# sensitivity: 50\n" + body)
+    with pytest.raises(InputError) as err:
+        load_curves(bare)
+    msg = str(err.value)
+    assert "50 m/V (c.csv line 2)" in msg and "'# sensitivity: 50 nm/V'" in msg
+    assert "\n" not in msg
+    with pytest.raises(InputError, match=r"50 m/V \(option --invols\).*--invols 50e-9"):
+        load_curves(bare, invols=50)
+    with_unit = write(tmp_path, "# spring constant: 0.1 N/m\n# sensitivity: 50 nm/V\n" + body,
+                      "u.csv")
+    for c in (load_curves(with_unit)[0], load_curves(bare, invols=50e-9)[0]):
+        assert prepare(c, baseline=False).force_N[-1] == pytest.approx(0.1 * 50e-9 * 0.1)
+    lo, hi = PLAUSIBLE_CALIBRATION[SPRING_CONSTANT][:2]
+    for k in (lo / 10, hi * 10):
+        with pytest.raises(InputError, match=r"^--k: the spring constant .* N/m is outside"):
+            load_curves(with_unit, k=k)
+    assert load_curves(with_unit, k=hi)[0].spring_constant == hi
+
+
 def test_deflection_in_metres(tmp_path):
     text = "# k: 100 pN/nm\ntip position (nm),deflection (nm)\n300,0\n200,0\n100,2\n"
     (c,) = load_curves(write(tmp_path, text))
@@ -143,8 +172,8 @@ def test_units_option(tmp_path):
         ("height (m),force (N)\n", "0 data row"),
         ("# k: 0.1\n", "no column header"),
         ("height (m) force (N)\n1 2\n", "one column"),
-        ("height (m),pressure (Pa)\n1,2\n2,3\n", "no a force or deflection column"),
-        ("force (N),segment\n1,approach\n2,approach\n", "no a position column"),
+        ("height (m),pressure (Pa)\n1,2\n2,3\n", "no force or deflection column"),
+        ("force (N),segment\n1,approach\n2,approach\n", "no position column"),
         ("height (kg),force (N)\n1,2\n", r"unit 'kg' of 'height' is not accepted"),
         ("height (m),force (N)\n1e-6,0\n2e-6\n", "line 3: 1 fields"),
         ("height (m),force (N)\n1e-6,0\n2e-6,abc\n", r"line 3, column 2 \(force\): 'abc'"),

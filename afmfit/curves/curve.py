@@ -37,6 +37,34 @@ OVERRIDE_OPTIONS = {
 }
 
 
+#: the range a spring constant or a deflection sensitivity given by the user must lie in
+#: (SI), wide: cantilevers are 0.005-50 N/m, sensitivities 10-500 nm/V (the real files of
+#: tests/data: 0.011-35 N/m, 9.8-204 nm/V); a value outside was given in another unit (an
+#: InvOLS of 50 meant as nm/V is 50 m/V). Key: (low, high, its name, the option's value in
+#: SI for an example, the header line of that example).
+PLAUSIBLE_CALIBRATION = {
+    SPRING_CONSTANT: (1e-5, 1e4, "spring constant", "0.1 for 0.1 N/m",
+                      "spring constant: 0.1 N/m"),
+    SENSITIVITY: (1e-10, 1e-4, "deflection sensitivity (InvOLS)", "50e-9 for 50 nm/V",
+                  "sensitivity: 50 nm/V"),
+}
+
+
+def check_calibration(key: str, value: float, label: str, source: str | None = None) -> float:
+    """`value` of calibration `key` [SI] if plausible (:data:`PLAUSIBLE_CALIBRATION`), else
+    an InputError: `label` (a curve's, or the option), the `source` of the value (a header
+    line, ``option --k``) and how to give it in SI."""
+    lo, hi, name, example, header = PLAUSIBLE_CALIBRATION[key]
+    if lo <= value <= hi:
+        return value
+    option, unit = OVERRIDE_OPTIONS[key]
+    fix = (f"write its unit in the header, e.g. '# {header}'"
+           if source and not source.startswith("option") else
+           f"values are in SI units, e.g. {option} {example}")
+    given = f" ({source})" if source else ""
+    raise InputError(f"{label}: the {name} {value:g} {unit}{given} is outside {lo:g} to "
+                     f"{hi:g} {unit}, probably given in another unit; {fix}")
+
 
 def set_overrides(metadata: dict, provenance: dict, overrides: dict[str, float]) -> None:
     """Write calibration values given by the user into `metadata` (SI), each with the
@@ -182,6 +210,9 @@ class Curve:
         """The metadata value `key`, or an InputError saying how to supply it."""
         value = self.metadata.get(key)
         if value is not None:
+            source = self.provenance.get(key, "file")
+            if key in PLAUSIBLE_CALIBRATION and source != "file":  # given by the user
+                return check_calibration(key, float(value), self.label, source)
             return float(value)
         how = f"pass {option}"
         if self.is_table:

@@ -39,6 +39,7 @@ from afmfit.curves.curve import (
     SPRING_CONSTANT,
     TIP_RADIUS,
     Curve,
+    check_calibration,
     set_overrides,
 )
 from afmfit.curves.formats import SUPPORTED_SUFFIXES, LoadRequest, Recipe, recipes_for
@@ -65,6 +66,8 @@ def _check_override(key: str, value: Any) -> float | None:
     if not ok:
         what = "a number in (-1, 0.5]" if key == POISSON_RATIO else f"a positive number in {unit}"
         raise InputError(f"{option} must be {what}, got {value!r}")
+    if key == SPRING_CONSTANT:  # N/m whatever the file (an InvOLS is m/A for NT-MDT's nA)
+        return check_calibration(key, number, option)
     return number
 
 

@@ -246,9 +246,9 @@ def _layout(present: dict[str, str | None], path: Path, header_line: int) -> tup
     if position is None or load is None:
         found = ", ".join(present) or "none"
         missing = (
-            "a position column (height, tip position or indentation)"
+            "position column (height, tip position or indentation)"
             if position is None
-            else "a force or deflection column"
+            else "force or deflection column"
         )
         raise InputError(
             f"{path}, line {header_line}: no {missing} (recognised columns: {found}); "

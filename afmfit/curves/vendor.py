@@ -21,6 +21,7 @@ from afmfit.curves.curve import (
     SPRING_CONSTANT,
     Curve,
     Segment,
+    check_calibration,
     set_overrides,
 )
 from afmfit.errors import InputError
@@ -271,6 +272,8 @@ def _curve_from_afm(
     }
     metadata["curves in file"] = n_curves
     provenance: dict[str, str] = {}
+    if SENSITIVITY in overrides and not suffix_is_ntmdt(path):  # m/V (NT-MDT's is m/A)
+        check_calibration(SENSITIVITY, overrides[SENSITIVITY], str(path), "option --invols")
     scale = 1.0
     for af_key, key in _AFM_TO_KEY.items():
         file_value = md.get(af_key)
