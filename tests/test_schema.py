@@ -16,7 +16,15 @@ import afmfit
 from afmfit.cli import main
 from afmfit.cli.fit import _summary
 from afmfit.fitting import diagnostics
-from afmfit.fitting.schema import DISPLAY, FIELDS, PARAM_KEY, STABLE_KEYS, CurveResult, field
+from afmfit.fitting.schema import (
+    DISPLAY,
+    FIELDS,
+    PARAM_KEY,
+    STABLE_KEYS,
+    CurveResult,
+    display,
+    field,
+)
 
 ROOT = Path(__file__).resolve().parent.parent
 PDMS = str(ROOT / "sample_curves" / "pdms_sharp_tip.csv")  # r = 50 nm, E = 130 kPa
@@ -153,8 +161,10 @@ def test_the_summary_shows_every_field_not_left_out_with_its_unit(rows):
                              strict=True):
             v = row[f.name]
             assert f.summary.format(value=v) in text, (f.name, text)
-            if f.unit in DISPLAY:
-                scale, unit = DISPLAY[f.unit]
+            if f.unit in DISPLAY:  # in the unit that suits the value (an interval: its value's)
+                of = row.get(f.name.replace("interval_", "", 1), v[-1]) if isinstance(
+                    v, list) else v
+                scale, unit = display(f.unit, v[-1] if of is None else of)
                 want = (f"[{v[0] * scale:.4g}, {v[1] * scale:.4g}]" if isinstance(v, list)
                         else f"{f.summary}{v * scale:.4g} {unit}")
                 assert want in text, (f.name, want, text)
@@ -216,3 +226,26 @@ def test_the_csv_reads_back_to_the_rows(rows, tmp_path):
         assert {k: v for k, v in got.items() if v is not None} == \
             {k: v for k, v in row.items() if v not in (None, "")}
     assert read_csv(path) == back
+
+
+def test_the_summary_shows_a_value_in_the_unit_that_suits_it():
+    """A 10 µm tip as 10 µm (1e+04 nm until 2026-12-22), 50 nm as 50 nm, a value that would
+    print as 1000 in the next unit up; E from Pa to GPa; t and w always in mN/m and mJ/m^2;
+    no value: the first unit."""
+    cases = [("m", 10e-6, "µm"), ("m", 50e-9, "nm"), ("m", 999.96e-9, "µm"),
+             ("m", 999.94e-9, "nm"), ("m", 2.5, "mm"), ("Pa", 800.0, "Pa"),
+             ("Pa", 14.82e3, "kPa"), ("Pa", 2.5e6, "MPa"), ("Pa", 160e9, "GPa"),
+             ("Pa", 5e12, "GPa"), ("N/m", 0.07, "mN/m"), ("N/m", 5.0, "mN/m"),
+             ("N", 26.65e-12, "pN"), ("N", 3.95e-9, "nN"), ("J/m^2", 0.02, "mJ/m^2"),
+             ("m", None, "nm"), ("Pa", float("nan"), "Pa")]
+    for unit, value, shown in cases:
+        scale, got = display(unit, value)
+        assert got == shown, (unit, value, got)
+        assert dict((u, s) for s, u in DISPLAY[unit])[got] == scale
+    # a real curve: the spot3 JPK file with a 10 µm tip, its contact point at 18 µm
+    data = Path(__file__).parent / "data" / "fmt-jpk-fd_spot3-0192.jpk-force"
+    (row,) = afmfit.fit(str(data), r=10e-6, t=0.0, sensitivity=False).rows
+    text = "\n".join(_summary(row))
+    assert "r = 10 µm" in text
+    assert f"contact point = {row['contact_point_m'] * 1e6:.4g} µm" in text
+    assert f"E = {row['E_Pa'] * 1e-3:.4g} kPa [" in text

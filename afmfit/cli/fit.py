@@ -31,26 +31,32 @@ def _jobs(value: str) -> int | str:
     return n
 
 
-def _display(key: str) -> tuple[float, str]:
-    """(scale, unit) the summary shows row key `key` in (its schema unit, SI, converted)."""
-    from afmfit.fitting.schema import DISPLAY, field
+def _display(key: str, value=None) -> tuple[float, str]:
+    """(scale, unit) the summary shows `value` of row key `key` in (its schema unit, SI,
+    with the prefix that suits the value)."""
+    from afmfit.fitting.schema import display, field
 
-    return DISPLAY[field(key).unit]
+    return display(field(key).unit, value)
 
 
-def _param(p: str) -> tuple[str, float, str]:
-    """(row key, scale, unit shown) of fit parameter `p` (E, t, r)."""
+def _param(p: str, value=None) -> tuple[str, float, str]:
+    """(row key, scale, unit shown) of fit parameter `p` (E, t, r) for `value` [SI]."""
     from afmfit.fitting.schema import PARAM_KEY
 
-    return (PARAM_KEY[p], *_display(PARAM_KEY[p]))
+    return (PARAM_KEY[p], *_display(PARAM_KEY[p], value))
 
 
 def _val(row, key: str) -> str:
-    return _fmt(row.get(key), *_display(key))
+    return _fmt(row.get(key), *_display(key, row.get(key)))
 
 
 def _iv(row, key: str) -> str:
-    return _fmt_iv(row.get(key), _display(key)[0])
+    """The interval `key` (``interval_E_Pa``) in the unit of its value (``E_Pa``)."""
+    iv = row.get(key)
+    value = row.get(key.replace("interval_", "", 1))
+    if value is None and iv and iv[-1] is not None:
+        value = iv[-1]
+    return _fmt_iv(iv, _display(key, value)[0])
 
 
 def _fmt(v, scale, unit, digits=4):
@@ -61,6 +67,14 @@ def _fmt_iv(iv, scale):
     if not iv or iv[0] is None or iv[1] is None:
         return ""
     return f" [{iv[0] * scale:.4g}, {iv[1] * scale:.4g}]"
+
+
+def _bound_text(b: dict) -> str:
+    """A bound's value as shown, e.g. ``0.06599 mN/m``; ``not found`` without one."""
+    if b.get("value") is None:
+        return "not found"
+    _, scale, unit = _param(b["parameter"], b["value"])
+    return f"{b['value'] * scale:.4g} {unit}"
 
 
 def _summary(row) -> list[str]:
@@ -81,10 +95,8 @@ def _summary(row) -> list[str]:
                  f"   t = {_val(row, 't_N_per_m')}{_iv(row, 'interval_t_N_per_m')}  (95 %)")
     b = row.get("bound")
     if b:
-        _, scale, unit = _param(b["parameter"])
-        val = "not found" if b.get("value") is None else f"{b['value'] * scale:.4g} {unit}"
         lines.append(f"  bound: {b['parameter']} {'<=' if b['side'] == 'upper' else '>='} "
-                     f"{val} (95 %)")
+                     f"{_bound_text(b)} (95 %)")
     if row.get("corr_E_t") is not None:
         lines.append(f"  corr(E, t) = {row['corr_E_t']:.3f}")
     tau = row.get("tau")
@@ -133,7 +145,8 @@ def _adhesion_lines(row) -> list[str]:
                  + ("   " + "   ".join(corr) if corr else ""))
     b = row.get("adhesion_bound")
     if b:
-        scale, unit = _display("w_J_per_m2" if b["parameter"] == "w" else "adhesion_t_N_per_m")
+        scale, unit = _display("w_J_per_m2" if b["parameter"] == "w" else "adhesion_t_N_per_m",
+                               b.get("value"))
         val = "not found" if b.get("value") is None else f"{b['value'] * scale:.4g} {unit}"
         lines.append(f"  adhesion bound: {b['parameter']} <= {val} (95 %): {b['reason']}")
     return lines
@@ -329,19 +342,17 @@ def _one_line(row) -> str:
         return f"{name}: ERROR {row['error']}"
     parts = []
     for p in row.get("solved_for") or []:
-        key, scale, unit = _param(p)
+        key = _param(p)[0]
         b = row.get("bound")
         if b and b.get("parameter") == p and row.get(key) is None:
-            val = "-" if b.get("value") is None else f"{b['value'] * scale:.4g} {unit}"
+            val = "-" if b.get("value") is None else _bound_text(b)
             parts.append(f"{p} {'<=' if b.get('side') == 'upper' else '>='} {val}")
         else:
-            parts.append(f"{p} = {_fmt(row.get(key), scale, unit)}"
-                         f"{_fmt_iv(row.get('interval_' + key), scale)}")
+            parts.append(f"{p} = {_val(row, key)}{_iv(row, 'interval_' + key)}")
     b = row.get("bound")
     solved = row.get("solved_for") or []
     if b and b.get("parameter") in ("E", "t", "r") and b.get("parameter") not in solved:
-        _, scale, unit = _param(b["parameter"])
-        val = "-" if b.get("value") is None else f"{b['value'] * scale:.4g} {unit}"
+        val = "-" if b.get("value") is None else _bound_text(b)
         parts.append(f"{b['parameter']} {'<=' if b.get('side') == 'upper' else '>='} {val}")
     if row.get("adhesion_model"):
         if row.get("w_J_per_m2") is not None:
@@ -377,12 +388,12 @@ class _Tally:
         out = [f"{self.n} curves: {self.n - self.n_err} fitted ({self.n_poor} flagged poor), "
                f"{self.n_err} failed"]
         for p, vals in self.values.items():
-            _, scale, unit = _param(p)
             if len(vals) >= 4:
                 q1, med, q3 = statistics.quantiles(vals, n=4, method="inclusive")
             else:
                 q1 = q3 = None
                 med = statistics.median(vals)
+            _, scale, unit = _param(p, med)  # the quartiles in the median's unit
             iqr = "" if q1 is None else f", IQR [{q1 * scale:.4g}, {q3 * scale:.4g}]"
             out.append(f"  {p}: median {med * scale:.4g} {unit}{iqr} over {len(vals)} curves")
         return out

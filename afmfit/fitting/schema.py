@@ -11,12 +11,13 @@ of a quantity with a unit ends in it (``_m``, ``_Pa``, ``_N_per_m``, ``_N``).
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 __all__ = ["ADHESION_KEYS", "DISPLAY", "FIELDS", "PARAM_KEY", "STABLE_KEYS", "CurveResult",
-           "Field", "field", "is_rows_csv", "read_csv", "write_csv"]
+           "Field", "display", "field", "is_rows_csv", "read_csv", "write_csv"]
 
 
 class Field(NamedTuple):
@@ -169,9 +170,44 @@ ADHESION_KEYS = tuple(f.name for f in FIELDS[[f.name for f in FIELDS].index("adh
 STABLE_KEYS = tuple(f.name for f in FIELDS if f.stable)
 #: the row key of each fit parameter
 PARAM_KEY = {"E": "E_Pa", "t": "t_N_per_m", "r": "r_m"}
-#: how the CLI summary shows an SI unit: (scale, unit shown)
-DISPLAY = {"m": (1e9, "nm"), "Pa": (1e-3, "kPa"), "N/m": (1e3, "mN/m"), "N": (1e12, "pN"),
-           "J/m^2": (1e3, "mJ/m^2")}
+#: the units the CLI summary shows an SI unit in: (scale, unit shown) by magnitude
+#: (:func:`display`)
+DISPLAY = {"m": ((1e9, "nm"), (1e6, "µm"), (1e3, "mm")),
+           "Pa": ((1.0, "Pa"), (1e-3, "kPa"), (1e-6, "MPa"), (1e-9, "GPa")),
+           "N/m": ((1e3, "mN/m"),),
+           "N": ((1e12, "pN"), (1e9, "nN"), (1e6, "µN")),
+           "J/m^2": ((1e3, "mJ/m^2"),)}
+
+
+def display(unit: str, value) -> tuple[float, str]:
+    """(scale, unit) the CLI summary shows a `value` [SI `unit`] in: the first of
+    :data:`DISPLAY`'s choices in which it prints below 1000 (a 10 µm tip as 10 µm, not
+    1e+04 nm), the last one beyond. Surface tension and work of adhesion stay in mN/m and
+    mJ/m^2, their usual units.
+
+    Parameters
+    ----------
+    unit : str
+        A key of :data:`DISPLAY`.
+    value : float or None
+        The value [SI]; None or not finite: the first choice.
+
+    Returns
+    -------
+    (float, str)
+        The factor from SI and the unit shown.
+    """
+    choices = DISPLAY[unit]
+    try:
+        a = abs(float(value))
+    except (TypeError, ValueError):
+        return choices[0]
+    if not math.isfinite(a):
+        return choices[0]
+    for scale, shown in choices:
+        if a * scale < 999.95:  # 999.95 prints as 1000 with 4 digits
+            return scale, shown
+    return choices[-1]
 
 
 def field(name: str) -> Field:
