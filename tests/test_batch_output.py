@@ -12,6 +12,7 @@ from click.testing import CliRunner
 
 from afmfit.cli import main
 from afmfit.cli.fit import BLOCK_MAX
+from afmfit.fitting.schema import display
 
 ROOT = Path(__file__).resolve().parent.parent
 SAMPLES = sorted(str(p) for p in (ROOT / "sample_curves").glob("*.csv"))
@@ -36,7 +37,8 @@ def test_batch_lines_and_summary(tmp_path):
         if row["error"]:
             assert "ERROR" in line
         else:
-            assert f"E = {row['E_Pa'] / 1e3:.4g} kPa" in line
+            scale, unit = display("Pa", row["E_Pa"])  # the unit that suits the value
+            assert f"E = {row['E_Pa'] * scale:.4g} {unit}" in line
     summary = lines[len(rows):]
     n_bad = sum(1 for r in rows if r["error"])
     assert summary[0] == (f"{len(rows)} curves: {len(rows) - n_bad} fitted "
@@ -44,8 +46,9 @@ def test_batch_lines_and_summary(tmp_path):
                           f", {n_bad} failed")
     es = [r["E_Pa"] for r in rows if not r["error"] and "E" in r["solved_for"]]
     q1, med, q3 = statistics.quantiles(es, n=4, method="inclusive")
-    assert summary[1] == (f"  E: median {med / 1e3:.4g} kPa, IQR [{q1 / 1e3:.4g}, "
-                          f"{q3 / 1e3:.4g}] over {len(es)} curves")
+    scale, unit = display("Pa", med)  # the quartiles in the median's unit
+    assert summary[1] == (f"  E: median {med * scale:.4g} {unit}, IQR [{q1 * scale:.4g}, "
+                          f"{q3 * scale:.4g}] over {len(es)} curves")
     quiet = _run(*files, "--quiet")
     assert quiet.stdout.splitlines() == summary
 
