@@ -257,3 +257,30 @@ def test_force_grad_matches_central_differences(contact, nu, tau):
         assert np.abs(parts[k] - v).max() <= 1e-6 * np.abs(v).max(), k
     nd = central(delta=d)
     assert np.abs(Fd - nd).max() <= 1e-6 * np.abs(nd).max()
+
+
+@needs_shipped
+def test_the_first_order_extension_below_tau_min_has_its_exact_derivatives():
+    """Below tau_min, ln R = ln(1 + tau S1(delta)): log_ratio_grad's d ln R/d ln tau and
+    d ln R/d ln delta are that expression's (central differences of log_ratio, step 1e-6 in
+    the logarithms, agree to 1e-6 of each derivative's largest value: the cubic cells are
+    only C1 at their knots, where a central difference is first order), 0 in ln delta below
+    delta_min, where it is constant; the value is log_ratio's, bitwise. (Until 2026-12-22
+    they were central differences themselves: four more evaluations of the cells.)"""
+    tab = load_table()
+    d = np.concatenate([np.geomspace(0.2 * tab.delta[0], 0.9 * tab.delta[0], 5),
+                        np.geomspace(1.5 * tab.delta[0], 0.95 * tab.delta[-1], 40)])
+    h = 1e-6
+    for tau in (0.0, 1e-6, 3e-5, 0.9 * tab.tau[0]):
+        t = np.full(d.shape, tau)
+        L, Lt, Ld = tab.log_ratio_grad(d, t)
+        assert np.array_equal(L, tab.log_ratio(d, t))
+        if tau == 0:
+            assert not L.any() and not Lt.any() and not Ld.any()
+            continue
+        nt = (tab.log_ratio(d, t * math.exp(h)) - tab.log_ratio(d, t * math.exp(-h))) / (2 * h)
+        assert np.abs(Lt - nt).max() <= 1e-6 * np.abs(nt).max()
+        inner = (d * math.exp(-h) > tab.delta[0]) & (d * math.exp(h) < tab.delta[-1])
+        nd = (tab.log_ratio(d * math.exp(h), t) - tab.log_ratio(d * math.exp(-h), t)) / (2 * h)
+        assert np.abs(Ld[inner] - nd[inner]).max() <= 1e-6 * np.abs(nd[inner]).max()
+        assert not Ld[d < tab.delta[0]].any()

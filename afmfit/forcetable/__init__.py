@@ -407,46 +407,46 @@ class ForceTable:
         high = t > self.tau[-1]
         if np.any(high):  # the membrane asymptote: analytic derivatives, one solve
             L[high], Lt[high], Ld[high] = self._membrane(d[high], t[high])
-        ext = ~inside & ~high
-        if np.any(ext):
-            # below tau_min / above tau_max: central differences of the extensions
-            de, te = d[ext], t[ext]
-            h = 1e-5
-            L[ext] = self._slice_log_ratio(sl, de, te)
-            up = np.minimum(de * math.exp(h), self.delta[-1])
-            dn = de * math.exp(-h)
-            Ld[ext] = ((self._slice_log_ratio(sl, up, te) - self._slice_log_ratio(sl, dn, te))
-                       / np.log(up / dn))
-            tpos = te > 0
-            Lt_ext = np.zeros(de.shape)
-            if np.any(tpos):
-                dp, tp = de[tpos], te[tpos]
-                Lt_ext[tpos] = (self._slice_log_ratio(sl, dp, tp * math.exp(h))
-                                - self._slice_log_ratio(sl, dp, tp * math.exp(-h))) / (2 * h)
-            Lt[ext] = Lt_ext
+        low = ~inside & ~high  # tau < tau_min (_checked: tau is finite and >= 0)
+        if np.any(low):
+            L[low], Lt[low], Ld[low] = self._first_order(sl, d[low], t[low], grad=True)
+        return L, Lt, Ld
+
+    def _first_order(self, sl, d, t, grad: bool = False):
+        """Below tau_min: ln R = ln(1 + tau S1(delta)), S1 = (R(tau_min) − 1)/tau_min from the
+        first column, at delta/r clamped to the grid's delta_min; OutOfRangeError where the
+        second-order term exceeds the accuracy. With `grad`: (ln R, d ln R/d ln tau,
+        d ln R/d ln delta), the derivatives of that expression (0 in ln delta below
+        delta_min, where it is constant; central differences of step 1e-5 until 2026-12-22,
+        five evaluations of the cells instead of one)."""
+        dc = np.clip(d, self.delta[0], None)
+        ln_r0, _, ld_r0 = self._cell_grad(sl, np.full(d.size, self._lt[0]), np.log(dc))
+        r0 = np.exp(ln_r0)
+        share = t * ((r0 - 1.0) / self.tau[0])
+        bad = SECOND_ORDER_C2 * share ** 2 > self.accuracy
+        if np.any(bad):
+            raise OutOfRangeError(
+                f"tau = {t[bad].max():.3g} is below the table's tau_min = "
+                f"{self.tau[0]:.3g} where the first-order expansion is not within its "
+                f"accuracy {self.accuracy:.2g} ({self.path})")
+        L = np.log1p(share)
+        if not grad:
+            return L
+        Lt = share / (1.0 + share)
+        # d share/d ln delta = t r0 (d ln r0/d ln delta) / tau_min
+        Ld = np.where(d > self.delta[0], t * r0 * ld_r0 / self.tau[0] / (1.0 + share), 0.0)
         return L, Lt, Ld
 
     def _slice_log_ratio(self, sl, d, t):
         out = np.empty(d.shape)
-        ld = np.log(np.clip(d, self.delta[0], None))
         inside = (t >= self.tau[0]) & (t <= self.tau[-1])
         if np.any(inside):
             # on the grid, and below delta_min ln R extended linearly in ln delta (power law)
             out[inside] = self._cell_grad(sl, np.log(t[inside]),
                                           np.log(np.maximum(d[inside], 1e-300)))[0]
         low = t < self.tau[0]
-        if np.any(low):
-            # first-order in tau: R = 1 + tau S1(delta), S1 from the first column
-            r0 = np.exp(self._cell_grad(sl, np.full(low.sum(), self._lt[0]), ld[low])[0])
-            s1 = (r0 - 1.0) / self.tau[0]
-            share = t[low] * s1
-            bad = SECOND_ORDER_C2 * share ** 2 > self.accuracy
-            if np.any(bad):
-                raise OutOfRangeError(
-                    f"tau = {t[low][bad].max():.3g} is below the table's tau_min = "
-                    f"{self.tau[0]:.3g} where the first-order expansion is not within its "
-                    f"accuracy {self.accuracy:.2g} ({self.path})")
-            out[low] = np.log1p(share)
+        if np.any(low):  # first-order in tau: R = 1 + tau S1(delta), S1 from the first column
+            out[low] = self._first_order(sl, d[low], t[low])
         high = t > self.tau[-1]
         if np.any(high):
             out[high] = self._membrane(d[high], t[high])[0]

@@ -54,17 +54,17 @@ def _log_ratio_grad(table, x, sizes, tau_k, nu, contact):
         table._checked_depths(x)
         return _scalar_tau_grad_stacked(table, x, sizes, tau_k, nu, contact)
     L, Lt, Ld = np.empty(x.shape), np.empty(x.shape), np.empty(x.shape)
-    starts = np.concatenate(([0], np.cumsum(sizes)))
     if inside.any():
         pts = np.repeat(inside, sizes)
         xin = x[pts]
         table._checked_depths(xin)
         L[pts], Lt[pts], Ld[pts] = _scalar_tau_grad_stacked(
             table, xin, sizes[inside], tau_k[inside], nu, contact)
-    for k in np.flatnonzero(~inside & (sizes > 0)).tolist():
-        a, b = int(starts[k]), int(starts[k + 1])
-        L[a:b], Lt[a:b], Ld[a:b] = table.log_ratio_grad(x[a:b], float(tau_k[k]), nu,
-                                                        contact)
+    out = ~inside & (sizes > 0)
+    if out.any():  # outside the tau grid the extensions are elementwise: all in one call
+        pts = np.repeat(out, sizes)
+        L[pts], Lt[pts], Ld[pts] = table.log_ratio_grad(
+            x[pts], np.repeat(tau_k[out], sizes[out]), nu, contact)
     return L, Lt, Ld
 
 
