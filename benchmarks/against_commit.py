@@ -15,7 +15,9 @@ their ratio. The cases are the targets' curves:
 - the PDMS sample, r only (E and t found), defaults (issue 10, item 7);
 - the PDMS sample, r and t given (the table model, E solved for: the 1000 simulated curves of
   issue 11 are this scene);
-- the real spot3 JPK curve, r = 10 µm, t = 0 (Sneddon; the nanite comparison).
+- the real spot3 JPK curve, r = 10 µm, t = 0 (Sneddon; the nanite comparison);
+- the same with r only, a user's first run: E and t together, t not determined, so its upper
+  bound from the profile of t.
 
 The rows themselves are compared by ``benchmarks/rows_unchanged.py``.
 """
@@ -40,6 +42,8 @@ CASES = [
      {"r": 50e-9, "t": 4.333e-3}),
     ("JPK spot3, r = 10 um, t = 0 (Sneddon)", "tests/data/fmt-jpk-fd_spot3-0192.jpk-force",
      {"r": 10e-6, "t": 0.0}),
+    ("JPK spot3, r = 10 um only (E, and t's bound)", "tests/data/fmt-jpk-fd_spot3-0192.jpk-force",
+     {"r": 10e-6}),
 ]
 
 CHILD = r"""

@@ -241,9 +241,11 @@ def _fit_every_file(*settings_kw) -> None:
 
 
 def _t_bound_walk(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held, z0, window,
-                  rss_min, thresh, e_bounds=None):
+                  rss_min, thresh, e_bounds=None, accept=True):
     """The upper bound of t by walking the whole τ grid (the reference of the coarse-to-fine
-    search): the first grid point above the threshold, interpolated in ln t."""
+    search): the first grid point above the threshold, interpolated in ln t. `accept`: a
+    profile fit below the threshold skips its grid of contact points, as t_upper_bound's
+    (False: every profile fit runs it)."""
     import math
 
     from afmfit import reference
@@ -259,7 +261,8 @@ def _t_bound_walk(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held,
             fixed["E"] = E0
         try:
             g = intervals.profile_rss(prepared, model, fixed, free_E, onset_held, z0, window,
-                                      E0, e_bounds) - rss_min - thresh
+                                      E0, e_bounds, rss_min + thresh if accept else None
+                                      ) - rss_min - thresh
         except AfmfitError:
             return None
         if g > 0:
@@ -274,11 +277,14 @@ def _t_bound_walk(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held,
 def test_the_coarse_to_fine_bound_of_t_equals_the_walk(monkeypatch):
     """Every upper bound of an undetermined t on the sample curves and tests/data (r only and
     r + E, r = 10 um) equals the whole-grid walk's, bitwise, with fewer profile fits (203
-    against 340 when written; at most two thirds asserted)."""
+    against 340 when written; at most two thirds asserted). The profile fits below the
+    threshold skip their grid of starting contact points (it could only lower their RSS):
+    the bounds are within 1e-9 of those of a walk whose every fit runs it (2.3e-13 apart
+    at most when written)."""
     from afmfit.fitting import intervals
 
     real = intervals.t_upper_bound
-    fits = {"coarse": 0, "walk": 0}
+    fits = {"coarse": 0, "walk": 0, "gridded": 0}
     which = ["walk"]
     real_rss = intervals.profile_rss
 
@@ -291,17 +297,22 @@ def test_the_coarse_to_fine_bound_of_t_equals_the_walk(monkeypatch):
     def both(*a, **k):
         which[0] = "walk"
         ref = _t_bound_walk(*a, **k)
+        which[0] = "gridded"
+        full = _t_bound_walk(*a, **k, accept=False)
         which[0] = "coarse"
         got = real(*a, **k)
-        compared.append((got, ref))
+        compared.append((got, ref, full))
         return got
 
     monkeypatch.setattr(intervals, "profile_rss", counted_rss)
     monkeypatch.setattr(intervals, "t_upper_bound", both)
     _fit_every_file({"r": 10e-6}, {"r": 10e-6, "E": 100e3})
-    assert len(compared) >= 10 and any(g is not None for g, _ in compared)
-    for got, ref in compared:
+    assert len(compared) >= 10 and any(g is not None for g, _, _ in compared)
+    for got, ref, full in compared:
         assert got == ref
+        assert (got is None) == (full is None)
+        if got is not None:
+            assert got == pytest.approx(full, rel=1e-9, abs=0)
     assert 3 * fits["coarse"] <= 2 * fits["walk"], fits
 
 

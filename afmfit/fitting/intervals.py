@@ -154,7 +154,7 @@ def rss_held(prepared, model, params, z0, window) -> tuple[float, int]:
 
 
 def profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
-                 e_bounds=None):
+                 e_bounds=None, accept_rss=None):
     """RSS [N²] of the fit with t fixed, a point of the profile of t.
 
     Parameters
@@ -177,6 +177,10 @@ def profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
         Start of E [Pa].
     e_bounds : dict, optional
         ``{"E": (lo, hi)}`` [Pa].
+    accept_rss : float, optional
+        A fit started at (`E0`, `z0`) that ends at most this RSS [N²] skips the grid of
+        starting contact points (:func:`~afmfit.fitting.modelfit.fit_model`): below a
+        profile's threshold the grid could only lower the RSS, not change the verdict.
 
     Returns
     -------
@@ -188,7 +192,8 @@ def profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
         return rss_held(prepared, model, fixed, z0, window)[0]
     kw = {"contact_point_m": z0} if onset_held else {"start_contact_m": z0}
     fit = fit_model(prepared, model, {"E": E0} if free_E else {}, fixed,
-                      n_grid=3, bounds=e_bounds if free_E else None, **window, **kw)
+                    n_grid=3, bounds=e_bounds if free_E else None, accept_rss=accept_rss,
+                    **window, **kw)
     return rss_of_fit(fit)
 
 
@@ -223,7 +228,7 @@ def t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held,
             if not free_E:
                 fixed["E"] = E0
             gs[i] = profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
-                                e_bounds) - rss_min - thresh
+                                e_bounds, rss_min + thresh) - rss_min - thresh
         return gs[i]
 
     def crossing(i: int) -> float:

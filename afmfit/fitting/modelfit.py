@@ -144,6 +144,7 @@ class _Setup:
     bounds: Mapping[str, tuple[float, float]] | None
     n_grid: int
     start_contact_m: float | None
+    accept_rss: float | None = None
 
     def select(self, z0):
         keep = fit_window(self.d.z, z0, self.delta_max, self.delta_min)
@@ -175,7 +176,7 @@ def _first_solve(st: _Setup, prob: _Problem, lb, ub, z0_start):
         # Hertz at the scan's contact point, on this window: the bar for "good"
         rss_h = float(_hertz_profile(prob.z, prob.f, np.array([st.z0h]))[0][0])
         quick = yield from _quick_start(prob, st.values0, extra[0] if extra else z0_start, lb,
-                                        ub, rss_h)
+                                        ub, rss_h, st.accept_rss)
         if quick is not None:  # the quick start is already the full fit on this window
             theta, res, good, rss = quick
             if good:
@@ -283,6 +284,7 @@ def fit_model(
     level: float = 0.95,
     n_grid: int = 9,
     start_contact_m: float | None = None,
+    accept_rss: float | None = None,
     as_steps: bool = False,
 ) -> ModelFit:
     """Least-squares fit of ``F = model(z0 − z, **params, **fixed)`` with a free contact z0.
@@ -322,6 +324,10 @@ def fit_model(
         Starting contact points of the grid (1: the Hertz scan's only).
     start_contact_m : float, optional
         A first guess of the contact point added to the automatic ones [m].
+    accept_rss : float, optional
+        A quick fit (from the best single guess of the contact point) whose residual sum of
+        squares is at most this [N²] is kept without the grid of starting contact points,
+        which could only lower it (the points of a profile below its threshold).
     as_steps : bool
         Return the fit as steps instead (:mod:`afmfit.fitting.steps`): a generator that
         yields its Gauss–Newton fits (:class:`~afmfit.fitting.engine.FitRequest`) and
@@ -340,7 +346,7 @@ def fit_model(
         contact_point_m=contact_point_m, delta_max=delta_max, delta_min=delta_min,
         precontact_m=precontact_m, log_params=log_params, bounds=bounds, interval=interval,
         profile_param=profile_param, level=level, n_grid=n_grid,
-        start_contact_m=start_contact_m))
+        start_contact_m=start_contact_m, accept_rss=accept_rss))
     return steps if as_steps else answer_alone(steps)
 
 
@@ -364,7 +370,7 @@ def _fit_model_steps(data, model, params, fixed, kw):
             raise InputError(f"initial value of '{n}' must be > 0 (fitted in log space)")
     st = _Setup(d, model, names, fixed, log_set, values0, z0h, contact_point_m, delta_max,
                 delta_min, kw["precontact_m"], kw["bounds"], kw["n_grid"],
-                kw["start_contact_m"])
+                kw["start_contact_m"], kw.get("accept_rss"))
     prob, theta, lb, ub, res = yield from _fit_windows(
         st, float(contact_point_m) if contact_point_m is not None else z0h)
     return _result(st, prob, theta, lb, ub, res, interval, profile_param, level)

@@ -163,13 +163,14 @@ def _initial_values(params, fixed, d: _Data, z0h: float, ch: float) -> dict[str,
 QUICK_CHI2 = 1.5
 
 
-def _quick_start(prob: _Problem, values0, z0, lb, ub, rss_hertz):
+def _quick_start(prob: _Problem, values0, z0, lb, ub, rss_hertz, accept_rss=None):
     """One full fit from the best single guess of the contact point: (θ, result, good,
     residual sum of squares [N²]), or None when it cannot be evaluated. Steps
     (:mod:`afmfit.fitting.steps`): yields its solves.
 
     "Good": consistent with the noise (reduced chi-square <= :data:`QUICK_CHI2`), or at
-    least as good as the global Hertz optimum `rss_hertz` (scan over every contact point).
+    least as good as the global Hertz optimum `rss_hertz` (scan over every contact point),
+    or at most the caller's `accept_rss` [N²] (a profile point below its threshold).
     Otherwise the caller checks it against the grid of :func:`_start`
     (:func:`grid_cannot_improve`) or falls back to that grid.
     """
@@ -190,7 +191,8 @@ def _quick_start(prob: _Problem, values0, z0, lb, ub, rss_hertz):
     dof = max(prob.z.size - prob.size, 1)
     rss = 2.0 * cost * prob.w ** 2
     good = 2.0 * cost / dof <= QUICK_CHI2 or (
-        rss_hertz is not None and rss <= rss_hertz * (1.0 + 1e-3))
+        rss_hertz is not None and rss <= rss_hertz * (1.0 + 1e-3)) or (
+        accept_rss is not None and rss <= accept_rss)
     return th, res, bool(good), rss
 
 
