@@ -3,9 +3,11 @@
 
     OMP_NUM_THREADS=1 python benchmarks/stage_costs.py [--rounds 7] [--out FILE]
 
-Cases (32 curves each, the benchmarks' own): the table fit with t given of 32 distinct
-simulated curves (fit_speed.py's scene), the spot3 JPK curve at t = 0 (Sneddon; 32 copies,
-each scanned as a new curve), the PDMS sample with r only (E and t found; 32 copies).
+Cases (the benchmarks' own): the table fit with t given of 32 distinct simulated curves
+(fit_speed.py's scene), the spot3 JPK curve at t = 0 (Sneddon; 32 copies, each scanned as a
+new curve), the PDMS sample with r only (E and t found; 32 copies), and the spot3 curve with
+r only (16 copies), a user's first run: t is not determined, and its upper bound's profile
+fits are most of the time (in "the rest" and in the parts they call).
 
 Each timed part is a plain function that the fit calls synchronously, wrapped in a timer
 (none nested in another): the batched solves (``many._solve_requests``: warm-started fits
@@ -61,6 +63,8 @@ def _cases():
          [c for _ in range(32) for c in load_curves(str(fs.JPK))], {"r": 5e-6, "t": 0.0}),
         ("r only (E and t found), PDMS sample (32 copies)",
          [c for _ in range(32) for c in load_curves(str(fs.SAMPLE))], {"r": fs.R}),
+        ("r only, spot3 JPK, r = 10 um (16 copies): t not determined, its bound",
+         [c for _ in range(16) for c in load_curves(str(fs.JPK))], {"r": 10e-6}),
     ]
 
 

@@ -323,7 +323,10 @@ def test_ctrl_c_on_a_dask_batch_resumes_to_the_same_file(tmp_path):
     out = tmp_path / "cut.csv"
     journal = Path(str(out) + ".journal")
     cmd = [sys.executable, "-m", "afmfit", "fit", *args, "--out", str(out), "--dask", "local:2"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    # the child's SIGINT as a terminal's: a suite started in the background of a shell
+    # without job control inherits it ignored, and Python then leaves it ignored
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 180
     while time.monotonic() < deadline and proc.poll() is None:
         if journal.exists() and journal.read_bytes().count(b"\n") >= 3:
