@@ -244,8 +244,12 @@ def test_the_summary_shows_a_value_in_the_unit_that_suits_it():
         assert dict((u, s) for s, u in DISPLAY[unit])[got] == scale
     # a real curve: the spot3 JPK file with a 10 µm tip, its contact point at 18 µm
     data = Path(__file__).parent / "data" / "fmt-jpk-fd_spot3-0192.jpk-force"
-    (row,) = afmfit.fit(str(data), r=10e-6, t=0.0, sensitivity=False).rows
+    (row,) = afmfit.fit(str(data), r=10e-6, sensitivity=False).rows  # t not determined
     text = "\n".join(_summary(row))
     assert "r = 10 µm" in text
     assert f"contact point = {row['contact_point_m'] * 1e6:.4g} µm" in text
     assert f"E = {row['E_Pa'] * 1e-3:.4g} kPa [" in text
+    b = row["bound"]  # t not determined: its upper bound, in mN/m; or none in the table
+    assert f"bound: t <= {b['value'] * 1e3:.4g} mN/m (95 %)" in text
+    none = "\n".join(_summary(dict(row, bound=dict(b, value=None))))
+    assert "bound: no upper bound on t found within the table (95 %)" in none

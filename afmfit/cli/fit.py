@@ -70,9 +70,7 @@ def _fmt_iv(iv, scale):
 
 
 def _bound_text(b: dict) -> str:
-    """A bound's value as shown, e.g. ``0.06599 mN/m``; ``not found`` without one."""
-    if b.get("value") is None:
-        return "not found"
+    """A bound's value as shown, e.g. ``0.06599 mN/m`` (it has one)."""
     _, scale, unit = _param(b["parameter"], b["value"])
     return f"{b['value'] * scale:.4g} {unit}"
 
@@ -94,7 +92,10 @@ def _summary(row) -> list[str]:
                  f"   E = {_val(row, 'E_Pa')}{_iv(row, 'interval_E_Pa')}"
                  f"   t = {_val(row, 't_N_per_m')}{_iv(row, 'interval_t_N_per_m')}  (95 %)")
     b = row.get("bound")
-    if b:
+    if b and b.get("value") is None:
+        lines.append(f"  bound: no {b['side']} bound on {b['parameter']} found within the "
+                     "table (95 %)")
+    elif b:
         lines.append(f"  bound: {b['parameter']} {'<=' if b['side'] == 'upper' else '>='} "
                      f"{_bound_text(b)} (95 %)")
     if row.get("corr_E_t") is not None:
