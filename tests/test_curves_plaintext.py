@@ -124,6 +124,23 @@ def test_a_calibration_value_in_another_unit_is_refused(tmp_path):
     assert load_curves(with_unit, k=hi)[0].spring_constant == hi
 
 
+def test_a_unit_after_an_underscore(tmp_path):
+    """Column names as scripts write them, the unit after the last underscore: the same
+    curve as with bracketed units; a last part that is not a unit leaves the column
+    unknown (here: no force column)."""
+    body = "300,0\n200,0\n100,100\n"
+    (a,) = load_curves(write(tmp_path, "tip_position_nm,force_pN\n" + body))
+    (b,) = load_curves(write(tmp_path, "tip position (nm),force (pN)\n" + body, "b.csv"))
+    assert np.array_equal(a.approach.tip_position_m, b.approach.tip_position_m)
+    assert np.array_equal(a.approach.force_N, b.approach.force_N)
+    np.testing.assert_allclose(a.approach.force_N, [0, 0, 1e-10])
+    (c,) = load_curves(write(tmp_path, "height_m,deflection_V\n3e-6,0\n2e-6,0\n1e-6,0.1\n",
+                             "c.csv"), k=0.1, invols=50e-9)
+    assert prepare(c, baseline=False).force_N[-1] == pytest.approx(0.1 * 50e-9 * 0.1)
+    with pytest.raises(InputError, match="no force or deflection column"):
+        load_curves(write(tmp_path, "height_nm,force_x\n" + body, "d.csv"))
+
+
 def test_deflection_in_metres(tmp_path):
     text = "# k: 100 pN/nm\ntip position (nm),deflection (nm)\n300,0\n200,0\n100,2\n"
     (c,) = load_curves(write(tmp_path, text))

@@ -187,6 +187,17 @@ def _parse_metadata_line(content: str, path: Path, lineno: int, meta: dict, prov
     prov[meta_key] = f"{path.name} line {lineno}"
 
 
+def _suffix_unit(raw: str) -> tuple[str | None, str | None]:
+    """(canonical column, unit) of a name with its unit after an underscore, as scripts
+    write them (``height_m``, ``tip_position_nm``, ``force_pN``, ``deflection_V``); (None,
+    None) when the last part is not a unit or the rest not a column."""
+    name, sep, unit = raw.rpartition("_")
+    if not sep or _units.dimension_of(unit) is None:
+        return None, None
+    canon = _COLUMN_BY_ALIAS.get(normalise_name(name))
+    return (canon, unit) if canon is not None else (None, None)
+
+
 def _parse_header(fields: list[str], path: Path, lineno: int, unit_opt: dict[str, str]):
     """[(canonical or None, unit factor, dimension)] per field."""
     columns = []
@@ -196,6 +207,8 @@ def _parse_header(fields: list[str], path: Path, lineno: int, unit_opt: dict[str
         name = normalise_name(m.group("name")) if m else normalise_name(raw)
         unit = (m.group("unit") if m and m.group("unit") is not None else None) if m else None
         canon = _COLUMN_BY_ALIAS.get(name)
+        if canon is None and unit is None:
+            canon, unit = _suffix_unit(raw.strip())
         if canon is None:
             columns.append((None, 1.0, None))
             continue
