@@ -431,7 +431,10 @@ def iter_fit_paths(paths: list, settings: FitSettings | None = None, *, jobs: in
     by_file = client is not None or (parallel and len(files) >= 4 * jobs and all(
         isinstance(p, str) for p in files))
     if jrn is not None and jrn.done and client is None:  # as the journal was written (the
-        by_file = jrn.holds_any(map(str, files))       # CPUs decide), or it is not read
+        by_file = jrn.holds_any(p for p in files if isinstance(p, str))  # CPUs decide)
+        if by_file and auto:  # whole files however few per CPU: their curves decide
+            jobs = _auto_file_jobs(files, settings, few=True)
+            parallel = jobs > 1
     plan_jobs = workers.available_cpus() if auto and not by_file else jobs  # a map's range sizes
     slots: list[Any] = []       # per entry: a row list, or None (filled by the workers)
     tasks = []                  # (slot, path or curve, journal unit)
@@ -457,14 +460,16 @@ def iter_fit_paths(paths: list, settings: FitSettings | None = None, *, jobs: in
     return _run(slots, tasks, settings, jrn, by_file, parallel, jobs, client, progress)
 
 
-def _auto_file_jobs(files: list, settings: FitSettings) -> int:
+def _auto_file_jobs(files: list, settings: FitSettings, few: bool = False) -> int:
     """``jobs="auto"`` for a batch fitted as whole files: when there are 4 files per CPU or
-    more (paths only), one worker per :data:`~afmfit.parallel.MIN_UNITS_PER_JOB` curves up
-    to every CPU, the curves counted as the files times the first file's curves (a folder
-    of force maps uses every CPU, a folder of single curves one per 16 files); 1 otherwise
-    (few files: their curves decide once loaded)."""
+    more (paths only; `few`: however few, a resumed journal of whole files), one worker per
+    :data:`~afmfit.parallel.MIN_UNITS_PER_JOB` curves up to every CPU, the curves counted as
+    the files times the first file's curves (a folder of force maps uses every CPU, a folder
+    of single curves one per 16 files); 1 otherwise (few files: their curves decide once
+    loaded)."""
     cpus = workers.available_cpus()
-    if cpus < 2 or len(files) < 4 * cpus or not all(isinstance(p, str) for p in files):
+    if cpus < 2 or not all(isinstance(p, str) for p in files) or (
+            len(files) < 4 * cpus and not few):
         return 1
     got = _open_file(files[0], settings)
     per_file = 1 if isinstance(got, dict) else max(1, int(got[0]))
@@ -581,6 +586,7 @@ def _run(slots, tasks, settings, jrn, by_file, parallel, jobs, client, progress)
                         bar.update(len(rows) if isinstance(x, _Range) else 1)
                 yield from ready()
     finally:
+        results.close()  # the pool shuts down now, not when this frame is collected
         if bar:
             bar.close()
     yield from ready()

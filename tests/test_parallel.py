@@ -102,13 +102,15 @@ def test_a_worker_that_dies_costs_only_its_file_or_its_curve(tmp_path, monkeypat
         assert sum(map(is_killed, rows)) == 1
 
 
-def test_a_journal_resumes_with_another_number_of_workers(tmp_path):
+def test_a_journal_resumes_with_another_number_of_workers(tmp_path, monkeypatch):
     """A batch interrupted while its files were fitted in this process (``jobs=1``, curve by
     curve: one CPU) and resumed with two workers (which share whole files out), and the
     other way round, as when a batch is resumed on another machine: the journal's units are
     read, only the rest is fitted (each unit once in the journal), and the rows are those of
     an uninterrupted run. Until 2026-12-22 the other way of sharing out named its units
-    otherwise and fitted everything again."""
+    otherwise and fitted everything again. A journal of whole files resumed with
+    ``jobs="auto"`` on a machine with more CPUs than a quarter of the files (16 simulated)
+    still uses workers, as many as its curves call for."""
     import json
     import shutil
 
@@ -134,3 +136,15 @@ def test_a_journal_resumes_with_another_number_of_workers(tmp_path):
         assert json.dumps(resumed) == full
         units = [json.loads(line)["unit"] for line in journal.read_text().splitlines()[1:]]
         assert len(units) == len(set(units)) == len(paths), (first, then, units)
+    from afmfit import parallel
+
+    journal = tmp_path / "auto.journal"
+    rows = batch.iter_fit_paths(paths, jobs=2, journal=journal, **kw)
+    assert [next(rows)["file"] for _ in range(3)] == paths[:3]
+    rows.close()
+    pools, pool = [], batch._pool
+    monkeypatch.setattr(parallel, "available_cpus", lambda: 16)
+    monkeypatch.setattr(batch, "_pool", lambda n: pools.append(n) or pool(n))
+    resumed = list(batch.iter_fit_paths(paths, jobs="auto", journal=journal, resume=True, **kw))
+    assert json.dumps(resumed) == full
+    assert pools == [parallel.auto_jobs(len(paths))] and pools[0] > 1
