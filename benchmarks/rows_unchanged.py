@@ -19,7 +19,8 @@ verdict against b's physical range (43 rows' eq. 3 message replaced by it, every
 bitwise); ``rows_2026-12-22_lowtau.json`` after the table's exact derivatives below tau_min
 (central differences before: E, t, their intervals and bounds within 1e-10; a power law's
 a and se_a, a likelihood ratio and two contact-point errors within 6e-10; 33 numbers of
-correlation matrices of fits whose t ran to its bound, |corr| = 1 within 7e-6; the
+correlation matrices of fits whose t ran to its bound within 7e-6 (the largest where
+|corr| = 1, the others within 1.6e-7); the
 chi-square and contact-point error of a qi-data curve fitted to 1e-19 of its noise, within
 3.5e-3); ``rows_2026-12-22_tbound.json`` after the profile fits of t's bound skip their
 grid of contact points below the threshold (5 bounds within 2.3e-13, every other number

@@ -278,7 +278,8 @@ def test_the_coarse_to_fine_bound_of_t_equals_the_walk(monkeypatch):
     """Every upper bound of an undetermined t on the sample curves and tests/data (r only and
     r + E, r = 10 um) equals the whole-grid walk's, bitwise, with fewer profile fits (203
     against 340 when written; at most two thirds asserted). The profile fits below the
-    threshold skip their grid of starting contact points (it could only lower their RSS):
+    threshold skip their grid of starting contact points (reaching the threshold is all the
+    verdict "below" needs):
     the bounds are within 1e-9 of those of a walk whose every fit runs it (2.3e-13 apart
     at most when written)."""
     from afmfit.fitting import intervals
@@ -304,8 +305,16 @@ def test_the_coarse_to_fine_bound_of_t_equals_the_walk(monkeypatch):
         compared.append((got, ref, full))
         return got
 
+    grids = {"coarse": 0, "walk": 0, "gridded": 0}
+    real_start = modelfit._start
+
+    def counted_start(*a, **k):
+        grids[which[0]] += 1
+        return real_start(*a, **k)
+
     monkeypatch.setattr(intervals, "profile_rss", counted_rss)
     monkeypatch.setattr(intervals, "t_upper_bound", both)
+    monkeypatch.setattr(modelfit, "_start", counted_start)
     _fit_every_file({"r": 10e-6}, {"r": 10e-6, "E": 100e3})
     assert len(compared) >= 10 and any(g is not None for g, _, _ in compared)
     for got, ref, full in compared:
@@ -314,6 +323,9 @@ def test_the_coarse_to_fine_bound_of_t_equals_the_walk(monkeypatch):
         if got is not None:
             assert got == pytest.approx(full, rel=1e-9, abs=0)
     assert 3 * fits["coarse"] <= 2 * fits["walk"], fits
+    # the fits below the threshold skip the grid: fewer grids than fits, and than the walk
+    # whose every fit runs it
+    assert grids["walk"] < fits["walk"] and grids["walk"] < grids["gridded"], grids
 
 
 def test_the_single_problem_engine_equals_the_batched_one_bitwise(monkeypatch):

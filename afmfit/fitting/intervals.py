@@ -178,9 +178,12 @@ def profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
     e_bounds : dict, optional
         ``{"E": (lo, hi)}`` [Pa].
     accept_rss : float, optional
-        A fit started at (`E0`, `z0`) that ends at most this RSS [N²] skips the grid of
-        starting contact points (:func:`~afmfit.fitting.modelfit.fit_model`): below a
-        profile's threshold the grid could only lower the RSS, not change the verdict.
+        A quick fit, started at (`E0`, `z0`), at most this RSS [N²] on its first window
+        skips the grid of starting contact points
+        (:func:`~afmfit.fitting.modelfit.fit_model`); if it then ends above it (the window
+        moved), the fit is made again with the grid. So a result at or below `accept_rss`
+        is a fit that reaches it (the profile's minimum is no higher: the point is below a
+        threshold `accept_rss`), and a result above it comes from the grid, as without.
 
     Returns
     -------
@@ -191,10 +194,16 @@ def profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
     if not free_E and onset_held:
         return rss_held(prepared, model, fixed, z0, window)[0]
     kw = {"contact_point_m": z0} if onset_held else {"start_contact_m": z0}
-    fit = fit_model(prepared, model, {"E": E0} if free_E else {}, fixed,
-                    n_grid=3, bounds=e_bounds if free_E else None, accept_rss=accept_rss,
-                    **window, **kw)
-    return rss_of_fit(fit)
+    def fit(accept):
+        return fit_model(prepared, model, {"E": E0} if free_E else {}, fixed, n_grid=3,
+                         bounds=e_bounds if free_E else None, accept_rss=accept, **window,
+                         **kw)
+
+    got = fit(accept_rss)
+    rss = rss_of_fit(got)
+    if got.accepted and rss > accept_rss:  # kept on its first window, above on its last
+        rss = rss_of_fit(fit(None))
+    return rss
 
 
 #: every how many grid points the coarse pass of :func:`t_upper_bound` looks

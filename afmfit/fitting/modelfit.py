@@ -67,6 +67,8 @@ class ModelFit:
     at_bound: list[str] = field(default_factory=list)
     #: why the profile interval was not computed (the Jacobian one is kept), else None
     interval_error: str | None = None
+    #: the quick fit was kept without the grid for `accept_rss` alone (:func:`fit_model`)
+    accepted: bool = False
 
     @property
     def params(self) -> dict[str, Any]:
@@ -145,6 +147,7 @@ class _Setup:
     n_grid: int
     start_contact_m: float | None
     accept_rss: float | None = None
+    accepted: bool = False  # set by _first_solve
 
     def select(self, z0):
         keep = fit_window(self.d.z, z0, self.delta_max, self.delta_min)
@@ -180,6 +183,7 @@ def _first_solve(st: _Setup, prob: _Problem, lb, ub, z0_start):
         if quick is not None:  # the quick start is already the full fit on this window
             theta, res, good, rss = quick
             if good:
+                st.accepted = good == "accepted"
                 return theta, res
             cands = grid_candidates(prob, st.values0, z0_start, st.d, st.n_grid, extra)
             if grid_cannot_improve(prob, st.values0, cands, rss):
@@ -326,8 +330,9 @@ def fit_model(
         A first guess of the contact point added to the automatic ones [m].
     accept_rss : float, optional
         A quick fit (from the best single guess of the contact point) whose residual sum of
-        squares is at most this [N²] is kept without the grid of starting contact points,
-        which could only lower it (the points of a profile below its threshold).
+        squares on the first window is at most this [N²] is kept without the grid of
+        starting contact points (the result's `accepted` says so): for the points of a
+        profile, where a fit at or below the threshold is all the verdict needs.
     as_steps : bool
         Return the fit as steps instead (:mod:`afmfit.fitting.steps`): a generator that
         yields its Gauss–Newton fits (:class:`~afmfit.fitting.engine.FitRequest`) and
@@ -426,4 +431,5 @@ def _result(st: _Setup, prob: _Problem, theta, lb, ub, res, interval, profile_pa
         nfev=prob.nfev, warnings=warnings,
         log_params=tuple(n for n in names if n in st.log_set),
         bounds=_si_bounds(prob, lb, ub), at_bound=at_bound, interval_error=interval_error,
+        accepted=st.accepted,
     )

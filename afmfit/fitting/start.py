@@ -166,7 +166,8 @@ QUICK_CHI2 = 1.5
 def _quick_start(prob: _Problem, values0, z0, lb, ub, rss_hertz, accept_rss=None):
     """One full fit from the best single guess of the contact point: (θ, result, good,
     residual sum of squares [N²]), or None when it cannot be evaluated. Steps
-    (:mod:`afmfit.fitting.steps`): yields its solves.
+    (:mod:`afmfit.fitting.steps`): yields its solves. `good` is True, False, or
+    ``"accepted"`` when only `accept_rss` makes it good.
 
     "Good": consistent with the noise (reduced chi-square <= :data:`QUICK_CHI2`), or at
     least as good as the global Hertz optimum `rss_hertz` (scan over every contact point),
@@ -191,9 +192,10 @@ def _quick_start(prob: _Problem, values0, z0, lb, ub, rss_hertz, accept_rss=None
     dof = max(prob.z.size - prob.size, 1)
     rss = 2.0 * cost * prob.w ** 2
     good = 2.0 * cost / dof <= QUICK_CHI2 or (
-        rss_hertz is not None and rss <= rss_hertz * (1.0 + 1e-3)) or (
-        accept_rss is not None and rss <= accept_rss)
-    return th, res, bool(good), rss
+        rss_hertz is not None and rss <= rss_hertz * (1.0 + 1e-3))
+    if not good and accept_rss is not None and rss <= accept_rss:
+        good = "accepted"  # kept for the caller's bar alone
+    return th, res, good, rss
 
 
 def grid_cannot_improve(prob: _Problem, values0, cands, rss_quick: float) -> bool:

@@ -380,9 +380,10 @@ class ForceTable:
                        contact: str = "frictionless"):
         """(ln R, d ln R/d ln tau, d ln R/d ln(delta/r)), R = F/F_Sneddon; arrays broadcast.
 
-        On the grid the derivatives are the spline's own (exact for the interpolant); in the
-        extensions outside it (below tau_min or delta_min, above tau_max) central differences
-        of step 1e-5 in the logarithms. d ln R/d ln tau is 0 at tau = 0.
+        On the grid, and on its linear extension below delta_min, the derivatives are the
+        spline's own (exact for the interpolant); below tau_min those of the first-order
+        extension (:meth:`_first_order`), above tau_max the membrane asymptote's (analytic).
+        d ln R/d ln tau is 0 at tau = 0.
         """
         if np.ndim(tau) == 0 and self.tau[0] <= tau <= self.tau[-1]:
             d = self._checked_depths(delta_over_r)
