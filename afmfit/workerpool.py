@@ -3,11 +3,12 @@
 A worker killed by the system (out of memory) or by a crash in a library breaks a
 :class:`~concurrent.futures.ProcessPoolExecutor`: every task in it fails with
 ``BrokenProcessPool``, whichever worker ran it. :func:`surviving_results` keeps at most two
-tasks per worker in the pool, so that a death costs only those; it fits them again as
-*suspects*, one at a time in a fresh pool (a suspect that succeeds alone was not the one that
-killed), halving a suspect that fails alone until the single item that kills is found, and
-goes on with the rest in parallel. The work of a batch is done once, plus the suspects' work
-again and a fresh pool per death.
+tasks per worker in the pool, so that a death costs only those. Their items are fitted again
+one by one as *suspects* in a fresh pool, as many at once as there are workers (the item that
+kills takes down at most the other suspects running beside it); a suspect that fails again
+runs *alone*, with nothing beside it, and one that fails alone gets the caller's last word
+(its error rows). Then the rest of the batch goes on. A death costs a fresh pool and the
+items it took down fitted again, mostly in parallel.
 """
 
 from __future__ import annotations
@@ -18,12 +19,15 @@ from collections.abc import Callable, Iterator, Sequence
 #: tasks in the pool at a time per worker (two keep each worker busy while the results of
 #: the other are handed on; a death costs at most these)
 IN_FLIGHT_PER_JOB = 2
+#: the kinds of task: a group of the batch, an item of a group a death took down, an item
+#: that failed again as a suspect
+NORMAL, SUSPECT, ALONE = "normal", "suspect", "alone"
 
 
 def surviving_results(groups: Sequence[list], work: Callable, args_of: Callable, jobs: int,
                       lone: Callable, *, pool: Callable) -> Iterator[tuple[list, list]]:
     """(group, its results) of every group of items, computed by `jobs` worker processes;
-    the groups done first come first.
+    the groups done first come first (a group a death took down comes back item by item).
 
     Parameters
     ----------
@@ -32,7 +36,7 @@ def surviving_results(groups: Sequence[list], work: Callable, args_of: Callable,
     work : callable
         Module-level (picklable): ``work(args_of(group))`` -> one result per item.
     args_of : callable
-        The argument of `work` for a group (or a run of its items), made in this process.
+        The argument of `work` for a group (or one of its items, as a list), made here.
     jobs : int
         Worker processes.
     lone : callable
@@ -45,17 +49,17 @@ def surviving_results(groups: Sequence[list], work: Callable, args_of: Callable,
     from concurrent.futures import FIRST_COMPLETED, wait
     from concurrent.futures.process import BrokenProcessPool
 
-    queue = deque((list(g), False) for g in groups)  # (items, a suspect: run alone)
+    queue = deque((list(g), NORMAL) for g in groups)
     while queue:
-        last_word = []  # (item, exc) of the suspects that failed alone: after this pool
+        last_word = []  # (item, exc) of the items that failed alone: after this pool
         with pool(int(jobs)) as ex:
             running: dict = {}
-            broken = False
+            broken = False  # or an item failed alone: end this pool, say its last word
             while queue or running:
                 while queue and not broken and _may_start(queue[0][1], running, jobs):
-                    items, suspect = queue[0]
+                    items, kind = queue[0]
                     try:
-                        running[ex.submit(work, args_of(items))] = (items, suspect)
+                        running[ex.submit(work, args_of(items))] = (items, kind)
                     except BrokenProcessPool:  # it broke since the last results were read
                         broken = True
                         break
@@ -65,32 +69,33 @@ def surviving_results(groups: Sequence[list], work: Callable, args_of: Callable,
                 done, _ = wait(running, return_when=FIRST_COMPLETED)
                 retry = []
                 for fut in done:
-                    items, suspect = running.pop(fut)
+                    items, kind = running.pop(fut)
                     try:
                         res = fut.result()
                     except Exception as exc:  # noqa: BLE001 - BrokenProcessPool, or it raised
                         broken = broken or isinstance(exc, BrokenProcessPool)
-                        if not suspect:
-                            retry.append(items)
-                        elif len(items) > 1:
-                            half = len(items) // 2
-                            retry += [items[:half], items[half:]]
+                        if kind == NORMAL:
+                            retry += [([item], SUSPECT) for item in items]
+                        elif kind == SUSPECT:
+                            retry.append((items, ALONE))
                         else:
                             last_word.append((items[0], exc))
+                            broken = True
                         continue
                     yield items, res
-                queue.extendleft((items, True) for items in reversed(retry))
+                queue.extendleft(reversed(retry))
         # the caller may start processes of its own: only once this pool is shut down
         for item, exc in last_word:
             yield [item], [lone(item, exc)]
 
 
-def _may_start(suspect: bool, running: dict, jobs: int) -> bool:
-    """Whether the next task may join the running ones: a suspect runs alone in the pool, and
-    nothing joins it; other tasks up to :data:`IN_FLIGHT_PER_JOB` per worker."""
-    if suspect:
-        return not running
-    if any(s for _, s in running.values()):
-        return False
-    return len(running) < IN_FLIGHT_PER_JOB * int(jobs)
-
+def _may_start(kind: str, running: dict, jobs: int) -> bool:
+    """Whether a task of `kind` may join the running ones: suspects run among suspects only,
+    one per worker; an item that failed as a suspect runs alone; the batch's own groups run
+    among themselves, :data:`IN_FLIGHT_PER_JOB` per worker."""
+    kinds = [k for _, k in running.values()]
+    if kind == ALONE:
+        return not kinds
+    if kind == SUSPECT:
+        return all(k == SUSPECT for k in kinds) and len(kinds) < int(jobs)
+    return all(k == NORMAL for k in kinds) and len(kinds) < IN_FLIGHT_PER_JOB * int(jobs)

@@ -7,6 +7,8 @@ from __future__ import annotations
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+import pytest
+
 from afmfit.parallel import pin_loaded_blas_threads, single_blas_thread_env
 
 
@@ -47,9 +49,9 @@ def test_a_worker_that_dies_costs_only_its_file_or_its_curve(tmp_path, monkeypat
     every other row is the one ``jobs=1`` gives, and the item gets one error row saying its
     worker died. For whole files (a folder of the spot3 JPK curve, files shared out two to a
     task), and for one curve of a force map shared out in ranges of curves (the range is
-    split to find it). The tasks the death took down are fitted again, halved until the one
-    that kills is found, each death a fresh pool: a handful of pools, not one per item left
-    (the recovery until 2026-12-22 started 36 for the folder)."""
+    split to find it). The items the death took down are fitted again as suspects, then
+    alone, each death a fresh pool: a handful of pools, not one per item left (the recovery
+    until 2026-12-22 started 36 for the folder)."""
     import os
     import shutil
 
@@ -72,14 +74,17 @@ def test_a_worker_that_dies_costs_only_its_file_or_its_curve(tmp_path, monkeypat
     # death after it)
     cases = [(str(folder), lambda x: isinstance(x, str) and x.endswith("s07.jpk-force"),
               lambda r: r["file"].endswith("s07.jpk-force"), None,
-              # deaths: in the first pool, the killer's task (two files) alone, s07 alone
+              # deaths: in the first pool (the killer's task of two files and another);
+              # of s07 among the four files fitted again as suspects, two at a time; of s07
+              # alone (the other suspect beside it went alone first); the rest in a fresh pool
               [2, 2, 2, 2]),
              (str(fmap), lambda x: isinstance(x, batch._Range) and x.start <= 13 < x.stop,
               lambda r: r["curve"] == 13, 13,
-              # ranges of 3 curves (40 over 8 per worker): deaths in the first pool, of the
-              # range 12-14 alone (then 12 and 13-14 alone, each in a pool of its own), of
-              # 13-14, of 13 (then 14 alone); the rest in a fresh pool
-              [2, 2, 1, 1, 1, 1, 2])]
+              # ranges of 3 curves (40 over 8 per worker), one range a task: deaths in the
+              # first pool, of the range 12-14 as a suspect, of it alone; then its halves
+              # alone, each in a pool of its own (12; 13-14, which dies; 13, which dies; 14);
+              # the rest in a fresh pool
+              [2, 2, 2, 1, 1, 1, 1, 2])]
     for target, killer, is_killed, killed_curve, pools_started in cases:
         alone = batch.fit_paths([target], jobs=1, **kw)
         _DYING["killer"] = killer
@@ -148,3 +153,57 @@ def test_a_journal_resumes_with_another_number_of_workers(tmp_path, monkeypatch)
     resumed = list(batch.iter_fit_paths(paths, jobs="auto", journal=journal, resume=True, **kw))
     assert json.dumps(resumed) == full
     assert pools == [parallel.auto_jobs(len(paths))] and pools[0] > 1
+
+
+def _square_or_fail(args):
+    """A task of surviving_results: each item squared; the worker exits on an item in
+    args[1]["die"], raises on one in args[1]["raise"] (module level: sent to workers)."""
+    import os
+
+    items, how = args
+    if os.getpid() != how["parent"] and any(x in how["die"] for x in items):
+        os._exit(3)
+    if any(x in how["raise"] for x in items):
+        raise ValueError("a bug in the task")
+    return [x * x for x in items]
+
+
+@pytest.mark.parametrize("jobs", [2, 4])
+def test_the_pool_survives_deaths_and_raising_tasks(jobs):
+    """workerpool.surviving_results with 4 workers (more than this machine's CPUs need not
+    be) or 2: two items whose worker dies each time and one whose task raises, among 60 in
+    groups of 3: every other item's result comes back exactly once, the three get the
+    caller's last word (with the exception they ended with)."""
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+    from contextlib import contextmanager
+
+    from afmfit.workerpool import surviving_results
+
+    how = {"parent": os.getpid(), "die": {7, 41}, "raise": {23}}
+    pools = []
+
+    @contextmanager
+    def pool(n):
+        pools.append(n)
+        with ProcessPoolExecutor(max_workers=n) as ex:
+            yield ex
+
+    groups = [list(range(i, i + 3)) for i in range(0, 60, 3)]
+    got = {}
+    for items, res in surviving_results(
+            groups, _square_or_fail, lambda items: (items, how), jobs,
+            lambda x, exc: ("last word", type(exc).__name__), pool=pool):
+        for x, r in zip(items, res, strict=True):
+            assert x not in got
+            got[x] = r
+    assert sorted(got) == list(range(60))
+    for x in range(60):
+        if x in how["die"]:
+            assert got[x] == ("last word", BrokenProcessPool.__name__)
+        elif x in how["raise"]:
+            assert got[x] == ("last word", "ValueError")
+        else:
+            assert got[x] == x * x
+    assert set(pools) == {jobs}
