@@ -14,9 +14,9 @@ Parallel: ``jobs > 1`` fits in a process pool with one BLAS thread per process
 whole files, so only paths cross processes; with few files (e.g. one force map) the files are
 loaded here and their curves spread over the workers. Rows keep the order of the paths. A
 worker that dies (killed for its memory, a crash in a library) costs only the file or curve it
-was fitting: the few tasks it took down are fitted again alone, halved until the item that
-kills is found (:mod:`afmfit.workerpool`), which gets an error row; the rest go on in
-parallel. ``jobs="auto"`` (the CLI's default): one worker per available CPU for batches large
+was fitting: the few tasks it took down are fitted again item by item, as many at once as
+there are workers, then alone (:mod:`afmfit.workerpool`); the item that kills gets an error
+row, and the rest of the batch goes on. ``jobs="auto"`` (the CLI's default): one worker per available CPU for batches large
 enough to gain from them (:data:`afmfit.parallel.MIN_UNITS_PER_JOB`). A tqdm bar on stderr
 when there are more than a few files or curves.
 """

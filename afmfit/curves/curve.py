@@ -58,12 +58,12 @@ def check_calibration(key: str, value: float, label: str, source: str | None = N
     if lo <= value <= hi:
         return value
     option, unit = OVERRIDE_OPTIONS[key]
-    fix = (f"write its unit in the header, e.g. '# {header}'"
+    fix = (f"check the header's value and unit, e.g. '# {header}'"
            if source and not source.startswith("option") else
            f"values are in SI units, e.g. {option} {example}")
     given = f" ({source})" if source else ""
-    raise InputError(f"{label}: the {name} {value:g} {unit}{given} is outside {lo:g} to "
-                     f"{hi:g} {unit}, probably given in another unit; {fix}")
+    raise InputError(f"{label}: the {name} {value:g} {unit}{given} is outside {lo:.0e} to "
+                     f"{hi:.0e} {unit}, probably given in another unit; {fix}")
 
 
 def set_overrides(metadata: dict, provenance: dict, overrides: dict[str, float]) -> None:
