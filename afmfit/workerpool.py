@@ -16,6 +16,8 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 
+from .errors import AfmfitError
+
 #: tasks in the pool at a time per worker (two keep each worker busy while the results of
 #: the other are handed on; a death costs at most these)
 IN_FLIGHT_PER_JOB = 2
@@ -63,6 +65,11 @@ def surviving_results(groups: Sequence[list], work: Callable, args_of: Callable,
                     except BrokenProcessPool:  # it broke since the last results were read
                         broken = True
                         break
+                    except OSError as exc:  # no process could be started (out of memory)
+                        raise AfmfitError(
+                            f"cannot start worker processes ({exc}); free memory and resume "
+                            "the batch (--resume), or fit it in one process (--jobs 1)"
+                        ) from None
                     queue.popleft()
                 if not running:
                     break  # the pool broke with nothing left in it: a fresh one

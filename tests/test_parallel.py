@@ -207,3 +207,25 @@ def test_the_pool_survives_deaths_and_raising_tasks(jobs):
         else:
             assert got[x] == x * x
     assert set(pools) == {jobs}
+
+
+def test_a_pool_that_cannot_start_processes_is_one_clear_error():
+    """A fork that fails (the system out of memory) is an AfmfitError, one line saying how to
+    go on, not an OSError's traceback."""
+    from contextlib import contextmanager
+
+    from afmfit.errors import AfmfitError
+    from afmfit.workerpool import surviving_results
+
+    class NoFork:
+        def submit(self, *a, **k):
+            raise OSError(12, "Cannot allocate memory")
+
+    @contextmanager
+    def pool(n):
+        yield NoFork()
+
+    with pytest.raises(AfmfitError, match=r"cannot start worker processes .*--jobs 1") as err:
+        list(surviving_results([[1, 2]], _square_or_fail, lambda items: (items, {}), 2,
+                               lambda x, exc: None, pool=pool))
+    assert "\n" not in str(err.value)
