@@ -17,8 +17,9 @@ worker that dies (killed for its memory, a crash in a library) costs only the fi
 was fitting: the few tasks it took down are fitted again item by item, as many at once as
 there are workers, then alone (:mod:`afmfit.workerpool`); the item that kills gets an error
 row, and the rest of the batch goes on. ``jobs="auto"`` (the CLI's default): one worker per
-available CPU for batches large enough to gain from them (:data:`afmfit.parallel.MIN_UNITS_PER_JOB`). A tqdm bar on stderr
-when there are more than a few files or curves.
+available CPU for batches large enough to gain from them
+(:data:`afmfit.parallel.MIN_UNITS_PER_JOB`). A tqdm bar on stderr when there are more than a
+few files or curves.
 """
 
 from __future__ import annotations
