@@ -323,10 +323,15 @@ def test_ctrl_c_on_a_dask_batch_resumes_to_the_same_file(tmp_path):
     out = tmp_path / "cut.csv"
     journal = Path(str(out) + ".journal")
     cmd = [sys.executable, "-m", "afmfit", "fit", *args, "--out", str(out), "--dask", "local:2"]
-    # the child's SIGINT as a terminal's: a suite started in the background of a shell
-    # without job control inherits it ignored, and Python then leaves it ignored
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    # the child's Ctrl-C as a terminal's: a suite started in the background of a shell
+    # without job control passes SIGINT on ignored, and Python then leaves it ignored (set in
+    # the child itself: a preexec_fn is unsafe while this process has threads)
+    interruptible = [sys.executable, "-c", "import runpy, signal, sys; "
+                     "signal.signal(signal.SIGINT, signal.default_int_handler); "
+                     "sys.argv = ['afmfit'] + sys.argv[1:]; "
+                     "runpy.run_module('afmfit', run_name='__main__')", *cmd[3:]]
+    proc = subprocess.Popen(interruptible, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True)
     deadline = time.monotonic() + 180
     while time.monotonic() < deadline and proc.poll() is None:
         if journal.exists() and journal.read_bytes().count(b"\n") >= 3:
