@@ -194,6 +194,8 @@ def test_a_given_t_above_any_soft_solids_gets_a_unit_hint():
     (["--r", "10", "--t", "0"], "--r 10 m is not an AFM tip radius"),
     (["--r", "10e-6", "--t", "30"], "--t 30 N/m is not a surface tension"),
     (["--r", "10e-6", "--E", "130e12"], "--E 1.3e+14 Pa is not a Young's modulus"),
+    # a spring constant in N/m whatever the file: refused once, not in every file's row
+    (["--r", "10e-6", "--t", "0", "--k", "1e5"], "--k: the spring constant 100000 N/m"),
 ])
 def test_bad_usage_exits_2(args, word):
     res = run(DATA / "fmt-jpk-fd_spot3-0192.jpk-force", *args)

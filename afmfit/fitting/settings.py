@@ -252,6 +252,11 @@ class FitSettings:
         for name, v in (("--k-err", self.k_err), ("--invols-err", self.invols_err),
                         ("--r-err", self.r_err)):
             check_positive(name, v, allow_zero=True)
+        if self.k is not None:  # N/m whatever the file: once here, not once per file
+            from afmfit.curves.curve import SPRING_CONSTANT, check_calibration
+
+            put(self, "k", check_calibration(SPRING_CONSTANT, check_positive("--k", self.k),
+                                             "--k"))
         if self.nu is not None and not (-1 < float(self.nu) <= 0.5):
             raise InputError(f"--nu must be in (-1, 0.5], got {self.nu}")
         if self.onset not in ONSET_CHOICES:
