@@ -241,7 +241,7 @@ def _fit_every_file(*settings_kw) -> None:
 
 
 def _t_bound_walk(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held, z0, window,
-                  rss_min, thresh, e_bounds=None, accept=True):
+                  rss_min, thresh, e_bounds=None, accept=True, failed=None):
     """The upper bound of t by walking the whole τ grid (the reference of the coarse-to-fine
     search): the first grid point above the threshold, interpolated in ln t. `accept`: a
     profile fit below the threshold skips its grid of contact points, as t_upper_bound's
@@ -416,3 +416,29 @@ def test_median_equals_numpys_bitwise():
                         assert same(a), (path.name, col)
                         real += 1
     assert cases > 200 and real > 50
+
+
+def test_a_bound_not_found_says_whether_a_profile_fit_failed(monkeypatch):
+    """spot3 with r only: t is not determined and its upper bound is found; when the profile
+    fits fail (a model error, monkeypatched), the row has no bound value and its warning
+    says which fit failed and why, instead of "not found within the table"."""
+    from afmfit.errors import InputError
+    from afmfit.fitting import intervals
+
+    curve = load_curves(str(DATA / "fmt-jpk-fd_spot3-0192.jpk-force"))[0]
+    settings = FitSettings(r=10e-6, sensitivity=False).with_table()
+    row = batch.fit_one(curve, settings)
+    assert row["bound"]["value"] > 0 and any("t ≤" in w for w in row["warnings"])
+    real = intervals.profile_rss
+
+    def failing(prepared, model, fixed, *a, **k):
+        if fixed.get("t", 0.0) > 0:
+            raise InputError("the model could not be evaluated")
+        return real(prepared, model, fixed, *a, **k)
+
+    monkeypatch.setattr(intervals, "profile_rss", failing)
+    row = batch.fit_one(curve, settings)
+    assert row["bound"]["value"] is None
+    said = [w for w in row["warnings"] if "no upper bound" in w]
+    assert len(said) == 1 and "the profile fit at t = " in said[0]
+    assert "could not be evaluated" in said[0] and "within the table" not in said[0]

@@ -252,4 +252,4 @@ def test_the_summary_shows_a_value_in_the_unit_that_suits_it():
     b = row["bound"]  # t not determined: its upper bound, in mN/m; or none in the table
     assert f"bound: t <= {b['value'] * 1e3:.4g} mN/m (95 %)" in text
     none = "\n".join(_summary(dict(row, bound=dict(b, value=None))))
-    assert "bound: no upper bound on t found within the table (95 %)" in none
+    assert "bound: no upper bound on t was found (95 %; the warnings say why)" in none

@@ -93,8 +93,8 @@ def _summary(row) -> list[str]:
                  f"   t = {_val(row, 't_N_per_m')}{_iv(row, 'interval_t_N_per_m')}  (95 %)")
     b = row.get("bound")
     if b and b.get("value") is None:
-        lines.append(f"  bound: no {b['side']} bound on {b['parameter']} found within the "
-                     "table (95 %)")
+        lines.append(f"  bound: no {b['side']} bound on {b['parameter']} was found (95 %; "
+                     "the warnings say why)")
     elif b:
         lines.append(f"  bound: {b['parameter']} {'<=' if b['side'] == 'upper' else '>='} "
                      f"{_bound_text(b)} (95 %)")

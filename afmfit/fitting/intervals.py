@@ -211,7 +211,7 @@ BOUND_COARSE = 4
 
 
 def t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held, z0,
-                   window, rss_min, thresh, e_bounds=None):
+                   window, rss_min, thresh, e_bounds=None, failed=None):
     """Largest t with RSS_profile(t) − RSS_min ≤ `thresh`: the upper bound of an undetermined t.
 
     On a grid of 36 τ = t/(r E*) from 1e-4 to 1e3 (log spaced), the first point above the
@@ -220,7 +220,8 @@ def t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held,
     between it and the last one below (the same first crossing as walking the whole grid
     wherever the profile does not cross and cross back between two coarse points; over the
     sample curves and tests/data 203 profile fits instead of 340, tests/test_fast_paths.py).
-    Keyword arguments as in :func:`profile_rss`; `base_fixed` without t.
+    Keyword arguments as in :func:`profile_rss`; `base_fixed` without t. `failed`: a list
+    that gets why, when a profile fit on the way failed.
 
     Returns
     -------
@@ -231,14 +232,24 @@ def t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held,
     ts = [float(tau * r * estar) for tau in np.geomspace(1e-4, 1e3, 36)]
     gs: dict[int, float] = {}
 
+    errors: list[str] = []
+
     def g(i: int) -> float:  # AfmfitError where the profile fit fails
         if i not in gs:
             fixed = dict(base_fixed, t=ts[i])
             if not free_E:
                 fixed["E"] = E0
-            gs[i] = profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
-                                e_bounds, rss_min + thresh) - rss_min - thresh
+            try:
+                gs[i] = profile_rss(prepared, model, fixed, free_E, onset_held, z0, window,
+                                    E0, e_bounds, rss_min + thresh) - rss_min - thresh
+            except AfmfitError as exc:
+                errors.append(f"the profile fit at t = {ts[i]:.3g} N/m failed ({exc})")
+                raise
         return gs[i]
+
+    def none() -> None:
+        if failed is not None and errors:
+            failed.append(errors[-1])
 
     def crossing(i: int) -> float:
         if i == 0:
@@ -262,8 +273,8 @@ def t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held,
             if g(i) > 0:
                 return crossing(i)
         except AfmfitError:
-            return None
-    return crossing(stop) if above else None
+            return none()
+    return crossing(stop) if above else none()
 
 
 def calibration_intervals(prepared, model, res, solve, fixed, settings, window):

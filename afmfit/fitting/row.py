@@ -387,15 +387,17 @@ def _tension(c: _Curve) -> dict | None:
     wide = bool(iv and iv[0] > 0 and iv[1] / iv[0] > UNDETERMINED_FACTOR ** 2)
     if not (lr < thresh or wide):
         return None
+    failed: list[str] = []
     ub = intervals.t_upper_bound(c.prepared, c.model, {k: v for k, v in fixed.items() if k != "t"},
                         free_E=free_E, E0=E0, r=res.r_m, nu=how.nu, onset_held=onset_held,
                         z0=res.contact_point_m, window=window, rss_min=rss_min,
-                        thresh=thresh, e_bounds=e_bounds)
+                        thresh=thresh, e_bounds=e_bounds, failed=failed)
     why = (f"t is not determined: tension changes the force by less than the noise "
            f"(RSS(t = 0) − RSS_min = {lr / s2:.2g} s² < {q * q:.2g} s²)"
            if lr < thresh else "t is not determined: its interval spans more than a "
            f"factor {UNDETERMINED_FACTOR ** 2:g}")
     c.warnings.append(why + (f"; t ≤ {ub:.3g} N/m (95 %)" if ub else
+                             f"; no upper bound: {failed[0]}" if failed else
                              "; no upper bound found within the table"))
     c.res = _without_t(c, free_E)
     return {"parameter": "t", "side": "upper", "value": ub, "unit": "N/m", "level": 0.95,
