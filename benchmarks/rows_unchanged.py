@@ -24,7 +24,11 @@ correlation matrices of fits whose t ran to its bound within 7e-6 (the largest w
 chi-square and contact-point error of a qi-data curve fitted to 1e-19 of its noise, within
 3.5e-3); ``rows_2026-12-22_tbound.json`` after the profile fits of t's bound skip their
 grid of contact points below the threshold (5 bounds within 2.3e-13, every other number
-bitwise): compare a refactor against the newest snapshot.
+bitwise); ``rows_2026-12-22_joint.json`` after a joint E–t fit whose quick fit reaches the
+Sneddon fit's RSS skips its grid (4 r-only rows of real JPK curves, t not determined: the
+contact point within 8.4e-11, E and the bounds within 1e-10, the power law and apparent E
+computed from that contact point within 2.1e-7; benchmarks/joint_accept.py for curves a
+sphere does not describe): compare a refactor against the newest snapshot.
 
 Four settings per file: r only (E and t deduced), r + t, r + E, and the file's own defaults
 (r from the header where there is one). Every number is compared to ``--rtol`` relative

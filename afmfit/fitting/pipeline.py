@@ -302,6 +302,11 @@ def _held_and_start(run: _Run, *, need_start: bool = True
     return fixed, start, ref.contact_point_m if ref is not None else None
 
 
+#: a main fit with t free whose quick fit ends at or below the Sneddon fit's RSS (the t = 0
+#: optimum, which no starting contact point improves) keeps it without its grid
+JOINT_ACCEPT = True
+
+
 def _main_fit(run: _Run):
     """The asked-for fit, its intervals, and what a bound it ran to says. Steps: yields
     its fits."""
@@ -309,13 +314,17 @@ def _main_fit(run: _Run):
     fixed, start, start_contact = _held_and_start(run, need_start=not reuse)
     solve_for = run.solve_for
 
+    accept = None
+    if JOINT_ACCEPT and "t" in solve_for and run.sn is not None:
+        accept = run.sn.rms_N ** 2 * run.sn.n_points * (1.0 + 1e-6)
+
     def main_fit():
         if reuse:
             return run.sn
         return (yield from modelfit.fit_model(
             run.d.prepared, run.model, start, fixed, delta_max=run.delta_max,
             interval=run.interval, level=run.level, start_contact_m=start_contact,
-            as_steps=True, **run.contact_kw))
+            accept_rss=accept, as_steps=True, **run.contact_kw))
 
     main = yield from run_stage_steps(run.errors, "model", main_fit(), required=True)
     run.main, run.fixed = main, fixed
