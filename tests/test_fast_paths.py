@@ -442,3 +442,37 @@ def test_a_bound_not_found_says_whether_a_profile_fit_failed(monkeypatch):
     said = [w for w in row["warnings"] if "no upper bound" in w]
     assert len(said) == 1 and "the profile fit at t = " in said[0]
     assert "could not be evaluated" in said[0] and "within the table" not in said[0]
+
+
+def test_the_joint_fit_skips_its_grid_when_it_reaches_the_sneddon_optimum(monkeypatch):
+    """r only on the real JPK curves (t not determined on each): with the joint E–t fit kept
+    when its quick fit reaches the Sneddon fit's RSS (pipeline.JOINT_ACCEPT), fewer grids of
+    starting contact points run, and E, t's bound and the contact point are those of the
+    fits that run the grid (1e-9; benchmarks/joint_accept.py compares curves a sphere does
+    not describe)."""
+    from afmfit.fitting import pipeline
+
+    paths = [DATA / "fmt-jpk-fd_spot3-0192.jpk-force",
+             DATA / "fmt-jpk-fd_flipsign_2015.05.22-15.31.49.352.jpk-force"]
+    curves = [c for p in paths for c in load_curves(str(p))]
+    settings = FitSettings(r=10e-6, sensitivity=False).with_table()
+    grids = [0]
+    real = start._grid_batched
+
+    def counted(*a, **k):
+        grids[0] += 1
+        return real(*a, **k)
+
+    monkeypatch.setattr(start, "_grid_batched", counted)
+    runs = {}
+    for flag in (False, True):
+        monkeypatch.setattr(pipeline, "JOINT_ACCEPT", flag)
+        grids[0] = 0
+        runs[flag] = ([batch.fit_one(c, settings) for c in curves], grids[0])
+    (off, n_off), (on, n_on) = runs[False], runs[True]
+    assert n_on < n_off, (n_on, n_off)
+    for a, b in zip(off, on, strict=True):
+        assert a["error"] is None and b["error"] is None
+        assert a["bound"]["value"] == pytest.approx(b["bound"]["value"], rel=1e-9)
+        assert b["E_Pa"] == pytest.approx(a["E_Pa"], rel=1e-9)
+        assert b["contact_point_m"] == pytest.approx(a["contact_point_m"], rel=1e-9)
