@@ -297,3 +297,27 @@ def real_file_table(r: float = 5e-6) -> list[str]:
 
 if __name__ == "__main__":
     print("\n".join(real_file_table()))
+
+
+def test_the_real_files_calibration_lies_well_inside_the_plausible_range():
+    """Every spring constant and deflection sensitivity the real files of tests/data and
+    shared/data/real-afm record lies a decade inside curve.PLAUSIBLE_CALIBRATION, so the
+    check that refuses a value given in another unit refuses none of theirs."""
+    from afmfit.curves.curve import PLAUSIBLE_CALIBRATION
+
+    roots = [Path(__file__).parent / "data",
+             Path(__file__).resolve().parents[2] / "shared" / "data" / "real-afm"]
+    seen = {k: [] for k in PLAUSIBLE_CALIBRATION}
+    for path in sorted(p for r in roots if r.is_dir() for p in r.iterdir()
+                       if not p.name.startswith("LICENSE")):
+        try:
+            curves = load_curves(path)
+        except InputError:  # no calibration recorded, or not a force-distance curve
+            continue
+        for key in seen:
+            if curves[0].metadata.get(key) is not None:
+                seen[key].append(float(curves[0].metadata[key]))
+    for key, values in seen.items():
+        lo, hi = PLAUSIBLE_CALIBRATION[key][:2]
+        assert len(values) >= 8, key
+        assert 10 * lo <= min(values) and max(values) <= hi / 10, (key, values)

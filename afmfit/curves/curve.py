@@ -38,10 +38,10 @@ OVERRIDE_OPTIONS = {
 
 
 #: the range a spring constant or a deflection sensitivity given by the user must lie in
-#: (SI), wide: cantilevers are 0.005-50 N/m, sensitivities 10-500 nm/V (the real files of
-#: tests/data: 0.011-35 N/m, 9.8-204 nm/V); a value outside was given in another unit (an
-#: InvOLS of 50 meant as nm/V is 50 m/V). Key: (low, high, its name, the option's value in
-#: SI for an example, the header line of that example).
+#: (SI), wide: cantilevers are 0.005-50 N/m, sensitivities 10-500 nm/V (every real file of
+#: tests/data lies a decade inside, tests/test_curves_io.py); a value outside was given in
+#: another unit (an InvOLS of 50 meant as nm/V is 50 m/V). Key: (low, high, its name, the
+#: option's value in SI for an example, the header line of that example).
 PLAUSIBLE_CALIBRATION = {
     SPRING_CONSTANT: (1e-5, 1e4, "spring constant", "0.1 for 0.1 N/m",
                       "spring constant: 0.1 N/m"),
