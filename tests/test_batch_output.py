@@ -94,3 +94,40 @@ def test_a_reader_that_leaves_costs_no_out_file(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir() if not p.name.startswith("c")) == ["x.csv"]
     code, err = _reader_leaves_after_one_line(cmd)
     assert code == 1 and "Traceback" not in err and "Error" not in err, err
+
+
+def _spread(vals, key):
+    """The summary's ``median …, IQR […]`` of `vals` [SI], in the median's unit."""
+    med = statistics.median(vals)
+    scale, unit = display(key, med)
+    text = f"median {med * scale:.4g} {unit}"
+    if len(vals) >= 4:
+        q1, _, q3 = statistics.quantiles(vals, n=4, method="inclusive")
+        text += f", IQR [{q1 * scale:.4g}, {q3 * scale:.4g}]"
+    return text
+
+
+def test_the_summary_counts_a_tension_not_determined_apart_with_its_bounds():
+    """Real JPK and Igor curves, r only (a user's first run): on most, t is not determined
+    and the row gives its upper bound. The summary's t line is over the curves that
+    determine t alone, and the others are counted with the median and IQR of their bounds,
+    not left out unsaid (before, a batch of 8 curves of which 1 determined t read
+    't: median 61.5 mN/m over 1 curves')."""
+    data = ROOT / "tests" / "data"
+    files = [str(data / n) for n in (
+        "fmt-jpk-fd_spot3-0192.jpk-force", "fmt-jpk-fd_map2x2_extracted.jpk-force-map",
+        "fmt-jpk-fd_flipsign_2015.05.22-15.31.49.352.jpk-force", "fmt-igor-fd_U3_3_p10004.ibw",
+        "fmt-tab-fd_version_0.13.3.tab")]
+    args = (*files, "--r", "10e-6")
+    rows = json.loads(_run(*args, "--json", "--quiet").stdout)
+    assert len(rows) > BLOCK_MAX and not any(r["error"] for r in rows)
+    ts = [r["t_N_per_m"] for r in rows if "t" in r["solved_for"]]
+    bounds = [r["bound"]["value"] for r in rows
+              if r["t_N_per_m"] is None and (r["bound"] or {}).get("parameter") == "t"]
+    assert ts and len(bounds) >= 4 and len(ts) + len(bounds) == len(rows)
+    assert all(r["bound"]["side"] == "upper" for r in rows if r["t_N_per_m"] is None)
+    summary = _run(*args, "--quiet").stdout.splitlines()
+    n = len(ts)
+    assert f"  t: {_spread(ts, 'N/m')} over {n} curve{'s' if n > 1 else ''}" in summary
+    assert (f"  t not determined on {len(bounds)} curves: upper bounds, "
+            f"{_spread(bounds, 'N/m')}") in summary

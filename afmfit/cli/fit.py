@@ -365,11 +365,15 @@ def _one_line(row) -> str:
 
 
 class _Tally:
-    """Counts and the deduced values of a batch, for the closing summary."""
+    """Counts and the deduced values of a batch, for the closing summary; a deduced value the
+    data did not determine (only a bound was found) is counted apart, with its bounds."""
 
     def __init__(self):
         self.n = self.n_err = self.n_poor = 0
         self.values: dict[str, list[float]] = {}
+        #: parameter -> (side, [bound values]) of the rows where only a bound was found
+        self.bounds: dict[str, tuple[str, list[float]]] = {}
+        self.no_bound: dict[str, int] = {}  # parameter -> rows with neither value nor bound
 
     def add(self, row) -> None:
         self.n += 1
@@ -378,26 +382,54 @@ class _Tally:
             return
         if row.get("quality") == "poor":
             self.n_poor += 1
-        for p in row.get("solved_for") or []:
+        b = row.get("bound") or {}
+        solved = row.get("solved_for") or []
+        for p in solved:
             v = row.get(_param(p)[0])
             if isinstance(v, (int, float)):
                 self.values.setdefault(p, []).append(float(v))
+        # a parameter asked for but not determined leaves solved_for; its bound (if one was
+        # found) is the row's bound
+        p = b.get("parameter")
+        if p in ("E", "t", "r") and row.get(_param(p)[0]) is None:
+            if isinstance(b.get("value"), (int, float)):
+                self.bounds.setdefault(p, (b.get("side"), []))[1].append(float(b["value"]))
+            else:
+                self.no_bound[p] = self.no_bound.get(p, 0) + 1
 
-    def lines(self) -> list[str]:
+    @staticmethod
+    def _spread(vals: list[float], p: str) -> str:
+        """``median 14.8 kPa, IQR [a, b]`` (the IQR from 4 values on), in the median's unit."""
         import statistics
 
+        med = statistics.median(vals)
+        _, scale, unit = _param(p, med)  # the quartiles in the median's unit
+        text = f"median {med * scale:.4g} {unit}"
+        if len(vals) >= 4:
+            q1, _, q3 = statistics.quantiles(vals, n=4, method="inclusive")
+            text += f", IQR [{q1 * scale:.4g}, {q3 * scale:.4g}]"
+        return text
+
+    def lines(self) -> list[str]:
         out = [f"{self.n} curves: {self.n - self.n_err} fitted ({self.n_poor} flagged poor), "
                f"{self.n_err} failed"]
-        for p, vals in self.values.items():
-            if len(vals) >= 4:
-                q1, med, q3 = statistics.quantiles(vals, n=4, method="inclusive")
-            else:
-                q1 = q3 = None
-                med = statistics.median(vals)
-            _, scale, unit = _param(p, med)  # the quartiles in the median's unit
-            iqr = "" if q1 is None else f", IQR [{q1 * scale:.4g}, {q3 * scale:.4g}]"
-            out.append(f"  {p}: median {med * scale:.4g} {unit}{iqr} over {len(vals)} curves")
+        for p in dict.fromkeys([*self.values, *self.bounds, *self.no_bound]):
+            vals = self.values.get(p, [])
+            if vals:
+                out.append(f"  {p}: {self._spread(vals, p)} over {_curves(len(vals))}")
+            if p in self.bounds:
+                side, bvals = self.bounds[p]
+                word = "upper" if side == "upper" else "lower"
+                out.append(f"  {p} not determined on {_curves(len(bvals))}: {word} bounds, "
+                           f"{self._spread(bvals, p)}")
+            if self.no_bound.get(p):
+                out.append(f"  {p} not determined on {_curves(self.no_bound[p])}, "
+                           "no bound found")
         return out
+
+
+def _curves(n: int) -> str:
+    return f"{n} curve" if n == 1 else f"{n} curves"
 
 
 class _StdoutClosed(Exception):
