@@ -321,3 +321,35 @@ def test_the_real_files_calibration_lies_well_inside_the_plausible_range():
         lo, hi = PLAUSIBLE_CALIBRATION[key][:2]
         assert len(values) >= 8, key
         assert 10 * lo <= min(values) and max(values) <= hi / 10, (key, values)
+
+
+def test_an_invols_the_force_does_not_use_is_said_on_the_row(tmp_path):
+    """``--invols`` converts a deflection in V to m. Where the force is not computed from
+    one (a Chiaro file's optical deflection, a table with a force column) it changed
+    nothing, silently: the row now says it was not used. Where it is used (a JPK file, which
+    records its own and is rescaled; NT-MDT, whose file records none; a table with a
+    deflection in V) there is no such note, and the force scales with it."""
+    from afmfit.fitting import FitSettings
+
+    s = 70e-9
+    chiaro = load_curves(CHIARO, invols=s)[0]
+    (note,) = chiaro.unused_calibration()
+    assert note.startswith("option --invols (7e-08 m/V) was not used") and "no sensitivity" in note
+    plain = load_curves(CHIARO)[0]
+    assert np.array_equal(chiaro.approach.force_N, plain.approach.force_N)  # it was not used
+    assert FitSettings(r=10e-6, t=0.0).resolve(chiaro).notes == [note]
+
+    table = tmp_path / "f.csv"
+    table.write_text("height_m,force_N\n3e-6,0\n2e-6,0\n1e-6,1e-9\n")
+    (note,) = load_curves(table, invols=s, k=0.1)[0].unused_calibration()
+    assert "not a deflection in V" in note
+
+    volts = tmp_path / "v.csv"
+    volts.write_text("height_m,deflection_V\n3e-6,0\n2e-6,0\n1e-6,0.1\n")
+    assert load_curves(volts, invols=s, k=0.1)[0].unused_calibration() == []
+    spot, spot2 = load_curves(SPOT)[0], load_curves(SPOT, invols=2 * s)[0]
+    assert spot2.unused_calibration() == []
+    ratio = spot2.approach.force_N / spot.approach.force_N
+    ok = spot.approach.force_N != 0
+    np.testing.assert_allclose(ratio[ok], 2 * s / spot.sensitivity, rtol=1e-12)
+    assert load_curves(NTMDT, invols=s, k=0.1)[0].unused_calibration() == []

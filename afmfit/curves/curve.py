@@ -37,6 +37,11 @@ OVERRIDE_OPTIONS = {
 }
 
 
+#: metadata key: the calibration keys given by the user that a vendor file's force does not
+#: use (set by its reader; for a plain table the columns tell, :meth:`Curve.unused_calibration`)
+NOT_APPLIED = "calibration not applied"
+
+
 #: the range a spring constant or a deflection sensitivity given by the user must lie in
 #: (SI), wide: cantilevers are 0.005-50 N/m, sensitivities 10-500 nm/V (every real file of
 #: tests/data lies a decade inside, tests/test_curves_io.py); a value outside was given in
@@ -192,6 +197,27 @@ class Curve:
     @property
     def tip_radius(self) -> float | None:
         return self.metadata.get(TIP_RADIUS)
+
+    def unused_calibration(self) -> list[str]:
+        """A note for each deflection sensitivity given by the user (``--invols``) that this
+        curve's force does not use: its force is not computed from a deflection in V (a
+        table's force or deflection column in N or m, a Chiaro file's optical deflection).
+        The value is kept in the metadata, but the row must not pass it off as applied."""
+        source = self.provenance.get(SENSITIVITY, "")
+        if not source.startswith("option") or self.sensitivity is None:
+            return []
+        if self.is_table:
+            segs = [s for s in (self.approach, self.retract) if s is not None]
+            unused = not any(s.deflection_V is not None for s in segs)
+            why = "the file's force is not a deflection in V (its columns are in SI)"
+        else:
+            unused = SENSITIVITY in (self.metadata.get(NOT_APPLIED) or ())
+            why = ("the file records no sensitivity: its force is not computed from a "
+                   "deflection voltage")
+        if not unused:
+            return []
+        option, unit = OVERRIDE_OPTIONS[SENSITIVITY]
+        return [f"{source} ({self.sensitivity:g} {unit}) was not used: {why}"]
 
     def segment(self, which: str = "approach") -> Segment:
         """The approach or retract segment; InputError if the file has no such segment."""

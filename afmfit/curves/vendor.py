@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from afmfit.curves.curve import (
+    NOT_APPLIED,
     OVERRIDE_OPTIONS,
     SENSITIVITY,
     SPRING_CONSTANT,
@@ -280,6 +281,10 @@ def _curve_from_afm(
         if key in overrides:
             if af_key not in passed and file_value:
                 scale *= overrides[key] / float(file_value)
+            elif af_key not in passed and key == SENSITIVITY:
+                # neither in the file nor asked for by afmformats: this force is not a
+                # deflection voltage times it (Optics11 Chiaro's is measured optically)
+                metadata[NOT_APPLIED] = [SENSITIVITY]
         elif file_value:
             metadata[key] = float(file_value)
             provenance[key] = "file"
