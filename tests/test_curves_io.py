@@ -220,7 +220,7 @@ def test_bad_paths_and_options(tmp_path):
         load_curves(SPOT, units="force=nN")
     broken = tmp_path / "broken.jpk-force"
     broken.write_bytes(b"not a zip file")
-    with pytest.raises(InputError, match="cannot read it"):
+    with pytest.raises(InputError, match="not a complete zip archive"):
         load_curves(broken)
 
 
@@ -353,3 +353,50 @@ def test_an_invols_the_force_does_not_use_is_said_on_the_row(tmp_path):
     ok = spot.approach.force_N != 0
     np.testing.assert_allclose(ratio[ok], 2 * s / spot.sensitivity, rtol=1e-12)
     assert load_curves(NTMDT, invols=s, k=0.1)[0].unused_calibration() == []
+
+
+def test_empty_and_truncated_files_get_one_line_that_says_so(tmp_path, capfd):
+    """An empty file, a JPK archive or AFM Workshop zip cut short, an Igor wave cut short
+    and a .tab with fewer rows than its header declares: each one InputError line saying
+    what is wrong with the file. Before: afmformats' wording ("Could not determine file
+    format recipe", "File is not a zip file"), 258 kB of the wave's raw bytes on stderr
+    (igor2 logs them), and the .tab fitted silently to E = 0.8 Pa (the whole file: 254 Pa)."""
+    cuts = {
+        "empty.jpk-force": (SPOT, 0, "the file is empty (0 bytes)"),
+        "cut.jpk-force": (SPOT, 20000, "not a complete zip archive"),
+        "cut.jpk-force-map": (MAP, 50000, "not a complete zip archive"),
+        "cut.zip": (DATA / "fmt-afm-workshop-fd_mapping_16_2018-08-01_13.07.zip", 30000,
+                    "not a complete zip archive"),
+        "cut.ibw": (IGOR, 82380, "the file may be truncated or corrupt"),
+        "cut.tab": (TAB, 135211, "2396 of the 4028 points its header declares: the file is "
+                                 "truncated"),
+    }
+    for name, (src, size, said) in cuts.items():
+        path = tmp_path / name
+        path.write_bytes(src.read_bytes()[:size])
+        with pytest.raises(InputError) as exc:
+            load_curves(path)
+        msg = str(exc.value)
+        assert said in msg and "\n" not in msg and len(msg) < 300 and "b'" not in msg, msg
+    out, err = capfd.readouterr()
+    assert out == "" and err == "", err[:300]
+
+
+def test_afmformats_warnings_go_to_the_row_not_to_stderr(tmp_path, capfd):
+    """A single curve extracted from an AFM Workshop map: afmformats warns (a Python warning
+    with its site-packages path on stderr before); the warning's text is now a note of the
+    curve's row."""
+    import zipfile
+
+    from afmfit import batch
+
+    src = DATA / "fmt-afm-workshop-fd_mapping_16_2018-08-01_13.07.zip"
+    with zipfile.ZipFile(src) as z:
+        name = sorted(n for n in z.namelist() if n.endswith("00.csv"))[0]
+        path = tmp_path / Path(name).name
+        path.write_bytes(z.read(name))
+    row = batch.fit_paths([str(path)], r=10e-6, t=0.0, k=0.05, invols=50e-9,
+                          progress=False)[0]
+    out, err = capfd.readouterr()
+    assert "Warning" not in err and "site-packages" not in err, err
+    assert "afmformats: Expected 'single' curve; got 'mapping'!" in row["warnings"]

@@ -40,6 +40,8 @@ OVERRIDE_OPTIONS = {
 #: metadata key: the calibration keys given by the user that a vendor file's force does not
 #: use (set by its reader; for a plain table the columns tell, :meth:`Curve.unused_calibration`)
 NOT_APPLIED = "calibration not applied"
+#: metadata key: what the file's reader (afmformats) warned of while reading it
+READER_NOTES = "reader warnings"
 
 
 #: the range a spring constant or a deflection sensitivity given by the user must lie in
@@ -197,6 +199,11 @@ class Curve:
     @property
     def tip_radius(self) -> float | None:
         return self.metadata.get(TIP_RADIUS)
+
+    def load_notes(self) -> list[str]:
+        """Notes on how this curve was read, for its row: the reader's warnings and the
+        calibration given that its force does not use (:meth:`unused_calibration`)."""
+        return [*(self.metadata.get(READER_NOTES) or ()), *self.unused_calibration()]
 
     def unused_calibration(self) -> list[str]:
         """A note for each deflection sensitivity given by the user (``--invols``) that this

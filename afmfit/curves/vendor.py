@@ -18,6 +18,7 @@ import numpy as np
 from afmfit.curves.curve import (
     NOT_APPLIED,
     OVERRIDE_OPTIONS,
+    READER_NOTES,
     SENSITIVITY,
     SPRING_CONSTANT,
     Curve,
@@ -112,16 +113,56 @@ def suffix_is_ntmdt(path: Path) -> bool:
     return path.suffix.lower() == ".txt"
 
 
+#: loggers of afmformats and of the libraries it reads with, silenced during a read: they log
+#: tracebacks and raw bytes (igor2 logs a truncated wave's whole buffer); we raise one line
+_READER_LOGGERS = ("afmformats", "igor2")
+#: the longest reader message quoted in an error line
+_MESSAGE_MAX = 160
+
+
 def _afmformats_call(path: Path, meta_override: dict | None = None):
+    """afmformats' datasets of `path` and the texts of the warnings it gave on the way (they
+    go to the rows, not to stderr as a Python warning with a site-packages path)."""
+    import warnings
+
     import afmformats  # lazy: pulls in h5py
 
-    logger = logging.getLogger("afmformats")
-    level = logger.level
-    logger.setLevel(logging.CRITICAL + 1)  # its loader logs tracebacks; we raise one line
+    loggers = [logging.getLogger(name) for name in _READER_LOGGERS]
+    levels = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.CRITICAL + 1)
     try:
-        return afmformats.load_data(path, meta_override=meta_override or {})
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            datasets = afmformats.load_data(path, meta_override=meta_override or {})
     finally:
-        logger.setLevel(level)
+        for lg, level in zip(loggers, levels, strict=True):
+            lg.setLevel(level)
+    said = list(dict.fromkeys(f"afmformats: {w.message}" for w in caught
+                              if not issubclass(w.category, DeprecationWarning)))
+    return datasets, said
+
+
+def _reader_failure(path: Path, exc: BaseException) -> str:
+    """One line on why afmformats could not read `path`: what its message means for a user
+    (a truncated or corrupt file, mostly), never a byte dump or a bare class name."""
+    import zipfile
+
+    suffix = path.suffix.lower()
+    if suffix in JPK_SUFFIXES + (".zip",) and not zipfile.is_zipfile(path):
+        return (f"{path}: not a valid '{path.suffix}' file: it is not a complete zip archive "
+                "(truncated or corrupt; copy or export it again)")
+    msg = " ".join(str(exc).split())
+    if "Could not determine file format recipe" in msg:
+        return (f"{path}: afmformats recognises no '{path.suffix}' force-curve format in it: "
+                "the file is truncated, corrupt, or another program's export")
+    if "b'" in msg or 'b"' in msg:  # raw bytes quoted: the message says nothing readable
+        msg = ""
+    if len(msg) > _MESSAGE_MAX:
+        msg = msg[:_MESSAGE_MAX].rstrip() + " ..."
+    msg = msg or type(exc).__name__
+    return (f"{path}: cannot read it as a '{path.suffix}' force curve ({msg}); the file may "
+            "be truncated or corrupt")
 
 
 #: afmformats' modality -> what the message calls it (afmfit fits force-distance only)
@@ -211,7 +252,7 @@ def load_afmformats(request) -> list[Curve]:
     passed: set[str] = set()
     try:
         try:
-            datasets = _afmformats_call(path)
+            datasets, said = _afmformats_call(path)
         except af_errors.MissingMetaDataError as exc:
             missing = list(getattr(exc, "meta_keys", []) or [])
             lacking = [m for m in missing if _AFM_TO_KEY.get(m) not in overrides]
@@ -228,44 +269,30 @@ def load_afmformats(request) -> list[Curve]:
                 ) from None
             mo = {m: overrides[_AFM_TO_KEY[m]] for m in missing}
             passed = set(mo)
-            datasets = _afmformats_call(path, mo)
+            datasets, said = _afmformats_call(path, mo)
     except InputError:
         raise
     except (KeyboardInterrupt, SystemExit):
         raise
     except BaseException as exc:  # afmformats errors derive from BaseException
-        msg = " ".join(str(exc).split()) or type(exc).__name__
-        raise InputError(
-            f"{path}: cannot read it as a '{path.suffix}' force curve: {msg}"
-        ) from None
+        raise InputError(_reader_failure(path, exc)) from None
     if not datasets:
         raise InputError(f"{path}: the file holds no force-distance curves")
     for d in datasets:  # the datasets' own word, for recipes that detect per curve
         _check_modality(path, d.metadata.get("imaging mode"))
     n = len(datasets)
-    return [_curve_from_afm(path, i, d, overrides, passed, n) for i, d in enumerate(datasets)]
+    curves = [_curve_from_afm(path, i, d, overrides, passed, n) for i, d in enumerate(datasets)]
+    for c in curves:
+        if said:
+            c.metadata[READER_NOTES] = said
+    return curves
 
 
-def _curve_from_afm(
-    path: Path, index: int, data, overrides: dict, passed: set, n_curves: int
-) -> Curve:
-    md = dict(data.metadata)
-    columns = list(data.columns)
-    force = np.asarray(data["force"], dtype=float) if "force" in columns else None
-    if "height (measured)" in columns:
-        height = np.asarray(data["height (measured)"], dtype=float)
-    elif "height (piezo)" in columns:
-        height = np.asarray(data["height (piezo)"], dtype=float)
-    else:
-        height = None
-    tip = np.asarray(data["tip position"], dtype=float) if "tip position" in columns else None
-    time = np.asarray(data["time"], dtype=float) if "time" in columns else None
-    seg = np.asarray(data["segment"]) if "segment" in columns else None
-    if force is None or (height is None and tip is None):
-        raise InputError(
-            f"{path}, curve {index}: afmformats gives columns {columns}; need force and height"
-        )
-
+def _calibrated(path: Path, md: dict, overrides: dict, passed: set, force, n_curves: int):
+    """(metadata, provenance, force) of a dataset: its metadata kept (plain values), the
+    calibration given by the user recorded, and the force rescaled by the ratio of the given
+    to the file's spring constant and sensitivity where the file's force was computed with
+    them (`passed`: the values afmformats was given, already in its force)."""
     metadata: dict[str, Any] = {
         key: value
         for key, value in md.items()
@@ -292,7 +319,35 @@ def _curve_from_afm(
     if scale != 1.0:
         force = force * scale
         metadata["force rescaled by"] = scale
+    return metadata, provenance, force
 
+
+def _curve_from_afm(
+    path: Path, index: int, data, overrides: dict, passed: set, n_curves: int
+) -> Curve:
+    md = dict(data.metadata)
+    columns = list(data.columns)
+    force = np.asarray(data["force"], dtype=float) if "force" in columns else None
+    if "height (measured)" in columns:
+        height = np.asarray(data["height (measured)"], dtype=float)
+    elif "height (piezo)" in columns:
+        height = np.asarray(data["height (piezo)"], dtype=float)
+    else:
+        height = None
+    tip = np.asarray(data["tip position"], dtype=float) if "tip position" in columns else None
+    time = np.asarray(data["time"], dtype=float) if "time" in columns else None
+    seg = np.asarray(data["segment"]) if "segment" in columns else None
+    if force is None or (height is None and tip is None):
+        raise InputError(
+            f"{path}, curve {index}: afmformats gives columns {columns}; need force and height"
+        )
+    declared = md.get("point count")
+    if isinstance(declared, int) and 0 < force.size < declared:
+        raise InputError(
+            f"{path}, curve {index}: {force.size} of the {declared} points its header "
+            "declares: the file is truncated (copy or export it again)")
+
+    metadata, provenance, force = _calibrated(path, md, overrides, passed, force, n_curves)
     pos = height if height is not None else tip
     n = force.size
     if seg is None:
