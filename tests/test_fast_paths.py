@@ -241,7 +241,7 @@ def _fit_every_file(*settings_kw) -> None:
 
 
 def _t_bound_walk(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held, z0, window,
-                  rss_min, thresh, e_bounds=None, accept=True, failed=None):
+                  rss_min, thresh, e_bounds=None, accept=True, failed=None, n_ref=None):
     """The upper bound of t by walking the whole τ grid (the reference of the coarse-to-fine
     search): the first grid point above the threshold, interpolated in ln t. `accept`: a
     profile fit below the threshold skips its grid of contact points, as t_upper_bound's
@@ -261,8 +261,8 @@ def _t_bound_walk(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held,
             fixed["E"] = E0
         try:
             g = intervals.profile_rss(prepared, model, fixed, free_E, onset_held, z0, window,
-                                      E0, e_bounds, rss_min + thresh if accept else None
-                                      ) - rss_min - thresh
+                                      E0, e_bounds, rss_min + thresh if accept else None,
+                                      n_ref) - rss_min - thresh
         except AfmfitError:
             return None
         if g > 0:

@@ -309,3 +309,54 @@ def test_quality_in_summary_json_and_csv(tmp_path):
     row = json.loads(res.stdout)[0]
     assert {"quality", "quality_reasons", "residual_stats", "errors", "fit_bounds",
             "sneddon_interval_E_Pa"} <= set(row)
+
+
+# ---- the membrane limit: E and t both free, tension dominating --------------------------
+@pytest.mark.parametrize("tau", [30.0, 100.0])
+def test_a_tension_the_data_determine_is_never_reported_as_t_0(table, tmp_path, tau):
+    """tau = 30 and 100, r only (E and t free), a soft cantilever (tip-position noise):
+    the joint fit trades E for t along their valley (E runs to its lower bound, or nearly),
+    and t's linearised interval spans the whole box. The likelihood ratio rejects t = 0, so
+    t is determined: the row gives t with its profile-likelihood interval, which holds the
+    true t, and E as a bound that holds the true E, no higher than the t = 0 fit's upper
+    end. Before, the wide interval sent the row to t = 0: E = 147 kPa (true 5 kPa) and
+    "t <= 1.96e-05 N/m" at tau = 30 (true t = 0.2 N/m); at tau = 100 the Sneddon fit's
+    window, 14 points short of the joint fit's (the table's depth cap is measured from
+    each fit's contact point), made the likelihood ratio 0 instead of 11 sigma²."""
+    truth = _scene_csv(tmp_path / "c.csv", table, tau=tau, seed=0, noise_rel=0.02)
+    row = batch.fit_paths([str(tmp_path / "c.csv")], r=R, progress=False)[0]
+    assert row["error"] is None
+    lr = row["tension_lr"]
+    assert lr["delta_rss_over_s2"] > lr["threshold"]  # t = 0 rejected
+    assert row["t_N_per_m"] is not None and row["interval_method"]["t"] == "profile"
+    lo, hi = row["interval_t_N_per_m"]
+    assert lo <= truth["t"] <= hi and lo < row["t_N_per_m"] <= hi * (1 + 1e-12)
+    b = row["bound"]
+    assert b["parameter"] == "E" and b["side"] == "upper" and row["E_Pa"] is None
+    assert truth["E"] <= b["value"] <= row["sneddon_interval_E_Pa"][1] * (1 + 1e-12)
+    assert not any("ran to its lower bound" in w for w in row["warnings"])
+    assert any("its interval is the profile-likelihood one" in w for w in row["warnings"])
+
+
+def test_an_undetermined_E_is_bounded_by_the_t_0_fit_on_a_real_curve(tmp_path):
+    """An AFM Workshop map curve (real, r = 10 um): t is determined, E is not (its
+    linearised interval spans a factor 3460). Its upper bound was that interval's end,
+    26.3 kPa, above the Sneddon (t = 0) E of 4.8 kPa, which a tension t >= 0 can only
+    lower; now it is the t = 0 fit's upper end, and no lower than the profile-likelihood
+    bound of the same fit (--interval profile)."""
+    import zipfile
+
+    src = Path(__file__).parent / "data" / "fmt-afm-workshop-fd_mapping_16_2018-08-01_13.07.zip"
+    with zipfile.ZipFile(src) as z:
+        name = sorted(n for n in z.namelist() if n.endswith("00.csv"))[0]
+        path = tmp_path / Path(name).name
+        path.write_bytes(z.read(name))
+    kw = dict(r=10e-6, k=0.05, invols=50e-9, progress=False)
+    row = batch.fit_paths([str(path)], **kw)[0]
+    prof = batch.fit_paths([str(path)], interval="profile", **kw)[0]
+    b, bp = row["bound"], prof["bound"]
+    assert row["t_N_per_m"] is not None and b["parameter"] == "E" and bp["parameter"] == "E"
+    assert row["E_Pa"] is None and "upper end of the t = 0 fit's interval" in b["reason"]
+    assert b["value"] == row["sneddon_interval_E_Pa"][1]
+    assert row["sneddon_E_Pa"] < b["value"] < 1.2 * row["sneddon_E_Pa"]
+    assert bp["value"] <= b["value"]

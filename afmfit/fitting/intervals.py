@@ -154,8 +154,14 @@ def rss_held(prepared, model, params, z0, window) -> tuple[float, int]:
 
 
 def profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
-                 e_bounds=None, accept_rss=None):
+                 e_bounds=None, accept_rss=None, n_ref=None):
     """RSS [N²] of the fit with t fixed, a point of the profile of t.
+
+    With `n_ref`, the RSS per point times `n_ref` (the main fit's points): a fit whose
+    contact point moved has its own window (a depth cap, ``--range``'s ends are measured
+    from the contact), and its plain sum, over more or fewer points, would not compare
+    with the main fit's: a few points dropped change it by a few σ², the size of the
+    threshold it is judged against.
 
     Parameters
     ----------
@@ -192,17 +198,22 @@ def profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
     from .modelfit import fit_model  # modelfit imports this module
 
     if not free_E and onset_held:
-        return rss_held(prepared, model, fixed, z0, window)[0]
+        rss, n = rss_held(prepared, model, fixed, z0, window)
+        return rss if n_ref is None or n == 0 else rss / n * n_ref
     kw = {"contact_point_m": z0} if onset_held else {"start_contact_m": z0}
     def fit(accept):
         return fit_model(prepared, model, {"E": E0} if free_E else {}, fixed, n_grid=3,
                          bounds=e_bounds if free_E else None, accept_rss=accept, **window,
                          **kw)
 
+    def rss_of(got) -> float:
+        n = n_ref if n_ref is not None else got.n_points
+        return float(got.rms_N) ** 2 * n
+
     got = fit(accept_rss)
-    rss = rss_of_fit(got)
+    rss = rss_of(got)
     if got.accepted and rss > accept_rss:  # kept on its first window, above on its last
-        rss = rss_of_fit(fit(None))
+        rss = rss_of(fit(None))
     return rss
 
 
@@ -211,7 +222,7 @@ BOUND_COARSE = 4
 
 
 def t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held, z0,
-                   window, rss_min, thresh, e_bounds=None, failed=None):
+                   window, rss_min, thresh, e_bounds=None, failed=None, n_ref=None):
     """Largest t with RSS_profile(t) − RSS_min ≤ `thresh`: the upper bound of an undetermined t.
 
     On a grid of 36 τ = t/(r E*) from 1e-4 to 1e3 (log spaced), the first point above the
@@ -241,7 +252,7 @@ def t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held,
                 fixed["E"] = E0
             try:
                 gs[i] = profile_rss(prepared, model, fixed, free_E, onset_held, z0, window,
-                                    E0, e_bounds, rss_min + thresh) - rss_min - thresh
+                                    E0, e_bounds, rss_min + thresh, n_ref) - rss_min - thresh
             except AfmfitError as exc:
                 errors.append(f"the profile fit at t = {ts[i]:.3g} N/m failed ({exc})")
                 raise
@@ -275,6 +286,55 @@ def t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held,
         except AfmfitError:
             return none()
     return crossing(stop) if above else none()
+
+
+#: grid points per decade of :func:`t_profile_interval`
+PROFILE_STEPS = 8
+
+
+def t_profile_interval(prepared, model, base_fixed, *, t_hat, E0, onset_held, z0, window,
+                       rss_min, thresh, t_max, e_bounds=None, n_ref=None,
+                       steps=PROFILE_STEPS):
+    """The 95 % profile-likelihood interval of a determined t (E re-fitted at each t): the
+    interval where its Jacobian one is meaningless, in the membrane limit, where E runs to
+    its lower bound and the linearisation spans the whole box.
+
+    From `t_hat` outward on a grid of `steps` t per decade, each side up to its first
+    point above the threshold (RSS_profile(t) − RSS_min > `thresh`), the crossing
+    interpolated linearly in ln t from the point before; the lower side ends at a
+    `t_hat`·1e-7 floor, the upper one at `t_max` (the table's τ_max or the fit's bound).
+    Keyword arguments as in :func:`profile_rss` (`n_ref`: RSS per point, see there);
+    `base_fixed` without t.
+
+    Returns
+    -------
+    (float or None, float or None)
+        The lower and upper end [N/m]; None where no crossing was found before the floor
+        or `t_max` (the caller keeps that end of its box), or a profile fit failed.
+    """
+    ratio = 10.0 ** (1.0 / steps)
+
+    def g(t: float) -> float:
+        return profile_rss(prepared, model, dict(base_fixed, t=t), True, onset_held, z0,
+                           window, E0, e_bounds, rss_min + thresh, n_ref) - rss_min - thresh
+
+    def side(direction: int, limit: float) -> float | None:
+        t_in, g_in = t_hat, -thresh  # at t_hat the profile is at its minimum, below
+        while True:
+            t = t_in * ratio ** direction
+            if (direction > 0 and t > limit) or (direction < 0 and t < limit):
+                return None
+            try:
+                g_out = g(t)
+            except AfmfitError:
+                return None
+            if g_out > 0:
+                w = -g_in / (g_out - g_in)
+                return float(math.exp(math.log(t_in) + w * (math.log(t) - math.log(t_in))))
+            t_in, g_in = t, g_out
+
+    return side(-1, t_hat * 1e-7), side(1, t_max)
+
 
 
 def calibration_intervals(prepared, model, res, solve, fixed, settings, window):

@@ -9,6 +9,7 @@ calibration, quality, the row; docs/method/pipeline.md describes them. SI units.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Generator
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -373,13 +374,19 @@ def _tension(c: _Curve) -> dict | None:
     if E0 is None:
         raise InputError("no t = 0 reference (the Sneddon fit failed)")
     e_bounds = {"E": tuple(res.fit_bounds["E"])} if "E" in (res.fit_bounds or {}) else None
+    # every profile point per point, times the main fit's points: a fit whose contact moved
+    # has its own window (the table's depth cap, --range), and sums over more or fewer
+    # points do not compare (at tau = 100 the Sneddon fit's 14 points fewer hid a t that
+    # the data determine, and the bound walk started above its threshold)
+    n_ref = res.n_points
     if free_E and not onset_held and res.sneddon_rms_N is not None:
         # the t = 0 profile point (E and the contact re-fitted) is the Sneddon fit already
         # made: the table at t = 0 is Sneddon (to 4e-10)
-        rss0 = res.sneddon_rms_N ** 2 * res.sneddon_n_points
+        rss0 = res.sneddon_rms_N ** 2 * n_ref
     else:
         rss0 = intervals.profile_rss(c.prepared, c.model, fixed0 if free_E else dict(fixed0, E=E),
-                            free_E, onset_held, res.contact_point_m, window, E0, e_bounds)
+                            free_E, onset_held, res.contact_point_m, window, E0, e_bounds,
+                            n_ref=n_ref)
     rss_min = min(rss_min, rss0)
     lr = rss0 - rss_min
     c.row["tension_lr"] = {"delta_rss_over_s2": lr / s2, "threshold": q * q}
@@ -387,13 +394,16 @@ def _tension(c: _Curve) -> dict | None:
     wide = bool(iv and iv[0] > 0 and iv[1] / iv[0] > UNDETERMINED_FACTOR ** 2)
     if not (lr < thresh or wide):
         return None
+    if lr >= thresh:  # t = 0 is rejected: t is determined, only its linearised interval is not
+        _t_profile(c, rss_min, thresh, lr / s2, q * q, onset_held, e_bounds, n_ref)
+        return None
     failed: list[str] = []
     ub = intervals.t_upper_bound(c.prepared, c.model, {k: v for k, v in fixed.items() if k != "t"},
                         free_E=free_E, E0=E0, r=res.r_m, nu=how.nu, onset_held=onset_held,
                         z0=res.contact_point_m, window=window, rss_min=rss_min,
-                        thresh=thresh, e_bounds=e_bounds, failed=failed)
+                        thresh=thresh, e_bounds=e_bounds, failed=failed, n_ref=n_ref)
     why = (f"t is not determined: tension changes the force by less than the noise "
-           f"(RSS(t = 0) − RSS_min = {lr / s2:.2g} s² < {q * q:.2g} s²)"
+           f"(RSS(t = 0) − RSS_min = {lr / s2:.2g} σ² < {q * q:.2g} σ², σ² the residual variance)"
            if lr < thresh else "t is not determined: its interval spans more than a "
            f"factor {UNDETERMINED_FACTOR ** 2:g}")
     c.warnings.append(why + (f"; t ≤ {ub:.3g} N/m (95 %)" if ub else
@@ -402,6 +412,27 @@ def _tension(c: _Curve) -> dict | None:
     c.res = _without_t(c, free_E)
     return {"parameter": "t", "side": "upper", "value": ub, "unit": "N/m", "level": 0.95,
             "reason": why}
+
+
+def _t_profile(c: _Curve, rss_min, thresh, lr_s2, q2, onset_held, e_bounds, n_ref) -> None:
+    """t's interval as the profile likelihood's, where t = 0 is rejected but the Jacobian
+    interval spans the box (the membrane limit: E runs to its lower bound and the
+    linearisation along the E–t valley means nothing)."""
+    res = c.res
+    box = tuple(res.fit_bounds["t"])
+    lo, hi = intervals.t_profile_interval(
+        c.prepared, c.model, {k: v for k, v in c.fixed.items() if k != "t"},
+        t_hat=res.t_N_per_m, E0=res.E_Pa, onset_held=onset_held, z0=res.contact_point_m,
+        window=c.window, rss_min=rss_min, thresh=thresh, t_max=box[1], e_bounds=e_bounds,
+        n_ref=n_ref)
+    c.res = res.with_changes(
+        interval_t_N_per_m=[box[0] if lo is None else lo, box[1] if hi is None else hi],
+        interval_method={**(res.interval_method or {}), "t": "profile"})
+    c.warnings.append(
+        f"t is determined (RSS(t = 0) − RSS_min = {lr_s2:.3g} σ² > {q2:.3g} σ²), but its "
+        f"linearised interval spans more than a factor {UNDETERMINED_FACTOR ** 2:g} (E and t "
+        "trade along a valley): its interval is the profile-likelihood one"
+        + ("" if hi is not None else "; it has no upper end within the fit's bound"))
 
 
 def _without_t(c: _Curve, free_E: bool) -> FitResult:
@@ -421,13 +452,21 @@ def _without_t(c: _Curve, free_E: bool) -> FitResult:
 
 
 def _E_bound(c: _Curve) -> None:
-    """E in the membrane limit: an interval over a factor UNDETERMINED_FACTOR is a bound."""
+    """E in the membrane limit: an interval over a factor UNDETERMINED_FACTOR is a bound,
+    no higher than the upper end of the t = 0 fit's interval: a tension t ≥ 0 only stiffens
+    the contact, so an E above the one the data give without it is not among the
+    acceptable ones either (the linearised interval's end, a factor of thousands wide, can
+    lie far above it: 26 kPa against a Sneddon E of 4.8 kPa on an AFM Workshop curve)."""
     res = c.res
     if "E" in res.solved_for and c.bound is None and res.interval_E_Pa:
         lo, hi = res.interval_E_Pa
         if lo > 0 and hi / lo > UNDETERMINED_FACTOR:
             why = (f"E is not determined (its 95 % interval spans a factor {hi / lo:.3g}): "
                    "tension dominates the force")
+            sn = res.sneddon_interval_E_Pa
+            if sn and sn[1] is not None and math.isfinite(sn[1]) and 0 < sn[1] < hi:
+                hi = float(sn[1])
+                why += "; the bound is the upper end of the t = 0 fit's interval"
             c.bound = {"parameter": "E", "side": "upper", "value": hi, "unit": "Pa",
                        "level": 0.95, "reason": why}
             c.warnings.append(why + f"; E ≤ {hi:.3g} Pa (95 %)")

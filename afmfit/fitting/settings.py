@@ -342,7 +342,7 @@ class FitSettings:
         nu = self.nu
         if nu is None:
             nu = float(curve.metadata.get("poisson_ratio") or 0.5)
-        notes = curve.unused_calibration()
+        notes = curve.load_notes()
         if t is not None and t > T_UNIT_HINT:
             notes.append(f"t = {t:.4g} N/m given, {t / WATER_SURFACE_TENSION:.0f} times water's "
                          "surface tension and more than any soft solid's: if it was meant in "

@@ -128,8 +128,10 @@ def bound_message(d, model, fit, fixed: Mapping[str, Any],
     """
     from afmfit.fitting import modelfit, problem
 
+    # with E and t both free, either running to its lower bound is the other dominating
+    # (t → 0: no tension seen; E → 0: the membrane limit), not a misfit of the inputs
     hit = [p for p in fit.at_bound if p in solve_for and not (
-        p == "t" and "E" in solve_for and on_lower(fit, p))]
+        p in ("t", "E") and {"E", "t"} <= set(solve_for) and on_lower(fit, p))]
     if not hit:
         return None
     p = hit[0]
