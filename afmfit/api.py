@@ -383,6 +383,9 @@ def report(results, pdf, *, max_curves: int | None = None, png_dir=None, table=N
                                 progress=progress, base_dir=base_dir, png_dir=png_dir)
     except OSError as exc:
         where = exc.filename or os.fspath(pdf)
+        name = os.path.basename(os.fspath(where))
+        if name.startswith(".") and name.endswith(".tmp"):
+            where = os.fspath(pdf)  # the atomic write's temporary file: name what was asked
         raise InputError(f"cannot write {where}: {exc.strerror or exc}") from None
 
 

@@ -304,3 +304,23 @@ def test_rows_written_by_afmfit_0_2_0_are_reported(tmp_path):
     assert names == ["summary:0", "curve:0", "model", "batch", "map", "row:0"]
     assert notes == []  # curve 0 reloaded from its file
     assert any(ln.startswith("onset: fit ") for ln in fmt.settings_lines(rows, None, "x"))
+
+
+def test_a_report_of_nothing_but_failures_exits_non_zero(tmp_path):
+    """``afmfit report FILE --pdf`` where every curve fails (no tip radius) wrote the PDF and
+    exited 0; it exits 2 as ``afmfit fit`` does (the curve failed on its settings), naming
+    why, and still writes the PDF that lists it. An unwritable PDF names the path asked for,
+    not the atomic write's temporary file."""
+    spot = Path(__file__).parent / "data" / "fmt-jpk-fd_spot3-0192.jpk-force"
+    out = tmp_path / "r.pdf"
+    r = CliRunner().invoke(report_cmd, [str(spot), "--pdf", str(out), "--quiet"])
+    assert r.exit_code == 2 and out.exists()
+    assert "1 curve (1 failed" in r.output and "nothing could be fitted" in r.output
+    assert "needs the tip radius" in r.output
+    locked = Path("/sys/afmfit_r.pdf")  # sysfs refuses new files, even to root
+    if not locked.parent.is_dir():
+        pytest.skip("no /sys here to refuse a file")
+    r = CliRunner().invoke(report_cmd, [str(spot), "--r", "10e-6", "--t", "0", "--pdf",
+                                        str(locked), "--quiet"])
+    assert r.exit_code == 2 and f"cannot write {locked}:" in r.output, r.output
+    assert ".tmp" not in r.output

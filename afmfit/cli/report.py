@@ -89,8 +89,18 @@ def report(inputs, pdf_path, max_curves, png_dir, r, E, t, nu, contact, onset, f
                    f"{exc.strerror or exc}", err=True)
         sys.exit(2)
     n_bad = info["n_failed"]
-    msg = (f"wrote {info['path']}: {len(info['pages'])} pages, {info['n_curves']} curves"
+    n_curves = info["n_curves"]
+    msg = (f"wrote {info['path']}: {len(info['pages'])} pages, {n_curves} "
+           f"curve{'' if n_curves == 1 else 's'}"
            + (f" ({n_bad} failed, listed in the summary)" if n_bad else ""))
     click.echo(msg)
     if png_dir is not None:
         click.echo(f"{len(info['png'])} PNG pages in {png_dir}")
+    if info["n_curves"] and n_bad == info["n_curves"]:
+        # a report of nothing but failures is a failed run, as 'afmfit fit' says (exit 2
+        # when each failed on its input or settings, else 1); the PDF lists why
+        first = next((r.get("error") for r in rows if r.get("error")), None)
+        inputs_only = all(r.get("error_stage") in ("load", "settings") for r in rows)
+        click.echo(f"afmfit: error: nothing could be fitted: {first or 'every curve failed'}"
+                   + (f" (and {n_bad - 1} more)" if n_bad > 1 else ""), err=True)
+        sys.exit(2 if inputs_only else 1)

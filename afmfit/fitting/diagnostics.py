@@ -238,6 +238,12 @@ def apparent_E(
     return depths, E
 
 
+def percent(fraction: float) -> str:
+    """A fraction in %, to as many digits as tell it from a threshold it is compared with
+    (10.4 % shows as 10.4, not as 10, beside "> 10 %")."""
+    return f"{100.0 * fraction:.3g}"
+
+
 def adhesion_check(
     data: CurveLike,
     retract: CurveLike | None = None,
@@ -287,7 +293,7 @@ def adhesion_check(
     # a pull-off within the noise (5 σ of the baseline) is noise, not adhesion
     if ratio is not None and ratio > warn_fraction and abs(pull) > 5.0 * d.noise:
         warning = (
-            f"adhesion: pull-off force {pull:.3g} N is {100 * ratio:.0f} % of the maximum "
+            f"adhesion: pull-off force {pull:.3g} N is {percent(ratio)} % of the maximum "
             f"indentation force {fmax:.3g} N (> {100 * warn_fraction:.0f} %); the approach fit "
             "has no tip-sample adhesion, so its E and t are biased (fit --adhesion fits the "
             "retract with it)"
@@ -436,8 +442,10 @@ def seed_eq3_crosscheck(b: float, se_b: float | None = None) -> Eq3Check:
     tol = max(2.0 * se_b, B_PRACTICAL_TOL) if se_b is not None and np.isfinite(se_b) \
         else B_PRACTICAL_TOL
     if b >= bs - tol:
-        return Eq3Check(tau, f"b = {b:.4f} is within {tol:.3g} of the pure Sneddon value "
-                        f"{bs:.4f}: tension not detectable by eq. 3 (τ = {tau:.3g} is an upper "
-                        "estimate of geometry, not tension)")
+        # tension lowers b below Sneddon's: a b above it, or within tol below, shows none
+        where = (f"is within {tol:.3g} of the pure Sneddon value {bs:.4f}" if b <= bs + tol
+                 else f"lies above the pure Sneddon value {bs:.4f}")
+        return Eq3Check(tau, f"b = {b:.4f} {where}: tension not detectable by eq. 3 "
+                        f"(τ = {tau:.3g} is an upper estimate of geometry, not tension)")
     return Eq3Check(tau, None)
 

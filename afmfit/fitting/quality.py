@@ -11,9 +11,12 @@ import math
 import numpy as np
 
 from afmfit.fitting.data import fit_window
-from afmfit.fitting.diagnostics import ADHESION_WARN_FRACTION
+from afmfit.fitting.diagnostics import ADHESION_WARN_FRACTION, percent
 from afmfit.fitting.result import FitResult
 from afmfit.fitting.schema import PARAM_KEY
+
+#: SI unit of each fit parameter, for messages
+_PARAM_UNIT = {"E": "Pa", "t": "N/m", "r": "m"}
 
 __all__ = ["fit_quality", "residual_stats"]
 
@@ -151,7 +154,7 @@ def fit_quality(res: FitResult) -> tuple[str, list[str]]:
     adh = res.adhesion or {}
     frac = adh.get("pull_off_fraction")
     if adh.get("warning") and frac is not None:
-        reasons.append(f"adhesion: pull-off is {100 * frac:.0f} % of the maximum force "
+        reasons.append(f"adhesion: pull-off is {percent(frac)} % of the maximum force "
                        f"(> {100 * ADHESION_WARN_FRACTION:.0f} %)")
     os_ = res.onset_sensitivity or {}
     par = os_.get("parameter")
@@ -181,9 +184,11 @@ def fit_quality(res: FitResult) -> tuple[str, list[str]]:
                                    f"error {se0:.3g} m is more than "
                                    f"{QUALITY_CONTACT_SE_MAX:g} noise widths ({u:.3g} m)")
                 elif move > QUALITY_ONSET_FACTOR * half:
+                    unit = _PARAM_UNIT.get(par, "")
                     reasons.append(f"onset-sensitive: moving the contact point by its "
-                                   f"uncertainty ({se0:.3g} m) changes {par} by {move:.3g}, "
-                                   f"more than its interval half-width {half:.3g}")
+                                   f"uncertainty ({se0:.3g} m) changes {par} by {move:.3g} "
+                                   f"{unit}, more than its interval half-width {half:.3g} "
+                                   f"{unit}")
     for p in res.at_bound:
         reasons.append(f"{p} ran to its bound (see warnings)")
     return ("poor" if reasons else "good"), reasons

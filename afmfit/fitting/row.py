@@ -154,6 +154,10 @@ def _adhesive(c: _Curve, row: dict) -> None:
     res, s = c.res, c.settings
     if not s.adhesion:
         return
+    # the adhesion check's advice is taken: say where its answer is instead
+    row["warnings"] = [w.replace("(fit --adhesion fits the retract with it)",
+                                 "(the adhesion_* fields: the retract fitted with it)")
+                       for w in row.get("warnings") or []]
     ret = c.prepared if s.segment == "retract" else c.retract
     try:
         if ret is None:
