@@ -60,6 +60,10 @@ def _check_rows(rows, path, capfd):
             assert row["quality"] in ("good", "poor")
             assert isinstance(row["quality_reasons"], list)
             assert isinstance(row["errors"], dict)
+            # a correlation is within [-1, 1] (rounding in a near-singular covariance
+            # gave 1.0000000000011695 on the NT-MDT file)
+            matrix = (row.get("corr") or {}).get("matrix") or []
+            assert all(abs(v) <= 1.0 for line in matrix for v in line if v is not None)
 
 
 @pytest.mark.parametrize("case,extra", CASES, ids=[c for c, _ in CASES])
@@ -114,3 +118,47 @@ def test_poor_fit_is_flagged_not_solved(capfd):
     assert any(s.startswith("R²") for s in row["quality_reasons"])
     assert "the tip radius may be wrong" in (row["bound_message"] or "")
     assert re.search(r"r ≈ \d", row["bound_message"])
+
+
+def test_a_t_0_fit_deeper_than_the_table_says_so():
+    """The Chiaro cell curve (real) with r = 10 um reaches δ/r = 1.2. With t free the table
+    caps the fit at δ/r = 0.5 and says so; with --t 0 Sneddon fitted all of it, silently.
+    Now it says how deep it fitted, and that it went past the sphere's equator; the spot3
+    curve (δ/r = 0.013) gets no such warning."""
+    chiaro = DATA / "fmt-chiaro-txt_AEBP1_Indentation_002.txt"
+    row = batch.fit_paths([str(chiaro)], r=10e-6, t=0.0, progress=False)[0]
+    (w,) = [w for w in row["warnings"] if w.startswith("fitted to δ/r = ")]
+    deepest = (row["contact_point_m"] - prepare(load_curves(chiaro)[0]).tip_position_m).max()
+    assert f"fitted to δ/r = {deepest / 10e-6:.3g}," in w and "past the sphere's equator" in w
+    spot = batch.fit_paths([str(DATA / "fmt-jpk-fd_spot3-0192.jpk-force")], r=10e-6, t=0.0,
+                           progress=False)[0]
+    assert not any(w.startswith("fitted to δ/r") for w in spot["warnings"])
+
+
+def test_a_force_no_afm_measures_is_flagged_and_no_real_files_is():
+    """The largest force of every real file that loads with its own calibration lies a
+    decade inside quality.QUALITY_FORCE_RANGE; the NT-MDT file with its InvOLS given as
+    70e-9 (read as m/V, it is m/A: forces of 1e-17 N) is flagged poor for it, and with 70
+    (m/A, the file's unit) is not."""
+    from afmfit.fitting.quality import QUALITY_FORCE_RANGE
+
+    lo, hi = QUALITY_FORCE_RANGE
+    seen = []
+    for path in VENDOR + SAMPLE_FILES:
+        kw = {"r": _r_option(path)} if _r_option(path) else {}
+        for row in batch.fit_paths([str(path)], t=0.0, progress=False, **kw):
+            if row.get("error"):
+                continue
+            fmax = row["adhesion"]["max_force_N"]
+            seen.append(fmax)
+            assert 10 * lo <= fmax <= hi / 10, (path.name, fmax)
+            assert not any(r.startswith("the largest force") for r in row["quality_reasons"])
+    assert len(seen) >= 20
+    ntmdt = DATA / "fmt-ntmdt-txt-fd_2015_01_17_gel4-0,1_mQ_adh_6B_Curve_DFL_Height_51.txt"
+    for invols, flagged in ((70e-9, True), (70.0, False)):
+        row = batch.fit_paths([str(ntmdt)], r=10e-6, t=0.0, k=0.05, invols=invols,
+                              progress=False)[0]
+        said = [r for r in row["quality_reasons"] if r.startswith("the largest force")]
+        assert bool(said) == flagged and (row["quality"] == "poor" or not flagged)
+        if flagged:
+            assert "below any AFM's force resolution" in said[0]

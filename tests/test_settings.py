@@ -21,6 +21,10 @@ R_FILE = 5e-8  # the file's "# tip radius"
     (dict(E=0), "--E must be a positive number, got 0.0"),
     (dict(t=-0.1), "--t must be a non-negative number, got -0.1"),
     (dict(r_err=float("nan")), "--r-err must be a non-negative number, got nan"),
+    # a relative error of 100 % or more was meant in %: --k-err 10 gave E [5e-08, 6e+09] Pa
+    (dict(k_err=10), "--k-err is a relative error (0.1 for 10 %); 10 is 1000 %: for 10 % "
+                     "give --k-err 0.1"),
+    (dict(r_err=1.0), "--r-err is a relative error"),
     (dict(nu=0.6), "--nu must be in (-1, 0.5], got 0.6"),
     (dict(onset="guess"), "--onset must be fit or one of"),
     (dict(segment="both"), "--segment must be approach or retract, got 'both'"),

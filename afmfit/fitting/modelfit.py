@@ -403,7 +403,8 @@ def _result(st: _Setup, prob: _Problem, theta, lb, ub, res, interval, profile_pa
     se_th = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     with np.errstate(divide="ignore", invalid="ignore"):
         corr = cov / np.outer(se_th, se_th)
-    corr = np.where(np.isfinite(corr), corr, np.nan)
+    # |corr| <= 1 for a covariance; rounding in a near-singular one gave 1.0000000000012
+    corr = np.where(np.isfinite(corr), np.clip(corr, -1.0, 1.0), np.nan)
     q = _tq(dof, level)
     all_names = names + (["contact_point_m"] if prob.contact_free else [])
     values = dict(vals)

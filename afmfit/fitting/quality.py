@@ -35,6 +35,11 @@ QUALITY_ONSET_FACTOR = 1.0
 #: a fitted contact point whose standard error exceeds this many noise widths (the onset
 #: sensitivity's unit shift) is not located by the curve
 QUALITY_CONTACT_SE_MAX = 100.0
+#: the largest indentation force [N] of a curve must lie in this range: below, no AFM resolves
+#: it (thermal noise of the softest cantilevers is ~1 pN); above, no AFM cantilever bends to
+#: it. Outside, the force was calibrated in another unit (an NT-MDT InvOLS in m/A read as
+#: m/V gave 1.7e-17 N)
+QUALITY_FORCE_RANGE = (1e-13, 1e-3)
 
 
 def _lag1(x: np.ndarray) -> float:
@@ -137,6 +142,13 @@ def fit_quality(res: FitResult) -> tuple[str, list[str]]:
         (a failed stage is not itself a reason: it is in `errors`).
     """
     reasons: list[str] = []
+    fmax = (res.adhesion or {}).get("max_force_N")
+    lo, hi = QUALITY_FORCE_RANGE
+    if fmax is not None and math.isfinite(fmax) and not lo <= fmax <= hi:
+        where = "below any AFM's force resolution" if fmax < lo else "beyond any cantilever's"
+        reasons.append(f"the largest force is {fmax:.3g} N, {where} (an AFM measures {lo:g} "
+                       f"to {hi:g} N): "
+                       "check the calibration (--k, --invols) and the units")
     if res.r2 is not None and math.isfinite(res.r2) and res.r2 < QUALITY_R2_MIN:
         reasons.append(f"R² = {res.r2:.3g} < {QUALITY_R2_MIN:g}: the model does not describe "
                        "the curve")

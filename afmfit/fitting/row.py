@@ -30,6 +30,9 @@ __all__ = ["UNDETERMINED_FACTOR", "error_row", "fit_one"]
 
 #: an interval wider than this factor (high/low) means "not determined"
 UNDETERMINED_FACTOR = 10.0
+#: δ/r beyond which a fit without a depth cap (Sneddon, Hertz at t = 0) is said to go deeper
+#: than the force table, which the fits with tension are capped at
+SPHERE_DEPTH = 0.5
 
 
 def base_row(settings: FitSettings, file: str, curve: int | None) -> dict[str, Any]:
@@ -342,6 +345,16 @@ def _depth_warning(c: _Curve) -> None:
             s.range is None or s.delta_max(res_r, None) > c.cap * res_r):
         c.warnings.append(f"the curve reaches δ/r = {deepest / res_r:.3g}; fitted only up "
                           f"to the table's δ/r = {c.cap:.3g}")
+    fitted = deepest if c.dmax is None else min(deepest, c.dmax)
+    if c.cap is None and res_r and fitted > SPHERE_DEPTH * res_r:
+        # Sneddon and Hertz have no depth limit of their own: say what the table's cap
+        # says for the fits with t (and the sphere past its equator, beyond δ = r)
+        past = (" and past the sphere's equator (δ > r), where a real tip is no longer a "
+                "sphere" if fitted > res_r else "")
+        c.warnings.append(
+            f"fitted to δ/r = {fitted / res_r:.3g}, deeper than the force table's δ/r = "
+            f"{SPHERE_DEPTH:g} that the fits with tension use{past}: the tip radius may be "
+            f"wrong; --range 0:{SPHERE_DEPTH:g}r fits the part a fit of t would")
 
 
 def _held(c: _Curve) -> None:

@@ -252,6 +252,9 @@ class FitSettings:
         for name, v in (("--k-err", self.k_err), ("--invols-err", self.invols_err),
                         ("--r-err", self.r_err)):
             check_positive(name, v, allow_zero=True)
+            if v is not None and v >= 1:  # a relative error of 100 % or more: meant in %
+                raise InputError(f"{name} is a relative error (0.1 for 10 %); {v:g} is "
+                                 f"{100 * v:g} %: for {v:g} % give {name} {v / 100:g}")
         if self.k is not None:  # N/m whatever the file: once here, not once per file
             from afmfit.curves.curve import SPRING_CONSTANT, check_calibration
 
