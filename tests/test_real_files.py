@@ -162,3 +162,16 @@ def test_a_force_no_afm_measures_is_flagged_and_no_real_files_is():
         assert bool(said) == flagged and (row["quality"] == "poor" or not flagged)
         if flagged:
             assert "below any AFM's force resolution" in said[0]
+
+
+def test_the_profile_interval_says_which_parameter_it_profiled():
+    """The Igor curve (real), r only, --interval profile: E gets the profile interval, t
+    keeps the Jacobian one, which only the JSON said; the row now says it."""
+    igor = DATA / "fmt-igor-fd_U3_3_p10004.ibw"
+    row = batch.fit_paths([str(igor)], r=10e-6, interval="profile", progress=False)[0]
+    assert row["solved_for"] == ["E", "t"]
+    assert row["interval_method"]["E"] == "profile" and row["interval_method"]["t"] == "jacobian"
+    assert ("--interval profile profiles one parameter: the interval of t is the linearised "
+            "(Jacobian) one") in row["warnings"]
+    plain = batch.fit_paths([str(igor)], r=10e-6, progress=False)[0]
+    assert not any(w.startswith("--interval profile") for w in plain["warnings"])

@@ -224,7 +224,8 @@ def _fail(msg, code=2):
 @click.option("--interval", type=click.Choice(["jacobian", "profile"]), default="jacobian",
               show_default=True,
               help="95 % interval: Wald in log space (sandwich covariance), or profile "
-                   "likelihood")
+                   "likelihood of the first deduced parameter (E when E and t are; the "
+                   "others keep the Wald one, and the row says so)")
 @click.option("--k-err", type=float, default=None, help="relative 1-sigma error of k (0.1 = 10 %)")
 @click.option("--invols-err", type=float, default=None, help="relative 1-sigma error of InvOLS")
 @click.option("--r-err", type=float, default=None, help="relative 1-sigma error of r")

@@ -136,6 +136,7 @@ def _fit_one(curve, settings: FitSettings, how: Resolved, row: dict
     if _sensitivity_after_tension(c):
         yield from _sensitivity(c)
     _E_bound(c)
+    _interval_note(c)
     cal = run_stage(c.errors, "calibration", lambda: _calibration(c))
     if "calibration" in c.errors:
         c.warnings.append(f"calibration uncertainty not propagated: {c.errors['calibration']}")
@@ -466,6 +467,20 @@ def _without_t(c: _Curve, free_E: bool) -> FitResult:
                    interval_E_Pa=res.sneddon_interval_E_Pa, se_E_Pa=res.sneddon_se_E_Pa,
                    interval_method={"E": "jacobian"}, corr_E_t=None, model="sneddon (t = 0)",
                    at_bound=[p for p in res.at_bound if p != "E"], warnings=kept, tau=None)
+
+
+def _interval_note(c: _Curve) -> None:
+    """With ``--interval profile``, say which deduced parameters kept the linearised
+    interval: the profile is of the first one only (E when E and t are deduced)."""
+    res = c.res
+    methods = res.interval_method or {}
+    kept = [p for p in res.solved_for if methods.get(p) == "jacobian"
+            and getattr(res, "interval_" + PARAM_KEY[p], None)]
+    if c.settings.interval == "profile" and kept and any(
+            v == "profile" for v in methods.values()):
+        c.warnings.append(
+            f"--interval profile profiles one parameter: the interval of {', '.join(kept)} "
+            "is the linearised (Jacobian) one")
 
 
 def _E_bound(c: _Curve) -> None:
