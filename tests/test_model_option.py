@@ -95,6 +95,13 @@ def test_what_the_model_cannot_deduce_is_one_clear_line(punch, curve):
         assert needle in lines[0], (args, lines[0])
     with pytest.raises(afmfit.InputError, match="cannot deduce t"):
         FitSettings(model=FlatPunch.name)
+    # the alternatives offered can deduce what was asked (hertz and sneddon cannot deduce t)
+    with pytest.raises(afmfit.InputError) as exc:
+        FitSettings(model="hertz", r=10e-6)
+    offered = str(exc.value).split("choose a --model that can (")[1].rstrip(")").split(", ")
+    assert "table" in offered and "sneddon" not in offered and "hertz" not in offered
+    for name in offered:
+        FitSettings(model=name, r=10e-6)  # each of them takes it
 
 
 def test_a_built_in_model_without_tension_rejects_a_held_t():

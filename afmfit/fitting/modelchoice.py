@@ -25,6 +25,14 @@ FIT_PARAMETERS = ("r", "E", "t", "nu")
 _OPTION = {"r": "--r", "E": "--E", "t": "--t"}
 
 
+def _can_deduce(name: str, solve) -> bool:
+    """Whether the --model choice `name` fits every parameter of `solve`."""
+    if name == TABLE:
+        return True
+    m = models.get_model(name)
+    return all(p in m.fit_params for p in solve)
+
+
 def model_choices() -> list[str]:
     """The names ``--model`` takes: ``table`` and every registered contact model, sorted (the
     adhesive models, whose force is not zero out of contact, are fitted to the retract curve
@@ -107,9 +115,10 @@ def check_model(name: str, solve: Sequence[str], t: float | None) -> None:
     cannot = [p for p in solve if p not in m.fit_params]
     if cannot:
         give = " and ".join(f"{_OPTION[p]}" for p in cannot)
+        able = [c for c in model_choices() if c != name and _can_deduce(c, solve)]
+        other = (f", or choose a --model that can ({', '.join(able)})" if able else "")
         raise InputError(f"--model {name} cannot deduce {' and '.join(cannot)} (it fits "
-                         f"{', '.join(m.fit_params) or 'nothing'}): give {give}, or "
-                         f"choose another --model ({', '.join(model_choices())})")
+                         f"{', '.join(m.fit_params) or 'nothing'}): give {give}{other}")
     if t:
         if "t" not in m.params:
             raise InputError(f"--model {name} has no surface tension: --t {t:g} cannot be "
