@@ -261,7 +261,7 @@ def test_force_grad_matches_central_differences(contact, nu, tau):
 
 @needs_shipped
 def test_the_first_order_extension_below_tau_min_has_its_exact_derivatives():
-    """Below tau_min, ln R = ln(1 + tau S1(delta)): log_ratio_grad's d ln R/d ln tau and
+    """Below tau_min, ln R = ln(R0 + tau A(delta)): log_ratio_grad's d ln R/d ln tau and
     d ln R/d ln delta are that expression's (central differences of log_ratio, step 1e-6 in
     the logarithms, agree to 1e-6 of each derivative's largest value: the cubic cells are
     only C1 at their knots, where a central difference is first order), 0 in ln delta below
@@ -271,16 +271,57 @@ def test_the_first_order_extension_below_tau_min_has_its_exact_derivatives():
     d = np.concatenate([np.geomspace(0.2 * tab.delta[0], 0.9 * tab.delta[0], 5),
                         np.geomspace(1.5 * tab.delta[0], 0.95 * tab.delta[-1], 40)])
     h = 1e-6
-    for tau in (0.0, 1e-6, 3e-5, 0.9 * tab.tau[0]):
-        t = np.full(d.shape, tau)
-        L, Lt, Ld = tab.log_ratio_grad(d, t)
-        assert np.array_equal(L, tab.log_ratio(d, t))
-        if tau == 0:
-            assert not L.any() and not Lt.any() and not Ld.any()
-            continue
-        nt = (tab.log_ratio(d, t * math.exp(h)) - tab.log_ratio(d, t * math.exp(-h))) / (2 * h)
-        assert np.abs(Lt - nt).max() <= 1e-6 * np.abs(nt).max()
-        inner = (d * math.exp(-h) > tab.delta[0]) & (d * math.exp(h) < tab.delta[-1])
-        nd = (tab.log_ratio(d * math.exp(h), t) - tab.log_ratio(d * math.exp(-h), t)) / (2 * h)
-        assert np.abs(Ld[inner] - nd[inner]).max() <= 1e-6 * np.abs(nd[inner]).max()
-        assert not Ld[d < tab.delta[0]].any()
+    # frictionless (t = 0: Sneddon, ln R = 0) and bonded at nu = 0.3 (its own t = 0 limit,
+    # the line in tau through the first two columns)
+    for nu, contact in ((0.5, "frictionless"), (0.3, "bonded")):
+        for tau in (0.0, 1e-6, 3e-5, 0.9 * tab.tau[0]):
+            t = np.full(d.shape, tau)
+            L, Lt, Ld = tab.log_ratio_grad(d, t, nu, contact)
+            assert np.array_equal(L, tab.log_ratio(d, t, nu, contact))
+            if tau == 0:
+                assert not Lt.any()
+                assert not L.any() and not Ld.any() if contact == "frictionless" else L.all()
+                continue
+
+            def lr(dd, tt, nu=nu, contact=contact):
+                return tab.log_ratio(dd, tt, nu, contact)
+
+            # the central difference's own rounding: bonded ln R = log(R), R ≈ 1.017, is
+            # rounded to about one ulp of 1, so a difference of two over 2h to 2 eps/h (1e-6
+            # of its derivative at tau = 1e-6, 5e-5, is below that); frictionless ln R is
+            # log1p of the first-order term, rounded relative to it: no such floor
+            fd_noise = 0.0 if contact == "frictionless" else 2 * np.finfo(float).eps / h
+            nt = (lr(d, t * math.exp(h)) - lr(d, t * math.exp(-h))) / (2 * h)
+            assert np.abs(Lt - nt).max() <= 1e-6 * np.abs(nt).max() + fd_noise
+            inner = (d * math.exp(-h) > tab.delta[0]) & (d * math.exp(h) < tab.delta[-1])
+            nd = (lr(d * math.exp(h), t) - lr(d * math.exp(-h), t)) / (2 * h)
+            assert (np.abs(Ld[inner] - nd[inner]).max()
+                    <= 1e-6 * np.abs(nd[inner]).max() + fd_noise)
+            assert not Ld[d < tab.delta[0]].any()
+
+
+def test_a_bonded_contact_keeps_its_t_0_force_below_tau_min():
+    """Bonded, nu = 0.3: its t = 0 force is 1.7 % above Sneddon's (the FEM, simulate). Below
+    tau_min the table's first-order extension was anchored at Sneddon's R = 1, so the bonded
+    force faded into the frictionless one as tau -> 0 (0 at t = 0, 0.83 % at tau = 5e-5).
+    Now: at t = 0 the table's bonded/frictionless ratio is the FEM's within twice the table's
+    accuracy (each force within it), the extension joins the grid at tau_min, and a fit at
+    t = 0 with a bonded contact uses it (Sneddon is frictionless)."""
+    import afmfit
+
+    T = afmfit.ForceTable.default()
+    r, E, nu = 50e-9, 130e3, 0.3
+    d = np.array([2e-9, 5e-9, 10e-9])
+    fem = [np.asarray(afmfit.simulate(r, E, nu=nu, t=0.0, deltas=d, contact=c).force_N)
+           for c in ("bonded", "frictionless")]
+    table = [T.force(d, r, E, 0.0, nu, c) for c in ("bonded", "frictionless")]
+    np.testing.assert_allclose(table[0] / table[1], fem[0] / fem[1], rtol=2 * T.accuracy)
+    assert np.all(fem[0] / fem[1] - 1 > 0.015)  # the effect is there to lose
+    Es = E / (1 - nu ** 2)
+    lo, hi = (T.force(d, r, E, k * T.tau[0] * r * Es, nu, "bonded") for k in (0.9999, 1.0001))
+    np.testing.assert_allclose(lo, hi, rtol=1e-6)
+    pdms = Path(__file__).resolve().parents[1] / "sample_curves" / "pdms_sharp_tip.csv"
+    rows = [afmfit.fit(str(pdms), r=50e-9, nu=nu, contact="bonded", t=t)[0] for t in (0.0, 1e-7)]
+    assert rows[0].model == "table" and rows[0].E_Pa == pytest.approx(rows[1].E_Pa, rel=1e-4)
+    sneddon = afmfit.fit(str(pdms), r=50e-9, nu=nu, t=0.0)[0]
+    assert sneddon.model == "sneddon" and rows[0].E_Pa < 0.99 * sneddon.E_Pa

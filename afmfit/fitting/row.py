@@ -204,16 +204,19 @@ def _preprocess(c: _Curve) -> None:
 
 
 def _choose_model(c: _Curve) -> None:
-    """The ``--model``; without it Sneddon when E alone is solved for at t = 0, else the
-    force table (capped at its deepest δ/r)."""
+    """The ``--model``; without it Sneddon when E alone is solved for at t = 0 (unless the
+    contact is bonded with ν < 0.5, whose t = 0 force is not Sneddon's: 1.7 % above it at
+    ν = 0.3), else the force table (capped at its deepest δ/r)."""
     name = c.settings.model
+    sneddon_t0 = (c.how.t == 0 and c.how.solve == ["E"]
+                  and (c.settings.contact != "bonded" or c.how.nu >= 0.5))
     if name not in (None, "table"):
         from afmfit.fitting.modelchoice import force_model
 
         c.model, c.model_kwargs = force_model(name, c.settings.contact)
         c.model_name = name
         c.row.update(table_path=None, table_hash=None, table_accuracy=None)
-    elif name == "table" or (name is None and not (c.how.t == 0 and c.how.solve == ["E"])):
+    elif name == "table" or (name is None and not sneddon_t0):
         from afmfit.forcetable import load_table
 
         tab = load_table(c.settings.table)

@@ -414,29 +414,11 @@ class ForceTable:
         return L, Lt, Ld
 
     def _first_order(self, sl, d, t, grad: bool = False):
-        """Below tau_min: ln R = ln(1 + tau S1(delta)), S1 = (R(tau_min) − 1)/tau_min from the
-        first column, at delta/r clamped to the grid's delta_min; OutOfRangeError where the
-        second-order term exceeds the accuracy. With `grad`: (ln R, d ln R/d ln tau,
-        d ln R/d ln delta), the derivatives of that expression (0 in ln delta below
-        delta_min, where it is constant; central differences of step 1e-5 until 2026-12-22,
-        five evaluations of the cells instead of one)."""
-        dc = np.clip(d, self.delta[0], None)
-        ln_r0, _, ld_r0 = self._cell_grad(sl, np.full(d.size, self._lt[0]), np.log(dc))
-        r0 = np.exp(ln_r0)
-        share = t * ((r0 - 1.0) / self.tau[0])
-        bad = SECOND_ORDER_C2 * share ** 2 > self.accuracy
-        if np.any(bad):
-            raise OutOfRangeError(
-                f"tau = {t[bad].max():.3g} is below the table's tau_min = "
-                f"{self.tau[0]:.3g} where the first-order expansion is not within its "
-                f"accuracy {self.accuracy:.2g} ({self.path})")
-        L = np.log1p(share)
-        if not grad:
-            return L
-        Lt = share / (1.0 + share)
-        # d share/d ln delta = t r0 (d ln r0/d ln delta) / tau_min
-        Ld = np.where(d > self.delta[0], t * r0 * ld_r0 / self.tau[0] / (1.0 + share), 0.0)
-        return L, Lt, Ld
+        """Below tau_min: the t = 0 limit and its first-order term in tau
+        (:func:`~afmfit.forcetable.small_tau.first_order`)."""
+        from .small_tau import first_order
+
+        return first_order(self, sl, d, t, grad)
 
     def _slice_log_ratio(self, sl, d, t):
         out = np.empty(d.shape)
