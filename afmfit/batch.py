@@ -573,7 +573,9 @@ def _run(slots, tasks, settings, jrn, by_file, parallel, jobs, client, progress)
         groups = [tasks[g:g + size] for g in range(0, len(tasks), size)]
         results, blas = _pool_results(groups, settings, by_file, jobs), nullcontext()
     else:  # in this process, with the workers' one BLAS thread (the same bits)
-        groups = [tasks[g:g + BATCH_CURVES] for g in range(0, len(tasks), BATCH_CURVES)]
+        # a map's ranges one at a time: 16 of them were 1024 curves before the first row
+        size = 1 if any(isinstance(x, _Range) for _, x, _ in tasks) else BATCH_CURVES
+        groups = [tasks[g:g + size] for g in range(0, len(tasks), size)]
         results = ((grp, _work_group(([x for _, x, _ in grp], settings, by_file)))
                    for grp in groups)
         blas = one_blas_thread()

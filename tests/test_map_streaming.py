@@ -166,3 +166,28 @@ def test_streaming_holds_one_curve_at_a_time(big_map):
 
     whole, streamed = peak(lambda: load_curves(big_map)), peak(stream)
     assert streamed < whole / 8, (streamed, whole)
+
+
+def test_a_map_fitted_in_this_process_hands_on_rows_range_by_range(tmp_path, monkeypatch):
+    """``iter_fit`` of a map in one process: its ranges were grouped 16 at a time, so the
+    first row came after 1024 curves (a 200-curve map gave every row at once, after 6.7 s).
+    Now the rows of each range are handed on when it is done: the first row after one
+    range, and the rows those of the whole batch."""
+    fmap = _repeat_map(tmp_path / "m.jpk-force-map", 2 * batch.RANGE_CURVES + 2)
+    done = []
+    real = batch._work_range
+
+    def counted(x, settings):
+        done.append(x)
+        return real(x, settings)
+
+    monkeypatch.setattr(batch, "_work_range", counted)
+    seen_at_first = None
+    rows = []
+    for row in batch.iter_fit_paths([str(fmap)], r=10e-6, t=0.0, jobs=1, progress=False):
+        if seen_at_first is None:
+            seen_at_first = len(done)
+        rows.append(row)
+    assert len(done) >= 3 and seen_at_first == 1
+    assert [r["curve"] for r in rows] == list(range(2 * batch.RANGE_CURVES + 2))
+    assert not any(r["error"] for r in rows)

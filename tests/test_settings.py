@@ -28,6 +28,10 @@ R_FILE = 5e-8  # the file's "# tip radius"
     (dict(nu=0.6), "--nu must be in (-1, 0.5], got 0.6"),
     (dict(onset="guess"), "--onset must be fit or one of"),
     (dict(segment="both"), "--segment must be approach or retract, got 'both'"),
+    # the Python API's own check (the CLI's choices): "sticky" fitted Sneddon at t = 0 and
+    # recorded contact "sticky"; "bootstrap" failed every curve at its model stage
+    (dict(contact="sticky"), "--contact must be frictionless or bonded, got 'sticky'"),
+    (dict(interval="bootstrap"), "--interval must be jacobian or profile, got 'bootstrap'"),
     (dict(r=1e-6, E=1e3, t=0.01), "nothing to solve for"),
     (dict(fit_range="12nm"), "--range takes LOW:HIGH"),
     (dict(fit_range="0:12"), "needs a unit"),
@@ -86,3 +90,14 @@ def test_fit_window_in_m():
     assert s.delta_min(1e-6) == 2e-9
     whole = FitSettings()
     assert whole.delta_max(1e-6, None) is None and whole.delta_min(1e-6) is None
+
+
+def test_the_settings_choices_are_the_engines():
+    """FitSettings checks against its own tuples; they must be what the engine and the
+    table take."""
+    from afmfit.fitting.modelfit import INTERVAL_METHODS
+    from afmfit.fitting.settings import CONTACTS, INTERVALS
+    from afmfit.forcetable import load_table
+
+    assert set(INTERVALS) == set(INTERVAL_METHODS)
+    assert set(CONTACTS) == {sl.contact for sl in load_table().slices.values()}

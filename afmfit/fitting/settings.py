@@ -17,6 +17,11 @@ from typing import Any, NamedTuple
 
 from afmfit.errors import InputError
 
+#: the tip-sample contact conditions and interval methods a fit takes (checked here: the
+#: CLI's choices, and the same for the Python API; modelfit.INTERVAL_METHODS is the engine's)
+CONTACTS = ("frictionless", "bonded")
+INTERVALS = ("jacobian", "profile")
+
 __all__ = ["FitRange", "FitSettings", "Resolved", "parse_range"]
 
 _LEN_UNITS = {"m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6, "nm": 1e-9, "pm": 1e-12}
@@ -267,6 +272,10 @@ class FitSettings:
                              f"{self.onset!r}")
         if self.segment not in ("approach", "retract"):
             raise InputError(f"--segment must be approach or retract, got {self.segment!r}")
+        if self.contact not in CONTACTS:
+            raise InputError(f"--contact must be frictionless or bonded, got {self.contact!r}")
+        if self.interval not in INTERVALS:
+            raise InputError(f"--interval must be jacobian or profile, got {self.interval!r}")
         if self.r is not None and self.E is not None and self.t is not None:
             raise InputError("--r, --E and --t are all given: nothing to solve for; leave out "
                              "the one to deduce")
