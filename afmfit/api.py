@@ -78,7 +78,10 @@ class FitResults(Sequence):
         import pandas as pd
 
         cols = self.columns()
-        return pd.DataFrame([[row.get(k) for k in cols] for row in self.rows], columns=cols)
+        df = pd.DataFrame([[row.get(k) for k in cols] for row in self.rows], columns=cols)
+        if "curve" in df:  # an index: integers, missing where a file failed to load (not 0.0)
+            df["curve"] = df["curve"].astype("Int64")
+        return df
 
     def to_csv(self, path) -> None:
         """Write the rows as ``afmfit fit --out`` does (atomically, nested values as JSON)."""

@@ -161,3 +161,20 @@ def test_adhesive_simulate_equals_cli_json():
     assert cli["adhesion"] == json.loads(json.dumps(sim.to_dict()["adhesion"]))
     with pytest.raises(afmfit.InputError, match="needs the FEM"):
         afmfit.simulate(1e-6, 1e4, w=1e-3, model="analytic")
+
+
+def test_failed_rows_say_failed_and_the_curve_index_stays_an_integer(tmp_path):
+    """A folder of tests/data, r and t = 0: the files that fail to load (no calibration, not
+    force-distance) had quality None, where the guide promises good, poor or failed, so
+    ``df[df.quality == "failed"]`` missed them; and their missing curve index made the
+    DataFrame's ``curve`` column float (0.0, 1.0, NaN)."""
+    data = Path(__file__).parent / "data"
+    res = afmfit.fit(str(data), r=10e-6, t=0.0)
+    df = res.to_dataframe()
+    assert set(df["quality"]) <= {"good", "poor", "failed"}
+    failed = df[df["quality"] == "failed"]
+    assert len(failed) == int(df["error"].notna().sum()) > 0
+    assert all(reasons and reasons[0].startswith("stopped at ") for reasons in
+               failed["quality_reasons"])
+    assert str(df["curve"].dtype) == "Int64"
+    assert df["curve"].isna().any() and (df["curve"].dropna() >= 0).all()

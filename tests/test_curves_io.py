@@ -400,3 +400,15 @@ def test_afmformats_warnings_go_to_the_row_not_to_stderr(tmp_path, capfd):
     out, err = capfd.readouterr()
     assert "Warning" not in err and "site-packages" not in err, err
     assert "afmformats: Expected 'single' curve; got 'mapping'!" in row["warnings"]
+
+
+def test_a_curve_prints_as_one_line():
+    """A notebook cell ending in a loaded curve printed every array (29 kB for the PDMS
+    sample); a curve and a segment are one line with what identifies them."""
+    (c,) = load_curves(Path(__file__).parents[1] / "sample_curves" / "pdms_sharp_tip.csv")
+    assert repr(c) == ("Curve('pdms_sharp_tip.csv': approach 400, retract 400 points, "
+                       "k 0.1 N/m, r 5e-08 m)")
+    assert repr(c.approach) == "Segment('approach', 400 points: height_m, force_N)"
+    for curve in load_curves(MAP):
+        text = repr(curve)
+        assert "\n" not in text and len(text) < 160 and "invols" in text

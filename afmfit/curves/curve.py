@@ -94,7 +94,7 @@ _ARRAY_FIELDS = (
 )
 
 
-@dataclass
+@dataclass(repr=False)
 class Segment:
     """One sweep (approach or retract) of a force curve; all arrays have the same length."""
 
@@ -129,6 +129,9 @@ class Segment:
                 return int(value.size)
         return 0
 
+    def __repr__(self) -> str:  # one line: a notebook cell's last line printed every array
+        return f"Segment({self.name!r}, {len(self)} points: {', '.join(self.columns)})"
+
     @property
     def columns(self) -> list[str]:
         """Names of the arrays present."""
@@ -147,7 +150,7 @@ class Segment:
         return Segment(name=name, **kwargs)
 
 
-@dataclass
+@dataclass(repr=False)
 class Curve:
     """A force curve read from `source` (curve number `index` within that file).
 
@@ -169,6 +172,15 @@ class Curve:
     def __post_init__(self) -> None:
         if not isinstance(self.source, Path):
             self.source = Path(self.source)
+
+    def __repr__(self) -> str:
+        """One line: source, points per segment, the calibration and tip radius (SI)."""
+        segs = ", ".join(f"{s.name} {len(s)}" for s in (self.approach, self.retract)
+                         if s is not None)
+        cal = "".join(f", {name} {v:g} {unit}" for name, v, unit in (
+            ("k", self.spring_constant, "N/m"), ("invols", self.sensitivity, "m/V"),
+            ("r", self.tip_radius, "m")) if v is not None)
+        return f"Curve({self.label!r}: {segs} points{cal})"
 
     @property
     def label(self) -> str:

@@ -61,12 +61,15 @@ def error_row(settings: FitSettings, file, curve, msg: str, stage: str) -> dict[
     Returns
     -------
     dict
-        The base row with `error`, `error_stage` and no warnings.
+        The base row with `error`, `error_stage`, quality "failed" and no warnings.
     """
     row = base_row(settings, file, curve)
     row["error"] = msg
     row["error_stage"] = stage
     row["warnings"] = []
+    # as a curve whose fit stopped: quality "failed" (a load or settings error was None)
+    row["quality"] = "failed"
+    row["quality_reasons"] = [f"stopped at {stage}: {msg}"]
     return row
 
 
