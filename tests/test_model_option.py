@@ -5,6 +5,7 @@ synthetic CSV curve, and gives its parameter back; what it cannot deduce is one 
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -144,3 +145,19 @@ def test_the_report_draws_the_fitted_registered_model(punch, curve):
     d = np.linspace(1e-9, 3e-7, 7)
     assert name == FlatPunch.name
     np.testing.assert_array_equal(fn(d), FlatPunch().force(d, R, res.E_Pa, NU))
+
+
+def test_tension_first_order_outside_its_validity_is_flagged():
+    """tension_first_order stands in for the table while τ√(r/δ) << 1. On the PDMS sample
+    (τ = 0.5, δ/r up to 0.3) it gave E = 87 kPa [84, 91] for a true 130 kPa, rated good;
+    now the row is poor and says why. On the colloid sample (τ = 0.015) it is not."""
+    root = Path(__file__).resolve().parent.parent / "sample_curves"
+    row = afmfit.fit(str(root / "pdms_sharp_tip.csv"), r=50e-9, t=4.333e-3,
+                     model="tension_first_order")[0]
+    (why,) = [w for w in row.quality_reasons if w.startswith("tension_first_order is valid")]
+    assert row.quality == "poor" and why in row.warnings
+    share = float(why.split("here ")[1].split(" ")[0])
+    assert share > 1  # far beyond the first order: the 33 % bias in E is no surprise
+    ok = afmfit.fit(str(root / "colloid_cell.csv"), r=5e-6, t=1e-4,
+                    model="tension_first_order")[0]
+    assert not any(w.startswith("tension_first_order is valid") for w in ok.warnings)
