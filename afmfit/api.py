@@ -306,11 +306,16 @@ def simulate(r: float, E: float, *, nu: float = 0.5, t: float = 0.0, deltas=None
     """
     import numpy as np
 
+    from .fitting.settings import check_plausible, check_positive
     from .scene import Scene
     from .simulation import simulate as run
 
-    if not isinstance(n, int) or n < 1:
-        raise InputError("--n must be >= 1")
+    # the checks fit makes: a number, and in the range of an AFM scene (r = 10 is 10 m)
+    r = check_plausible("r", check_positive("--r", r))
+    E = check_plausible("E", check_positive("--E", E))
+    t = check_plausible("t", check_positive("--t", t, allow_zero=True))
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise InputError(f"--n must be a whole number >= 1, got {n!r}")
     if delta_max is not None and not delta_max > 0:
         raise InputError("--delta-max must be > 0")
     if w is not None:

@@ -178,3 +178,14 @@ def test_failed_rows_say_failed_and_the_curve_index_stays_an_integer(tmp_path):
                failed["quality_reasons"])
     assert str(df["curve"].dtype) == "Int64"
     assert df["curve"].isna().any() and (df["curve"].dropna() >= 0).all()
+
+
+def test_simulate_checks_its_inputs_as_fit_does():
+    """simulate(r=10) (10 m) was accepted where fit refuses it; simulate(n=10.0) said
+    "--n must be >= 1"."""
+    with pytest.raises(afmfit.InputError, match="--r 10 m is not an AFM tip radius"):
+        afmfit.simulate(10, 1e3)
+    with pytest.raises(afmfit.InputError, match="--n must be a whole number >= 1, got 10.0"):
+        afmfit.simulate(1e-6, 1e3, n=10.0)
+    with pytest.raises(afmfit.InputError, match="--E must be a positive number"):
+        afmfit.simulate(1e-6, -1.0)
