@@ -208,6 +208,17 @@ def plan(scene: Scene, deltas=None, model: str = "auto") -> Plan:
     return Plan("fem", reasons + fem_r, err, settings)
 
 
+def area_linearisation_error(scene: Scene, d_pos: np.ndarray, share=None) -> float:
+    """The relative force change of linearising the surface area (the force table's and the
+    linear FEM's model), at most over the depths `d_pos` [m]: per depth AREA_C x the
+    tension's share (capped at 1, :func:`tension_share_bound` unless given) x delta/r."""
+    if not scene.tau > 0 or not np.size(d_pos):
+        return 0.0
+    if share is None:
+        share = tension_share_bound(scene, d_pos)
+    return float(np.max(AREA_C * np.minimum(share, 1.0) * np.asarray(d_pos) / scene.r))
+
+
 def fem_reasons(scene: Scene, d_pos: np.ndarray, share: np.ndarray):
     """(settings dict, reasons, error estimate) of the FEM for this scene."""
     acc = scene.accuracy
@@ -243,8 +254,7 @@ def fem_reasons(scene: Scene, d_pos: np.ndarray, share: np.ndarray):
     reasons.append(f"mesh level {level}: element size {g_s:g} x distance at the surface "
                    f"({g_b:g} in the bulk), smallest {h_min:.2g} r; error ~{MESH_C} x {g_s:g}^2 "
                    f"= {mesh_err:.2g}")
-    # per depth: the share (capped at 1) times delta/r; its maximum over the depths
-    area_err = float(np.max(AREA_C * np.minimum(share, 1.0) * d_pos / r)) if tau > 0 else 0.0
+    area_err = area_linearisation_error(scene, d_pos, share)
     if scene.surface == "auto":
         surface = "exact" if (area_err > budget and tau > 0) else "linear"
         reasons.append(

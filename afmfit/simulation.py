@@ -69,11 +69,23 @@ def simulate(scene: Scene, deltas_m=None, model: str = "auto", table=None) -> Si
     if model == "table":
         from .forcetable import ForceTable, load_table
 
+        from .scene import AREA_C, area_linearisation_error
+
         tab = table if isinstance(table, ForceTable) else load_table(table)
         F = tab.force(d, scene.r, scene.E, scene.t, scene.nu, scene.contact)
+        # the table's accuracy is its interpolation's, of the linearised-area model; that
+        # model's own error is the planner's estimate (0.56 % off the exact FEM at τ = 0.5,
+        # δ/r = 0.2)
+        area = area_linearisation_error(scene, d[d > 0])
         p = Plan("table", [f"force table {tab.path} (sha256 {tab.content_hash[:12]}), "
-                           f"its measured accuracy {tab.accuracy:.2g}"], tab.accuracy)
-        return Simulation(scene, d, F, p, [], {"total_s": time.perf_counter() - t0})
+                           f"its measured accuracy {tab.accuracy:.2g} (interpolation)",
+                           f"surface area linearised (the table's model): ~{AREA_C} x share "
+                           f"x delta/r = {area:.2g} from the exact area"],
+                 tab.accuracy + area)
+        warnings = ([f"the table's model (linearised surface area) is ~{area:.2g} from the "
+                     f"exact area here, above the accuracy {scene.accuracy:g}: model='auto' "
+                     "plans the FEM with the exact area"] if area > scene.accuracy else [])
+        return Simulation(scene, d, F, p, warnings, {"total_s": time.perf_counter() - t0})
     p = plan(scene, d, model=model)
     warnings = []
     if np.any(d / scene.r > 0.5):

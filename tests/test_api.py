@@ -189,3 +189,23 @@ def test_simulate_checks_its_inputs_as_fit_does():
         afmfit.simulate(1e-6, 1e3, n=10.0)
     with pytest.raises(afmfit.InputError, match="--E must be a positive number"):
         afmfit.simulate(1e-6, -1.0)
+
+
+def test_simulate_with_the_table_states_its_model_error():
+    """simulate(model="table") claimed the table's interpolation accuracy (4.5e-4) while its
+    model, the linearised surface area, is 0.56 % from the exact-area FEM at tau = 0.5,
+    delta/r = 0.2. Its error estimate now adds the planner's bound of the linearisation,
+    which holds the difference to the FEM, and a warning says when it exceeds the accuracy
+    asked; at t = 0 there is none."""
+    import numpy as np
+
+    d = np.array([2e-9, 5e-9, 10e-9])
+    tab = afmfit.simulate(50e-9, 130e3, t=4.333e-3, deltas=d, model="table")
+    fem = afmfit.simulate(50e-9, 130e3, t=4.333e-3, deltas=d)
+    assert fem.plan.model == "fem" and "exact" in " ".join(fem.plan.reasons)
+    diff = np.abs(tab.force_N / fem.force_N - 1).max()
+    assert diff > 2 * 4.5e-4  # the effect the interpolation accuracy did not cover
+    assert diff <= tab.plan.error_estimate
+    assert any("linearised surface area" in w for w in tab.warnings)
+    flat = afmfit.simulate(50e-9, 130e3, t=0.0, deltas=d, model="table")
+    assert not flat.warnings and flat.plan.error_estimate < 1e-3
