@@ -68,7 +68,6 @@ def simulate(scene: Scene, deltas_m=None, model: str = "auto", table=None) -> Si
     d = np.asarray(scene.depths() if deltas_m is None else deltas_m, dtype=float)
     if model == "table":
         from .forcetable import ForceTable, load_table
-
         from .scene import AREA_C, area_linearisation_error
 
         tab = table if isinstance(table, ForceTable) else load_table(table)
