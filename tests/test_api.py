@@ -209,3 +209,14 @@ def test_simulate_with_the_table_states_its_model_error():
     assert any("linearised surface area" in w for w in tab.warnings)
     flat = afmfit.simulate(50e-9, 130e3, t=0.0, deltas=d, model="table")
     assert not flat.warnings and flat.plan.error_estimate < 1e-3
+
+
+def test_a_result_prints_the_block_the_cli_prints():
+    """print(result) gave only the dataclass-like repr: the CLI's block (values with their
+    intervals in suitable units, quality, warnings) was private to the CLI."""
+    sample = ROOT / "sample_curves" / "pdms_sharp_tip.csv"
+    res = afmfit.fit(str(sample), r=50e-9, t=4.333e-3)[0]
+    cli = CliRunner().invoke(main, ["fit", str(sample), "--r", "50e-9", "--t", "4.333e-3"])
+    assert cli.exit_code == 0
+    assert str(res) == res.summary() == cli.output.rstrip("\n")
+    assert "E = 131.5 kPa [128.8, 134.2]" in str(res)

@@ -144,6 +144,8 @@ def _shown(f, rows) -> list[str]:
         v = row.get(f.name)
         if v in (None, [], {}) or (f.name == "curve" and v == 0):
             continue
+        if f.name in ("quality", "quality_reasons") and row.get("error"):
+            continue  # a failed row's verdict is its ERROR line (its quality is "failed")
         if f.name == "sneddon_interval_E_Pa":  # shown when a fit stopped after Sneddon's
             row = dict(row, error="stopped", error_stage="model")
         out.append("\n".join(_summary(row)))
@@ -157,7 +159,9 @@ def test_the_summary_shows_every_field_not_left_out_with_its_unit(rows):
         texts = _shown(f, rows)
         assert texts, f"no row has {f.name}"
         for row, text in zip([r for r in rows if r.get(f.name) not in (None, [], {})
-                              and not (f.name == "curve" and r[f.name] == 0)], texts,
+                              and not (f.name == "curve" and r[f.name] == 0)
+                              and not (f.name in ("quality", "quality_reasons")
+                                       and r.get("error"))], texts,
                              strict=True):
             v = row[f.name]
             assert f.summary.format(value=v) in text, (f.name, text)

@@ -270,6 +270,15 @@ class CurveResult:
         shown = ", ".join(f"{k}={getattr(self, k)!r}" for k in _REPR)
         return f"CurveResult({shown})"
 
+    def summary(self) -> str:
+        """The block ``afmfit fit`` prints for this curve (values with intervals in the units
+        that suit them, references, quality, warnings); ``print(res)`` prints it."""
+        from .text import summary_lines  # text imports this module
+
+        return "\n".join(summary_lines(self.row))
+
+    __str__ = summary
+
 
 _REPR = ("file", "curve", "solved_for", "r_m", "E_Pa", "t_N_per_m", "interval_r_m",
          "interval_E_Pa", "interval_t_N_per_m", "hertz_E_Pa", "sneddon_E_Pa", "error")
