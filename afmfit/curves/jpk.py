@@ -23,6 +23,7 @@ computed "z range", which afmformats' loader does not evaluate either.
 
 from __future__ import annotations
 
+import atexit
 import logging
 import os
 import re
@@ -496,6 +497,15 @@ def jpk_stream(path: str | Path, start: int = 0,
 #: the archive :func:`jpk_stream` read last, kept open: the curve ranges of one map are read
 #: one after another in a process, and opening lists the whole zip (~0.17 ms a curve)
 _KEPT: list = []
+
+
+@atexit.register
+def _close_kept() -> None:
+    """Close the kept archive at exit (the garbage collector would warn of an open file)."""
+    while _KEPT:
+        key, archive = _KEPT.pop()
+        if key[0] == os.getpid():  # a forked worker's copy is its parent's to close
+            archive.close()
 
 
 def _kept_open(path: Path) -> _JPKArchive:
