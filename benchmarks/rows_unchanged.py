@@ -28,7 +28,14 @@ bitwise); ``rows_2026-12-22_joint.json`` after a joint E–t fit whose quick fit
 Sneddon fit's RSS skips its grid (4 r-only rows of real JPK curves, t not determined: the
 contact point within 8.4e-11, E and the bounds within 1e-10, the power law and apparent E
 computed from that contact point within 2.1e-7; benchmarks/joint_accept.py for curves a
-sphere does not describe): compare a refactor against the newest snapshot.
+sphere does not describe); ``rows_2026-12-24.json`` in a fresh environment (numpy 2.4.6,
+scipy 1.17.1), where the code of ``rows_2026-12-22_joint.json`` already differed from it in
+2574 numbers, all but 28 within 1e-9 (the 28: correlation entries of near-singular fits and
+the chi-square of a qi-data curve fitted to 1e-19), after the seventh session's deliberate
+changes (CHANGELOG): the messages (σ², percentages, the adhesion advice), correlations
+clipped to [-1, 1], one r-only curve of the reference-points map whose t the likelihood ratio
+determines (4.4 σ² > 3.8 σ²; before reported at t = 0), and one qi-data bound no higher than
+the t = 0 fit's upper end: compare a refactor against the newest snapshot.
 
 Four settings per file: r only (E and t deduced), r + t, r + E, and the file's own defaults
 (r from the header where there is one). Every number is compared to ``--rtol`` relative
