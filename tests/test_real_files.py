@@ -175,3 +175,20 @@ def test_the_profile_interval_says_which_parameter_it_profiled():
             "(Jacobian) one") in row["warnings"]
     plain = batch.fit_paths([str(igor)], r=10e-6, progress=False)[0]
     assert not any(w.startswith("--interval profile") for w in plain["warnings"])
+
+
+def test_an_onset_far_from_the_force_rise_is_questioned():
+    """--onset baseline on the flipsign JPK curve (real) finds its contact 2.7 µm before a
+    rise 0.25 µm deep (a long-range force precedes the contact): E = 35 Pa against 5 kPa
+    with the contact fitted, said nowhere. A held onset more than an indentation depth
+    from the Hertz scan's contact is now questioned on the row; the spot3 curve's rov onset
+    (9 nm from it) is not."""
+    flip = DATA / "fmt-jpk-fd_flipsign_2015.05.22-15.31.49.352.jpk-force"
+    row = batch.fit_paths([str(flip)], r=10e-6, t=0.0, onset="baseline", progress=False)[0]
+    fitted = batch.fit_paths([str(flip)], r=10e-6, t=0.0, progress=False)[0]
+    (w,) = [w for w in row["warnings"] if w.startswith("onset baseline:")]
+    assert " before the one where the force rises like a contact" in w
+    assert row["E_Pa"] < 0.1 * fitted["E_Pa"]  # what the warning is about
+    spot = batch.fit_paths([str(DATA / "fmt-jpk-fd_spot3-0192.jpk-force")], r=10e-6, t=0.0,
+                           onset="rov", progress=False)[0]
+    assert not any(w.startswith("onset rov:") for w in spot["warnings"])

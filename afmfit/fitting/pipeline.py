@@ -13,6 +13,8 @@ from collections.abc import Generator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from afmfit.curves import contact_point
 from afmfit.errors import AfmfitError, InputError
 from afmfit.fitting import data as curvedata
@@ -246,8 +248,39 @@ def _onset(run: _Run) -> None:
 
     contact_kw, method = run_stage(run.errors, "onset", onset_kw, required=True)
     run.update(contact_method=method)
+    if method not in ("fit", "given"):
+        _onset_check(run, method, contact_kw["contact_point_m"])
     contact_kw["delta_min"] = run.delta_min
     run.contact_kw = contact_kw
+
+
+#: a held onset further than this many indentation depths from where the force rises like a
+#: contact (the Hertz scan's contact point) is questioned on the row
+ONSET_SCAN_FACTOR = 1.0
+
+
+def _onset_check(run: _Run, method: str, z_onset: float) -> None:
+    """Question an onset method's contact point that lies far from where the force rises
+    like a contact (the Hertz scan of the approach, as the fits start from): a long-range
+    force or a drifting baseline before the contact (the flipsign JPK curve: ``baseline``
+    2.7 µm before a rise 0.25 µm deep, E 35 Pa against 5 kPa with the contact fitted)."""
+    from .start import _hertz_scan
+
+    prepared = run.d.prepared
+    z, f = prepared.tip_position_m, prepared.force_N
+    try:
+        z0, _ = _hertz_scan(z, f, owner=prepared)
+    except Exception:  # noqa: BLE001 - a check only: no scan, no question
+        return
+    depth = float(z0 - np.min(z))
+    gap = float(z_onset - z0)
+    if depth > 0 and abs(gap) > ONSET_SCAN_FACTOR * depth:
+        where = "before" if gap > 0 else "after"
+        run.warnings.append(
+            f"onset {method}: its contact point lies {abs(gap):.3g} m {where} the one where the "
+            f"force rises like a contact ({z0:.4g} m, the Hertz scan), {abs(gap) / depth:.2g} "
+            f"times the indentation depth: a long-range force or a drifting baseline precedes "
+            f"the contact, and E fitted from this onset is biased (--onset fit fits it)")
 
 
 def _references(run: _Run):
