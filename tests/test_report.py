@@ -324,3 +324,42 @@ def test_a_report_of_nothing_but_failures_exits_non_zero(tmp_path):
                                         str(locked), "--quiet"])
     assert r.exit_code == 2 and f"cannot write {locked}:" in r.output, r.output
     assert ".tmp" not in r.output
+
+
+def test_the_report_shows_t_and_says_what_it_leaves_out(tmp_path):
+    """Real and sample curves: the summary table had no t (only the first deduced
+    parameter), a t bound read "t = -" on the curve pages and a given t looked fitted; the
+    summary's and the curve pages' warnings were cut off unsaid. Now every row's t is in the
+    table (value [interval], bound, or given), and each page shows a warning whole or counts
+    it among those left out."""
+    from matplotlib.text import Text
+
+    from afmfit import batch
+    from afmfit.reporting import formatting as fmt
+
+    root = Path(__file__).resolve().parents[1]
+    rows = (batch.fit_paths([str(root / "tests" / "data" / "fmt-jpk-fd_spot3-0192.jpk-force"),
+                             str(root / "tests" / "data" / "fmt-igor-fd_U3_3_p10004.ibw")],
+                            r=10e-6, progress=False)
+            + batch.fit_paths([str(root / "sample_curves" / "pdms_sharp_tip.csv")], r=50e-9,
+                              t=4.333e-3, progress=False))
+    texts = {}
+    import matplotlib.pyplot as plt
+
+    for name, fig in rep.report_figures(rows):
+        texts[name] = [t.get_text() for t in fig.findobj(Text)]
+        plt.close(fig)
+    kinds = [fmt.parameter_text(r, "t") for r in rows]
+    assert kinds[0].startswith("t < ") and kinds[0].endswith("(bound)")  # spot3: not determined
+    assert kinds[1].startswith("t = ") and "[" in kinds[1]               # Igor: determined
+    assert kinds[2] == "t = 4.333 mN/m (given)"                          # PDMS: given
+    summary = "\n".join(texts["summary:0"])
+    for i, r in enumerate(rows):
+        assert kinds[i] in summary
+        page = texts[f"curve:{i}"]
+        assert kinds[i] in page
+        n_warn = len(r["warnings"])
+        shown = sum(1 for t in page if t.startswith("! "))
+        more = [t for t in page if t.startswith("+ ") and "more warnings" in t]
+        left = int(more[0].split()[1]) if more else 0
+        assert shown + left == n_warn, (i, shown, left, n_warn)

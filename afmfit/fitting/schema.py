@@ -119,8 +119,9 @@ FIELDS: tuple[Field, ...] = (
     Field("calibration", "", _O, "the calibration errors' effect on the intervals"),
     Field("regime", "", _S, "whether Hertz/Sneddon is within the accuracy at this τ"),
     Field("fit_range", "", _S, "the --range text"),
-    Field("fit_delta_max_m", "m", _N, "deepest indentation fitted"),
-    Field("fit_delta_min_m", "m", _N, "shallowest indentation fitted"),
+    Field("fit_delta_max_m", "m", _N, "the fit window's depth limit (--range's upper end or "
+          "the table's depth; the curve may end shallower)"),
+    Field("fit_delta_min_m", "m", _N, "the fit window's shallow limit (--range's lower end)"),
     Field("contact", "", "string", "contact condition", summary="{value})"),
     Field("r_source", "", "string", "where r came from (option --r, file, solved)"),
     Field("preprocessing", "", "object", "what was done to the raw curve"),

@@ -250,13 +250,20 @@ def _panel_values(ax, data: CurveData, row: Mapping) -> None:
     for ln in value_lines(row, data.table):
         ax.text(0, y, ln, fontsize=7, transform=ax.transAxes, va="top")
         y -= 0.09
-    for w in (row.get("warnings") or [])[:6]:
-        for piece in wrap("! " + w, 70):
-            if y < -0.1:
-                break
+    warnings = row.get("warnings") or []
+    shown = 0
+    for w in warnings:
+        pieces = wrap("! " + w, 70)
+        if y - 0.075 * len(pieces) < -0.1:  # a whole warning or none (one was cut mid-word)
+            break
+        for piece in pieces:
             ax.text(0, y, piece, fontsize=6, transform=ax.transAxes, va="top",
                     color="tab:red")
             y -= 0.075
+        shown += 1
+    if shown < len(warnings):
+        ax.text(0, max(y, -0.12), f"+ {len(warnings) - shown} more warnings: on the row page",
+                fontsize=6, transform=ax.transAxes, va="top", color="tab:blue")
 
 
 #: (grid row, grid column, panel) of a fitted curve's page, in drawing order
@@ -285,7 +292,8 @@ def curve_page(i: int, row: Mapping, table, base_dir) -> Any:
     fig = new_page(f"curve {i}: {label(row, i)}")
     data = curve_data(row, table, base_dir)
     _heading(fig, row, data.note)
-    gs = fig.add_gridspec(4, 2, left=0.1, right=0.96, top=0.915, bottom=0.06,
+    # top below the two lines a quality verdict may take (they ran over the panel titles)
+    gs = fig.add_gridspec(4, 2, left=0.1, right=0.96, top=0.895, bottom=0.06,
                           hspace=0.45, wspace=0.3)
     for gr, gc, panel in _PANELS:
         panel(fig.add_subplot(gs[gr, gc]), data, row)

@@ -171,7 +171,9 @@ def model_force(row: Mapping, table):
     if table is not None:
         def f(d):
             return table.force(np.asarray(d, dtype=float), r, E, t, nu, contact_of(row))
-        name = "table model" if t else "table model (t=0)"
+        # at t = 0 a Sneddon row's model is Sneddon (the table equals it there, to 4e-10)
+        name = ("table model" if t else "Sneddon (t = 0)" if name.startswith("sneddon")
+                else "table model (t = 0)")
         try:
             f(np.array([1e-3 * r]))
             return f, name

@@ -29,11 +29,12 @@ REGIME_TOLERANCE = 0.01
 _PREFIX = [(1e9, "G"), (1e6, "M"), (1e3, "k"), (1.0, ""), (1e-3, "m"), (1e-6, "µ"),
            (1e-9, "n"), (1e-12, "p"), (1e-15, "f")]
 #: header of the summary's results table (the widths of :func:`summary_line`)
-SUMMARY_HEAD = (f"{'#':>3} {'curve':<22} {'deduced':<34} {'a':>9} {'b':>7} {'Hertz E':>11} "
+SUMMARY_HEAD = (f"{'#':>3} {'curve':<22} {'E (or r)':<30} {'t':<30} {'b':>7} {'Hertz E':>11} "
                 f"{'tau':>9} {'regime':<18} {'w':>2}")
 #: footnote of every summary page
-SUMMARY_FOOT = ("deduced: value [95 % interval, same unit]; a [N/m^b], b of F = a·δ^b on "
-                "(0, r/4]; Hertz E: paraboloid, t = 0; tau = t/(r E*); w: number of warnings")
+SUMMARY_FOOT = ("E, t (r where deduced): value [95 % interval, same unit], a bound, or given; "
+                "b of F = a·δ^b on (0, r/4]; Hertz E: paraboloid, t = 0; tau = t/(r E*); "
+                "w: number of warnings")
 
 
 def scale(value: float) -> tuple[float, str]:
@@ -202,7 +203,7 @@ def settings_lines(rows: Sequence[Mapping], table, table_note) -> list[str]:
         f"solved for: {_uniq(rows, 'solved_for')}    model: {_uniq(rows, 'model')}    "
         f"nu: {_uniq(rows, 'nu')}    contact: {contact_of(rows[0]) if rows else '-'}",
         f"onset: {_uniq(rows, 'contact_method')}    fit range: "
-        f"{_uniq(rows, 'fit_range')} (deepest fitted δ: "
+        f"{_uniq(rows, 'fit_range')} (window up to δ = "
         f"{_uniq(rows, 'fit_delta_max_m')} m)    segment: {_uniq(rows, 'segment', True)}",
         f"tip radius r: {_uniq(rows, 'r_m')} m    interval: {_uniq(rows, 'interval_level')} "
         f"({_methods(rows)})",
@@ -214,8 +215,10 @@ def settings_lines(rows: Sequence[Mapping], table, table_note) -> list[str]:
         lines.append(f"table: {table.path}")
         lines.append(f"  sha256 {table.content_hash}")
         lines.append(f"  tau in [{table.tau[0]:.3g}, {table.tau[-1]:.3g}], delta/r in "
-                     f"[{table.delta[0]:.3g}, {table.delta[-1]:.3g}], slices "
-                     f"{', '.join(sorted(table.slices))}")
+                     f"[{table.delta[0]:.3g}, {table.delta[-1]:.3g}]")
+        # a line of its own, wrapped: with six slices it ran off the page
+        lines += [f"  {piece}" for piece in wrap(
+            f"slices: {', '.join(sorted(table.slices))}", 110)]
         lines.append(f"  measured accuracy (relative error of F): {table.accuracy:.2g}")
         if hashes != "-" and table.content_hash and table.content_hash not in hashes:
             lines.append(f"  NOTE: the fits used table hash {hashes}, not this one")
@@ -225,14 +228,27 @@ def settings_lines(rows: Sequence[Mapping], table, table_note) -> list[str]:
     return lines
 
 
+def parameter_text(row: Mapping, name: str) -> str:
+    """E, t or r as the report shows it: deduced (:func:`param_text`: value [interval], or
+    its bound), else ``given`` with its value (t = 0 of a Sneddon fit too), or ``-``."""
+    key, unit = UNITS.get(name, (name, ""))
+    bound = row.get("bound")
+    bounded = isinstance(bound, Mapping) and bound.get("parameter") == name
+    if name in (row.get("solved_for") or []) or (bounded and not fin(row.get(key))):
+        return param_text(row, name)
+    v = row.get(key)
+    return f"{name} = {format_value(v, unit)} (given)" if fin(v) else f"{name} = -"
+
+
 def summary_line(i: int, row: Mapping, table) -> str:
     """Line `i` of the summary's results table (columns of :data:`SUMMARY_HEAD`)."""
     lab = label(row, i)
     lab = lab if len(lab) <= 22 else "..." + lab[-19:]
     if is_bad(row):
         return f"{i:>3} {lab:<22} FAILED: see below"
-    return (f"{i:>3} {lab:<22} {param_text(row):<34} "
-            f"{format_value(row.get('a')):>9} {format_value(row.get('b')):>7} "
+    first = "r" if "r" in (row.get("solved_for") or []) else "E"
+    return (f"{i:>3} {lab:<22} {parameter_text(row, first):<30} "
+            f"{parameter_text(row, 't'):<30} {format_value(row.get('b')):>7} "
             f"{format_value(row.get('hertz_E_Pa'), 'Pa'):>11} "
             f"{format_value(row.get('tau'), '', 3):>9} "
             f"{regime(row, table)[:18]:<18} {len(row.get('warnings') or []):>2}")
@@ -247,14 +263,10 @@ def headline(row: Mapping) -> str:
 
 def value_lines(row: Mapping, table) -> list[str]:
     """The values block of a curve page: E, t, r, ν, τ, a, b, Hertz/Sneddon E, onset, regime."""
-    t = row.get("t_N_per_m")
-    t_iv = (interval_text(*(row.get("interval_t_N_per_m") or [None, None]), "N/m", num(t))
-            if fin(t) else "")
     return [
-        param_text(row, "E") if "E" in (row.get("solved_for") or []) else
-        f"E = {format_value(row.get('E_Pa'), 'Pa')} (held)",
-        f"t = {format_value(t, 'N/m')}" + t_iv,
-        f"r = {format_value(row.get('r_m'), 'm')}   ν = {format_value(row.get('nu'), '', 3)}",
+        parameter_text(row, "E"),
+        parameter_text(row, "t"),
+        f"{parameter_text(row, 'r')}   ν = {format_value(row.get('nu'), '', 3)}",
         f"τ = t/(r E*) = {format_value(row.get('tau'), '', 4)}   eq. 3: "
         f"{format_value(row.get('tau_eq3'), '', 3)}",
         f"a = {format_value(row.get('a'))} N/m^b   b = {format_value(row.get('b'))}"

@@ -49,17 +49,29 @@ def _failures(fig, rows: Sequence[Mapping], chunk, y: float) -> float:
 
 
 def _warnings(fig, rows: Sequence[Mapping], chunk, y: float) -> None:
+    """The warnings of the chunk's curves, as many as the page holds; the number left out,
+    and where they are, when it does not hold them all (they were cut off unsaid)."""
     warned = [i for i in chunk if not is_bad(rows[i]) and rows[i].get("warnings")]
-    if warned and y > 0.08:
+    if not warned:
+        return
+    items = [(i, w) for i in warned for w in rows[i]["warnings"]]
+    shown = 0
+    if y > 0.08:
         fig.text(0.05, y, "Warnings (column w):", fontweight="bold", fontsize=8)
         y -= 0.016
-        for i in warned:
-            for w in rows[i]["warnings"]:
-                for piece in wrap(f"{i}: {w}", 130):
-                    if y < 0.04:
-                        break
-                    fig.text(0.05, y, piece, fontsize=6.5)
-                    y -= 0.013
+        for i, w in items:
+            pieces = wrap(f"{i}: {w}", 130)
+            if y - 0.013 * len(pieces) < 0.05:
+                break
+            for piece in pieces:
+                fig.text(0.05, y, piece, fontsize=6.5)
+                y -= 0.013
+            shown += 1
+    if shown < len(items):
+        left = {i for i, _ in items[shown:]}
+        fig.text(0.05, max(y, 0.037), f"... {len(items) - shown} more warnings (curves "
+                 f"{', '.join(str(i) for i in sorted(left))}): on their curve and row pages",
+                 fontsize=6.5, color="tab:blue")
 
 
 def summary_pages(rows: Sequence[Mapping], table, table_note, max_curves) -> Iterator:

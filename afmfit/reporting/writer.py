@@ -90,7 +90,7 @@ def _output(pdf_path) -> Path:
 
 def write_report(rows: Iterable[Mapping], pdf_path, *, table=None,
                  max_curves: int | None = None, progress: bool | None = None,
-                 base_dir=None, png_dir=None, png_dpi: int = 60) -> dict:
+                 base_dir=None, png_dir=None, png_dpi: int = 110) -> dict:
     """Write the PDF report of `rows` atomically (temporary file, then ``os.replace``).
 
     Parameters
