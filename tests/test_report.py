@@ -363,3 +363,28 @@ def test_the_report_shows_t_and_says_what_it_leaves_out(tmp_path):
         more = [t for t in page if t.startswith("+ ") and "more warnings" in t]
         left = int(more[0].split()[1]) if more else 0
         assert shown + left == n_warn, (i, shown, left, n_warn)
+
+
+def test_the_map_page_names_its_file_grid_indices_and_curves():
+    """The 2x2 map (real; its curves at grid indices 0 and 9): the page's axes ran from
+    -0.5 to 1.5 in quarters (image pixels), its title named no file, and its cells no
+    curve. Now the ticks are the file's grid indices, the title its name, and each cell
+    the curve's number, starred when the fit is poor."""
+    import matplotlib.pyplot as plt
+    from matplotlib.text import Text
+
+    from afmfit import batch
+
+    fmap = Path(__file__).parent / "data" / "fmt-jpk-fd_map2x2_extracted.jpk-force-map"
+    rows = batch.fit_paths([str(fmap)], r=10e-6, t=0.0, progress=False)
+    figs = dict(rep.report_figures(rows))
+    fig = figs["map"]
+    texts = [t.get_text() for t in fig.findobj(Text)]
+    assert "force map: fmt-jpk-fd_map2x2_extracted.jpk-force-map" in texts
+    ax = fig.axes[0]
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["0", "9"]
+    assert [t.get_text() for t in ax.get_yticklabels()] == ["0", "9"]
+    for i, r in enumerate(rows):
+        assert f"{i}{'*' if r['quality'] == 'poor' else ''}" in texts
+    for f in figs.values():
+        plt.close(f)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 
 import numpy as np
 
@@ -136,8 +137,12 @@ def batch_page(rows: Sequence[Mapping]):
 def map_page(rows: Sequence[Mapping], positions: Sequence):
     """The force-map page: the deduced parameter and b as images over the grid; `positions`
     the rows' (x, y) grid indices (None off the map)."""
-    fig = new_page("force map")
+    from matplotlib.patheffects import withStroke
+
     pos = [(p, r) for p, r in zip(positions, rows, strict=True) if p is not None]
+    sources = sorted({Path(str(r.get("file") or "")).name for _, r in pos})
+    fig = new_page("force map: " + (sources[0] if len(sources) == 1 else
+                                    f"{len(sources)} files"))
     xs = sorted({p[0] for p, _ in pos})
     ys = sorted({p[1] for p, _ in pos})
     good = [r for _, r in pos if not is_bad(r)]
@@ -153,7 +158,24 @@ def map_page(rows: Sequence[Mapping], positions: Sequence):
         im = ax.imshow(img / sc, origin="lower", cmap="magma", aspect="auto")
         cb = fig.colorbar(im, ax=ax)
         cb.set_label(f"{name} ({pre}{u})" if u else name)
-        ax.set_title(f"{name} over the map (white: failed or missing)", fontsize=9)
-        ax.set_xlabel("x index")
-        ax.set_ylabel("y index")
+        ax.set_title(f"{name} over the map (white: failed or missing; the curve's number "
+                     "in each cell, * a poor fit)", fontsize=8)
+        # one tick per cell, labelled with the file's own grid index (the image's pixel
+        # coordinates, -0.5 to 1.5 in quarters, are not)
+        ax.set_xticks(range(len(xs)), [f"{x:g}" for x in xs])
+        ax.set_yticks(range(len(ys)), [f"{y:g}" for y in ys])
+        ax.set_xlabel("grid index x")
+        ax.set_ylabel("grid index y")
+        if len(pos) <= _MAP_LABELS_MAX:
+            for i, (p, r) in enumerate(zip(positions, rows, strict=True)):
+                if p is None:
+                    continue
+                mark = "*" if r.get("quality") == "poor" else ""
+                ax.text(xs.index(p[0]), ys.index(p[1]), f"{i}{mark}", ha="center",
+                        va="center", fontsize=7, color="k",
+                        path_effects=[withStroke(linewidth=2, foreground="w")])
     return fig
+
+
+#: above this many curves the map's cells are not numbered (they would be too small)
+_MAP_LABELS_MAX = 100

@@ -334,6 +334,8 @@ def value_text(v, unit: str = "") -> str:
         return "-"
     if isinstance(v, bool):
         return "yes" if v else "no"
+    if isinstance(v, int) and not unit:
+        return str(v)  # a count (n_points 12030, not 1.203e+04)
     if isinstance(v, int | float):
         return format_value(v, unit)
     if isinstance(v, str):
