@@ -388,3 +388,50 @@ def test_the_map_page_names_its_file_grid_indices_and_curves():
         assert f"{i}{'*' if r['quality'] == 'poor' else ''}" in texts
     for f in figs.values():
         plt.close(f)
+
+
+def test_the_batch_page_shows_t_and_what_kind_of_E_it_mixes():
+    """The batch page had E and b only, no t, and mixed joint E-t fits with E at t = 0
+    (t not determined) unsaid. Real curves, r only: a t histogram over the curves that
+    determine t, and a line counting the bounds, the E at t = 0 and the poor fits, from
+    the rows."""
+    import matplotlib.pyplot as plt
+    from matplotlib.text import Text
+
+    from afmfit import batch
+
+    data = Path(__file__).parent / "data"
+    rows = batch.fit_paths([str(data / "fmt-jpk-fd_map2x2_extracted.jpk-force-map"),
+                            str(data / "fmt-igor-fd_U3_3_p10004.ibw")], r=10e-6,
+                           progress=False)
+    figs = dict(rep.report_figures(rows))
+    texts = [t.get_text() for t in figs["batch"].findobj(Text)]
+    n_t = sum(r["t_N_per_m"] is not None for r in rows)
+    n_bound = sum((r["bound"] or {}).get("parameter") == "t" for r in rows)
+    n_poor = sum(r["quality"] == "poor" for r in rows)
+    assert n_t >= 1 and n_bound >= 1
+    assert any(t.startswith(f"t: n = {n_t}, median ") for t in texts)
+    assert (f"{len(rows)} fitted curves ({n_poor} poor), 0 failed; t given only a bound on "
+            f"{n_bound}, and their E is at t = 0 (Sneddon) on {n_bound}") in texts
+    for f in figs.values():
+        plt.close(f)
+
+
+def test_the_model_page_counts_the_curves_it_leaves_out():
+    """spot3 (t not determined: no τ) and the Igor curve (τ fitted): the model page drew
+    one red point and said nothing of the other; it now counts both."""
+    import matplotlib.pyplot as plt
+    from matplotlib.text import Text
+
+    from afmfit import batch
+
+    data = Path(__file__).parent / "data"
+    rows = batch.fit_paths([str(data / "fmt-jpk-fd_spot3-0192.jpk-force"),
+                            str(data / "fmt-igor-fd_U3_3_p10004.ibw")], r=10e-6,
+                           progress=False)
+    assert rows[0]["tau"] is None and rows[1]["tau"] > 0
+    figs = dict(rep.report_figures(rows))
+    texts = [t.get_text() for t in figs["model"].findobj(Text)]
+    assert any(t.startswith("this batch: 1 of 2 curves drawn;\n1 without a τ") for t in texts)
+    for f in figs.values():
+        plt.close(f)

@@ -32,18 +32,30 @@ def _b_of_tau_panel(ax, good: Sequence[Mapping], table, table_note, nu, contact)
     ax.plot(tt, reference.seed_eq3_b(tt), "-", color="k", lw=1,
             label="seed eq. 3: b = 1.09 + 0.41/(1 + (τ/0.2)^(1/1.15))")
     first_fit = first_eq3 = True
+    shown = 0
     for r in good:
         b, tau, se_b = num(r.get("b")), num(r.get("tau")), num(r.get("se_b"))
         if not math.isfinite(b):
             continue
         if math.isfinite(tau) and tau > 0:
+            given = "t" not in (r.get("solved_for") or [])
             ax.errorbar(tau, b, yerr=se_b if math.isfinite(se_b) else None, fmt="s", ms=5,
-                        color="tab:red", label="this batch: fitted τ" if first_fit else None)
+                        color="tab:red", label="this batch: τ of the fit" if first_fit else None,
+                        mfc="none" if given else "tab:red")
             first_fit = False
+            shown += 1
         elif fin(r.get("tau_eq3")) and float(r["tau_eq3"]) > 0:
             ax.plot(float(r["tau_eq3"]), b, "D", ms=5, mfc="none", color="tab:orange",
                     label="this batch: τ from eq. 3 (t not fitted)" if first_eq3 else None)
             first_eq3 = False
+            shown += 1
+    # the curves left out, and why (a page that drew none of them said nothing)
+    no_tau = len(good) - shown
+    ax.text(0.98, 0.35, f"this batch: {shown} of {len(good)} curves drawn"
+            + (f";\n{no_tau} without a τ (t not determined, or b outside eq. 3's range)"
+               if no_tau else "")
+            + ";\ntheir b is fitted on their own depth, not always (0, r/4]",
+            transform=ax.transAxes, ha="right", va="top", fontsize=6.5, color="0.3")
     ax.set_xscale("log")
     ax.set_xlabel("τ = t / (r E*)")
     ax.set_ylabel("b (F = a δ^b on (0, r/4])")
@@ -98,39 +110,54 @@ def model_page(rows: Sequence[Mapping], table, table_note):
     return fig
 
 
+def _histogram(ax, vals: np.ndarray, name: str, unit: str, color: str) -> None:
+    """A histogram of `vals` [SI `unit`] titled with n, median and IQR."""
+    if not vals.size:
+        empty(ax, f"no {name} values")
+        return
+    sc, pre = scale(float(np.median(vals))) if unit else (1.0, "")
+    ax.hist(vals / sc, bins=min(30, max(5, vals.size // 2)), color=color, edgecolor="w")
+    ax.set_xlabel(f"{name} ({pre}{unit})" if unit else name)
+    q = np.percentile(vals, [25, 50, 75])
+    ax.set_title(f"{name}: n = {vals.size}, median {format_value(q[1], unit)}, "
+                 f"IQR [{format_value(q[0], unit)}, {format_value(q[2], unit)}]", fontsize=9)
+    ax.set_ylabel("curves")
+
+
 def batch_page(rows: Sequence[Mapping]):
-    """The batch page: histograms of the deduced parameter and of b."""
-    fig = new_page("batch: distribution of the deduced parameter")
+    """The batch page: histograms of the deduced parameter, of t where any curve
+    determined it, and of b; a line says how many curves gave E at t = 0 (t not
+    determined: Sneddon's E, not a joint fit's), how many gave t only a bound, how many
+    are poor."""
+    fig = new_page("batch: distributions of the deduced parameters and of b")
     good = [r for r in rows if not is_bad(r)]
     par = main_param(good[0]) if good else "E"
     key, unit = UNITS.get(par, (par, ""))
-    vals = np.array([num(r.get(key)) for r in good])
-    vals = vals[np.isfinite(vals)]
-    ax = fig.add_axes([0.12, 0.55, 0.8, 0.36])
-    if vals.size:
-        sc, pre = scale(float(np.median(vals)))
-        ax.hist(vals / sc, bins=min(30, max(5, vals.size // 2)), color="tab:blue",
-                edgecolor="w")
-        ax.set_xlabel(f"{par} ({pre}{unit})")
-        q = np.percentile(vals, [25, 50, 75])
-        ax.set_title(f"{par}: n = {vals.size}, median {format_value(q[1], unit)}, "
-                     f"IQR [{format_value(q[0], unit)}, {format_value(q[2], unit)}]",
-                     fontsize=9)
-    else:
-        empty(ax, "no values")
-    ax.set_ylabel("curves")
-    ax2 = fig.add_axes([0.12, 0.08, 0.8, 0.36])
-    bs = np.array([num(r.get("b")) for r in good])
-    bs = bs[np.isfinite(bs)]
-    if bs.size:
-        ax2.hist(bs, bins=min(30, max(5, bs.size // 2)), color="tab:green", edgecolor="w")
-        ax2.axvline(1.5, color="k", ls=":", lw=0.8)
-        ax2.set_xlabel("b (1.5: Hertz)")
-    else:
-        empty(ax2, "no b values")
-    ax2.set_ylabel("curves")
+
+    def values(k):
+        v = np.array([num(r.get(k)) for r in good])
+        return v[np.isfinite(v)]
+
+    ts = values("t_N_per_m") if any("t" in (r.get("solved_for") or []) for r in good) \
+        else np.array([])
+    panels = [(values(key), par, unit, "tab:blue")]
+    if ts.size:
+        panels.append((ts, "t", "N/m", "tab:purple"))
+    panels.append((values("b"), "b", "", "tab:green"))
+    h = 0.8 / len(panels)
+    for k, (vals, name, u, color) in enumerate(panels):
+        ax = fig.add_axes([0.12, 0.9 - (k + 1) * h + 0.06, 0.8, h - 0.1])
+        _histogram(ax, vals, name, u, color)
+        if name == "b":
+            ax.axvline(1.5, color="k", ls=":", lw=0.8)
+            ax.set_xlabel("b (1.5: Hertz)")
     n_bad = sum(is_bad(r) for r in rows)
-    fig.text(0.12, 0.94, f"{len(good)} fitted curves, {n_bad} failed", fontsize=8)
+    n_poor = sum(r.get("quality") == "poor" for r in good)
+    at_t0 = sum(str(r.get("model") or "").startswith("sneddon (t = 0)") for r in good)
+    bounds = sum((r.get("bound") or {}).get("parameter") == "t" for r in good)
+    fig.text(0.12, 0.94, f"{len(good)} fitted curves ({n_poor} poor), {n_bad} failed; "
+             f"t given only a bound on {bounds}, and their E is at t = 0 (Sneddon) on "
+             f"{at_t0}", fontsize=8)
     return fig
 
 
