@@ -476,3 +476,39 @@ def test_the_joint_fit_skips_its_grid_when_it_reaches_the_sneddon_optimum(monkey
         assert a["bound"]["value"] == pytest.approx(b["bound"]["value"], rel=1e-9)
         assert b["E_Pa"] == pytest.approx(a["E_Pa"], rel=1e-9)
         assert b["contact_point_m"] == pytest.approx(a["contact_point_m"], rel=1e-9)
+
+
+def test_with_a_shallow_range_end_no_profile_point_falls_below_the_main_fit(monkeypatch):
+    """--range 2nm:0.25r on spot3 (real): the window leaves out 0 < δ < 2 nm below each
+    fit's own contact point, so a profile fit of t's bound that moved its contact moved the
+    hole onto the points it fitted worst, and came out 2 % below the main fit's minimum,
+    which it cannot be (it is the same fit with t held): the bound was 12 times that of
+    --range 0:0.25r, with E and the points the same. The profile's points are now the main
+    fit's: every profile point is at or above the minimum, and the two bounds agree."""
+    from afmfit.fitting import intervals
+
+    real_bound, real_rss = intervals.t_upper_bound, intervals.profile_rss
+    seen = []
+
+    def bound(*a, **k):
+        seen.append(("min", k["rss_min"]))
+        return real_bound(*a, **k)
+
+    def rss(*a, **k):
+        v = real_rss(*a, **k)
+        seen.append(("point", v))
+        return v
+
+    monkeypatch.setattr(intervals, "t_upper_bound", bound)
+    monkeypatch.setattr(intervals, "profile_rss", rss)
+    spot = str(DATA / "fmt-jpk-fd_spot3-0192.jpk-force")
+    rows = {}
+    for rg in ("0:0.25r", "2nm:0.25r"):
+        seen.clear()
+        rows[rg] = batch.fit_paths([spot], r=10e-6, fit_range=rg, progress=False)[0]
+        (rss_min,) = [v for kind, v in seen if kind == "min"]
+        points = [v for kind, v in seen if kind == "point"]
+        assert len(points) >= 3 and min(points) >= rss_min * (1 - 1e-9), rg
+    a, b = (rows[rg]["bound"]["value"] for rg in ("0:0.25r", "2nm:0.25r"))
+    assert rows["0:0.25r"]["n_points"] == rows["2nm:0.25r"]["n_points"]
+    assert b == pytest.approx(a, rel=1e-9)

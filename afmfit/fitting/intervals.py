@@ -197,6 +197,8 @@ def profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
     """
     from .modelfit import fit_model  # modelfit imports this module
 
+    if window.get("delta_min"):
+        prepared, window = _fixed_points(prepared, z0, window)
     if not free_E and onset_held:
         rss, n = rss_held(prepared, model, fixed, z0, window)
         return rss if n_ref is None or n == 0 else rss / n * n_ref
@@ -215,6 +217,20 @@ def profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
     if got.accepted and rss > accept_rss:  # kept on its first window, above on its last
         rss = rss_of(fit(None))
     return rss
+
+
+def _fixed_points(prepared, z0, window):
+    """(the segment cut to the main fit's points, the window without its shallow end): with
+    ``--range``'s lower end, the window leaves out 0 < δ < delta_min below each fit's own
+    contact point, so a profile fit that moves its contact moved that hole onto other points
+    (the ones it fits worst: spot3 with 2 nm gave a profile point 2 % below the main fit's
+    minimum, and a bound 12 times that of 0 nm). The profile's points are the main fit's."""
+    import dataclasses
+
+    z = prepared.tip_position_m
+    keep = fit_window(z, z0, window.get("delta_max"), window.get("delta_min"))
+    cut = dataclasses.replace(prepared, tip_position_m=z[keep], force_N=prepared.force_N[keep])
+    return cut, {"delta_max": window.get("delta_max"), "delta_min": None}
 
 
 #: every how many grid points the coarse pass of :func:`t_upper_bound` looks

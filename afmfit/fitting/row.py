@@ -403,9 +403,11 @@ def _tension(c: _Curve) -> dict | None:
     # points do not compare (at tau = 100 the Sneddon fit's 14 points fewer hid a t that
     # the data determine, and the bound walk started above its threshold)
     n_ref = res.n_points
-    if free_E and not onset_held and res.sneddon_rms_N is not None:
+    if free_E and not onset_held and res.sneddon_rms_N is not None and not c.dmin:
         # the t = 0 profile point (E and the contact re-fitted) is the Sneddon fit already
-        # made: the table at t = 0 is Sneddon (to 4e-10)
+        # made: the table at t = 0 is Sneddon (to 4e-10); not with --range's lower end, where
+        # the profile's points are the main fit's (intervals._fixed_points) and Sneddon's
+        # are its own
         rss0 = res.sneddon_rms_N ** 2 * n_ref
     else:
         rss0 = intervals.profile_rss(c.prepared, c.model, fixed0 if free_E else dict(fixed0, E=E),
