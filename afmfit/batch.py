@@ -6,8 +6,7 @@ each row the one :func:`~afmfit.fitting.row.fit_one` gives alone; settings:
 :class:`~afmfit.fitting.settings.FitSettings`), returning one plain dict per curve (SI
 units; keys: :mod:`afmfit.fitting.schema`). A file that cannot be read, or a curve that
 cannot be fitted, gives an *error row* and the batch goes on.
-What is solved for, the identifiability of t, the calibration uncertainties, the fit range and
-the stages of a row are described in docs/method/pipeline.md.
+What is solved for, t's identifiability, calibration, fit range: docs/method/pipeline.md.
 
 Parallel: ``jobs > 1`` fits in a process pool with one BLAS thread per process
 (:mod:`afmfit.parallel`). With many files (at least 4 per job) each worker loads and fits
@@ -573,9 +572,15 @@ def _run(slots, tasks, settings, jrn, by_file, parallel, jobs, client, progress)
         groups = [tasks[g:g + size] for g in range(0, len(tasks), size)]
         results, blas = _pool_results(groups, settings, by_file, jobs), nullcontext()
     else:  # in this process, with the workers' one BLAS thread (the same bits)
-        # a map's ranges one at a time: 16 of them were 1024 curves before the first row
-        size = 1 if any(isinstance(x, _Range) for _, x, _ in tasks) else BATCH_CURVES
-        groups = [tasks[g:g + size] for g in range(0, len(tasks), size)]
+        # a map's ranges alone (16 were 1024 curves before the first row), the rest stacked
+        groups: list = []
+        for task in tasks:
+            ranged = isinstance(task[1], _Range) or (groups and isinstance(groups[-1][-1][1],
+                                                                            _Range))
+            if ranged or not groups or len(groups[-1]) == BATCH_CURVES:
+                groups.append([task])
+            else:
+                groups[-1].append(task)
         results = ((grp, _work_group(([x for _, x, _ in grp], settings, by_file)))
                    for grp in groups)
         blas = one_blas_thread()

@@ -19,6 +19,7 @@ def test_the_eq3_check_says_above_for_a_b_above_sneddon():
 def test_a_percentage_beside_its_threshold_shows_the_digits_that_tell_them_apart():
     """A pull-off of 10.4 % of the maximum force printed as "10 % (> 10 %)"."""
     assert diagnostics.percent(0.104) == "10.4"
+    assert diagnostics.percent(0.1002) == "10.02"
     assert diagnostics.percent(0.25) == "25"
 
 
@@ -36,6 +37,7 @@ def test_the_adhesion_advice_is_not_given_when_taken():
         row = batch.fit_paths([str(spot)], r=10e-6, t=0.0, adhesion=adhesion,
                               progress=False)[0]
         (w,) = [w for w in row["warnings"] if w.startswith("adhesion: pull-off")]
-        assert w.endswith(said) and " is 10.4 % of the maximum" in w
-        assert "adhesion: pull-off is 10.4 % of the maximum force (> 10 %)" in \
+        pct = diagnostics.percent(row["adhesion"]["pull_off_fraction"])
+        assert pct.startswith("10.4") and w.endswith(said) and f" is {pct} % of the max" in w
+        assert f"adhesion: pull-off is {pct} % of the maximum force (> 10 %)" in \
             row["quality_reasons"]

@@ -325,3 +325,19 @@ def test_a_bonded_contact_keeps_its_t_0_force_below_tau_min():
     assert rows[0].model == "table" and rows[0].E_Pa == pytest.approx(rows[1].E_Pa, rel=1e-4)
     sneddon = afmfit.fit(str(pdms), r=50e-9, nu=nu, t=0.0)[0]
     assert sneddon.model == "sneddon" and rows[0].E_Pa < 0.99 * sneddon.E_Pa
+
+
+def test_a_bonded_contact_with_t_not_determined_reports_its_own_t_0_E():
+    """spot3 (real), r only, ν = 0.3 bonded: t is not determined, and E was reported at
+    t = 0 as the frictionless Sneddon fit's (17.98 kPa, the row saying bonded). It is now
+    the table's bonded fit at t = 0, the E that --t 0 gives, with its onset sensitivity."""
+    import afmfit
+
+    spot = Path(__file__).parent / "data" / "fmt-jpk-fd_spot3-0192.jpk-force"
+    row = afmfit.fit(str(spot), r=10e-6, nu=0.3, contact="bonded")[0]
+    held = afmfit.fit(str(spot), r=10e-6, nu=0.3, contact="bonded", t=0.0)[0]
+    assert row.t_N_per_m is None and row.bound["parameter"] == "t"
+    assert row.model == "table (t = 0)" and held.model == "table"
+    assert row.E_Pa == pytest.approx(held.E_Pa, rel=1e-6)
+    assert row.E_Pa < 0.99 * row.sneddon_E_Pa  # the frictionless one it was
+    assert row.onset_sensitivity and "sensitivity" not in (row.errors or {})

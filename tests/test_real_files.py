@@ -175,6 +175,12 @@ def test_the_profile_interval_says_which_parameter_it_profiled():
             "(Jacobian) one") in row["warnings"]
     plain = batch.fit_paths([str(igor)], r=10e-6, progress=False)[0]
     assert not any(w.startswith("--interval profile") for w in plain["warnings"])
+    # t not determined (spot3): E is the t = 0 fit's, whose interval is linearised
+    spot = batch.fit_paths([str(DATA / "fmt-jpk-fd_spot3-0192.jpk-force")], r=10e-6,
+                           interval="profile", progress=False)[0]
+    assert spot["interval_method"] == {"E": "jacobian"} and spot["t_N_per_m"] is None
+    assert ("--interval profile: the interval of E is the linearised (Jacobian) one of the "
+            "t = 0 fit reported") in spot["warnings"]
 
 
 def test_an_onset_far_from_the_force_rise_is_questioned():

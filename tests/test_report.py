@@ -412,7 +412,7 @@ def test_the_batch_page_shows_t_and_what_kind_of_E_it_mixes():
     assert n_t >= 1 and n_bound >= 1
     assert any(t.startswith(f"t: n = {n_t}, median ") for t in texts)
     assert (f"{len(rows)} fitted curves ({n_poor} poor), 0 failed; t given only a bound on "
-            f"{n_bound}, and their E is at t = 0 (Sneddon) on {n_bound}") in texts
+            f"{n_bound}, and their E is at t = 0 on {n_bound}") in texts
     for f in figs.values():
         plt.close(f)
 

@@ -138,8 +138,10 @@ def _afmformats_call(path: Path, meta_override: dict | None = None):
     finally:
         for lg, level in zip(loggers, levels, strict=True):
             lg.setLevel(level)
+    # afmformats' own (a numpy RuntimeWarning on the way is not a reader's word)
     said = list(dict.fromkeys(f"afmformats: {w.message}" for w in caught
-                              if not issubclass(w.category, DeprecationWarning)))
+                              if not issubclass(w.category, DeprecationWarning)
+                              and "afmformats" in str(w.filename)))
     return datasets, said
 
 

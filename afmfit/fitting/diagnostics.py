@@ -241,7 +241,7 @@ def apparent_E(
 def percent(fraction: float) -> str:
     """A fraction in %, to as many digits as tell it from a threshold it is compared with
     (10.4 % shows as 10.4, not as 10, beside "> 10 %")."""
-    return f"{100.0 * fraction:.3g}"
+    return f"{100.0 * fraction:.4g}"
 
 
 def adhesion_check(

@@ -304,20 +304,22 @@ def t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held,
     return crossing(stop) if above else none()
 
 
-#: grid points per decade of :func:`t_profile_interval`
+#: grid points per decade of :func:`t_profile_interval`, and the width in ln t to which it
+#: bisects each crossing (0.1 % in t)
 PROFILE_STEPS = 8
+PROFILE_LN_TOL = 1e-3
 
 
 def t_profile_interval(prepared, model, base_fixed, *, t_hat, E0, onset_held, z0, window,
-                       rss_min, thresh, t_max, e_bounds=None, n_ref=None,
+                       rss_min, thresh, t_max, e_bounds=None, n_ref=None, free_E=True,
                        steps=PROFILE_STEPS):
     """The 95 % profile-likelihood interval of a determined t (E re-fitted at each t): the
     interval where its Jacobian one is meaningless, in the membrane limit, where E runs to
     its lower bound and the linearisation spans the whole box.
 
     From `t_hat` outward on a grid of `steps` t per decade, each side up to its first
-    point above the threshold (RSS_profile(t) − RSS_min > `thresh`), the crossing
-    interpolated linearly in ln t from the point before; the lower side ends at a
+    point above the threshold (RSS_profile(t) − RSS_min > `thresh`), the crossing then
+    bisected in ln t to :data:`PROFILE_LN_TOL`; the lower side ends at a
     `t_hat`·1e-7 floor, the upper one at `t_max` (the table's τ_max or the fit's bound).
     Keyword arguments as in :func:`profile_rss` (`n_ref`: RSS per point, see there);
     `base_fixed` without t.
@@ -331,23 +333,37 @@ def t_profile_interval(prepared, model, base_fixed, *, t_hat, E0, onset_held, z0
     ratio = 10.0 ** (1.0 / steps)
 
     def g(t: float) -> float:
-        return profile_rss(prepared, model, dict(base_fixed, t=t), True, onset_held, z0,
-                           window, E0, e_bounds, rss_min + thresh, n_ref) - rss_min - thresh
+        return profile_rss(prepared, model, dict(base_fixed, t=t), free_E, onset_held, z0,
+                           window, E0, e_bounds if free_E else None, rss_min + thresh,
+                           n_ref) - rss_min - thresh
 
     def side(direction: int, limit: float) -> float | None:
-        t_in, g_in = t_hat, -thresh  # at t_hat the profile is at its minimum, below
+        t_in = t_hat  # the profile's minimum: below the threshold
         while True:
             t = t_in * ratio ** direction
             if (direction > 0 and t > limit) or (direction < 0 and t < limit):
                 return None
             try:
-                g_out = g(t)
+                above = g(t) > 0
             except AfmfitError:
                 return None
-            if g_out > 0:
-                w = -g_in / (g_out - g_in)
-                return float(math.exp(math.log(t_in) + w * (math.log(t) - math.log(t_in))))
-            t_in, g_in = t, g_out
+            if above:
+                return refine(t_in, t)
+            t_in = t
+
+    def refine(below: float, above: float) -> float:
+        # bisection in ln t to PROFILE_LN_TOL: the chord of one grid step lands inside the
+        # crossing of a profile curved like a parabola (6 times too narrow above a minimum
+        # at the box's edge), and a window edge can make it jump
+        lo, hi = math.log(below), math.log(above)
+        while abs(hi - lo) > PROFILE_LN_TOL:
+            mid = 0.5 * (lo + hi)
+            try:
+                inside = g(math.exp(mid)) <= 0
+            except AfmfitError:
+                break
+            lo, hi = (mid, hi) if inside else (lo, mid)
+        return float(math.exp(0.5 * (lo + hi)))
 
     return side(-1, t_hat * 1e-7), side(1, t_max)
 

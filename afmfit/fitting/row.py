@@ -9,7 +9,6 @@ calibration, quality, the row; docs/method/pipeline.md describes them. SI units.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Generator
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -24,12 +23,11 @@ from afmfit.fitting.result import FitResult, _jsonable
 from afmfit.fitting.schema import ADHESION_KEYS, PARAM_KEY, STABLE_KEYS
 from afmfit.fitting.settings import FitSettings, Resolved
 from afmfit.fitting.stages import run_stage, run_stage_steps
+from afmfit.fitting.tension import UNDETERMINED_FACTOR, e_bound, tension_test
 from afmfit.forcetable import TIP
 
 __all__ = ["UNDETERMINED_FACTOR", "error_row", "fit_one"]
 
-#: an interval wider than this factor (high/low) means "not determined"
-UNDETERMINED_FACTOR = 10.0
 #: δ/r beyond which a fit without a depth cap (Sneddon, Hertz at t = 0) is said to go deeper
 #: than the force table, which the fits with tension are capped at
 SPHERE_DEPTH = 0.5
@@ -133,12 +131,12 @@ def _fit_one(curve, settings: FitSettings, how: Resolved, row: dict
     _depth_warning(c)
     _held(c)
     if "t" in how.solve:
-        c.bound = run_stage(c.errors, "tension", lambda: _tension(c))
+        c.bound = run_stage(c.errors, "tension", lambda: tension_test(c))
         if "tension" in c.errors:
             c.warnings.append(f"identifiability of t not tested: {c.errors['tension']}")
     if _sensitivity_after_tension(c):
         yield from _sensitivity(c)
-    _E_bound(c)
+    e_bound(c)
     _interval_note(c)
     cal = run_stage(c.errors, "calibration", lambda: _calibration(c))
     if "calibration" in c.errors:
@@ -307,7 +305,9 @@ def _sensitivity(c: _Curve):
         else:
             model = c.model
             params = {p: getattr(res, PARAM_KEY[p]) for p in res.solved_for}
-            fixed, z0 = c.fixed, res.contact_point_m
+            # a bonded contact's E at t = 0 (tension.own_t0_force): the table, t held at 0
+            fixed = dict(c.fixed, t=0.0) if res.model == "table (t = 0)" else c.fixed
+            z0 = res.contact_point_m
             bounds = {k: tuple(v) for k, v in (res.fit_bounds or {}).items()}
         # the noise width as a distance, on the fitted range (as noise_shift_m of the fit)
         keep = fit_window(dd.z, z0, c.dmax, c.dmin)
@@ -374,109 +374,6 @@ def _held(c: _Curve) -> None:
     c.fixed = fixed
 
 
-def _quantile(c: _Curve) -> float:
-    """Two-sided 95 % Student quantile at the main fit's degrees of freedom."""
-    onset_held = c.settings.onset != "fit"
-    dof = (c.res.n_points or 0) - len(c.how.solve) - (0 if onset_held else 1)
-    return intervals._tq(max(dof, 1), 0.95)
-
-
-def _tension(c: _Curve) -> dict | None:
-    """Whether the data determine t (likelihood ratio against t = 0, interval width); when
-    not, t's upper bound (returned) and, with E free, E reported at t = 0 (Sneddon)."""
-
-    res, how, fixed, window = c.res, c.how, c.fixed, c.window
-    solve, E = how.solve, how.E
-    onset_held = c.settings.onset != "fit"
-    q = _quantile(c)
-    s2 = res.rms_N ** 2 * res.n_points / max(res.n_points - len(solve) - 1, 1)
-    thresh = q * q * s2
-    rss_min = res.rms_N ** 2 * res.n_points
-    fixed0 = dict(fixed, t=0.0)
-    free_E = "E" in solve
-    E0 = res.sneddon_E_Pa if free_E else E
-    if E0 is None:
-        raise InputError("no t = 0 reference (the Sneddon fit failed)")
-    e_bounds = {"E": tuple(res.fit_bounds["E"])} if "E" in (res.fit_bounds or {}) else None
-    # every profile point per point, times the main fit's points: a fit whose contact moved
-    # has its own window (the table's depth cap, --range), and sums over more or fewer
-    # points do not compare (at tau = 100 the Sneddon fit's 14 points fewer hid a t that
-    # the data determine, and the bound walk started above its threshold)
-    n_ref = res.n_points
-    if free_E and not onset_held and res.sneddon_rms_N is not None and not c.dmin:
-        # the t = 0 profile point (E and the contact re-fitted) is the Sneddon fit already
-        # made: the table at t = 0 is Sneddon (to 4e-10); not with --range's lower end, where
-        # the profile's points are the main fit's (intervals._fixed_points) and Sneddon's
-        # are its own
-        rss0 = res.sneddon_rms_N ** 2 * n_ref
-    else:
-        rss0 = intervals.profile_rss(c.prepared, c.model, fixed0 if free_E else dict(fixed0, E=E),
-                            free_E, onset_held, res.contact_point_m, window, E0, e_bounds,
-                            n_ref=n_ref)
-    rss_min = min(rss_min, rss0)
-    lr = rss0 - rss_min
-    c.row["tension_lr"] = {"delta_rss_over_s2": lr / s2, "threshold": q * q}
-    iv = res.interval_t_N_per_m
-    wide = bool(iv and iv[0] > 0 and iv[1] / iv[0] > UNDETERMINED_FACTOR ** 2)
-    if not (lr < thresh or wide):
-        return None
-    if lr >= thresh:  # t = 0 is rejected: t is determined, only its linearised interval is not
-        _t_profile(c, rss_min, thresh, lr / s2, q * q, onset_held, e_bounds, n_ref)
-        return None
-    failed: list[str] = []
-    ub = intervals.t_upper_bound(c.prepared, c.model, {k: v for k, v in fixed.items() if k != "t"},
-                        free_E=free_E, E0=E0, r=res.r_m, nu=how.nu, onset_held=onset_held,
-                        z0=res.contact_point_m, window=window, rss_min=rss_min,
-                        thresh=thresh, e_bounds=e_bounds, failed=failed, n_ref=n_ref)
-    why = (f"t is not determined: tension changes the force by less than the noise "
-           f"(RSS(t = 0) − RSS_min = {lr / s2:.2g} σ² < {q * q:.2g} σ², σ² the residual variance)"
-           if lr < thresh else "t is not determined: its interval spans more than a "
-           f"factor {UNDETERMINED_FACTOR ** 2:g}")
-    c.warnings.append(why + (f"; t ≤ {ub:.3g} N/m (95 %)" if ub else
-                             f"; no upper bound: {failed[0]}" if failed else
-                             "; no upper bound found within the table"))
-    c.res = _without_t(c, free_E)
-    return {"parameter": "t", "side": "upper", "value": ub, "unit": "N/m", "level": 0.95,
-            "reason": why}
-
-
-def _t_profile(c: _Curve, rss_min, thresh, lr_s2, q2, onset_held, e_bounds, n_ref) -> None:
-    """t's interval as the profile likelihood's, where t = 0 is rejected but the Jacobian
-    interval spans the box (the membrane limit: E runs to its lower bound and the
-    linearisation along the E–t valley means nothing)."""
-    res = c.res
-    box = tuple(res.fit_bounds["t"])
-    lo, hi = intervals.t_profile_interval(
-        c.prepared, c.model, {k: v for k, v in c.fixed.items() if k != "t"},
-        t_hat=res.t_N_per_m, E0=res.E_Pa, onset_held=onset_held, z0=res.contact_point_m,
-        window=c.window, rss_min=rss_min, thresh=thresh, t_max=box[1], e_bounds=e_bounds,
-        n_ref=n_ref)
-    c.res = res.with_changes(
-        interval_t_N_per_m=[box[0] if lo is None else lo, box[1] if hi is None else hi],
-        interval_method={**(res.interval_method or {}), "t": "profile"})
-    c.warnings.append(
-        f"t is determined (RSS(t = 0) − RSS_min = {lr_s2:.3g} σ² > {q2:.3g} σ²), but its "
-        f"linearised interval spans more than a factor {UNDETERMINED_FACTOR ** 2:g} (E and t "
-        "trade along a valley): its interval is the profile-likelihood one"
-        + ("" if hi is not None else "; it has no upper end within the fit's bound"))
-
-
-def _without_t(c: _Curve, free_E: bool) -> FitResult:
-    """The result with t not determined: no t; with E free, E at t = 0 (Sneddon)."""
-    res = c.res.with_changes(t_N_per_m=None, interval_t_N_per_m=None, se_t_N_per_m=None)
-    if not free_E:
-        return res
-    # the joint fit is discarded: its warnings (t on its bound, a singular Jacobian,
-    # corr(E, t) = 1) describe the t = 0 limit reported instead
-    kept = [w for w in res.warnings if not (
-        w.startswith(f"{c.model_name} fit:") or w.startswith("E and t are strongly"))]
-    c.warnings.append("E reported at t = 0 (Sneddon, with its interval; Hertz E beside it)")
-    return res.with_changes(solved_for=["E"], E_Pa=res.sneddon_E_Pa,
-                   interval_E_Pa=res.sneddon_interval_E_Pa, se_E_Pa=res.sneddon_se_E_Pa,
-                   interval_method={"E": "jacobian"}, corr_E_t=None, model="sneddon (t = 0)",
-                   at_bound=[p for p in res.at_bound if p != "E"], warnings=kept, tau=None)
-
-
 def _interval_note(c: _Curve) -> None:
     """With ``--interval profile``, say which deduced parameters kept the linearised
     interval: the profile is of the first one only (E when E and t are deduced)."""
@@ -484,40 +381,27 @@ def _interval_note(c: _Curve) -> None:
     methods = res.interval_method or {}
     kept = [p for p in res.solved_for if methods.get(p) == "jacobian"
             and getattr(res, "interval_" + PARAM_KEY[p], None)]
-    if c.settings.interval == "profile" and kept and any(
-            v == "profile" for v in methods.values()):
+    if c.settings.interval != "profile" or not kept:
+        return
+    if any(v == "profile" for v in methods.values()):
         c.warnings.append(
             f"--interval profile profiles one parameter: the interval of {', '.join(kept)} "
             "is the linearised (Jacobian) one")
+    else:  # the joint fit's profile went with it: E is the t = 0 fit's, with its interval
+        c.warnings.append(
+            f"--interval profile: the interval of {', '.join(kept)} is the linearised "
+            "(Jacobian) one of the t = 0 fit reported")
 
 
-def _E_bound(c: _Curve) -> None:
-    """E in the membrane limit: an interval over a factor UNDETERMINED_FACTOR is a bound,
-    no higher than the upper end of the t = 0 fit's interval: a tension t ≥ 0 only stiffens
-    the contact, so an E above the one the data give without it is not among the
-    acceptable ones either (the linearised interval's end, a factor of thousands wide, can
-    lie far above it: 26 kPa against a Sneddon E of 4.8 kPa on an AFM Workshop curve)."""
-    res = c.res
-    if "E" in res.solved_for and c.bound is None and res.interval_E_Pa:
-        lo, hi = res.interval_E_Pa
-        if lo > 0 and hi / lo > UNDETERMINED_FACTOR:
-            why = (f"E is not determined (its 95 % interval spans a factor {hi / lo:.3g}): "
-                   "tension dominates the force")
-            sn = res.sneddon_interval_E_Pa
-            if sn and sn[1] is not None and math.isfinite(sn[1]) and 0 < sn[1] < hi:
-                hi = float(sn[1])
-                why += "; the bound is the upper end of the t = 0 fit's interval"
-            c.bound = {"parameter": "E", "side": "upper", "value": hi, "unit": "Pa",
-                       "level": 0.95, "reason": why}
-            c.warnings.append(why + f"; E ≤ {hi:.3g} Pa (95 %)")
-            c.res = res.with_changes(E_Pa=None, interval_E_Pa=None)
+#: the models of a row whose t was not determined: E reported at t = 0
+_AT_T0 = ("sneddon (t = 0)", "table (t = 0)")
 
 
 def _calibration(c: _Curve) -> dict | None:
     """The calibration errors' effect, with the widened intervals put in the result."""
     res = c.res
     solved = [p for p in res.solved_for if getattr(res, PARAM_KEY[p]) is not None]
-    cal_fixed = dict(c.fixed, t=0.0) if res.model == "sneddon (t = 0)" else c.fixed
+    cal_fixed = dict(c.fixed, t=0.0) if res.model in _AT_T0 else c.fixed
     out, widened = intervals.calibration_intervals(c.prepared, c.model, res, solved, cal_fixed,
                                                    c.settings.as_dict(), c.window)
     c.res = res.with_changes(**widened)

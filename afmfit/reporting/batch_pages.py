@@ -153,10 +153,10 @@ def batch_page(rows: Sequence[Mapping]):
             ax.set_xlabel("b (1.5: Hertz)")
     n_bad = sum(is_bad(r) for r in rows)
     n_poor = sum(r.get("quality") == "poor" for r in good)
-    at_t0 = sum(str(r.get("model") or "").startswith("sneddon (t = 0)") for r in good)
+    at_t0 = sum(str(r.get("model") or "").endswith("(t = 0)") for r in good)
     bounds = sum((r.get("bound") or {}).get("parameter") == "t" for r in good)
     fig.text(0.12, 0.94, f"{len(good)} fitted curves ({n_poor} poor), {n_bad} failed; "
-             f"t given only a bound on {bounds}, and their E is at t = 0 (Sneddon) on "
+             f"t given only a bound on {bounds}, and their E is at t = 0 on "
              f"{at_t0}", fontsize=8)
     return fig
 

@@ -136,7 +136,7 @@ def map_positions(rows: Sequence[Mapping], base_dir: Path | None) -> list:
 
 
 #: the row's ``model`` values drawn with the force table, else Sneddon (t = 0)
-_TABLE_OR_SNEDDON = ("", "table", "sneddon", "sneddon (t = 0)")
+_TABLE_OR_SNEDDON = ("", "table", "sneddon", "sneddon (t = 0)", "table (t = 0)")
 
 
 def _registered_force(name: str, row: Mapping, r, E, t, nu):

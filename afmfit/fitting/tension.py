@@ -1,0 +1,170 @@
+"""The identifiability of t in a row (``r and E``, ``r only``): a likelihood-ratio test
+against t = 0, t's upper bound when the data do not determine it (with E free, E reported at
+t = 0), t's profile-likelihood interval where the linearised one means nothing, and E's bound
+in the membrane limit. docs/method/pipeline.md ("Identifiability of t") describes them.
+
+Each function takes the row's ``_Curve`` (:mod:`afmfit.fitting.row`) and replaces its result.
+"""
+
+from __future__ import annotations
+
+import math
+
+from afmfit.errors import InputError
+from afmfit.fitting import intervals
+from afmfit.fitting.result import FitResult
+
+#: an interval wider than this factor (high/low) means "not determined"
+UNDETERMINED_FACTOR = 10.0
+
+
+def _quantile(c) -> float:
+    """Two-sided 95 % Student quantile at the main fit's degrees of freedom."""
+    onset_held = c.settings.onset != "fit"
+    dof = (c.res.n_points or 0) - len(c.how.solve) - (0 if onset_held else 1)
+    return intervals._tq(max(dof, 1), 0.95)
+
+
+def tension_test(c) -> dict | None:
+    """Whether the data determine t (likelihood ratio against t = 0, interval width); when
+    not, t's upper bound (returned) and, with E free, E reported at t = 0 (Sneddon)."""
+
+    res, how, fixed, window = c.res, c.how, c.fixed, c.window
+    solve, E = how.solve, how.E
+    onset_held = c.settings.onset != "fit"
+    q = _quantile(c)
+    s2 = res.rms_N ** 2 * res.n_points / max(res.n_points - len(solve) - 1, 1)
+    thresh = q * q * s2
+    rss_min = res.rms_N ** 2 * res.n_points
+    fixed0 = dict(fixed, t=0.0)
+    free_E = "E" in solve
+    E0 = res.sneddon_E_Pa if free_E else E
+    if E0 is None:
+        raise InputError("no t = 0 reference (the Sneddon fit failed)")
+    e_bounds = {"E": tuple(res.fit_bounds["E"])} if "E" in (res.fit_bounds or {}) else None
+    # every profile point per point, times the main fit's points: a fit whose contact moved
+    # has its own window (the table's depth cap, --range), and sums over more or fewer
+    # points do not compare (at tau = 100 the Sneddon fit's 14 points fewer hid a t that
+    # the data determine, and the bound walk started above its threshold)
+    n_ref = res.n_points
+    if free_E and not onset_held and res.sneddon_rms_N is not None and not c.dmin \
+            and not own_t0_force(c):
+        # the t = 0 profile point (E and the contact re-fitted) is the Sneddon fit already
+        # made: the table at t = 0 is Sneddon (to 4e-10); not with --range's lower end, where
+        # the profile's points are the main fit's (intervals._fixed_points) and Sneddon's
+        # are its own
+        rss0 = res.sneddon_rms_N ** 2 * n_ref
+    else:
+        rss0 = intervals.profile_rss(c.prepared, c.model, fixed0 if free_E else dict(fixed0, E=E),
+                            free_E, onset_held, res.contact_point_m, window, E0, e_bounds,
+                            n_ref=n_ref)
+    rss_min = min(rss_min, rss0)
+    lr = rss0 - rss_min
+    c.row["tension_lr"] = {"delta_rss_over_s2": lr / s2, "threshold": q * q}
+    iv = res.interval_t_N_per_m
+    wide = bool(iv and iv[0] > 0 and iv[1] / iv[0] > UNDETERMINED_FACTOR ** 2)
+    if not (lr < thresh or wide):
+        return None
+    if lr >= thresh:  # t = 0 is rejected: t is determined, only its linearised interval is not
+        _t_profile(c, rss_min, thresh, lr / s2, q * q, onset_held, e_bounds, n_ref)
+        return None
+    failed: list[str] = []
+    ub = intervals.t_upper_bound(c.prepared, c.model, {k: v for k, v in fixed.items() if k != "t"},
+                        free_E=free_E, E0=E0, r=res.r_m, nu=how.nu, onset_held=onset_held,
+                        z0=res.contact_point_m, window=window, rss_min=rss_min,
+                        thresh=thresh, e_bounds=e_bounds, failed=failed, n_ref=n_ref)
+    why = (f"t is not determined: tension changes the force by less than the noise "
+           f"(RSS(t = 0) − RSS_min = {lr / s2:.2g} σ² < {q * q:.2g} σ², σ² the residual variance)"
+           if lr < thresh else "t is not determined: its interval spans more than a "
+           f"factor {UNDETERMINED_FACTOR ** 2:g}")
+    c.warnings.append(why + (f"; t ≤ {ub:.3g} N/m (95 %)" if ub else
+                             f"; no upper bound: {failed[0]}" if failed else
+                             "; no upper bound found within the table"))
+    c.res = _without_t(c, free_E)
+    return {"parameter": "t", "side": "upper", "value": ub, "unit": "N/m", "level": 0.95,
+            "reason": why}
+
+
+def _t_profile(c, rss_min, thresh, lr_s2, q2, onset_held, e_bounds, n_ref) -> None:
+    """t's interval as the profile likelihood's, where t = 0 is rejected but the Jacobian
+    interval spans the box (the membrane limit: E runs to its lower bound and the
+    linearisation along the E–t valley means nothing)."""
+    res = c.res
+    box = tuple(res.fit_bounds["t"])
+    lo, hi = intervals.t_profile_interval(
+        c.prepared, c.model, {k: v for k, v in c.fixed.items() if k != "t"},
+        t_hat=res.t_N_per_m, E0=res.E_Pa, onset_held=onset_held, z0=res.contact_point_m,
+        window=c.window, rss_min=rss_min, thresh=thresh, t_max=box[1], e_bounds=e_bounds,
+        n_ref=n_ref, free_E="E" in c.how.solve)
+    c.res = res.with_changes(
+        interval_t_N_per_m=[box[0] if lo is None else lo, box[1] if hi is None else hi],
+        interval_method={**(res.interval_method or {}), "t": "profile"})
+    c.warnings.append(
+        f"t is determined (RSS(t = 0) − RSS_min = {lr_s2:.3g} σ² > {q2:.3g} σ²), but its "
+        f"linearised interval spans more than a factor {UNDETERMINED_FACTOR ** 2:g} (E and t "
+        "trade along a valley): its interval is the profile-likelihood one"
+        + ("" if hi is not None else "; it has no upper end within the fit's bound"))
+
+
+def _without_t(c, free_E: bool) -> FitResult:
+    """The result with t not determined: no t; with E free, E at t = 0 (Sneddon)."""
+    res = c.res.with_changes(t_N_per_m=None, interval_t_N_per_m=None, se_t_N_per_m=None)
+    if not free_E:
+        return res
+    # the joint fit is discarded: its warnings (t on its bound, a singular Jacobian,
+    # corr(E, t) = 1) describe the t = 0 limit reported instead
+    kept = [w for w in res.warnings if not (
+        w.startswith(f"{c.model_name} fit:") or w.startswith("E and t are strongly"))]
+    if own_t0_force(c):
+        return _table_at_t0(c, res, kept)
+    c.warnings.append("E reported at t = 0 (Sneddon, with its interval; Hertz E beside it)")
+    return res.with_changes(solved_for=["E"], E_Pa=res.sneddon_E_Pa,
+                   interval_E_Pa=res.sneddon_interval_E_Pa, se_E_Pa=res.sneddon_se_E_Pa,
+                   interval_method={"E": "jacobian"}, corr_E_t=None, model="sneddon (t = 0)",
+                   at_bound=[p for p in res.at_bound if p != "E"], warnings=kept, tau=None)
+
+
+def e_bound(c) -> None:
+    """E in the membrane limit: an interval over a factor UNDETERMINED_FACTOR is a bound,
+    no higher than the upper end of the t = 0 fit's interval: a tension t ≥ 0 only stiffens
+    the contact, so an E above the one the data give without it is not among the
+    acceptable ones either (the linearised interval's end, a factor of thousands wide, can
+    lie far above it: 26 kPa against a Sneddon E of 4.8 kPa on an AFM Workshop curve)."""
+    res = c.res
+    if "E" in res.solved_for and c.bound is None and res.interval_E_Pa:
+        lo, hi = res.interval_E_Pa
+        if lo > 0 and hi / lo > UNDETERMINED_FACTOR:
+            why = (f"E is not determined (its 95 % interval spans a factor {hi / lo:.3g}): "
+                   "tension dominates the force")
+            sn = res.sneddon_interval_E_Pa
+            if sn and sn[1] is not None and math.isfinite(sn[1]) and 0 < sn[1] < hi:
+                hi = float(sn[1])
+                why += "; the bound is the upper end of the t = 0 fit's interval"
+            c.bound = {"parameter": "E", "side": "upper", "value": hi, "unit": "Pa",
+                       "level": 0.95, "reason": why}
+            c.warnings.append(why + f"; E ≤ {hi:.3g} Pa (95 %)")
+            c.res = res.with_changes(E_Pa=None, interval_E_Pa=None)
+
+
+def own_t0_force(c) -> bool:
+    """Whether the row's t = 0 force is not Sneddon's: a bonded contact with ν < 0.5 (1.7 %
+    above it at ν = 0.3), where the Sneddon fit is no t = 0 answer."""
+    return c.settings.contact == "bonded" and c.how.nu < 0.5 and c.model_name == "table"
+
+
+def _table_at_t0(c, res: FitResult, kept: list) -> FitResult:
+    """E at t = 0 of a bonded contact: the table's fit with t held at 0 (E and the contact
+    re-fitted), not the frictionless Sneddon fit."""
+    from afmfit.fitting import modelfit
+
+    fixed = {k: v for k, v in c.fixed.items() if k != "t"}
+    fit = modelfit.fit_model(c.prepared, c.model, {"E": res.sneddon_E_Pa or res.E_Pa},
+                             dict(fixed, t=0.0), n_grid=3,
+                             start_contact_m=res.contact_point_m, **c.window)
+    c.warnings.append("E reported at t = 0 (the table's bonded contact, with its interval; "
+                      "Hertz and Sneddon E, frictionless, beside it)")
+    return res.with_changes(
+        solved_for=["E"], E_Pa=fit.values["E"], interval_E_Pa=list(fit.intervals["E"]),
+        se_E_Pa=fit.se["E"], interval_method={"E": "jacobian"}, corr_E_t=None,
+        model="table (t = 0)", contact_point_m=fit.contact_point_m, rms_N=fit.rms_N,
+        n_points=fit.n_points, at_bound=list(fit.at_bound), warnings=kept, tau=None)
