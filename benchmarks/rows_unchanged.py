@@ -34,8 +34,9 @@ scipy 1.17.1), where the code of ``rows_2026-12-22_joint.json`` already differed
 the chi-square of a qi-data curve fitted to 1e-19), after the seventh session's deliberate
 changes (CHANGELOG): the messages (σ², percentages, the adhesion advice), correlations
 clipped to [-1, 1], one r-only curve of the reference-points map whose t the likelihood ratio
-determines (4.4 σ² > 3.8 σ²; before reported at t = 0), and one qi-data bound no higher than
-the t = 0 fit's upper end: compare a refactor against the newest snapshot.
+determines (4.4 σ² > 3.8 σ²; before reported at t = 0; its profile interval's ends bisected),
+and one qi-data bound no higher than the t = 0 fit's upper end: compare a refactor against the
+newest snapshot.
 
 Four settings per file: r only (E and t deduced), r + t, r + E, and the file's own defaults
 (r from the header where there is one). Every number is compared to ``--rtol`` relative
