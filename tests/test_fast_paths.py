@@ -286,11 +286,12 @@ def test_the_coarse_to_fine_bound_of_t_equals_the_walk(monkeypatch):
 
     real = intervals.t_upper_bound
     fits = {"coarse": 0, "walk": 0, "gridded": 0}
-    which = ["walk"]
+    which = [None]
     real_rss = intervals.profile_rss
 
     def counted_rss(*a, **k):
-        fits[which[0]] += 1
+        if which[0] in fits:  # not the profile fits of t's interval (tension._t_profile)
+            fits[which[0]] += 1
         return real_rss(*a, **k)
 
     compared = []
@@ -302,6 +303,7 @@ def test_the_coarse_to_fine_bound_of_t_equals_the_walk(monkeypatch):
         full = _t_bound_walk(*a, **k, accept=False)
         which[0] = "coarse"
         got = real(*a, **k)
+        which[0] = None
         compared.append((got, ref, full))
         return got
 
@@ -309,7 +311,8 @@ def test_the_coarse_to_fine_bound_of_t_equals_the_walk(monkeypatch):
     real_start = modelfit._start
 
     def counted_start(*a, **k):
-        grids[which[0]] += 1
+        if which[0] in grids:
+            grids[which[0]] += 1
         return real_start(*a, **k)
 
     monkeypatch.setattr(intervals, "profile_rss", counted_rss)
