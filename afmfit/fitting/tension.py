@@ -63,7 +63,7 @@ def tension_test(c) -> dict | None:
     c.row["tension_lr"] = {"delta_rss_over_s2": lr / s2, "threshold": q * q}
     iv = res.interval_t_N_per_m
     wide = bool(iv and iv[0] > 0 and iv[1] / iv[0] > UNDETERMINED_FACTOR ** 2)
-    if not (lr < thresh or wide):
+    if lr >= thresh and not wide:
         return None
     if lr >= thresh:  # t = 0 is rejected: t is determined, only its linearised interval is not
         _t_profile(c, rss_min, thresh, lr / s2, q * q, onset_held, e_bounds, n_ref)
@@ -73,10 +73,10 @@ def tension_test(c) -> dict | None:
                         free_E=free_E, E0=E0, r=res.r_m, nu=how.nu, onset_held=onset_held,
                         z0=res.contact_point_m, window=window, rss_min=rss_min,
                         thresh=thresh, e_bounds=e_bounds, failed=failed, n_ref=n_ref)
+    # here lr < thresh: a wide interval with t = 0 rejected went to _t_profile above
     why = (f"t is not determined: tension changes the force by less than the noise "
-           f"(RSS(t = 0) − RSS_min = {lr / s2:.2g} σ² < {q * q:.2g} σ², σ² the residual variance)"
-           if lr < thresh else "t is not determined: its interval spans more than a "
-           f"factor {UNDETERMINED_FACTOR ** 2:g}")
+           f"(RSS(t = 0) − RSS_min = {lr / s2:.2g} σ² < {q * q:.2g} σ², σ² the residual "
+           "variance)")
     c.warnings.append(why + (f"; t ≤ {ub:.3g} N/m (95 %)" if ub else
                              f"; no upper bound: {failed[0]}" if failed else
                              "; no upper bound found within the table"))
