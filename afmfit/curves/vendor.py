@@ -162,8 +162,8 @@ def _reader_failure(path: Path, exc: BaseException) -> str:
         msg = ""
     if len(msg) > _MESSAGE_MAX:
         msg = msg[:_MESSAGE_MAX].rstrip() + " ..."
-    msg = msg or type(exc).__name__
-    return (f"{path}: cannot read it as a '{path.suffix}' force curve ({msg}); the file may "
+    said = f" ({msg})" if msg else ""  # never a bare exception name
+    return (f"{path}: cannot read it as a '{path.suffix}' force curve{said}; the file may "
             "be truncated or corrupt")
 
 
