@@ -154,7 +154,9 @@ def own_t0_force(c) -> bool:
 
 def _table_at_t0(c, res: FitResult, kept: list) -> FitResult:
     """E at t = 0 of a bonded contact: the table's fit with t held at 0 (E and the contact
-    re-fitted), not the frictionless Sneddon fit."""
+    re-fitted), not the frictionless Sneddon fit. As for Sneddon's, only E and its interval
+    are the t = 0 fit's; the contact point, residuals and power law stay the joint fit's,
+    which t not determined leaves at t ≈ 0."""
     from afmfit.fitting import modelfit
 
     fixed = {k: v for k, v in c.fixed.items() if k != "t"}
@@ -166,5 +168,4 @@ def _table_at_t0(c, res: FitResult, kept: list) -> FitResult:
     return res.with_changes(
         solved_for=["E"], E_Pa=fit.values["E"], interval_E_Pa=list(fit.intervals["E"]),
         se_E_Pa=fit.se["E"], interval_method={"E": "jacobian"}, corr_E_t=None,
-        model="table (t = 0)", contact_point_m=fit.contact_point_m, rms_N=fit.rms_N,
-        n_points=fit.n_points, at_bound=list(fit.at_bound), warnings=kept, tau=None)
+        model="table (t = 0)", at_bound=list(fit.at_bound), warnings=kept, tau=None)
