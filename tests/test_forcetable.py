@@ -334,10 +334,20 @@ def test_a_bonded_contact_with_t_not_determined_reports_its_own_t_0_E():
     import afmfit
 
     spot = Path(__file__).parent / "data" / "fmt-jpk-fd_spot3-0192.jpk-force"
-    row = afmfit.fit(str(spot), r=10e-6, nu=0.3, contact="bonded")[0]
-    held = afmfit.fit(str(spot), r=10e-6, nu=0.3, contact="bonded", t=0.0)[0]
-    assert row.t_N_per_m is None and row.bound["parameter"] == "t"
-    assert row.model == "table (t = 0)" and held.model == "table"
-    assert row.E_Pa == pytest.approx(held.E_Pa, rel=1e-6)
-    assert row.E_Pa < 0.99 * row.sneddon_E_Pa  # the frictionless one it was
-    assert row.onset_sensitivity and "sensitivity" not in (row.errors or {})
+    # with the contact fitted, and held at an onset method's (the t = 0 fit must hold it too:
+    # a first version re-fitted it, E 17.69 against the held onset's 8.56 kPa)
+    for onset in ("fit", "min-force"):
+        kw = dict(r=10e-6, nu=0.3, contact="bonded", onset=onset)
+        row = afmfit.fit(str(spot), **kw)[0]
+        held = afmfit.fit(str(spot), t=0.0, **kw)[0]
+        assert row.t_N_per_m is None and row.bound["parameter"] == "t"
+        assert row.model == "table (t = 0)" and held.model == "table"
+        assert row.E_Pa == pytest.approx(held.E_Pa, rel=1e-6), onset
+        assert row.E_Pa < 0.99 * row.sneddon_E_Pa  # the frictionless one it was
+        assert "sensitivity" not in (row.errors or {})
+        # the onset sensitivity is the t = 0 fit's, around its own contact point
+        np.testing.assert_allclose(row.onset_sensitivity["value"],
+                                   held.onset_sensitivity["value"], rtol=1e-5)
+    from afmfit.reporting.formatting import regime
+
+    assert regime(row.row, None) == "table (t=0)"  # the report called it Sneddon

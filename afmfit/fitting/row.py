@@ -113,6 +113,7 @@ class _Curve:
     fixed: dict = field(default_factory=dict)
     bound: dict | None = None
     deepest: float = 0.0
+    t0_contact: float | None = None  # the contact point of a bonded row's t = 0 fit
 
     @property
     def window(self) -> dict:
@@ -305,9 +306,11 @@ def _sensitivity(c: _Curve):
         else:
             model = c.model
             params = {p: getattr(res, PARAM_KEY[p]) for p in res.solved_for}
-            # a bonded contact's E at t = 0 (tension.own_t0_force): the table, t held at 0
-            fixed = dict(c.fixed, t=0.0) if res.model == "table (t = 0)" else c.fixed
-            z0 = res.contact_point_m
+            # a bonded contact's E at t = 0 (tension.own_t0_force): the table, t held at 0,
+            # around that fit's own contact point (as Sneddon's around its own)
+            at_t0 = res.model == "table (t = 0)"
+            fixed = dict(c.fixed, t=0.0) if at_t0 else c.fixed
+            z0 = c.t0_contact if at_t0 and c.t0_contact is not None else res.contact_point_m
             bounds = {k: tuple(v) for k, v in (res.fit_bounds or {}).items()}
         # the noise width as a distance, on the fitted range (as noise_shift_m of the fit)
         keep = fit_window(dd.z, z0, c.dmax, c.dmin)

@@ -101,8 +101,9 @@ def _t_profile(c, rss_min, thresh, lr_s2, q2, onset_held, e_bounds, n_ref) -> No
         interval_method={**(res.interval_method or {}), "t": "profile"})
     c.warnings.append(
         f"t is determined (RSS(t = 0) − RSS_min = {lr_s2:.3g} σ² > {q2:.3g} σ²), but its "
-        f"linearised interval spans more than a factor {UNDETERMINED_FACTOR ** 2:g} (E and t "
-        "trade along a valley): its interval is the profile-likelihood one"
+        f"linearised interval spans more than a factor {UNDETERMINED_FACTOR ** 2:g}"
+        + (" (E and t trade along a valley)" if "E" in c.how.solve else "")
+        + ": its interval is the profile-likelihood one"
         + ("" if hi is not None else "; it has no upper end within the fit's bound"))
 
 
@@ -153,16 +154,30 @@ def own_t0_force(c) -> bool:
 
 
 def _table_at_t0(c, res: FitResult, kept: list) -> FitResult:
-    """E at t = 0 of a bonded contact: the table's fit with t held at 0 (E and the contact
-    re-fitted), not the frictionless Sneddon fit. As for Sneddon's, only E and its interval
-    are the t = 0 fit's; the contact point, residuals and power law stay the joint fit's,
-    which t not determined leaves at t ≈ 0."""
+    """E at t = 0 of a bonded contact: the table's fit with t held at 0 (E re-fitted, the
+    contact too unless the onset is held), not the frictionless Sneddon fit. As for
+    Sneddon's, E and its interval are the t = 0 fit's, and its contact point is the onset
+    sensitivity's (``c.t0_contact``); the row's contact point, residuals and power law stay
+    the joint fit's. Should that fit fail, E is Sneddon's, and the row says so."""
+    from afmfit.errors import AfmfitError
     from afmfit.fitting import modelfit
 
     fixed = {k: v for k, v in c.fixed.items() if k != "t"}
-    fit = modelfit.fit_model(c.prepared, c.model, {"E": res.sneddon_E_Pa or res.E_Pa},
-                             dict(fixed, t=0.0), n_grid=3,
-                             start_contact_m=res.contact_point_m, **c.window)
+    held = c.settings.onset != "fit"
+    contact = ({"contact_point_m": res.contact_point_m} if held else
+               {"start_contact_m": res.contact_point_m})
+    try:
+        fit = modelfit.fit_model(c.prepared, c.model, {"E": res.sneddon_E_Pa or res.E_Pa},
+                                 dict(fixed, t=0.0), n_grid=3, **contact, **c.window)
+    except AfmfitError as exc:
+        c.warnings.append(f"the bonded contact's fit at t = 0 failed ({exc}): E reported at "
+                          "t = 0 is Sneddon's, a frictionless contact's")
+        return res.with_changes(
+            solved_for=["E"], E_Pa=res.sneddon_E_Pa, interval_E_Pa=res.sneddon_interval_E_Pa,
+            se_E_Pa=res.sneddon_se_E_Pa, interval_method={"E": "jacobian"}, corr_E_t=None,
+            model="sneddon (t = 0)", at_bound=[p for p in res.at_bound if p != "E"],
+            warnings=kept, tau=None)
+    c.t0_contact = fit.contact_point_m
     c.warnings.append("E reported at t = 0 (the table's bonded contact, with its interval; "
                       "Hertz and Sneddon E, frictionless, beside it)")
     return res.with_changes(

@@ -132,7 +132,8 @@ def regime(row: Mapping, table) -> str:
 def _derived_regime(row: Mapping, table) -> str:
     tau = num(row.get("tau"))
     if not math.isfinite(tau):
-        return "Sneddon (t=0)"
+        return "table (t=0)" if str(row.get("model") or "").startswith("table") else \
+            "Sneddon (t=0)"
     if tau <= 0:
         return "t = 0"
     r = num(row.get("r_m"))
