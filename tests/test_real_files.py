@@ -198,3 +198,13 @@ def test_an_onset_far_from_the_force_rise_is_questioned():
     spot = batch.fit_paths([str(DATA / "fmt-jpk-fd_spot3-0192.jpk-force")], r=10e-6, t=0.0,
                            onset="rov", progress=False)[0]
     assert not any(w.startswith("onset rov:") for w in spot["warnings"])
+
+
+def test_a_failed_fit_names_its_file_once():
+    """soft_gel.csv with E and t given far from its own (r deduced beyond the table): the
+    error read "soft_gel.csv: model: soft_gel.csv: the fit ended outside ..."."""
+    row = batch.fit_paths([str(SAMPLES / "soft_gel.csv")], E=12.8e3, t=25e-3,
+                          progress=False)[0]
+    assert row["error"] and row["error_stage"] == "model"
+    assert row["error"].count("soft_gel.csv") == 1, row["error"]
+    assert row["error"].startswith("soft_gel.csv: model: ")

@@ -435,3 +435,24 @@ def test_the_model_page_counts_the_curves_it_leaves_out():
     assert any(t.startswith("this batch: 1 of 2 curves drawn;\n1 without a τ") for t in texts)
     for f in figs.values():
         plt.close(f)
+
+
+def test_a_bound_not_found_and_a_given_value_are_not_shown_as_results():
+    """A t bound without a value printed "t < - (bound)"; the batch histogram of E counted
+    the E given to rows that deduced r."""
+    from afmfit.reporting import batch_pages
+    from afmfit.reporting import formatting as fmt
+
+    row = {"solved_for": ["E"], "E_Pa": 5e3, "t_N_per_m": None,
+           "bound": {"parameter": "t", "side": "upper", "value": None}}
+    assert fmt.parameter_text(row, "t") == "t: no upper bound found"
+    rows = [{"solved_for": ["E"], "E_Pa": 5e3, "b": 1.4},
+            {"solved_for": ["E"], "E_Pa": 7e3, "b": 1.3},
+            {"solved_for": ["r"], "E_Pa": 500.0, "r_m": 2e-6, "b": 1.2}]
+    import matplotlib.pyplot as plt
+    from matplotlib.text import Text
+
+    fig = batch_pages.batch_page(rows)
+    texts = [t.get_text() for t in fig.findobj(Text)]
+    plt.close(fig)
+    assert any(t.startswith("E: n = 2, median 6 kPa") for t in texts), texts

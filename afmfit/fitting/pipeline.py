@@ -228,8 +228,10 @@ def _fit_curve(data, *, r, nu, solve_for, model, model_name, model_kwargs, E, t,
         for step in (_apparent_E, _adhesion, _quality):
             step(run)
     except StageFailed as exc:
-        run.update(error=f"{label}: {exc.stage}: {exc}", error_stage=exc.stage,
-                   quality="failed", quality_reasons=[f"stopped at {exc.stage}: {exc}"])
+        # the stage's message may start with the label already ("x.csv: model: x.csv: ...")
+        why = str(exc).removeprefix(f"{label}: ")
+        run.update(error=f"{label}: {exc.stage}: {why}", error_stage=exc.stage,
+                   quality="failed", quality_reasons=[f"stopped at {exc.stage}: {why}"])
         return run.res.with_changes(warnings=run.warnings)
     quality, reasons = fit_quality(run.res)
     return run.res.with_changes(warnings=run.warnings, quality=quality, quality_reasons=reasons)

@@ -134,13 +134,15 @@ def batch_page(rows: Sequence[Mapping]):
     par = main_param(good[0]) if good else "E"
     key, unit = UNITS.get(par, (par, ""))
 
-    def values(k):
-        v = np.array([num(r.get(k)) for r in good])
+    def values(k, p=None):
+        """The finite values of row key `k`; with `p`, of the rows that deduced p (a given
+        value is not a result: a mixed batch counted the given E of its r-deduced rows)."""
+        v = np.array([num(r.get(k)) for r in good
+                      if p is None or p in (r.get("solved_for") or [])])
         return v[np.isfinite(v)]
 
-    ts = values("t_N_per_m") if any("t" in (r.get("solved_for") or []) for r in good) \
-        else np.array([])
-    panels = [(values(key), par, unit, "tab:blue")]
+    ts = values("t_N_per_m", "t")
+    panels = [(values(key, par), par, unit, "tab:blue")]
     if ts.size:
         panels.append((ts, "t", "N/m", "tab:purple"))
     panels.append((values("b"), "b", "", "tab:green"))

@@ -106,6 +106,8 @@ def param_text(row: Mapping, name: str | None = None) -> str:
         bound = row.get("bound")
         if isinstance(bound, Mapping) and bound.get("parameter") in (name, key):
             side = bound.get("side", "")
+            if not fin(bound.get("value")):  # the walk found none ("t < - (bound)" before)
+                return f"{name}: no {side or ''} bound found".replace("  ", " ")
             op = "<" if str(side).startswith(("u", "<", "max")) else ">"
             return f"{name} {op} {format_value(bound.get('value'), unit)} (bound)"
         return f"{name} = -"
