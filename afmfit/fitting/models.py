@@ -67,6 +67,10 @@ class ForceModel(Protocol):
         The parameter the force is proportional to at every depth, the others held (E of
         Hertz and Sneddon); absent or None otherwise (the table: τ depends on E). Lets the
         start check a quick fit against the grid of contact points exactly.
+    validity : callable, optional
+        ``validity(values, deepest_m)`` -> why the fitted values (SI) lie outside the model's
+        validity up to that depth [m], or None; the row is then flagged poor with it
+        (``tension_first_order``: the first-order share of the force must stay small).
     """
 
     name: str
@@ -313,6 +317,28 @@ class TensionFirstOrderModel(ContactModel):
                 raise InputError(f"the first-order tension model has no derivative with "
                                  f"respect to '{p}'")
         return Fh + k * t * delta, 1.5 * Fh / delta + k * t, parts
+
+    #: the largest first-order tension share of the force at the deepest fitted depth with
+    #: which the model is within about its own second order, ~0.3 share² = 3e-3
+    #: (SECOND_ORDER_C2 of the table's small-τ extension)
+    SHARE_MAX = 0.1
+
+    def validity(self, values, deepest_m: float) -> str | None:
+        """Why the fitted `values` (r, E, t, nu; SI) lie outside this model's validity over
+        depths up to `deepest_m` [m], or None: the tension's first-order share of the force,
+        (3π c0/2) τ √(r/δ), at the deepest depth (where it is smallest) above SHARE_MAX (the
+        PDMS sample, τ = 0.5: E = 87 kPa [84, 91] for a true 130 kPa)."""
+        r, E, t = values.get("r"), values.get("E"), values.get("t")
+        if not (r and E and t and deepest_m > 0):
+            return None
+        tau = float(t / (r * _e_star(E, values.get("nu", 0.5))))
+        share = float(reference.tension_share_first_order(deepest_m, r, tau))
+        if share <= self.SHARE_MAX:
+            return None
+        return (f"{self.name} is valid while the tension's share of the force, "
+                f"(3π c0/2) τ √(r/δ), is small: here {share:.3g} at the deepest fitted depth "
+                f"(τ = {tau:.3g}, > {self.SHARE_MAX:g}): E and t are biased; the force table "
+                "(the default model) has no such limit")
 
 
 class TableModel(ContactModel):

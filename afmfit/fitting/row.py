@@ -143,6 +143,7 @@ def _fit_one(curve, settings: FitSettings, how: Resolved, row: dict
     if "calibration" in c.errors:
         c.warnings.append(f"calibration uncertainty not propagated: {c.errors['calibration']}")
     _verdict(c)
+    _model_validity(c)
     row = _row(c, cal)
     _adhesive(c, row)
     return row
@@ -431,35 +432,22 @@ def _verdict(c: _Curve) -> None:
 
         c.res = c.res.with_changes(tau=float(TIP.tau(
             res.t_N_per_m, reference.reduced_modulus(res.E_Pa, c.how.nu), res.r_m)))
-        _first_order_validity(c, reference)
 
 
-#: the largest first-order tension share of the force, (3π c0/2) τ √(r/δ) at the deepest
-#: fitted depth, with which the tension_first_order model is within about its own second
-#: order, ~0.3 share² = 3e-3 (SECOND_ORDER_C2 of the table's small-τ extension)
-FIRST_ORDER_SHARE_MAX = 0.1
-
-
-def _first_order_validity(c: _Curve, reference) -> None:
-    """The tension_first_order model is valid while τ√(r/δ) << 1: say so, and flag the
-    row poor, where the tension's first-order share of the force at the deepest fitted
-    depth is not small (the PDMS sample, τ = 0.5: 87 kPa [84, 91] for a true 130 kPa, rated
-    good before)."""
+def _model_validity(c: _Curve) -> None:
+    """Flag the row poor, and say why, where its fitted values lie outside the validity
+    its force model declares (a registered model's optional ``validity``; only
+    ``tension_first_order`` has one)."""
     res = c.res
-    if c.model_name != "tension_first_order" or not res.tau:
+    validity = getattr(c.model, "validity", None)
+    if validity is None or res.E_Pa is None:
         return
     deepest = c.deepest if c.dmax is None else min(c.deepest, c.dmax)
-    if not deepest > 0:
-        return
-    share = float(reference.tension_share_first_order(deepest, res.r_m, res.tau))
-    if share <= FIRST_ORDER_SHARE_MAX:
-        return
-    msg = (f"tension_first_order is valid while the tension's share of the force, "
-           f"(3π c0/2) τ √(r/δ), is small: here {share:.3g} at the deepest fitted depth "
-           f"(τ = {res.tau:.3g}, > {FIRST_ORDER_SHARE_MAX:g}): E and t are biased; the force "
-           "table (the default model) has no such limit")
-    c.warnings.append(msg)
-    c.res = res.with_changes(quality="poor", quality_reasons=[*res.quality_reasons, msg])
+    values = {"r": res.r_m, "E": res.E_Pa, "t": res.t_N_per_m, "nu": c.how.nu}
+    msg = validity(values, deepest)
+    if msg:
+        c.warnings.append(msg)
+        c.res = res.with_changes(quality="poor", quality_reasons=[*res.quality_reasons, msg])
 
 
 def _row(c: _Curve, cal) -> dict[str, Any]:
