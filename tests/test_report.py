@@ -456,3 +456,22 @@ def test_a_bound_not_found_and_a_given_value_are_not_shown_as_results():
     texts = [t.get_text() for t in fig.findobj(Text)]
     plt.close(fig)
     assert any(t.startswith("E: n = 2, median 6 kPa") for t in texts), texts
+
+
+def test_the_summary_counts_the_warnings_it_has_no_room_for():
+    """More warnings than a summary page holds were cut off unsaid: the page shows some and
+    says how many more there are, on which curves; shown and counted make the whole."""
+    import matplotlib.pyplot as plt
+    from matplotlib.text import Text
+
+    from afmfit.reporting.summary import summary_pages
+
+    rows = [{"file": f"c{i}.csv", "curve": 0, "solved_for": ["E"], "E_Pa": 5e3,
+             "warnings": [f"warning {i}.{k}" for k in range(12)]} for i in range(10)]
+    (name, fig), = list(summary_pages(rows, None, "no table", None))
+    texts = [t.get_text() for t in fig.findobj(Text)]
+    plt.close(fig)
+    shown = sum(1 for t in texts if t.split(": ", 1)[-1].startswith("warning "))
+    (more,) = [t for t in texts if t.startswith("... ") and "more warnings" in t]
+    left = int(more.split()[1])
+    assert 0 < shown < 120 and shown + left == 120
