@@ -35,8 +35,12 @@ the chi-square of a qi-data curve fitted to 1e-19), after the seventh session's 
 changes (CHANGELOG): the messages (σ², percentages, the adhesion advice), correlations
 clipped to [-1, 1], one r-only curve of the reference-points map whose t the likelihood ratio
 determines (4.4 σ² > 3.8 σ²; before reported at t = 0; its profile interval's ends bisected),
-and one qi-data bound no higher than the t = 0 fit's upper end: compare a refactor against the
-newest snapshot.
+and one qi-data bound no higher than the t = 0 fit's upper end; ``rows_2026-12-24_c1.json``
+after the table's extension below tau_min joins the grid in slope (C1): of the 144 rows only
+fits whose t passes below tau_min change, E within 1.7e-5 (the reference-points map's r-only
+curve 2, its tau off the tau_min seam: 1.000e-4 -> 9.22e-5, its t and t interval by up to 50 %),
+t's bounds within 6.7e-5, contact points within 7.7e-6, and the onset sensitivity of one
+2x2-map row whose t runs to its bound: compare a refactor against the newest snapshot.
 
 Four settings per file: r only (E and t deduced), r + t, r + E, and the file's own defaults
 (r from the header where there is one). Every number is compared to ``--rtol`` relative

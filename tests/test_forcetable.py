@@ -272,7 +272,7 @@ def test_the_first_order_extension_below_tau_min_has_its_exact_derivatives():
                         np.geomspace(1.5 * tab.delta[0], 0.95 * tab.delta[-1], 40)])
     h = 1e-6
     # frictionless (t = 0: Sneddon, ln R = 0) and bonded at nu = 0.3 (its own t = 0 limit,
-    # the line in tau through the first two columns)
+    # the tangent in tau to the grid at tau_min)
     for nu, contact in ((0.5, "frictionless"), (0.3, "bonded")):
         for tau in (0.0, 1e-6, 3e-5, 0.9 * tab.tau[0]):
             t = np.full(d.shape, tau)
@@ -298,6 +298,45 @@ def test_the_first_order_extension_below_tau_min_has_its_exact_derivatives():
             assert (np.abs(Ld[inner] - nd[inner]).max()
                     <= 1e-6 * np.abs(nd[inner]).max() + fd_noise)
             assert not Ld[d < tab.delta[0]].any()
+
+
+@needs_shipped
+@pytest.mark.parametrize("nu,contact", [(0.5, "frictionless"), (0.3, "bonded"),
+                                        (0.49, "bonded")])
+def test_the_extension_below_tau_min_joins_the_grid_in_slope(nu, contact):
+    """ln R and d ln R/d ln tau are continuous at tau_min (C1). The line from Sneddon's R = 1
+    to R(tau_min) had a slope up to 45 % off the grid's there (the grid's error at tau_min
+    divided by tau_min), and a kink in the force against t held the E-t fit of a real curve
+    (the reference-points map's curve 2) on the seam, tau = tau_min to 3e-7. (Below
+    delta_min the two differ as before: the extension is constant in ln delta there, the grid
+    linear; a shallow point's force is small, and the grid's slope there is its edge's.)"""
+    tab = load_table()
+    d = np.geomspace(1.001 * tab.delta[0], 0.95 * tab.delta[-1], 60)
+    lo, hi = (tab.log_ratio_grad(d, np.full(d.shape, tab.tau[0] * k), nu, contact)
+              for k in (1 - 1e-9, 1 + 1e-9))
+    np.testing.assert_allclose(lo[0], hi[0], rtol=1e-6)
+    np.testing.assert_allclose(lo[1], hi[1], rtol=1e-6)  # d ln R/d ln tau
+    np.testing.assert_allclose(lo[2], hi[2], rtol=1e-5, atol=1e-9)  # d ln R/d ln delta
+    # the t = 0 limit: Sneddon's for the frictionless slice; and R grows with tau below
+    # tau_min, as it does on the grid (a tension only stiffens the contact)
+    taus = tab.tau[0] * np.linspace(0.0, 1.0, 21)
+    L = np.array([tab.log_ratio(d, np.full(d.shape, x), nu, contact) for x in taus])
+    assert np.all(np.diff(L, axis=0) > 0)
+    if contact == "frictionless":
+        assert not L[0].any()
+
+
+def test_a_real_curves_tension_is_not_held_on_the_tau_min_seam():
+    """The reference-points map's curve 2 (real, r = 10 µm, E and t): the fit's tau was
+    1.0000003e-4, on tau_min, where the extension below it met the grid at a kink. With the
+    C1 join it ends off the seam, E within its interval of before."""
+    import afmfit
+
+    path = Path(__file__).parent / "data" / "fmt-jpk-fd_map-data-reference-points.jpk-force-map"
+    row = afmfit.fit(str(path), r=10e-6)[2]
+    tau_min = load_table().tau[0]
+    assert row.tau is not None and abs(row.tau / tau_min - 1) > 1e-3
+    assert 54.28 < row.E_Pa < 59.99
 
 
 def test_a_bonded_contact_keeps_its_t_0_force_below_tau_min():

@@ -249,9 +249,10 @@ class ForceTable:
             sl._cells16 = np.ascontiguousarray(self._cells(sl).reshape(-1, 16).T)
         return sl._cells16
 
-    def _cell_grad(self, sl, lt, ld):
+    def _cell_grad(self, sl, lt, ld, mixed: bool = False):
         """(ln R, d/d ln tau, d/d ln delta) at points (lt, ld) inside the tau range, from the
         cell polynomials (each point its own cell); below delta_min linear in ln delta.
+        `mixed`: also d²/d ln tau d ln delta (the extension below tau_min needs it).
 
         Each point's 16 coefficients are gathered in one ``take`` and summed by Horner's
         rule, in s (tau) then u (delta), instead of power matrices and einsum over (n, 4)
@@ -278,6 +279,8 @@ class ForceTable:
             ext = ld[below] - Y[0]
             L[below] += Ld[below] * ext
             Lt[below] += Ltu[below] / hy[below] * ext
+        if mixed:
+            return L, Lt, Ld, Ltu / hy
         return L, Lt, Ld
 
     def _tau_cell(self, tau: float):

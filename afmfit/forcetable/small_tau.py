@@ -1,13 +1,22 @@
-"""The force table below its tau_min: the t = 0 limit plus the first-order term in tau.
+"""The force table below its tau_min: the t = 0 limit plus the terms in tau that join the grid.
 
-R = F/F_Sneddon = R0(delta) + tau A(delta), at delta/r clamped to the grid's delta_min. R0 is
-the t = 0 limit: Sneddon's (R0 = 1, A = (R(tau_min) − 1)/tau_min) where the table's t = 0
-edge differs from Sneddon only by its error (frictionless, or nu = 0.5: the slice's
-``edge_is_error``); for a bonded contact of nu < 0.5 it is a physical ratio of its own (1.7 %
-at nu = 0.3), and R is the straight line in tau through the table's first two columns
-(anchoring it at Sneddon's 1 faded the bonded contact into the frictionless one as tau → 0).
-The second-order remainder, ~SECOND_ORDER_C2 (tau A/R0)², must stay within the table's
-accuracy (benchmarks/planner_study.py, part d), else OutOfRangeError.
+R = F/F_Sneddon(delta, tau) at delta/r clamped to the grid's delta_min, for tau < tau_min,
+joins the grid's cell polynomials at tau_min in value and in slope dR/dtau (C1: a kink there
+put a fit's tension on the seam, at tau = tau_min, on a real curve). Its t = 0 limit R0:
+
+- Sneddon's, R0 = 1, where the table's t = 0 edge differs from Sneddon only by its error
+  (frictionless, or nu = 0.5: the slice's ``edge_is_error``): the quadratic
+  R = 1 + a tau + b tau² through R(0) = 1 with the grid's R and dR/dtau at tau_min. The grid's
+  error at tau_min, up to 1.5e-4 in R at delta/r = 0.45 (it is the table's t = 0 error too),
+  goes into the quadratic term instead of into the slope just below tau_min, where the
+  straight line from 1 to R(tau_min) had it (a slope up to 45 % off the grid's).
+- for a bonded contact of nu < 0.5 a physical ratio of its own (1.7 % at nu = 0.3): the
+  straight line R = R(tau_min) + (tau − tau_min) dR/dtau, the grid's tangent at tau_min
+  (anchoring it at Sneddon's 1 faded the bonded contact into the frictionless one as
+  tau → 0).
+
+The second-order remainder, ~SECOND_ORDER_C2 (tau A/R0)² with A = dR/dtau at 0, must stay
+within the table's accuracy (benchmarks/planner_study.py, part d), else OutOfRangeError.
 """
 
 from __future__ import annotations
@@ -52,37 +61,40 @@ def first_order(table, sl, d, t, grad: bool = False):
     from . import SECOND_ORDER_C2  # the package imports this module lazily
 
     dc = np.clip(d, table.delta[0], None)
-    ln_r0, _, ld_r0 = table._cell_grad(sl, np.full(d.size, table._lt[0]), np.log(dc))
-    r0 = np.exp(ln_r0)
     tau0 = table.tau[0]
+    ln_r0, lt0, ld0, ltd0 = table._cell_grad(sl, np.full(d.size, table._lt[0]), np.log(dc),
+                                             mixed=True)
+    r0 = np.exp(ln_r0)                                # R at tau_min
+    m = r0 * lt0 / tau0                               # dR/dtau at tau_min
+    # their derivatives in ln delta
+    dr0 = r0 * ld0
+    dm = r0 * (ld0 * lt0 + ltd0) / tau0
     sneddon_edge = edge_is_error(sl)
     if sneddon_edge:
-        share = t * ((r0 - 1.0) / tau0)
+        # R = 1 + a tau + b tau²: R(0) = 1, R(tau_min) = r0, R'(tau_min) = m
+        s = (r0 - 1.0) / tau0
+        a, b = 2.0 * s - m, (m - s) / tau0
+        ds = dr0 / tau0
+        da, db = 2.0 * ds - dm, (dm - ds) / tau0
+        base, share = 1.0, t * a
+        R = 1.0 + t * (a + b * t)
+        dR_dt = a + 2.0 * b * t
+        dR_dd = t * (da + db * t)
     else:
-        tau1 = table.tau[1]
-        ln_r1, _, ld_r1 = table._cell_grad(sl, np.full(d.size, table._lt[1]), np.log(dc))
-        r1 = np.exp(ln_r1)
-        slope = (r1 - r0) / (tau1 - tau0)                  # A
-        dslope = (r1 * ld_r1 - r0 * ld_r0) / (tau1 - tau0)  # dA/d ln delta
-        base = r0 - tau0 * slope                           # R0
-        share = t * slope / base
+        # the tangent at tau_min: R = r0 + m (tau − tau_min)
+        base = r0 - m * tau0
+        share = t * m / base
+        R = r0 + m * (t - tau0)
+        dR_dt = m
+        dR_dd = dr0 + dm * (t - tau0)
     bad = SECOND_ORDER_C2 * share ** 2 > table.accuracy
     if np.any(bad):
         raise OutOfRangeError(
             f"tau = {t[bad].max():.3g} is below the table's tau_min = "
             f"{table.tau[0]:.3g} where the first-order expansion is not within its "
             f"accuracy {table.accuracy:.2g} ({table.path})")
-    if sneddon_edge:
-        L = np.log1p(share)
-        if not grad:
-            return L
-        Lt = share / (1.0 + share)
-        # d share/d ln delta = t r0 (d ln r0/d ln delta) / tau_min
-        Ld = np.where(d > table.delta[0], t * r0 * ld_r0 / tau0 / (1.0 + share), 0.0)
-        return L, Lt, Ld
-    R = base + t * slope
-    L = np.log(R)
+    # R − 1 is summed as t (a + b t): its log1p is accurate to rounding relative to it
+    L = np.log1p(t * (a + b * t)) if sneddon_edge else np.log(R)
     if not grad:
         return L
-    dbase = r0 * ld_r0 - tau0 * dslope
-    return L, t * slope / R, np.where(d > table.delta[0], (dbase + t * dslope) / R, 0.0)
+    return L, t * dR_dt / R, np.where(d > table.delta[0], dR_dd / R, 0.0)
