@@ -40,7 +40,11 @@ after the table's extension below tau_min joins the grid in slope (C1): of the 1
 fits whose t passes below tau_min change, E within 1.7e-5 (the reference-points map's r-only
 curve 2, its tau off the tau_min seam: 1.000e-4 -> 9.22e-5, its t and t interval by up to 50 %),
 t's bounds within 6.7e-5, contact points within 7.7e-6, and the onset sensitivity of one
-2x2-map row whose t runs to its bound: compare a refactor against the newest snapshot.
+2x2-map row whose t runs to its bound; ``rows_2026-12-24_coverage.json`` after t's bound is
+its profile's crossing (23 bounds, +0.3 to +15.6 %, one −3.6 %), an undetermined t's E interval
+reaches down to the E at t's bound (4 qi-data rows, whose fit there runs E to its floor; on the
+other files that E lies inside the t = 0 fit's robust interval), and a t rejecting t = 0 by less
+than 100 σ² gets the profile interval (5 rows): compare a refactor against the newest snapshot.
 
 Four settings per file: r only (E and t deduced), r + t, r + E, and the file's own defaults
 (r from the header where there is one). Every number is compared to ``--rtol`` relative

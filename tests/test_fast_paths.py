@@ -268,16 +268,28 @@ def _t_bound_walk(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held,
         if g > 0:
             if prev_g is None:
                 return t
-            w = -prev_g / (g - prev_g)
-            return float(math.exp(math.log(prev_t) + w * (math.log(t) - math.log(prev_t))))
+
+            def g_at(lt):  # the crossing refined as t_upper_bound refines it
+                fx = dict(base_fixed, t=math.exp(lt))
+                if not free_E:
+                    fx["E"] = E0
+                return intervals.profile_rss(prepared, model, fx, free_E, onset_held, z0,
+                                             window, E0, e_bounds,
+                                             rss_min + thresh if accept else None,
+                                             n_ref) - rss_min - thresh
+
+            return math.exp(intervals._refined_crossing(g_at, math.log(prev_t), prev_g,
+                                                        math.log(t), g,
+                                                        intervals.BOUND_LN_TOL))
         prev_t, prev_g = t, g
     return None
 
 
 def test_the_coarse_to_fine_bound_of_t_equals_the_walk(monkeypatch):
     """Every upper bound of an undetermined t on the sample curves and tests/data (r only and
-    r + E, r = 10 um) equals the whole-grid walk's, bitwise, with fewer profile fits (203
-    against 340 when written; at most two thirds asserted). The profile fits below the
+    r + E, r = 10 um) equals the whole-grid walk's, bitwise, with fewer profile fits on the
+    grid (203 against 340 when written; at most two thirds asserted; the fits that refine
+    the crossing, the same for both, not counted). The profile fits below the
     threshold skip their grid of starting contact points (reaching the threshold is all the
     verdict "below" needs):
     the bounds are within 1e-9 of those of a walk whose every fit runs it (2.3e-13 apart
@@ -290,9 +302,19 @@ def test_the_coarse_to_fine_bound_of_t_equals_the_walk(monkeypatch):
     real_rss = intervals.profile_rss
 
     def counted_rss(*a, **k):
-        if which[0] in fits:  # not the profile fits of t's interval (tension._t_profile)
-            fits[which[0]] += 1
+        if which[0] in fits and not refining[0]:  # not the profile fits of t's interval
+            fits[which[0]] += 1                   # (tension._t_profile), nor the crossing's
         return real_rss(*a, **k)
+
+    refining = [False]
+    real_refine = intervals._refined_crossing
+
+    def refine(*a, **k):
+        refining[0] = True
+        try:
+            return real_refine(*a, **k)
+        finally:
+            refining[0] = False
 
     compared = []
 
@@ -316,6 +338,7 @@ def test_the_coarse_to_fine_bound_of_t_equals_the_walk(monkeypatch):
         return real_start(*a, **k)
 
     monkeypatch.setattr(intervals, "profile_rss", counted_rss)
+    monkeypatch.setattr(intervals, "_refined_crossing", refine)
     monkeypatch.setattr(intervals, "t_upper_bound", both)
     monkeypatch.setattr(modelfit, "_start", counted_start)
     _fit_every_file({"r": 10e-6}, {"r": 10e-6, "E": 100e3})

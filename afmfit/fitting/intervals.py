@@ -281,8 +281,20 @@ def t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held,
     def crossing(i: int) -> float:
         if i == 0:
             return ts[0]
-        w = -gs[i - 1] / (gs[i] - gs[i - 1])  # linear in log t between the two grid points
-        return float(math.exp(math.log(ts[i - 1]) + w * (math.log(ts[i]) - math.log(ts[i - 1]))))
+        if not REFINE_BOUND:
+            w = -gs[i - 1] / (gs[i] - gs[i - 1])  # the chord in ln t of one grid step
+            return float(math.exp(math.log(ts[i - 1])
+                                  + w * (math.log(ts[i]) - math.log(ts[i - 1]))))
+        return math.exp(_refined_crossing(lambda lt: _g_at(math.exp(lt)),
+                                          math.log(ts[i - 1]), gs[i - 1], math.log(ts[i]),
+                                          gs[i], BOUND_LN_TOL))
+
+    def _g_at(t: float) -> float:
+        fixed = dict(base_fixed, t=t)
+        if not free_E:
+            fixed["E"] = E0
+        return profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
+                           e_bounds, rss_min + thresh, n_ref) - rss_min - thresh
 
     below, stop, above = -1, len(ts), False
     for c in sorted(set(range(0, len(ts), BOUND_COARSE)) | {len(ts) - 1}):
@@ -302,6 +314,76 @@ def t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held,
         except AfmfitError:
             return none()
     return crossing(stop) if above else none()
+
+
+#: the crossing of t's bound is found to this width in ln t (1 %: a bound's own sampling
+#: spread is tens of %); False: the chord of the grid step, as until 2026-12-24
+REFINE_BOUND = True
+BOUND_LN_TOL = 1e-2
+
+
+def _refined_crossing(g, lo: float, g_lo: float, hi: float, g_hi: float,
+                      tol: float = 1e-3) -> float:
+    """The zero of `g` between `lo` (g_lo <= 0) and `hi` (g_hi > 0), lo < hi (ln t), to `tol`
+    in it: regula falsi with the Illinois halving (the chord alone lands inside the crossing
+    of a profile curved upward: t's bound too low); a fit that fails on the way ends it at
+    the bracket's inner side, `lo`."""
+    side = 0
+    for _ in range(40):
+        if hi - lo <= tol:
+            break
+        x = hi - g_hi * (hi - lo) / (g_hi - g_lo)
+        # keep each step inside the bracket, off its ends by a little of its width
+        x = min(max(x, lo + 1e-3 * (hi - lo)), hi - 1e-3 * (hi - lo))
+        try:
+            gx = g(x)
+        except AfmfitError:
+            return lo
+        if gx > 0:
+            hi, g_hi = x, gx
+            if side == 1:
+                g_lo *= 0.5
+            side = 1
+        else:
+            lo, g_lo = x, gx
+            if side == -1:
+                g_hi *= 0.5
+            side = -1
+    return 0.5 * (lo + hi)
+
+
+def e_at_t_bound(prepared, model, base_fixed, *, t_bound, E0, e_bounds, onset_held, z0,
+                 window) -> float | None:
+    """E of the fit at t's upper bound (E and, unless `onset_held`, the contact re-fitted): the
+    lower end of E's interval for a row whose t the data do not determine.
+
+    With t not determined, t ≤ `t_bound` at 95 %, and E and t trade along a valley, so the
+    lowest E the data allow is about that of the best fit at the bound (to the share 1 − |ρ|
+    of the half-width, ρ = corr(E, t), where the likelihood is quadratic). The E reported, the
+    t = 0 fit's, has the interval of t = 0 alone, which held the true E of none of the curves
+    at tau = 0.1 whose t was not determined (benchmarks/joint_coverage.py). (The exact lower
+    end, the profile of E with t re-fitted, cost 5 fits of 33 ms on spot3 and came out higher
+    than the t = 0 fit's robust one: its threshold assumes independent residuals.)
+
+    Returns
+    -------
+    (float, bool) or None
+        E [Pa] and whether it ended on its lower bound (the curve does not bound E from
+        below); None when the fit fails.
+    """
+    from .modelfit import fit_model  # modelfit imports this module
+
+    if window.get("delta_min"):
+        prepared, window = _fixed_points(prepared, z0, window)
+    kw = {"contact_point_m": z0} if onset_held else {"start_contact_m": z0}
+    try:
+        got = fit_model(prepared, model, {"E": E0}, dict(base_fixed, t=t_bound), n_grid=3,
+                        bounds=e_bounds, **window, **kw)
+    except AfmfitError:
+        return None
+    e = float(got.values["E"])
+    floor = (got.bounds or {}).get("E", (0.0, math.inf))[0]
+    return e, "E" in got.at_bound and e <= math.sqrt(floor * E0)
 
 
 #: grid points per decade of :func:`t_profile_interval`, and the width in ln t to which it

@@ -385,6 +385,12 @@ def _interval_note(c: _Curve) -> None:
     methods = res.interval_method or {}
     kept = [p for p in res.solved_for if methods.get(p) == "jacobian"
             and getattr(res, "interval_" + PARAM_KEY[p], None)]
+    upper = [p for p in res.solved_for if str(methods.get(p, "")).startswith("t = 0 fit")]
+    if c.settings.interval == "profile" and upper:  # tension._e_interval_with_t's
+        c.warnings.append(
+            f"--interval profile: the upper end of {', '.join(upper)}'s interval is the "
+            "linearised (Jacobian) one of the t = 0 fit reported; its lower end is the E at "
+            "t's bound")
     if c.settings.interval != "profile" or not kept:
         return
     if any(v == "profile" for v in methods.values()):

@@ -16,6 +16,11 @@ from afmfit.fitting.result import FitResult
 
 #: an interval wider than this factor (high/low) means "not determined"
 UNDETERMINED_FACTOR = 10.0
+#: a t that rejects t = 0 by less than this likelihood ratio [σ²] (t̂ within ~10 standard
+#: errors of 0) gets the profile-likelihood interval: its likelihood is far from the parabola
+#: of the linearised one, whose interval held the true t of 68 % of the curves with a ratio of
+#: 10–25 at tau = 0.1, the profile's of 95 % (benchmarks/joint_coverage.py)
+PROFILE_LR = 100.0
 
 
 def _quantile(c) -> float:
@@ -63,10 +68,14 @@ def tension_test(c) -> dict | None:
     c.row["tension_lr"] = {"delta_rss_over_s2": lr / s2, "threshold": q * q}
     iv = res.interval_t_N_per_m
     wide = bool(iv and iv[0] > 0 and iv[1] / iv[0] > UNDETERMINED_FACTOR ** 2)
-    if lr >= thresh and not wide:
+    if lr >= thresh and not wide and lr / s2 >= PROFILE_LR:
         return None
-    if lr >= thresh:  # t = 0 is rejected: t is determined, only its linearised interval is not
-        _t_profile(c, rss_min, thresh, lr / s2, q * q, onset_held, e_bounds, n_ref)
+    if lr >= thresh:  # t = 0 is rejected: t is determined, its linearised interval is not
+        why = ((f"but its linearised interval spans more than a factor "
+                f"{UNDETERMINED_FACTOR ** 2:g}"
+                + (" (E and t trade along a valley)" if "E" in solve else "")) if wide else
+               f"by less than {PROFILE_LR:g} σ², where its likelihood is far from a parabola")
+        _t_profile(c, rss_min, thresh, lr / s2, q * q, onset_held, e_bounds, n_ref, why)
         return None
     failed: list[str] = []
     ub = intervals.t_upper_bound(c.prepared, c.model, {k: v for k, v in fixed.items() if k != "t"},
@@ -81,14 +90,17 @@ def tension_test(c) -> dict | None:
                              f"; no upper bound: {failed[0]}" if failed else
                              "; no upper bound found within the table"))
     c.res = _without_t(c, free_E)
+    if free_E and ub:
+        _e_interval_with_t(c, ub, onset_held, e_bounds)
     return {"parameter": "t", "side": "upper", "value": ub, "unit": "N/m", "level": 0.95,
             "reason": why}
 
 
-def _t_profile(c, rss_min, thresh, lr_s2, q2, onset_held, e_bounds, n_ref) -> None:
+def _t_profile(c, rss_min, thresh, lr_s2, q2, onset_held, e_bounds, n_ref, why) -> None:
     """t's interval as the profile likelihood's, where t = 0 is rejected but the Jacobian
     interval spans the box (the membrane limit: E runs to its lower bound and the
-    linearisation along the E–t valley means nothing)."""
+    linearisation along the E–t valley means nothing), or t = 0 is rejected by less than
+    :data:`PROFILE_LR` (`why` says which)."""
     res = c.res
     box = tuple(res.fit_bounds["t"])
     lo, hi = intervals.t_profile_interval(
@@ -100,10 +112,8 @@ def _t_profile(c, rss_min, thresh, lr_s2, q2, onset_held, e_bounds, n_ref) -> No
         interval_t_N_per_m=[box[0] if lo is None else lo, box[1] if hi is None else hi],
         interval_method={**(res.interval_method or {}), "t": "profile"})
     c.warnings.append(
-        f"t is determined (RSS(t = 0) − RSS_min = {lr_s2:.3g} σ² > {q2:.3g} σ²), but its "
-        f"linearised interval spans more than a factor {UNDETERMINED_FACTOR ** 2:g}"
-        + (" (E and t trade along a valley)" if "E" in c.how.solve else "")
-        + ": its interval is the profile-likelihood one"
+        f"t is determined (RSS(t = 0) − RSS_min = {lr_s2:.3g} σ² > {q2:.3g} σ²), {why}: its "
+        "interval is the profile-likelihood one"
         + ("" if hi is not None else "; it has no upper end within the fit's bound"))
 
 
@@ -123,6 +133,38 @@ def _without_t(c, free_E: bool) -> FitResult:
                    interval_E_Pa=res.sneddon_interval_E_Pa, se_E_Pa=res.sneddon_se_E_Pa,
                    interval_method={"E": "jacobian"}, corr_E_t=None, model="sneddon (t = 0)",
                    at_bound=[p for p in res.at_bound if p != "E"], warnings=kept, tau=None)
+
+
+def _e_interval_with_t(c, t_bound, onset_held, e_bounds) -> None:
+    """E's interval of a row whose t is not determined: from the E of the fit at t's bound
+    (a tension up to it fits within the threshold, and E and t trade along a valley) to the
+    t = 0 fit's upper end (a tension only stiffens the contact). The t = 0 fit's interval
+    alone assumes t = 0: it held the true E of none of the curves at tau = 0.1 whose t was
+    not determined (benchmarks/joint_coverage.py)."""
+    res = c.res
+    iv = res.interval_E_Pa
+    if not iv or res.E_Pa is None:
+        return
+    base = {k: v for k, v in c.fixed.items() if k not in ("t", "E")}
+    got = intervals.e_at_t_bound(c.prepared, c.model, base, t_bound=t_bound, E0=res.E_Pa,
+                                 e_bounds=e_bounds, onset_held=onset_held,
+                                 z0=res.contact_point_m, window=c.window)
+    if got is None:
+        c.warnings.append("E's interval is the t = 0 fit's: the fit at t's bound failed")
+        return
+    e_lo, floor = got
+    if e_lo >= iv[0]:
+        return  # within the t = 0 fit's own interval: nothing to widen
+    if floor:
+        c.warnings.append(
+            f"E is not bounded from below: with t at its bound the fit runs E to its lower "
+            f"bound ({e_lo:.3g} Pa), so the curve allows any E up to {iv[1]:.4g} Pa")
+    c.res = res.with_changes(interval_E_Pa=[e_lo, iv[1]],
+                             interval_method={"E": "t = 0 fit; lower end: E at t's bound"})
+    note = (f"its interval reaching down to {e_lo:.4g} Pa, the E of the fit at t's bound "
+            f"{t_bound:.3g} N/m")
+    c.warnings[:] = [w.replace("with its interval", note) if w.startswith("E reported at t = 0")
+                     else w for w in c.warnings]
 
 
 def e_bound(c) -> None:
