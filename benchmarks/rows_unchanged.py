@@ -44,7 +44,13 @@ t's bounds within 6.7e-5, contact points within 7.7e-6, and the onset sensitivit
 its profile's crossing (23 bounds, +0.3 to +15.6 %, one −3.6 %), an undetermined t's E interval
 reaches down to the E at t's bound (4 qi-data rows, whose fit there runs E to its floor; on the
 other files that E lies inside the t = 0 fit's robust interval), and a t rejecting t = 0 by less
-than 100 σ² gets the profile interval (5 rows): compare a refactor against the newest snapshot.
+than 100 σ² gets the profile interval (5 rows); ``rows_2026-12-24_hac.json`` after the
+prewhitened long-run covariance for correlated residuals (the sample curves' white noise keeps
+HC1 where their model fits: intervals within 1e-13, t's test threshold now times t's variance
+inflation of 0.89–1.42 where above 1; their r+t rows, fitted with a t far from their own, misfit
+with correlated residuals and widen; every real file's intervals widen, by a variance
+inflation of 26–3300, and 3 t and 8 E become bounds): compare a refactor against the newest
+snapshot.
 
 Four settings per file: r only (E and t deduced), r + t, r + E, and the file's own defaults
 (r from the header where there is one). Every number is compared to ``--rtol`` relative

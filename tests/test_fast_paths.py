@@ -21,6 +21,7 @@ table with E and t found.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -474,9 +475,9 @@ def test_the_joint_fit_skips_its_grid_when_it_reaches_the_sneddon_optimum(monkey
     """r only on the real JPK curves (t not determined on each): with the joint E–t fit kept
     when its quick fit reaches the Sneddon fit's RSS (pipeline.JOINT_ACCEPT), fewer grids of
     starting contact points run, and E, t's bound and the contact point are those of the
-    fits that run the grid (1e-9; benchmarks/joint_accept.py compares curves a sphere does
-    not describe)."""
-    from afmfit.fitting import pipeline
+    fits that run the grid (1e-9, the bound to its crossing's BOUND_LN_TOL;
+    benchmarks/joint_accept.py compares curves a sphere does not describe)."""
+    from afmfit.fitting import intervals, pipeline
 
     paths = [DATA / "fmt-jpk-fd_spot3-0192.jpk-force",
              DATA / "fmt-jpk-fd_flipsign_2015.05.22-15.31.49.352.jpk-force"]
@@ -499,7 +500,11 @@ def test_the_joint_fit_skips_its_grid_when_it_reaches_the_sneddon_optimum(monkey
     assert n_on < n_off, (n_on, n_off)
     for a, b in zip(off, on, strict=True):
         assert a["error"] is None and b["error"] is None
-        assert a["bound"]["value"] == pytest.approx(b["bound"]["value"], rel=1e-9)
+        # t's bound to the width its crossing is found to: the thresholds of the two runs,
+        # 1e-10 apart, can end the regula falsi in neighbouring brackets (3e-9 apart on the
+        # flipsign curve once the threshold carried t's variance inflation)
+        assert abs(math.log(a["bound"]["value"] / b["bound"]["value"])) \
+            <= intervals.BOUND_LN_TOL
         assert b["E_Pa"] == pytest.approx(a["E_Pa"], rel=1e-9)
         assert b["contact_point_m"] == pytest.approx(a["contact_point_m"], rel=1e-9)
 

@@ -97,14 +97,18 @@ def test_the_issue_files_fit_with_r_only(capfd):
 
 
 def test_t_zero_answer_has_sneddon_interval(capfd):
-    """When the data prefer no tension: E from Sneddon with its interval, t <= bound."""
+    """When the data prefer no tension: E from Sneddon, t <= bound; E's interval the
+    Sneddon fit's up to its upper end, down to the E of the fit at t's bound where that is
+    lower (tension._e_interval_with_t: on spot3, since t's test carries the residuals'
+    correlation)."""
     rows = batch.fit_paths([str(DATA / "fmt-jpk-fd_spot3-0192.jpk-force")], r=10e-6,
                            progress=False)
     row = rows[0]
     assert row["model"] == "sneddon (t = 0)" and row["t_N_per_m"] is None
     assert row["E_Pa"] == row["sneddon_E_Pa"]
     lo, hi = row["interval_E_Pa"]
-    assert lo < row["E_Pa"] < hi and row["interval_E_Pa"] == row["sneddon_interval_E_Pa"]
+    sn_lo, sn_hi = row["sneddon_interval_E_Pa"]
+    assert lo < row["E_Pa"] < hi and hi == sn_hi and lo <= sn_lo
     assert row["bound"]["parameter"] == "t" and row["bound"]["value"] > 0
 
 
@@ -165,22 +169,32 @@ def test_a_force_no_afm_measures_is_flagged_and_no_real_files_is():
 
 
 def test_the_profile_interval_says_which_parameter_it_profiled():
-    """The Igor curve (real), r only, --interval profile: E gets the profile interval, t
-    keeps the Jacobian one, which only the JSON said; the row now says it."""
-    igor = DATA / "fmt-igor-fd_U3_3_p10004.ibw"
-    row = batch.fit_paths([str(igor)], r=10e-6, interval="profile", progress=False)[0]
+    """r only, --interval profile: E gets the profile interval, t keeps the Jacobian one,
+    which only the JSON said; the row now says it (pdms_sharp_tip.csv, t determined well
+    beyond PROFILE_LR). The Igor curve (real): t rejects t = 0 by less than PROFILE_LR once
+    its ratio carries the residuals' correlation, so t's interval is a profile too, and
+    nothing is said."""
+    pdms = SAMPLES / "pdms_sharp_tip.csv"
+    row = batch.fit_paths([str(pdms)], r=50e-9, interval="profile", progress=False)[0]
     assert row["solved_for"] == ["E", "t"]
     assert row["interval_method"]["E"] == "profile" and row["interval_method"]["t"] == "jacobian"
     assert ("--interval profile profiles one parameter: the interval of t is the linearised "
             "(Jacobian) one") in row["warnings"]
-    plain = batch.fit_paths([str(igor)], r=10e-6, progress=False)[0]
+    plain = batch.fit_paths([str(pdms)], r=50e-9, progress=False)[0]
     assert not any(w.startswith("--interval profile") for w in plain["warnings"])
-    # t not determined (spot3): E is the t = 0 fit's, whose interval is linearised
+    igor = DATA / "fmt-igor-fd_U3_3_p10004.ibw"
+    row = batch.fit_paths([str(igor)], r=10e-6, interval="profile", progress=False)[0]
+    assert row["interval_method"]["E"] == "profile" and row["interval_method"]["t"] == "profile"
+    assert not any(w.startswith("--interval profile") for w in row["warnings"])
+    # t not determined (spot3): E is the t = 0 fit's; its interval's upper end linearised,
+    # its lower end the E at t's bound
     spot = batch.fit_paths([str(DATA / "fmt-jpk-fd_spot3-0192.jpk-force")], r=10e-6,
                            interval="profile", progress=False)[0]
-    assert spot["interval_method"] == {"E": "jacobian"} and spot["t_N_per_m"] is None
-    assert ("--interval profile: the interval of E is the linearised (Jacobian) one of the "
-            "t = 0 fit reported") in spot["warnings"]
+    assert spot["interval_method"] == {"E": "t = 0 fit; lower end: E at t's bound"}
+    assert spot["t_N_per_m"] is None
+    assert ("--interval profile: the upper end of E's interval is the linearised (Jacobian) "
+            "one of the t = 0 fit reported; its lower end is the E at t's bound") \
+        in spot["warnings"]
 
 
 def test_an_onset_far_from_the_force_rise_is_questioned():
@@ -194,7 +208,7 @@ def test_an_onset_far_from_the_force_rise_is_questioned():
     fitted = batch.fit_paths([str(flip)], r=10e-6, t=0.0, progress=False)[0]
     (w,) = [w for w in row["warnings"] if w.startswith("onset baseline:")]
     assert " before the one where the force rises like a contact" in w
-    assert row["E_Pa"] < 0.1 * fitted["E_Pa"]  # what the warning is about
+    assert row["sneddon_E_Pa"] < 0.1 * fitted["E_Pa"]  # what the warning is about
     spot = batch.fit_paths([str(DATA / "fmt-jpk-fd_spot3-0192.jpk-force")], r=10e-6, t=0.0,
                            onset="rov", progress=False)[0]
     assert not any(w.startswith("onset rov:") for w in spot["warnings"])

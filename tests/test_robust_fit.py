@@ -364,11 +364,12 @@ def test_a_tension_the_data_determine_is_never_reported_as_t_0(table, tmp_path, 
 
 
 def test_an_undetermined_E_is_bounded_by_the_t_0_fit_on_a_real_curve(tmp_path):
-    """An AFM Workshop map curve (real, r = 10 um): t is determined, E is not (its
-    linearised interval spans a factor 3460). Its upper bound was that interval's end,
-    26.3 kPa, above the Sneddon (t = 0) E of 4.8 kPa, which a tension t >= 0 can only
-    lower; now it is the t = 0 fit's upper end, and no lower than the profile-likelihood
-    bound of the same fit (--interval profile)."""
+    """An AFM Workshop map curve (real, r = 10 um). E's upper limit was the end of its
+    linearised interval, 26.3 kPa, above the Sneddon (t = 0) E of 4.8 kPa, which a tension
+    t >= 0 can only lower. With the residuals' correlation in t's likelihood ratio (lag-1
+    autocorrelation near 1) the data no longer determine t: E is reported at t = 0, its
+    interval's upper end the t = 0 fit's, also with --interval profile; at t's bound the fit
+    runs E to its floor, so E is not bounded from below, and the row says so."""
     import zipfile
 
     src = Path(__file__).parent / "data" / "fmt-afm-workshop-fd_mapping_16_2018-08-01_13.07.zip"
@@ -379,9 +380,11 @@ def test_an_undetermined_E_is_bounded_by_the_t_0_fit_on_a_real_curve(tmp_path):
     kw = dict(r=10e-6, k=0.05, invols=50e-9, progress=False)
     row = batch.fit_paths([str(path)], **kw)[0]
     prof = batch.fit_paths([str(path)], interval="profile", **kw)[0]
-    b, bp = row["bound"], prof["bound"]
-    assert row["t_N_per_m"] is not None and b["parameter"] == "E" and bp["parameter"] == "E"
-    assert row["E_Pa"] is None and "upper end of the t = 0 fit's interval" in b["reason"]
-    assert b["value"] == row["sneddon_interval_E_Pa"][1]
-    assert row["sneddon_E_Pa"] < b["value"] < 1.2 * row["sneddon_E_Pa"]
-    assert bp["value"] <= b["value"]
+    for r in (row, prof):
+        assert r["t_N_per_m"] is None and r["bound"]["parameter"] == "t"
+        lo, hi = r["interval_E_Pa"]
+        assert hi == r["sneddon_interval_E_Pa"][1]
+        assert r["sneddon_E_Pa"] < hi < 1.3 * r["sneddon_E_Pa"]
+        assert lo == pytest.approx(r["fit_bounds"]["E"][0], rel=1e-6)
+        assert any(w.startswith("E is not bounded from below") for w in r["warnings"])
+    assert row["tension_lr"]["variance_inflation"] > 10

@@ -129,8 +129,9 @@ def test_real_curves_with_t_not_determined():
     """Real files, r = 10 um only, t not determined:
 
     - spot3: t's bound is a crossing of its profile (the chord had it 3.9 % lower, 6.60e-5
-      against 6.86e-5 N/m); the E of the fit at the bound lies within the t = 0 fit's
-      (robust) interval, which is kept as it is;
+      against 6.86e-5 N/m, before t's ratio carried the residuals' correlation); E's
+      interval runs from the E of the fit at the bound, below the t = 0 fit's lower end,
+      to the t = 0 fit's upper end;
     - the qi-data curve 0 (a curve the model does not describe, R² 0.42): at t's bound the
       fit runs E to its lower bound, so the curve does not bound E from below: the interval
       starts at that floor, and the row says so.
@@ -157,8 +158,9 @@ def test_real_curves_with_t_not_determined():
 
     step = math.exp(intervals.BOUND_LN_TOL)
     assert g(ub / step) <= 0 < g(ub * step)
-    assert spot["interval_E_Pa"] == spot["sneddon_interval_E_Pa"]
-    assert spot["interval_method"] == {"E": "jacobian"}
+    lo, hi = spot["interval_E_Pa"]
+    assert hi == spot["sneddon_interval_E_Pa"][1] and lo < spot["sneddon_interval_E_Pa"][0]
+    assert spot["interval_method"] == {"E": "t = 0 fit; lower end: E at t's bound"}
 
     qi = batch.fit_paths([str(DATA / "fmt-jpk-fd_2020.02.07-16.29.05.036.jpk-qi-data")],
                          r=10e-6, progress=False)[0]

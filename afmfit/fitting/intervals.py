@@ -27,16 +27,55 @@ def _tq(dof: int, level: float) -> float:
     return t_quantile(max(int(dof), 1), 0.5 + 0.5 * level)
 
 
+#: the largest lag-1 autocorrelation the prewhitening of :func:`sandwich_covariance` takes
+#: (a variance inflation up to (1 + ρ)/(1 − ρ) ≈ 400)
+HAC_RHO_MAX = 0.995
+
+
+def lag1(x: np.ndarray) -> float:
+    """Lag-1 autocorrelation of `x` about zero (residuals), 0 for fewer than 3 points."""
+    den = float(x @ x) if x.size >= 3 else 0.0
+    return float(x[1:] @ x[:-1]) / den if den > 0 else 0.0
+
+
+def hac_lags(rfit: np.ndarray) -> int:
+    """Bartlett lags of the Newey–West sum for residuals `rfit` in the order measured
+    (Andrews 1991, AR(1) plug-in): floor(1.1447 (α n)^(1/3)), α = 4ρ²/(1 − ρ²)², at most
+    n/3."""
+    n = rfit.size
+    rho = min(max(lag1(rfit), -HAC_RHO_MAX), HAC_RHO_MAX)
+    alpha = 4.0 * rho * rho / (1.0 - rho * rho) ** 2
+    return int(min(1.1447 * (alpha * n) ** (1.0 / 3.0), n // 3))
+
+
+def _newey_west(G: np.ndarray, lags: int) -> np.ndarray:
+    """Σ_l w_l (G_lᵀ G_0 + G_0ᵀ G_l), Bartlett weights w_l = 1 − l/(lags + 1), w_0 = 1/2."""
+    meat = G.T @ G
+    for lag in range(1, lags + 1):
+        C = G[lag:].T @ G[:-lag]
+        meat += (1.0 - lag / (lags + 1.0)) * (C + C.T)
+    return meat
+
+
 def sandwich_covariance(J: np.ndarray, rfit: np.ndarray, n: int, dof: int):
-    """HC1 ("sandwich") covariance of θ from the Jacobian `J` and residuals `rfit` at the
-    optimum: ``(JᵀJ)⁺ Jᵀ diag(r²) J (JᵀJ)⁺ · n/dof``.
+    """Sandwich covariance of θ from the Jacobian `J` and residuals `rfit` at the optimum, the
+    points in the order measured: ``(JᵀJ)⁺ M (JᵀJ)⁺ · n/dof``.
+
+    M is ``Jᵀ diag(r²) J`` (HC1: the noise may differ from point to point) unless the
+    residuals' lag-1 autocorrelation ρ exceeds 2/√n (white noise's 95 % band). Then the noise
+    of neighbouring points is correlated, as on every real curve of tests/data (its baselines:
+    0.38–0.98), and M is the long-run one, prewhitened (Andrews & Monahan 1992): the scores
+    G_i = J_i r_i less ρ G_{i−1}, their Newey–West sum (:func:`hac_lags`), recoloured by
+    1/(1 − ρ)². With independent points assumed, the interval of E held the true E of 30.5 %
+    of curves with ρ = 0.9 noise, now of 85.5 % (benchmarks/correlated_noise.py); the plain
+    Newey–West sum undercovers there, its lags cut short by the window.
 
     Parameters
     ----------
     J : ndarray, shape (n, p)
         Residual Jacobian in θ (non-finite entries are treated as 0).
     rfit : ndarray, shape (n,)
-        Scaled residuals.
+        Scaled residuals, in the order measured.
     n, dof : int
         Number of points and degrees of freedom.
 
@@ -45,6 +84,10 @@ def sandwich_covariance(J: np.ndarray, rfit: np.ndarray, n: int, dof: int):
     cov : ndarray, shape (p, p)
     cond : float
         Condition number of JᵀJ (inf when singular or not finite).
+    inflation : ndarray, shape (p,)
+        Each parameter's variance over the one of independent, equal errors
+        (``s² (JᵀJ)⁺``, s² = Σr²/dof): how much the noise's correlation and unevenness widen
+        its interval, squared.
     """
     with np.errstate(all="ignore"):
         JTJ = J.T @ J
@@ -63,8 +106,18 @@ def sandwich_covariance(J: np.ndarray, rfit: np.ndarray, n: int, dof: int):
     # in contact the residual noise is (1 + S/k) x the baseline's, S = dF/dδ (the deflection
     # noise enters the tip position z = h - d too): one s² for all points would make E's
     # interval ~10 % too narrow
-    meat = (J * (rfit * rfit)[:, None]).T @ J
-    return pinv @ meat @ pinv * (n / dof), cond
+    G = J * rfit[:, None]
+    rho = min(lag1(rfit), HAC_RHO_MAX)
+    if rfit.size >= 4 and rho > 2.0 / math.sqrt(rfit.size):
+        white = rfit[1:] - rho * rfit[:-1]
+        meat = _newey_west(G[1:] - rho * G[:-1], hac_lags(white)) / (1.0 - rho) ** 2
+    else:
+        meat = G.T @ G
+    cov = pinv @ meat @ pinv * (n / dof)
+    with np.errstate(all="ignore"):
+        iid = np.diag(pinv) * float(rfit @ rfit) / dof
+        inflation = np.where(iid > 0, np.diag(cov) / iid, 1.0)
+    return cov, cond, inflation
 
 
 def _profile_interval(prob, theta, j, lb, ub, rss_min, thresh, h0, max_expand=12):

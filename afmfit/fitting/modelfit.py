@@ -69,6 +69,9 @@ class ModelFit:
     interval_error: str | None = None
     #: the quick fit was kept without the grid for `accept_rss` alone (:func:`fit_model`)
     accepted: bool = False
+    #: per name, its variance over the one of independent, equal errors (the correlated and
+    #: uneven noise; :func:`~afmfit.fitting.intervals.sandwich_covariance`)
+    variance_inflation: dict[str, float] = field(default_factory=dict)
 
     @property
     def params(self) -> dict[str, Any]:
@@ -394,7 +397,8 @@ def _result(st: _Setup, prob: _Problem, theta, lb, ub, res, interval, profile_pa
             from None
     rss_scaled = float(rfit @ rfit)
     s2 = rss_scaled / dof
-    cov, cond = sandwich_covariance(_final_jacobian(prob, theta, lb, ub), rfit, n, dof)
+    cov, cond, inflation = sandwich_covariance(_final_jacobian(prob, theta, lb, ub), rfit, n,
+                                               dof)
     if not np.isfinite(cond) or cond > 1e14:
         warnings.append(
             "the parameters are not all determined by this curve (singular Jacobian): "
@@ -415,8 +419,12 @@ def _result(st: _Setup, prob: _Problem, theta, lb, ub, res, interval, profile_pa
     interval_error = None
     if interval == "profile" and all_names:
         target = profile_param or (names[0] if names else "contact_point_m")
-        interval_error = _profile(prob, theta, lb, ub, target, all_names, rss_scaled, q, s2,
-                                  se_th, intervals, methods, warnings)
+        # the likelihood's threshold widened as the covariance is (never narrowed: the
+        # independent-error likelihood is the most these points can tell)
+        j = all_names.index(target) if target in all_names else 0
+        s2_eff = s2 * max(float(inflation[j]), 1.0) if np.isfinite(inflation[j]) else s2
+        interval_error = _profile(prob, theta, lb, ub, target, all_names, rss_scaled, q,
+                                  s2_eff, se_th, intervals, methods, warnings)
     resid_si = rfit * prob.w  # = prediction - data, N
     rss = float(resid_si @ resid_si)
     tss = float(np.sum((prob.f - np.mean(prob.f)) ** 2))
@@ -433,4 +441,5 @@ def _result(st: _Setup, prob: _Problem, theta, lb, ub, res, interval, profile_pa
         log_params=tuple(n for n in names if n in st.log_set),
         bounds=_si_bounds(prob, lb, ub), at_bound=at_bound, interval_error=interval_error,
         accepted=st.accepted,
+        variance_inflation={k: float(v) for k, v in zip(all_names, inflation, strict=True)},
     )

@@ -379,6 +379,7 @@ def _main_fit(run: _Run):
         p == "t" and "E" in solve_for and on_lower(main, "t"))]
     run.update(**upd, interval_method=dict(main.interval_method), interval_level=run.level,
                corr_E_t=corr_E_t, corr={"names": main.names, "matrix": main.corr},
+               variance_inflation=dict(main.variance_inflation),
                contact_point_m=main.contact_point_m,
                se_contact_point_m=main.se.get("contact_point_m"), rms_N=main.rms_N,
                r2=main.r2, n_points=main.n_points, at_bound=at_bound,

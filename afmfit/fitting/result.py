@@ -81,6 +81,7 @@ class FitResult:
     interval_level: float | None = None
     corr_E_t: float | None = None
     corr: dict[str, Any] = field(default_factory=dict)
+    variance_inflation: dict[str, float] = field(default_factory=dict)
     hertz_E_Pa: float | None = None
     sneddon_E_Pa: float | None = None
     a: float | None = None

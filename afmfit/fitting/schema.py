@@ -86,6 +86,8 @@ FIELDS: tuple[Field, ...] = (
     Field("interval_method", "", "object", "how each interval was computed"),
     Field("interval_level", "", _N, "the intervals' confidence level"),
     Field("corr", "", "object", "correlation matrix of the fitted parameters"),
+    Field("variance_inflation", "", "object", "each parameter of the main fit: its variance "
+          "over the one independent, equal errors give (correlated, uneven noise)"),
     Field("se_a", "N/m^b", _N, "standard error of a"),
     Field("se_b", "", _N, "standard error of b"),
     Field("powerlaw_delta_max_m", "m", _N, "deepest indentation of the power-law fit"),

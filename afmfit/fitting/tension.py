@@ -39,6 +39,12 @@ def tension_test(c) -> dict | None:
     onset_held = c.settings.onset != "fit"
     q = _quantile(c)
     s2 = res.rms_N ** 2 * res.n_points / max(res.n_points - len(solve) - 1, 1)
+    # the likelihood ratio's threshold widened as t's variance is by the correlated, uneven
+    # noise (never narrowed): with independent errors assumed, ratios of correlated noise
+    # are several times larger than the χ² they are compared with
+    infl = (res.variance_inflation or {}).get("t")
+    infl = float(infl) if infl is not None and math.isfinite(infl) and infl > 1.0 else 1.0
+    s2 *= infl
     thresh = q * q * s2
     rss_min = res.rms_N ** 2 * res.n_points
     fixed0 = dict(fixed, t=0.0)
@@ -65,7 +71,8 @@ def tension_test(c) -> dict | None:
                             n_ref=n_ref)
     rss_min = min(rss_min, rss0)
     lr = rss0 - rss_min
-    c.row["tension_lr"] = {"delta_rss_over_s2": lr / s2, "threshold": q * q}
+    c.row["tension_lr"] = {"delta_rss_over_s2": lr / s2, "threshold": q * q,
+                           "variance_inflation": infl}
     iv = res.interval_t_N_per_m
     wide = bool(iv and iv[0] > 0 and iv[1] / iv[0] > UNDETERMINED_FACTOR ** 2)
     if lr >= thresh and not wide and lr / s2 >= PROFILE_LR:
@@ -85,7 +92,8 @@ def tension_test(c) -> dict | None:
     # here lr < thresh: a wide interval with t = 0 rejected went to _t_profile above
     why = (f"t is not determined: tension changes the force by less than the noise "
            f"(RSS(t = 0) − RSS_min = {lr / s2:.2g} σ² < {q * q:.2g} σ², σ² the residual "
-           "variance)")
+           "variance" + (f" × {infl:.3g}, t's variance inflation by the correlated noise"
+                         if infl > 1.0 else "") + ")")
     c.warnings.append(why + (f"; t ≤ {ub:.3g} N/m (95 %)" if ub else
                              f"; no upper bound: {failed[0]}" if failed else
                              "; no upper bound found within the table"))
@@ -178,7 +186,9 @@ def e_bound(c) -> None:
         lo, hi = res.interval_E_Pa
         if lo > 0 and hi / lo > UNDETERMINED_FACTOR:
             why = (f"E is not determined (its 95 % interval spans a factor {hi / lo:.3g}): "
-                   "tension dominates the force")
+                   + ("tension dominates the force" if "t" in res.solved_for else
+                      "the curve does not determine it (a misfit, or noise correlated from "
+                      "point to point)"))
             sn = res.sneddon_interval_E_Pa
             if sn and sn[1] is not None and math.isfinite(sn[1]) and 0 < sn[1] < hi:
                 hi = float(sn[1])

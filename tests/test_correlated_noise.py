@@ -1,0 +1,92 @@
+"""Noise correlated from point to point (every real curve's baseline: lag-1 autocorrelation
+0.38–0.98 in tests/data): the covariance of a fit is the prewhitened long-run one
+(:func:`afmfit.fitting.intervals.sandwich_covariance`), and t's likelihood ratio carries t's
+variance inflation. benchmarks/correlated_noise.py runs the same on 200 curves per rho."""
+
+import numpy as np
+import pytest
+
+from afmfit import batch, reference
+from afmfit.fitting import intervals
+from afmfit.forcetable import load_table
+
+R, E, NU, K, NOISE, NPTS, DMAX, TAU = 50e-9, 130e3, 0.5, 0.1, 3e-12, 400, 0.3, 0.5
+
+
+def _ar1(rng, m: int, rho: float) -> np.ndarray:
+    e = rng.standard_normal(m)
+    x = np.empty(m)
+    x[0] = e[0]
+    for j in range(1, m):
+        x[j] = rho * x[j - 1] + np.sqrt(1.0 - rho * rho) * e[j]
+    return x
+
+
+def _curves(tmp_path, rho: float, n: int, seed0: int):
+    """n curves of the pdms_sharp_tip scene with AR(1) force noise; (paths, t)."""
+    from afmfit import synthetic
+
+    tab = load_table()
+    t = TAU * R * float(reference.reduced_modulus(E, NU))
+    dm = float(tab.delta[-1]) * R
+
+    def model(d):
+        f = tab.force(np.minimum(d, dm), R, E, t, NU)
+        return np.where(d > dm, f * (np.maximum(d, dm) / dm) ** 1.5, f)
+
+    paths = []
+    for i in range(n):
+        df = synthetic.synth_curve(model, k=K, contact_m=2 * R, approach_range_m=1.5 * DMAX * R,
+                                   delta_max_m=DMAX * R, n_points=NPTS, noise_N=0.0,
+                                   offset_N=5 * NOISE, seed=seed0 + i, retract=False)
+        df["force (N)"] = df["force (N)"] + NOISE * _ar1(np.random.default_rng(seed0 + 1000 + i),
+                                                         len(df), rho)
+        p = tmp_path / f"rho{rho:g}_{i:03d}.csv"
+        synthetic.write_curve_csv(df, p, {"tip radius": R, "poisson ratio": NU})
+        paths.append(str(p))
+    return paths, t
+
+
+def test_intervals_hold_the_truth_under_correlated_noise(tmp_path):
+    """AR(1) noise, rho = 0.9, 40 curves, E fitted with r and t given: with independent
+    points assumed the interval held the true E of 30.5 % of 200 such curves (E scattered
+    5.6 times its reported standard error); now of >= 80 % here (85.5 % of 200), and E's
+    variance inflation is about (1 + rho)/(1 − rho) = 19, as AR(1) noise on a smooth
+    Jacobian gives (median within 10–30: the lag-1 estimate from 400 points is ~0.88)."""
+    paths, t = _curves(tmp_path, 0.9, 40, seed0=300)
+    rows = batch.fit_paths(paths, r=R, t=t, progress=False, sensitivity=False)
+    assert all(r["error"] is None for r in rows)
+    hits = sum(r["interval_E_Pa"][0] <= E <= r["interval_E_Pa"][1] for r in rows)
+    infl = np.median([r["variance_inflation"]["E"] for r in rows])
+    assert hits >= 32 and 10 < infl < 30, (hits, infl)
+
+
+def test_white_noise_keeps_the_heteroscedastic_covariance():
+    """Residuals whose lag-1 autocorrelation lies within white noise's 95 % band (2/sqrt(n))
+    get the HC1 covariance as before, bitwise; above it, the prewhitened one, continuous in
+    the Jacobian and residuals it is given (no lag count from the data enters at rho -> 0)."""
+    rng = np.random.default_rng(5)
+    n = 400
+    J = np.column_stack([np.linspace(0, 1, n) ** 1.5, np.ones(n)])
+    r = rng.standard_normal(n)
+    assert abs(intervals.lag1(r)) < 2 / np.sqrt(n)
+    cov, _, infl = intervals.sandwich_covariance(J, r, n, n - 2)
+    pinv = np.linalg.pinv(J.T @ J)
+    hc1 = pinv @ ((J * (r * r)[:, None]).T @ J) @ pinv * (n / (n - 2))
+    np.testing.assert_allclose(cov, hc1, rtol=1e-12)
+    assert np.all(np.abs(infl - 1) < 0.3)
+    # strongly correlated residuals: the variance grows about as (1 + rho)/(1 − rho)
+    x = _ar1(rng, n, 0.8)
+    cov_c, _, infl_c = intervals.sandwich_covariance(J, x, n, n - 2)
+    assert 4 < infl_c[0] < 18 and np.all(np.diag(cov_c) > 0)
+
+
+@pytest.mark.parametrize("rho", [0.5])
+def test_t_is_tested_against_its_inflated_variance(tmp_path, rho):
+    """r only under AR(1) noise: the row records t's variance inflation in its likelihood
+    ratio (the threshold's σ² times it), > 1 for correlated noise."""
+    paths, _ = _curves(tmp_path, rho, 3, seed0=900)
+    rows = batch.fit_paths(paths, r=R, progress=False, sensitivity=False)
+    for row in rows:
+        assert row["error"] is None
+        assert row["tension_lr"]["variance_inflation"] > 1.5
