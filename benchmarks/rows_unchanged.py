@@ -47,10 +47,12 @@ other files that E lies inside the t = 0 fit's robust interval), and a t rejecti
 than 100 σ² gets the profile interval (5 rows); ``rows_2026-12-24_hac.json`` after the
 prewhitened long-run covariance for correlated residuals (the sample curves' white noise keeps
 HC1 where their model fits: intervals within 1e-13, t's test threshold now times t's variance
-inflation of 0.89–1.42 where above 1; their r+t rows, fitted with a t far from their own, misfit
+inflation (up to 1.42) where it is above 1; their r+t rows, fitted with a t far from their
+own, misfit
 with correlated residuals and widen; every real file's intervals widen, by a variance
-inflation of 26–3300, and 3 t and 8 E become bounds): compare a refactor against the newest
-snapshot.
+inflation of 26–3300, and 3 t and 8 E become bounds), and the extension below tau_min bent
+flat at tau = 0 instead of the quadratic of ``rows_2026-12-24_c1.json``: compare a refactor
+against the newest snapshot.
 
 Four settings per file: r only (E and t deduced), r + t, r + E, and the file's own defaults
 (r from the header where there is one). Every number is compared to ``--rtol`` relative

@@ -398,3 +398,29 @@ def test_a_bonded_contact_with_t_not_determined_reports_its_own_t_0_E():
     from afmfit.reporting.formatting import regime
 
     assert regime(row.row, None) == "table (t=0)"  # the report called it Sneddon
+
+
+def test_the_extension_below_tau_min_keeps_the_joint_fit_of_a_real_curve_short(monkeypatch):
+    """spot3 (real), r only: its E–t fit runs t down to its floor through the extension below
+    tau_min in 23 model calls. A first C1 extension, the quadratic from R(0) = 1 to the
+    grid's value and slope at tau_min, doubled the grid's error in the depth shape of small
+    tensions, and the fit zig-zagged in ln t for 134 calls (spot3 at r only 2.2 times
+    slower); the bend flat at tau = 0 keeps the secant's shape there."""
+    from afmfit import batch
+    from afmfit.curves import load_curves
+    from afmfit.fitting import FitSettings, modelfit
+
+    calls = []
+    real = modelfit._quick_start
+
+    def counted(prob, *a, **k):
+        got = yield from real(prob, *a, **k)
+        if list(prob.names) == ["E", "t"]:
+            calls.append(prob.nfev)
+        return got
+
+    monkeypatch.setattr(modelfit, "_quick_start", counted)
+    spot = Path(__file__).parent / "data" / "fmt-jpk-fd_spot3-0192.jpk-force"
+    row = batch.fit_one(load_curves(str(spot))[0], FitSettings(r=10e-6).with_table())
+    assert row["error"] is None and row["t_N_per_m"] is None
+    assert calls and max(calls) <= 40, calls

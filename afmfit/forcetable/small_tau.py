@@ -5,11 +5,12 @@ joins the grid's cell polynomials at tau_min in value and in slope dR/dtau (C1: 
 put a fit's tension on the seam, at tau = tau_min, on a real curve). Its t = 0 limit R0:
 
 - Sneddon's, R0 = 1, where the table's t = 0 edge differs from Sneddon only by its error
-  (frictionless, or nu = 0.5: the slice's ``edge_is_error``): the quadratic
-  R = 1 + a tau + b tau² through R(0) = 1 with the grid's R and dR/dtau at tau_min. The grid's
-  error at tau_min, up to 1.5e-4 in R at delta/r = 0.45 (it is the table's t = 0 error too),
-  goes into the quadratic term instead of into the slope just below tau_min, where the
-  straight line from 1 to R(tau_min) had it (a slope up to 45 % off the grid's).
+  (frictionless, or nu = 0.5: the slice's ``edge_is_error``): the straight line from
+  R(0) = 1 to the grid's R(tau_min) (slope s), bent to the grid's slope m at tau_min by
+  (m − s) tau_min x²(x − 1), x = tau/tau_min, a term flat at tau = 0. The straight line alone
+  had a slope up to 45 % off the grid's at tau_min (the grid's error there, up to 1.5e-4 in R
+  at delta/r = 0.45, the table's t = 0 error too, divided by tau_min); the bend keeps R
+  increasing in tau (its slope ≥ s − |m − s|/3 > 0).
 - for a bonded contact of nu < 0.5 a physical ratio of its own (1.7 % at nu = 0.3): the
   straight line R = R(tau_min) + (tau − tau_min) dR/dtau, the grid's tangent at tau_min
   (anchoring it at Sneddon's 1 faded the bonded contact into the frictionless one as
@@ -71,15 +72,20 @@ def first_order(table, sl, d, t, grad: bool = False):
     dm = r0 * (ld0 * lt0 + ltd0) / tau0
     sneddon_edge = edge_is_error(sl)
     if sneddon_edge:
-        # R = 1 + a tau + b tau²: R(0) = 1, R(tau_min) = r0, R'(tau_min) = m
+        # R = 1 + s tau + (m − s) tau_min x²(x − 1), x = tau/tau_min: the secant from Sneddon's
+        # R(0) = 1 to R(tau_min) = r0 (slope s), bent to the grid's slope m at tau_min by a
+        # term flat at 0 (a quadratic from R(0) = 1 had its slope 2s − m at 0: it doubled the
+        # grid's error in the depth shape of the small tensions, and the E–t fit of spot3
+        # zig-zagged through it, 134 model calls against 23)
         s = (r0 - 1.0) / tau0
-        a, b = 2.0 * s - m, (m - s) / tau0
         ds = dr0 / tau0
-        da, db = 2.0 * ds - dm, (dm - ds) / tau0
-        base, share = 1.0, t * a
-        R = 1.0 + t * (a + b * t)
-        dR_dt = a + 2.0 * b * t
-        dR_dd = t * (da + db * t)
+        x = t / tau0
+        bend = x * x * (x - 1.0) * tau0
+        base, share = 1.0, t * s
+        extra = t * s + (m - s) * bend                     # R − 1
+        R = 1.0 + extra
+        dR_dt = s + (m - s) * (3.0 * x * x - 2.0 * x)
+        dR_dd = t * ds + (dm - ds) * bend
     else:
         # the tangent at tau_min: R = r0 + m (tau − tau_min)
         base = r0 - m * tau0
@@ -93,8 +99,8 @@ def first_order(table, sl, d, t, grad: bool = False):
             f"tau = {t[bad].max():.3g} is below the table's tau_min = "
             f"{table.tau[0]:.3g} where the first-order expansion is not within its "
             f"accuracy {table.accuracy:.2g} ({table.path})")
-    # R − 1 is summed as t (a + b t): its log1p is accurate to rounding relative to it
-    L = np.log1p(t * (a + b * t)) if sneddon_edge else np.log(R)
+    # R − 1 is summed on its own: its log1p is accurate to rounding relative to it
+    L = np.log1p(extra) if sneddon_edge else np.log(R)
     if not grad:
         return L
     return L, t * dR_dt / R, np.where(d > table.delta[0], dR_dd / R, 0.0)
