@@ -10,10 +10,12 @@ oversampled, low-pass filtered deflection signal, drift). Here the fit_speed.py 
 noise of standard deviation 3 pN and lag-1 autocorrelation `--rho` on its force, `--n` seeds
 each, and is fitted twice: for E with r and t given (``--r --t``), and for E and t (``--r``).
 
-Printed per rho: the coverage of E's 95 % interval (and of t's, where t is determined), the
-scatter of E over its median reported standard error (1 for honest errors), and the median of
-the row's ``variance_inflation`` of E (the covariance's variance over the independent-error
-one; (1 + rho)/(1 − rho) for AR(1) noise and a smooth Jacobian).
+Printed per rho: the coverage of E's 95 % interval over the rows that report E (and of t's,
+where t is determined), the scatter of E over its median reported standard error (1 for
+honest errors), the median of the row's ``variance_inflation`` of E (the covariance's variance
+over the independent-error one; (1 + rho)/(1 − rho) for AR(1) noise and a smooth Jacobian);
+for the rows whose t is not determined, on their own, the coverage of E's interval and t's
+bound at or above the true t; and how many rows give E as a bound instead of a value.
 
 Against the code of another commit (results/correlated_noise_6ea4de9.txt: before the
 prewhitened covariance), run a copy of this script and fit_speed.py from outside the tree::
@@ -92,6 +94,14 @@ def summarise(rows, t_true: float) -> dict:
     out["t_det"] = len(det)
     out["t_cover"] = (np.mean([r["interval_t_N_per_m"][0] <= t_true <= r["interval_t_N_per_m"][1]
                                for r in det]) if det else np.nan)
+    und = [r for r in rows if not r["error"] and (r.get("bound") or {}).get("parameter") == "t"]
+    # the rows whose t is not determined, on their own (the pooled figures hide them)
+    out["und_E"] = (np.mean([bool(r["interval_E_Pa"]) and r["interval_E_Pa"][0] <= E
+                             <= r["interval_E_Pa"][1] for r in und if r["E_Pa"] is not None])
+                    if any(r["E_Pa"] is not None for r in und) else np.nan)
+    out["und_bound"] = (np.mean([((r.get("bound") or {}).get("value") or 0.0) >= t_true
+                                 for r in und]) if und else np.nan)
+    out["E_bound"] = sum(1 for r in rows if not r["error"] and r["E_Pa"] is None)
     return out
 
 
@@ -115,7 +125,8 @@ def main(argv=None) -> int:
     say(f"# r = {R:g} m, E = {E:g} Pa, tau = {fit_speed.TAU:g}, AR(1) force noise "
         f"{fit_speed.NOISE:g} N, {fit_speed.NPTS} points; 95 % intervals")
     say(f"{'rho':>5} {'fit':>8} {'rows':>9} {'E cover':>8} {'scatter/se':>10} "
-        f"{'inflation E':>11} {'t det':>6} {'t cover':>8}")
+        f"{'inflation E':>11} {'t det':>6} {'t cover':>8} {'E cover (t und.)':>16} "
+        f"{'bound>=t':>8} {'E bounds':>8}")
     for rho in args.rho:
         with tempfile.TemporaryDirectory(prefix="afmfit_ar1_") as tmp:
             t_true = make_curves(Path(tmp), args.n, rho, seed0=70_000 + int(round(1000 * rho)))
@@ -134,7 +145,10 @@ def main(argv=None) -> int:
                 say(f"{rho:5g} {label:>8} {s['n']:>4}/{s['of']:<4} {pct(s.get('E_cover')):>8} "
                     f"{num(s.get('scatter')):>10} {num(s.get('inflation'), '.3g'):>11} "
                     f"{s.get('t_det', 0) if label == 'r' else '-':>6} "
-                    f"{pct(s.get('t_cover')) if label == 'r' else '-':>8}")
+                    f"{pct(s.get('t_cover')) if label == 'r' else '-':>8} "
+                    f"{pct(s.get('und_E')) if label == 'r' else '-':>16} "
+                    f"{pct(s.get('und_bound')) if label == 'r' else '-':>8} "
+                    f"{s.get('E_bound', 0):>8}")
     say("(rows: with an E reported, of all; the others give E as a bound. A share's binomial "
         f"standard error at 95 % and n = {args.n}: {100 * np.sqrt(0.95 * 0.05 / args.n):.1f} %)")
     if args.out:

@@ -48,11 +48,12 @@ than 100 σ² gets the profile interval (5 rows); ``rows_2026-12-24_hac.json`` a
 prewhitened long-run covariance for correlated residuals (the sample curves' white noise keeps
 HC1 where their model fits: intervals within 1e-13, t's test threshold now times t's variance
 inflation (up to 1.42) where it is above 1; their r+t rows, fitted with a t far from their
-own, misfit
-with correlated residuals and widen; every real file's intervals widen, by a variance
-inflation of 26–3300, and 3 t and 8 E become bounds), and the extension below tau_min bent
-flat at tau = 0 instead of the quadratic of ``rows_2026-12-24_c1.json``: compare a refactor
-against the newest snapshot.
+own, misfit with correlated residuals and widen; every real file's intervals widen, by a variance
+inflation of 26–3300, and 3 t and 8 E become bounds), the extension below tau_min bent
+flat at tau = 0 instead of the quadratic of ``rows_2026-12-24_c1.json``, t's inflation from its
+column in t and E's interval with t not determined from the lowest of the E at t's bound and
+the joint fit's lower end (0 where E runs to its floor): compare a refactor against the newest
+snapshot.
 
 Four settings per file: r only (E and t deduced), r + t, r + E, and the file's own defaults
 (r from the header where there is one). Every number is compared to ``--rtol`` relative

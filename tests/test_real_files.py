@@ -190,10 +190,10 @@ def test_the_profile_interval_says_which_parameter_it_profiled():
     # its lower end the E at t's bound
     spot = batch.fit_paths([str(DATA / "fmt-jpk-fd_spot3-0192.jpk-force")], r=10e-6,
                            interval="profile", progress=False)[0]
-    assert spot["interval_method"] == {"E": "t = 0 fit; lower end: E at t's bound"}
+    assert spot["interval_method"] == {"E": "t = 0 fit; lower end: t up to its bound"}
     assert spot["t_N_per_m"] is None
     assert ("--interval profile: the upper end of E's interval is the linearised (Jacobian) "
-            "one of the t = 0 fit reported; its lower end is the E at t's bound") \
+            "one of the t = 0 fit reported; its lower end allows t up to its bound") \
         in spot["warnings"]
 
 

@@ -369,7 +369,8 @@ def test_an_undetermined_E_is_bounded_by_the_t_0_fit_on_a_real_curve(tmp_path):
     t >= 0 can only lower. With the residuals' correlation in t's likelihood ratio (lag-1
     autocorrelation near 1) the data no longer determine t: E is reported at t = 0, its
     interval's upper end the t = 0 fit's, also with --interval profile; at t's bound the fit
-    runs E to its floor, so E is not bounded from below, and the row says so."""
+    runs E to its floor, so E is not bounded from below: the interval starts at 0, and the
+    row says so."""
     import zipfile
 
     src = Path(__file__).parent / "data" / "fmt-afm-workshop-fd_mapping_16_2018-08-01_13.07.zip"
@@ -385,6 +386,6 @@ def test_an_undetermined_E_is_bounded_by_the_t_0_fit_on_a_real_curve(tmp_path):
         lo, hi = r["interval_E_Pa"]
         assert hi == r["sneddon_interval_E_Pa"][1]
         assert r["sneddon_E_Pa"] < hi < 1.3 * r["sneddon_E_Pa"]
-        assert lo == pytest.approx(r["fit_bounds"]["E"][0], rel=1e-6)
-        assert any(w.startswith("E is not bounded from below") for w in r["warnings"])
+        assert lo == 0.0
+        assert any("the curve bounds E only from above" in w for w in r["warnings"])
     assert row["tension_lr"]["variance_inflation"] > 10

@@ -75,7 +75,7 @@ def test_E_of_an_undetermined_t_has_an_interval_that_allows_the_tension(tmp_path
     sn_lo, sn_hi = row["sneddon_interval_E_Pa"]
     assert hi == sn_hi and lo < sn_lo
     assert lo <= E <= hi and not sn_lo <= E <= sn_hi  # the t = 0 interval alone misses it
-    assert row["interval_method"]["E"] == "t = 0 fit; lower end: E at t's bound"
+    assert row["interval_method"]["E"] == "t = 0 fit; lower end: t up to its bound"
 
     # t's bound: the profile of t (E and the contact re-fitted) crosses its threshold there
     (prepared, model, base), k, ub = calls["t_upper_bound"]
@@ -93,10 +93,14 @@ def test_E_of_an_undetermined_t_has_an_interval_that_allows_the_tension(tmp_path
     from afmfit.fitting.modelfit import fit_model
 
     (prepared, model, base), k2, (e_lo, floor) = calls["e_at_t_bound"]
-    assert e_lo == lo and k2["t_bound"] == ub and not floor
+    # the lower end: the lowest of the E at t's bound and the lower end of the fit with t
+    # free (tension._e_interval_with_t)
+    assert lo <= e_lo and k2["t_bound"] == ub and not floor
+    assert lo == e_lo or any("the lower end of the fit with t free" in w
+                             for w in row["warnings"])
     again = fit_model(prepared, model, {"E": row["E_Pa"]}, dict(base, t=ub), n_grid=9,
                       bounds=k["e_bounds"], start_contact_m=k["z0"], **k["window"])
-    assert again.values["E"] == pytest.approx(lo, rel=1e-6)
+    assert again.values["E"] == pytest.approx(e_lo, rel=1e-6)
     assert again.rms_N ** 2 * k["n_ref"] == pytest.approx(k["rss_min"] + k["thresh"],
                                                           rel=1e-2)
 
@@ -134,7 +138,7 @@ def test_real_curves_with_t_not_determined():
       to the t = 0 fit's upper end;
     - the qi-data curve 0 (a curve the model does not describe, R² 0.42): at t's bound the
       fit runs E to its lower bound, so the curve does not bound E from below: the interval
-      starts at that floor, and the row says so.
+      starts at 0, and the row says so.
     """
     calls = []
     real = intervals.t_upper_bound
@@ -160,12 +164,11 @@ def test_real_curves_with_t_not_determined():
     assert g(ub / step) <= 0 < g(ub * step)
     lo, hi = spot["interval_E_Pa"]
     assert hi == spot["sneddon_interval_E_Pa"][1] and lo < spot["sneddon_interval_E_Pa"][0]
-    assert spot["interval_method"] == {"E": "t = 0 fit; lower end: E at t's bound"}
+    assert spot["interval_method"] == {"E": "t = 0 fit; lower end: t up to its bound"}
 
     qi = batch.fit_paths([str(DATA / "fmt-jpk-fd_2020.02.07-16.29.05.036.jpk-qi-data")],
                          r=10e-6, progress=False)[0]
     assert qi["t_N_per_m"] is None and qi["bound"]["parameter"] == "t"
     lo, hi = qi["interval_E_Pa"]
-    assert lo == pytest.approx(qi["fit_bounds"]["E"][0], rel=1e-6)
-    assert hi == qi["sneddon_interval_E_Pa"][1] and lo < qi["E_Pa"] < hi
-    assert any(w.startswith("E is not bounded from below") for w in qi["warnings"])
+    assert lo == 0.0 and hi == qi["sneddon_interval_E_Pa"][1] and lo < qi["E_Pa"] < hi
+    assert any("the curve bounds E only from above" in w for w in qi["warnings"])

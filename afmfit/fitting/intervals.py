@@ -380,7 +380,7 @@ def _refined_crossing(g, lo: float, g_lo: float, hi: float, g_hi: float,
     """The zero of `g` between `lo` (g_lo <= 0) and `hi` (g_hi > 0), lo < hi (ln t), to `tol`
     in it: regula falsi with the Illinois halving (the chord alone lands inside the crossing
     of a profile curved upward: t's bound too low); a fit that fails on the way ends it at
-    the bracket's inner side, `lo`."""
+    the bracket's outer side, `hi` (for a bound, the cautious end)."""
     side = 0
     for _ in range(40):
         if hi - lo <= tol:
@@ -391,7 +391,7 @@ def _refined_crossing(g, lo: float, g_lo: float, hi: float, g_hi: float,
         try:
             gx = g(x)
         except AfmfitError:
-            return lo
+            return hi
         if gx > 0:
             hi, g_hi = x, gx
             if side == 1:
@@ -406,7 +406,7 @@ def _refined_crossing(g, lo: float, g_lo: float, hi: float, g_hi: float,
 
 
 def e_at_t_bound(prepared, model, base_fixed, *, t_bound, E0, e_bounds, onset_held, z0,
-                 window) -> float | None:
+                 window) -> tuple[float, bool] | None:
     """E of the fit at t's upper bound (E and, unless `onset_held`, the contact re-fitted): the
     lower end of E's interval for a row whose t the data do not determine.
 

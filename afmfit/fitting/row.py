@@ -389,8 +389,8 @@ def _interval_note(c: _Curve) -> None:
     if c.settings.interval == "profile" and upper:  # tension._e_interval_with_t's
         c.warnings.append(
             f"--interval profile: the upper end of {', '.join(upper)}'s interval is the "
-            "linearised (Jacobian) one of the t = 0 fit reported; its lower end is the E at "
-            "t's bound")
+            "linearised (Jacobian) one of the t = 0 fit reported; its lower end allows t up to "
+            "its bound")
     if c.settings.interval != "profile" or not kept:
         return
     if any(v == "profile" for v in methods.values()):

@@ -40,10 +40,9 @@ def tension_test(c) -> dict | None:
     q = _quantile(c)
     s2 = res.rms_N ** 2 * res.n_points / max(res.n_points - len(solve) - 1, 1)
     # the likelihood ratio's threshold widened as t's variance is by the correlated, uneven
-    # noise (never narrowed): with independent errors assumed, ratios of correlated noise
-    # are several times larger than the χ² they are compared with
-    infl = (res.variance_inflation or {}).get("t")
-    infl = float(infl) if infl is not None and math.isfinite(infl) and infl > 1.0 else 1.0
+    # residuals (never narrowed): with independent errors assumed, the ratios of correlated
+    # residuals are several times larger than the χ² they are compared with
+    infl = t_inflation(c)
     s2 *= infl
     thresh = q * q * s2
     rss_min = res.rms_N ** 2 * res.n_points
@@ -82,6 +81,8 @@ def tension_test(c) -> dict | None:
                 f"{UNDETERMINED_FACTOR ** 2:g}"
                 + (" (E and t trade along a valley)" if "E" in solve else "")) if wide else
                f"by less than {PROFILE_LR:g} σ², where its likelihood is far from a parabola")
+        if infl > 1.0:
+            why += f" (σ² the residual variance × {infl:.3g}, t's variance inflation)"
         _t_profile(c, rss_min, thresh, lr / s2, q * q, onset_held, e_bounds, n_ref, why)
         return None
     failed: list[str] = []
@@ -92,16 +93,69 @@ def tension_test(c) -> dict | None:
     # here lr < thresh: a wide interval with t = 0 rejected went to _t_profile above
     why = (f"t is not determined: tension changes the force by less than the noise "
            f"(RSS(t = 0) − RSS_min = {lr / s2:.2g} σ² < {q * q:.2g} σ², σ² the residual "
-           "variance" + (f" × {infl:.3g}, t's variance inflation by the correlated noise"
+           "variance" + (f" × {infl:.3g}, t's variance inflation by residuals correlated "
+                         "from point to point and uneven: noise, or a misfit"
                          if infl > 1.0 else "") + ")")
     c.warnings.append(why + (f"; t ≤ {ub:.3g} N/m (95 %)" if ub else
                              f"; no upper bound: {failed[0]}" if failed else
                              "; no upper bound found within the table"))
+    joint_E = res.interval_E_Pa  # the joint fit's (t free), before E goes to t = 0
     c.res = _without_t(c, free_E)
     if free_E and ub:
-        _e_interval_with_t(c, ub, onset_held, e_bounds)
+        _e_interval_with_t(c, ub, onset_held, e_bounds, joint_E)
     return {"parameter": "t", "side": "upper", "value": ub, "unit": "N/m", "level": 0.95,
             "reason": why}
+
+
+#: the tension at which t's score column is taken, as tau (first order: the column is the
+#: t = 0 one to this share)
+SCORE_TAU = 1e-6
+
+
+def t_inflation(c) -> float:
+    """t's variance inflation by the residuals' correlation and unevenness: the sandwich
+    covariance (:func:`~afmfit.fitting.intervals.sandwich_covariance`) of the joint fit's
+    residuals with the columns ∂F/∂t in t itself (at t no lower than tau =
+    :data:`SCORE_TAU`), ∂F/∂E when E is free and ∂F/∂z0 when the contact is, over its
+    independent-error variance; 1 where that is smaller or cannot be computed.
+
+    The joint fit's own inflation, in ln t, is no measure of it where t ends on its lower
+    bound, as it does where the data do not determine t: its Jacobian is singular there, and
+    the inflation came out as E's (flipsign: 1605.73 against 1605.73). The t = 0 fit's
+    residuals would carry the tension's signal where there is one, a misfit that inflated
+    t's variance 59 times on the white-noise sample soft_gel.csv."""
+    import numpy as np
+
+    from afmfit.fitting.data import fit_window
+    from afmfit.fitting.models import as_force_model
+
+    res, how = c.res, c.how
+    free_E = "E" in how.solve
+    E0 = res.E_Pa if free_E else how.E
+    z0 = res.contact_point_m
+    r = res.r_m
+    try:
+        z, f = c.prepared.tip_position_m, c.prepared.force_N
+        keep = fit_window(z, z0, c.window.get("delta_max"), c.window.get("delta_min"))
+        d, f = z0 - z[keep], f[keep]
+        inside = d > 0
+        base = {k: v for k, v in c.fixed.items() if k not in ("E", "t", "r")}
+        t_probe = max(SCORE_TAU * r * E0 / (1.0 - how.nu ** 2), res.t_N_per_m or 0.0)
+        names = ("E", "t") if free_E else ("t",)
+        F, Fd, parts = as_force_model(c.model).contact_grad(d[inside], names, r=r, E=E0,
+                                                           t=t_probe, **base)
+        cols = [parts[n] for n in names] + ([] if c.settings.onset != "fit" else [Fd])
+        J = np.zeros((d.size, len(cols)))
+        for j, col in enumerate(cols):
+            J[inside, j] = col
+        resid = np.where(inside, 0.0, -f)
+        resid[inside] = F - f[inside]
+        _, _, infl = intervals.sandwich_covariance(J, resid, d.size,
+                                                   max(d.size - len(cols), 1))
+        v = float(infl[names.index("t")])
+    except Exception:  # noqa: BLE001 - a measure of the noise only: none, no widening
+        return 1.0
+    return v if math.isfinite(v) and v > 1.0 else 1.0
 
 
 def _t_profile(c, rss_min, thresh, lr_s2, q2, onset_held, e_bounds, n_ref, why) -> None:
@@ -143,12 +197,14 @@ def _without_t(c, free_E: bool) -> FitResult:
                    at_bound=[p for p in res.at_bound if p != "E"], warnings=kept, tau=None)
 
 
-def _e_interval_with_t(c, t_bound, onset_held, e_bounds) -> None:
-    """E's interval of a row whose t is not determined: from the E of the fit at t's bound
-    (a tension up to it fits within the threshold, and E and t trade along a valley) to the
-    t = 0 fit's upper end (a tension only stiffens the contact). The t = 0 fit's interval
-    alone assumes t = 0: it held the true E of none of the curves at tau = 0.1 whose t was
-    not determined (benchmarks/joint_coverage.py)."""
+def _e_interval_with_t(c, t_bound, onset_held, e_bounds, joint=None) -> None:
+    """E's interval of a row whose t is not determined: from the lowest of the E of the fit
+    at t's bound (a tension up to it fits within the threshold, and E and t trade along a
+    valley), the joint fit's lower end (`joint`: t free) and the t = 0 fit's, to the t = 0
+    fit's upper end (a tension only stiffens the contact). The t = 0 fit's interval alone
+    assumes t = 0: it held the true E of none of the curves at tau = 0.1 whose t was not
+    determined (benchmarks/joint_coverage.py). Where the fit at the bound runs E to its
+    floor the curve does not bound E from below: the lower end is 0."""
     res = c.res
     iv = res.interval_E_Pa
     if not iv or res.E_Pa is None:
@@ -161,16 +217,22 @@ def _e_interval_with_t(c, t_bound, onset_held, e_bounds) -> None:
         c.warnings.append("E's interval is the t = 0 fit's: the fit at t's bound failed")
         return
     e_lo, floor = got
-    if e_lo >= iv[0]:
+    lows = [e_lo] + ([float(joint[0])] if joint and joint[0] is not None else [])
+    lo = 0.0 if floor else min(lows)
+    if lo >= iv[0]:
         return  # within the t = 0 fit's own interval: nothing to widen
     if floor:
-        c.warnings.append(
-            f"E is not bounded from below: with t at its bound the fit runs E to its lower "
-            f"bound ({e_lo:.3g} Pa), so the curve allows any E up to {iv[1]:.4g} Pa")
-    c.res = res.with_changes(interval_E_Pa=[e_lo, iv[1]],
-                             interval_method={"E": "t = 0 fit; lower end: E at t's bound"})
-    note = (f"its interval reaching down to {e_lo:.4g} Pa, the E of the fit at t's bound "
-            f"{t_bound:.3g} N/m")
+        note = (f"its interval reaching down to 0: with t at its bound {t_bound:.3g} N/m the "
+                f"fit runs E to its floor, so the curve bounds E only from above, "
+                f"E ≤ {iv[1]:.4g} Pa")
+    elif lo < e_lo:
+        note = (f"its interval reaching down to {lo:.4g} Pa, the lower end of the fit with t "
+                "free")
+    else:
+        note = (f"its interval reaching down to {lo:.4g} Pa, the E of the fit at t's bound "
+                f"{t_bound:.3g} N/m")
+    c.res = res.with_changes(interval_E_Pa=[lo, iv[1]],
+                             interval_method={"E": "t = 0 fit; lower end: t up to its bound"})
     c.warnings[:] = [w.replace("with its interval", note) if w.startswith("E reported at t = 0")
                      else w for w in c.warnings]
 
@@ -185,10 +247,11 @@ def e_bound(c) -> None:
     if "E" in res.solved_for and c.bound is None and res.interval_E_Pa:
         lo, hi = res.interval_E_Pa
         if lo > 0 and hi / lo > UNDETERMINED_FACTOR:
+            tension = "t" in res.solved_for or (res.tau is not None and res.tau > 1.0)
             why = (f"E is not determined (its 95 % interval spans a factor {hi / lo:.3g}): "
-                   + ("tension dominates the force" if "t" in res.solved_for else
-                      "the curve does not determine it (a misfit, or noise correlated from "
-                      "point to point)"))
+                   + ("tension dominates the force" if tension else
+                      "the curve does not determine it (a misfit, or residuals correlated "
+                      "from point to point)"))
             sn = res.sneddon_interval_E_Pa
             if sn and sn[1] is not None and math.isfinite(sn[1]) and 0 < sn[1] < hi:
                 hi = float(sn[1])
