@@ -54,28 +54,12 @@ def ar1(rng, m: int, rho: float) -> np.ndarray:
 
 def make_curves(outdir: Path, n: int, rho: float, seed0: int) -> float:
     """Write n curves of the scene with AR(1) force noise; returns t [N/m]."""
-    from afmfit import reference, synthetic
-    from afmfit.forcetable import load_table
-
-    tab = load_table()
-    t = fit_speed.TAU * R * float(reference.reduced_modulus(E, NU))
-    dm = float(tab.delta[-1]) * R
-
-    def model(d):
-        d = np.asarray(d, dtype=float)
-        f = tab.force(np.minimum(d, dm), R, E, t, NU)
-        return np.where(d > dm, f * (np.maximum(d, dm) / dm) ** 1.5, f)
-
+    model, t = fit_speed.scene()
     for i in range(n):
-        df = synthetic.synth_curve(model, k=fit_speed.K, contact_m=2 * R,
-                                   approach_range_m=1.5 * fit_speed.DMAX * R,
-                                   delta_max_m=fit_speed.DMAX * R, n_points=fit_speed.NPTS,
-                                   noise_N=0.0, offset_N=5 * fit_speed.NOISE, seed=seed0 + i,
-                                   retract=False)
+        df = fit_speed.scene_curve(model, seed0 + i, noise_N=0.0, retract=False)
         noise = fit_speed.NOISE * ar1(np.random.default_rng(seed0 + 10_000 + i), len(df), rho)
         df["force (N)"] = df["force (N)"] + noise
-        synthetic.write_curve_csv(df, outdir / f"c{i:04d}.csv",
-                                  {"tip radius": R, "poisson ratio": NU})
+        fit_speed.write_scene_csv(df, outdir / f"c{i:04d}.csv")
     return t
 
 

@@ -97,13 +97,15 @@ def walls(cmd, repeat: int) -> tuple[float, subprocess.CompletedProcess, list[fl
     return min(times), last, times
 
 
-def make_sim(outdir: Path, n: int) -> float:
-    """Write n simulated curves; returns t [N/m]."""
-    from afmfit import reference, synthetic
+def scene(tau: float = TAU):
+    """The pdms_sharp_tip scene at `tau`: (its force model F(δ) [N], t [N/m]); the shipped
+    table's force, extended beyond its deepest δ/r as δ^1.5 (the cantilever solver brackets
+    beyond the curve's depth)."""
+    from afmfit import reference
     from afmfit.forcetable import load_table
 
     tab = load_table()
-    t = TAU * R * float(reference.reduced_modulus(E, NU))
+    t = tau * R * float(reference.reduced_modulus(E, NU))
     dm = float(tab.delta[-1]) * R
 
     def model(d):
@@ -111,12 +113,29 @@ def make_sim(outdir: Path, n: int) -> float:
         f = tab.force(np.minimum(d, dm), R, E, t, NU)
         return np.where(d > dm, f * (np.maximum(d, dm) / dm) ** 1.5, f)
 
+    return model, t
+
+
+def scene_curve(model, seed, noise_N: float = NOISE, retract: bool = True):
+    """One curve of the scene (a DataFrame of :func:`afmfit.synthetic.synth_curve`)."""
+    from afmfit import synthetic
+
+    return synthetic.synth_curve(model, k=K, contact_m=2 * R, approach_range_m=1.5 * DMAX * R,
+                                 delta_max_m=DMAX * R, n_points=NPTS, noise_N=noise_N,
+                                 offset_N=5 * NOISE, seed=seed, retract=retract)
+
+
+def write_scene_csv(df, path: Path) -> None:
+    from afmfit import synthetic
+
+    synthetic.write_curve_csv(df, path, {"tip radius": R, "poisson ratio": NU})
+
+
+def make_sim(outdir: Path, n: int) -> float:
+    """Write n simulated curves; returns t [N/m]."""
+    model, t = scene()
     for i in range(n):
-        df = synthetic.synth_curve(model, k=K, contact_m=2 * R, approach_range_m=1.5 * DMAX * R,
-                                   delta_max_m=DMAX * R, n_points=NPTS, noise_N=NOISE,
-                                   offset_N=5 * NOISE, seed=1000 + i)
-        synthetic.write_curve_csv(df, outdir / f"sim_{i:04d}.csv",
-                                  {"tip radius": R, "poisson ratio": NU})
+        write_scene_csv(scene_curve(model, 1000 + i), outdir / f"sim_{i:04d}.csv")
     return t
 
 

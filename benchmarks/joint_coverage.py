@@ -52,26 +52,10 @@ R, E, NU = fit_speed.R, fit_speed.E, fit_speed.NU
 
 def make_curves(outdir: Path, n: int, tau: float, seed0: int) -> float:
     """Write n curves of the scene at `tau`; returns t [N/m]."""
-    from afmfit import reference, synthetic
-    from afmfit.forcetable import load_table
-
-    tab = load_table()
-    t = tau * R * float(reference.reduced_modulus(E, NU))
-    dm = float(tab.delta[-1]) * R
-
-    def model(d):
-        d = np.asarray(d, dtype=float)
-        f = tab.force(np.minimum(d, dm), R, E, t, NU)
-        return np.where(d > dm, f * (np.maximum(d, dm) / dm) ** 1.5, f)
-
+    model, t = fit_speed.scene(tau)
     for i in range(n):
-        df = synthetic.synth_curve(model, k=fit_speed.K, contact_m=2 * R,
-                                   approach_range_m=1.5 * fit_speed.DMAX * R,
-                                   delta_max_m=fit_speed.DMAX * R, n_points=fit_speed.NPTS,
-                                   noise_N=fit_speed.NOISE, offset_N=5 * fit_speed.NOISE,
-                                   seed=seed0 + i)
-        synthetic.write_curve_csv(df, outdir / f"sim_{i:04d}.csv",
-                                  {"tip radius": R, "poisson ratio": NU})
+        fit_speed.write_scene_csv(fit_speed.scene_curve(model, seed0 + i),
+                                  outdir / f"sim_{i:04d}.csv")
     return t
 
 

@@ -69,6 +69,43 @@ def write_synthetic_csv(path, model: Callable, meta: Mapping | None = None,
     return synthetic.write_curve_csv(df, path, dict(meta or {}))
 
 
+#: sample_curves/pdms_sharp_tip.csv's scene (sample_curves/make_samples.py; the one of
+#: benchmarks/fit_speed.py): r [m], E [Pa], nu, k [N/m], noise [N], points, deepest δ/r
+PDMS = {"r": 50e-9, "E": 130e3, "nu": 0.5, "k": 0.1, "noise": 3e-12, "n": 400, "dmax": 0.3}
+
+
+def pdms_scene(tau: float):
+    """(F(δ) [N], t [N/m]) of the PDMS scene at `tau`: the shipped table's force, extended
+    beyond its deepest δ/r as δ^1.5 (the cantilever solver brackets beyond the depth)."""
+    from afmfit.forcetable import load_table
+
+    tab = load_table()
+    r, E, nu = PDMS["r"], PDMS["E"], PDMS["nu"]
+    t = tau * r * float(reference.reduced_modulus(E, nu))
+    dm = float(tab.delta[-1]) * r
+
+    def model(d):
+        f = tab.force(np.minimum(d, dm), r, E, t, nu)
+        return np.where(d > dm, f * (np.maximum(d, dm) / dm) ** 1.5, f)
+
+    return model, t
+
+
+def pdms_curve(model, seed, noise_N=PDMS["noise"], retract=True):
+    """One curve of the PDMS scene (a synth_curve DataFrame; header metadata in attrs)."""
+    r = PDMS["r"]
+    return synthetic.synth_curve(model, k=PDMS["k"], contact_m=2 * r,
+                                 approach_range_m=1.5 * PDMS["dmax"] * r,
+                                 delta_max_m=PDMS["dmax"] * r, n_points=PDMS["n"],
+                                 noise_N=noise_N, offset_N=5 * PDMS["noise"], seed=seed,
+                                 retract=retract)
+
+
+def write_pdms_csv(df, path) -> str:
+    synthetic.write_curve_csv(df, path, {"tip radius": PDMS["r"], "poisson ratio": PDMS["nu"]})
+    return str(path)
+
+
 def make_toy_table():
     """A ForceTable on τ in [1e-4, 10], δ/r in [1e-3, 0.5] whose F/F_Sneddon is the
     first-order tension expansion (ν = 0.5, frictionless)."""

@@ -5,12 +5,12 @@ variance inflation. benchmarks/correlated_noise.py runs the same on 200 curves p
 
 import numpy as np
 import pytest
+from conftest import PDMS, pdms_curve, pdms_scene, write_pdms_csv
 
-from afmfit import batch, reference
+from afmfit import batch
 from afmfit.fitting import intervals
-from afmfit.forcetable import load_table
 
-R, E, NU, K, NOISE, NPTS, DMAX, TAU = 50e-9, 130e3, 0.5, 0.1, 3e-12, 400, 0.3, 0.5
+R, E, TAU = PDMS["r"], PDMS["E"], 0.5
 
 
 def _ar1(rng, m: int, rho: float) -> np.ndarray:
@@ -23,27 +23,14 @@ def _ar1(rng, m: int, rho: float) -> np.ndarray:
 
 
 def _curves(tmp_path, rho: float, n: int, seed0: int):
-    """n curves of the pdms_sharp_tip scene with AR(1) force noise; (paths, t)."""
-    from afmfit import synthetic
-
-    tab = load_table()
-    t = TAU * R * float(reference.reduced_modulus(E, NU))
-    dm = float(tab.delta[-1]) * R
-
-    def model(d):
-        f = tab.force(np.minimum(d, dm), R, E, t, NU)
-        return np.where(d > dm, f * (np.maximum(d, dm) / dm) ** 1.5, f)
-
+    """n curves of the PDMS scene with AR(1) force noise; (paths, t)."""
+    model, t = pdms_scene(TAU)
     paths = []
     for i in range(n):
-        df = synthetic.synth_curve(model, k=K, contact_m=2 * R, approach_range_m=1.5 * DMAX * R,
-                                   delta_max_m=DMAX * R, n_points=NPTS, noise_N=0.0,
-                                   offset_N=5 * NOISE, seed=seed0 + i, retract=False)
-        df["force (N)"] = df["force (N)"] + NOISE * _ar1(np.random.default_rng(seed0 + 1000 + i),
-                                                         len(df), rho)
-        p = tmp_path / f"rho{rho:g}_{i:03d}.csv"
-        synthetic.write_curve_csv(df, p, {"tip radius": R, "poisson ratio": NU})
-        paths.append(str(p))
+        df = pdms_curve(model, seed0 + i, noise_N=0.0, retract=False)
+        df["force (N)"] = df["force (N)"] + PDMS["noise"] * _ar1(
+            np.random.default_rng(seed0 + 1000 + i), len(df), rho)
+        paths.append(write_pdms_csv(df, tmp_path / f"rho{rho:g}_{i:03d}.csv"))
     return paths, t
 
 

@@ -9,35 +9,20 @@ statistics are measured, not the table's error. benchmarks/joint_coverage.py run
 
 import math
 
-import numpy as np
 import pytest
-from conftest import write_synthetic_csv
+from conftest import PDMS, pdms_curve, pdms_scene, write_pdms_csv
 
-from afmfit import batch, reference
+from afmfit import batch
 from afmfit.fitting import intervals
-from afmfit.forcetable import load_table
 
-R, E, NU, K, NOISE, NPTS, DMAX = 50e-9, 130e3, 0.5, 0.1, 3e-12, 400, 0.3
+R, E = PDMS["r"], PDMS["E"]
 
 
 def _curves(tmp_path, tau: float, n: int, seed0: int) -> tuple[list[str], float]:
     """n curves of the scene at tau (seeds seed0...); (their paths, the true t [N/m])."""
-    tab = load_table()
-    t = tau * R * float(reference.reduced_modulus(E, NU))
-    dm = float(tab.delta[-1]) * R
-
-    def model(d):
-        f = tab.force(np.minimum(d, dm), R, E, t, NU)
-        return np.where(d > dm, f * (np.maximum(d, dm) / dm) ** 1.5, f)
-
-    paths = []
-    for i in range(n):
-        p = tmp_path / f"tau{tau:g}_{i:03d}.csv"
-        write_synthetic_csv(p, model, {"tip radius": R, "poisson ratio": NU}, k=K,
-                            contact_m=2 * R, approach_range_m=1.5 * DMAX * R,
-                            delta_max_m=DMAX * R, n_points=NPTS, noise_N=NOISE,
-                            offset_N=5 * NOISE, seed=seed0 + i)
-        paths.append(str(p))
+    model, t = pdms_scene(tau)
+    paths = [write_pdms_csv(pdms_curve(model, seed0 + i),
+                            tmp_path / f"tau{tau:g}_{i:03d}.csv") for i in range(n)]
     return paths, t
 
 
