@@ -26,6 +26,20 @@ def _curves(tmp_path, tau: float, n: int, seed0: int) -> tuple[list[str], float]
     return paths, t
 
 
+def _assert_a_crossing(call) -> None:
+    """t's bound from a recorded t_upper_bound call ((args, kwargs, bound)) is a crossing of
+    t's profile (E and the contact re-fitted), to BOUND_LN_TOL in ln t."""
+    (prepared, model, base), k, ub = call
+
+    def g(t):
+        return intervals.profile_rss(prepared, model, dict(base, t=t), True, k["onset_held"],
+                                     k["z0"], k["window"], k["E0"], k["e_bounds"], None,
+                                     k["n_ref"]) - k["rss_min"] - k["thresh"]
+
+    step = math.exp(intervals.BOUND_LN_TOL)
+    assert g(ub / step) <= 0 < g(ub * step), ub
+
+
 def _holds(iv, x) -> bool:
     return iv is not None and iv[0] <= x <= iv[1]
 
@@ -65,14 +79,7 @@ def test_E_of_an_undetermined_t_has_an_interval_that_allows_the_tension(tmp_path
     # t's bound: the profile of t (E and the contact re-fitted) crosses its threshold there
     (prepared, model, base), k, ub = calls["t_upper_bound"]
     assert ub == row["bound"]["value"] and ub >= t_true
-
-    def g(t):
-        return intervals.profile_rss(prepared, model, dict(base, t=t), True, k["onset_held"],
-                                     k["z0"], k["window"], k["E0"], k["e_bounds"], None,
-                                     k["n_ref"]) - k["rss_min"] - k["thresh"]
-
-    step = math.exp(intervals.BOUND_LN_TOL)
-    assert g(ub / step) <= 0 < g(ub * step)
+    _assert_a_crossing(calls["t_upper_bound"])
 
     # the lower end is the E of that fit at the bound, on a grid of 9 starting contacts too
     from afmfit.fitting.modelfit import fit_model
@@ -138,15 +145,7 @@ def test_real_curves_with_t_not_determined():
         spot = batch.fit_paths([str(DATA / "fmt-jpk-fd_spot3-0192.jpk-force")], r=10e-6,
                                progress=False)[0]
     assert spot["t_N_per_m"] is None and spot["bound"]["value"] == calls[0][2]
-    (prepared, model, base), k, ub = calls[0]
-
-    def g(t):
-        return intervals.profile_rss(prepared, model, dict(base, t=t), True, k["onset_held"],
-                                     k["z0"], k["window"], k["E0"], k["e_bounds"], None,
-                                     k["n_ref"]) - k["rss_min"] - k["thresh"]
-
-    step = math.exp(intervals.BOUND_LN_TOL)
-    assert g(ub / step) <= 0 < g(ub * step)
+    _assert_a_crossing(calls[0])
     lo, hi = spot["interval_E_Pa"]
     assert hi == spot["sneddon_interval_E_Pa"][1] and lo < spot["sneddon_interval_E_Pa"][0]
     assert spot["interval_method"] == {"E": "t = 0 fit; lower end: t up to its bound"}
