@@ -39,13 +39,20 @@ def test_intervals_hold_the_truth_under_correlated_noise(tmp_path):
     points assumed the interval held the true E of 30.5 % of 200 such curves (E scattered
     5.6 times its reported standard error); now of >= 80 % here (85.5 % of 200), and E's
     variance inflation is about (1 + rho)/(1 − rho) = 19, as AR(1) noise on a smooth
-    Jacobian gives (median within 10–30: the lag-1 estimate from 400 points is ~0.88)."""
+    Jacobian gives (median within 10–30: the lag-1 estimate from 400 points is ~0.88); the
+    power law's standard errors are the sandwich's as well (fits._robust_errors)."""
     paths, t = _curves(tmp_path, 0.9, 40, seed0=300)
     rows = batch.fit_paths(paths, r=R, t=t, progress=False, sensitivity=False)
     assert all(r["error"] is None for r in rows)
     hits = sum(r["interval_E_Pa"][0] <= E <= r["interval_E_Pa"][1] for r in rows)
     infl = np.median([r["variance_inflation"]["E"] for r in rows])
     assert hits >= 32 and 10 < infl < 30, (hits, infl)
+    # the power law's b too: its scatter over the curves was 2.4 times its reported standard
+    # error (100 curves; 0.63 with white noise, where a δ^b misfits the table's force more
+    # than the noise moves it); now as with white noise (0.68)
+    b = np.array([r["b"] for r in rows])
+    ratio = b.std() / np.median([r["se_b"] for r in rows])
+    assert ratio < 1.2, ratio
 
 
 def test_white_noise_keeps_the_heteroscedastic_covariance():

@@ -55,7 +55,28 @@ def powerlaw(data: CurveLike, contact_point_m: float, *, r: float | None = None,
     if int(np.sum(m & (d.f > 0))) < 3:
         raise InputError(f"{d.label}: fewer than 3 points with a positive force in 0 < δ ≤ "
                          f"{delta_max:.3g} m for the power law")
-    return reference.powerlaw_fit(delta[m], d.f[m]), float(np.max(delta[m]))
+    fit = reference.powerlaw_fit(delta[m], d.f[m])
+    return _robust_errors(fit, delta[m], d.f[m]), float(np.max(delta[m]))
+
+
+def _robust_errors(fit, delta, f):
+    """The power law's standard errors from the sandwich covariance of its residuals, in the
+    order measured (:func:`~afmfit.fitting.intervals.sandwich_covariance`: uneven and
+    correlated residuals, as the model fits' intervals), instead of the independent-error
+    ones of the reference fit (flipsign's b = 1.709 ± 0.058, its residuals' lag-1
+    autocorrelation near 1, was called above the range (1, 1.5])."""
+    from .intervals import sandwich_covariance
+
+    if not (np.isfinite(fit.a) and np.isfinite(fit.b) and fit.a > 0):
+        return fit
+    with np.errstate(all="ignore"):
+        xb = delta ** fit.b
+        J = np.column_stack([xb, fit.a * xb * np.log(delta)])
+        cov, _, _ = sandwich_covariance(J, fit.a * xb - f, delta.size, max(delta.size - 2, 1))
+    se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    if not np.all(np.isfinite(se)):
+        return fit
+    return fit._replace(se_a=float(se[0]), se_b=float(se[1]))
 
 
 def hertz_E_Pa(data: CurveLike, r: float, nu: float = 0.5, **kw) -> ModelFit:
