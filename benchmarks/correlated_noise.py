@@ -15,7 +15,9 @@ where t is determined), the scatter of E over its median reported standard error
 honest errors), the median of the row's ``variance_inflation`` of E (the covariance's variance
 over the independent-error one; (1 + rho)/(1 − rho) for AR(1) noise and a smooth Jacobian);
 for the rows whose t is not determined, on their own, the coverage of E's interval and t's
-bound at or above the true t; and how many rows give E as a bound instead of a value.
+bound at or above the true t; how many rows give E as a bound instead of a value; and the
+scatter of the power law's b over its median reported standard error (a δ^b misfits the
+table's force more than white noise moves it: below 1 there).
 
 Against the code of another commit (results/correlated_noise_6ea4de9.txt: before the
 prewhitened covariance), run a copy of this script and fit_speed.py from outside the tree::
@@ -70,6 +72,10 @@ def summarise(rows, t_true: float) -> dict:
         return out
     out["E_cover"] = np.mean([r["interval_E_Pa"][0] <= E <= r["interval_E_Pa"][1] for r in ok])
     out["scatter"] = np.std([r["E_Pa"] for r in ok]) / np.median([r["se_E_Pa"] for r in ok])
+    bs = [(r["b"], r["se_b"]) for r in rows if not r["error"] and r.get("b") is not None
+          and r.get("se_b")]
+    out["b_scatter"] = (np.std([b for b, _ in bs]) / np.median([se for _, se in bs])
+                        if len(bs) > 2 else np.nan)
     infl = [(r.get("variance_inflation") or {}).get("E") for r in ok]
     infl = [v for v in infl if v is not None]
     out["inflation"] = float(np.median(infl)) if infl else np.nan
@@ -110,7 +116,7 @@ def main(argv=None) -> int:
         f"{fit_speed.NOISE:g} N, {fit_speed.NPTS} points; 95 % intervals")
     say(f"{'rho':>5} {'fit':>8} {'rows':>9} {'E cover':>8} {'scatter/se':>10} "
         f"{'inflation E':>11} {'t det':>6} {'t cover':>8} {'E cover (t und.)':>16} "
-        f"{'bound>=t':>8} {'E bounds':>8}")
+        f"{'bound>=t':>8} {'E bounds':>8} {'b scatter/se':>12}")
     for rho in args.rho:
         with tempfile.TemporaryDirectory(prefix="afmfit_ar1_") as tmp:
             t_true = make_curves(Path(tmp), args.n, rho, seed0=70_000 + int(round(1000 * rho)))
@@ -132,7 +138,7 @@ def main(argv=None) -> int:
                     f"{pct(s.get('t_cover')) if label == 'r' else '-':>8} "
                     f"{pct(s.get('und_E')) if label == 'r' else '-':>16} "
                     f"{pct(s.get('und_bound')) if label == 'r' else '-':>8} "
-                    f"{s.get('E_bound', 0):>8}")
+                    f"{s.get('E_bound', 0):>8} {num(s.get('b_scatter')):>12}")
     say("(rows: with an E reported, of all; the others give E as a bound. A share's binomial "
         f"standard error at 95 % and n = {args.n}: {100 * np.sqrt(0.95 * 0.05 / args.n):.1f} %)")
     if args.out:

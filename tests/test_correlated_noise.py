@@ -47,9 +47,9 @@ def test_intervals_hold_the_truth_under_correlated_noise(tmp_path):
     hits = sum(r["interval_E_Pa"][0] <= E <= r["interval_E_Pa"][1] for r in rows)
     infl = np.median([r["variance_inflation"]["E"] for r in rows])
     assert hits >= 32 and 10 < infl < 30, (hits, infl)
-    # the power law's b too: its scatter over the curves was 2.4 times its reported standard
-    # error (100 curves; 0.63 with white noise, where a δ^b misfits the table's force more
-    # than the noise moves it); now as with white noise (0.68)
+    # the power law's b too: its scatter over the curves was 2.63 times its reported
+    # standard error (benchmarks/correlated_noise.py, 200 curves; 0.61 with white noise,
+    # where a δ^b misfits the table's force more than the noise moves it); now 0.74
     b = np.array([r["b"] for r in rows])
     ratio = b.std() / np.median([r["se_b"] for r in rows])
     assert ratio < 1.2, ratio
