@@ -53,8 +53,9 @@ inflation of 26–3300, and 3 t and 8 E become bounds), the extension below tau_
 flat at tau = 0 instead of the quadratic of ``rows_2026-12-24_c1.json``, t's inflation from its
 column in t and E's interval with t not determined from the lowest of the E at t's bound and
 the joint fit's lower end (0 where E runs to its floor), and the power law's standard errors
-from the sandwich covariance too (se_a, se_b of 76 rows, up to twice; the b-range messages of
-45): compare a refactor against the newest snapshot.
+from the sandwich covariance too, with the contact point's error in them (se_a, se_b of every
+row with a free contact; the b-range messages of 45 rows and more): compare a refactor against
+the newest snapshot.
 
 Four settings per file: r only (E and t deduced), r + t, r + E, and the file's own defaults
 (r from the header where there is one). Every number is compared to ``--rtol`` relative

@@ -49,7 +49,7 @@ def test_intervals_hold_the_truth_under_correlated_noise(tmp_path):
     assert hits >= 32 and 10 < infl < 30, (hits, infl)
     # the power law's b too: its scatter over the curves was 2.63 times its reported
     # standard error (benchmarks/correlated_noise.py, 200 curves; 0.61 with white noise,
-    # where a δ^b misfits the table's force more than the noise moves it); now 0.74
+    # where a δ^b misfits the table's force more than the noise moves it); now 0.56
     b = np.array([r["b"] for r in rows])
     ratio = b.std() / np.median([r["se_b"] for r in rows])
     assert ratio < 1.2, ratio
@@ -84,3 +84,17 @@ def test_t_is_tested_against_its_inflated_variance(tmp_path, rho):
     for row in rows:
         assert row["error"] is None
         assert row["tension_lr"]["variance_inflation"] > 1.5
+
+
+def test_the_power_law_carries_the_contact_points_error(tmp_path):
+    """r only (E and t found, the contact fitted with them), white noise, 40 curves: the power
+    law holds the contact at the fit's, so its b moved with the contact point's scatter,
+    which its error left out: b scattered 1.58 times its reported standard error over 200
+    curves (benchmarks/correlated_noise.py). With the contact's error propagated
+    (fits._with_contact_error) it is below 1.1 (0.78 over those 200)."""
+    paths, _ = _curves(tmp_path, 0.0, 40, seed0=500)
+    rows = batch.fit_paths(paths, r=R, progress=False, sensitivity=False)
+    assert all(r["error"] is None for r in rows)
+    b = np.array([r["b"] for r in rows])
+    ratio = b.std() / np.median([r["se_b"] for r in rows])
+    assert ratio < 1.1, ratio

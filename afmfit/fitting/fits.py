@@ -15,7 +15,7 @@ from .models import as_force_model, hertz_model, sneddon_model
 
 
 def powerlaw(data: CurveLike, contact_point_m: float, *, r: float | None = None,
-             delta_max: float | None = None):
+             delta_max: float | None = None, contact_se_m: float | None = None):
     """Power law ``F = a δ^b`` on 0 < δ ≤ δ_max (default r/4), unweighted on F.
 
     Parameters
@@ -28,6 +28,10 @@ def powerlaw(data: CurveLike, contact_point_m: float, *, r: float | None = None,
         Tip radius [m] (for the default δ_max = r/4).
     delta_max : float, optional
         Deepest δ fitted [m].
+    contact_se_m : float, optional
+        The contact point's standard error [m]: a and b re-fitted with the contact one
+        standard error either side, half their change added in quadrature to their errors
+        (the contact is held in the power law, but comes from a fit).
 
     Returns
     -------
@@ -55,8 +59,30 @@ def powerlaw(data: CurveLike, contact_point_m: float, *, r: float | None = None,
     if int(np.sum(m & (d.f > 0))) < 3:
         raise InputError(f"{d.label}: fewer than 3 points with a positive force in 0 < δ ≤ "
                          f"{delta_max:.3g} m for the power law")
-    fit = reference.powerlaw_fit(delta[m], d.f[m])
-    return _robust_errors(fit, delta[m], d.f[m]), float(np.max(delta[m]))
+    fit = _robust_errors(reference.powerlaw_fit(delta[m], d.f[m]), delta[m], d.f[m])
+    if contact_se_m is not None and math.isfinite(contact_se_m) and contact_se_m > 0:
+        fit = _with_contact_error(fit, d, contact_point_m, contact_se_m, delta_max)
+    return fit, float(np.max(delta[m]))
+
+
+def _with_contact_error(fit, d, z0: float, se: float, delta_max: float):
+    """`fit` with the contact point's error in a's and b's: each re-fitted at z0 ± se, half
+    the change added in quadrature (with E and t found, b scattered 1.58 times its error
+    over white-noise curves, its contact point held: benchmarks/correlated_noise.py)."""
+    got = []
+    for z in (z0 - se, z0 + se):
+        delta = z - d.z
+        m = (delta > 0) & (delta <= delta_max)
+        if int(np.sum(m & (d.f > 0))) < 3:
+            return fit
+        try:
+            got.append(reference.powerlaw_fit(delta[m], d.f[m]))
+        except (ArithmeticError, ValueError, np.linalg.LinAlgError):
+            return fit
+    da, db = 0.5 * (got[1].a - got[0].a), 0.5 * (got[1].b - got[0].b)
+    if not (math.isfinite(da) and math.isfinite(db)):
+        return fit
+    return fit._replace(se_a=math.hypot(fit.se_a, da), se_b=math.hypot(fit.se_b, db))
 
 
 def _robust_errors(fit, delta, f):

@@ -406,7 +406,8 @@ def _power_law(run: _Run) -> None:
     def power_law(upd):
         r_m = run.res.r_m
         pl, dmax_pl = fits.powerlaw(run.d.prepared, run.main.contact_point_m, r=r_m,
-                                     delta_max=run.powerlaw_delta_max)
+                                     delta_max=run.powerlaw_delta_max,
+                                     contact_se_m=run.main.se.get("contact_point_m"))
         upd.update(a=pl.a, b=pl.b, se_a=pl.se_a, se_b=pl.se_b, powerlaw_delta_max_m=dmax_pl)
         want = run.powerlaw_delta_max or 0.25 * r_m
         if dmax_pl < 0.95 * want:
