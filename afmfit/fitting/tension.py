@@ -107,16 +107,16 @@ def tension_test(c) -> dict | None:
             "reason": why}
 
 
-#: the tension at which t's score column is taken, as tau (first order: the column is the
-#: t = 0 one to this share)
-SCORE_TAU = 1e-6
+#: the lowest tension, as tau, at which :func:`t_inflation` takes t's column ∂F/∂t (first
+#: order below it: the column is the t = 0 one to this share)
+T_COLUMN_MIN_TAU = 1e-6
 
 
 def t_inflation(c) -> float:
     """t's variance inflation by the residuals' correlation and unevenness: the sandwich
     covariance (:func:`~afmfit.fitting.intervals.sandwich_covariance`) of the joint fit's
     residuals with the columns ∂F/∂t in t itself (at t no lower than tau =
-    :data:`SCORE_TAU`), ∂F/∂E when E is free and ∂F/∂z0 when the contact is, over its
+    :data:`T_COLUMN_MIN_TAU`), ∂F/∂E when E is free and ∂F/∂z0 when the contact is, over its
     independent-error variance; 1 where that is smaller or cannot be computed.
 
     The joint fit's own inflation, in ln t, is no measure of it where t ends on its lower
@@ -140,7 +140,7 @@ def t_inflation(c) -> float:
         d, f = z0 - z[keep], f[keep]
         inside = d > 0
         base = {k: v for k, v in c.fixed.items() if k not in ("E", "t", "r")}
-        t_probe = max(SCORE_TAU * r * E0 / (1.0 - how.nu ** 2), res.t_N_per_m or 0.0)
+        t_probe = max(T_COLUMN_MIN_TAU * r * E0 / (1.0 - how.nu ** 2), res.t_N_per_m or 0.0)
         names = ("E", "t") if free_E else ("t",)
         F, Fd, parts = as_force_model(c.model).contact_grad(d[inside], names, r=r, E=E0,
                                                            t=t_probe, **base)
