@@ -295,7 +295,8 @@ def t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held,
     """Largest t with RSS_profile(t) − RSS_min ≤ `thresh`: the upper bound of an undetermined t.
 
     On a grid of 36 τ = t/(r E*) from 1e-4 to 1e3 (log spaced), the first point above the
-    threshold, the crossing interpolated linearly in ln t from the point before. Found coarse
+    threshold, the crossing then found between it and the point before, to
+    :data:`BOUND_LN_TOL` in ln t (:func:`_refined_crossing`). Found coarse
     to fine: every :data:`BOUND_COARSE`-th point up to the first one above, then the points
     between it and the last one below (the same first crossing as walking the whole grid
     wherever the profile does not cross and cross back between two coarse points; over the
@@ -314,14 +315,17 @@ def t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held,
 
     errors: list[str] = []
 
-    def g(i: int) -> float:  # AfmfitError where the profile fit fails
+    def g_at(t: float) -> float:  # the profile at t less the threshold; AfmfitError
+        fixed = dict(base_fixed, t=t)
+        if not free_E:
+            fixed["E"] = E0
+        return profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
+                           e_bounds, rss_min + thresh, n_ref) - rss_min - thresh
+
+    def g(i: int) -> float:  # g_at on the grid, each point once
         if i not in gs:
-            fixed = dict(base_fixed, t=ts[i])
-            if not free_E:
-                fixed["E"] = E0
             try:
-                gs[i] = profile_rss(prepared, model, fixed, free_E, onset_held, z0, window,
-                                    E0, e_bounds, rss_min + thresh, n_ref) - rss_min - thresh
+                gs[i] = g_at(ts[i])
             except AfmfitError as exc:
                 errors.append(f"the profile fit at t = {ts[i]:.3g} N/m failed ({exc})")
                 raise
@@ -334,20 +338,9 @@ def t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held,
     def crossing(i: int) -> float:
         if i == 0:
             return ts[0]
-        if not REFINE_BOUND:
-            w = -gs[i - 1] / (gs[i] - gs[i - 1])  # the chord in ln t of one grid step
-            return float(math.exp(math.log(ts[i - 1])
-                                  + w * (math.log(ts[i]) - math.log(ts[i - 1]))))
-        return math.exp(_refined_crossing(lambda lt: _g_at(math.exp(lt)),
+        return math.exp(_refined_crossing(lambda lt: g_at(math.exp(lt)),
                                           math.log(ts[i - 1]), gs[i - 1], math.log(ts[i]),
                                           gs[i], BOUND_LN_TOL))
-
-    def _g_at(t: float) -> float:
-        fixed = dict(base_fixed, t=t)
-        if not free_E:
-            fixed["E"] = E0
-        return profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
-                           e_bounds, rss_min + thresh, n_ref) - rss_min - thresh
 
     below, stop, above = -1, len(ts), False
     for c in sorted(set(range(0, len(ts), BOUND_COARSE)) | {len(ts) - 1}):
@@ -370,8 +363,7 @@ def t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held,
 
 
 #: the crossing of t's bound is found to this width in ln t (1 %: a bound's own sampling
-#: spread is tens of %); False: the chord of the grid step, as until 2026-12-24
-REFINE_BOUND = True
+#: spread is tens of %; until 2026-12-24 it was the chord of the grid step, too low)
 BOUND_LN_TOL = 1e-2
 
 
@@ -415,7 +407,8 @@ def e_at_t_bound(prepared, model, base_fixed, *, t_bound, E0, e_bounds, onset_he
     of the half-width, ρ = corr(E, t), where the likelihood is quadratic). The E reported, the
     t = 0 fit's, has the interval of t = 0 alone, which held the true E of none of the curves
     at tau = 0.1 whose t was not determined (benchmarks/joint_coverage.py). (The exact lower
-    end, the profile of E with t re-fitted, cost 5 fits of 33 ms on spot3 and came out higher
+    end, the profile of E with t re-fitted, cost 5 fits of 33 ms on spot3 in a quick timing
+    of a first version, not a repo benchmark, and came out higher
     than the t = 0 fit's robust one: its threshold assumes independent residuals.)
 
     Returns
