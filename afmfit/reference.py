@@ -32,6 +32,7 @@ from .reference_powerlaw import (  # noqa: F401 - re-exported: reference.powerla
     PowerLawFit,
     canonical_powerlaw,
     powerlaw_fit,
+    powerlaw_refit,
     seed_eq3_b,
     seed_eq3_tau,
 )
@@ -57,6 +58,7 @@ __all__ = [
     "tension_share_first_order",
     "PowerLawFit",
     "powerlaw_fit",
+    "powerlaw_refit",
     "canonical_powerlaw",
     "SEED_EQ3",
     "seed_eq3_tau",

@@ -187,6 +187,28 @@ def powerlaw_fit(delta, force) -> PowerLawFit:
     )
 
 
+def powerlaw_refit(delta, force, b_start: float) -> tuple[float, float] | None:
+    """(a, b) of :func:`powerlaw_fit` on data near those of a fit already made, by variable
+    projection started from that fit's `b_start` (no log-log start, no errors): the same
+    optimum, at a fraction of the cost. None when it does not converge from there (the caller
+    then runs :func:`powerlaw_fit`)."""
+    delta = np.asarray(delta, dtype=float).ravel()
+    force = np.asarray(force, dtype=float).ravel()
+    if delta.size != force.size or delta.size < 3:
+        return None
+    d0 = float(np.max(delta))
+    f0 = float(np.max(np.abs(force)))
+    if not (d0 > 0 and f0 > 0):
+        return None
+    x = delta / d0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        p = _variable_projection(x, force / f0, np.log(x), b_start)
+    if p is None:
+        return None
+    A, b = float(p[0]), float(p[1])
+    return A * f0 * d0 ** (-b), b
+
+
 def canonical_powerlaw(force_fn: Callable[[np.ndarray], np.ndarray], r, n=100) -> PowerLawFit:
     """The canonical fit of the seed: eq. 2 on ``delta = (r/4) k/n``, k = 1..n [Seed] sec. 3.1.
 

@@ -541,3 +541,41 @@ def test_powerlaw_variable_projection_hands_over_when_it_cannot_step():
     y = x ** 1.5
     assert _variable_projection(x, y, np.log(x), 40.0) is None
     assert _variable_projection(x, y, np.log(x), 1.2)[1] == pytest.approx(1.5, rel=1e-12)
+
+
+def test_powerlaw_refit_reaches_the_fresh_fits_optimum():
+    """The warm-started re-fit (the power law's contact-point error, a and b at z0 ± se)
+    reaches the optimum of a fresh :func:`powerlaw_fit` on the same points: a and b to 1e-11,
+    on real curves with the contact point shifted by its standard error either side, and
+    hands over (None) where the start is out of the Newton step's reach."""
+    from afmfit.curves import load_curves, prepare
+    from afmfit.fitting import FitSettings, many
+    from afmfit.fitting.data import _data
+
+    root = Path(__file__).resolve().parents[1]
+    files = [root / "tests" / "data" / "fmt-jpk-fd_spot3-0192.jpk-force",
+             root / "tests" / "data" / "fmt-jpk-fd_map2x2_extracted.jpk-force-map",
+             *sorted((root / "sample_curves").glob("*.csv"))[:3]]
+    checked = 0
+    for f in files:
+        curves = load_curves(str(f))
+        r = 10e-6
+        for c, row in zip(curves, many.fit_many(curves, FitSettings(r=r, t=0.0)), strict=True):
+            if row.get("error") or not row.get("se_contact_point_m"):
+                continue
+            d = _data(prepare(c))
+            z0, se = row["contact_point_m"], row["se_contact_point_m"]
+            delta = z0 - d.z
+            m = (delta > 0) & (delta <= r / 4)
+            b0 = R.powerlaw_fit(delta[m], d.f[m]).b
+            for z in (z0 - se, z0 + se):
+                delta = z - d.z
+                m = (delta > 0) & (delta <= r / 4)
+                fresh = R.powerlaw_fit(delta[m], d.f[m])
+                a, b = R.powerlaw_refit(delta[m], d.f[m], b0)
+                assert b == pytest.approx(fresh.b, rel=1e-11)
+                assert a == pytest.approx(fresh.a, rel=1e-11)
+                checked += 1
+    assert checked >= 12
+    x = np.linspace(0.05, 1.0, 30) * 1e-7
+    assert R.powerlaw_refit(x, (x / 1e-7) ** 1.5, 40.0) is None
