@@ -242,11 +242,12 @@ def _fit_every_file(*settings_kw) -> None:
 
 
 def _t_bound_walk(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held, z0, window,
-                  rss_min, thresh, e_bounds=None, accept=True, failed=None, n_ref=None):
+                  rss_min, thresh, e_bounds=None, accept=True, failed=None, n_ref=None,
+                  solutions=None):
     """The upper bound of t by walking the whole τ grid (the reference of the coarse-to-fine
     search): the first grid point above the threshold, interpolated in ln t. `accept`: a
     profile fit below the threshold skips its grid of contact points, as t_upper_bound's
-    (False: every profile fit runs it)."""
+    (False: every profile fit runs it). `solutions` is ignored (the caller's, for the real one)."""
     import math
 
     from afmfit import reference

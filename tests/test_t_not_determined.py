@@ -51,7 +51,8 @@ def test_E_of_an_undetermined_t_has_an_interval_that_allows_the_tension(tmp_path
     bound (E and t trade along a valley: a tension up to the bound fits within the
     threshold, with that E), the upper end the t = 0 fit's; and t's bound is a crossing of
     t's profile, to BOUND_LN_TOL (it was the chord of a 0.46 step in ln t, inside a
-    profile curved upward: too low)."""
+    profile curved upward: too low). The fit at the bound is the bound's own last profile
+    fit, not made again: its E is e_at_t_bound's there."""
     (path,), t_true = _curves(tmp_path, 0.03, 1, seed0=0)
     calls = {}
     wrapped = {}
@@ -68,6 +69,7 @@ def test_E_of_an_undetermined_t_has_an_interval_that_allows_the_tension(tmp_path
         for name, spy in wrapped.items():
             mp.setattr(intervals, name, spy)
         row = batch.fit_paths([path], r=R, progress=False, sensitivity=False)[0]
+    assert "e_at_t_bound" not in calls  # the bound's profile fit is the fit at the bound
     assert row["error"] is None and row["t_N_per_m"] is None
     assert row["bound"]["parameter"] == "t" and row["model"] == "sneddon (t = 0)"
     lo, hi = row["interval_E_Pa"]
@@ -84,10 +86,12 @@ def test_E_of_an_undetermined_t_has_an_interval_that_allows_the_tension(tmp_path
     # the lower end is the E of that fit at the bound, on a grid of 9 starting contacts too
     from afmfit.fitting.modelfit import fit_model
 
-    (prepared, model, base), k2, (e_lo, floor) = calls["e_at_t_bound"]
+    e_lo, floor = intervals.e_at_t_bound(prepared, model, base, t_bound=ub, E0=row["E_Pa"],
+                                         e_bounds=k["e_bounds"], onset_held=k["onset_held"],
+                                         z0=k["z0"], window=k["window"])
     # the lower end: the lowest of the E at t's bound and the lower end of the fit with t
     # free (tension._e_interval_with_t)
-    assert lo <= e_lo and k2["t_bound"] == ub and not floor
+    assert lo <= e_lo and not floor
     assert lo == e_lo or any("the lower end of the fit with t free" in w
                              for w in row["warnings"])
     again = fit_model(prepared, model, {"E": row["E_Pa"]}, dict(base, t=ub), n_grid=9,

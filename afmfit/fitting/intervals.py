@@ -207,7 +207,7 @@ def rss_held(prepared, model, params, z0, window) -> tuple[float, int]:
 
 
 def profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
-                 e_bounds=None, accept_rss=None, n_ref=None):
+                 e_bounds=None, accept_rss=None, n_ref=None, solution=None):
     """RSS [N²] of the fit with t fixed, a point of the profile of t.
 
     With `n_ref`, the RSS per point times `n_ref` (the main fit's points): a fit whose
@@ -243,6 +243,9 @@ def profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
         moved), the fit is made again with the grid. So a result at or below `accept_rss`
         is a fit that reaches it (the profile's minimum is no higher: the point is below a
         threshold `accept_rss`), and a result above it comes from the grid, as without.
+    solution : dict, optional
+        With E free, gets the fit's ``E`` [Pa] and ``at_floor`` (E ended on its lower
+        bound, below the geometric middle of it and `E0`: :func:`e_at_t_bound`'s test).
 
     Returns
     -------
@@ -268,8 +271,19 @@ def profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
     got = fit(accept_rss)
     rss = rss_of(got)
     if got.accepted and rss > accept_rss:  # kept on its first window, above on its last
-        rss = rss_of(fit(None))
+        got = fit(None)
+        rss = rss_of(got)
+    if solution is not None and free_E:
+        solution.update(_e_of(got, E0))
     return rss
+
+
+def _e_of(got, E0: float) -> dict:
+    """A profile fit's E [Pa] and whether it ended on its floor (the curve bounds E only from
+    above): on its lower bound, and below the geometric middle of that bound and `E0`."""
+    e = float(got.values["E"])
+    floor = (got.bounds or {}).get("E", (0.0, math.inf))[0]
+    return {"E": e, "at_floor": "E" in got.at_bound and e <= math.sqrt(floor * E0)}
 
 
 def _fixed_points(prepared, z0, window):
@@ -291,7 +305,8 @@ BOUND_COARSE = 4
 
 
 def t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held, z0,
-                   window, rss_min, thresh, e_bounds=None, failed=None, n_ref=None):
+                   window, rss_min, thresh, e_bounds=None, failed=None, n_ref=None,
+                   solutions=None):
     """Largest t with RSS_profile(t) − RSS_min ≤ `thresh`: the upper bound of an undetermined t.
 
     On a grid of 36 τ = t/(r E*) from 1e-4 to 1e3 (log spaced), the first point above the
@@ -302,7 +317,9 @@ def t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held,
     wherever the profile does not cross and cross back between two coarse points; over the
     sample curves and tests/data 203 profile fits instead of 340, tests/test_fast_paths.py).
     Keyword arguments as in :func:`profile_rss`; `base_fixed` without t. `failed`: a list
-    that gets why, when a profile fit on the way failed.
+    that gets why, when a profile fit on the way failed. `solutions`: a dict that gets, by
+    its t, each profile fit's E and whether it is on its floor (with E free): the one at the
+    bound is the fit :func:`e_at_t_bound` would make there.
 
     Returns
     -------
@@ -319,8 +336,12 @@ def t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held,
         fixed = dict(base_fixed, t=t)
         if not free_E:
             fixed["E"] = E0
-        return profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
-                           e_bounds, rss_min + thresh, n_ref) - rss_min - thresh
+        got: dict = {}
+        g = profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
+                        e_bounds, rss_min + thresh, n_ref, solution=got) - rss_min - thresh
+        if got and solutions is not None:
+            solutions[t] = got
+        return g
 
     def g(i: int) -> float:  # g_at on the grid, each point once
         if i not in gs:
@@ -371,8 +392,10 @@ def _refined_crossing(g, lo: float, g_lo: float, hi: float, g_hi: float,
                       tol: float = 1e-3) -> float:
     """The zero of `g` between `lo` (g_lo <= 0) and `hi` (g_hi > 0), lo < hi (ln t), to `tol`
     in it: regula falsi with the Illinois halving (the chord alone lands inside the crossing
-    of a profile curved upward: t's bound too low); a fit that fails on the way ends it at
-    the bracket's outer side, `hi` (for a bound, the cautious end)."""
+    of a profile curved upward: t's bound too low). Returned: the bracket's outer side `hi`,
+    for a bound the cautious end, and a point where `g` was evaluated (its fit is the one at
+    the bound: :func:`t_upper_bound`'s `solutions`); a fit that fails on the way ends it
+    there too."""
     side = 0
     for _ in range(40):
         if hi - lo <= tol:
@@ -394,7 +417,7 @@ def _refined_crossing(g, lo: float, g_lo: float, hi: float, g_hi: float,
             if side == -1:
                 g_hi *= 0.5
             side = -1
-    return 0.5 * (lo + hi)
+    return hi
 
 
 def e_at_t_bound(prepared, model, base_fixed, *, t_bound, E0, e_bounds, onset_held, z0,
@@ -427,9 +450,8 @@ def e_at_t_bound(prepared, model, base_fixed, *, t_bound, E0, e_bounds, onset_he
                         bounds=e_bounds, **window, **kw)
     except AfmfitError:
         return None
-    e = float(got.values["E"])
-    floor = (got.bounds or {}).get("E", (0.0, math.inf))[0]
-    return e, "E" in got.at_bound and e <= math.sqrt(floor * E0)
+    e = _e_of(got, E0)
+    return e["E"], e["at_floor"]
 
 
 #: grid points per decade of :func:`t_profile_interval`, and the width in ln t to which it

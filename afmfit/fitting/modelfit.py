@@ -177,12 +177,13 @@ class _Setup:
 def _first_solve(st: _Setup, prob: _Problem, lb, ub, z0_start):
     """The fit on the first window: quick start, else the grid of contact points. Steps."""
     extra = [st.start_contact_m] if st.start_contact_m is not None else []
-    cands = None
+    cands, quick = None, None
     if prob.contact_free and st.n_grid > 1:
         # Hertz at the scan's contact point, on this window: the bar for "good"
         rss_h = float(_hertz_profile(prob.z, prob.f, np.array([st.z0h]))[0][0])
-        quick = yield from _quick_start(prob, st.values0, extra[0] if extra else z0_start, lb,
-                                        ub, rss_h, st.accept_rss)
+        z_quick = extra[0] if extra else z0_start
+        quick = yield from _quick_start(prob, st.values0, z_quick, lb, ub, rss_h,
+                                        st.accept_rss)
         if quick is not None:  # the quick start is already the full fit on this window
             theta, res, good, rss = quick
             if good:
@@ -192,6 +193,10 @@ def _first_solve(st: _Setup, prob: _Problem, lb, ub, z0_start):
             if grid_cannot_improve(prob, st.values0, cands, rss):
                 return theta, res
     theta = _start(prob, st.values0, z0_start, lb, ub, st.d, st.n_grid, extra, cands)
+    if quick is not None and theta[-1] == prob.to_theta(st.values0, z_quick)[-1]:
+        # the grid's best start is the quick fit's own contact point: the full fit from it
+        # is the quick fit again (the same basin; only E's start differs), already made
+        return quick[0], quick[1]
     return (yield from _solve(st, prob, theta, lb, ub))
 
 

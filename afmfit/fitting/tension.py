@@ -86,10 +86,12 @@ def tension_test(c) -> dict | None:
         _t_profile(c, rss_min, thresh, lr / s2, q * q, onset_held, e_bounds, n_ref, why)
         return None
     failed: list[str] = []
+    solutions: dict = {}  # the bound's profile fits: the one at the bound gives E's lower end
     ub = intervals.t_upper_bound(c.prepared, c.model, {k: v for k, v in fixed.items() if k != "t"},
                         free_E=free_E, E0=E0, r=res.r_m, nu=how.nu, onset_held=onset_held,
                         z0=res.contact_point_m, window=window, rss_min=rss_min,
-                        thresh=thresh, e_bounds=e_bounds, failed=failed, n_ref=n_ref)
+                        thresh=thresh, e_bounds=e_bounds, failed=failed, n_ref=n_ref,
+                        solutions=solutions)
     # here lr < thresh: a wide interval with t = 0 rejected went to _t_profile above
     why = (f"t is not determined: tension changes the force by less than the noise "
            f"(RSS(t = 0) − RSS_min = {lr / s2:.2g} σ² < {q * q:.2g} σ², σ² the residual "
@@ -102,7 +104,7 @@ def tension_test(c) -> dict | None:
     joint_E = res.interval_E_Pa  # the joint fit's (t free), before E goes to t = 0
     c.res = _without_t(c, free_E)
     if free_E and ub:
-        _e_interval_with_t(c, ub, onset_held, e_bounds, joint_E)
+        _e_interval_with_t(c, ub, onset_held, e_bounds, joint_E, solutions.get(ub))
     return {"parameter": "t", "side": "upper", "value": ub, "unit": "N/m", "level": 0.95,
             "reason": why}
 
@@ -197,22 +199,27 @@ def _without_t(c, free_E: bool) -> FitResult:
                    at_bound=[p for p in res.at_bound if p != "E"], warnings=kept, tau=None)
 
 
-def _e_interval_with_t(c, t_bound, onset_held, e_bounds, joint=None) -> None:
+def _e_interval_with_t(c, t_bound, onset_held, e_bounds, joint=None, at_bound=None) -> None:
     """E's interval of a row whose t is not determined: from the lowest of the E of the fit
     at t's bound (a tension up to it fits within the threshold, and E and t trade along a
     valley), the joint fit's lower end (`joint`: t free) and the t = 0 fit's, to the t = 0
     fit's upper end (a tension only stiffens the contact). The t = 0 fit's interval alone
     assumes t = 0: it held the true E of none of the curves at tau = 0.1 whose t was not
     determined (benchmarks/joint_coverage.py). Where the fit at the bound runs E to its
-    floor the curve does not bound E from below: the lower end is 0."""
+    floor the curve does not bound E from below: the lower end is 0. `at_bound`: the bound's
+    own profile fit (E, at_floor), the fit :func:`~afmfit.fitting.intervals.e_at_t_bound`
+    would make again."""
     res = c.res
     iv = res.interval_E_Pa
     if not iv or res.E_Pa is None:
         return
     base = {k: v for k, v in c.fixed.items() if k not in ("t", "E")}
-    got = intervals.e_at_t_bound(c.prepared, c.model, base, t_bound=t_bound, E0=res.E_Pa,
-                                 e_bounds=e_bounds, onset_held=onset_held,
-                                 z0=res.contact_point_m, window=c.window)
+    if at_bound is not None:
+        got = at_bound["E"], at_bound["at_floor"]
+    else:
+        got = intervals.e_at_t_bound(c.prepared, c.model, base, t_bound=t_bound, E0=res.E_Pa,
+                                     e_bounds=e_bounds, onset_held=onset_held,
+                                     z0=res.contact_point_m, window=c.window)
     if got is None:
         c.warnings.append("E's interval is the t = 0 fit's: the fit at t's bound failed")
         return
