@@ -1,6 +1,6 @@
 """Force maps: curves/s and peak memory of ``afmfit fit MAP --jobs 2`` as the map grows.
 
-    python benchmarks/force_map.py [--sizes 64,256,1024] [--jobs 2] [--out FILE]
+    python benchmarks/force_map.py [--sizes 64,256,1024] [--jobs 2] [--r-only] [--out FILE]
 
 The largest public JPK maps at hand have 4 curves (tests/data/fmt-jpk-fd_map2x2_extracted,
 12 030 points a segment), so maps of N curves are built by repeating its curves (N/4 copies of
@@ -12,6 +12,10 @@ largest resident set of the process and its workers (``RUSAGE_CHILDREN`` of a wr
 process). The rows of both paths are compared (identical CSV files). Then the memory the JPK
 reader's open archive holds (tracemalloc), through the compact zip index and through
 zipfile (the reader's fall-back), per curve of each map.
+
+``--r-only`` fits with ``--r 10e-6`` alone, a user's first run: E and t found together, and
+where the data do not determine t (as for most of these curves) its upper bound from the
+profile of t (results in ``force_map_r_only.txt``).
 """
 
 from __future__ import annotations
@@ -69,10 +73,12 @@ def archive_kb(path: Path, zip_index: bool) -> float:
     return kb
 
 
-def run(code: str, path: Path, out: Path, jobs: int) -> tuple[float, float]:
+def run(code: str, path: Path, out: Path, jobs: int, r_only: bool = False
+        ) -> tuple[float, float]:
     """(wall s, peak RSS MB) of one fit of `path` in a fresh process."""
     cmd = [sys.executable, "-c", WRAPPER, sys.executable, "-c", code, "fit", str(path),
-           "--r", "10e-6", "--t", "0", "--jobs", str(jobs), "--quiet", "--out", str(out)]
+           "--r", "10e-6", *([] if r_only else ["--t", "0"]), "--jobs", str(jobs), "--quiet",
+           "--out", str(out)]
     env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
     t0 = time.perf_counter()
     res = subprocess.run(cmd, capture_output=True, text=True, env=env, check=True)
@@ -84,8 +90,14 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default="64,256,1024", help="curves per map")
     ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "force_map.txt"))
+    ap.add_argument("--r-only", action="store_true",
+                    help="fit with --r alone (E and t found), not --r and --t 0")
+    ap.add_argument("--out", default=None, help="default benchmarks/results/force_map.txt "
+                    "(force_map_r_only.txt with --r-only); '' writes nothing")
     args = ap.parse_args(argv)
+    if args.out is None:
+        args.out = str(ROOT / "benchmarks" / "results" /
+                       ("force_map_r_only.txt" if args.r_only else "force_map.txt"))
     lines: list[str] = []
 
     def say(s=""):
@@ -93,7 +105,9 @@ def main(argv=None) -> int:
         lines.append(s)
 
     load = os.getloadavg()[0]
-    say(f"# force_map.py --sizes {args.sizes} --jobs {args.jobs}")
+    say(f"# force_map.py --sizes {args.sizes} --jobs {args.jobs}"
+        + (" --r-only (afmfit fit MAP --r 10e-6)" if args.r_only else
+           " (afmfit fit MAP --r 10e-6 --t 0)"))
     say(f"# {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {os.cpu_count()} cores, "
         f"load average {load:.2f} at start; maps built from {MAP.name}")
     say(f"{'curves':>7} {'MB file':>8} {'path':>9} {'wall s':>7} {'curves/s':>9} "
@@ -106,7 +120,7 @@ def main(argv=None) -> int:
             outs = {}
             for label, code in (("streamed", STREAMED), ("whole", WHOLE)):
                 outs[label] = tmp / f"{label}{n}.csv"
-                wall, peak = run(code, path, outs[label], args.jobs)
+                wall, peak = run(code, path, outs[label], args.jobs, args.r_only)
                 same = "" if label == "streamed" else (
                     "identical" if outs["whole"].read_bytes() == outs["streamed"].read_bytes()
                     else "DIFFER")

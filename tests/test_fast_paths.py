@@ -289,9 +289,11 @@ def _t_bound_walk(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held,
 
 def test_the_coarse_to_fine_bound_of_t_equals_the_walk(monkeypatch):
     """Every upper bound of an undetermined t on the sample curves and tests/data (r only and
-    r + E, r = 10 um) equals the whole-grid walk's, bitwise, with fewer profile fits on the
-    grid (203 against 340 when written; at most two thirds asserted; the fits that refine
-    the crossing, the same for both, not counted). The profile fits below the
+    r + E, r = 10 um) equals the whole-grid walk's, to 1e-9 (bitwise until each profile fit
+    started E from the nearest one made, a different neighbour in the two orders: the same
+    optimum to the solver's tolerance, 1.8e-14 apart at most when written), with fewer
+    profile fits on the grid (203 against 340 when written; at most two thirds asserted; the
+    fits that refine the crossing, the same for both, not counted). The profile fits below the
     threshold skip their grid of starting contact points (reaching the threshold is all the
     verdict "below" needs):
     the bounds are within 1e-9 of those of a walk whose every fit runs it (2.3e-13 apart
@@ -346,8 +348,9 @@ def test_the_coarse_to_fine_bound_of_t_equals_the_walk(monkeypatch):
     _fit_every_file({"r": 10e-6}, {"r": 10e-6, "E": 100e3})
     assert len(compared) >= 10 and any(g is not None for g, _, _ in compared)
     for got, ref, full in compared:
-        assert got == ref
-        assert (got is None) == (full is None)
+        assert (got is None) == (ref is None) == (full is None)
+        if got is not None:
+            assert got == pytest.approx(ref, rel=1e-9, abs=0)
         if got is not None:
             assert got == pytest.approx(full, rel=1e-9, abs=0)
     assert 3 * fits["coarse"] <= 2 * fits["walk"], fits

@@ -207,7 +207,7 @@ def rss_held(prepared, model, params, z0, window) -> tuple[float, int]:
 
 
 def profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
-                 e_bounds=None, accept_rss=None, n_ref=None, solution=None):
+                 e_bounds=None, accept_rss=None, n_ref=None, solution=None, start_E=None):
     """RSS [N²] of the fit with t fixed, a point of the profile of t.
 
     With `n_ref`, the RSS per point times `n_ref` (the main fit's points): a fit whose
@@ -246,6 +246,10 @@ def profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
     solution : dict, optional
         With E free, gets the fit's ``E`` [Pa] and ``at_floor`` (E ended on its lower
         bound, below the geometric middle of it and `E0`: :func:`e_at_t_bound`'s test).
+    start_E : float, optional
+        E to start from [Pa] instead of `E0` (a neighbouring profile point's: E falls along
+        the E–t valley); the contact still starts at `z0` (a neighbour's contact point led
+        a flat profile into a worse basin).
 
     Returns
     -------
@@ -260,9 +264,9 @@ def profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
         return rss if n_ref is None or n == 0 else rss / n * n_ref
     kw = {"contact_point_m": z0} if onset_held else {"start_contact_m": z0}
     def fit(accept):
-        return fit_model(prepared, model, {"E": E0} if free_E else {}, fixed, n_grid=3,
-                         bounds=e_bounds if free_E else None, accept_rss=accept, **window,
-                         **kw)
+        return fit_model(prepared, model, {"E": start_E or E0} if free_E else {}, fixed,
+                         n_grid=3, bounds=e_bounds if free_E else None, accept_rss=accept,
+                         **window, **kw)
 
     def rss_of(got) -> float:
         n = n_ref if n_ref is not None else got.n_points
@@ -319,7 +323,8 @@ def t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held,
     Keyword arguments as in :func:`profile_rss`; `base_fixed` without t. `failed`: a list
     that gets why, when a profile fit on the way failed. `solutions`: a dict that gets, by
     its t, each profile fit's E and whether it is on its floor (with E free): the one at the
-    bound is the fit :func:`e_at_t_bound` would make there.
+    bound is the fit :func:`e_at_t_bound` would make there. Each profile fit starts E from
+    the nearest one made (in ln t), the contact from `z0`.
 
     Returns
     -------
@@ -329,6 +334,10 @@ def t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held,
     estar = float(reference.reduced_modulus(E0, nu))
     ts = [float(tau * r * estar) for tau in np.geomspace(1e-4, 1e3, 36)]
     gs: dict[int, float] = {}
+    # each profile fit's E and whether it is on its floor, by t: E's start of the next one
+    # (the nearest made: fewer steps than from the t = 0 fit's E) and, to the caller, the fit
+    # at the bound
+    fits: dict = {} if solutions is None else solutions
 
     errors: list[str] = []
 
@@ -338,9 +347,10 @@ def t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held,
             fixed["E"] = E0
         got: dict = {}
         g = profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
-                        e_bounds, rss_min + thresh, n_ref, solution=got) - rss_min - thresh
-        if got and solutions is not None:
-            solutions[t] = got
+                        e_bounds, rss_min + thresh, n_ref, solution=got,
+                        start_E=_nearest_E(fits, t)) - rss_min - thresh
+        if got:
+            fits[t] = got
         return g
 
     def g(i: int) -> float:  # g_at on the grid, each point once
@@ -381,6 +391,14 @@ def t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held,
         except AfmfitError:
             return none()
     return crossing(stop) if above else none()
+
+
+def _nearest_E(fits: dict, t: float) -> float | None:
+    """E [Pa] of the profile fit nearest to `t` in ln t (`fits`: t -> its E and at_floor),
+    or None."""
+    if not fits:
+        return None
+    return fits[min(fits, key=lambda s: abs(math.log(s / t)))]["E"]
 
 
 #: the crossing of t's bound is found to this width in ln t (1 %: a bound's own sampling
