@@ -54,8 +54,12 @@ flat at tau = 0 instead of the quadratic of ``rows_2026-12-24_c1.json``, t's inf
 column in t and E's interval with t not determined from the lowest of the E at t's bound and
 the joint fit's lower end (0 where E runs to its floor), and the power law's standard errors
 from the sandwich covariance too, with the contact point's error in them (se_a, se_b of every
-row with a free contact; the b-range messages of 45 rows and more): compare a refactor against
-the newest snapshot.
+row with a free contact; the b-range messages of 45 rows and more); ``rows_2026-12-24_bound.json``
+after t's bound became the crossing's upper side, the point of its last profile fit (the 20
+bounds of t up 0.003–0.49 %, within BOUND_LN_TOL; the E intervals' lower ends taken from that fit,
+down by up to 5e-4), the power law's contact re-fits warm-started (se_a, se_b within 3e-14)
+and the profile fits' E started from their nearest neighbour (within 5e-9): compare a refactor
+against the newest snapshot.
 
 Four settings per file: r only (E and t deduced), r + t, r + E, and the file's own defaults
 (r from the header where there is one). Every number is compared to ``--rtol`` relative
