@@ -252,7 +252,7 @@ def _t_bound_walk(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held,
 
     from afmfit import reference
     from afmfit.errors import AfmfitError
-    from afmfit.fitting import intervals
+    from afmfit.fitting import tprofile
 
     estar = float(reference.reduced_modulus(E0, nu))
     prev_t, prev_g = 0.0, None
@@ -262,7 +262,7 @@ def _t_bound_walk(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held,
         if not free_E:
             fixed["E"] = E0
         try:
-            g = intervals.profile_rss(prepared, model, fixed, free_E, onset_held, z0, window,
+            g = tprofile.profile_rss(prepared, model, fixed, free_E, onset_held, z0, window,
                                       E0, e_bounds, rss_min + thresh if accept else None,
                                       n_ref) - rss_min - thresh
         except AfmfitError:
@@ -275,14 +275,14 @@ def _t_bound_walk(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held,
                 fx = dict(base_fixed, t=math.exp(lt))
                 if not free_E:
                     fx["E"] = E0
-                return intervals.profile_rss(prepared, model, fx, free_E, onset_held, z0,
+                return tprofile.profile_rss(prepared, model, fx, free_E, onset_held, z0,
                                              window, E0, e_bounds,
                                              rss_min + thresh if accept else None,
                                              n_ref) - rss_min - thresh
 
-            return math.exp(intervals._refined_crossing(g_at, math.log(prev_t), prev_g,
+            return math.exp(tprofile._refined_crossing(g_at, math.log(prev_t), prev_g,
                                                         math.log(t), g,
-                                                        intervals.BOUND_LN_TOL))
+                                                        tprofile.BOUND_LN_TOL))
         prev_t, prev_g = t, g
     return None
 
@@ -298,12 +298,12 @@ def test_the_coarse_to_fine_bound_of_t_equals_the_walk(monkeypatch):
     verdict "below" needs):
     the bounds are within 1e-9 of those of a walk whose every fit runs it (2.3e-13 apart
     at most when written)."""
-    from afmfit.fitting import intervals
+    from afmfit.fitting import tprofile
 
-    real = intervals.t_upper_bound
+    real = tprofile.t_upper_bound
     fits = {"coarse": 0, "walk": 0, "gridded": 0}
     which = [None]
-    real_rss = intervals.profile_rss
+    real_rss = tprofile.profile_rss
 
     def counted_rss(*a, **k):
         if which[0] in fits and not refining[0]:  # not the profile fits of t's interval
@@ -311,7 +311,7 @@ def test_the_coarse_to_fine_bound_of_t_equals_the_walk(monkeypatch):
         return real_rss(*a, **k)
 
     refining = [False]
-    real_refine = intervals._refined_crossing
+    real_refine = tprofile._refined_crossing
 
     def refine(*a, **k):
         refining[0] = True
@@ -341,9 +341,9 @@ def test_the_coarse_to_fine_bound_of_t_equals_the_walk(monkeypatch):
             grids[which[0]] += 1
         return real_start(*a, **k)
 
-    monkeypatch.setattr(intervals, "profile_rss", counted_rss)
-    monkeypatch.setattr(intervals, "_refined_crossing", refine)
-    monkeypatch.setattr(intervals, "t_upper_bound", both)
+    monkeypatch.setattr(tprofile, "profile_rss", counted_rss)
+    monkeypatch.setattr(tprofile, "_refined_crossing", refine)
+    monkeypatch.setattr(tprofile, "t_upper_bound", both)
     monkeypatch.setattr(modelfit, "_start", counted_start)
     _fit_every_file({"r": 10e-6}, {"r": 10e-6, "E": 100e3})
     assert len(compared) >= 10 and any(g is not None for g, _, _ in compared)
@@ -454,20 +454,20 @@ def test_a_bound_not_found_says_whether_a_profile_fit_failed(monkeypatch):
     fits fail (a model error, monkeypatched), the row has no bound value and its warning
     says which fit failed and why, instead of "not found within the table"."""
     from afmfit.errors import InputError
-    from afmfit.fitting import intervals
+    from afmfit.fitting import tprofile
 
     curve = load_curves(str(DATA / "fmt-jpk-fd_spot3-0192.jpk-force"))[0]
     settings = FitSettings(r=10e-6, sensitivity=False).with_table()
     row = batch.fit_one(curve, settings)
     assert row["bound"]["value"] > 0 and any("t ≤" in w for w in row["warnings"])
-    real = intervals.profile_rss
+    real = tprofile.profile_rss
 
     def failing(prepared, model, fixed, *a, **k):
         if fixed.get("t", 0.0) > 0:
             raise InputError("the model could not be evaluated")
         return real(prepared, model, fixed, *a, **k)
 
-    monkeypatch.setattr(intervals, "profile_rss", failing)
+    monkeypatch.setattr(tprofile, "profile_rss", failing)
     row = batch.fit_one(curve, settings)
     assert row["bound"]["value"] is None
     said = [w for w in row["warnings"] if "no upper bound" in w]
@@ -481,7 +481,7 @@ def test_the_joint_fit_skips_its_grid_when_it_reaches_the_sneddon_optimum(monkey
     starting contact points run, and E, t's bound and the contact point are those of the
     fits that run the grid (1e-9, the bound to its crossing's BOUND_LN_TOL;
     benchmarks/joint_accept.py compares curves a sphere does not describe)."""
-    from afmfit.fitting import intervals, pipeline
+    from afmfit.fitting import pipeline, tprofile
 
     paths = [DATA / "fmt-jpk-fd_spot3-0192.jpk-force",
              DATA / "fmt-jpk-fd_flipsign_2015.05.22-15.31.49.352.jpk-force"]
@@ -508,7 +508,7 @@ def test_the_joint_fit_skips_its_grid_when_it_reaches_the_sneddon_optimum(monkey
         # 1e-10 apart, can end the regula falsi in neighbouring brackets (3e-9 apart on the
         # flipsign curve once the threshold carried t's variance inflation)
         assert abs(math.log(a["bound"]["value"] / b["bound"]["value"])) \
-            <= intervals.BOUND_LN_TOL
+            <= tprofile.BOUND_LN_TOL
         assert b["E_Pa"] == pytest.approx(a["E_Pa"], rel=1e-9)
         assert b["contact_point_m"] == pytest.approx(a["contact_point_m"], rel=1e-9)
 
@@ -520,9 +520,9 @@ def test_with_a_shallow_range_end_no_profile_point_falls_below_the_main_fit(monk
     which it cannot be (it is the same fit with t held): the bound was 12 times that of
     --range 0:0.25r, with E and the points the same. The profile's points are now the main
     fit's: every profile point is at or above the minimum, and the two bounds agree."""
-    from afmfit.fitting import intervals
+    from afmfit.fitting import tprofile
 
-    real_bound, real_rss = intervals.t_upper_bound, intervals.profile_rss
+    real_bound, real_rss = tprofile.t_upper_bound, tprofile.profile_rss
     seen = []
 
     def bound(*a, **k):
@@ -534,8 +534,8 @@ def test_with_a_shallow_range_end_no_profile_point_falls_below_the_main_fit(monk
         seen.append(("point", v))
         return v
 
-    monkeypatch.setattr(intervals, "t_upper_bound", bound)
-    monkeypatch.setattr(intervals, "profile_rss", rss)
+    monkeypatch.setattr(tprofile, "t_upper_bound", bound)
+    monkeypatch.setattr(tprofile, "profile_rss", rss)
     spot = str(DATA / "fmt-jpk-fd_spot3-0192.jpk-force")
     rows = {}
     for rg in ("0:0.25r", "2nm:0.25r"):

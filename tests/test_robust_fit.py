@@ -323,18 +323,18 @@ def test_a_tension_the_data_determine_is_never_reported_as_t_0(table, tmp_path, 
     "t <= 1.96e-05 N/m" at tau = 30 (true t = 0.2 N/m); at tau = 100 the Sneddon fit's
     window, 14 points short of the joint fit's (the table's depth cap is measured from
     each fit's contact point), made the likelihood ratio 0 instead of 11 sigma²."""
-    from afmfit.fitting import intervals
+    from afmfit.fitting import tprofile
 
     truth = _scene_csv(tmp_path / "c.csv", table, tau=tau, seed=0, noise_rel=0.02)
     calls = []
-    real = intervals.t_profile_interval
+    real = tprofile.t_profile_interval
 
     def spy(*a, **k):
         calls.append((a, k))
         return real(*a, **k)
 
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(intervals, "t_profile_interval", spy)
+        mp.setattr(tprofile, "t_profile_interval", spy)
         row = batch.fit_paths([str(tmp_path / "c.csv")], r=R, progress=False)[0]
     assert row["error"] is None and len(calls) == 1
     # each end is a crossing of the profile's threshold, not a chord's zero inside it (the
@@ -342,11 +342,11 @@ def test_a_tension_the_data_determine_is_never_reported_as_t_0(table, tmp_path, 
     (prepared, model, base), k = calls[0]
 
     def g(t):
-        return intervals.profile_rss(prepared, model, dict(base, t=t), True, k["onset_held"],
+        return tprofile.profile_rss(prepared, model, dict(base, t=t), True, k["onset_held"],
                                      k["z0"], k["window"], k["E0"], k["e_bounds"], None,
                                      k["n_ref"]) - k["rss_min"] - k["thresh"]
 
-    step = math.exp(3 * intervals.PROFILE_LN_TOL)
+    step = math.exp(3 * tprofile.PROFILE_LN_TOL)
     for end in row["interval_t_N_per_m"]:
         inner, outer = (end * step, end / step) if end < row["t_N_per_m"] else \
             (end / step, end * step)

@@ -13,7 +13,7 @@ import pytest
 from conftest import PDMS, pdms_curve, pdms_scene, write_pdms_csv
 
 from afmfit import batch
-from afmfit.fitting import intervals
+from afmfit.fitting import tprofile
 
 R, E = PDMS["r"], PDMS["E"]
 
@@ -32,11 +32,11 @@ def _assert_a_crossing(call) -> None:
     (prepared, model, base), k, ub = call
 
     def g(t):
-        return intervals.profile_rss(prepared, model, dict(base, t=t), True, k["onset_held"],
+        return tprofile.profile_rss(prepared, model, dict(base, t=t), True, k["onset_held"],
                                      k["z0"], k["window"], k["E0"], k["e_bounds"], None,
                                      k["n_ref"]) - k["rss_min"] - k["thresh"]
 
-    step = math.exp(intervals.BOUND_LN_TOL)
+    step = math.exp(tprofile.BOUND_LN_TOL)
     assert g(ub / step) <= 0 < g(ub * step), ub
 
 
@@ -57,7 +57,7 @@ def test_E_of_an_undetermined_t_has_an_interval_that_allows_the_tension(tmp_path
     calls = {}
     wrapped = {}
     for name in ("e_at_t_bound", "t_upper_bound"):
-        real = getattr(intervals, name)
+        real = getattr(tprofile, name)
 
         def spy(*a, _real=real, _name=name, **k):
             got = _real(*a, **k)
@@ -67,7 +67,7 @@ def test_E_of_an_undetermined_t_has_an_interval_that_allows_the_tension(tmp_path
         wrapped[name] = spy
     with pytest.MonkeyPatch.context() as mp:
         for name, spy in wrapped.items():
-            mp.setattr(intervals, name, spy)
+            mp.setattr(tprofile, name, spy)
         row = batch.fit_paths([path], r=R, progress=False, sensitivity=False)[0]
     assert "e_at_t_bound" not in calls  # the bound's profile fit is the fit at the bound
     assert row["error"] is None and row["t_N_per_m"] is None
@@ -86,7 +86,7 @@ def test_E_of_an_undetermined_t_has_an_interval_that_allows_the_tension(tmp_path
     # the lower end is the E of that fit at the bound, on a grid of 9 starting contacts too
     from afmfit.fitting.modelfit import fit_model
 
-    e_lo, floor = intervals.e_at_t_bound(prepared, model, base, t_bound=ub, E0=row["E_Pa"],
+    e_lo, floor = tprofile.e_at_t_bound(prepared, model, base, t_bound=ub, E0=row["E_Pa"],
                                          e_bounds=k["e_bounds"], onset_held=k["onset_held"],
                                          z0=k["z0"], window=k["window"])
     # the lower end: the lowest of the E at t's bound and the lower end of the fit with t
@@ -137,7 +137,7 @@ def test_real_curves_with_t_not_determined():
       starts at 0, and the row says so.
     """
     calls = []
-    real = intervals.t_upper_bound
+    real = tprofile.t_upper_bound
 
     def spy(*a, **k):
         got = real(*a, **k)
@@ -145,7 +145,7 @@ def test_real_curves_with_t_not_determined():
         return got
 
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(intervals, "t_upper_bound", spy)
+        mp.setattr(tprofile, "t_upper_bound", spy)
         spot = batch.fit_paths([str(DATA / "fmt-jpk-fd_spot3-0192.jpk-force")], r=10e-6,
                                progress=False)[0]
     assert spot["t_N_per_m"] is None and spot["bound"]["value"] == calls[0][2]

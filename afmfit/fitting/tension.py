@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 
 from afmfit.errors import InputError
-from afmfit.fitting import intervals
+from afmfit.fitting import intervals, tprofile
 from afmfit.fitting.result import FitResult
 
 #: an interval wider than this factor (high/low) means "not determined"
@@ -61,11 +61,11 @@ def tension_test(c) -> dict | None:
             and not own_t0_force(c):
         # the t = 0 profile point (E and the contact re-fitted) is the Sneddon fit already
         # made: the table at t = 0 is Sneddon (to 4e-10); not with --range's lower end, where
-        # the profile's points are the main fit's (intervals._fixed_points) and Sneddon's
+        # the profile's points are the main fit's (tprofile._fixed_points) and Sneddon's
         # are its own
         rss0 = res.sneddon_rms_N ** 2 * n_ref
     else:
-        rss0 = intervals.profile_rss(c.prepared, c.model, fixed0 if free_E else dict(fixed0, E=E),
+        rss0 = tprofile.profile_rss(c.prepared, c.model, fixed0 if free_E else dict(fixed0, E=E),
                             free_E, onset_held, res.contact_point_m, window, E0, e_bounds,
                             n_ref=n_ref)
     rss_min = min(rss_min, rss0)
@@ -87,7 +87,7 @@ def tension_test(c) -> dict | None:
         return None
     failed: list[str] = []
     solutions: dict = {}  # the bound's profile fits: the one at the bound gives E's lower end
-    ub = intervals.t_upper_bound(c.prepared, c.model, {k: v for k, v in fixed.items() if k != "t"},
+    ub = tprofile.t_upper_bound(c.prepared, c.model, {k: v for k, v in fixed.items() if k != "t"},
                         free_E=free_E, E0=E0, r=res.r_m, nu=how.nu, onset_held=onset_held,
                         z0=res.contact_point_m, window=window, rss_min=rss_min,
                         thresh=thresh, e_bounds=e_bounds, failed=failed, n_ref=n_ref,
@@ -167,7 +167,7 @@ def _t_profile(c, rss_min, thresh, lr_s2, q2, onset_held, e_bounds, n_ref, why) 
     :data:`PROFILE_LR` (`why` says which)."""
     res = c.res
     box = tuple(res.fit_bounds["t"])
-    lo, hi = intervals.t_profile_interval(
+    lo, hi = tprofile.t_profile_interval(
         c.prepared, c.model, {k: v for k, v in c.fixed.items() if k != "t"},
         t_hat=res.t_N_per_m, E0=res.E_Pa, onset_held=onset_held, z0=res.contact_point_m,
         window=c.window, rss_min=rss_min, thresh=thresh, t_max=box[1], e_bounds=e_bounds,
@@ -207,7 +207,7 @@ def _e_interval_with_t(c, t_bound, onset_held, e_bounds, joint=None, at_bound=No
     assumes t = 0: it held the true E of none of the curves at tau = 0.1 whose t was not
     determined (benchmarks/joint_coverage.py). Where the fit at the bound runs E to its
     floor the curve does not bound E from below: the lower end is 0. `at_bound`: the bound's
-    own profile fit (E, at_floor), the fit :func:`~afmfit.fitting.intervals.e_at_t_bound`
+    own profile fit (E, at_floor), the fit :func:`~afmfit.fitting.tprofile.e_at_t_bound`
     would make again."""
     res = c.res
     iv = res.interval_E_Pa
@@ -217,7 +217,7 @@ def _e_interval_with_t(c, t_bound, onset_held, e_bounds, joint=None, at_bound=No
     if at_bound is not None:
         got = at_bound["E"], at_bound["at_floor"]
     else:
-        got = intervals.e_at_t_bound(c.prepared, c.model, base, t_bound=t_bound, E0=res.E_Pa,
+        got = tprofile.e_at_t_bound(c.prepared, c.model, base, t_bound=t_bound, E0=res.E_Pa,
                                      e_bounds=e_bounds, onset_held=onset_held,
                                      z0=res.contact_point_m, window=c.window)
     if got is None:
