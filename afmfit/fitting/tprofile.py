@@ -93,8 +93,9 @@ def profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
         bound, below the geometric middle of it and `E0`: :func:`e_at_t_bound`'s test).
     start_E : float, optional
         E to start from [Pa] instead of `E0` (a neighbouring profile point's: E falls along
-        the E–t valley); the contact still starts at `z0` (a neighbour's contact point led
-        a flat profile into a worse basin).
+        the E–t valley); the contact still starts at `z0`: started from a neighbour's
+        contact too, the fits of a profile with two basins (the qi-data curve 1, E on its
+        floor in one) changed basin, its bound by 16 % and E's floor verdict with it.
 
     Returns
     -------
