@@ -257,3 +257,24 @@ def test_the_summary_shows_a_value_in_the_unit_that_suits_it():
     assert f"bound: t <= {b['value'] * 1e3:.4g} mN/m (95 %)" in text
     none = "\n".join(_summary(dict(row, bound=dict(b, value=None))))
     assert "bound: no upper bound on t was found (95 %; the warnings say why)" in none
+
+
+def test_the_cli_spool_writes_the_csv_of_its_rows(rows, tmp_path):
+    """``afmfit fit --out``'s spool (rows pickled beside the output, the columns kept as they
+    come, read back once) writes the CSV, byte for byte, that write_csv writes from the rows
+    themselves; a key that first appears in a later row gets its column, empty before."""
+    from afmfit.cli.fit import _Spool
+    from afmfit.fitting.schema import write_csv
+
+    batch = [dict(r) for r in rows] + [dict(rows[0], plugin_param_Pa=1.5e3), dict(rows[-1])]
+    out = tmp_path / "out.csv"
+    spool = _Spool(out)
+    for row in batch:
+        spool.add(row)
+    spool.finish()
+    write_csv(spool.rows(), out, columns=spool.columns)
+    spool.remove()
+    ref = tmp_path / "ref.csv"
+    write_csv(batch, ref)
+    assert out.read_bytes() == ref.read_bytes()
+    assert spool.columns[-1] == "plugin_param_Pa" and not (tmp_path / "out.csv.rows.tmp").exists()

@@ -45,21 +45,41 @@ def _param(p: str, value=None) -> tuple[str, float, str]:
 
 
 class _Spool:
-    """Rows on disk beside the output, in order, read back to write the CSV (flat memory)."""
+    """Rows on disk beside the output, in order, read back once to write the CSV (flat
+    memory), and the CSV's columns as they come.
+
+    A private scratch file of this process, removed when the CSV is written (the journal,
+    not this, is what an interrupted batch resumes from): pickled, which writes and reads a
+    row about ten times faster than JSON, the main process's share of a batch's time."""
 
     def __init__(self, out):
         from pathlib import Path
 
+        from afmfit.fitting.schema import STABLE_KEYS
+
         self.path = Path(str(out) + ".rows.tmp")
-        self.fh = open(self.path, "w", encoding="utf-8")  # noqa: SIM115 - closed in finish
+        self.fh = open(self.path, "wb")  # noqa: SIM115 - closed in finish
+        self.columns = list(STABLE_KEYS)  # schema.columns' order, kept as rows are added
+        self._known = set(self.columns)
 
     def add(self, row) -> None:
-        self.fh.write(json.dumps(row, allow_nan=False) + "\n")
+        import pickle
+
+        pickle.dump(row, self.fh, protocol=pickle.HIGHEST_PROTOCOL)
+        for k in row:
+            if k not in self._known:
+                self.columns.append(k)
+                self._known.add(k)
 
     def rows(self):
-        with open(self.path, encoding="utf-8") as fh:
-            for line in fh:
-                yield json.loads(line)
+        import pickle
+
+        with open(self.path, "rb") as fh:
+            while True:
+                try:
+                    yield pickle.load(fh)
+                except EOFError:
+                    return
 
     def finish(self) -> None:
         self.fh.close()
@@ -204,7 +224,7 @@ def fit(files, jobs, dask, resume, as_json, out, quiet, **options):
     n_rows, n_err, only_input_errors, first_error = counts
     if out:
         try:
-            write_csv(spool.rows, out)
+            write_csv(spool.rows(), out, columns=spool.columns)
         except OSError as exc:
             _fail(f"cannot write {out}: {exc.strerror or exc}")
         finally:

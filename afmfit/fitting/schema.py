@@ -320,24 +320,34 @@ def columns(rows) -> list[str]:
     return keys
 
 
+_columns = columns  # write_csv's parameter of that name hides the function there
+
+
+#: nested values' JSON (one encoder: json.dumps with an option builds one per call)
+_JSON = json.JSONEncoder(allow_nan=False).encode
+
+
 def _csv_value(v):
     if v is None:
         return ""
     if isinstance(v, (dict, list)):
-        return json.dumps(v, allow_nan=False)
+        return _JSON(v)
     return v
 
 
-def write_csv(rows, path) -> None:
+def write_csv(rows, path, columns=None) -> None:
     """Write rows as ``afmfit fit --out`` does: one per curve, the columns of :func:`columns`,
     nested values as JSON, atomically (temp + replace).
 
     Parameters
     ----------
-    rows : list of dict, or a callable returning a fresh iterator over them
+    rows : list of dict, an iterable of them, or a callable returning a fresh iterator
         A callable is called twice (once for the columns, once for the rows), so a long
-        batch need not be in memory.
+        batch need not be in memory; an iterable needs `columns`.
     path : str or path-like
+    columns : list of str, optional
+        The columns, as :func:`columns` gives them for these rows (a caller that saw the
+        rows go by has them; then the rows are read once).
 
     Raises
     ------
@@ -348,8 +358,11 @@ def write_csv(rows, path) -> None:
 
     from afmfit.atomic import atomic_path
 
-    again = rows if callable(rows) else (lambda: iter(rows))
-    keys = columns(again())
+    if columns is not None:
+        keys, again = list(columns), (lambda: iter(rows))
+    else:
+        again = rows if callable(rows) else (lambda: iter(rows))
+        keys = _columns(again())
     with atomic_path(path) as tmp, open(tmp, "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
         w.writerow(keys)
