@@ -547,3 +547,52 @@ def test_with_a_shallow_range_end_no_profile_point_falls_below_the_main_fit(monk
     a, b = (rows[rg]["bound"]["value"] for rg in ("0:0.25r", "2nm:0.25r"))
     assert rows["0:0.25r"]["n_points"] == rows["2nm:0.25r"]["n_points"]
     assert b == pytest.approx(a, rel=1e-9)
+
+
+def _fake_profile(monkeypatch, t_cross: float, wrong_quick: set, calls: list):
+    """profile_rss replaced by the profile g = ln(t / t_cross) (RSS less the threshold, in
+    units of it), except that the quick fit alone (`quick_only`) reads "above" at the t in
+    `wrong_quick` (a local optimum the grid of contacts would beat); each call recorded."""
+    from afmfit.fitting import tprofile
+
+    def fake(prepared, model, fixed, free_E, onset_held, z0, window, E0, e_bounds=None,
+             accept_rss=None, n_ref=None, solution=None, start_E=None, quick_only=False):
+        t = fixed["t"]
+        calls.append((t, quick_only))
+        g = math.log(t / t_cross)
+        if quick_only and any(math.isclose(t, w, rel_tol=1e-12) for w in wrong_quick):
+            g = abs(g) + 1.0
+        if solution is not None:
+            solution.update(E=E0, at_floor=False)
+        return 1.0 + g  # rss_min 0, thresh 1
+
+    monkeypatch.setattr(tprofile, "profile_rss", fake)
+
+
+def test_the_bound_walk_trusts_a_quick_fit_only_where_it_can():
+    """t's bound judges a coarse grid point by its quick fit alone first: "below" is final,
+    "above" is confirmed with the grid of starting contacts only when no point between it and
+    the last one below crosses. On a synthetic profile, (a) a crossing between coarse points
+    costs no grid at the coarse point above it, (b) a crossing at a coarse point gets its
+    grid, and (c) a coarse point the quick fit alone wrongly puts above, which the grid puts
+    below, does not stop the walk: every bound is the crossing of the profile, to
+    BOUND_LN_TOL, as the whole-grid walk finds it."""
+    from afmfit.fitting import tprofile
+
+    r, nu, E0 = 10e-6, 0.5, 1e4
+    estar = E0 / (1 - nu ** 2)
+    ts = [float(tau * r * estar) for tau in np.geomspace(1e-4, 1e3, 36)]
+    kw = dict(free_E=True, E0=E0, r=r, nu=nu, onset_held=False, z0=0.0, window={},
+              rss_min=0.0, thresh=1.0)
+    cases = [(math.sqrt(ts[9] * ts[10]), set(), "fine"),        # crosses between 9 and 10
+             (math.sqrt(ts[11] * ts[12]), set(), "coarse"),     # crosses between 11 and 12
+             (math.sqrt(ts[21] * ts[22]), {ts[12]}, "wrong")]   # 12 wrongly above alone
+    for t_cross, wrong, kind in cases:
+        calls: list = []
+        with pytest.MonkeyPatch.context() as mp:
+            _fake_profile(mp, t_cross, wrong, calls)
+            ub = tprofile.t_upper_bound(None, None, {}, **kw)
+        assert abs(math.log(ub / t_cross)) <= tprofile.BOUND_LN_TOL, (kind, ub, t_cross)
+        assert ub >= t_cross  # the bracket's upper side
+        gridded_at_12 = any(math.isclose(t, ts[12], rel_tol=1e-12) and not q for t, q in calls)
+        assert gridded_at_12 == (kind != "fine"), kind

@@ -150,6 +150,7 @@ class _Setup:
     n_grid: int
     start_contact_m: float | None
     accept_rss: float | None = None
+    quick_only: bool = False
     accepted: bool = False  # set by _first_solve
 
     def select(self, z0):
@@ -188,6 +189,8 @@ def _first_solve(st: _Setup, prob: _Problem, lb, ub, z0_start):
             theta, res, good, rss = quick
             if good:
                 st.accepted = good == "accepted"
+                return theta, res
+            if st.quick_only:  # the caller takes it as a tentative verdict (fit_model)
                 return theta, res
             cands = grid_candidates(prob, st.values0, z0_start, st.d, st.n_grid, extra)
             if grid_cannot_improve(prob, st.values0, cands, rss):
@@ -297,6 +300,7 @@ def fit_model(
     n_grid: int = 9,
     start_contact_m: float | None = None,
     accept_rss: float | None = None,
+    quick_only: bool = False,
     as_steps: bool = False,
 ) -> ModelFit:
     """Least-squares fit of ``F = model(z0 − z, **params, **fixed)`` with a free contact z0.
@@ -341,6 +345,11 @@ def fit_model(
         squares on the first window is at most this [N²] is kept without the grid of
         starting contact points (the result's `accepted` says so): for the points of a
         profile, where a fit at or below the threshold is all the verdict needs.
+    quick_only : bool
+        Keep the quick fit even when it is not good, without the grid: a local optimum from
+        the start given, for a caller that only needs a tentative verdict and makes the fit
+        again without this where the verdict matters (t's bound: an above-threshold point
+        that the walk may not need). The grid still runs where the quick fit cannot be made.
     as_steps : bool
         Return the fit as steps instead (:mod:`afmfit.fitting.steps`): a generator that
         yields its Gauss–Newton fits (:class:`~afmfit.fitting.engine.FitRequest`) and
@@ -359,7 +368,7 @@ def fit_model(
         contact_point_m=contact_point_m, delta_max=delta_max, delta_min=delta_min,
         precontact_m=precontact_m, log_params=log_params, bounds=bounds, interval=interval,
         profile_param=profile_param, level=level, n_grid=n_grid,
-        start_contact_m=start_contact_m, accept_rss=accept_rss))
+        start_contact_m=start_contact_m, accept_rss=accept_rss, quick_only=quick_only))
     return steps if as_steps else answer_alone(steps)
 
 
@@ -383,7 +392,7 @@ def _fit_model_steps(data, model, params, fixed, kw):
             raise InputError(f"initial value of '{n}' must be > 0 (fitted in log space)")
     st = _Setup(d, model, names, fixed, log_set, values0, z0h, contact_point_m, delta_max,
                 delta_min, kw["precontact_m"], kw["bounds"], kw["n_grid"],
-                kw["start_contact_m"], kw.get("accept_rss"))
+                kw["start_contact_m"], kw.get("accept_rss"), kw.get("quick_only", False))
     prob, theta, lb, ub, res = yield from _fit_windows(
         st, float(contact_point_m) if contact_point_m is not None else z0h)
     return _result(st, prob, theta, lb, ub, res, interval, profile_param, level)

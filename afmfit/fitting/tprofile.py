@@ -52,7 +52,8 @@ def rss_held(prepared, model, params, z0, window) -> tuple[float, int]:
 
 
 def profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
-                 e_bounds=None, accept_rss=None, n_ref=None, solution=None, start_E=None):
+                 e_bounds=None, accept_rss=None, n_ref=None, solution=None, start_E=None,
+                 quick_only=False):
     """RSS [N²] of the fit with t fixed, a point of the profile of t.
 
     With `n_ref`, the RSS per point times `n_ref` (the main fit's points): a fit whose
@@ -91,6 +92,10 @@ def profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
     solution : dict, optional
         With E free, gets the fit's ``E`` [Pa] and ``at_floor`` (E ended on its lower
         bound, below the geometric middle of it and `E0`: :func:`e_at_t_bound`'s test).
+    quick_only : bool
+        The fit without its grid of starting contact points even above `accept_rss`
+        (:func:`~afmfit.fitting.modelfit.fit_model`'s `quick_only`): a result above it is
+        then a tentative "above", a result at or below it a verdict as without.
     start_E : float, optional
         E to start from [Pa] instead of `E0` (a neighbouring profile point's: E falls along
         the E–t valley); the contact still starts at `z0`: started from a neighbour's
@@ -112,7 +117,7 @@ def profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
     def fit(accept):
         return fit_model(prepared, model, {"E": start_E or E0} if free_E else {}, fixed,
                          n_grid=3, bounds=e_bounds if free_E else None, accept_rss=accept,
-                         **window, **kw)
+                         quick_only=quick_only, **window, **kw)
 
     def rss_of(got) -> float:
         n = n_ref if n_ref is not None else got.n_points
@@ -165,6 +170,11 @@ def t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held,
     between it and the last one below (the same first crossing as walking the whole grid
     wherever the profile does not cross and cross back between two coarse points; over the
     sample curves and tests/data 203 profile fits instead of 340, tests/test_fast_paths.py).
+    A coarse point is first judged by its quick fit alone (``quick_only``): "below" is a
+    verdict, "above" tentative; the grid of starting contacts confirms it only when no point
+    between it and the last one below crosses (12 of the 19 bounds of the sample curves and
+    tests/data cross there, and their coarse point's grid is not needed); a coarse point the
+    grid puts below after all continues the walk.
     Keyword arguments as in :func:`profile_rss`; `base_fixed` without t. `failed`: a list
     that gets why, when a profile fit on the way failed. `solutions`: a dict that gets, by
     its t, each profile fit's E and whether it is on its floor (with E free): the one at the
@@ -186,26 +196,35 @@ def t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held,
 
     errors: list[str] = []
 
-    def g_at(t: float) -> float:  # the profile at t less the threshold; AfmfitError
-        fixed = dict(base_fixed, t=t)
+    def g_at(t: float, quick_only: bool = False) -> float:  # the profile at t less the
+        fixed = dict(base_fixed, t=t)                          # threshold; AfmfitError
         if not free_E:
             fixed["E"] = E0
         got: dict = {}
         g = profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
                         e_bounds, rss_min + thresh, n_ref, solution=got,
-                        start_E=_nearest_E(fits, t)) - rss_min - thresh
+                        start_E=_nearest_E(fits, t), quick_only=quick_only) - rss_min - thresh
         if got:
             fits[t] = got
         return g
 
-    def g(i: int) -> float:  # g_at on the grid, each point once
-        if i not in gs:
-            try:
-                gs[i] = g_at(ts[i])
-            except AfmfitError as exc:
-                errors.append(f"the profile fit at t = {ts[i]:.3g} N/m failed ({exc})")
-                raise
-        return gs[i]
+    tentative: dict[int, float] = {}  # quick fits alone above the threshold, by grid index
+
+    def g(i: int, quick_only: bool = False) -> float:  # g_at on the grid, each point once
+        if i in gs:
+            return gs[i]
+        if quick_only and i in tentative:
+            return tentative[i]
+        try:
+            value = g_at(ts[i], quick_only)
+        except AfmfitError as exc:
+            errors.append(f"the profile fit at t = {ts[i]:.3g} N/m failed ({exc})")
+            raise
+        if quick_only and value > 0:
+            tentative[i] = value  # "above" until the grid of contacts agrees
+        else:
+            gs[i] = value  # a quick fit at or below the threshold is a verdict
+        return value
 
     def none() -> None:
         if failed is not None and errors:
@@ -218,24 +237,30 @@ def t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held,
                                           math.log(ts[i - 1]), gs[i - 1], math.log(ts[i]),
                                           gs[i], BOUND_LN_TOL))
 
-    below, stop, above = -1, len(ts), False
+    below = -1
     for c in sorted(set(range(0, len(ts), BOUND_COARSE)) | {len(ts) - 1}):
         try:
-            above = g(c) > 0
+            if g(c, quick_only=True) <= 0:
+                below = c
+                continue
+            fails_here = False
         except AfmfitError:
-            stop = c  # the walk would fail here, unless it crosses before
-            break
-        if above:
-            stop = c
-            break
-        below = c
-    for i in range(below + 1, stop):
+            fails_here = True  # the walk would fail here, unless it crosses before
+        for i in range(below + 1, c):  # the first crossing lies in (below, c]
+            try:
+                if g(i) > 0:
+                    return crossing(i)
+            except AfmfitError:
+                return none()
+        if fails_here:
+            return none()
         try:
-            if g(i) > 0:
-                return crossing(i)
+            if g(c) > 0:  # the grid of contacts agrees: c is above
+                return crossing(c)
         except AfmfitError:
             return none()
-    return crossing(stop) if above else none()
+        below = c  # below after all: the walk goes on
+    return none()
 
 
 def _nearest_E(fits: dict, t: float) -> float | None:
