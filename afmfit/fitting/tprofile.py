@@ -172,9 +172,8 @@ def t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held,
     sample curves and tests/data 203 profile fits instead of 340, tests/test_fast_paths.py).
     A coarse point is first judged by its quick fit alone (``quick_only``): "below" is a
     verdict, "above" tentative; the grid of starting contacts confirms it only when no point
-    between it and the last one below crosses (12 of the 19 bounds of the sample curves and
-    tests/data cross there, and their coarse point's grid is not needed); a coarse point the
-    grid puts below after all continues the walk.
+    between it and the last one below crosses (where one does, the coarse point's grid is
+    not needed); a coarse point the grid puts below after all continues the walk.
     Keyword arguments as in :func:`profile_rss`; `base_fixed` without t. `failed`: a list
     that gets why, when a profile fit on the way failed. `solutions`: a dict that gets, by
     its t, each profile fit's E and whether it is on its floor (with E free): the one at the
