@@ -49,8 +49,9 @@ class _Spool:
     memory), and the CSV's columns as they come.
 
     A private scratch file of this process, removed when the CSV is written (the journal,
-    not this, is what an interrupted batch resumes from): pickled, which writes and reads a
-    row about ten times faster than JSON, the main process's share of a batch's time."""
+    not this, is what an interrupted batch resumes from): pickled, not JSON lines, which with
+    the single read makes the spool and the CSV 1.8x cheaper a row, the main process's share
+    of a batch's time (benchmarks/output_cost.py)."""
 
     def __init__(self, out):
         from pathlib import Path
