@@ -18,6 +18,11 @@ final residuals, covariance, intervals), the power law, the quality verdict, the
 the adhesion, and the row (``row._row``). "the rest" is the whole time less these: the fits'
 own Python between the solves (starts, quick-start checks, grids, windows, the steps'
 bookkeeping). The round with the least total time of `--rounds` is printed.
+
+Then the per-curve floor: the spot3 case (t = 0) on every k-th point of the curve (2000, 1000,
+400 and 200 points, both segments), untimed parts, and the straight line through ms per curve
+against points: its intercept is what a curve costs whatever its length (the Python of the
+stages, paid curve by curve), its slope the arithmetic per point. ``--floor-only``: only this.
 """
 
 from __future__ import annotations
@@ -89,9 +94,58 @@ def _timed(spent: dict):
     return saved
 
 
+def _every(curve, k: int):
+    """`curve` on every k-th point of each segment."""
+    import dataclasses
+
+    from afmfit.curves.curve import _ARRAY_FIELDS
+
+    def cut(seg):
+        if seg is None:
+            return None
+        return dataclasses.replace(seg, **{n: getattr(seg, n)[::k] for n in _ARRAY_FIELDS
+                                           if getattr(seg, n) is not None})
+
+    return dataclasses.replace(curve, approach=cut(curve.approach), retract=cut(curve.retract))
+
+
+def floor_lines(rounds: int) -> list[str]:
+    """ms per curve of fit_many on the spot3 curve (t = 0) against its number of points."""
+    import fit_speed as fs
+    import numpy as np
+
+    from afmfit.curves import load_curves
+    from afmfit.fitting import FitSettings, many
+
+    settings = FitSettings(r=5e-6, t=0.0).with_table()
+    spot3 = load_curves(str(fs.JPK))[0]
+    pts, ms = [], []
+    lines = ["per-curve floor: Sneddon, t = 0, spot3 JPK on every k-th point (32 copies), "
+             "best of the rounds"]
+    for k in (1, 2, 5, 10):
+        curves = [_every(spot3, k) for _ in range(32)]
+        many.fit_many(curves, settings)  # warm-up
+        best = np.inf
+        for _ in range(rounds):
+            t0 = time.perf_counter()
+            rows = many.fit_many(curves, settings)
+            best = min(best, time.perf_counter() - t0)
+        if any(r.get("error") for r in rows):
+            raise SystemExit(f"spot3 every {k}-th point: a fit failed")
+        pts.append(len(curves[0].approach))
+        ms.append(1e3 * best / len(curves))
+        lines.append(f"   k = {k:2d}: {pts[-1]:5d} points  {ms[-1]:6.2f} ms a curve "
+                     f"(E = {rows[0]['E_Pa']:.1f} Pa)")
+    slope, icpt = np.polyfit(pts, ms, 1)
+    lines.append(f"   line through them: {icpt:.2f} ms a curve + {1e3 * slope:.2f} us a point "
+                 f"(at 2000 points {100 * icpt / (icpt + 2000 * slope):.0f} % is the intercept)")
+    return lines
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=7)
+    ap.add_argument("--floor-only", action="store_true", help="only the per-curve floor")
     ap.add_argument("--out", help="also write the table to this file")
     args = ap.parse_args(argv)
     import os
@@ -102,7 +156,7 @@ def main(argv=None) -> int:
              f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, load average "
              f"{os.getloadavg()[0]:.2f} at start; fit_many in one process, ms per curve, "
              "the round with the least total"]
-    for title, curves, kw in _cases():
+    for title, curves, kw in ([] if args.floor_only else _cases()):
         settings = FitSettings(**kw).with_table()
         many.fit_many(curves, settings)  # warm-up
         best = None
@@ -129,6 +183,7 @@ def main(argv=None) -> int:
             lines.append(f"   {label:38s} {1e3 * v / n:6.2f} ms  {100 * v / total:5.1f} %")
         lines.append(f"   {'the rest (the fits between solves)':38s} {1e3 * rest / n:6.2f} ms  "
                      f"{100 * rest / total:5.1f} %")
+    lines += floor_lines(args.rounds)
     text = "\n".join(lines)
     print(text)
     if args.out:

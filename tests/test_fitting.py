@@ -73,6 +73,32 @@ def test_sneddon_fit_recovers_E_and_contact():
     json.dumps(fit.to_dict(), allow_nan=False)
 
 
+def test_a_fit_without_statistics_has_the_same_optimum_bitwise():
+    """fit_model(statistics=False) (the pipeline's Hertz reference, t's profile points): the
+    optimum, RSS, window and bounds of the full fit, to the last bit, on the real spot3 curve
+    (Hertz) and with the force table at a fixed t with E on its box (a profile point); the
+    covariance is not computed (NaN), never a made-up interval."""
+    from afmfit.curves import prepare
+    from afmfit.forcetable import load_table
+
+    spot3 = Path(__file__).parent / "data" / "fmt-jpk-fd_spot3-0192.jpk-force"
+    prepared = prepare(load_curves(str(spot3))[0], "approach")
+    table = load_table()
+    cases = [(F.hertz_model, {"E": None}, {"r": 10e-6, "nu": 0.5}, {}),
+             (table.force, {"E": 2e4}, {"r": 10e-6, "nu": 0.5, "t": 0.05},
+              {"bounds": {"E": (1.5e4, 1e6)}, "n_grid": 3})]
+    for model, params, fixed, kw in cases:
+        full = F.fit_model(prepared, model, params, fixed, **kw)
+        light = F.fit_model(prepared, model, params, fixed, statistics=False, **kw)
+        assert light.values == full.values and light.rms_N == full.rms_N
+        assert (light.n_points, light.delta_max_m, light.bounds, light.at_bound) == \
+            (full.n_points, full.delta_max_m, full.bounds, full.at_bound)
+        assert all(np.isfinite(v) for v in full.se.values())
+        assert all(math.isnan(v) for v in light.se.values())
+        assert set(light.interval_method.values()) == {"not computed"}
+    assert "E" in light.at_bound  # the table case is a profile point with E on its floor
+
+
 def test_hertz_fit_recovers_E_and_is_biased_on_a_sphere():
     z, f = synthetic(F.hertz_model, seed=2, r=RADIUS, E=E_TRUE, nu=NU)
     fit = F.hertz_E_Pa((z, f), RADIUS, NU)

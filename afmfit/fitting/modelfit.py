@@ -151,6 +151,7 @@ class _Setup:
     start_contact_m: float | None
     accept_rss: float | None = None
     quick_only: bool = False
+    statistics: bool = True
     accepted: bool = False  # set by _first_solve
 
     def select(self, z0):
@@ -301,6 +302,7 @@ def fit_model(
     start_contact_m: float | None = None,
     accept_rss: float | None = None,
     quick_only: bool = False,
+    statistics: bool = True,
     as_steps: bool = False,
 ) -> ModelFit:
     """Least-squares fit of ``F = model(z0 − z, **params, **fixed)`` with a free contact z0.
@@ -350,6 +352,11 @@ def fit_model(
         the start given, for a caller that only needs a tentative verdict and makes the fit
         again without this where the verdict matters (t's bound: an above-threshold point
         that the walk may not need). The grid still runs where the quick fit cannot be made.
+    statistics : bool
+        False: the optimum, its RSS and bounds without the covariance (``se``, ``corr``,
+        ``intervals`` and ``variance_inflation`` NaN, ``interval_method`` "not computed"),
+        for a caller that uses only those: the pipeline's Hertz reference, the points of
+        t's profile. The same optimum, to the last bit.
     as_steps : bool
         Return the fit as steps instead (:mod:`afmfit.fitting.steps`): a generator that
         yields its Gauss–Newton fits (:class:`~afmfit.fitting.engine.FitRequest`) and
@@ -368,7 +375,8 @@ def fit_model(
         contact_point_m=contact_point_m, delta_max=delta_max, delta_min=delta_min,
         precontact_m=precontact_m, log_params=log_params, bounds=bounds, interval=interval,
         profile_param=profile_param, level=level, n_grid=n_grid,
-        start_contact_m=start_contact_m, accept_rss=accept_rss, quick_only=quick_only))
+        start_contact_m=start_contact_m, accept_rss=accept_rss, quick_only=quick_only,
+        statistics=statistics))
     return steps if as_steps else answer_alone(steps)
 
 
@@ -392,7 +400,8 @@ def _fit_model_steps(data, model, params, fixed, kw):
             raise InputError(f"initial value of '{n}' must be > 0 (fitted in log space)")
     st = _Setup(d, model, names, fixed, log_set, values0, z0h, contact_point_m, delta_max,
                 delta_min, kw["precontact_m"], kw["bounds"], kw["n_grid"],
-                kw["start_contact_m"], kw.get("accept_rss"), kw.get("quick_only", False))
+                kw["start_contact_m"], kw.get("accept_rss"), kw.get("quick_only", False),
+                kw.get("statistics", True))
     prob, theta, lb, ub, res = yield from _fit_windows(
         st, float(contact_point_m) if contact_point_m is not None else z0h)
     return _result(st, prob, theta, lb, ub, res, interval, profile_param, level)
@@ -411,18 +420,22 @@ def _result(st: _Setup, prob: _Problem, theta, lb, ub, res, interval, profile_pa
             from None
     rss_scaled = float(rfit @ rfit)
     s2 = rss_scaled / dof
-    cov, cond, inflation = sandwich_covariance(_final_jacobian(prob, theta, lb, ub), rfit, n,
-                                               dof)
-    if not np.isfinite(cond) or cond > 1e14:
-        warnings.append(
-            "the parameters are not all determined by this curve (singular Jacobian): "
-            "intervals are unreliable; fix a parameter or fit a deeper curve"
-        )
-    se_th = np.sqrt(np.clip(np.diag(cov), 0.0, None))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        corr = cov / np.outer(se_th, se_th)
-    # |corr| <= 1 for a covariance; rounding in a near-singular one gave 1.0000000000012
-    corr = np.where(np.isfinite(corr), np.clip(corr, -1.0, 1.0), np.nan)
+    if st.statistics:
+        cov, cond, inflation = sandwich_covariance(_final_jacobian(prob, theta, lb, ub), rfit,
+                                                   n, dof)
+        if not np.isfinite(cond) or cond > 1e14:
+            warnings.append(
+                "the parameters are not all determined by this curve (singular Jacobian): "
+                "intervals are unreliable; fix a parameter or fit a deeper curve"
+            )
+        se_th = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            corr = cov / np.outer(se_th, se_th)
+        # |corr| <= 1 for a covariance; rounding in a near-singular one gave 1.0000000000012
+        corr = np.where(np.isfinite(corr), np.clip(corr, -1.0, 1.0), np.nan)
+    else:  # the optimum only (fit_model's `statistics`)
+        se_th = inflation = np.full(prob.size, np.nan)
+        corr = np.full((prob.size, prob.size), np.nan)
     q = _tq(dof, level)
     all_names = names + (["contact_point_m"] if prob.contact_free else [])
     values = dict(vals)
@@ -430,8 +443,11 @@ def _result(st: _Setup, prob: _Problem, theta, lb, ub, res, interval, profile_pa
         values["contact_point_m"] = z0
     se, intervals, methods, at_bound = _wald(prob, theta, lb, ub, se_th, q, all_names, values,
                                              warnings)
+    if not st.statistics:
+        methods = dict.fromkeys(all_names, "not computed")
+        intervals = dict.fromkeys(all_names, (math.nan, math.nan))
     interval_error = None
-    if interval == "profile" and all_names:
+    if interval == "profile" and all_names and st.statistics:
         target = profile_param or (names[0] if names else "contact_point_m")
         # the likelihood's threshold widened as the covariance is (never narrowed: the
         # independent-error likelihood is the most these points can tell)

@@ -289,8 +289,9 @@ def _references(run: _Run):
     """The t = 0 references: Hertz (what nanite / JPK DP report), Sneddon (the t = 0
     answer; required when it is the model). Steps: yields their fits."""
     prepared, r, nu, kw = run.d.prepared, run.r, run.nu, run.contact_kw
+    # its E, contact and depth are all the row takes: no covariance (statistics=False)
     hz = yield from run_stage_steps(run.errors, "hertz", fits.hertz_E_Pa(
-        prepared, r, nu, delta_max=run.delta_max, as_steps=True, **kw))
+        prepared, r, nu, delta_max=run.delta_max, statistics=False, as_steps=True, **kw))
     sn_start, start_contact = None, None
     if hz is not None:
         run.update(hertz_E_Pa=hz.values["E"])

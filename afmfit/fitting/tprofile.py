@@ -117,7 +117,7 @@ def profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
     def fit(accept):
         return fit_model(prepared, model, {"E": start_E or E0} if free_E else {}, fixed,
                          n_grid=3, bounds=e_bounds if free_E else None, accept_rss=accept,
-                         quick_only=quick_only, **window, **kw)
+                         quick_only=quick_only, statistics=False, **window, **kw)
 
     def rss_of(got) -> float:
         n = n_ref if n_ref is not None else got.n_points
@@ -334,7 +334,7 @@ def e_at_t_bound(prepared, model, base_fixed, *, t_bound, E0, e_bounds, onset_he
     kw = {"contact_point_m": z0} if onset_held else {"start_contact_m": z0}
     try:
         got = fit_model(prepared, model, {"E": E0}, dict(base_fixed, t=t_bound), n_grid=3,
-                        bounds=e_bounds, **window, **kw)
+                        bounds=e_bounds, statistics=False, **window, **kw)
     except AfmfitError:
         return None
     e = _e_of(got, E0)
