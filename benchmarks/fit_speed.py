@@ -66,6 +66,10 @@ JPK = ROOT / "tests" / "data" / "fmt-jpk-fd_spot3-0192.jpk-force"
 R, E, TAU, K, NOISE, DMAX, NPTS, NU = 50e-9, 0.13e6, 0.5, 0.1, 3e-12, 0.3, 400, 0.5
 TARGET_ONE_S = 1.0
 TARGET_RATE = 200.0
+#: issue 11's targets for the same two runs (one CSV curve's whole process; 1000 simulated
+#: curves, defaults, --jobs 2)
+ISSUE11_ONE_S = 0.5
+ISSUE11_RATE = 500.0
 #: issue 10: r-only fits (E and t found, defaults with the onset sensitivity) of copies of
 #: sample_curves/pdms_sharp_tip.csv, --jobs 2
 TARGET_RATE_R_ONLY = 150.0
@@ -260,7 +264,8 @@ def main(argv=None) -> int:
                     args.repeat)
     say(f"1. one CSV curve, whole process (best of {args.repeat})")
     say(f"   afmfit fit sample_curves/pdms_sharp_tip.csv --r 50e-9 --t 4.333e-3: {one:.2f} s "
-        f"(target <= {TARGET_ONE_S:.1f} s: {'met' if one <= TARGET_ONE_S else 'MISSED'})")
+        f"(target <= {TARGET_ONE_S:.1f} s: {'met' if one <= TARGET_ONE_S else 'MISSED'}; "
+        f"issue 11: <= {ISSUE11_ONE_S:.1f} s: {'met' if one <= ISSUE11_ONE_S else 'MISSED'})")
     say(f"   for scale: python -c 'import numpy, scipy.optimize, scipy.special': {imp:.2f} s")
     e_line = next((ln for ln in res.stdout.splitlines() if "E =" in ln), "").strip()
     say(f"   result: {e_line}")
@@ -288,7 +293,9 @@ def main(argv=None) -> int:
                 rate = args.n_sim / ws
                 say(f"   {args.n_sim} simulated curves, table model, onset free, Jacobian "
                     f"interval, {label}: {ws:.2f} s = {rate:.1f} curves/s (target >= "
-                    f"{TARGET_RATE:.0f}: {'met' if rate >= TARGET_RATE else 'MISSED'}); "
+                    f"{TARGET_RATE:.0f}: {'met' if rate >= TARGET_RATE else 'MISSED'}; "
+                    f"issue 11: >= {ISSUE11_RATE:.0f}: "
+                    f"{'met' if rate >= ISSUE11_RATE else 'MISSED'}); "
                     f"{n_err} errors; every run: {', '.join(f'{w:.2f}' for w in each)} s")
             wj, rj = wall([AFMFIT, "fit", str(jpk), "--r", "5e-6", "--t", "0", "--jobs",
                            str(args.jobs), "--json", "--quiet"], args.batch_repeat)

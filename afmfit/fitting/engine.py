@@ -63,8 +63,10 @@ class GNPolicy:
 
 #: trust radius of one fit's Gauss-Newton steps in θ (log parameters: e-folds; the contact
 #: point: the z range). The E–t–contact valley of a tension fit sends the first full steps
-#: several e-folds past the optimum, each costing halvings; capped, the fits of the sample
-#: curves and tests/data take a quarter fewer model calls (benchmarks/fit_speed.py)
+#: several e-folds past the optimum, each costing halvings. Over every fit of the sample
+#: curves and tests/data the cap costs 1.22 times the single fits' model calls
+#: (benchmarks/fit_speed.py, part 5), yet it was the fastest in wall time of the caps tried
+#: (against none and larger ones; one-off timings of 2026-12-24, not a repo benchmark)
 SINGLE_MAX_STEP = 1.0
 
 
