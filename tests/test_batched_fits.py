@@ -281,13 +281,14 @@ def _stack_of(fn_alone, problems):
     return F, Fd, parts
 
 
-@pytest.mark.parametrize("which", ["table", "table, bonded", "hertz", "sneddon",
-                                   "hertz, r fixed", "sneddon, r fixed"])
+@pytest.mark.parametrize("which", ["table", "table, bonded", "table, t held", "hertz",
+                                   "sneddon", "hertz, r fixed", "sneddon, r fixed"])
 def test_a_stacked_model_call_gives_each_problem_what_a_call_alone_gives(which):
     """ContactModel.stacked_grad against one contact_grad per problem, bitwise: the table at
     tau inside its grid, below it, above it (membrane asymptote) and at t = 0, at depths
     below its delta_min too, frictionless (one slice) and bonded at a nu between two slices
-    (two, weighted); Hertz and Sneddon (elementwise in E and r), with r fitted or fixed."""
+    (two, weighted), and with t held at each problem's own value (stacked_fixed: the profile
+    fits of t's bound); Hertz and Sneddon (elementwise in E and r), with r fitted or fixed."""
     rng = np.random.default_rng(7)
     if which.endswith("r fixed"):
         model = models.get_model(which.split(",")[0])
@@ -300,6 +301,9 @@ def test_a_stacked_model_call_gives_each_problem_what_a_call_alone_gives(which):
         names, fixed = ["E", "t"], ({"r": 1e-6, "nu": 0.42, "contact": "bonded"}
                                     if which.endswith("bonded") else
                                     {"r": 1e-6, "nu": 0.5, "contact": "frictionless"})
+        if which.endswith("t held"):
+            names = ["E"]
+            assert model.stacked_fixed == ("t",)
         E = 10 ** rng.uniform(2, 6, 8)
         tau = np.array([3e-5, 1e-4, 0.01, 0.3, 5.0, 200.0, 3e3, 0.0])  # t = tau r E*
         t = tau * 1e-6 * E / 0.75
@@ -321,8 +325,9 @@ def test_a_stacked_model_call_gives_each_problem_what_a_call_alone_gives(which):
     got = model.stacked_grad(np.concatenate(dls), sizes, names, params, fixed)
     assert got is not None
     want = _stack_of(lambda d, k: model.contact_grad(
-        d, tuple(names), **{n: float(params[n][k]) for n in names}, **fixed),
+        d, tuple(names), **{n: float(v[k]) for n, v in params.items()}, **fixed),
         [(d, k) for k, d in enumerate(dls)])
+    assert set(got[2]) == set(names)
     assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
     for n in names:
         assert np.array_equal(got[2][n], want[2][n], equal_nan=True), n
@@ -419,3 +424,30 @@ def test_onset_guesses_are_found_once_per_segment(monkeypatch):
     assert all(not r.get("error") for r in rows)
     assert found, "no fit needed the grid: the check would be empty"
     assert len({id(p) for p in found}) == len(found) <= len(curves)
+
+
+def test_the_bounds_of_t_of_distinct_curves_share_their_profile_fits(monkeypatch):
+    """r only on the real curves whose t is not determined (spot3, flipsign, the 2x2 map, the
+    qi-data curves): the profile fits of their bounds of t walk together in fit_many, and a
+    model call serves problems held at different t (each curve's own grid of t), yet every
+    row is the one the curve gives alone, to the last bit."""
+    paths = [DATA / "fmt-jpk-fd_spot3-0192.jpk-force",
+             DATA / "fmt-jpk-fd_flipsign_2015.05.22-15.31.49.352.jpk-force",
+             DATA / "fmt-jpk-fd_map2x2_extracted.jpk-force-map",
+             DATA / "fmt-jpk-fd_2020.02.07-16.29.05.036.jpk-qi-data"]
+    curves = [c for p in paths for c in load_curves(str(p))]
+    settings = FitSettings(r=10e-6, sensitivity=False).with_table()
+    alone = [row.fit_one(c, settings) for c in curves]
+    assert sum(r["bound"] is not None and r["bound"]["value"] is not None
+               for r in alone) >= 6
+    held_ts = []
+    real = stacking._stacked
+
+    def spy(probs, p):
+        held_ts.append({pr.fixed["t"] for pr in probs if "t" in pr.fixed})
+        return real(probs, p)
+
+    monkeypatch.setattr(stacking, "_stacked", spy)
+    together = many.fit_many(curves, settings)
+    assert max(len(ts) for ts in held_ts) >= 4, held_ts
+    assert _plain(together) == _plain(alone)

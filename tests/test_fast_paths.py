@@ -300,35 +300,37 @@ def test_the_coarse_to_fine_bound_of_t_equals_the_walk(monkeypatch):
     at most when written)."""
     from afmfit.fitting import tprofile
 
-    real = tprofile.t_upper_bound
+    # the row's fit calls the steps (t_upper_bound_steps, profile_rss_steps,
+    # _refined_crossing_steps); the reference walks the plain functions, which run them
+    real = tprofile.t_upper_bound_steps
     fits = {"coarse": 0, "walk": 0, "gridded": 0}
     which = [None]
-    real_rss = tprofile.profile_rss
+    real_rss = tprofile.profile_rss_steps
 
     def counted_rss(*a, **k):
         if which[0] in fits and not refining[0]:  # not the profile fits of t's interval
             fits[which[0]] += 1                   # (tension._t_profile), nor the crossing's
-        return real_rss(*a, **k)
+        return (yield from real_rss(*a, **k))
 
     refining = [False]
-    real_refine = tprofile._refined_crossing
+    real_refine = tprofile._refined_crossing_steps
 
     def refine(*a, **k):
         refining[0] = True
         try:
-            return real_refine(*a, **k)
+            return (yield from real_refine(*a, **k))
         finally:
             refining[0] = False
 
     compared = []
 
-    def both(*a, **k):
+    def both(*a, **k):  # batch.fit_one: one curve at a time, so `which` is this curve's
         which[0] = "walk"
         ref = _t_bound_walk(*a, **k)
         which[0] = "gridded"
         full = _t_bound_walk(*a, **k, accept=False)
         which[0] = "coarse"
-        got = real(*a, **k)
+        got = yield from real(*a, **k)
         which[0] = None
         compared.append((got, ref, full))
         return got
@@ -341,9 +343,9 @@ def test_the_coarse_to_fine_bound_of_t_equals_the_walk(monkeypatch):
             grids[which[0]] += 1
         return real_start(*a, **k)
 
-    monkeypatch.setattr(tprofile, "profile_rss", counted_rss)
-    monkeypatch.setattr(tprofile, "_refined_crossing", refine)
-    monkeypatch.setattr(tprofile, "t_upper_bound", both)
+    monkeypatch.setattr(tprofile, "profile_rss_steps", counted_rss)
+    monkeypatch.setattr(tprofile, "_refined_crossing_steps", refine)
+    monkeypatch.setattr(tprofile, "t_upper_bound_steps", both)
     monkeypatch.setattr(modelfit, "_start", counted_start)
     _fit_every_file({"r": 10e-6}, {"r": 10e-6, "E": 100e3})
     assert len(compared) >= 10 and any(g is not None for g, _, _ in compared)
@@ -460,14 +462,14 @@ def test_a_bound_not_found_says_whether_a_profile_fit_failed(monkeypatch):
     settings = FitSettings(r=10e-6, sensitivity=False).with_table()
     row = batch.fit_one(curve, settings)
     assert row["bound"]["value"] > 0 and any("t ≤" in w for w in row["warnings"])
-    real = tprofile.profile_rss
+    real = tprofile.profile_rss_steps
 
     def failing(prepared, model, fixed, *a, **k):
         if fixed.get("t", 0.0) > 0:
             raise InputError("the model could not be evaluated")
-        return real(prepared, model, fixed, *a, **k)
+        return (yield from real(prepared, model, fixed, *a, **k))
 
-    monkeypatch.setattr(tprofile, "profile_rss", failing)
+    monkeypatch.setattr(tprofile, "profile_rss_steps", failing)
     row = batch.fit_one(curve, settings)
     assert row["bound"]["value"] is None
     said = [w for w in row["warnings"] if "no upper bound" in w]
@@ -522,20 +524,20 @@ def test_with_a_shallow_range_end_no_profile_point_falls_below_the_main_fit(monk
     fit's: every profile point is at or above the minimum, and the two bounds agree."""
     from afmfit.fitting import tprofile
 
-    real_bound, real_rss = tprofile.t_upper_bound, tprofile.profile_rss
+    real_bound, real_rss = tprofile.t_upper_bound_steps, tprofile.profile_rss_steps
     seen = []
 
     def bound(*a, **k):
         seen.append(("min", k["rss_min"]))
-        return real_bound(*a, **k)
+        return (yield from real_bound(*a, **k))
 
     def rss(*a, **k):
-        v = real_rss(*a, **k)
+        v = yield from real_rss(*a, **k)
         seen.append(("point", v))
         return v
 
-    monkeypatch.setattr(tprofile, "t_upper_bound", bound)
-    monkeypatch.setattr(tprofile, "profile_rss", rss)
+    monkeypatch.setattr(tprofile, "t_upper_bound_steps", bound)
+    monkeypatch.setattr(tprofile, "profile_rss_steps", rss)
     spot = str(DATA / "fmt-jpk-fd_spot3-0192.jpk-force")
     rows = {}
     for rg in ("0:0.25r", "2nm:0.25r"):
@@ -550,13 +552,14 @@ def test_with_a_shallow_range_end_no_profile_point_falls_below_the_main_fit(monk
 
 
 def _fake_profile(monkeypatch, t_cross: float, wrong_quick: set, calls: list):
-    """profile_rss replaced by the profile g = ln(t / t_cross) (RSS less the threshold, in
+    """profile_rss_steps replaced by the profile g = ln(t / t_cross) (RSS less the threshold, in
     units of it), except that the quick fit alone (`quick_only`) reads "above" at the t in
     `wrong_quick` (a local optimum the grid of contacts would beat); each call recorded."""
     from afmfit.fitting import tprofile
 
     def fake(prepared, model, fixed, free_E, onset_held, z0, window, E0, e_bounds=None,
              accept_rss=None, n_ref=None, solution=None, start_E=None, quick_only=False):
+        yield from ()  # steps, as profile_rss_steps: this profile needs no solve
         t = fixed["t"]
         calls.append((t, quick_only))
         g = math.log(t / t_cross)
@@ -566,7 +569,7 @@ def _fake_profile(monkeypatch, t_cross: float, wrong_quick: set, calls: list):
             solution.update(E=E0, at_floor=False)
         return 1.0 + g  # rss_min 0, thresh 1
 
-    monkeypatch.setattr(tprofile, "profile_rss", fake)
+    monkeypatch.setattr(tprofile, "profile_rss_steps", fake)
 
 
 def test_the_bound_walk_trusts_a_quick_fit_only_where_it_can():

@@ -40,6 +40,19 @@ def _assert_a_crossing(call) -> None:
     assert g(ub / step) <= 0 < g(ub * step), ub
 
 
+def _spy_steps(real, calls, name):
+    """`real` (a function written as steps: the row's fit calls t_upper_bound_steps), each
+    call's (args, kwargs, result) recorded in `calls[name]` (a dict) or appended (a list)."""
+    def spy(*a, **k):
+        got = yield from real(*a, **k)
+        if isinstance(calls, dict):
+            calls[name] = (a, k, got)
+        else:
+            calls.append((a, k, got))
+        return got
+    return spy
+
+
 def _holds(iv, x) -> bool:
     return iv is not None and iv[0] <= x <= iv[1]
 
@@ -55,19 +68,17 @@ def test_E_of_an_undetermined_t_has_an_interval_that_allows_the_tension(tmp_path
     fit, not made again: its E is e_at_t_bound's there."""
     (path,), t_true = _curves(tmp_path, 0.03, 1, seed0=0)
     calls = {}
-    wrapped = {}
-    for name in ("e_at_t_bound", "t_upper_bound"):
-        real = getattr(tprofile, name)
+    real_e = tprofile.e_at_t_bound
 
-        def spy(*a, _real=real, _name=name, **k):
-            got = _real(*a, **k)
-            calls[_name] = (a, k, got)
-            return got
+    def spy_e(*a, **k):
+        got = real_e(*a, **k)
+        calls["e_at_t_bound"] = (a, k, got)
+        return got
 
-        wrapped[name] = spy
     with pytest.MonkeyPatch.context() as mp:
-        for name, spy in wrapped.items():
-            mp.setattr(tprofile, name, spy)
+        mp.setattr(tprofile, "e_at_t_bound", spy_e)
+        mp.setattr(tprofile, "t_upper_bound_steps",
+                   _spy_steps(tprofile.t_upper_bound_steps, calls, "t_upper_bound"))
         row = batch.fit_paths([path], r=R, progress=False, sensitivity=False)[0]
     assert "e_at_t_bound" not in calls  # the bound's profile fit is the fit at the bound
     assert row["error"] is None and row["t_N_per_m"] is None
@@ -137,15 +148,9 @@ def test_real_curves_with_t_not_determined():
       starts at 0, and the row says so.
     """
     calls = []
-    real = tprofile.t_upper_bound
-
-    def spy(*a, **k):
-        got = real(*a, **k)
-        calls.append((a, k, got))
-        return got
-
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(tprofile, "t_upper_bound", spy)
+        mp.setattr(tprofile, "t_upper_bound_steps",
+                   _spy_steps(tprofile.t_upper_bound_steps, calls, "t_upper_bound"))
         spot = batch.fit_paths([str(DATA / "fmt-jpk-fd_spot3-0192.jpk-force")], r=10e-6,
                                progress=False)[0]
     assert spot["t_N_per_m"] is None and spot["bound"]["value"] == calls[0][2]

@@ -109,13 +109,17 @@ class ContactModel:
     example: Mapping[str, Any] = {}
     array_params = True
     amplitude: str | None = None
+    #: held parameters :meth:`stacked_grad` takes per problem, in `params` (problems held at
+    #: different values of these still share a model call)
+    stacked_fixed: tuple[str, ...] = ()
 
     def stacked_grad(self, delta, sizes, wrt, params, fixed) -> Gradient | None:
         """:meth:`contact_grad` of K problems whose depths are stacked (`sizes` points each),
-        each with its own `params` (name -> array of K): the same numbers as K calls, to the
-        last bit, or None when this model cannot promise that (then the problems are
-        evaluated one by one). Models whose arithmetic is elementwise in their parameters
-        (Hertz, Sneddon) give each point its problem's values."""
+        each with its own `params` (name -> array of K: the free parameters `wrt` and the
+        held ones of :attr:`stacked_fixed`): the same numbers as K calls, to the last bit,
+        or None when this model cannot promise that (then the problems are evaluated one by
+        one). Models whose arithmetic is elementwise in their parameters (Hertz, Sneddon)
+        give each point its problem's values."""
         return None
 
     def _stacked_elementwise(self, delta, sizes, wrt, params, fixed) -> Gradient:
@@ -368,6 +372,10 @@ class TableModel(ContactModel):
 
     def contact_grad(self, delta, wrt=("E",), **params):
         return self.table.force_grad(delta, wrt=wrt, **params)
+
+    #: t held per problem (the profile fits of t's bound, each curve at its own t):
+    #: force_grad_stacked takes one t per problem, as it takes E and r
+    stacked_fixed = ("t",)
 
     def stacked_grad(self, delta, sizes, wrt, params, fixed):
         from afmfit.forcetable.stacked import force_grad_stacked

@@ -23,7 +23,7 @@ from afmfit.fitting.result import FitResult, _jsonable
 from afmfit.fitting.schema import ADHESION_KEYS, PARAM_KEY, STABLE_KEYS
 from afmfit.fitting.settings import FitSettings, Resolved
 from afmfit.fitting.stages import run_stage, run_stage_steps
-from afmfit.fitting.tension import UNDETERMINED_FACTOR, e_bound, tension_test
+from afmfit.fitting.tension import UNDETERMINED_FACTOR, e_bound, tension_test_steps
 from afmfit.forcetable import TIP
 
 __all__ = ["UNDETERMINED_FACTOR", "error_row", "fit_one"]
@@ -132,7 +132,7 @@ def _fit_one(curve, settings: FitSettings, how: Resolved, row: dict
     _depth_warning(c)
     _held(c)
     if "t" in how.solve:
-        c.bound = run_stage(c.errors, "tension", lambda: tension_test(c))
+        c.bound = yield from run_stage_steps(c.errors, "tension", tension_test_steps(c))
         if "tension" in c.errors:
             c.warnings.append(f"identifiability of t not tested: {c.errors['tension']}")
     if _sensitivity_after_tension(c):

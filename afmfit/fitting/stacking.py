@@ -79,10 +79,19 @@ def _one_by_one(probs, p: int):
 
 def _share_key(prob):
     """Problems with equal keys can share one model call: a contact law's normal equations,
-    the same model, parameters, scaling kinds, contact freedom and fixed values."""
+    the same model, parameters, scaling kinds, contact freedom and fixed values, but for
+    those the model takes per problem (:attr:`ContactModel.stacked_fixed`: which of them are
+    held is part of the key, their values are not)."""
     if not prob.contact_only:
         return None
-    return share_key(prob.model, prob.names, prob.log, prob.fixed, prob.contact_free)
+    per = _per_problem(prob)
+    fixed = {k: v for k, v in prob.fixed.items() if k not in per}
+    return share_key(prob.model, prob.names, prob.log, fixed, prob.contact_free, per)
+
+
+def _per_problem(prob) -> tuple[str, ...]:
+    """The held parameters of `prob` its model's stacked call takes per problem."""
+    return tuple(k for k in getattr(prob.model, "stacked_fixed", ()) if k in prob.fixed)
 
 
 def _stacked(probs, p: int):
@@ -93,6 +102,9 @@ def _stacked(probs, p: int):
     alone = _one_by_one(probs, p)
     first = probs[0]
     model, names, contact_free = first.model, list(first.names), first.contact_free
+    per = _per_problem(first)  # held per problem: into the call's per-problem values
+    shared_fixed = {k: v for k, v in first.fixed.items() if k not in per}
+    held = {k: np.array([float(pr.fixed[k]) for pr in probs]) for k in per}
     logs = np.array(first.log, dtype=bool)
     scales = np.array([pr.scales for pr in probs], dtype=float)
 
@@ -112,9 +124,10 @@ def _stacked(probs, p: int):
         if dl.size:
             try:
                 with np.errstate(all="ignore"):
-                    got = model.stacked_grad(dl, sizes, names,
-                                             {n: V[:, i] for i, n in enumerate(names)},
-                                             first.fixed)
+                    got = model.stacked_grad(
+                        dl, sizes, names, {**{n: V[:, i] for i, n in enumerate(names)},
+                                           **{k: v[rows] for k, v in held.items()}},
+                        shared_fixed)
             except AfmfitError:
                 got = None
             if got is None:

@@ -185,15 +185,20 @@ def run_stage_steps(errors: dict[str, str], name: str, steps: Generator[Any, Any
                     required: bool = False) -> Generator[Any, Any, Any]:
     """:func:`run_stage` of a stage written as steps (a generator: its requests pass through
     to the caller, the answers back in); numpy's warnings off while the stage runs, never
-    across a pause (the paused curves of a batch take turns). Returns what the stage
-    returns, or None when it failed (not `required`)."""
+    across a pause (the paused curves of a batch take turns). A request that raised has
+    its exception thrown into the stage where the request was made (the fit's own handling
+    applies, as when the fit runs alone). Returns what the stage returns, or None when it
+    failed (not `required`)."""
     try:
         with np.errstate(all="ignore"):
             req = next(steps)
         while True:
-            got = yield req
+            try:
+                got = yield req
+            except Exception as exc:  # noqa: BLE001 - the request's own error: to its fit
+                got = exc
             with np.errstate(all="ignore"):
-                req = steps.send(got)
+                req = steps.throw(got) if isinstance(got, Exception) else steps.send(got)
     except StopIteration as stop:
         return stop.value
     except Exception as exc:  # noqa: BLE001 - a failing side stage never costs the result

@@ -13,6 +13,7 @@ import math
 from afmfit.errors import InputError
 from afmfit.fitting import intervals, tprofile
 from afmfit.fitting.result import FitResult
+from afmfit.fitting.steps import answer_alone
 
 #: an interval wider than this factor (high/low) means "not determined"
 UNDETERMINED_FACTOR = 10.0
@@ -33,7 +34,13 @@ def _quantile(c) -> float:
 def tension_test(c) -> dict | None:
     """Whether the data determine t (likelihood ratio against t = 0, interval width); when
     not, t's upper bound (returned) and, with E free, E reported at t = 0 (Sneddon)."""
+    return answer_alone(tension_test_steps(c))
 
+
+def tension_test_steps(c):
+    """:func:`tension_test` as steps (:mod:`afmfit.fitting.steps`): yields the solves of its
+    profile fits (t = 0, t's bound), so that :func:`afmfit.fitting.many.fit_many` solves
+    those of many curves as batches; returns the bound (or None)."""
     res, how, fixed, window = c.res, c.how, c.fixed, c.window
     solve, E = how.solve, how.E
     onset_held = c.settings.onset != "fit"
@@ -65,9 +72,9 @@ def tension_test(c) -> dict | None:
         # are its own
         rss0 = res.sneddon_rms_N ** 2 * n_ref
     else:
-        rss0 = tprofile.profile_rss(c.prepared, c.model, fixed0 if free_E else dict(fixed0, E=E),
-                            free_E, onset_held, res.contact_point_m, window, E0, e_bounds,
-                            n_ref=n_ref)
+        rss0 = yield from tprofile.profile_rss_steps(
+            c.prepared, c.model, fixed0 if free_E else dict(fixed0, E=E), free_E, onset_held,
+            res.contact_point_m, window, E0, e_bounds, n_ref=n_ref)
     rss_min = min(rss_min, rss0)
     lr = rss0 - rss_min
     c.row["tension_lr"] = {"delta_rss_over_s2": lr / s2, "threshold": q * q,
@@ -87,11 +94,11 @@ def tension_test(c) -> dict | None:
         return None
     failed: list[str] = []
     solutions: dict = {}  # the bound's profile fits: the one at the bound gives E's lower end
-    ub = tprofile.t_upper_bound(c.prepared, c.model, {k: v for k, v in fixed.items() if k != "t"},
-                        free_E=free_E, E0=E0, r=res.r_m, nu=how.nu, onset_held=onset_held,
-                        z0=res.contact_point_m, window=window, rss_min=rss_min,
-                        thresh=thresh, e_bounds=e_bounds, failed=failed, n_ref=n_ref,
-                        solutions=solutions)
+    ub = yield from tprofile.t_upper_bound_steps(
+        c.prepared, c.model, {k: v for k, v in fixed.items() if k != "t"}, free_E=free_E,
+        E0=E0, r=res.r_m, nu=how.nu, onset_held=onset_held, z0=res.contact_point_m,
+        window=window, rss_min=rss_min, thresh=thresh, e_bounds=e_bounds, failed=failed,
+        n_ref=n_ref, solutions=solutions)
     # here lr < thresh: a wide interval with t = 0 rejected went to _t_profile above
     why = (f"t is not determined: tension changes the force by less than the noise "
            f"(RSS(t = 0) − RSS_min = {lr / s2:.2g} σ² < {q * q:.2g} σ², σ² the residual "

@@ -16,6 +16,7 @@ from afmfit import reference
 from afmfit.errors import AfmfitError
 
 from .data import fit_window
+from .steps import answer_alone
 
 
 def rss_held(prepared, model, params, z0, window) -> tuple[float, int]:
@@ -106,6 +107,17 @@ def profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
     -------
     float
     """
+    return answer_alone(profile_rss_steps(prepared, model, fixed, free_E, onset_held, z0,
+                                          window, E0, e_bounds, accept_rss, n_ref, solution,
+                                          start_E, quick_only))
+
+
+def profile_rss_steps(prepared, model, fixed, free_E, onset_held, z0, window, E0,
+                      e_bounds=None, accept_rss=None, n_ref=None, solution=None,
+                      start_E=None, quick_only=False):
+    """:func:`profile_rss` as steps (:mod:`afmfit.fitting.steps`): yields its fits' solves,
+    so that the profile fits of many curves are solved as batches
+    (:func:`afmfit.fitting.many.fit_many`); returns the RSS."""
     from .modelfit import fit_model  # modelfit imports this module
 
     if window.get("delta_min"):
@@ -117,16 +129,17 @@ def profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
     def fit(accept):
         return fit_model(prepared, model, {"E": start_E or E0} if free_E else {}, fixed,
                          n_grid=3, bounds=e_bounds if free_E else None, accept_rss=accept,
-                         quick_only=quick_only, statistics=False, **window, **kw)
+                         quick_only=quick_only, statistics=False, as_steps=True, **window,
+                         **kw)
 
     def rss_of(got) -> float:
         n = n_ref if n_ref is not None else got.n_points
         return float(got.rms_N) ** 2 * n
 
-    got = fit(accept_rss)
+    got = yield from fit(accept_rss)
     rss = rss_of(got)
     if got.accepted and rss > accept_rss:  # kept on its first window, above on its last
-        got = fit(None)
+        got = yield from fit(None)
         rss = rss_of(got)
     if solution is not None and free_E:
         solution.update(_e_of(got, E0))
@@ -185,6 +198,18 @@ def t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held,
     float or None
         t [N/m], or None when no crossing is found or a profile fit on the way fails.
     """
+    return answer_alone(t_upper_bound_steps(
+        prepared, model, base_fixed, free_E=free_E, E0=E0, r=r, nu=nu, onset_held=onset_held,
+        z0=z0, window=window, rss_min=rss_min, thresh=thresh, e_bounds=e_bounds,
+        failed=failed, n_ref=n_ref, solutions=solutions))
+
+
+def t_upper_bound_steps(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held, z0,
+                        window, rss_min, thresh, e_bounds=None, failed=None, n_ref=None,
+                        solutions=None):
+    """:func:`t_upper_bound` as steps (:mod:`afmfit.fitting.steps`): yields its profile
+    fits' solves, so that the bounds of many curves walk together and their fits are solved
+    as batches (:func:`afmfit.fitting.many.fit_many`); returns the bound."""
     estar = float(reference.reduced_modulus(E0, nu))
     ts = [float(tau * r * estar) for tau in np.geomspace(1e-4, 1e3, 36)]
     gs: dict[int, float] = {}
@@ -195,27 +220,28 @@ def t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held,
 
     errors: list[str] = []
 
-    def g_at(t: float, quick_only: bool = False) -> float:  # the profile at t less the
-        fixed = dict(base_fixed, t=t)                          # threshold; AfmfitError
+    def g_at(t: float, quick_only: bool = False):  # the profile at t less the threshold;
+        fixed = dict(base_fixed, t=t)                # AfmfitError. Steps
         if not free_E:
             fixed["E"] = E0
         got: dict = {}
-        g = profile_rss(prepared, model, fixed, free_E, onset_held, z0, window, E0,
-                        e_bounds, rss_min + thresh, n_ref, solution=got,
-                        start_E=_nearest_E(fits, t), quick_only=quick_only) - rss_min - thresh
+        rss = yield from profile_rss_steps(prepared, model, fixed, free_E, onset_held, z0,
+                                           window, E0, e_bounds, rss_min + thresh, n_ref,
+                                           solution=got, start_E=_nearest_E(fits, t),
+                                           quick_only=quick_only)
         if got:
             fits[t] = got
-        return g
+        return rss - rss_min - thresh
 
     tentative: dict[int, float] = {}  # quick fits alone above the threshold, by grid index
 
-    def g(i: int, quick_only: bool = False) -> float:  # g_at on the grid, each point once
+    def g(i: int, quick_only: bool = False):  # g_at on the grid, each point once. Steps
         if i in gs:
             return gs[i]
         if quick_only and i in tentative:
             return tentative[i]
         try:
-            value = g_at(ts[i], quick_only)
+            value = yield from g_at(ts[i], quick_only)
         except AfmfitError as exc:
             errors.append(f"the profile fit at t = {ts[i]:.3g} N/m failed ({exc})")
             raise
@@ -229,17 +255,18 @@ def t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held,
         if failed is not None and errors:
             failed.append(errors[-1])
 
-    def crossing(i: int) -> float:
+    def crossing(i: int):  # steps
         if i == 0:
             return ts[0]
-        return math.exp(_refined_crossing(lambda lt: g_at(math.exp(lt)),
-                                          math.log(ts[i - 1]), gs[i - 1], math.log(ts[i]),
-                                          gs[i], BOUND_LN_TOL))
+        lt = yield from _refined_crossing_steps(lambda lt: g_at(math.exp(lt)),
+                                                math.log(ts[i - 1]), gs[i - 1],
+                                                math.log(ts[i]), gs[i], BOUND_LN_TOL)
+        return math.exp(lt)
 
     below = -1
     for c in sorted(set(range(0, len(ts), BOUND_COARSE)) | {len(ts) - 1}):
         try:
-            if g(c, quick_only=True) <= 0:
+            if (yield from g(c, quick_only=True)) <= 0:
                 below = c
                 continue
             fails_here = False
@@ -247,20 +274,19 @@ def t_upper_bound(prepared, model, base_fixed, *, free_E, E0, r, nu, onset_held,
             fails_here = True  # the walk would fail here, unless it crosses before
         for i in range(below + 1, c):  # the first crossing lies in (below, c]
             try:
-                if g(i) > 0:
-                    return crossing(i)
+                if (yield from g(i)) > 0:
+                    return (yield from crossing(i))
             except AfmfitError:
                 return none()
         if fails_here:
             return none()
         try:
-            if g(c) > 0:  # the grid of contacts agrees: c is above
-                return crossing(c)
+            if (yield from g(c)) > 0:  # the grid of contacts agrees: c is above
+                return (yield from crossing(c))
         except AfmfitError:
             return none()
         below = c  # below after all: the walk goes on
     return none()
-
 
 def _nearest_E(fits: dict, t: float) -> float | None:
     """E [Pa] of the profile fit nearest to `t` in ln t (`fits`: t -> its E and at_floor),
@@ -282,7 +308,18 @@ def _refined_crossing(g, lo: float, g_lo: float, hi: float, g_hi: float,
     of a profile curved upward: t's bound too low). Returned: the bracket's outer side `hi`,
     for a bound the cautious end, and a point where `g` was evaluated (its fit is the one at
     the bound: :func:`t_upper_bound`'s `solutions`); a fit that fails on the way ends it
-    there too."""
+    there too. `g` a plain function; :func:`_refined_crossing_steps` takes one as steps."""
+    def g_steps(x):  # g as steps that need no solve
+        yield from ()
+        return g(x)
+
+    return answer_alone(_refined_crossing_steps(g_steps, lo, g_lo, hi, g_hi, tol))
+
+
+def _refined_crossing_steps(g, lo: float, g_lo: float, hi: float, g_hi: float,
+                            tol: float = 1e-3):
+    """:func:`_refined_crossing` of `g` written as steps (``g(x)`` a generator returning the
+    value): yields g's solves, returns the bound's ln t."""
     side = 0
     for _ in range(40):
         if hi - lo <= tol:
@@ -291,7 +328,7 @@ def _refined_crossing(g, lo: float, g_lo: float, hi: float, g_hi: float,
         # keep each step inside the bracket, off its ends by a little of its width
         x = min(max(x, lo + 1e-3 * (hi - lo)), hi - 1e-3 * (hi - lo))
         try:
-            gx = g(x)
+            gx = yield from g(x)
         except AfmfitError:
             return hi
         if gx > 0:
@@ -305,7 +342,6 @@ def _refined_crossing(g, lo: float, g_lo: float, hi: float, g_hi: float,
                 g_hi *= 0.5
             side = -1
     return hi
-
 
 def e_at_t_bound(prepared, model, base_fixed, *, t_bound, E0, e_bounds, onset_held, z0,
                  window) -> tuple[float, bool] | None:
