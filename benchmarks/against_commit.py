@@ -17,7 +17,11 @@ their ratio. The cases are the targets' curves:
   issue 11 are this scene);
 - the real spot3 JPK curve, r = 10 µm, t = 0 (Sneddon; the nanite comparison);
 - the same with r only, a user's first run: E and t together, t not determined, so its upper
-  bound from the profile of t.
+  bound from the profile of t;
+- a force map's first run: the curves of tests/data/fmt-jpk-fd_map2x2_extracted (4 copies of
+  each, 16 curves) with r only, fitted together (:func:`afmfit.fitting.many.fit_many`, as the
+  batch and its workers fit a map's curves: fits and re-fits of 16 curves solved as
+  batches); ms per curve.
 
 The rows themselves are compared by ``benchmarks/rows_unchanged.py``.
 """
@@ -44,6 +48,8 @@ CASES = [
      {"r": 10e-6, "t": 0.0}),
     ("JPK spot3, r = 10 um only (E, and t's bound)", "tests/data/fmt-jpk-fd_spot3-0192.jpk-force",
      {"r": 10e-6}),
+    ("2x2 map x 4, r only, fit together (fit_many)",
+     "tests/data/fmt-jpk-fd_map2x2_extracted.jpk-force-map", {"r": 10e-6}, 4),
 ]
 
 CHILD = r"""
@@ -61,8 +67,20 @@ def fit(curve, settings):
         scans.clear()
     return batch.fit_one(curve, settings)
 out = []
-for path, kw in cases:
+for path, kw, copies in cases:
     settings = FitSettings(**kw)
+    if copies:  # the file's curves, `copies` times, fitted together (ms per curve)
+        from afmfit.fitting import many
+        curves = batch.load_file(path)[0] * copies
+        settings = settings.with_table()
+        many.fit_many(curves, settings)
+        best = float("inf")
+        for _ in range(5):
+            t0 = time.perf_counter()
+            many.fit_many(curves, settings)
+            best = min(best, (time.perf_counter() - t0) / len(curves))
+        out.append(best)
+        continue
     curve = batch.load_file(path)[0][0]
     for _ in range(5):
         fit(curve, settings)
@@ -80,7 +98,7 @@ print(json.dumps([afmfit.__file__, out]))
 def _child(tree: Path, repeat: int) -> list[float]:
     env = dict(os.environ, PYTHONPATH=str(tree), OMP_NUM_THREADS="1",
                OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
-    cases = [(str(ROOT / path), kw) for _, path, kw in CASES]
+    cases = [(str(ROOT / c[1]), c[2], c[3] if len(c) > 3 else 0) for c in CASES]
     # run outside ROOT: the child's sys.path starts with its working directory
     got = subprocess.run([sys.executable, "-c", CHILD, json.dumps(cases), str(repeat)],
                          env=env, capture_output=True, text=True, check=True,
@@ -108,7 +126,7 @@ def main(argv=None) -> int:
              f"# {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, working tree "
              f"{head}{' (modified)' if dirty else ''}, load average "
              f"{os.getloadavg()[0]:.2f} at start; fit_one in one process, ms per curve, best "
-             "of every round"]
+             "of every round (the last case: fit_many, ms per curve)"]
     with tempfile.TemporaryDirectory(prefix="afmfit_base_") as tmp:
         base = Path(tmp) / "tree"
         subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "-q", str(base),
@@ -122,7 +140,7 @@ def main(argv=None) -> int:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force",
                             str(base)], check=False)
     lines.append(f"{'case':44s} {args.commit:>10s} {head:>10s}  ratio")
-    for i, (label, _, _) in enumerate(CASES):
+    for i, (label, *_) in enumerate(CASES):
         b = min(r[i] for r in runs["base"]) * 1e3
         t = min(r[i] for r in runs["tree"]) * 1e3
         lines.append(f"{label:44s} {b:10.2f} {t:10.2f}  {b / t:.2f}x faster")

@@ -2,9 +2,10 @@
 
 :func:`fit_many` is what :mod:`afmfit.batch`, its workers and the Dask chunks call: every row
 is the one :func:`afmfit.fitting.row.fit_one` gives for its curve alone, to the last bit
-(tests/test_batched_fits.py), the curves' warm-started fits
-(:func:`afmfit.fitting.stacking.solve_fit_requests`) and onset-held re-fits
-(:func:`afmfit.fitting.refits.held_refits_many`) solved as batches of the engine.
+(tests/test_batched_fits.py), the curves' warm-started fits (the Hertz, Sneddon and main
+fits, and the profile fits of t's bound: :func:`afmfit.fitting.stacking.solve_fit_requests`)
+and onset-held re-fits (:func:`afmfit.fitting.refits.held_refits_many`) solved as batches of
+the engine.
 """
 
 from __future__ import annotations
