@@ -97,6 +97,9 @@ def test_a_fit_without_statistics_has_the_same_optimum_bitwise():
         assert all(math.isnan(v) for v in light.se.values())
         assert set(light.interval_method.values()) == {"not computed"}
     assert "E" in light.at_bound  # the table case is a profile point with E on its floor
+    with pytest.raises(InputError, match="statistics"):
+        F.fit_model(prepared, F.hertz_model, {"E": None}, {"r": 10e-6, "nu": 0.5},
+                    interval="profile", statistics=False)
 
 
 def test_hertz_fit_recovers_E_and_is_biased_on_a_sphere():

@@ -371,6 +371,8 @@ def fit_model(
     InputError
         Bad arguments, too few points in the window, a model that cannot be evaluated.
     """
+    if not statistics and interval == "profile":
+        raise InputError("a profile interval needs the fit's statistics (statistics=True)")
     steps = _fit_model_steps(data, model, params, fixed, dict(
         contact_point_m=contact_point_m, delta_max=delta_max, delta_min=delta_min,
         precontact_m=precontact_m, log_params=log_params, bounds=bounds, interval=interval,
@@ -447,7 +449,7 @@ def _result(st: _Setup, prob: _Problem, theta, lb, ub, res, interval, profile_pa
         methods = dict.fromkeys(all_names, "not computed")
         intervals = dict.fromkeys(all_names, (math.nan, math.nan))
     interval_error = None
-    if interval == "profile" and all_names and st.statistics:
+    if interval == "profile" and all_names:
         target = profile_param or (names[0] if names else "contact_point_m")
         # the likelihood's threshold widened as the covariance is (never narrowed: the
         # independent-error likelihood is the most these points can tell)

@@ -13,7 +13,6 @@ import math
 from afmfit.errors import InputError
 from afmfit.fitting import intervals, tprofile
 from afmfit.fitting.result import FitResult
-from afmfit.fitting.steps import answer_alone
 
 #: an interval wider than this factor (high/low) means "not determined"
 UNDETERMINED_FACTOR = 10.0
@@ -31,16 +30,12 @@ def _quantile(c) -> float:
     return intervals._tq(max(dof, 1), 0.95)
 
 
-def tension_test(c) -> dict | None:
-    """Whether the data determine t (likelihood ratio against t = 0, interval width); when
-    not, t's upper bound (returned) and, with E free, E reported at t = 0 (Sneddon)."""
-    return answer_alone(tension_test_steps(c))
-
-
 def tension_test_steps(c):
-    """:func:`tension_test` as steps (:mod:`afmfit.fitting.steps`): yields the solves of its
+    """Whether the data determine t (likelihood ratio against t = 0, interval width); when
+    not, t's upper bound (returned, else None) and, with E free, E reported at t = 0
+    (Sneddon). Written as steps (:mod:`afmfit.fitting.steps`): yields the solves of its
     profile fits (t = 0, t's bound), so that :func:`afmfit.fitting.many.fit_many` solves
-    those of many curves as batches; returns the bound (or None)."""
+    those of many curves as batches (the row's fit, alone or in a batch, runs it so)."""
     res, how, fixed, window = c.res, c.how, c.fixed, c.window
     solve, E = how.solve, how.E
     onset_held = c.settings.onset != "fit"
