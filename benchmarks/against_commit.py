@@ -21,7 +21,9 @@ their ratio. The cases are the targets' curves:
 - a force map's first run: the curves of tests/data/fmt-jpk-fd_map2x2_extracted (4 copies of
   each, 16 curves) with r only, fitted together (:func:`afmfit.fitting.many.fit_many`, as the
   batch and its workers fit a map's curves: fits and re-fits of 16 curves solved as
-  batches); ms per curve.
+  batches); ms per curve;
+- a folder of single curves' first run: 16 copies of spot3, r only, fitted together (each
+  copy prepared and scanned as a new curve).
 
 The rows themselves are compared by ``benchmarks/rows_unchanged.py``.
 """
@@ -50,6 +52,8 @@ CASES = [
      {"r": 10e-6}),
     ("2x2 map x 4, r only, fit together (fit_many)",
      "tests/data/fmt-jpk-fd_map2x2_extracted.jpk-force-map", {"r": 10e-6}, 4),
+    ("JPK spot3 x 16, r only, fit together (fit_many)",
+     "tests/data/fmt-jpk-fd_spot3-0192.jpk-force", {"r": 10e-6}, 16),
 ]
 
 CHILD = r"""
@@ -126,7 +130,7 @@ def main(argv=None) -> int:
              f"# {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, working tree "
              f"{head}{' (modified)' if dirty else ''}, load average "
              f"{os.getloadavg()[0]:.2f} at start; fit_one in one process, ms per curve, best "
-             "of every round (the last case: fit_many, ms per curve)"]
+             "of every round (the cases fitted together: fit_many, ms per curve)"]
     with tempfile.TemporaryDirectory(prefix="afmfit_base_") as tmp:
         base = Path(tmp) / "tree"
         subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "-q", str(base),
@@ -139,11 +143,11 @@ def main(argv=None) -> int:
         finally:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force",
                             str(base)], check=False)
-    lines.append(f"{'case':44s} {args.commit:>10s} {head:>10s}  ratio")
+    lines.append(f"{'case':54s} {args.commit:>10s} {head:>10s}  ratio")
     for i, (label, *_) in enumerate(CASES):
         b = min(r[i] for r in runs["base"]) * 1e3
         t = min(r[i] for r in runs["tree"]) * 1e3
-        lines.append(f"{label:44s} {b:10.2f} {t:10.2f}  {b / t:.2f}x faster")
+        lines.append(f"{label:54s} {b:10.2f} {t:10.2f}  {b / t:.2f}x faster")
     text = "\n".join(lines)
     print(text)
     if args.out:

@@ -431,7 +431,7 @@ def model_calls() -> tuple[int, dict]:
     from afmfit.fitting import FitSettings, engine, modelfit, pipeline, refits, row, start
 
     count = {"single": 0, "batched": 0, "grids": 0, "by stage": {}}
-    real_gn, real_start = engine.gauss_newton, modelfit._start
+    real_gn, real_start = engine.gauss_newton, modelfit._start_steps
     real_single = engine.gauss_newton_single
     stages = {n for mod in (pipeline, row) for n in dir(mod) if n.startswith("_")}
 
@@ -477,10 +477,10 @@ def model_calls() -> tuple[int, dict]:
 
     def grid(*args, **kw):
         count["grids"] += 1
-        return real_start(*args, **kw)
+        return (yield from real_start(*args, **kw))
 
     patched = [(engine, "gauss_newton", counted), (start, "gauss_newton", counted),
-               (refits, "gauss_newton", counted), (modelfit, "_start", grid),
+               (refits, "gauss_newton", counted), (modelfit, "_start_steps", grid),
                (engine, "gauss_newton_single", counted_single)]
     originals = [(m, n, getattr(m, n)) for m, n, _ in patched]
     for m, n, f in patched:

@@ -451,3 +451,72 @@ def test_the_bounds_of_t_of_distinct_curves_share_their_profile_fits(monkeypatch
     together = many.fit_many(curves, settings)
     assert max(len(ts) for ts in held_ts) >= 4, held_ts
     assert _plain(together) == _plain(alone)
+
+
+def test_the_grids_of_distinct_curves_are_one_batch_with_each_its_own_held_t(monkeypatch):
+    """r only on real curves whose t is not determined: the grids of starting contact points
+    of their fits (profile fits at each curve's own held t, and the joint fits) are solved as
+    one batch of the engine in fit_many, and every row is the one the curve gives alone, to
+    the last bit (a held t given per point is the same number as given once)."""
+    from afmfit.fitting import start
+
+    paths = [DATA / "fmt-jpk-fd_spot3-0192.jpk-force",
+             DATA / "fmt-jpk-fd_flipsign_2015.05.22-15.31.49.352.jpk-force",
+             DATA / "fmt-jpk-fd_map2x2_extracted.jpk-force-map"]
+    curves = [c for p in paths for c in load_curves(str(p))]
+    settings = FitSettings(r=10e-6, sensitivity=False).with_table()
+    alone = [row.fit_one(c, settings) for c in curves]
+    batches = []
+    real = start._grid_fits
+
+    def spy(stacked, th0, lb, ub):
+        ts = stacked.point_fixed.get("t")
+        batches.append((len(set(np.unique(ts))) if ts is not None else 0, th0.shape[0]))
+        return real(stacked, th0, lb, ub)
+
+    monkeypatch.setattr(start, "_grid_fits", spy)
+    sizes = []
+    real_many = start.grids_many
+
+    def many_spy(requests):
+        sizes.extend(len(rq.cands) for rq in requests)
+        return real_many(requests)
+
+    monkeypatch.setattr(start, "grids_many", many_spy)
+    together = many.fit_many(curves, settings)
+    # several curves' grids in one engine call, held at different t
+    assert max(k for _, k in batches) >= 2 * max(sizes), (batches, sizes)
+    assert max(n for n, _ in batches) >= 3, batches
+    assert _plain(together) == _plain(alone)
+
+
+def test_stacked_problems_held_at_their_own_t_equal_each_alone():
+    """refits._Stacked.concat with t held at a different value in each part: the cost,
+    gradient and Gauss–Newton matrix of each problem are those of its part alone, bitwise."""
+    from afmfit.fitting.models import TableModel
+    from afmfit.forcetable import load_table
+
+    model = TableModel(load_table())
+    d = load_curves(str(DATA / "fmt-jpk-fd_spot3-0192.jpk-force"))[0]
+    from afmfit.curves import prepare
+
+    p = prepare(d, "approach")
+    z, f = p.tip_position_m, p.force_N
+    z0s = np.max(z) - np.array([0.05, 0.1, 0.2]) * np.ptp(z)
+    parts = [refits._Stacked(z, f, 1e-10, model, ["E"], np.array([True]), np.array([1.0]),
+                             {"r": 10e-6, "nu": 0.5, "t": t}, z0s,
+                             [np.ones(z.size, dtype=bool)] * 3) for t in (1e-5, 3e-4, 2e-3)]
+    both = refits._Stacked.concat(parts)
+    assert set(both.point_fixed) == {"t"} and "t" not in both.fixed
+    th = np.log(np.array([[5e3], [2e4], [8e4]] * 3))
+    act = np.ones(9, dtype=bool)
+    act[4] = False  # a partial active set slices the per-point t with the points
+    got = both(th[act], act)
+    want = [part(th[3 * i:3 * i + 3], np.ones(3, dtype=bool)) for i, part in enumerate(parts)]
+    want = [np.concatenate([w[j] for w in want])[act] for j in range(3)]
+    for a, b in zip(got, want, strict=True):
+        assert np.array_equal(a, b)
+    with pytest.raises(ValueError):  # r is not per problem: such parts cannot share
+        refits._Stacked.concat([parts[0], refits._Stacked(
+            z, f, 1e-10, model, ["E"], np.array([True]), np.array([1.0]),
+            {"r": 5e-6, "nu": 0.5, "t": 1e-5}, z0s, [np.ones(z.size, dtype=bool)] * 3)])

@@ -187,7 +187,7 @@ def test_the_exact_grid_check_of_an_amplitude_model(monkeypatch):
         return out
 
     monkeypatch.setattr(modelfit, "grid_cannot_improve", spy)
-    monkeypatch.setattr(modelfit, "_start", lambda *a, **k: pytest.fail("grid was run"))
+    monkeypatch.setattr(modelfit, "_start_steps", lambda *a, **k: pytest.fail("grid was run"))
     fits.sneddon_E_Pa(d, 10e-6, 0.5)
     assert seen["out"] is True
     prob, values0, cands = seen["prob"], seen["values0"], seen["cands"]
@@ -336,17 +336,17 @@ def test_the_coarse_to_fine_bound_of_t_equals_the_walk(monkeypatch):
         return got
 
     grids = {"coarse": 0, "walk": 0, "gridded": 0}
-    real_start = modelfit._start
+    real_start = modelfit._start_steps
 
     def counted_start(*a, **k):
         if which[0] in grids:
             grids[which[0]] += 1
-        return real_start(*a, **k)
+        return (yield from real_start(*a, **k))
 
     monkeypatch.setattr(tprofile, "profile_rss_steps", counted_rss)
     monkeypatch.setattr(tprofile, "_refined_crossing_steps", refine)
     monkeypatch.setattr(tprofile, "t_upper_bound_steps", both)
-    monkeypatch.setattr(modelfit, "_start", counted_start)
+    monkeypatch.setattr(modelfit, "_start_steps", counted_start)
     _fit_every_file({"r": 10e-6}, {"r": 10e-6, "E": 100e3})
     assert len(compared) >= 10 and any(g is not None for g, _, _ in compared)
     for got, ref, full in compared:

@@ -79,11 +79,12 @@ def _solve_requests(requests: dict) -> dict:
     from afmfit.fitting.engine import FitRequest
     from afmfit.fitting.refits import held_refits_many
     from afmfit.fitting.stacking import solve_fit_requests
+    from afmfit.fitting.start import GridRequest, grids_many
     from afmfit.fitting.steps import answer
 
     answers = {}
     for kind, solve_many in ((RefitRequest, held_refits_many),
-                             (FitRequest, solve_fit_requests)):
+                             (FitRequest, solve_fit_requests), (GridRequest, grids_many)):
         idx = [i for i, rq in requests.items() if isinstance(rq, kind)]
         if not idx:
             continue

@@ -21,7 +21,7 @@ from .start import (
     _hertz_scan,
     _initial_values,
     _quick_start,
-    _start,
+    _start_steps,
     grid_candidates,
     grid_cannot_improve,
 )
@@ -196,7 +196,8 @@ def _first_solve(st: _Setup, prob: _Problem, lb, ub, z0_start):
             cands = grid_candidates(prob, st.values0, z0_start, st.d, st.n_grid, extra)
             if grid_cannot_improve(prob, st.values0, cands, rss):
                 return theta, res
-    theta = _start(prob, st.values0, z0_start, lb, ub, st.d, st.n_grid, extra, cands)
+    theta = yield from _start_steps(prob, st.values0, z0_start, lb, ub, st.d, st.n_grid, extra,
+                                    cands)
     if quick is not None and theta[-1] == prob.to_theta(st.values0, z_quick)[-1]:
         # the grid's best start is the quick fit's own contact point: the full fit from it
         # is the quick fit again (the same basin; only E's start differs), already made

@@ -30,13 +30,16 @@ class _Stacked:
     `z`, `f` (m, N) and the masks `keeps` (one per problem) select each problem's points;
     residuals are in units of `noise` (N). For a contact law only the points in contact are
     stacked: the others add a constant (F/σ)² to each problem's cost and nothing else.
-    :meth:`concat` stacks the problems of several curves (each its noise and scales) into
-    one; every row is computed from its own points and parameters alone.
+    :meth:`concat` stacks the problems of several curves (each its noise and scales, and its
+    own values of the model's :attr:`~afmfit.fitting.models.ContactModel.stacked_fixed`
+    held parameters, given per point) into one; every row is computed from its own points
+    and parameters alone.
     """
 
     def __init__(self, z, f, noise, model, names, logs, scales, fixed, z0s, keeps):
         self.model, self.names, self.logs = model, names, logs
         self.fixed = fixed
+        self.point_fixed: dict[str, np.ndarray] = {}  # held values per point (concat)
         self.K = z0s.size
         contact = is_contact_law(model)
         self.rest = np.zeros(self.K)  # cost of the points left out (out of contact)
@@ -67,18 +70,34 @@ class _Stacked:
 
     @classmethod
     def concat(cls, parts: list[_Stacked]) -> _Stacked:
-        """The problems of `parts` (same model, parameters, log flags and fixed values) as
-        one batch, in order."""
+        """The problems of `parts` (same model, parameters, log flags and fixed values, but
+        for the model's ``stacked_fixed`` ones, which may differ) as one batch, in order."""
         new = object.__new__(cls)
         first = parts[0]
         new.model, new.names, new.logs = first.model, first.names, first.logs
-        new.fixed, new.grad = first.fixed, first.grad
+        new.grad = first.grad
         new.K = sum(p.K for p in parts)
         for name in ("rest", "sizes", "fc", "dl", "noise_rows"):
             setattr(new, name, np.concatenate([getattr(p, name) for p in parts]))
         new.scale_rows = np.concatenate([p.scale_rows for p in parts])
+        per_problem = set(getattr(first.model, "stacked_fixed", ()))
+        new.fixed, new.point_fixed = {}, {}
+        for key in set(first.fixed) | set(first.point_fixed):
+            if key not in first.point_fixed and all(
+                    key in p.fixed and p.fixed[key] == first.fixed[key] for p in parts):
+                new.fixed[key] = first.fixed[key]
+            elif key in per_problem:
+                new.point_fixed[key] = np.concatenate([p._point_values(key) for p in parts])
+            else:
+                raise ValueError(f"the problems hold '{key}' at different values")
         new._index()
         return new
+
+    def _point_values(self, key: str) -> np.ndarray:
+        """The held value `key` at each stacked point."""
+        if key in self.point_fixed:
+            return self.point_fixed[key]
+        return np.full(self.dl.size, float(self.fixed[key]))
 
     def __call__(self, th, act):
         """(cost, g = Jᵀr, H = JᵀJ) of the problems in `act` (bool, K) at their θ rows."""
@@ -87,6 +106,7 @@ class _Stacked:
         if n_act == self.K:  # all problems: the stacked points as they are
             L, first, loc, dl, fc = self.sizes, self.off[:-1], self._loc_all, self.dl, self.fc
             noise_pts, scales, noise = self.noise_pts, self.scale_rows, self.noise_rows
+            held = self.point_fixed
         else:
             L = self.sizes[rows]
             first = np.cumsum(L) - L                          # each row's first point
@@ -94,6 +114,7 @@ class _Stacked:
             pts = np.arange(loc.size) + np.repeat(self.off[rows] - first, L)
             dl, fc, noise_pts = self.dl[pts], self.fc[pts], self.noise_pts[pts]
             scales, noise = self.scale_rows[rows], self.noise_rows[rows]
+            held = {k: a[pts] for k, a in self.point_fixed.items()}
         n_pts = loc.size
         iu, ju = self._iu
         with np.errstate(all="ignore"):
@@ -106,7 +127,7 @@ class _Stacked:
                 try:
                     pred, _, parts = self.grad(dl, tuple(names),
                                                **{n: va[:, i] for i, n in enumerate(names)},
-                                               **self.fixed)
+                                               **self.fixed, **held)
                 except AfmfitError as exc:
                     raise _NonFinite(str(exc)) from None
                 r = M[:, 0]

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -14,7 +14,7 @@ from afmfit.errors import AfmfitError, InputError
 from .data import _Data, _onset_guesses
 from .engine import _PENALTY, GNPolicy, _NonFinite, gauss_newton
 from .models import as_force_model
-from .problem import _Problem
+from .problem import _Problem, share_key
 
 #: contact points per block of the scan (blocks keep its arrays in the cache)
 _SCAN_BLOCK = 32
@@ -252,15 +252,18 @@ def grid_candidates(prob: _Problem, values0, z0h, d: _Data, n_grid: int, extra) 
     return [float(c) for c in cands if zlo < c <= zhi]
 
 
-def _start(prob: _Problem, values0, z0h, lb, ub, d: _Data, n_grid: int, extra,
-           cands=None) -> np.ndarray:
+def _start_steps(prob: _Problem, values0, z0h, lb, ub, d: _Data, n_grid: int, extra,
+                 cands=None):
     """Robust start: grid of contact points (other parameters sub-fitted), best one.
-    `cands`: the grid's contact points when the caller has them (:func:`grid_candidates`)."""
+    `cands`: the grid's contact points when the caller has them (:func:`grid_candidates`).
+    Steps (:mod:`afmfit.fitting.steps`): yields the grid's sub-fits as a
+    :class:`GridRequest`, so that the grids of many curves are solved as one batch
+    (:func:`grids_many`)."""
     if not prob.contact_free:
         return np.clip(prob.to_theta(values0, None), lb, ub)
     if cands is None:
         cands = grid_candidates(prob, values0, z0h, d, n_grid, extra)
-    best = _grid_batched(prob, values0, cands, lb, ub) if cands else None
+    best = (yield GridRequest(prob, values0, cands, lb, ub)) if cands else None
     if best is None:
         best = _grid_one_by_one(prob, values0, cands, lb, ub)
     if best is None:
@@ -285,24 +288,127 @@ def _grid_batched(prob: _Problem, values0, cands, lb, ub) -> np.ndarray | None:
 
     p = len(prob.names)
     z0s = np.array(cands, dtype=float)
-    th0 = np.array([np.clip(prob.to_theta(values0, c), lb, ub)[:p] for c in cands])
-    span = ub[:p] - lb[:p]
-    pad = np.where(np.isfinite(span), 1e-9 * span, 1e-9)
-    th0 = np.clip(th0, lb[:p] + pad, ub[:p] - pad)
+    th0 = _grid_starts(prob, values0, cands, lb, ub)
     keeps = [np.ones(prob.z.size, dtype=bool)] * z0s.size
     try:
         stacked = _Stacked(prob.z, prob.f, prob.w, model, prob.names,
                            np.array(prob.log, dtype=bool), np.array(prob.scales, dtype=float),
                            prob.fixed, z0s, keeps)
-        th, _done = gauss_newton(stacked, th0, lb[:p], ub[:p], GRID_POLICY)
-        cost = stacked(th, np.ones(z0s.size, dtype=bool))[0]
+        th, cost = _grid_fits(stacked, th0, lb[:p], ub[:p])
     except (_NonFinite, AfmfitError, np.linalg.LinAlgError, ValueError, FloatingPointError):
         return None
+    return _grid_best(prob, th, cost, z0s)
+
+
+class GridRequest(NamedTuple):
+    """A fit's grid of starting contact points (:func:`_grid_batched`'s arguments), as a fit
+    written as steps hands it over: the grids of many curves are then solved as one batch
+    (:func:`grids_many`)."""
+
+    prob: _Problem
+    values0: dict
+    cands: list
+    lb: np.ndarray
+    ub: np.ndarray
+
+    def solve(self) -> np.ndarray | None:
+        """θ of the grid's best candidate, or None (as :func:`_grid_batched`), alone."""
+        return _grid_batched(self.prob, self.values0, self.cands, self.lb, self.ub)
+
+
+def _grid_plan(rq: GridRequest):
+    """(stacked problems, starts, lower and upper bounds per row, z0s) of a request's grid
+    in one batch with other curves', or None when it is solved alone (no batched grid for
+    its model, or a share key that is not hashable)."""
+    prob, values0, cands, lb, ub = rq
+    if prob.grad is None or not getattr(prob.model, "array_params", False) or not prob.names:
+        return None
+    from .refits import _Stacked
+
+    p = len(prob.names)
+    z0s = np.array(cands, dtype=float)
+    th0 = _grid_starts(prob, values0, cands, lb, ub)
+    stacked = _Stacked(prob.z, prob.f, prob.w, prob.model, prob.names,
+                       np.array(prob.log, dtype=bool), np.array(prob.scales, dtype=float),
+                       prob.fixed, z0s, [np.ones(prob.z.size, dtype=bool)] * z0s.size)
+    shared = set(getattr(prob.model, "stacked_fixed", ()))
+    key = share_key(prob.model, prob.names, prob.log,
+                    {k: v for k, v in prob.fixed.items() if k not in shared},
+                    tuple(sorted(shared & set(prob.fixed))), stacked.grad.__name__)
+    if key is None:
+        return None
+    rows = (z0s.size, p)
+    return key, (stacked, th0, np.broadcast_to(lb[:p], rows), np.broadcast_to(ub[:p], rows),
+                 z0s)
+
+
+def grids_many(requests: list[GridRequest]) -> list:
+    """The grids of several curves' fits, those that can share a batch solved together.
+
+    Returns, for each request, what ``request.solve()`` returns, to the last bit: each
+    candidate's sub-fit depends on its own row only (:func:`~afmfit.fitting.engine.
+    gauss_newton`; a held t given per point is the same number as given once,
+    tests/test_batched_fits.py). A batch that fails (a candidate the model cannot evaluate,
+    anything else) is solved request by request, as alone.
+    """
+    from .refits import _Stacked
+    from .steps import answer
+
+    if len(requests) == 1:
+        return [answer(requests[0])]
+    out: list = [None] * len(requests)
+    groups: dict = {}
+    for i, rq in enumerate(requests):
+        try:
+            got = _grid_plan(rq)
+        except Exception:  # noqa: BLE001 - alone, where its own failure is handled
+            got = None
+        if got is None:
+            out[i] = answer(rq)
+        else:
+            groups.setdefault(got[0], []).append((i, got[1]))
+    for members in groups.values():
+        if len(members) == 1:
+            out[members[0][0]] = answer(requests[members[0][0]])
+            continue
+        try:
+            stacked = _Stacked.concat([pl[0] for _, pl in members])
+            th, cost = _grid_fits(stacked, *(np.concatenate([pl[j] for _, pl in members])
+                                             for j in (1, 2, 3)))
+        except Exception:  # noqa: BLE001 - each alone: one curve's never costs the others
+            for i, _ in members:
+                out[i] = answer(requests[i])
+            continue
+        lo = 0
+        for i, (*_, z0s) in members:
+            k = z0s.size
+            out[i] = _grid_best(requests[i].prob, th[lo:lo + k], cost[lo:lo + k], z0s)
+            lo += k
+    return out
+
+
+def _grid_best(prob: _Problem, th, cost, z0s) -> np.ndarray | None:
+    """θ (with the contact) of the candidate of lowest cost, or None when none is finite."""
     cost = np.where(np.isfinite(cost), cost, np.inf)
     k = int(np.argmin(cost))
     if not np.isfinite(cost[k]):
         return None
     return np.append(th[k], (z0s[k] - prob.zref) / prob.L)
+
+
+def _grid_starts(prob: _Problem, values0, cands, lb, ub) -> np.ndarray:
+    """The grid's sub-fits' starts: the initial values at each candidate, inside the box."""
+    p = len(prob.names)
+    th0 = np.array([np.clip(prob.to_theta(values0, c), lb, ub)[:p] for c in cands])
+    span = ub[:p] - lb[:p]
+    pad = np.where(np.isfinite(span), 1e-9 * span, 1e-9)
+    return np.clip(th0, lb[:p] + pad, ub[:p] - pad)
+
+
+def _grid_fits(stacked, th0, lb, ub) -> tuple[np.ndarray, np.ndarray]:
+    """The grid's held sub-fits in one batch: (θ, cost) of each candidate."""
+    th, _done = gauss_newton(stacked, th0, lb, ub, GRID_POLICY)
+    return th, stacked(th, np.ones(th.shape[0], dtype=bool))[0]
 
 
 def _grid_one_by_one(prob: _Problem, values0, cands, lb, ub) -> np.ndarray | None:
