@@ -51,12 +51,22 @@ class _Problem:
         # derivatives at δ <= 0, so the normal equations need the model only in contact
         self.contact_only = self.grad is not None and is_contact_law(self.model)
         self._fw2 = (np.asarray(f, dtype=float) / w) ** 2
+        self._rest: dict[int, float] = {}  # points in contact -> (F/σ)² of the others
         self._log_limits = [_LOG_PHYSICAL.get(n) if lg else None
                             for n, lg in zip(self.names, self.log, strict=True)]
 
     @property
     def contact_free(self) -> bool:
         return self.contact is None
+
+    def rest_cost(self, in_contact: np.ndarray, n: int) -> float:
+        """Σ (F/σ)² over the points out of contact, where `in_contact` (z < z0) holds `n`
+        points. Those are always the `n` lowest z (ties all in or all out), so `n` names the
+        set: the sum is computed once per `n`, by the same operations as each time before."""
+        got = self._rest.get(n)
+        if got is None:
+            got = self._rest[n] = float(np.sum(self._fw2[~in_contact]))
+        return got
 
     @property
     def size(self) -> int:
@@ -182,7 +192,7 @@ class _Problem:
             bad = {k: f"{v:.4g}" for k, v in vals.items()}
             raise _NonFinite(f"the model returned non-finite forces or derivatives at {bad}, "
                              f"z0 = {z0:.4g} m")
-        return rr + float(np.sum(self._fw2[~m])), J.T @ r, H
+        return rr + self.rest_cost(m, dl.size), J.T @ r, H
 
     def cost(self, theta) -> float:
         r = self.resid(theta)

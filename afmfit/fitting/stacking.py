@@ -161,7 +161,7 @@ def _stacked(probs, p: int):
             if not (math.isfinite(rr) and np.isfinite(Hk.diagonal()).all()):
                 cost[j], g[j], H[j] = math.inf, np.nan, np.nan
                 continue
-            cost[j] = rr + float(np.sum(pr._fw2[~masks[j]]))
+            cost[j] = rr + pr.rest_cost(masks[j], n)
             g[j], H[j] = Jk.T @ rk, Hk
         return cost, g, H
     return evaluate
