@@ -1,8 +1,8 @@
 """Batch fitting behind ``afmfit fit``: files, globs, folders and force maps -> one row per curve.
 
 :func:`fit_paths` expands the paths, loads every curve and fits them with
-:func:`afmfit.fitting.many.fit_many` (up to 16 curves together, their onset re-fits stacked;
-each row the one :func:`~afmfit.fitting.row.fit_one` gives alone; settings:
+:func:`afmfit.fitting.many.fit_many` (up to ``BATCH_CURVES`` = 32 curves together, their
+solves batched; each row the one :func:`~afmfit.fitting.row.fit_one` gives alone; settings:
 :class:`~afmfit.fitting.settings.FitSettings`), returning one plain dict per curve (SI
 units; keys: :mod:`afmfit.fitting.schema`). A file that cannot be read, or a curve that
 cannot be fitted, gives an *error row* and the batch goes on.

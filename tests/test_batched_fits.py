@@ -125,9 +125,11 @@ def test_a_curve_in_a_batch_of_its_copies_keeps_its_row(batch_sizes):
     settings = FitSettings(r=50e-9).with_table()
     c = load_curves(str(ROOT / "sample_curves" / "pdms_sharp_tip.csv"))[0]
     alone = row.fit_one(c, settings)
-    rows = many.fit_many([c] * 20, settings)
-    assert sorted(batch_sizes)[-2:] == [4, 16]  # 20 curves: a batch of 16, one of 4
-    assert _plain(rows) == _plain([alone] * 20)
+    n = many.BATCH_CURVES + 4
+    rows = many.fit_many([c] * n, settings)
+    # a batch of BATCH_CURVES curves, one of 4
+    assert sorted(batch_sizes)[-2:] == [4, many.BATCH_CURVES]
+    assert _plain(rows) == _plain([alone] * n)
 
 
 def _requests(settings):
@@ -233,7 +235,8 @@ def test_a_streamed_map_is_fitted_batch_by_batch_as_it_is_read(kw, monkeypatch):
     """A streamed map's curves are held BATCH_CURVES at a time (a constant, whatever the
     size of the map), fitted together, and the rows are those of the curves alone."""
     settings = FitSettings(**kw).with_table()
-    curves = load_curves(str(DATA / "fmt-jpk-fd_map2x2_extracted.jpk-force-map")) * 5
+    four = load_curves(str(DATA / "fmt-jpk-fd_map2x2_extracted.jpk-force-map"))
+    curves = four * (many.BATCH_CURVES // len(four) + 2)  # a batch and part of another
     held = []
     real = batch.fit_many
 

@@ -269,8 +269,11 @@ def _read_csv(path):
 
 def test_killed_client_resumes_to_the_same_file(tmp_path):
     """SIGKILL the CLI mid-batch; --resume fits only the rest; the CSV equals an uninterrupted
-    run's, byte for byte."""
-    paths = _copies(tmp_path, SPOT3, 30)
+    run's, byte for byte (three batches of the curves fitted together: the journal has
+    the first before the last is fitted)."""
+    from afmfit.fitting.many import BATCH_CURVES
+
+    paths = _copies(tmp_path, SPOT3, 3 * BATCH_CURVES)
     args = [*paths, "--r", "10e-6", "--t", "0", "--quiet"]
     full = tmp_path / "full.csv"
     res = CliRunner().invoke(main, ["fit", *args, "--out", str(full)])

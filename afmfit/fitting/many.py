@@ -21,8 +21,11 @@ from afmfit.fitting.steps import resume
 __all__ = ["BATCH_CURVES", "fit_many"]
 
 
-#: curves whose onset-held re-fits :func:`fit_many` solves as one batch at most
-BATCH_CURVES = 16
+#: curves whose fits :func:`fit_many` runs together, their solves batched, at most (32 since
+#: 2026-12-24, 16 before: the per-batch costs shared by twice the curves made a map's r-only
+#: fits 1.13x and spot3's 1.10x faster, t = 0 1.02x, in a one-off alternating run; up to
+#: 0.8 MB a map curve held)
+BATCH_CURVES = 32
 
 
 def fit_many(curves, settings: FitSettings) -> list[dict[str, Any]]:
