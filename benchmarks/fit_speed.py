@@ -302,9 +302,12 @@ def main(argv=None) -> int:
             n_err = rj.stdout.count('"error": "')
             say(f"   {args.n_jpk} copies of the JPK spot3 curve, Sneddon (t = 0): {wj:.2f} s = "
                 f"{args.n_jpk / wj:.1f} curves/s; {n_err} errors")
+            from afmfit.fitting.many import BATCH_CURVES
+
             say("   in-process, one core, no start-up (best of "
                 f"{args.repeat}): each curve alone (batch.fit_one) -> the curves together "
-                "(fit_many, fits and re-fits stacked 16 curves at a time; the same rows)")
+                f"(fit_many, fits and re-fits stacked {BATCH_CURVES} curves at a time; the "
+                "same rows)")
             files = sorted(sim.glob("*.csv"))[:32]
             s_tab, m_tab = in_process_pair(files, {"r": R, "t": t}, args.repeat)
             say(f"     table model ({len(files)} simulated curves): {1e3 * s_tab:.1f} -> "
