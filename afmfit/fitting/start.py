@@ -345,11 +345,18 @@ def _grid_plan(rq: GridRequest):
 def grids_many(requests: list[GridRequest]) -> list:
     """The grids of several curves' fits, those that can share a batch solved together.
 
-    Returns, for each request, what ``request.solve()`` returns, to the last bit: each
-    candidate's sub-fit depends on its own row only (:func:`~afmfit.fitting.engine.
-    gauss_newton`; a held t given per point is the same number as given once,
-    tests/test_batched_fits.py). A batch that fails (a candidate the model cannot evaluate,
-    anything else) is solved request by request, as alone.
+    Parameters
+    ----------
+    requests : list of GridRequest
+
+    Returns
+    -------
+    list
+        For each request what ``request.solve()`` returns, to the last bit: each candidate's
+        sub-fit depends on its own row only (:func:`~afmfit.fitting.engine.gauss_newton`; a
+        held t given per point is the same number as given once,
+        tests/test_batched_fits.py). A batch that fails (a candidate the model cannot
+        evaluate, anything else) is solved request by request, as alone.
     """
     from .refits import _Stacked
     from .steps import answer
