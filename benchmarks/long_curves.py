@@ -47,9 +47,11 @@ def exhaustive():
     from afmfit.fitting import modelfit, problem, refits, start
 
     saved = (problem.is_contact_law, refits.is_contact_law, start._grid_batched,
-             start._hertz_profile, start.SCAN_POINTS, modelfit.grid_cannot_improve)
+             start.grids_many, start._hertz_profile, start.SCAN_POINTS,
+             modelfit.grid_cannot_improve)
     problem.is_contact_law = refits.is_contact_law = lambda model: False
     start._grid_batched = lambda *a, **k: None
+    start.grids_many = lambda requests: [None] * len(requests)  # several curves' too
     start._hertz_profile = start.hertz_profile_dense
     start.SCAN_POINTS = 10 ** 9
     modelfit.grid_cannot_improve = lambda *a, **k: False
@@ -57,7 +59,8 @@ def exhaustive():
         yield
     finally:
         (problem.is_contact_law, refits.is_contact_law, start._grid_batched,
-         start._hertz_profile, start.SCAN_POINTS, modelfit.grid_cannot_improve) = saved
+         start.grids_many, start._hertz_profile, start.SCAN_POINTS,
+         modelfit.grid_cannot_improve) = saved
 
 
 def per_curve(curve, settings, n: int, repeat: int) -> float:

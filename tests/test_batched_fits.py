@@ -473,9 +473,10 @@ def test_the_grids_of_distinct_curves_are_one_batch_with_each_its_own_held_t(mon
     real = start._grid_fits
 
     def spy(stacked, th0, lb, ub):
-        ts = stacked.point_fixed.get("t")
-        batches.append((len(set(np.unique(ts))) if ts is not None else 0, th0.shape[0]))
-        return real(stacked, th0, lb, ub)
+        got = real(stacked, th0, lb, ub)  # recorded only once it returned: a batch that
+        ts = stacked.point_fixed.get("t")  # failed (its grids then alone) does not count
+        batches.append((np.unique(ts).size if ts is not None else 0, th0.shape[0]))
+        return got
 
     monkeypatch.setattr(start, "_grid_fits", spy)
     sizes = []
@@ -519,7 +520,38 @@ def test_stacked_problems_held_at_their_own_t_equal_each_alone():
     want = [np.concatenate([w[j] for w in want])[act] for j in range(3)]
     for a, b in zip(got, want, strict=True):
         assert np.array_equal(a, b)
-    with pytest.raises(ValueError):  # r is not per problem: such parts cannot share
-        refits._Stacked.concat([parts[0], refits._Stacked(
-            z, f, 1e-10, model, ["E"], np.array([True]), np.array([1.0]),
-            {"r": 5e-6, "nu": 0.5, "t": 1e-5}, z0s, [np.ones(z.size, dtype=bool)] * 3)])
+    def other(**held):
+        return refits._Stacked(z, f, 1e-10, model, ["E"], np.array([True]), np.array([1.0]),
+                               held, z0s, [np.ones(z.size, dtype=bool)] * 3)
+
+    # r is not per problem, and a parameter only some parts hold: such parts cannot share,
+    # in either order
+    for bad in (other(r=5e-6, nu=0.5, t=1e-5), other(r=10e-6, t=1e-5),
+                other(r=10e-6, nu=0.5, t=1e-5, contact="bonded")):
+        for pair in ([parts[0], bad], [bad, parts[0]]):
+            with pytest.raises(ValueError):
+                refits._Stacked.concat(pair)
+
+
+def test_a_batch_of_grids_that_fails_gives_each_curve_its_grid_alone(monkeypatch):
+    """Every batched grid of several curves made to fail: each curve's grid is then solved
+    alone, and the rows are those the curves give alone."""
+    from afmfit.fitting import start
+
+    paths = [DATA / "fmt-jpk-fd_spot3-0192.jpk-force",
+             DATA / "fmt-jpk-fd_map2x2_extracted.jpk-force-map"]
+    curves = [c for p in paths for c in load_curves(str(p))]
+    settings = FitSettings(r=10e-6, sensitivity=False).with_table()
+    alone = [row.fit_one(c, settings) for c in curves]
+    real, failed = start._grid_fits, []
+
+    def flaky(stacked, th0, lb, ub):
+        if np.ndim(lb) == 2:  # a batch of several curves' grids (alone: one shared box)
+            failed.append(th0.shape[0])
+            raise np.linalg.LinAlgError("injected")
+        return real(stacked, th0, lb, ub)
+
+    monkeypatch.setattr(start, "_grid_fits", flaky)
+    together = many.fit_many(curves, settings)
+    assert failed
+    assert _plain(together) == _plain(alone)

@@ -44,6 +44,8 @@ def _exhaustive(monkeypatch) -> None:
     monkeypatch.setattr(problem, "is_contact_law", lambda model: False)
     monkeypatch.setattr(refits, "is_contact_law", lambda model: False)
     monkeypatch.setattr(start, "_grid_batched", lambda *a, **k: None)
+    # and the grids of several curves not batched either: each alone, one by one
+    monkeypatch.setattr(start, "grids_many", lambda requests: [None] * len(requests))
     monkeypatch.setattr(start, "_hertz_profile", start.hertz_profile_dense)
     monkeypatch.setattr(modelfit, "grid_cannot_improve", lambda *a, **k: False)
     monkeypatch.setattr(start, "SCAN_POINTS", 10 ** 9)

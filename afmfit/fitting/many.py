@@ -3,9 +3,9 @@
 :func:`fit_many` is what :mod:`afmfit.batch`, its workers and the Dask chunks call: every row
 is the one :func:`afmfit.fitting.row.fit_one` gives for its curve alone, to the last bit
 (tests/test_batched_fits.py), the curves' warm-started fits (the Hertz, Sneddon and main
-fits, and the profile fits of t's bound: :func:`afmfit.fitting.stacking.solve_fit_requests`)
-and onset-held re-fits (:func:`afmfit.fitting.refits.held_refits_many`) solved as batches of
-the engine.
+fits, and the profile fits of t's bound: :func:`afmfit.fitting.stacking.solve_fit_requests`),
+onset-held re-fits (:func:`afmfit.fitting.refits.held_refits_many`) and grids of starting
+contact points (:func:`afmfit.fitting.start.grids_many`) solved as batches of the engine.
 """
 
 from __future__ import annotations
@@ -29,14 +29,16 @@ BATCH_CURVES = 32
 
 
 def fit_many(curves, settings: FitSettings) -> list[dict[str, Any]]:
-    """Fit loaded curves with the batch settings, their onset-held re-fits stacked.
+    """Fit loaded curves with the batch settings, their solves stacked.
 
-    Each curve's fit runs as steps up to its onset sensitivity; the re-fits of the curves
-    waiting there (up to :data:`BATCH_CURVES` of them) are solved as one batch of the
-    Gauss–Newton engine (:func:`afmfit.fitting.refits.held_refits_many`), which pays the
-    per-call overhead of the model once for all of them. Each row is the one :func:`fit_one`
-    gives for its curve alone, to the last bit (tests/test_batched_fits.py): every problem
-    of the batch is computed from its own points and parameters only.
+    Each curve's fit runs as steps up to its next solve (a warm-started fit, the onset-held
+    re-fits, a grid of starting contact points); the requests of the curves waiting there
+    (up to :data:`BATCH_CURVES` of them) are solved as batches of the Gauss–Newton engine
+    (:func:`~afmfit.fitting.stacking.solve_fit_requests`,
+    :func:`~afmfit.fitting.refits.held_refits_many`, :func:`~afmfit.fitting.start.grids_many`),
+    which pay the per-call overhead of the model once for all of them. Each row is the one
+    :func:`fit_one` gives for its curve alone, to the last bit (tests/test_batched_fits.py):
+    every problem of the batch is computed from its own points and parameters only.
 
     Parameters
     ----------
@@ -78,7 +80,8 @@ def fit_many(curves, settings: FitSettings) -> list[dict[str, Any]]:
 
 def _solve_requests(requests: dict) -> dict:
     """The answers to the curves' paused requests (curve index -> request), those of a
-    kind solved together: the onset-held re-fits, the warm-started fits."""
+    kind solved together: the onset-held re-fits, the warm-started fits, the grids of
+    starting contact points."""
     from afmfit.fitting.engine import FitRequest
     from afmfit.fitting.refits import held_refits_many
     from afmfit.fitting.stacking import solve_fit_requests

@@ -109,8 +109,10 @@ class ContactModel:
     example: Mapping[str, Any] = {}
     array_params = True
     amplitude: str | None = None
-    #: held parameters :meth:`stacked_grad` takes per problem, in `params` (problems held at
-    #: different values of these still share a model call)
+    #: held parameters :meth:`stacked_grad` takes per problem, in `params`, and
+    #: :meth:`contact_grad` per point (the batched grids, :func:`afmfit.fitting.start.
+    #: grids_many`: one value a point, the same numbers as one value given once), so that
+    #: problems held at different values of these still share a model call
     stacked_fixed: tuple[str, ...] = ()
 
     def stacked_grad(self, delta, sizes, wrt, params, fixed) -> Gradient | None:

@@ -81,8 +81,11 @@ class _Stacked:
             setattr(new, name, np.concatenate([getattr(p, name) for p in parts]))
         new.scale_rows = np.concatenate([p.scale_rows for p in parts])
         per_problem = set(getattr(first.model, "stacked_fixed", ()))
+        keys = set(first.fixed) | set(first.point_fixed)
+        if any(set(p.fixed) | set(p.point_fixed) != keys for p in parts):
+            raise ValueError("the problems hold different parameters")
         new.fixed, new.point_fixed = {}, {}
-        for key in set(first.fixed) | set(first.point_fixed):
+        for key in keys:
             if key not in first.point_fixed and all(
                     key in p.fixed and p.fixed[key] == first.fixed[key] for p in parts):
                 new.fixed[key] = first.fixed[key]

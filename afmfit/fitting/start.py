@@ -172,7 +172,7 @@ def _quick_start(prob: _Problem, values0, z0, lb, ub, rss_hertz, accept_rss=None
     "Good": consistent with the noise (reduced chi-square <= :data:`QUICK_CHI2`), or at
     least as good as the global Hertz optimum `rss_hertz` (scan over every contact point),
     or at most the caller's `accept_rss` [N²] (a profile point below its threshold).
-    Otherwise the caller checks it against the grid of :func:`_start`
+    Otherwise the caller checks it against the grid of :func:`_start_steps`
     (:func:`grid_cannot_improve`) or falls back to that grid.
     """
     zlo, zhi = float(np.min(prob.z)), float(np.max(prob.z))
@@ -317,9 +317,9 @@ class GridRequest(NamedTuple):
 
 
 def _grid_plan(rq: GridRequest):
-    """(stacked problems, starts, lower and upper bounds per row, z0s) of a request's grid
-    in one batch with other curves', or None when it is solved alone (no batched grid for
-    its model, or a share key that is not hashable)."""
+    """(share key, (stacked problems, starts, lower and upper bounds per row, z0s)) of a
+    request's grid, for one batch with other curves' of the same key, or None when it is
+    solved alone (no batched grid for its model, or a share key that is not hashable)."""
     prob, values0, cands, lb, ub = rq
     if prob.grad is None or not getattr(prob.model, "array_params", False) or not prob.names:
         return None
@@ -352,12 +352,18 @@ def grids_many(requests: list[GridRequest]) -> list:
     Returns
     -------
     list
-        For each request what ``request.solve()`` returns, to the last bit: each candidate's
-        sub-fit depends on its own row only (:func:`~afmfit.fitting.engine.gauss_newton`; a
-        held t given per point is the same number as given once,
-        tests/test_batched_fits.py). A batch that fails (a candidate the model cannot
-        evaluate, anything else) is solved request by request, as alone.
+        For each request what ``request.solve()`` returns, to the last bit, or the exception
+        it raises (:func:`~afmfit.fitting.steps.answer`): each candidate's sub-fit depends on
+        its own row only (:func:`~afmfit.fitting.engine.gauss_newton`; a held t given per
+        point is the same number as given once, tests/test_batched_fits.py). A batch that
+        fails (a candidate the model cannot evaluate, anything else) is solved request by
+        request, as alone.
     """
+    with np.errstate(all="ignore"):  # as inside the fits' steps, where the grid ran before
+        return _grids_many(requests)
+
+
+def _grids_many(requests: list[GridRequest]) -> list:
     from .refits import _Stacked
     from .steps import answer
 

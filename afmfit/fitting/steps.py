@@ -2,7 +2,8 @@
 
 A fit that can be batched with other curves' fits yields a *request* (an object with a
 ``solve()`` method: :class:`afmfit.fitting.engine.FitRequest`,
-:class:`afmfit.fitting.refits.RefitRequest`) and is sent back the answer. Run alone
+:class:`afmfit.fitting.refits.RefitRequest`, :class:`afmfit.fitting.start.GridRequest`) and
+is sent back the answer. Run alone
 (:func:`answer_alone`) each request is solved at once; :func:`afmfit.fitting.many.fit_many`
 collects the requests of many curves and solves those that can share a batch together, the
 same answers to the last bit.
