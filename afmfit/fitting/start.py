@@ -281,23 +281,33 @@ def _grid_batched(prob: _Problem, values0, cands, lb, ub) -> np.ndarray | None:
     """The grid's sub-fits (contact held at each candidate, the other parameters fitted)
     in one batched Gauss–Newton: θ of the lowest cost, or None when the batch cannot be
     evaluated (the caller then fits the candidates one by one)."""
-    model = prob.model
-    if prob.grad is None or not getattr(model, "array_params", False) or not prob.names:
+    if not _grid_batchable(prob):
         return None
-    from .refits import _Stacked  # refits imports the problem module, as this one does
-
     p = len(prob.names)
-    z0s = np.array(cands, dtype=float)
-    th0 = _grid_starts(prob, values0, cands, lb, ub)
-    keeps = [np.ones(prob.z.size, dtype=bool)] * z0s.size
     try:
-        stacked = _Stacked(prob.z, prob.f, prob.w, model, prob.names,
-                           np.array(prob.log, dtype=bool), np.array(prob.scales, dtype=float),
-                           prob.fixed, z0s, keeps)
+        stacked, th0, z0s = _grid_setup(prob, values0, cands, lb, ub)
         th, cost = _grid_fits(stacked, th0, lb[:p], ub[:p])
     except (_NonFinite, AfmfitError, np.linalg.LinAlgError, ValueError, FloatingPointError):
         return None
     return _grid_best(prob, th, cost, z0s)
+
+
+def _grid_batchable(prob: _Problem) -> bool:
+    """Whether the grid's sub-fits can run as one batch (an analytic gradient taking
+    parameters per point, and a free parameter besides the contact)."""
+    return prob.grad is not None and bool(getattr(prob.model, "array_params", False)) \
+        and bool(prob.names)
+
+
+def _grid_setup(prob: _Problem, values0, cands, lb, ub):
+    """(stacked problems, starts, z0s) of the grid's held sub-fits, one per candidate."""
+    from .refits import _Stacked  # refits imports the problem module, as this one does
+
+    z0s = np.array(cands, dtype=float)
+    stacked = _Stacked(prob.z, prob.f, prob.w, prob.model, prob.names,
+                       np.array(prob.log, dtype=bool), np.array(prob.scales, dtype=float),
+                       prob.fixed, z0s, [np.ones(prob.z.size, dtype=bool)] * z0s.size)
+    return stacked, _grid_starts(prob, values0, cands, lb, ub), z0s
 
 
 class GridRequest(NamedTuple):
@@ -321,16 +331,10 @@ def _grid_plan(rq: GridRequest):
     request's grid, for one batch with other curves' of the same key, or None when it is
     solved alone (no batched grid for its model, or a share key that is not hashable)."""
     prob, values0, cands, lb, ub = rq
-    if prob.grad is None or not getattr(prob.model, "array_params", False) or not prob.names:
+    if not _grid_batchable(prob):
         return None
-    from .refits import _Stacked
-
     p = len(prob.names)
-    z0s = np.array(cands, dtype=float)
-    th0 = _grid_starts(prob, values0, cands, lb, ub)
-    stacked = _Stacked(prob.z, prob.f, prob.w, prob.model, prob.names,
-                       np.array(prob.log, dtype=bool), np.array(prob.scales, dtype=float),
-                       prob.fixed, z0s, [np.ones(prob.z.size, dtype=bool)] * z0s.size)
+    stacked, th0, z0s = _grid_setup(prob, values0, cands, lb, ub)
     shared = set(getattr(prob.model, "stacked_fixed", ()))
     key = share_key(prob.model, prob.names, prob.log,
                     {k: v for k, v in prob.fixed.items() if k not in shared},
