@@ -23,7 +23,10 @@ their ratio. The cases are the targets' curves:
   batch and its workers fit a map's curves: fits and re-fits of 16 curves solved as
   batches); ms per curve;
 - a folder of single curves' first run: 16 copies of spot3, r only, fitted together (each
-  copy prepared and scanned as a new curve).
+  copy prepared and scanned as a new curve);
+- the same three scenes with 64 curves (the map's curves 16 times, 64 copies of spot3 with r
+  only and at t = 0): more curves than one batch of ``fit_many`` holds (``BATCH_CURVES``), so
+  these show what the batch size changes.
 
 The rows themselves are compared by ``benchmarks/rows_unchanged.py``.
 """
@@ -54,6 +57,12 @@ CASES = [
      "tests/data/fmt-jpk-fd_map2x2_extracted.jpk-force-map", {"r": 10e-6}, 4),
     ("JPK spot3 x 16, r only, fit together (fit_many)",
      "tests/data/fmt-jpk-fd_spot3-0192.jpk-force", {"r": 10e-6}, 16),
+    ("2x2 map x 16 (64 curves), r only, fit_many",
+     "tests/data/fmt-jpk-fd_map2x2_extracted.jpk-force-map", {"r": 10e-6}, 16),
+    ("JPK spot3 x 64, r only, fit_many",
+     "tests/data/fmt-jpk-fd_spot3-0192.jpk-force", {"r": 10e-6}, 64),
+    ("JPK spot3 x 64, t = 0 (Sneddon), fit_many",
+     "tests/data/fmt-jpk-fd_spot3-0192.jpk-force", {"r": 10e-6, "t": 0.0}, 64),
 ]
 
 CHILD = r"""

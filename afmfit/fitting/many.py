@@ -22,9 +22,9 @@ __all__ = ["BATCH_CURVES", "fit_many"]
 
 
 #: curves whose fits :func:`fit_many` runs together, their solves batched, at most (32 since
-#: 2026-12-24, 16 before: the per-batch costs shared by twice the curves made a map's r-only
-#: fits 1.13x and spot3's 1.10x faster, t = 0 1.02x, in a one-off alternating run; up to
-#: 0.8 MB a map curve held)
+#: 2026-12-24, 16 before: benchmarks/against_commit.py's 64-curve cases against its 16-curve
+#: ones show what the per-batch costs shared by more curves save; up to 0.8 MB a map curve
+#: held)
 BATCH_CURVES = 32
 
 
