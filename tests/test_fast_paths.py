@@ -601,3 +601,80 @@ def test_the_bound_walk_trusts_a_quick_fit_only_where_it_can():
         assert ub >= t_cross  # the bracket's upper side
         gridded_at_12 = any(math.isclose(t, ts[12], rel_tol=1e-12) and not q for t, q in calls)
         assert gridded_at_12 == (kind != "fine"), kind
+
+
+def _pdms_scene_curve(tmp_path, seed: int):
+    """One curve of benchmarks/fit_speed.py's 1000 simulated CSVs (the pdms_sharp_tip scene,
+    τ = 0.5: r = 50 nm, E = 130 kPa, ν = 0.5, k = 0.1 N/m, 400 points, 3 pN noise), written
+    and read back as that benchmark does; returns (curve, t [N/m])."""
+    from afmfit import reference, synthetic
+    from afmfit.forcetable import load_table
+
+    r, E, nu = 50e-9, 0.13e6, 0.5
+    tab = load_table()
+    t = 0.5 * r * float(reference.reduced_modulus(E, nu))
+    dm = float(tab.delta[-1]) * r
+
+    def model(d):
+        d = np.asarray(d, dtype=float)
+        f = tab.force(np.minimum(d, dm), r, E, t, nu)
+        return np.where(d > dm, f * (np.maximum(d, dm) / dm) ** 1.5, f)
+
+    df = synthetic.synth_curve(model, k=0.1, contact_m=2 * r, approach_range_m=1.5 * 0.3 * r,
+                               delta_max_m=0.3 * r, n_points=400, noise_N=3e-12,
+                               offset_N=15e-12, seed=seed)
+    path = synthetic.write_curve_csv(df, tmp_path / f"sim_{seed}.csv",
+                                     {"tip radius": r, "poisson ratio": nu})
+    return load_curves(str(path))[0], t
+
+
+def test_a_fit_stalled_where_a_point_enters_contact_ends_there(monkeypatch, tmp_path):
+    """Seed 1853 of that scene (t given, E and the contact found): its quick fit's
+    Gauss–Newton steps swing the contact point across one data point (rᵀr is C¹ there, but
+    its curvature jumps as the point enters contact, so the Gauss–Newton model overshoots)
+    and the step halving stalls with a full step between 1e-4 and 1e-3 in θ. Such a stall
+    ends the fit (engine.single_policy's stall_factor) instead of handing it to
+    least_squares: no least_squares call, and the stalled θ's cost is at most least_squares'
+    from the same start (which stops at the kink by its xtol); the fit still finds E."""
+    import dataclasses
+
+    from afmfit.fitting import engine
+
+    curve, t = _pdms_scene_curve(tmp_path, 1853)
+    real_one, real_single = engine.gauss_newton_one, engine.gauss_newton_single
+    stalled, lsq_calls = [], []
+
+    def one(prob, theta0, lb, ub, tol=1e-8, max_iter=25):
+        got = real_one(prob, theta0, lb, ub, tol=tol, max_iter=max_iter)
+        p = len(theta0)
+
+        def normal(th):
+            try:
+                return prob.normal(th)
+            except engine._NonFinite:
+                return math.inf, np.full(p, np.nan), np.full((p, p), np.nan)
+
+        # the stall tolerance before this change (full step <= 1e3 tol) would have failed it
+        old = dataclasses.replace(engine.single_policy(tol, max_iter), stall_factor=1e3)
+        _, ok_before = real_single(normal, np.asarray(theta0, dtype=float), lb, ub, old)
+        if got is not None and not ok_before:
+            stalled.append((prob, np.asarray(theta0, dtype=float), lb, ub, got))
+        return got
+
+    def no_lsq(*a, **k):
+        lsq_calls.append(a)
+        return real_lsq(*a, **k)
+
+    real_lsq = engine._least_squares
+    monkeypatch.setattr(engine, "gauss_newton_one", one)
+    monkeypatch.setattr(engine, "_least_squares", no_lsq)
+    row = batch.fit_one(curve, FitSettings(r=50e-9, t=t).with_table())
+    assert stalled, "the curve no longer stalls: the test does not exercise the rule"
+    assert not lsq_calls
+    for prob, theta0, lb, ub, th in stalled:
+        span = ub - lb
+        x0 = np.clip(theta0, lb + 1e-9 * span, ub - 1e-9 * span)  # as solve_steps starts it
+        res = real_lsq(prob, x0, np.ones(theta0.size, dtype=bool), lb, ub, None, 1e-10)
+        assert prob.cost(th) <= float(res.cost) * (1 + 1e-12)
+    lo, hi = row["interval_E_Pa"]
+    assert lo <= 0.13e6 <= hi, row["E_Pa"]

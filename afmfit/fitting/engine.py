@@ -72,9 +72,18 @@ SINGLE_MAX_STEP = 1.0
 
 def single_policy(tol: float, max_iter: int) -> GNPolicy:
     """One warm-started fit: at most `max_iter` accepted steps of at most
-    :data:`SINGLE_MAX_STEP`."""
+    :data:`SINGLE_MAX_STEP`; a stall with a full step of at most 1e4 `tol` ends it.
+
+    A stall (no decrease along the step down to 1/1024 of it) puts the minimum along the
+    step within ~1e-3 of it: with the full step <= 1e4 tol (1e-3 in θ for tol = 1e-7), within
+    ~1e-6 of θ. Such stalls are those at a data point entering contact (rᵀr is C¹ there but
+    its curvature jumps, so the Gauss–Newton model overshoots): over fit_speed's 1000
+    simulated curves and tests/data's JPK files (r = 10 µm), the 3 stalls between 1e3 and
+    1e4 tol all ended below the cost of least_squares from the same start
+    (tests/test_fast_paths.py), which they went to with 1e3 (until 2026-12-24).
+    """
     return GNPolicy(tol=tol, max_steps=max_iter, max_step=SINGLE_MAX_STEP,
-                    stop_on_small_move=True, stall_factor=1e3)
+                    stop_on_small_move=True, stall_factor=1e4)
 
 
 #: the batched onset-held re-fits: 30 trial rounds, steps of at most _MAX_STEP in θ (a
