@@ -12,7 +12,10 @@ Measured (wall clock, this machine; best of `--repeat` / `--batch-repeat` runs):
    Jacobian interval; :func:`afmfit.synthetic.synth_curve` +
    :func:`~afmfit.synthetic.write_curve_csv`, the sample_curves/pdms_sharp_tip.csv scene with
    independent noise seeds), with the default onset sensitivity and with
-   ``--no-sensitivity``; and on `--n-jpk` copies of tests/data/fmt-jpk-fd_spot3-0192.jpk-force
+   ``--no-sensitivity``, and with glibc's own malloc thresholds (``GLIBC_TUNABLES`` set, so
+   :func:`afmfit.heap.keep_freed_memory` leaves them: the baseline of that setting; the three
+   alternate run by run, each with its minor page faults and system time); and on `--n-jpk`
+   copies of tests/data/fmt-jpk-fd_spot3-0192.jpk-force
    (Sneddon, t = 0, r = 5 um); plus the in-process per-curve time (one process, no start-up)
    of :func:`afmfit.batch.fit_one` (each curve alone, the baseline) and of
    :func:`afmfit.fitting.many.fit_many` (the curves together, the same rows);
@@ -86,6 +89,23 @@ def env1() -> dict:
 def wall(cmd, repeat: int) -> tuple[float, subprocess.CompletedProcess]:
     best, last, _ = walls(cmd, repeat)
     return best, last
+
+
+def counted_run(cmd, extra_env=None):
+    """(wall time, result, minor page faults, system time [s]) of one run of `cmd` (the
+    process and the workers it waited for), with `extra_env` added to the environment."""
+    import resource
+
+    env = env1() | dict(extra_env or {})
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    res = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False)
+    wall_s = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if res.returncode not in (0, 1):
+        raise SystemExit(f"{' '.join(map(str, cmd))} failed ({res.returncode}):\n"
+                         f"{res.stderr[-2000:]}")
+    return wall_s, res, after.ru_minflt - before.ru_minflt, after.ru_stime - before.ru_stime
 
 
 def walls(cmd, repeat: int) -> tuple[float, subprocess.CompletedProcess, list[float]]:
@@ -286,17 +306,29 @@ def main(argv=None) -> int:
                 f"{args.n_sim} simulated curves written in {gen:.1f} s)")
             base = [AFMFIT, "fit", str(sim), "--r", repr(R), "--t", repr(t), "--jobs",
                     str(args.jobs), "--json", "--quiet"]
-            for label, extra in (("onset sensitivity on (default)", []),
-                                 ("--no-sensitivity", ["--no-sensitivity"])):
-                ws, rs, each = walls(base + extra, args.batch_repeat)
+            variants = (("onset sensitivity on (default)", [], {}),
+                        ("--no-sensitivity", ["--no-sensitivity"], {}),
+                        ("defaults, glibc's malloc thresholds (afmfit.heap off)", [],
+                         {"GLIBC_TUNABLES": ""}))
+            # the variants alternate, round by round, so the VM's states fall on all of them
+            runs = {label: [] for label, _, _ in variants}
+            for _ in range(args.batch_repeat):
+                for label, extra, env in variants:
+                    runs[label].append(counted_run(base + extra, env))
+            for label, _, _ in variants:
+                each = [w for w, _, _, _ in runs[label]]
+                ws, rs = min(each), runs[label][-1][1]
                 n_err = rs.stdout.count('"error": "')
                 rate = args.n_sim / ws
+                faults = sorted(f for _, _, f, _ in runs[label])[len(each) // 2]
+                sys_s = sorted(st for _, _, _, st in runs[label])[len(each) // 2]
                 say(f"   {args.n_sim} simulated curves, table model, onset free, Jacobian "
                     f"interval, {label}: {ws:.2f} s = {rate:.1f} curves/s (target >= "
                     f"{TARGET_RATE:.0f}: {'met' if rate >= TARGET_RATE else 'MISSED'}; "
                     f"issue 11: >= {ISSUE11_RATE:.0f}: "
                     f"{'met' if rate >= ISSUE11_RATE else 'MISSED'}); "
-                    f"{n_err} errors; every run: {', '.join(f'{w:.2f}' for w in each)} s")
+                    f"{n_err} errors; every run: {', '.join(f'{w:.2f}' for w in each)} s; "
+                    f"median {faults} minor page faults, {sys_s:.2f} s system time")
             wj, rj = wall([AFMFIT, "fit", str(jpk), "--r", "5e-6", "--t", "0", "--jobs",
                            str(args.jobs), "--json", "--quiet"], args.batch_repeat)
             n_err = rj.stdout.count('"error": "')

@@ -38,7 +38,7 @@ LAYERS = {
     "afmfit.tip": 1,
     # support: importable from everywhere; the root only for __version__ (it is a lazy facade)
     "afmfit": 0, "afmfit.errors": 0, "afmfit.atomic": 0, "afmfit.parallel": 0,
-    "afmfit.journal": 0, "afmfit.dask_client": 0,
+    "afmfit.journal": 0, "afmfit.dask_client": 0, "afmfit.heap": 0,
 }
 #: must never be imported, even transitively, by the fitting package and the fit path
 NO_FEM = ("skfem", "afmfit.fem", "afmfit.simulation")

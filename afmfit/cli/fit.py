@@ -177,8 +177,10 @@ def fit(files, jobs, dask, resume, as_json, out, quiet, **options):
         from afmfit.errors import AfmfitError
         from afmfit.fitting.schema import write_csv
         from afmfit.fitting.settings import FitSettings
+        from afmfit.heap import keep_freed_memory
     except KeyboardInterrupt:  # pragma: no cover
         sys.exit(130)
+    keep_freed_memory()  # before the workers fork: they inherit it
     jobs = _jobs(jobs)
     if resume and not out:
         _fail("--resume continues an interrupted --out batch: give the same --out FILE")
