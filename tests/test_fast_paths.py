@@ -21,6 +21,7 @@ table with E and t found.
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -678,3 +679,30 @@ def test_a_fit_stalled_where_a_point_enters_contact_ends_there(monkeypatch, tmp_
         assert prob.cost(th) <= float(res.cost) * (1 + 1e-12)
     lo, hi = row["interval_E_Pa"]
     assert lo <= 0.13e6 <= hi, row["E_Pa"]
+
+
+def test_a_start_the_model_cannot_evaluate_skips_least_squares(monkeypatch):
+    """The grid's sub-fits of the Chiaro curve (r = 10 um only) start dozens of times where the
+    table cannot be evaluated. least_squares stops at such a start at once (flat penalty
+    residuals, zero Jacobian), so engine.solve_steps returns it without calling it: the row
+    is the one with least_squares called there, to the last bit, and least_squares is
+    called only from starts it can evaluate."""
+    from afmfit.fitting import engine
+
+    curve = batch.load_file(str(DATA / "fmt-chiaro-txt_AEBP1_Indentation_002.txt"))[0][0]
+    settings = FitSettings(r=10e-6).with_table()
+    real_lsq, evaluable = engine._least_squares, engine._evaluable
+    starts = {"evaluable": 0, "not": 0}
+
+    def counted(prob, x0, *a):
+        starts["evaluable" if evaluable(prob, x0) else "not"] += 1
+        return real_lsq(prob, x0, *a)
+
+    monkeypatch.setattr(engine, "_least_squares", counted)
+    row = batch.fit_one(curve, settings)
+    assert starts["not"] == 0 and starts["evaluable"] > 0, starts
+    monkeypatch.setattr(engine, "_evaluable", lambda prob, theta: True)  # as before
+    old = batch.fit_one(curve, settings)
+    assert starts["not"] >= 20, starts
+    assert json.dumps(row, sort_keys=True, default=str) == json.dumps(old, sort_keys=True,
+                                                                         default=str)

@@ -383,6 +383,16 @@ def central_jacobian(fun, theta, lb, ub, rel=1e-5):
     return np.column_stack(cols)
 
 
+def _evaluable(prob, theta) -> bool:
+    """Whether `prob`'s residuals can be computed at θ (what :func:`_least_squares`'s
+    residual function replaces by the penalty when not)."""
+    try:
+        prob.resid(theta)
+    except (_NonFinite, AfmfitError):
+        return False
+    return True
+
+
 def _least_squares(prob, x0, free, lb, ub, max_nfev, tol):
     """scipy's least_squares on the free components: LM first (with a gradient), else TRF."""
     from scipy.optimize import least_squares
@@ -493,6 +503,12 @@ def solve_steps(prob, theta0, lb, ub, hold=(), max_nfev=None, tol=1e-10):
         if th is not None:
             r = prob.resid(th)
             return th, 0.5 * float(r @ r), _Solved(True, "Gauss-Newton converged")
+    if not _evaluable(prob, x0):
+        # least_squares stops at once where the model cannot be evaluated (its residuals
+        # there are the flat _PENALTY, its Jacobian zero: 'gtol'), at x0 and that cost; the
+        # grids of real curves start many of their sub-fits so
+        return x0.copy(), 0.5 * prob.z.size * _PENALTY ** 2, _Solved(
+            False, "the model cannot be evaluated at the start")
     res = _least_squares(prob, x0, free, lb, ub, max_nfev, tol)
     th = x0.copy()
     th[free] = res.x
