@@ -5,11 +5,14 @@
 The largest public JPK maps at hand have 4 curves (tests/data/fmt-jpk-fd_map2x2_extracted,
 12 030 points a segment), so maps of N curves are built by repeating its curves (N/4 copies of
 each, ~0.25 MB a curve on disk). Each map is fitted in a fresh process, ``--r 10e-6 --t 0
---quiet --out``, twice: streamed (today: ranges of curves read by the workers, one curve at a
-time) and, as the baseline in the same run, the whole-file path (the map loaded whole and its
-curves sent to the workers: ``batch.STREAM_MIN_CURVES`` set beyond N). Peak memory is the
-largest resident set of the process and its workers (``RUSAGE_CHILDREN`` of a wrapper
-process). The rows of both paths are compared (identical CSV files). Then the memory the JPK
+--quiet --out``, three times: streamed (today: ranges of curves read by the workers, one curve
+at a time); streamed with glibc's own malloc thresholds (``GLIBC_TUNABLES`` set, so
+:func:`afmfit.heap.keep_freed_memory` leaves them: the baseline of the freed memory the fit
+command keeps, path "glibc"); and, as the baseline of streaming in the same run, the
+whole-file path (the map loaded whole and its curves sent to the workers:
+``batch.STREAM_MIN_CURVES`` set beyond N). Peak memory is the largest resident set of the
+process and its workers (``RUSAGE_CHILDREN`` of a wrapper process). The rows of every path
+are compared with the streamed ones (identical CSV files). Then the memory the JPK
 reader's open archive holds (tracemalloc), through the compact zip index and through
 zipfile (the reader's fall-back), per curve of each map.
 
@@ -38,6 +41,11 @@ WRAPPER = ("import resource, subprocess, sys; "
 WHOLE = ("import sys; import afmfit.batch as b; b.STREAM_MIN_CURVES = 10 ** 9; "
          "from afmfit.cli import main; sys.argv[0] = 'afmfit'; main()")
 STREAMED = "import sys; from afmfit.cli import main; sys.argv[0] = 'afmfit'; main()"
+#: (label, code, environment added) of each run of a map: streamed; streamed with glibc's own
+#: malloc thresholds (GLIBC_TUNABLES set: afmfit.heap leaves them), the baseline of the memory
+#: the fit command keeps for reuse; the whole-file path
+PATHS = (("streamed", STREAMED, {}), ("glibc", STREAMED, {"GLIBC_TUNABLES": ""}),
+         ("whole", WHOLE, {}))
 
 
 def build_map(dst: Path, n: int) -> Path:
@@ -73,13 +81,14 @@ def archive_kb(path: Path, zip_index: bool) -> float:
     return kb
 
 
-def run(code: str, path: Path, out: Path, jobs: int, r_only: bool = False
-        ) -> tuple[float, float]:
-    """(wall s, peak RSS MB) of one fit of `path` in a fresh process."""
+def run(code: str, path: Path, out: Path, jobs: int, r_only: bool = False,
+        extra_env=None) -> tuple[float, float]:
+    """(wall s, peak RSS MB) of one fit of `path` in a fresh process (`extra_env` added to
+    its environment)."""
     cmd = [sys.executable, "-c", WRAPPER, sys.executable, "-c", code, "fit", str(path),
            "--r", "10e-6", *([] if r_only else ["--t", "0"]), "--jobs", str(jobs), "--quiet",
            "--out", str(out)]
-    env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+    env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", **(extra_env or {}))
     t0 = time.perf_counter()
     res = subprocess.run(cmd, capture_output=True, text=True, env=env, check=True)
     wall = time.perf_counter() - t0
@@ -118,11 +127,11 @@ def main(argv=None) -> int:
             path = build_map(tmp / f"map{n}.jpk-force-map", n)
             mb = path.stat().st_size / 1e6
             outs = {}
-            for label, code in (("streamed", STREAMED), ("whole", WHOLE)):
+            for label, code, env in PATHS:
                 outs[label] = tmp / f"{label}{n}.csv"
-                wall, peak = run(code, path, outs[label], args.jobs, args.r_only)
+                wall, peak = run(code, path, outs[label], args.jobs, args.r_only, env)
                 same = "" if label == "streamed" else (
-                    "identical" if outs["whole"].read_bytes() == outs["streamed"].read_bytes()
+                    "identical" if outs[label].read_bytes() == outs["streamed"].read_bytes()
                     else "DIFFER")
                 say(f"{n:>7} {mb:>8.1f} {label:>9} {wall:>7.2f} {n / wall:>9.1f} "
                     f"{peak:>8.0f}  {same}")
