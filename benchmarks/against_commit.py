@@ -1,6 +1,7 @@
 """Per-curve fit time of this working tree against the code of a named commit, in one run.
 
     python benchmarks/against_commit.py [--commit 9a157db] [--rounds 4] [--repeat 20]
+                                        [--batch 1000]
                                         [--out benchmarks/results/against_commit.txt]
 
 The baseline is the commit's own code, checked out into a temporary ``git worktree``; both
@@ -27,6 +28,11 @@ their ratio. The cases are the targets' curves:
 - the same three scenes with 64 curves (the map's curves 16 times, 64 copies of spot3 with r
   only and at t = 0): more curves than one batch of ``fit_many`` holds (``BATCH_CURVES``), so
   these show what the batch size changes.
+
+With ``--batch N``, also whole ``afmfit fit DIR --r --t --jobs 2 --json --quiet`` processes
+of both trees, alternating `--rounds` times after a warm-up each, on N simulated CSV curves
+(``benchmarks/fit_speed.py``'s scene: issue 11's 1000-curve target at N = 1000), start-up,
+workers and process-level settings (``afmfit.heap``) included; the best wall time of each.
 
 The rows themselves are compared by ``benchmarks/rows_unchanged.py``.
 """
@@ -108,6 +114,24 @@ print(json.dumps([afmfit.__file__, out]))
 """
 
 
+def _batches(args, base: Path, tmp: Path) -> dict[str, list[float]]:
+    """Wall times of `args.rounds` whole batches of each tree, alternating (one warm-up
+    each), on `args.batch` curves of fit_speed.py's scene."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import fit_speed
+
+    folder = tmp / "sim"
+    folder.mkdir()
+    t = fit_speed.make_sim(folder, args.batch)
+    out: dict[str, list[float]] = {"base": [], "tree": []}
+    for tree in (base, ROOT):
+        _batch(tree, folder, fit_speed.R, t, 2)
+    for _ in range(args.rounds):
+        out["base"].append(_batch(base, folder, fit_speed.R, t, 2))
+        out["tree"].append(_batch(ROOT, folder, fit_speed.R, t, 2))
+    return out
+
+
 def _child(tree: Path, repeat: int) -> list[float]:
     env = dict(os.environ, PYTHONPATH=str(tree), OMP_NUM_THREADS="1",
                OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
@@ -122,6 +146,32 @@ def _child(tree: Path, repeat: int) -> list[float]:
     return times
 
 
+#: a whole ``afmfit fit`` process of the tree on PYTHONPATH (it names the afmfit it imported)
+BATCH = ("import sys, afmfit; sys.stderr.write('afmfit at ' + afmfit.__file__ + '\\n'); "
+         "from afmfit.cli import main; sys.argv[0] = 'afmfit'; main()")
+
+
+def _batch(tree: Path, folder: Path, r: float, t: float, jobs: int) -> float:
+    """Wall time [s] of one ``afmfit fit FOLDER --r --t --jobs --json --quiet`` process of
+    `tree`'s code (start-up included)."""
+    env = dict(os.environ, PYTHONPATH=str(tree), OMP_NUM_THREADS="1",
+               OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    env.pop("PYTHONDONTWRITEBYTECODE", None)  # as installed: with bytecode (warmed up below)
+    t0 = time.perf_counter()
+    got = subprocess.run([sys.executable, "-c", BATCH, "fit", str(folder), "--r", repr(r),
+                          "--t", repr(t), "--jobs", str(jobs), "--json", "--quiet"],
+                         env=env, capture_output=True, text=True, check=False,
+                         cwd=tempfile.gettempdir())
+    wall = time.perf_counter() - t0
+    where = got.stderr.split("afmfit at ", 1)[-1].splitlines()[0] if "afmfit at " in \
+        got.stderr else ""
+    if got.returncode not in (0, 1) or not Path(where).resolve().is_relative_to(
+            tree.resolve()):
+        raise RuntimeError(f"the batch of {tree} failed or imported {where!r}: "
+                           f"{got.stderr[-500:]}")
+    return wall
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--commit", default="9a157db", help="the baseline (default: main at the "
@@ -129,6 +179,10 @@ def main(argv=None) -> int:
     ap.add_argument("--rounds", type=int, default=4)
     ap.add_argument("--repeat", type=int, default=20)
     ap.add_argument("--out", help="also write the table to this file")
+    ap.add_argument("--batch", type=int, default=0, metavar="N",
+                    help="also time whole `afmfit fit` processes (--jobs 2) of both trees on "
+                    "N simulated CSV curves (benchmarks/fit_speed.py's, e.g. 1000), "
+                    "alternating, best of --rounds")
     args = ap.parse_args(argv)
     head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
                           capture_output=True, text=True, check=True).stdout.strip()
@@ -149,6 +203,7 @@ def main(argv=None) -> int:
             for _ in range(args.rounds):
                 runs["base"].append(_child(base, args.repeat))
                 runs["tree"].append(_child(ROOT, args.repeat))
+            batches = _batches(args, base, Path(tmp)) if args.batch else None
         finally:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force",
                             str(base)], check=False)
@@ -157,6 +212,13 @@ def main(argv=None) -> int:
         b = min(r[i] for r in runs["base"]) * 1e3
         t = min(r[i] for r in runs["tree"]) * 1e3
         lines.append(f"{label:54s} {b:10.2f} {t:10.2f}  {b / t:.2f}x faster")
+    if batches is not None:
+        b, t = min(batches["base"]), min(batches["tree"])
+        label = f"{args.batch} simulated CSVs, whole process, --jobs 2 (s)"
+        lines.append(f"{label:54s} {b:10.2f} {t:10.2f}  {b / t:.2f}x faster "
+                     f"({args.batch / b:.1f} -> {args.batch / t:.1f} curves/s; every run: "
+                     f"{', '.join(f'{x:.2f}' for x in batches['base'])} and "
+                     f"{', '.join(f'{x:.2f}' for x in batches['tree'])} s)")
     text = "\n".join(lines)
     print(text)
     if args.out:
