@@ -32,7 +32,9 @@ their ratio. The cases are the targets' curves:
 With ``--batch N``, also whole ``afmfit fit DIR --r --t --jobs 2 --json --quiet`` processes
 of both trees, alternating `--rounds` times after a warm-up each, on N simulated CSV curves
 (``benchmarks/fit_speed.py``'s scene: issue 11's 1000-curve target at N = 1000), start-up,
-workers and process-level settings (``afmfit.heap``) included; the best wall time of each.
+workers and process-level settings (``afmfit.heap``) included; the best wall time of each,
+and the median CPU time (user + system) of the process and its workers, which the VM's
+states move less.
 
 The rows themselves are compared by ``benchmarks/rows_unchanged.py``.
 """
@@ -114,16 +116,16 @@ print(json.dumps([afmfit.__file__, out]))
 """
 
 
-def _batches(args, base: Path, tmp: Path) -> dict[str, list[float]]:
-    """Wall times of `args.rounds` whole batches of each tree, alternating (one warm-up
-    each), on `args.batch` curves of fit_speed.py's scene."""
+def _batches(args, base: Path, tmp: Path) -> dict[str, list[tuple[float, float]]]:
+    """(wall, CPU) times of `args.rounds` whole batches of each tree, alternating (one
+    warm-up each), on `args.batch` curves of fit_speed.py's scene."""
     sys.path.insert(0, str(ROOT / "benchmarks"))
     import fit_speed
 
     folder = tmp / "sim"
     folder.mkdir()
     t = fit_speed.make_sim(folder, args.batch)
-    out: dict[str, list[float]] = {"base": [], "tree": []}
+    out: dict[str, list[tuple[float, float]]] = {"base": [], "tree": []}
     for tree in (base, ROOT):
         _batch(tree, folder, fit_speed.R, t, 2)
     for _ in range(args.rounds):
@@ -151,25 +153,30 @@ BATCH = ("import sys, afmfit; sys.stderr.write('afmfit at ' + afmfit.__file__ + 
          "from afmfit.cli import main; sys.argv[0] = 'afmfit'; main()")
 
 
-def _batch(tree: Path, folder: Path, r: float, t: float, jobs: int) -> float:
-    """Wall time [s] of one ``afmfit fit FOLDER --r --t --jobs --json --quiet`` process of
-    `tree`'s code (start-up included)."""
+def _batch(tree: Path, folder: Path, r: float, t: float, jobs: int) -> tuple[float, float]:
+    """(wall time, CPU time of the process and its workers) [s] of one ``afmfit fit FOLDER
+    --r --t --jobs --json --quiet`` process of `tree`'s code (start-up included)."""
+    import resource
+
     env = dict(os.environ, PYTHONPATH=str(tree), OMP_NUM_THREADS="1",
                OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
     env.pop("PYTHONDONTWRITEBYTECODE", None)  # as installed: with bytecode (warmed up below)
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     got = subprocess.run([sys.executable, "-c", BATCH, "fit", str(folder), "--r", repr(r),
                           "--t", repr(t), "--jobs", str(jobs), "--json", "--quiet"],
                          env=env, capture_output=True, text=True, check=False,
                          cwd=tempfile.gettempdir())
     wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     where = got.stderr.split("afmfit at ", 1)[-1].splitlines()[0] if "afmfit at " in \
         got.stderr else ""
     if got.returncode not in (0, 1) or not Path(where).resolve().is_relative_to(
             tree.resolve()):
         raise RuntimeError(f"the batch of {tree} failed or imported {where!r}: "
                            f"{got.stderr[-500:]}")
-    return wall
+    return wall, cpu
 
 
 def main(argv=None) -> int:
@@ -213,12 +220,17 @@ def main(argv=None) -> int:
         t = min(r[i] for r in runs["tree"]) * 1e3
         lines.append(f"{label:54s} {b:10.2f} {t:10.2f}  {b / t:.2f}x faster")
     if batches is not None:
-        b, t = min(batches["base"]), min(batches["tree"])
+        walls = {k: [w for w, _ in v] for k, v in batches.items()}
+        cpus = {k: sorted(c for _, c in v)[len(v) // 2] for k, v in batches.items()}
+        b, t = min(walls["base"]), min(walls["tree"])
         label = f"{args.batch} simulated CSVs, whole process, --jobs 2 (s)"
         lines.append(f"{label:54s} {b:10.2f} {t:10.2f}  {b / t:.2f}x faster "
                      f"({args.batch / b:.1f} -> {args.batch / t:.1f} curves/s; every run: "
-                     f"{', '.join(f'{x:.2f}' for x in batches['base'])} and "
-                     f"{', '.join(f'{x:.2f}' for x in batches['tree'])} s)")
+                     f"{', '.join(f'{x:.2f}' for x in walls['base'])} and "
+                     f"{', '.join(f'{x:.2f}' for x in walls['tree'])} s)")
+        label = "  the same, median CPU time of process and workers (s)"
+        lines.append(f"{label:54s} {cpus['base']:10.2f} {cpus['tree']:10.2f}  "
+                     f"{cpus['base'] / cpus['tree']:.2f}x less")
     text = "\n".join(lines)
     print(text)
     if args.out:
