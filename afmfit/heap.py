@@ -4,13 +4,13 @@ The batched fits allocate and free many arrays of a few hundred kB (a batch's st
 and the table's per-point coefficients). glibc's malloc serves those above its mmap
 threshold with fresh mappings and returns the top of the heap to the system beyond its trim
 threshold, so the next batch faults the same memory in again. benchmarks/fit_speed.py (part
-2) runs both: the 1000 simulated CSV curves with ``--jobs 2`` had a median 218 759 minor page
-faults and 0.77 s of system time with glibc's thresholds, 40 414 and 0.29 s with these. The
-price is the freed memory each process keeps, at most :data:`TRIM_THRESHOLD`: a streamed
-1024-curve force map's peak 72 instead of 57 MB, 76 MB at 2048 curves
-(benchmarks/force_map.py). Only the command line calls :func:`keep_freed_memory` (a library
-does not retune its host process's allocator); its worker processes are forked from it and
-inherit the setting.
+2) runs both: the 1000 simulated CSV curves with ``--jobs 2`` had a median 217 658 minor page
+faults and 0.72 s of system time with glibc's thresholds, 42 640 and 0.27 s with these
+(``benchmarks/results/fit_speed.txt``). Each process keeps at most :data:`TRIM_THRESHOLD` of
+freed memory; a streamed 1024-curve force map's peak was 73 MB with these thresholds and
+72 MB with glibc's in the same run (benchmarks/force_map.py, path "glibc"). Only the command
+line calls :func:`keep_freed_memory` (a library does not retune its host process's
+allocator); its worker processes are forked from it and inherit the setting.
 """
 
 from __future__ import annotations
