@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import pdms_curve, pdms_scene, write_pdms_csv
 
 from afmfit import batch
 from afmfit.curves import load_curves
@@ -604,33 +605,9 @@ def test_the_bound_walk_trusts_a_quick_fit_only_where_it_can():
         assert gridded_at_12 == (kind != "fine"), kind
 
 
-def _pdms_scene_curve(tmp_path, seed: int):
-    """One curve of benchmarks/fit_speed.py's 1000 simulated CSVs (the pdms_sharp_tip scene,
-    τ = 0.5: r = 50 nm, E = 130 kPa, ν = 0.5, k = 0.1 N/m, 400 points, 3 pN noise), written
-    and read back as that benchmark does; returns (curve, t [N/m])."""
-    from afmfit import reference, synthetic
-    from afmfit.forcetable import load_table
-
-    r, E, nu = 50e-9, 0.13e6, 0.5
-    tab = load_table()
-    t = 0.5 * r * float(reference.reduced_modulus(E, nu))
-    dm = float(tab.delta[-1]) * r
-
-    def model(d):
-        d = np.asarray(d, dtype=float)
-        f = tab.force(np.minimum(d, dm), r, E, t, nu)
-        return np.where(d > dm, f * (np.maximum(d, dm) / dm) ** 1.5, f)
-
-    df = synthetic.synth_curve(model, k=0.1, contact_m=2 * r, approach_range_m=1.5 * 0.3 * r,
-                               delta_max_m=0.3 * r, n_points=400, noise_N=3e-12,
-                               offset_N=15e-12, seed=seed)
-    path = synthetic.write_curve_csv(df, tmp_path / f"sim_{seed}.csv",
-                                     {"tip radius": r, "poisson ratio": nu})
-    return load_curves(str(path))[0], t
-
-
 def test_a_fit_stalled_where_a_point_enters_contact_ends_there(monkeypatch, tmp_path):
-    """Seed 1853 of that scene (t given, E and the contact found): its quick fit's
+    """Seed 1853 of the PDMS scene at τ = 0.5 (benchmarks/fit_speed.py's 1000 simulated
+    curves, conftest's helpers; t given, E and the contact found): its quick fit's
     Gauss–Newton steps swing the contact point across one data point (rᵀr is C¹ there, but
     its curvature jumps as the point enters contact, so the Gauss–Newton model overshoots)
     and the step halving stalls with a full step between 1e-4 and 1e-3 in θ. Such a stall
@@ -641,7 +618,8 @@ def test_a_fit_stalled_where_a_point_enters_contact_ends_there(monkeypatch, tmp_
 
     from afmfit.fitting import engine
 
-    curve, t = _pdms_scene_curve(tmp_path, 1853)
+    model, t = pdms_scene(0.5)
+    curve = load_curves(write_pdms_csv(pdms_curve(model, 1853), tmp_path / "sim_1853.csv"))[0]
     real_one, real_single = engine.gauss_newton_one, engine.gauss_newton_single
     stalled, lsq_calls = [], []
 

@@ -80,7 +80,7 @@ def single_policy(tol: float, max_iter: int) -> GNPolicy:
     its curvature jumps, so the Gauss–Newton model overshoots): over fit_speed's 1000
     simulated curves and tests/data's JPK files (r = 10 µm), the 3 stalls between 1e3 and
     1e4 tol (a one-off count) all ended below the cost of least_squares from the same start
-    (tests/test_fast_paths.py checks one), which they went to with 1e3 (until 2026-12-24).
+    (tests/test_fast_paths.py checks one).
     """
     return GNPolicy(tol=tol, max_steps=max_iter, max_step=SINGLE_MAX_STEP,
                     stop_on_small_move=True, stall_factor=1e4)
