@@ -155,28 +155,19 @@ BATCH = ("import sys, afmfit; sys.stderr.write('afmfit at ' + afmfit.__file__ + 
 
 def _batch(tree: Path, folder: Path, r: float, t: float, jobs: int) -> tuple[float, float]:
     """(wall time, CPU time of the process and its workers) [s] of one ``afmfit fit FOLDER
-    --r --t --jobs --json --quiet`` process of `tree`'s code (start-up included)."""
-    import resource
+    --r --t --jobs --json --quiet`` process of `tree`'s code (start-up included;
+    fit_speed.py's counted run, with bytecode as installed)."""
+    import fit_speed
 
-    env = dict(os.environ, PYTHONPATH=str(tree), OMP_NUM_THREADS="1",
-               OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
-    env.pop("PYTHONDONTWRITEBYTECODE", None)  # as installed: with bytecode (warmed up below)
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    t0 = time.perf_counter()
-    got = subprocess.run([sys.executable, "-c", BATCH, "fit", str(folder), "--r", repr(r),
-                          "--t", repr(t), "--jobs", str(jobs), "--json", "--quiet"],
-                         env=env, capture_output=True, text=True, check=False,
-                         cwd=tempfile.gettempdir())
-    wall = time.perf_counter() - t0
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-    where = got.stderr.split("afmfit at ", 1)[-1].splitlines()[0] if "afmfit at " in \
-        got.stderr else ""
-    if got.returncode not in (0, 1) or not Path(where).resolve().is_relative_to(
-            tree.resolve()):
-        raise RuntimeError(f"the batch of {tree} failed or imported {where!r}: "
-                           f"{got.stderr[-500:]}")
-    return wall, cpu
+    run = fit_speed.counted_run(
+        [sys.executable, "-c", BATCH, "fit", str(folder), "--r", repr(r), "--t", repr(t),
+         "--jobs", str(jobs), "--json", "--quiet"],
+        {"PYTHONPATH": str(tree)}, cwd=tempfile.gettempdir())
+    err = run.result.stderr
+    where = err.split("afmfit at ", 1)[1].splitlines()[0] if "afmfit at " in err else ""
+    if not Path(where).resolve().is_relative_to(tree.resolve()):
+        raise RuntimeError(f"the batch of {tree} imported {where!r}: {err[-500:]}")
+    return run.wall, run.cpu
 
 
 def main(argv=None) -> int:

@@ -58,6 +58,7 @@ import tempfile
 import time
 from contextlib import contextmanager
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -91,21 +92,33 @@ def wall(cmd, repeat: int) -> tuple[float, subprocess.CompletedProcess]:
     return best, last
 
 
-def counted_run(cmd, extra_env=None):
-    """(wall time, result, minor page faults, system time [s]) of one run of `cmd` (the
-    process and the workers it waited for), with `extra_env` added to the environment."""
+class Run(NamedTuple):
+    """One run of a command: wall time, its result, and over the process and the workers
+    it waited for: minor page faults, system time and CPU time (user + system) [s]."""
+
+    wall: float
+    result: subprocess.CompletedProcess
+    faults: int
+    system: float
+    cpu: float
+
+
+def counted_run(cmd, extra_env=None, cwd=None) -> Run:
+    """One run of `cmd` (:func:`env1`'s environment with `extra_env` added), counted."""
     import resource
 
     env = env1() | dict(extra_env or {})
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    res = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False)
+    res = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False, cwd=cwd)
     wall_s = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if res.returncode not in (0, 1):
         raise SystemExit(f"{' '.join(map(str, cmd))} failed ({res.returncode}):\n"
                          f"{res.stderr[-2000:]}")
-    return wall_s, res, after.ru_minflt - before.ru_minflt, after.ru_stime - before.ru_stime
+    system = after.ru_stime - before.ru_stime
+    return Run(wall_s, res, after.ru_minflt - before.ru_minflt, system,
+               after.ru_utime - before.ru_utime + system)
 
 
 def walls(cmd, repeat: int) -> tuple[float, subprocess.CompletedProcess, list[float]]:
@@ -316,12 +329,12 @@ def main(argv=None) -> int:
                 for label, extra, env in variants:
                     runs[label].append(counted_run(base + extra, env))
             for label, _, _ in variants:
-                each = [w for w, _, _, _ in runs[label]]
-                ws, rs = min(each), runs[label][-1][1]
+                each = [run.wall for run in runs[label]]
+                ws, rs = min(each), runs[label][-1].result
                 n_err = rs.stdout.count('"error": "')
                 rate = args.n_sim / ws
-                faults = sorted(f for _, _, f, _ in runs[label])[len(each) // 2]
-                sys_s = sorted(st for _, _, _, st in runs[label])[len(each) // 2]
+                faults = sorted(run.faults for run in runs[label])[len(each) // 2]
+                sys_s = sorted(run.system for run in runs[label])[len(each) // 2]
                 say(f"   {args.n_sim} simulated curves, table model, onset free, Jacobian "
                     f"interval, {label}: {ws:.2f} s = {rate:.1f} curves/s (target >= "
                     f"{TARGET_RATE:.0f}: {'met' if rate >= TARGET_RATE else 'MISSED'}; "
