@@ -299,17 +299,18 @@ def _contact_estimate(x, resid, sigma, n_sigma):
     of an adhesion well just before it (5-point running mean below −σ, deepest point below
     −n_sigma·σ; the well may cover at most half of the points before the contact).
     """
-    imax = int(np.argmax(resid))
+    imax = int(resid.argmax())
     thr = n_sigma * sigma
     if not resid[imax] > thr:
         return None
-    below = np.flatnonzero(resid[: imax + 1] <= thr)
+    # (a 1-d mask's nonzero()[0] is np.flatnonzero's result, without its wrapper)
+    below = (resid[: imax + 1] <= thr).nonzero()[0]
     dep = int(below[-1]) + 1 if below.size else 0
-    near = np.flatnonzero(resid[:dep] <= sigma)
+    near = (resid[:dep] <= sigma).nonzero()[0]
     c = int(near[-1]) if near.size else 0
     start = c
     w = 5
-    if c >= w and float(np.min(resid[:c])) < -thr:
+    if c >= w and float(resid[:c].min()) < -thr:
         run = np.convolve(resid[: c + 1], np.ones(w) / w, mode="valid")  # run[i]: mean i..i+w-1
         k = run.size - 1
         floor = c // 2  # a well lies next to the contact: at most half the points before it

@@ -490,11 +490,11 @@ def solve_steps(prob, theta0, lb, ub, hold=(), max_nfev=None, tol=1e-10):
     a :class:`FitRequest`, returns ``(theta, cost, result)``."""
     theta0 = np.asarray(theta0, dtype=float)
     free = np.array([i not in hold for i in range(theta0.size)])
-    if not np.any(free):
+    if not free.any():
         return theta0.copy(), prob.cost(theta0), None
     span = ub - lb
     pad = np.where(np.isfinite(span), 1e-9 * span, 1e-9)
-    x0 = np.clip(theta0, lb + pad, ub - pad)
+    x0 = np.minimum(np.maximum(theta0, lb + pad), ub - pad)  # np.clip without its wrapper
     if prob.grad is not None and not hold:
         # analytic gradient: Gauss-Newton first (one model call per iteration); θ to 1e-7
         # (E to 1e-7 relative, the contact to 1e-7 of the z range) is far below the

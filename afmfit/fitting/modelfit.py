@@ -460,14 +460,14 @@ def _result(st: _Setup, prob: _Problem, theta, lb, ub, res, interval, profile_pa
                                   s2_eff, se_th, intervals, methods, warnings)
     resid_si = rfit * prob.w  # = prediction - data, N
     rss = float(resid_si @ resid_si)
-    tss = float(np.sum((prob.f - np.mean(prob.f)) ** 2))
+    tss = float(((prob.f - prob.f.mean()) ** 2).sum())
     return ModelFit(
         names=all_names, values={k: float(v) for k, v in values.items()}, se=se,
         intervals=intervals, interval_method=methods, level=level, corr=corr,
         fixed=st.fixed, contact_point_m=float(z0), contact_free=prob.contact_free,
         rms_N=math.sqrt(rss / n), r2=1.0 - rss / tss if tss > 0 else float("nan"),
         sigma_N=math.sqrt(rss / dof), n_points=n, dof=dof,
-        delta_max_m=float(np.max(z0 - prob.z)) if n else 0.0,
+        delta_max_m=float((z0 - prob.z).max()) if n else 0.0,
         success=bool(res.success) if res is not None else True,
         message=str(res.message) if res is not None else "no free parameter",
         nfev=prob.nfev, warnings=warnings,

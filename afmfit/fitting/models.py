@@ -149,7 +149,7 @@ class ContactModel:
             return self.contact_force(d, **params) if d > 0 else 0.0
         m = d > 0
         out = np.zeros(d.shape)
-        if np.any(m):
+        if m.any():
             F = np.asarray(self.contact_force(d[m], **_mask_params(m, d.shape, params)),
                            dtype=float)
             out[m] = np.broadcast_to(F, (int(m.sum()),))
@@ -161,7 +161,7 @@ class ContactModel:
         m = d > 0
         F, Fd = np.zeros(d.shape), np.zeros(d.shape)
         parts = {p: np.zeros(d.shape) for p in wrt}
-        if np.any(m):
+        if m.any():
             f, fd, pp = self.contact_grad(d[m], tuple(wrt), **_mask_params(m, d.shape, params))
             F[m], Fd[m] = f, fd
             for p in wrt:

@@ -65,7 +65,7 @@ class _Problem:
         set: the sum is computed once per `n`, by the same operations as each time before."""
         got = self._rest.get(n)
         if got is None:
-            got = self._rest[n] = float(np.sum(self._fw2[~in_contact]))
+            got = self._rest[n] = float(self._fw2[~in_contact].sum())
         return got
 
     @property
@@ -284,8 +284,9 @@ def _bounds(prob: _Problem, values0, bounds, z) -> tuple[np.ndarray, np.ndarray]
         lb.append(lo)
         ub.append(hi)
     if prob.contact_free:
-        lb.append((float(np.min(z)) - prob.zref) / prob.L)
-        ub.append((float(np.max(z)) - prob.zref) / prob.L)
+        z = np.asarray(z)
+        lb.append((float(z.min()) - prob.zref) / prob.L)
+        ub.append((float(z.max()) - prob.zref) / prob.L)
     return np.array(lb, dtype=float), np.array(ub, dtype=float)
 
 

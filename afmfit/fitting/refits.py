@@ -48,9 +48,9 @@ class _Stacked:
             if contact:
                 inside = keep & (z < z0s[k])
                 out = keep & ~inside
-                self.rest[k] = float(np.sum((f[out] / noise) ** 2))
+                self.rest[k] = float(((f[out] / noise) ** 2).sum())
                 keep = inside
-            sel.append(np.flatnonzero(keep))
+            sel.append(keep.nonzero()[0])
         self.sizes = np.array([s.size for s in sel])
         idx = np.concatenate(sel)
         self.fc = f[idx]

@@ -29,20 +29,20 @@ def _hertz_profile(z, f, z0s):
     z, f, z0s = np.asarray(z, dtype=float), np.asarray(f, dtype=float), np.asarray(z0s)
     ff = float(np.dot(f, f))
     rss, c = np.empty(z0s.size), np.empty(z0s.size)
-    order = np.argsort(z0s, kind="stable")
-    for lo in range(0, z0s.size, _SCAN_BLOCK):
-        idx = order[lo:lo + _SCAN_BLOCK]
-        blk = z0s[idx]
-        m = z < blk[-1]
-        zm, fm = z[m], f[m]
-        g = np.maximum(blk[:, None] - zm[None, :], 0.0)
-        g *= np.sqrt(g)                                    # δ^1.5 (faster than ** 1.5)
-        gg = np.einsum("ij,ij->i", g, g)
-        gf = g @ fm
-        with np.errstate(divide="ignore", invalid="ignore"):
+    order = z0s.argsort(kind="stable")
+    with np.errstate(divide="ignore", invalid="ignore"):  # gf / gg where gg = 0 (not kept)
+        for lo in range(0, z0s.size, _SCAN_BLOCK):
+            idx = order[lo:lo + _SCAN_BLOCK]
+            blk = z0s[idx]
+            m = z < blk[-1]
+            zm, fm = z[m], f[m]
+            g = np.maximum(blk[:, None] - zm[None, :], 0.0)
+            g *= np.sqrt(g)                                # δ^1.5 (faster than ** 1.5)
+            gg = np.einsum("ij,ij->i", g, g)
+            gf = g @ fm
             cb = np.where(gg > 0, gf / gg, 0.0)
-        rss[idx] = ff - np.where(gg > 0, cb * gf, 0.0)
-        c[idx] = cb
+            rss[idx] = ff - np.where(gg > 0, cb * gf, 0.0)
+            c[idx] = cb
     return rss, c
 
 

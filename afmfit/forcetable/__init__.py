@@ -26,6 +26,7 @@ Reading never imports scikit-fem; h5py is imported only to read or write a file.
 
 from __future__ import annotations
 
+import bisect
 import hashlib
 import math
 import os
@@ -140,6 +141,7 @@ class ForceTable:
         self.content_hash = attrs.get("content_hash", "")
         self.accuracy = float(attrs.get("accuracy", np.nan))
         self._lt = np.log(self.tau)
+        self._lt_list = self._lt.tolist()
         self._ld = np.log(self.delta)
         self._dY = np.diff(self._ld)  # the delta cells' widths in ln(delta/r)
         self._slices_cache: dict = {}
@@ -288,7 +290,9 @@ class ForceTable:
         tau and s, its position there in [0, 1]."""
         lt = math.log(tau)
         X = self._lt
-        i = min(max(int(np.searchsorted(X, lt)) - 1, 0), X.size - 2)
+        # bisect_left on the grid's floats is searchsorted's index (side "left") without
+        # numpy's dispatch for one value (the fits evaluate the table tens of times a curve)
+        i = min(max(bisect.bisect_left(self._lt_list, lt) - 1, 0), X.size - 2)
         hx = X[i + 1] - X[i]
         sx = (lt - X[i]) / hx
         return (i, np.array([1.0, sx, sx * sx, sx * sx * sx]),
@@ -299,8 +303,8 @@ class ForceTable:
         depth delta/r in `d` (clamped to the grid; below it the caller extends linearly)."""
         Y = self._ld
         ld = np.log(d)
-        ldc = np.clip(ld, Y[0], Y[-1])
-        j = np.clip(np.searchsorted(Y, ldc) - 1, 0, Y.size - 2)
+        ldc = np.minimum(np.maximum(ld, Y[0]), Y[-1])  # np.clip, without its wrapper's cost
+        j = np.minimum(np.maximum(Y.searchsorted(ldc) - 1, 0), Y.size - 2)
         hy = self._dY.take(j)  # Y[j + 1] - Y[j]
         return ld, j, hy, (ldc - Y.take(j)) / hy, ld < Y[0]
 
