@@ -1,7 +1,7 @@
 """Per-curve fit time of this working tree against the code of a named commit, in one run.
 
     python benchmarks/against_commit.py [--commit 9a157db] [--rounds 4] [--repeat 20]
-                                        [--batch 1000]
+                                        [--batch 1000] [--batch-only]
                                         [--out benchmarks/results/against_commit.txt]
 
 The baseline is the commit's own code, checked out into a temporary ``git worktree``; both
@@ -33,8 +33,12 @@ With ``--batch N``, also whole ``afmfit fit DIR --r --t --jobs 2 --json --quiet`
 of both trees, alternating `--rounds` times after a warm-up each, on N simulated CSV curves
 (``benchmarks/fit_speed.py``'s scene: issue 11's 1000-curve target at N = 1000), start-up,
 workers and process-level settings (``afmfit.heap``) included; the best wall time of each,
-and the median CPU time (user + system) of the process and its workers, which the VM's
-states move less.
+the median CPU time (user + system) of the process and its workers, which the VM's
+states move less, and the median of the rounds' wall-time ratios (each round runs the two
+back to back). ``--batch-only`` runs only these, so the baseline may be older than the
+in-process cases' API: ``--commit 5159cb4 --batch 1000 --batch-only`` is the code whose
+190 curves/s issue 11 quotes ("today 190"; its target of 500 is 2.63 times that), the ratio
+independent of the VM's state (``benchmarks/results/against_issue11_start.txt``).
 
 The rows themselves are compared by ``benchmarks/rows_unchanged.py``.
 """
@@ -181,13 +185,19 @@ def main(argv=None) -> int:
                     help="also time whole `afmfit fit` processes (--jobs 2) of both trees on "
                     "N simulated CSV curves (benchmarks/fit_speed.py's, e.g. 1000), "
                     "alternating, best of --rounds")
+    ap.add_argument("--batch-only", action="store_true",
+                    help="only the --batch runs (a baseline older than the in-process "
+                    "cases' API, e.g. 5159cb4, the code of issue 11's 190 curves/s)")
     args = ap.parse_args(argv)
+    if args.batch_only and not args.batch:
+        ap.error("--batch-only needs --batch N")
     head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
                           capture_output=True, text=True, check=True).stdout.strip()
     dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "afmfit"],
                            capture_output=True, text=True, check=True).stdout.strip()
     lines = [f"# against_commit.py --commit {args.commit} --rounds {args.rounds} --repeat "
-             f"{args.repeat}",
+             f"{args.repeat}" + (f" --batch {args.batch}" if args.batch else "")
+             + (" --batch-only" if args.batch_only else ""),
              f"# {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, working tree "
              f"{head}{' (modified)' if dirty else ''}, load average "
              f"{os.getloadavg()[0]:.2f} at start; fit_one in one process, ms per curve, best "
@@ -198,7 +208,7 @@ def main(argv=None) -> int:
                         args.commit], check=True)
         try:
             runs: dict[str, list[list[float]]] = {"base": [], "tree": []}
-            for _ in range(args.rounds):
+            for _ in range(0 if args.batch_only else args.rounds):
                 runs["base"].append(_child(base, args.repeat))
                 runs["tree"].append(_child(ROOT, args.repeat))
             batches = _batches(args, base, Path(tmp)) if args.batch else None
@@ -206,7 +216,7 @@ def main(argv=None) -> int:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force",
                             str(base)], check=False)
     lines.append(f"{'case':54s} {args.commit:>10s} {head:>10s}  ratio")
-    for i, (label, *_) in enumerate(CASES):
+    for i, (label, *_) in enumerate(CASES if runs["tree"] else ()):
         b = min(r[i] for r in runs["base"]) * 1e3
         t = min(r[i] for r in runs["tree"]) * 1e3
         lines.append(f"{label:54s} {b:10.2f} {t:10.2f}  {b / t:.2f}x faster")
@@ -222,6 +232,12 @@ def main(argv=None) -> int:
         label = "  the same, median CPU time of process and workers (s)"
         lines.append(f"{label:54s} {cpus['base']:10.2f} {cpus['tree']:10.2f}  "
                      f"{cpus['base'] / cpus['tree']:.2f}x less")
+        # each round runs the two back to back: their ratio is the least moved by the VM's
+        # state changing between rounds
+        paired = sorted(b / t for b, t in zip(walls["base"], walls["tree"], strict=True))
+        label = "  the same, median of the rounds' wall-time ratios"
+        lines.append(f"{label:54s} {'':10s} {'':10s}  {paired[len(paired) // 2]:.2f}x faster "
+                     f"(every round: {', '.join(f'{x:.2f}' for x in paired)})")
     text = "\n".join(lines)
     print(text)
     if args.out:
