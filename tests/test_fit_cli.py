@@ -63,6 +63,7 @@ def one_line_error(res):
     assert res.exception is None or isinstance(res.exception, SystemExit)
     lines = [x for x in res.stderr.splitlines() if x.strip()]
     assert len(lines) == 1 and lines[0].startswith("afmfit: error: "), lines
+    assert not res.stdout.strip(), res.stdout  # not said a second time on stdout
 
 
 @needs_table
@@ -127,6 +128,24 @@ def test_nothing_readable_exits_2_with_one_line(tmp_path):
     assert "afmfit: error:" in res.stderr
     res = run(tmp_path / "missing.csv", "--r", "1e-6", "--t", "0")
     assert res.exit_code == 2 and "no such file" in res.stderr
+
+
+def test_a_real_file_that_cannot_be_read_is_said_once(tmp_path):
+    # a user's first run, without --quiet: the closing line alone; two such files: a line
+    # each (the file named once in it) and the closing line
+    jpk = DATA / "fmt-jpk-fd_single-modified_2023.jpk-force"  # records no spring constant
+    res = CliRunner().invoke(cli, ["fit", str(jpk), "--r", "10e-6"])
+    assert res.exit_code == 2
+    one_line_error(res)
+    assert str(jpk) in res.stderr and "--k" in res.stderr
+    csv_k = DATA / "fmt-afm-workshop-fd_single_2020-02-14_13.41.25.csv"  # no spring constant
+    res = CliRunner().invoke(cli, ["fit", str(jpk), str(csv_k), "--r", "10e-6"])
+    assert res.exit_code == 2
+    lines = res.stdout.splitlines()
+    assert [ln.split(": ERROR ")[0] for ln in lines] == [str(jpk), str(csv_k)]
+    for ln, path in zip(lines, (jpk, csv_k), strict=True):
+        assert ln.count(path.name) == 1 and "--k" in ln, ln
+    assert res.stderr.count("afmfit: error: nothing could be fitted") == 1
 
 
 def test_missing_spring_constant_names_the_option(tmp_path):

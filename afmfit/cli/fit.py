@@ -386,8 +386,10 @@ def _print_rows(results, as_json: bool, spool, quiet: bool = False
             for r in held:
                 show(r)
             held = []
-    for r in held:
-        show(r)
+    if not (len(held) == 1 and held[0].get("error") and only_input_errors):
+        # (one curve that could not be read: the closing error line says it, once)
+        for r in held:
+            show(r)
     if as_json:
         out.echo("[]" if tally.n == 0 else "]")
     elif batch:

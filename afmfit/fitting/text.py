@@ -50,12 +50,24 @@ def _bound_text(b: dict) -> str:
     return f"{b['value'] * scale:.4g} {unit}"
 
 
+def _error_text(name: str, row) -> str:
+    """`name`: ERROR and the row's error, without the file's name again where the message
+    starts with it (a loader's message names the file it could not read)."""
+    msg = row["error"]
+    file = str(row.get("file") or "")
+    for prefix in (name, file, file.replace("\\", "/").rsplit("/", 1)[-1]):
+        if prefix and msg.startswith(prefix + ": "):
+            msg = msg[len(prefix) + 2:]
+            break
+    return f"{name}: ERROR {msg}"
+
+
 def summary_lines(row) -> list[str]:
     """The block of a curve's row: what was solved for, the values with intervals, the
     references, the power law, the contact, quality, adhesion, failed stages, warnings."""
     name = row["file"] + (f" #{row['curve']}" if row.get("curve") not in (None, 0) else "")
     if row.get("error"):
-        lines = [f"{name}: ERROR {row['error']}"]
+        lines = [_error_text(name, row)]
         if row.get("hertz_E_Pa") is not None or row.get("sneddon_E_Pa") is not None:
             lines.append(f"  before it stopped: Hertz E = {_val(row, 'hertz_E_Pa')}   "
                          f"Sneddon E = {_val(row, 'sneddon_E_Pa')}"
@@ -140,7 +152,7 @@ def batch_line(row) -> str:
     """The batch line of a curve: file, index, the deduced values with intervals, quality."""
     name = row["file"] + (f" #{row['curve']}" if row.get("curve") is not None else "")
     if row.get("error"):
-        return f"{name}: ERROR {row['error']}"
+        return _error_text(name, row)
     parts = []
     for p in row.get("solved_for") or []:
         key = _param(p)[0]
