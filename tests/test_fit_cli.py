@@ -18,7 +18,7 @@ import pytest
 from click.testing import CliRunner
 
 from afmfit.batch import STABLE_KEYS, parse_range
-from afmfit.cli.fit import fit
+from afmfit.cli.fit import BLOCK_MAX, fit
 from afmfit.errors import InputError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -146,6 +146,26 @@ def test_a_real_file_that_cannot_be_read_is_said_once(tmp_path):
     for ln, path in zip(lines, (jpk, csv_k), strict=True):
         assert ln.count(path.name) == 1 and "--k" in ln, ln
     assert res.stderr.count("afmfit: error: nothing could be fitted") == 1
+
+
+def test_quiet_batch_names_the_first_failure_and_where_the_others_are(tmp_path):
+    # a batch (more than BLOCK_MAX curves) with --quiet prints no rows, so the closing line
+    # says why the first curve failed and where each curve's reason is (the rows, or --out's
+    # error column); with the rows printed it points to them
+    jpk = DATA / "fmt-jpk-fd_single-modified_2023.jpk-force"  # records no spring constant
+    spot3 = DATA / "fmt-jpk-fd_spot3-0192.jpk-force"
+    files = [jpk] + [spot3] * BLOCK_MAX
+    n = len(files)
+    for extra, where in (((), "without --quiet"), (("--out", tmp_path / "rows.csv"), "rows.csv")):
+        res = run(*files, "--r", "10e-6", "--t", "0", "--no-sensitivity", *extra)
+        assert res.exit_code == 1
+        assert "ERROR" not in res.stdout
+        last = res.stderr.strip().splitlines()[-1]
+        assert last.startswith(f"afmfit: 1 of {n} curves failed, the first: ") and "--k" in last
+        assert where in last, last
+    res = run(jpk, spot3, "--r", "10e-6", "--t", "0", "--no-sensitivity")  # blocks printed
+    assert res.exit_code == 1 and "ERROR" in res.stdout
+    assert res.stderr.strip().splitlines()[-1] == "afmfit: 1 of 2 curves failed (see their rows)"
 
 
 def test_missing_spring_constant_names_the_option(tmp_path):

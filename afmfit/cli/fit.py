@@ -224,7 +224,7 @@ def fit(files, jobs, dask, resume, as_json, out, quiet, **options):
     finally:
         if spool is not None:
             spool.finish()
-    n_rows, n_err, only_input_errors, first_error = counts
+    n_rows, n_err, only_input_errors, first_error, rows_shown = counts
     if out:
         try:
             write_csv(spool.rows(), out, columns=spool.columns)
@@ -237,7 +237,12 @@ def fit(files, jobs, dask, resume, as_json, out, quiet, **options):
         if only_input_errors:
             more = f" (and {n_err - 1} more)" if n_err > 1 else ""
             _fail(f"nothing could be fitted: {first_error}{more}", 2)
-        click.echo(f"afmfit: {n_err} of {n_rows} curves failed (see their rows)", err=True)
+        if not rows_shown:  # --quiet's batch printed no rows: say where the reasons are
+            where = f"the error column of {out}" if out else "the rows without --quiet"
+            click.echo(f"afmfit: {n_err} of {n_rows} curves failed, the first: {first_error}; "
+                       f"each curve's reason: {where}", err=True)
+        else:
+            click.echo(f"afmfit: {n_err} of {n_rows} curves failed (see their rows)", err=True)
         sys.exit(1)
 
 
@@ -346,11 +351,11 @@ class _Stdout:
 
 
 def _print_rows(results, as_json: bool, spool, quiet: bool = False
-                ) -> tuple[int, int, bool, str | None]:
+                ) -> tuple[int, int, bool, str | None, bool]:
     """Print each row as it comes (JSON list, a block per curve, or for more than BLOCK_MAX
     curves a line per curve and a closing summary; --quiet: then the summary only), spool it;
     return the counts (rows, errors, whether every row is a load/settings error, the first
-    error)."""
+    error) and whether the rows were printed."""
     only_input_errors, first_error = True, None
     tally = _Tally()
     held: list[dict] = []  # the first rows, until we know whether this is a batch
@@ -395,4 +400,4 @@ def _print_rows(results, as_json: bool, spool, quiet: bool = False
     elif batch:
         for line in tally.lines():
             out.echo(line)
-    return tally.n, tally.n_err, only_input_errors, first_error
+    return tally.n, tally.n_err, only_input_errors, first_error, not (batch and quiet)
