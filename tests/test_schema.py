@@ -164,6 +164,10 @@ def test_the_summary_shows_every_field_not_left_out_with_its_unit(rows):
                                        and r.get("error"))], texts,
                              strict=True):
             v = row[f.name]
+            if f.name == "error" and v.startswith(row["file"] + ": "):
+                # the ERROR line names the file first and does not repeat it
+                assert text.startswith(row["file"] + ": ERROR ") and text.count(row["file"]) == 1
+                v = v[len(row["file"]) + 2:]
             assert f.summary.format(value=v) in text, (f.name, text)
             if f.unit in DISPLAY:  # in the unit that suits the value (an interval: its value's)
                 of = row.get(f.name.replace("interval_", "", 1), v[-1]) if isinstance(
