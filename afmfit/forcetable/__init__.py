@@ -308,10 +308,12 @@ class ForceTable:
         hy = self._dY.take(j)  # Y[j + 1] - Y[j]
         return ld, j, hy, (ldc - Y.take(j)) / hy, ld < Y[0]
 
-    def _scalar_tau_grad(self, d, tau: float, nu: float, contact: str, need_lt: bool):
-        """(ln R, d ln R/d ln tau or None, d ln R/d ln delta) for one tau inside the grid."""
+    def _scalar_tau_grad(self, d, tau: float, nu: float, contact: str, need_lt: bool,
+                         need_ld: bool = True):
+        """(ln R, d ln R/d ln tau or None, d ln R/d ln delta or None) for one tau inside the
+        grid (ln R by the same operations whichever derivatives are asked for)."""
         if d.ndim != 1:
-            out = self._scalar_tau_grad(d.reshape(-1), tau, nu, contact, need_lt)
+            out = self._scalar_tau_grad(d.reshape(-1), tau, nu, contact, need_lt, need_ld)
             return tuple(None if a is None else a.reshape(d.shape) for a in out)
         Y = self._ld
         i, pw, dpw = self._tau_cell(tau)
@@ -320,8 +322,11 @@ class ForceTable:
         if len(slices) == 1 and slices[0][1] == 1.0:  # one slice (frictionless): no sums
             A = self._cells(slices[0][0])[i]             # (n_delta-1, 4, 4)
             C = (pw @ A).T                               # coefficients in u per delta cell
-            L, dv = _horner(C.take(j, axis=1), u)
-            Ld = dv / hy
+            if need_ld:
+                L, dv = _horner(C.take(j, axis=1), u)
+                Ld = dv / hy
+            else:  # ln R alone (the force): _horner's value without its derivative
+                L, Ld = _horner_value(C.take(j, axis=1), u), None
             Lt = None
             if need_lt:
                 Ct = (dpw @ A).T
@@ -376,7 +381,7 @@ class ForceTable:
         docstring."""
         if np.ndim(tau) == 0 and self.tau[0] <= tau <= self.tau[-1]:
             d = self._checked_depths(delta_over_r)
-            return self._scalar_tau_grad(d, float(tau), nu, contact, False)[0]
+            return self._scalar_tau_grad(d, float(tau), nu, contact, False, False)[0]
         d, t = self._checked(delta_over_r, tau)
         out = np.zeros(d.shape)
         for sl, w in self._slices_for(nu, contact):
