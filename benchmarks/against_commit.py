@@ -200,8 +200,10 @@ def main(argv=None) -> int:
              + (" --batch-only" if args.batch_only else ""),
              f"# {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, working tree "
              f"{head}{' (modified)' if dirty else ''}, load average "
-             f"{os.getloadavg()[0]:.2f} at start; fit_one in one process, ms per curve, best "
-             "of every round (the cases fitted together: fit_many, ms per curve)"]
+             f"{os.getloadavg()[0]:.2f} at start; " + (
+                 "whole processes only" if args.batch_only else
+                 "fit_one in one process, ms per curve, best of every round (the cases "
+                 "fitted together: fit_many, ms per curve)")]
     with tempfile.TemporaryDirectory(prefix="afmfit_base_") as tmp:
         base = Path(tmp) / "tree"
         subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "-q", str(base),
