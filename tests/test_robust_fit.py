@@ -118,7 +118,9 @@ def test_a_failing_side_stage_keeps_the_result(table, tmp_path, monkeypatch, cap
         raise RuntimeError("adhesion exploded")
 
     monkeypatch.setattr(F.diagnostics, "adhesion_check", boom)
-    monkeypatch.setattr(F.fits, "powerlaw", lambda *a, **k: (_ for _ in ()).throw(
+    from afmfit.fitting import powerlaw_many
+
+    monkeypatch.setattr(powerlaw_many, "powerlaw_many", lambda *a, **k: (_ for _ in ()).throw(
         OverflowError("math range error")))
     row = batch.fit_paths([str(tmp_path / "c.csv")], r=R, t=0.0, progress=False)[0]
     _clean([row], capfd)

@@ -19,6 +19,7 @@ from afmfit.curves import contact_point
 from afmfit.errors import AfmfitError, InputError
 from afmfit.fitting import data as curvedata
 from afmfit.fitting import diagnostics, fits, modelfit, models
+from afmfit.fitting.powerlaw_many import PowerLawRequest
 from afmfit.fitting.quality import _contact_residuals, fit_quality, residual_stats
 from afmfit.fitting.result import FitResult
 from afmfit.fitting.schema import PARAM_KEY
@@ -223,7 +224,7 @@ def _fit_curve(data, *, r, nu, solve_for, model, model_name, model_kwargs, E, t,
         _onset(run)
         yield from _references(run)  # these pause at their fits (see fit_curve's as_steps)
         yield from _main_fit(run)
-        _power_law(run)
+        yield from _power_law(run)  # and this at its power law
         yield from _sensitivity(run)  # and this at its re-fits
         for step in (_apparent_E, _adhesion, _quality):
             step(run)
@@ -402,13 +403,16 @@ def _main_fit(run: _Run):
             run.update(bound_message=msg)
 
 
-def _power_law(run: _Run) -> None:
-    """F = a δ^b on 0 < δ ≤ r/4 and the seed's eq. 3 τ from b."""
+def _power_law(run: _Run):
+    """F = a δ^b on 0 < δ ≤ r/4 and the seed's eq. 3 τ from b. Steps: yields the fit
+    (:class:`~afmfit.fitting.powerlaw_many.PowerLawRequest`: the curves of a batch are
+    fitted together)."""
     def power_law(upd):
         r_m = run.res.r_m
-        pl, dmax_pl = fits.powerlaw(run.d.prepared, run.main.contact_point_m, r=r_m,
-                                     delta_max=run.powerlaw_delta_max,
-                                     contact_se_m=run.main.se.get("contact_point_m"))
+        d = run.d
+        dmax = run.powerlaw_delta_max if run.powerlaw_delta_max is not None else 0.25 * r_m
+        pl, dmax_pl = yield PowerLawRequest(run.main.contact_point_m - d.z, d.f, dmax,
+                                            run.main.se.get("contact_point_m"), d.label)
         upd.update(a=pl.a, b=pl.b, se_a=pl.se_a, se_b=pl.se_b, powerlaw_delta_max_m=dmax_pl)
         want = run.powerlaw_delta_max or 0.25 * r_m
         if dmax_pl < 0.95 * want:
@@ -425,7 +429,7 @@ def _power_law(run: _Run) -> None:
         elif eq3.message:
             run.warnings.append(eq3.message)
 
-    run.stage("power_law", power_law)
+    yield from run.stage_steps("power_law", power_law)
     if "power_law" in run.errors:
         run.warnings.append(f"power law not fitted: {run.errors['power_law']}")
 
