@@ -74,8 +74,17 @@ def _text(exc) -> str:
     return str(exc).split(": ", 1)[-1]
 
 
-def test_the_batch_gives_each_curve_the_reference_power_law(requests_made):
+def test_the_batch_gives_each_curve_the_reference_power_law(requests_made, monkeypatch):
+    lags = []
+    real_lag_sums = plm._lag_sums
+
+    def lag_sums(win, pairs, lag):
+        lags.append(lag)
+        return real_lag_sums(win, pairs, lag)
+
+    monkeypatch.setattr(plm, "_lag_sums", lag_sums)
     got = powerlaw_many(requests_made)
+    assert max(lags) >= 3  # correlated residuals: the Newey–West branch, over several lags
     with_se = 0
     for rq, g in zip(requests_made, got, strict=True):
         ref = _reference(rq)

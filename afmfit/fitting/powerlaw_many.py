@@ -105,7 +105,7 @@ class _Windows:
 
     def sums(self, *columns):
         """Each column's sum over each curve's points: shape (len(columns), curves)."""
-        return np.add.reduceat(np.stack(columns), self.off, axis=1)
+        return np.add.reduceat(np.array(columns), self.off, axis=1)
 
 
 def _powerlaw_many(requests: list) -> list:
@@ -183,36 +183,79 @@ def _reference_fit(delta, f):
     return _robust_errors(reference.powerlaw_fit(delta, f), delta, f)
 
 
+def _newton_terms(N, D, N1, D1h, N2, D2a, D2b):
+    """(d1, d2): the first two b-derivatives of φ = N²/D, the part of |y|² the fit at b
+    explains, from the sums of :func:`_vp` (N = x^b·y, D = x^b·x^b, N1, D1/2, N2, and D2/2
+    in two parts). Operators only: floats and arrays of them give the same bits."""
+    D1 = 2.0 * D1h
+    D2 = 2.0 * (D2a + D2b)
+    DD = D * D
+    d1 = 2.0 * N * N1 / D - N * N * D1 / DD
+    d2 = (2.0 * N1 * N1 / D + 2.0 * N * N2 / D - 4.0 * N * N1 * D1 / DD
+          - N * N * D2 / DD + 2.0 * N * N * D1 * D1 / (DD * D))
+    return d1, d2
+
+
 def _vp(win: _Windows, b0: np.ndarray):
     """Variable projection of every curve of `win` from its `b0`, the steps of
     :func:`afmfit.reference_powerlaw._variable_projection`: (A, b, converged) per curve, A
-    and b in the scaled variables."""
+    and b in the scaled variables. One curve alone takes its Newton steps in Python floats
+    (the same operations: the same bits as in a batch, at a fraction of the calls)."""
     b = np.array(b0, dtype=float)
-    live = np.isfinite(b)
-    ok = np.zeros(b.size, dtype=bool)
     x, y, lx = win.x, win.y, win.lx
     lx2 = lx * lx
+    cols = np.empty((7, x.size))
+    u, lu, ul2 = np.empty(x.size), np.empty(x.size), np.empty(x.size)
+
+    def sums(b):
+        np.power(x, win.per_point(b), out=u)
+        np.multiply(u, lx, out=lu)
+        np.multiply(u, lx2, out=ul2)
+        for k, (p, q) in enumerate(((u, y), (u, u), (lu, y), (lu, u), (ul2, y), (ul2, u),
+                                    (lu, lu))):
+            np.multiply(p, q, out=cols[k])
+        return np.add.reduceat(cols, win.off, axis=1)
+
+    if b.size == 1:
+        return _vp_one(sums, win, b)
+    live = np.isfinite(b)
+    ok = np.zeros(b.size, dtype=bool)
     for _ in range(_VP_MAX_ITER):
         if not live.any():
             break
-        u = x ** win.per_point(b)
-        lu, ul2 = u * lx, u * lx2
-        N, D, N1, D1h, N2, D2a, D2b = win.sums(u * y, u * u, lu * y, lu * u, ul2 * y, ul2 * u,
-                                               lu * lu)
-        D1, D2 = 2.0 * D1h, 2.0 * (D2a + D2b)
-        d1 = 2.0 * N * N1 / D - N * N * D1 / D ** 2
-        d2 = (2.0 * N1 * N1 / D + 2.0 * N * N2 / D - 4.0 * N * N1 * D1 / D ** 2
-              - N * N * D2 / D ** 2 + 2.0 * N * N * D1 * D1 / D ** 3)
+        N, D, N1, D1h, N2, D2a, D2b = sums(b)
+        d1, d2 = _newton_terms(N, D, N1, D1h, N2, D2a, D2b)
         live &= (D > 0) & (N > 0) & (d2 < 0) & np.isfinite(d1)
-        step = np.clip(-d1 / d2, -0.5, 0.5)
+        step = np.minimum(np.maximum(-d1 / d2, -0.5), 0.5)
         b = np.where(live, b + step, b)
         live &= (b >= -50.0) & (b <= 50.0)
         settled = live & (np.abs(step) <= 1e-13 * np.maximum(np.abs(b), 1e-300))
         ok |= settled
         live &= ~settled
-    u = x ** win.per_point(b)
-    N, D = win.sums(u * y, u * u)
-    return N / D, b, ok
+    S = sums(b)
+    return S[0] / S[1], b, ok
+
+
+def _vp_one(sums, win: _Windows, b: np.ndarray):
+    """:func:`_vp` of a single curve, its Newton steps in Python floats."""
+    bb, ok = float(b[0]), False
+    if math.isfinite(bb):
+        for _ in range(_VP_MAX_ITER):
+            N, D, N1, D1h, N2, D2a, D2b = sums(np.array([bb]))[:, 0].tolist()
+            if not (D > 0 and N > 0):
+                break
+            d1, d2 = _newton_terms(N, D, N1, D1h, N2, D2a, D2b)
+            if not (d2 < 0 and math.isfinite(d1)):
+                break
+            step = min(max(-d1 / d2, -0.5), 0.5)
+            bb += step
+            if not -50.0 <= bb <= 50.0:
+                break
+            if abs(step) <= 1e-13 * max(abs(bb), 1e-300):
+                ok = True
+                break
+    S = sums(np.array([bb]))
+    return S[0] / S[1], np.array([bb]), np.array([ok])
 
 
 def _main_fits(win: _Windows) -> list:
@@ -262,7 +305,7 @@ def _robust_se(win: _Windows, fits: list) -> list:
     J1 = win.per_point(a) * xb * np.log(delta)
     r = win.per_point(a) * xb - f
     h00, h01, h11 = win.sums(J0 * J0, J0 * J1, J1 * J1)
-    H = np.stack([np.stack([h00, h01], -1), np.stack([h01, h11], -1)], -2)
+    H = _sym2(h00, h01, h11)
     use &= np.isfinite(H).all(axis=(1, 2))
     H = np.where(use[:, None, None], H, np.eye(2))
     try:
@@ -274,8 +317,8 @@ def _robust_se(win: _Windows, fits: list) -> list:
     pinv = np.einsum("kji,kj,klj->kil", Vt, inv_sv, U)  # Σ_j v_j u_jᵀ / s_j
     G0, G1 = J0 * r, J1 * r
     rr, = win.sums(r * r)
-    rho = np.where((n >= 3) & (rr > 0), _lag_sums(win, r, r, 1) / np.where(rr > 0, rr, 1.0),
-                   0.0)
+    rho = np.where((n >= 3) & (rr > 0),
+                   _lag_sums(win, [(r, r)], 1)[0] / np.where(rr > 0, rr, 1.0), 0.0)
     rho = np.minimum(rho, HAC_RHO_MAX)
     white = (n >= 4) & (rho > 2.0 / np.sqrt(n))
     m00, m01, m11 = win.sums(G0 * G0, G0 * G1, G1 * G1)
@@ -283,7 +326,7 @@ def _robust_se(win: _Windows, fits: list) -> list:
         w00, w01, w11 = _prewhitened_meat(win, r, G0, G1, np.where(white, rho, 0.0))
         m00, m01, m11 = (np.where(white, w, m) for w, m in
                          ((w00, m00), (w01, m01), (w11, m11)))
-    meat = np.stack([np.stack([m00, m01], -1), np.stack([m01, m11], -1)], -2)
+    meat = _sym2(m00, m01, m11)
     dof = np.maximum(n - 2, 1)
     cov = pinv @ meat @ pinv * (n / dof)[:, None, None]
     se = np.sqrt(np.clip(np.stack([cov[:, 0, 0], cov[:, 1, 1]], -1), 0.0, None))
@@ -291,15 +334,24 @@ def _robust_se(win: _Windows, fits: list) -> list:
     return [(float(se[k, 0]), float(se[k, 1])) if use[k] else None for k in range(K)]
 
 
-def _lag_sums(win: _Windows, X, Y, lag: int, first=None) -> np.ndarray:
-    """Per curve ``Σ_i X[i]·Y[i − lag]`` over its own points i = `first` + lag … (`first`:
-    the index of each curve's first point taken, default its first), 0 where it has none."""
-    start = win.off if first is None else first
-    stop = win.off + win.n  # one past each curve's last point
-    P = np.append(X[lag:] * Y[:-lag], 0.0)  # P[j] = X[j + lag] Y[j]
-    lo, hi = start, stop - lag  # j over [lo, hi) for each curve
-    idx = np.minimum(np.stack([lo, np.maximum(hi, lo)], -1).ravel(), P.size - 1)
-    got = np.add.reduceat(P, idx)[::2]
+def _sym2(m00, m01, m11) -> np.ndarray:
+    """The symmetric 2 x 2 matrices [[m00, m01], [m01, m11]], shape (K, 2, 2)."""
+    out = np.empty((m00.size, 2, 2))
+    out[:, 0, 0], out[:, 0, 1], out[:, 1, 0], out[:, 1, 1] = m00, m01, m01, m11
+    return out
+
+
+def _lag_sums(win, pairs, lag: int) -> np.ndarray:
+    """Per curve of `win` (a :class:`_Windows` or :class:`_Sub`) and per pair (X, Y) of
+    `pairs`: ``Σ_i X[i]·Y[i − lag]`` over the curve's own points (0 where it has too few);
+    shape (len(pairs), curves)."""
+    lo, hi = win.off, win.off + win.n - lag  # j = i - lag over [lo, hi) for each curve
+    P = np.zeros((len(pairs), pairs[0][0].size - lag + 1))
+    for k, (X, Y) in enumerate(pairs):
+        np.multiply(X[lag:], Y[:-lag], out=P[k, :-1])  # P[k, j] = X[j + lag] Y[j]
+    idx = np.empty(2 * lo.size, dtype=np.intp)
+    idx[0::2], idx[1::2] = lo, np.maximum(hi, lo)
+    got = np.add.reduceat(P, np.minimum(idx, P.shape[1] - 1), axis=1)[:, ::2]
     return np.where(hi > lo, got, 0.0)
 
 
@@ -309,16 +361,14 @@ def _prewhitened_meat(win: _Windows, r, G0, G1, rho):
     :func:`~afmfit.fitting.intervals.hac_lags` of the prewhitened residuals, recoloured by
     1/(1 − ρ)²; the curves' second point onwards (the first has no predecessor)."""
     rho_p = win.per_point(rho)
-    wr = r - rho_p * np.roll(r, 1)
-    g0 = G0 - rho_p * np.roll(G0, 1)
-    g1 = G1 - rho_p * np.roll(G1, 1)
+    wr, g0, g1 = (v - rho_p * _previous(v) for v in (r, G0, G1))
     first = win.off + 1
     n1 = win.n - 1
     # the sums over each curve's points first .. last: a window of one point fewer
     sub = _Sub(win, first, n1)
     ww, = sub.sums(wr * wr)
-    rho_w = np.where((n1 >= 3) & (ww > 0), _lag_sums(sub, wr, wr, 1) / np.where(ww > 0, ww, 1.0),
-                     0.0)
+    rho_w = np.where((n1 >= 3) & (ww > 0),
+                     _lag_sums(sub, [(wr, wr)], 1)[0] / np.where(ww > 0, ww, 1.0), 0.0)
     rho_w = np.clip(rho_w, -HAC_RHO_MAX, HAC_RHO_MAX)
     alpha = 4.0 * rho_w * rho_w / (1.0 - rho_w * rho_w) ** 2
     lags = np.minimum(1.1447 * (alpha * n1) ** (1.0 / 3.0), n1 // 3).astype(int)
@@ -326,15 +376,22 @@ def _prewhitened_meat(win: _Windows, r, G0, G1, rho):
     m00, m01, m11 = sub.sums(g0 * g0, g0 * g1, g1 * g1)
     for lag in range(1, int(lags.max(initial=0)) + 1):
         w = 1.0 - lag / (lags + 1.0)
-        c00 = _lag_sums(sub, g0, g0, lag)
-        c11 = _lag_sums(sub, g1, g1, lag)
-        c01 = _lag_sums(sub, g0, g1, lag) + _lag_sums(sub, g1, g0, lag)
+        c00, c11, c01, c10 = _lag_sums(sub, [(g0, g0), (g1, g1), (g0, g1), (g1, g0)], lag)
+        c01 = c01 + c10
         on = lag <= lags
         m00 = np.where(on, m00 + w * (2.0 * c00), m00)
         m01 = np.where(on, m01 + w * c01, m01)
         m11 = np.where(on, m11 + w * (2.0 * c11), m11)
     scale = (1.0 - rho) ** 2
     return m00 / scale, m01 / scale, m11 / scale
+
+
+def _previous(v: np.ndarray) -> np.ndarray:
+    """v shifted one point on (v[i - 1] at i; 0 at the first point, never used)."""
+    out = np.empty_like(v)
+    out[0] = 0.0
+    out[1:] = v[:-1]
+    return out
 
 
 class _Sub:
@@ -345,7 +402,8 @@ class _Sub:
         self._stop = win.off + win.n
 
     def sums(self, *columns):
-        P = np.append(np.stack(columns), np.zeros((len(columns), 1)), axis=1)
+        P = np.zeros((len(columns), columns[0].size + 1))
+        P[:, :-1] = columns
         idx = np.minimum(np.stack([self.off, np.maximum(self._stop, self.off)], -1).ravel(),
                          P.shape[1] - 1)
         got = np.add.reduceat(P, idx, axis=1)[:, ::2]
