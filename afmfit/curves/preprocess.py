@@ -450,23 +450,6 @@ def prepare(
     InputError
         Missing calibration, a missing segment, or too few points.
     """
-    steps = prepare_steps(curve, segment, baseline=baseline, tilt=tilt, approach=approach)
-    request = next(steps)
-    while True:
-        try:
-            request = steps.send(request.solve())
-        except StopIteration as stop:
-            return stop.value
-
-
-def prepare_steps(curve: Curve, segment: str = "approach", *, baseline: bool | None = None,
-                  tilt: bool = True, approach: Prepared | None = None):
-    """:func:`prepare` as steps: a generator that yields its baseline fit as a
-    :class:`~afmfit.curves.baseline_many.BaselineRequest` (sent back the
-    :class:`Baseline`) and returns the :class:`Prepared`; the caller may fit the baselines of
-    many segments at once (:func:`~afmfit.curves.baseline_many.fit_baseline_many`)."""
-    from afmfit.curves.baseline_many import BaselineRequest
-
     seg = curve.segment(segment)
     app = curve.approach
     check_convertible(curve)
@@ -503,10 +486,10 @@ def prepare_steps(curve: Curve, segment: str = "approach", *, baseline: bool | N
     if kind == "indentation":
         pre = np.flatnonzero(x <= 0)  # x = -δ: the file's own contact
         limit = int(pre[0]) if pre.size else x.size
-        base = yield BaselineRequest(xb, force, tilt=tilt, limit=limit)
+        base = fit_baseline(xb, force, tilt=tilt, limit=limit)
         base = _significant_part(base, limit)
     else:
-        base = yield BaselineRequest(xb, force, tilt=tilt)
+        base = fit_baseline(xb, force, tilt=tilt)
     abscissa = {"height": "height", "tip": "tip position", "indentation": "indentation"}[kind]
     base = replace(base, abscissa=abscissa)
     if baseline is False:

@@ -81,8 +81,7 @@ def fit_many(curves, settings: FitSettings) -> list[dict[str, Any]]:
 def _solve_requests(requests: dict) -> dict:
     """The answers to the curves' paused requests (curve index -> request), those of a
     kind solved together: the onset-held re-fits, the warm-started fits, the grids of
-    starting contact points, the power laws, the baselines."""
-    from afmfit.curves.baseline_many import BaselineRequest, fit_baseline_many
+    starting contact points, the power laws."""
     from afmfit.fitting.engine import FitRequest
     from afmfit.fitting.powerlaw_many import PowerLawRequest, powerlaw_many
     from afmfit.fitting.refits import held_refits_many
@@ -93,8 +92,7 @@ def _solve_requests(requests: dict) -> dict:
     answers = {}
     for kind, solve_many in ((RefitRequest, held_refits_many),
                              (FitRequest, solve_fit_requests), (GridRequest, grids_many),
-                             (PowerLawRequest, powerlaw_many),
-                             (BaselineRequest, fit_baseline_many)):
+                             (PowerLawRequest, powerlaw_many)):
         idx = [i for i, rq in requests.items() if isinstance(rq, kind)]
         if not idx:
             continue

@@ -124,7 +124,7 @@ def _fit_one(curve, settings: FitSettings, how: Resolved, row: dict
              ) -> Generator[RefitRequest, Any, dict[str, Any]]:
     """One curve's row, as steps: pauses at its onset-held re-fits (see :func:`fit_many`)."""
     c = _Curve(curve, settings, how, row, list(how.notes))
-    yield from _preprocess(c)
+    _preprocess(c)
     _choose_model(c)
     yield from _fit(c)
     if c.res.error:  # a stage the answer needs failed: the row keeps what the others found
@@ -192,18 +192,16 @@ def _adhesive(c: _Curve, row: dict) -> None:
     row.update(_jsonable(out))
 
 
-def _preprocess(c: _Curve):
-    """The fitted segment (required) and, when fitting the approach, the retract. Steps:
-    yields their baseline fits (the segments of a batch fitted together:
-    :func:`afmfit.curves.baseline_many.fit_baseline_many`)."""
-    from afmfit.curves.preprocess import prepare_steps
+def _preprocess(c: _Curve) -> None:
+    """The fitted segment (required) and, when fitting the approach, the retract."""
+    from afmfit.curves import prepare
 
     curve, segment = c.curve, c.settings.segment
-    c.prepared = yield from run_stage_steps(c.errors, "preprocess",
-                                            prepare_steps(curve, segment), required=True)
+    c.prepared = run_stage(c.errors, "preprocess", lambda: prepare(curve, segment),
+                           required=True)
     if segment == "approach" and curve.retract is not None and len(curve.retract):
         try:
-            c.retract = yield from prepare_steps(curve, "retract", approach=c.prepared)
+            c.retract = prepare(curve, "retract", approach=c.prepared)
         except AfmfitError:
             c.retract = None
 
