@@ -58,8 +58,10 @@ row with a free contact; the b-range messages of 45 rows and more); ``rows_2026-
 after t's bound became the crossing's upper side, the point of its last profile fit (the 20
 bounds of t up 0.003–0.49 %, within BOUND_LN_TOL; the E intervals' lower ends taken from that fit,
 down by up to 5e-4), the power law's contact re-fits warm-started (se_a, se_b within 3e-14)
-and the profile fits' E started from their nearest neighbour (within 5e-9): compare a refactor
-against the newest snapshot.
+and the profile fits' E started from their nearest neighbour (within 5e-9);
+``rows_2026-12-24_powerlaw.json`` after the power laws of a batch's curves were fitted
+together (``fitting/powerlaw_many.py``: a and b within 5e-14, tau_eq3 3e-13, se_a and se_b
+1.2e-7, nothing else moved): compare a refactor against the newest snapshot.
 
 Four settings per file: r only (E and t deduced), r + t, r + E, and the file's own defaults
 (r from the header where there is one). Every number is compared to ``--rtol`` relative

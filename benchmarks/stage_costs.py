@@ -10,14 +10,17 @@ r only (16 copies), a user's first run: t is not determined, and its upper bound
 fits are most of the time (in "the rest" and in the parts they call).
 
 Each timed part is a plain function that the fit calls synchronously, wrapped in a timer
-(none nested in another): the batched solves (``many._solve_requests``: warm-started fits
-and onset re-fits of up to 16 curves at once), the preprocessing of both segments
-(``row._preprocess``), the Hertz scan (``start._hertz_scan_uncached``), the onset guesses of
-the starting grid (``data._onset_guesses_of``), each fit's result (``modelfit._result``:
-final residuals, covariance, intervals), the power law, the quality verdict, the apparent E,
-the adhesion, and the row (``row._row``). "the rest" is the whole time less these: the fits'
-own Python between the solves (starts, quick-start checks, grids, windows, the steps'
-bookkeeping). The round with the least total time of `--rounds` is printed.
+(none nested in another): the batched solves (the warm-started fits, onset re-fits and
+grids of up to 32 curves at once: ``stacking.solve_fit_requests``,
+``refits.held_refits_many``, ``start.grids_many``), the power laws of the batch's curves
+(``powerlaw_many.powerlaw_many``, fitted together since 2026-12-24), the preprocessing of
+both segments (``row._preprocess``), the Hertz scan (``start._hertz_scan_uncached``), the
+onset guesses of the starting grid (``data._onset_guesses_of``), each fit's result
+(``modelfit._result``: final residuals, covariance, intervals), the quality verdict, the
+apparent E, the adhesion, and the row (``row._row``). "the rest" is the whole time less
+these: the fits' own Python between the solves (starts, quick-start checks, grids, windows,
+the steps' bookkeeping, the power law's windows and verdict). The round with the least
+total time of `--rounds` is printed.
 
 Then the per-curve floor: the spot3 case (t = 0) on every k-th point of the curve (2000, 1000,
 400 and 200 points, both segments), untimed parts, and the straight line through ms per curve
@@ -37,12 +40,14 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 PARTS = [
-    ("batched solves", "afmfit.fitting.many", "_solve_requests"),
+    ("batched solves", "afmfit.fitting.stacking", "solve_fit_requests"),
+    ("batched solves", "afmfit.fitting.refits", "held_refits_many"),
+    ("batched solves", "afmfit.fitting.start", "grids_many"),
+    ("power law (the batch's, together)", "afmfit.fitting.powerlaw_many", "powerlaw_many"),
     ("preprocessing (both segments)", "afmfit.fitting.row", "_preprocess"),
     ("Hertz scan", "afmfit.fitting.start", "_hertz_scan_uncached"),
     ("onset guesses of the grid", "afmfit.fitting.data", "_onset_guesses_of"),
     ("fit results (covariance, intervals)", "afmfit.fitting.modelfit", "_result"),
-    ("power law", "afmfit.fitting.pipeline", "_power_law"),
     ("quality verdict", "afmfit.fitting.pipeline", "_quality"),
     ("apparent E", "afmfit.fitting.pipeline", "_apparent_E"),
     ("adhesion", "afmfit.fitting.pipeline", "_adhesion"),
@@ -178,7 +183,7 @@ def main(argv=None) -> int:
         n = len(curves)
         lines.append(f"{title}: {1e3 * total / n:.2f} ms a curve")
         rest = total - sum(spent.values())
-        for label, _, _ in PARTS:
+        for label in dict.fromkeys(label for label, _, _ in PARTS):
             v = spent.get(label, 0.0)
             lines.append(f"   {label:38s} {1e3 * v / n:6.2f} ms  {100 * v / total:5.1f} %")
         lines.append(f"   {'the rest (the fits between solves)':38s} {1e3 * rest / n:6.2f} ms  "
