@@ -199,8 +199,8 @@ def _newton_terms(N, D, N1, D1h, N2, D2a, D2b):
 def _vp(win: _Windows, b0: np.ndarray):
     """Variable projection of every curve of `win` from its `b0`, the steps of
     :func:`afmfit.reference_powerlaw._variable_projection`: (A, b, converged) per curve, A
-    and b in the scaled variables. One curve alone takes its Newton steps in Python floats
-    (the same operations: the same bits as in a batch, at a fraction of the calls)."""
+    and b in the scaled variables. A few curves take their Newton steps in Python floats
+    (:func:`_vp_scalar`: the same operations, the same bits as in a larger batch)."""
     b = np.array(b0, dtype=float)
     x, y, lx = win.x, win.y, win.lx
     lx2 = lx * lx
@@ -216,8 +216,8 @@ def _vp(win: _Windows, b0: np.ndarray):
             np.multiply(p, q, out=cols[k])
         return np.add.reduceat(cols, win.off, axis=1)
 
-    if b.size == 1:
-        return _vp_one(sums, win, b)
+    if b.size <= _SCALAR_CURVES:
+        return _vp_scalar(sums, b)
     live = np.isfinite(b)
     ok = np.zeros(b.size, dtype=bool)
     for _ in range(_VP_MAX_ITER):
@@ -236,26 +236,40 @@ def _vp(win: _Windows, b0: np.ndarray):
     return S[0] / S[1], b, ok
 
 
-def _vp_one(sums, win: _Windows, b: np.ndarray):
-    """:func:`_vp` of a single curve, its Newton steps in Python floats."""
-    bb, ok = float(b[0]), False
-    if math.isfinite(bb):
-        for _ in range(_VP_MAX_ITER):
-            N, D, N1, D1h, N2, D2a, D2b = sums(np.array([bb]))[:, 0].tolist()
+#: batches of at most this many curves take their Newton steps in Python floats (fewer calls
+#: than numpy's on arrays this short; the same operations, so the same bits)
+_SCALAR_CURVES = 4
+
+
+def _vp_scalar(sums, b: np.ndarray):
+    """:func:`_vp` of a few curves, their Newton steps in Python floats."""
+    bs = b.tolist()
+    live = [math.isfinite(v) for v in bs]
+    ok = [False] * len(bs)
+    for _ in range(_VP_MAX_ITER):
+        if not any(live):
+            break
+        S = sums(np.array(bs)).T.tolist()
+        for k, (N, D, N1, D1h, N2, D2a, D2b) in enumerate(S):
+            if not live[k]:
+                continue
+            live[k] = False
             if not (D > 0 and N > 0):
-                break
+                continue
             d1, d2 = _newton_terms(N, D, N1, D1h, N2, D2a, D2b)
             if not (d2 < 0 and math.isfinite(d1)):
-                break
+                continue
             step = min(max(-d1 / d2, -0.5), 0.5)
-            bb += step
-            if not -50.0 <= bb <= 50.0:
-                break
-            if abs(step) <= 1e-13 * max(abs(bb), 1e-300):
-                ok = True
-                break
-    S = sums(np.array([bb]))
-    return S[0] / S[1], np.array([bb]), np.array([ok])
+            bs[k] += step
+            if not -50.0 <= bs[k] <= 50.0:
+                continue
+            if abs(step) <= 1e-13 * max(abs(bs[k]), 1e-300):
+                ok[k] = True
+                continue
+            live[k] = True
+    b = np.array(bs)
+    S = sums(b)
+    return S[0] / S[1], b, np.array(ok)
 
 
 def _main_fits(win: _Windows) -> list:
