@@ -137,3 +137,36 @@ def test_too_few_points_is_the_references_error_and_costs_no_other_curve():
         assert isinstance(g, InputError) and _text(g) == _text(ref.value)
     fit, dmax = got[1]
     assert fit.b == pytest.approx(1.4, rel=1e-9) and dmax <= 150e-9
+
+
+def test_a_curve_the_batch_hands_over_keeps_the_others_theirs(requests_made, monkeypatch):
+    """One curve of a batch whose Newton steps fail goes to the reference (its fit and errors
+    then the reference's own, the contact error aside); the others keep their batch's bits."""
+    plain = [PowerLawRequest(rq.delta, rq.f, rq.delta_max, None, rq.label)
+             for rq in requests_made]
+    before = powerlaw_many(plain)
+    first = next(i for i, g in enumerate(before) if not isinstance(g, Exception))
+    real_vp = plm._vp
+    calls = []
+
+    def failing_first(win, b0):
+        A, b, ok = real_vp(win, b0)
+        if not calls:  # the main fits' call: curve `first` of the batch did not settle
+            ok = ok.copy()
+            ok[0] = False
+        calls.append(1)
+        return A, b, ok
+
+    handed = []
+    real_reference = plm._reference_fit
+
+    def reference_fit(delta, f):
+        handed.append(delta.size)
+        return real_reference(delta, f)
+
+    monkeypatch.setattr(plm, "_vp", failing_first)
+    monkeypatch.setattr(plm, "_reference_fit", reference_fit)
+    batch = [plain[first]] + plain[:first] + plain[first + 1:]
+    after = powerlaw_many(batch)
+    assert len(handed) == 1 and after[0] == _reference(plain[first])
+    assert after[1:] == before[:first] + before[first + 1:]
