@@ -355,18 +355,24 @@ def _sym2(m00, m01, m11) -> np.ndarray:
     return out
 
 
-def _lag_sums(win, pairs, lag: int) -> np.ndarray:
-    """Per curve of `win` (a :class:`_Windows` or :class:`_Sub`) and per pair (X, Y) of
-    `pairs`: ``Σ_i X[i]·Y[i − lag]`` over the curve's own points (0 where it has too few);
-    shape (len(pairs), curves)."""
-    lo, hi = win.off, win.off + win.n - lag  # j = i - lag over [lo, hi) for each curve
-    P = np.zeros((len(pairs), pairs[0][0].size - lag + 1))
-    for k, (X, Y) in enumerate(pairs):
-        np.multiply(X[lag:], Y[:-lag], out=P[k, :-1])  # P[k, j] = X[j + lag] Y[j]
+def _stretch_sums(P: np.ndarray, lo, hi) -> np.ndarray:
+    """Per row of `P` (shape (rows, m + 1), its last column 0) and per curve k the sum of
+    ``P[:, lo[k]:hi[k]]`` (0 where the stretch is empty): one ``reduceat`` over index pairs,
+    each stretch reduced on its own (the pairs between are sums the result drops)."""
     idx = np.empty(2 * lo.size, dtype=np.intp)
     idx[0::2], idx[1::2] = lo, np.maximum(hi, lo)
     got = np.add.reduceat(P, np.minimum(idx, P.shape[1] - 1), axis=1)[:, ::2]
     return np.where(hi > lo, got, 0.0)
+
+
+def _lag_sums(win, pairs, lag: int) -> np.ndarray:
+    """Per curve of `win` (a :class:`_Windows` or :class:`_Sub`) and per pair (X, Y) of
+    `pairs`: ``Σ_i X[i]·Y[i − lag]`` over the curve's own points (0 where it has too few);
+    shape (len(pairs), curves)."""
+    P = np.zeros((len(pairs), pairs[0][0].size - lag + 1))
+    for k, (X, Y) in enumerate(pairs):
+        np.multiply(X[lag:], Y[:-lag], out=P[k, :-1])  # P[k, j] = X[j + lag] Y[j]
+    return _stretch_sums(P, win.off, win.off + win.n - lag)  # j = i - lag
 
 
 def _prewhitened_meat(win: _Windows, r, G0, G1, rho):
@@ -418,10 +424,7 @@ class _Sub:
     def sums(self, *columns):
         P = np.zeros((len(columns), columns[0].size + 1))
         P[:, :-1] = columns
-        idx = np.minimum(np.stack([self.off, np.maximum(self._stop, self.off)], -1).ravel(),
-                         P.shape[1] - 1)
-        got = np.add.reduceat(P, idx, axis=1)[:, ::2]
-        return np.where(self._stop > self.off, got, 0.0)
+        return _stretch_sums(P, self.off, self._stop)
 
 
 def _refits(windows, b_start) -> list:
